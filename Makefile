@@ -1,0 +1,32 @@
+# The two commands a new user needs: `make run` and `make test`.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: run test install lint clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(STAMP): $(BIN)/python pyproject.toml
+	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+# The main job end to end on embedded defaults.
+run: $(STAMP)
+	$(BIN)/dreach gen-dataset --spec experiments/quickstart.yaml
+	$(BIN)/dreach validate experiments/quickstart.yaml
+
+# The whole test suite (pytest's exit 5, "no tests collected", counts as a failure here).
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check dreach tests
+
+clean:
+	rm -rf $(VENV) .pytest_cache build *.egg-info
