@@ -1,0 +1,106 @@
+"""The ``dreach`` command line: a thin typer layer over spec, runner and io.
+
+Every :class:`~dreach.exceptions.DreachError` becomes one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .exceptions import DreachError, RobotError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Spiking networks that learn, by dopamine-modulated STDP, to reach targets with a robot arm.",
+)
+
+
+@app.command()
+def validate(spec: Path = typer.Argument(..., help="experiment spec (YAML)")) -> None:
+    """Check a spec and print it resolved with every default."""
+    from .spec import load_spec, resolved_yaml
+
+    typer.echo(resolved_yaml(load_spec(spec)), nl=False)
+
+
+@app.command("gen-dataset")
+def gen_dataset(
+    robot: str = typer.Option("ur5", help="ur5 or chain"),
+    dof: Optional[int] = typer.Option(None, help="joints of a chain robot (1-4096)"),
+    n: int = typer.Option(100, help="number of targets to keep"),
+    seed: int = typer.Option(0, help="sampling seed"),
+    out: Optional[Path] = typer.Option(None, help="output CSV (a .json sidecar goes beside it)"),
+    spec: Optional[Path] = typer.Option(None, help="make the train and test sets of this spec"),
+) -> None:
+    """Sample target poses, keep those with a valid IK solution, write CSV + JSON."""
+    from .ik.dataset import generate_dataset, generate_spec_datasets
+    from .spec import DatasetSpec, load_spec
+
+    if spec is not None:
+        for meta in generate_spec_datasets(load_spec(spec)):
+            typer.echo(_dataset_summary(meta))
+        return
+    if out is None:
+        raise DreachError("gen-dataset: --out: an output CSV path is required (or give --spec)")
+    if robot not in ("ur5", "chain"):
+        raise RobotError(f"gen-dataset: --robot: unknown robot {robot!r}; allowed: ur5, chain")
+    if n <= 0:
+        raise DreachError(f"gen-dataset: --n: must be a positive integer, got {n}")
+    meta = generate_dataset(robot=robot, dof=dof, n=n, seed=seed, out=out, dataset=DatasetSpec())
+    typer.echo(_dataset_summary(meta))
+
+
+def _dataset_summary(meta: dict) -> str:
+    return (
+        f"{meta['csv']}: kept {meta['kept']} of {meta['tried']} sampled poses "
+        f"({meta['rejected']} rejected) in {meta['wall_s']:.2f} s"
+    )
+
+
+@app.command("bench-ik")
+def bench_ik(
+    robot: str = typer.Option("ur5", help="robot (ur5)"),
+    n: int = typer.Option(10000, help="random configurations"),
+    seed: int = typer.Option(0, help="seed"),
+    timeout_ms: float = typer.Option(5.0, help="per-solve time budget; failures count at it"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON object as the last line"),
+) -> None:
+    """The Trac-IK benchmark protocol: solve rate and solve times."""
+    import json
+
+    from .ik.bench import run_bench_ik
+
+    if robot != "ur5":
+        raise RobotError(f"bench-ik: --robot: unknown robot {robot!r}; allowed: ur5")
+    if n <= 0:
+        raise DreachError(f"bench-ik: --n: must be a positive integer, got {n}")
+    result = run_bench_ik(n=n, seed=seed, timeout_ms=timeout_ms)
+    typer.echo(
+        f"bench-ik {robot}: n={result['n']} solve rate {100 * result['solve_rate']:.2f} % | "
+        f"mean {result['mean_ms']:.3f} ms | median {result['median_ms']:.3f} ms | "
+        f"p99 {result['p99_ms']:.3f} ms (Trac-IK v1.5.1 publishes 99.17 % / 0.37 ms)"
+    )
+    if json_out:
+        typer.echo(json.dumps(result, sort_keys=True))
+
+
+def main() -> None:
+    """Entry point: run the app, turning DreachError into one line and exit code 2."""
+    try:
+        app()
+    except DreachError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        typer.echo("interrupted", err=True)
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,360 @@
+"""Experiment specs: one pydantic schema for everything an experiment needs, read from YAML.
+
+Every model forbids unknown keys and is frozen. Field names carry their units (``_ms``, ``_pa``,
+``_pf``, ``_mv``, ``_deg``, ``_m``, ``_rad``, ``_hz``). Defaults are the paper's values
+(section III for the network, section IV-B for the metrics) unless a field's description says
+otherwise. ``load_spec`` turns every problem into a one-line :class:`SpecError` naming the file,
+the field's path in the YAML, the value given and what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .exceptions import SpecError
+
+UR5_DOF = 6
+CHAIN_MAX_DOF = 4096
+
+PositiveMs = Annotated[float, Field(gt=0.0)]
+PositiveInt = Annotated[int, Field(gt=0)]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# --------------------------------------------------------------------------------------- robot
+class RobotSpec(_Model):
+    """Which arm, how many joints the network drives, and how the arm is stepped."""
+
+    kind: Literal["ur5", "chain"] = Field("ur5", description="the UR5, or a generated serial chain")
+    dof: int = Field(
+        UR5_DOF,
+        ge=1,
+        le=CHAIN_MAX_DOF,
+        description="ur5: joints the SNN drives (1-6, the first k; the others sit at their IK "
+        "angle); chain: number of revolute joints (1-4096)",
+    )
+    stepping: Literal["kinematic", "dynamic"] = Field(
+        "kinematic",
+        description="kinematic: joints placed, speed limit enforced; dynamic: pybullet position "
+        "control stepped for the 150 ms of a cycle",
+    )
+    max_speed_deg_s: float = Field(180.0, gt=0.0, description="joint speed limit (UR5: 180 deg/s)")
+    gui: bool = Field(False, description="open the pybullet GUI (needs a display)")
+
+    @model_validator(mode="after")
+    def _dof_fits_robot(self) -> RobotSpec:
+        if self.kind == "ur5" and self.dof > UR5_DOF:
+            raise ValueError(f"dof {self.dof} is out of range for the ur5; allowed: 1-{UR5_DOF}")
+        return self
+
+    @property
+    def n_joints(self) -> int:
+        """Joints of the arm model (6 for the UR5 whatever ``dof`` is)."""
+        return UR5_DOF if self.kind == "ur5" else self.dof
+
+
+# ------------------------------------------------------------------------------------- dataset
+class IKSpec(_Model):
+    """Inverse-kinematics tolerances and effort (defaults: the Trac-IK benchmark protocol's)."""
+
+    pos_tol_m: float = Field(1e-5, gt=0.0, description="position error accepted")
+    rot_tol_rad: float = Field(1e-5, gt=0.0, description="orientation error accepted")
+    restarts: int = Field(30, ge=1, description="random restarts before giving up")
+    max_iters: int = Field(200, ge=1, description="solver iterations per restart")
+
+
+class DatasetSplitSpec(_Model):
+    """One dataset split: how many targets, its seed and where its CSV lives."""
+
+    n: PositiveInt = Field(100, description="number of targets")
+    seed: int = Field(0, ge=0, description="sampling seed")
+    path: str = Field(..., description="CSV path (a JSON sidecar sits beside it)")
+
+
+class DatasetSpec(_Model):
+    """How target poses are sampled (paper section IV-A) and which files hold them."""
+
+    train: DatasetSplitSpec = DatasetSplitSpec(n=100, seed=1, path="data/ur5_train.csv")
+    test: DatasetSplitSpec = DatasetSplitSpec(n=100, seed=2, path="data/ur5_test.csv")
+    position_box_m: tuple[float, float] = Field(
+        (-0.6, 0.6), description="x, y and z drawn uniformly in this range (paper: [-0.6, 0.6])"
+    )
+    orientation: Literal["paper", "so3"] = Field(
+        "paper", description="paper: roll/pitch/yaw uniform in +-orientation_range_rad; so3: uniform"
+    )
+    orientation_range_rad: float = Field(0.6, gt=0.0, le=math.pi)
+    ik: IKSpec = IKSpec()
+
+    @model_validator(mode="after")
+    def _box_ordered(self) -> DatasetSpec:
+        lo, hi = self.position_box_m
+        if not lo < hi:
+            raise ValueError(f"position_box_m must be [low, high] with low < high, got {[lo, hi]}")
+        if self.train.path == self.test.path:
+            raise ValueError("train.path and test.path must differ (the sets are disjoint)")
+        return self
+
+
+# ------------------------------------------------------------------------------------- network
+class NeuronSpec(_Model):
+    """``iaf_psc_exp`` parameters (NEST names, units in the suffix). Defaults: paper section III."""
+
+    e_l_mv: float = -70.0
+    c_m_pf: float = Field(250.0, gt=0.0)
+    tau_m_ms: PositiveMs = 10.0
+    t_ref_ms: float = Field(2.0, ge=0.0)
+    v_th_mv: float = -55.0
+    v_reset_mv: float = -70.0
+    tau_syn_ex_ms: PositiveMs = 2.0
+    tau_syn_in_ms: PositiveMs = 2.0
+    i_e_pa: float = 0.0
+
+    @model_validator(mode="after")
+    def _reset_below_threshold(self) -> NeuronSpec:
+        if self.v_reset_mv >= self.v_th_mv:
+            raise ValueError(
+                f"v_reset_mv ({self.v_reset_mv}) must be below v_th_mv ({self.v_th_mv})"
+            )
+        return self
+
+
+class SynapseSpec(_Model):
+    """``stdp_dopamine_synapse`` parameters (paper section III) plus delay and initial weights."""
+
+    w_min: float = Field(10.0, description="Wmin (pA)")
+    w_max: float = Field(1000.0, description="Wmax (pA)")
+    a_plus: float = Field(1.2, ge=0.0)
+    a_minus: float = Field(1.1, ge=0.0)
+    tau_plus_ms: PositiveMs = 20.0
+    tau_minus_ms: PositiveMs = Field(20.0, description="the postsynaptic neuron's tau_minus")
+    tau_c_ms: PositiveMs = 150.0
+    tau_n_ms: PositiveMs = 10.0
+    b: float = Field(0.0, description="dopamine baseline")
+    delay_ms: float = Field(1.0, gt=0.0, description="dendritic delay")
+    w_init_min: float = Field(10.0, description="initial weights uniform in [w_init_min, w_init_max]")
+    w_init_max: float = Field(40.0)
+
+    @model_validator(mode="after")
+    def _bounds_ordered(self) -> SynapseSpec:
+        if self.w_min > self.w_max:
+            raise ValueError(f"w_min ({self.w_min}) must not exceed w_max ({self.w_max})")
+        if not self.w_min <= self.w_init_min <= self.w_init_max <= self.w_max:
+            raise ValueError(
+                "initial weights must satisfy w_min <= w_init_min <= w_init_max <= w_max, got "
+                f"{self.w_min} <= {self.w_init_min} <= {self.w_init_max} <= {self.w_max}"
+            )
+        return self
+
+
+class PopulationSizes(_Model):
+    """Neurons per population of one joint's network."""
+
+    sensory: PositiveInt = Field(20, description="per sensory population (smaller, greater)")
+    action: PositiveInt = Field(20, description="per action population (up, down)")
+    reward: PositiveInt = Field(10, description="per reward population (up, down)")
+
+
+class PoissonDrive(_Model):
+    """A Poisson spike source: rate per target neuron and the weight of each spike."""
+
+    rate_hz: float = Field(..., ge=0.0)
+    weight_pa: float
+
+
+class SubtractSpec(_Model):
+    """The STICK subtract block and the angle range its interval code spans."""
+
+    angle_min_deg: float = Field(-360.0, description="angle encoded as value 0")
+    angle_max_deg: float = Field(360.0, description="angle encoded as value 1")
+    t_min_ms: PositiveMs = 10.0
+    t_cod_ms: PositiveMs = 100.0
+    t_syn_ms: PositiveMs = 1.0
+    t_neu_ms: PositiveMs = Field(0.1, description="STICK's T_neu, rounded up to the 0.1 ms grid")
+    v_t_mv: float = Field(10.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _range_ordered(self) -> SubtractSpec:
+        if not self.angle_min_deg < self.angle_max_deg:
+            raise ValueError("angle_min_deg must be below angle_max_deg")
+        return self
+
+
+class NetworkSpec(_Model):
+    """The per-joint network (paper Fig. 2) and how it is simulated."""
+
+    backend: Literal["numba", "nest"] = Field("numba", description="simulator")
+    preset: Literal["paper", "dreach"] = Field(
+        "paper", description="which parameter preset the defaults below came from (for reports)"
+    )
+    resolution_ms: PositiveMs = Field(0.1, description="integration step")
+    step_ms: PositiveMs = Field(150.0, description="one control cycle")
+    gain_deg_per_spike: float = Field(0.005, gt=0.0, description="decoder: dtheta = gain*(S_up-S_down)")
+    populations: PopulationSizes = PopulationSizes()
+    neuron: NeuronSpec = NeuronSpec()
+    sensory_neuron: NeuronSpec = NeuronSpec(c_m_pf=100.0, tau_m_ms=10.0)
+    action_neuron: NeuronSpec = NeuronSpec(c_m_pf=50.0, tau_m_ms=50.0)
+    reward_neuron: NeuronSpec = NeuronSpec(c_m_pf=50.0, tau_m_ms=50.0)
+    synapse: SynapseSpec = SynapseSpec()
+    wta_weight_pa: float = Field(-30.0, le=0.0, description="up<->down all-to-all inhibition")
+    state_drive: PoissonDrive = PoissonDrive(rate_hz=2000.0, weight_pa=50.0)
+    reward_drive: PoissonDrive = PoissonDrive(rate_hz=300.0, weight_pa=100.0)
+    exploration: PoissonDrive = Field(
+        PoissonDrive(rate_hz=2000.0, weight_pa=30.0),
+        description="motor babbling: per action population a rate redrawn uniformly in "
+        "[0, rate_hz] each step",
+    )
+    subtract: SubtractSpec = SubtractSpec()
+
+    @model_validator(mode="after")
+    def _grid(self) -> NetworkSpec:
+        ratio = self.step_ms / self.resolution_ms
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError(
+                f"resolution_ms ({self.resolution_ms}) must divide step_ms ({self.step_ms})"
+            )
+        d = self.synapse.delay_ms / self.resolution_ms
+        if abs(d - round(d)) > 1e-9 or round(d) < 1:
+            raise ValueError(
+                f"synapse.delay_ms ({self.synapse.delay_ms}) must be a whole number (>= 1) of "
+                f"resolution_ms ({self.resolution_ms})"
+            )
+        return self
+
+    @property
+    def substeps_per_step(self) -> int:
+        """Integration steps per control cycle."""
+        return int(round(self.step_ms / self.resolution_ms))
+
+
+# ------------------------------------------------------------------------------------ schedule
+class PhaseSpec(_Model):
+    """One phase of the schedule: a reward function, the goal it is scored by, and its length."""
+
+    reward: Literal["towards", "away", "none"]
+    goal: Literal["towards", "away"] | None = Field(
+        None, description="reach criterion; default: the reward's, and towards for none"
+    )
+    targets: PositiveInt | None = Field(None, description="length in targets")
+    steps: PositiveInt | None = Field(None, description="length in control steps")
+    name: str | None = None
+
+    @model_validator(mode="after")
+    def _one_length(self) -> PhaseSpec:
+        if (self.targets is None) == (self.steps is None):
+            raise ValueError("give exactly one of targets or steps (a positive integer)")
+        return self
+
+    @property
+    def resolved_goal(self) -> str:
+        """The goal the phase is scored by."""
+        if self.goal is not None:
+            return self.goal
+        return "away" if self.reward == "away" else "towards"
+
+
+class MetricsSpec(_Model):
+    """The paper's reach rules (section IV-B)."""
+
+    reach_deg: float = Field(5.0, gt=0.0, description="towards: at target when d_total < this")
+    away_deg: float = Field(120.0, gt=0.0, description="away: at target when d_total > this")
+    hold_steps: PositiveInt = Field(100, description="steps at target to count as reached")
+    miss_reset_steps: PositiveInt = Field(50, description="consecutive misses that reset the count")
+    timeout_steps: PositiveInt = Field(1000, description="give up on a target after this many")
+
+
+class RunsSpec(_Model):
+    """Independent runs (seeds) of the experiment."""
+
+    seeds: list[Annotated[int, Field(ge=0)]] = Field(default_factory=lambda: [0], min_length=1)
+
+
+class OutputSpec(_Model):
+    """Where results go."""
+
+    dir: str = "results/default"
+
+
+class ExperimentSpec(_Model):
+    """A whole experiment."""
+
+    name: str = "experiment"
+    robot: RobotSpec = RobotSpec()
+    dataset: DatasetSpec = DatasetSpec()
+    network: NetworkSpec = NetworkSpec()
+    schedule: list[PhaseSpec] = Field(
+        default_factory=lambda: [PhaseSpec(reward="towards", targets=5)], min_length=1
+    )
+    metrics: MetricsSpec = MetricsSpec()
+    runs: RunsSpec = RunsSpec()
+    output: OutputSpec = OutputSpec()
+
+
+# ------------------------------------------------------------------------------------- loading
+def _format_loc(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif isinstance(part, str) and part.startswith(("function-", "literal[", "tagged")):
+            continue
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+def format_validation_error(source: str, exc: ValidationError) -> str:
+    """The first error of ``exc`` as one line: file, field path, value given, what is allowed."""
+    err = exc.errors(include_url=False)[0]
+    path = _format_loc(tuple(err.get("loc", ())))
+    msg = err.get("msg", "invalid").replace("Value error, ", "")
+    if err.get("type") == "extra_forbidden":
+        msg = "unknown key (misspelt?)"
+    given = err.get("input")
+    given_txt = "" if isinstance(given, dict) or err.get("type") == "missing" else f" (got {given!r})"
+    more = len(exc.errors()) - 1
+    tail = f" [+{more} more]" if more > 0 else ""
+    return f"{source}: {path}: {msg}{given_txt}{tail}"
+
+
+def spec_from_dict(data: Any, source: str = "<spec>") -> ExperimentSpec:
+    """Validate a parsed YAML mapping; raise SpecError with a one-line message."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise SpecError(f"{source}: (top level): expected a mapping of keys, got {type(data).__name__}")
+    try:
+        return ExperimentSpec.model_validate(data)
+    except ValidationError as exc:
+        raise SpecError(format_validation_error(source, exc)) from None
+
+
+def load_spec(path: str | Path) -> ExperimentSpec:
+    """Read and validate a YAML spec file."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise SpecError(f"{p}: spec file not found") from None
+    except OSError as exc:
+        raise SpecError(f"{p}: cannot read spec ({exc.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "?"
+        problem = getattr(exc, "problem", None) or "invalid YAML"
+        raise SpecError(f"{p}: {where}: {problem}") from None
+    return spec_from_dict(data, str(p))
+
+
+def resolved_yaml(spec: ExperimentSpec) -> str:
+    """The spec with every default filled in, as YAML (stable key order)."""
+    return yaml.safe_dump(spec.model_dump(mode="json"), sort_keys=False, default_flow_style=None)
