@@ -276,10 +276,30 @@ class RunsSpec(_Model):
     seeds: list[Annotated[int, Field(ge=0)]] = Field(default_factory=lambda: [0], min_length=1)
 
 
+class EvaluationSpec(_Model):
+    """How ``dreach evaluate`` (and the evaluation half of ``dreach run``) scores the test targets."""
+
+    learning: Literal["frozen", "online"] = Field(
+        "frozen", description="frozen: reward none, weights fixed; online: reward towards"
+    )
+    targets: PositiveInt | None = Field(None, description="first N test targets (default: all)")
+    baseline: bool = Field(True, description="also score the classical IK controller (controller=ik)")
+
+
+class SweepSpec(_Model):
+    """A grid over DoF and the number of initially learned targets (paper Fig. 8)."""
+
+    dof: list[Annotated[int, Field(ge=1, le=CHAIN_MAX_DOF)]] = Field(..., min_length=1)
+    train_targets: list[PositiveInt] = Field(..., min_length=1)
+    workers: int = Field(0, ge=0, description="local processes (0: one per core)")
+
+
 class OutputSpec(_Model):
-    """Where results go."""
+    """Where results go and how much is written."""
 
     dir: str = "results/default"
+    steps_csv: bool = Field(True, description="write steps.csv (one row per step and joint)")
+    plots: bool = Field(True, description="write the PNG plots")
 
 
 class ExperimentSpec(_Model):
@@ -293,8 +313,16 @@ class ExperimentSpec(_Model):
         default_factory=lambda: [PhaseSpec(reward="towards", targets=5)], min_length=1
     )
     metrics: MetricsSpec = MetricsSpec()
+    evaluation: EvaluationSpec = EvaluationSpec()
+    sweep: SweepSpec | None = None
     runs: RunsSpec = RunsSpec()
     output: OutputSpec = OutputSpec()
+
+    @model_validator(mode="after")
+    def _sweep_fits_robot(self) -> ExperimentSpec:
+        if self.sweep is not None and self.robot.kind == "ur5" and max(self.sweep.dof) > UR5_DOF:
+            raise ValueError(f"sweep.dof {max(self.sweep.dof)} exceeds the ur5's {UR5_DOF} joints")
+        return self
 
 
 # ------------------------------------------------------------------------------------- loading
