@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -32,11 +31,11 @@ def validate(spec: Path = typer.Argument(..., help="experiment spec (YAML)")) ->
 @app.command("gen-dataset")
 def gen_dataset(
     robot: str = typer.Option("ur5", help="ur5 or chain"),
-    dof: Optional[int] = typer.Option(None, help="joints of a chain robot (1-4096)"),
+    dof: int | None = typer.Option(None, help="joints of a chain robot (1-4096)"),
     n: int = typer.Option(100, help="number of targets to keep"),
     seed: int = typer.Option(0, help="sampling seed"),
-    out: Optional[Path] = typer.Option(None, help="output CSV (a .json sidecar goes beside it)"),
-    spec: Optional[Path] = typer.Option(None, help="make the train and test sets of this spec"),
+    out: Path | None = typer.Option(None, help="output CSV (a .json sidecar goes beside it)"),
+    spec: Path | None = typer.Option(None, help="make the train and test sets of this spec"),
 ) -> None:
     """Sample target poses, keep those with a valid IK solution, write CSV + JSON."""
     from .ik.dataset import generate_dataset, generate_spec_datasets
@@ -88,6 +87,72 @@ def bench_ik(
     )
     if json_out:
         typer.echo(json.dumps(result, sort_keys=True))
+
+
+def _out_dir(spec_obj, out: Path | None) -> Path:
+    return out if out is not None else Path(spec_obj.output.dir)
+
+
+def _finish(result) -> None:
+    from .experiment import summary_table
+
+    typer.echo(summary_table(result.summary))
+    typer.echo(f"wrote {result.out_dir} in {result.wall_s:.1f} s")
+    if result.interrupted:
+        typer.echo("interrupted: the files hold every target finished before the stop", err=True)
+        raise typer.Exit(130)
+
+
+@app.command()
+def train(
+    spec: Path = typer.Argument(..., help="experiment spec (YAML)"),
+    out: Path | None = typer.Option(None, help="output directory (default: spec output.dir)"),
+    progress: bool = typer.Option(True, help="show a progress bar"),
+) -> None:
+    """Learn on the spec's training targets with its schedule; write the weights checkpoint."""
+    from . import experiment
+    from .spec import load_spec
+
+    spec_obj = load_spec(spec)
+    _finish(experiment.train(spec_obj, _out_dir(spec_obj, out), show_progress=progress))
+
+
+@app.command()
+def evaluate(
+    spec: Path = typer.Argument(..., help="experiment spec (YAML)"),
+    weights: Path = typer.Option(..., help="weights checkpoint (weights.npz from train)"),
+    out: Path | None = typer.Option(None, help="output directory (default: spec output.dir)"),
+    learning: str | None = typer.Option(None, help="frozen (default) or online"),
+    progress: bool = typer.Option(True, help="show a progress bar"),
+) -> None:
+    """Score the test targets from a checkpoint (learning frozen or online), with the IK baseline."""
+    from . import experiment
+    from .spec import load_spec
+
+    if learning not in (None, "frozen", "online"):
+        raise DreachError(f"evaluate: --learning: got {learning!r}; allowed: frozen, online")
+    spec_obj = load_spec(spec)
+    _finish(experiment.evaluate(spec_obj, weights, _out_dir(spec_obj, out), learning=learning,
+                                show_progress=progress))
+
+
+@app.command()
+def run(
+    spec: Path = typer.Argument(..., help="experiment spec (YAML)"),
+    out: Path | None = typer.Option(None, help="output directory (default: spec output.dir)"),
+    progress: bool = typer.Option(True, help="show a progress bar"),
+) -> None:
+    """The whole spec: every run seed, train then evaluate, plots and a summary table."""
+    from . import experiment
+    from .spec import load_spec
+
+    spec_obj = load_spec(spec)
+    if spec_obj.sweep is not None:
+        from .sweep import run_sweep
+
+        _finish(run_sweep(spec_obj, _out_dir(spec_obj, out), show_progress=progress))
+        return
+    _finish(experiment.run(spec_obj, _out_dir(spec_obj, out), show_progress=progress))
 
 
 def main() -> None:

@@ -1,0 +1,257 @@
+"""``dreach train`` / ``evaluate`` / ``run``: build everything from a spec, loop, write the outputs.
+
+Each command writes into its output directory: ``targets.csv``, ``steps.csv``, ``weights.npz``,
+``spec.resolved.yaml`` and ``manifest.json``; every file is written to a temporary file first and
+renamed, so an interrupted or failed run never leaves a half-written file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import subprocess
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from .exceptions import DatasetError, WeightsError
+from .io import ensure_writable_dir, package_versions, write_json_atomic, write_text_atomic
+from .results import TARGET_COLUMNS, StepLog, summarize_targets, write_csv
+from .runner import (
+    IKController,
+    LoopResult,
+    Phase,
+    SNNController,
+    TargetSet,
+    closed_loop,
+    eval_phase,
+    planned_targets,
+    train_phases,
+)
+from .spec import ExperimentSpec, resolved_yaml
+
+
+@dataclass
+class ExperimentResult:
+    """What a command produced."""
+
+    out_dir: Path
+    targets: pd.DataFrame
+    summary: pd.DataFrame
+    interrupted: bool
+    wall_s: float
+
+
+# ------------------------------------------------------------------------------------ building
+def load_targets(spec: ExperimentSpec, split: str, limit: int | None = None) -> TargetSet:
+    """The train or test targets of a spec (generated first if the CSV does not exist yet)."""
+    from .ik.dataset import generate_spec_datasets, load_dataset
+
+    split_spec = getattr(spec.dataset, split)
+    path = Path(split_spec.path)
+    if not path.exists():
+        generate_spec_datasets(spec)
+    frame = load_dataset(path, spec.robot.n_joints)
+    if len(frame) == 0:
+        raise DatasetError(f"{path}: the dataset holds no targets")
+    return TargetSet.from_frame(frame, spec.robot.n_joints, limit)
+
+
+def make_arms(spec: ExperimentSpec, n_runs: int) -> list:
+    """One arm per run (the runs move independently)."""
+    from .arm.env import Arm
+
+    return [Arm(spec.robot, step_ms=spec.network.step_ms) for _ in range(n_runs)]
+
+
+def make_networks(spec: ExperimentSpec, seeds: list[int]):
+    """The per-joint networks of every run, on the spec's backend."""
+    if spec.network.backend == "nest":
+        from .snn.nest_backend import NestJointNetworks as Engine
+    else:
+        from .snn.network import JointNetworks as Engine
+    return Engine(spec.network, len(seeds), spec.robot.dof, list(seeds))
+
+
+def load_weights(networks, path: Path) -> None:
+    """Restore a checkpoint into ``networks`` (raises WeightsError when it does not fit)."""
+    if not Path(path).exists():
+        raise WeightsError(f"{path}: weights file not found")
+    networks.load_state(path)
+
+
+def save_weights(networks, path: Path) -> None:
+    """Write the networks' checkpoint atomically."""
+    ensure_writable_dir(path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".npz", dir=path.parent)
+    os.close(fd)
+    try:
+        networks.save(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+# ------------------------------------------------------------------------------------- outputs
+def _git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             cwd=Path(__file__).resolve().parent, timeout=5)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _write_outputs(out_dir: Path, spec: ExperimentSpec, results: list[LoopResult],
+                   step_logs: list[StepLog], command: str, wall_s: float,
+                   extra: dict | None = None) -> pd.DataFrame:
+    rows = [row for res in results for row in res.target_rows]
+    targets = pd.DataFrame(rows, columns=TARGET_COLUMNS)
+    write_csv(targets, out_dir / "targets.csv")
+    if spec.output.steps_csv:
+        frames = [log.frame() for log in step_logs]
+        write_csv(pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(), out_dir / "steps.csv")
+    text = resolved_yaml(spec)
+    write_text_atomic(out_dir / "spec.resolved.yaml", text)
+    manifest = {
+        "command": command,
+        "experiment": spec.name,
+        "seeds": list(spec.runs.seeds),
+        "spec_sha256": hashlib.sha256(text.encode()).hexdigest(),
+        "git_commit": _git_commit(),
+        "versions": package_versions("dreach", "numpy", "numba", "pybullet", "placo", "pandas",
+                                     "nest-simulator"),
+        "wall_s": round(wall_s, 3),
+        "interrupted": any(r.interrupted for r in results),
+        "steps": [r.steps for r in results],
+    }
+    manifest.update(extra or {})
+    write_json_atomic(out_dir / "manifest.json", manifest)
+    return targets
+
+
+def _progress(total: int | None, label: str) -> tuple[Callable, Callable]:
+    """A rich progress bar (targets done, steps, ETA); returns (on_step, close)."""
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                        TextColumn("{task.completed}/{task.total} targets"),
+                        TextColumn("step {task.fields[step]}"), TimeElapsedColumn(),
+                        TimeRemainingColumn(), transient=True)
+    progress.start()
+    task = progress.add_task(label, total=total, step=0)
+
+    def on_step(n_done: int, step: int) -> None:
+        if step % 25 == 0:
+            progress.update(task, completed=n_done, step=step)
+
+    return on_step, progress.stop
+
+
+def _loop(controller, spec, arms, targets, phases, label, show_progress) -> tuple[LoopResult, StepLog]:
+    log = StepLog(enabled=spec.output.steps_csv)
+    on_step, close = (_progress(planned_targets(phases, len(arms)), label) if show_progress
+                      else (None, lambda: None))
+    try:
+        res = closed_loop(controller, arms, spec.robot.dof, targets, phases, spec.metrics,
+                          list(spec.runs.seeds), log, on_step=on_step)
+    finally:
+        close()
+    return res, log
+
+
+# ------------------------------------------------------------------------------------ commands
+def train(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True) -> ExperimentResult:
+    """Learn on the training targets with the spec's schedule; write weights and results."""
+    return _execute(spec, out_dir, do_train=True, do_eval=False, show_progress=show_progress)
+
+
+def evaluate(spec: ExperimentSpec, weights: Path, out_dir: Path, learning: str | None = None,
+             show_progress: bool = True) -> ExperimentResult:
+    """Score the test targets with learning frozen (default) or online, from a checkpoint."""
+    return _execute(spec, out_dir, do_train=False, do_eval=True, weights=weights,
+                    learning=learning, show_progress=show_progress)
+
+
+def run(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True) -> ExperimentResult:
+    """Train then evaluate every run seed, with the IK baseline beside it."""
+    return _execute(spec, out_dir, do_train=True, do_eval=True, show_progress=show_progress)
+
+
+def _execute(spec: ExperimentSpec, out_dir: Path, do_train: bool, do_eval: bool,
+             weights: Path | None = None, learning: str | None = None,
+             show_progress: bool = True) -> ExperimentResult:
+    start = time.perf_counter()
+    out_dir = ensure_writable_dir(Path(out_dir))
+    seeds = list(spec.runs.seeds)
+    # Everything that can fail on bad input is checked before the first simulated step.
+    train_targets = load_targets(spec, "train") if do_train else None
+    test_targets = load_targets(spec, "test", spec.evaluation.targets) if do_eval else None
+    networks = make_networks(spec, seeds)
+    if weights is not None:
+        load_weights(networks, weights)
+    arms = make_arms(spec, len(seeds))
+    results: list[LoopResult] = []
+    logs: list[StepLog] = []
+    try:
+        controller = SNNController(networks)
+        interrupted = False
+        if do_train:
+            res, log = _loop(controller, spec, arms, train_targets, train_phases(spec), "train",
+                             show_progress)
+            results.append(res)
+            logs.append(log)
+            interrupted = res.interrupted
+            save_weights(networks, out_dir / "weights.npz")
+        if do_eval and not interrupted:
+            phase: Phase = eval_phase(spec, len(test_targets), learning)
+            res, log = _loop(controller, spec, arms, test_targets, [phase], "test", show_progress)
+            results.append(res)
+            logs.append(log)
+            interrupted = res.interrupted
+            if not interrupted and spec.evaluation.baseline:
+                ik = IKController(arms[0].max_step_deg)
+                res, log = _loop(ik, spec, arms, test_targets, [phase], "ik baseline",
+                                 show_progress)
+                results.append(res)
+                logs.append(log)
+            if not do_train:
+                save_weights(networks, out_dir / "weights.npz")
+    finally:
+        for arm in arms:
+            arm.close()
+    wall_s = time.perf_counter() - start
+    command = "run" if do_train and do_eval else ("train" if do_train else "evaluate")
+    targets = _write_outputs(out_dir, spec, results, logs, command, wall_s,
+                             {"weights_in": str(weights) if weights else None})
+    summary = summarize_targets(targets)
+    if spec.output.plots and not targets.empty:
+        from .plots import plot_run
+
+        plot_run(out_dir, targets, logs, spec)
+    return ExperimentResult(out_dir, targets, summary, any(r.interrupted for r in results), wall_s)
+
+
+def summary_table(summary: pd.DataFrame) -> str:
+    """The summary as an aligned text table."""
+    if summary.empty:
+        return "(no targets finished)"
+    fmt = summary.copy()
+    for col in ("reached_pct", "mean_dist_deg", "sigma_deg", "steps_to_reach", "ee_pos_err_mm"):
+        fmt[col] = fmt[col].map(lambda v: "" if pd.isna(v) else f"{v:.2f}")
+    return fmt.to_string(index=False)
+
+

@@ -1,0 +1,81 @@
+"""Result tables of a run: per-target and per-step rows, written as CSV with stable bytes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .io import atomic_open
+
+TARGET_COLUMNS = [
+    "controller", "seed", "phase", "reward", "goal", "target_id", "dof", "reached",
+    "steps_to_reach", "mean_dist_deg", "sigma_deg", "ee_pos_err_mm", "ee_rot_err_deg",
+]
+STEP_COLUMNS = [
+    "controller", "seed", "phase", "reward", "goal", "target_id", "step", "joint", "angle_deg",
+    "target_deg", "dist_deg", "dopamine", "s_up", "s_down", "w_mean_up", "w_mean_down",
+]
+FLOAT_FORMAT = "%.6f"
+
+
+class StepLog:
+    """Per-step, per-joint rows, stored as column chunks (one chunk per step) until written."""
+
+    def __init__(self, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self._chunks: list[dict[str, np.ndarray]] = []
+
+    def add(self, meta: dict[str, np.ndarray], per_joint: dict[str, np.ndarray]) -> None:
+        """Add one step for R runs: ``meta`` columns have shape (R,), ``per_joint`` (R, J)."""
+        if not self.enabled:
+            return
+        n_runs, n_joints = next(iter(per_joint.values())).shape
+        if n_runs == 0:
+            return
+        chunk = {k: np.repeat(np.asarray(v), n_joints) for k, v in meta.items()}
+        chunk["joint"] = np.tile(np.arange(n_joints), n_runs)
+        for k, v in per_joint.items():
+            chunk[k] = np.asarray(v).reshape(-1)
+        self._chunks.append(chunk)
+
+    def frame(self) -> pd.DataFrame:
+        """All rows as a DataFrame in STEP_COLUMNS order."""
+        if not self._chunks:
+            return pd.DataFrame({c: [] for c in STEP_COLUMNS})
+        names = STEP_COLUMNS + ["_seq"]
+        cols = {c: np.concatenate([ch[c] for ch in self._chunks]) for c in names}
+        return sort_steps(pd.DataFrame(cols)[names])
+
+
+def sort_steps(frame: pd.DataFrame) -> pd.DataFrame:
+    """Rows grouped by controller, seed, target sequence and step (runs interleave in time).
+
+    Expects a ``_seq`` column (the run's running target number), which it drops.
+    """
+    keys = ["controller", "seed", "_seq", "step", "joint"]
+    frame = frame.sort_values(keys, kind="stable").drop(columns="_seq")
+    return frame.reset_index(drop=True)
+
+
+def write_csv(frame: pd.DataFrame, path: Path) -> None:
+    """Write ``frame`` atomically with a fixed float format (same data, same bytes)."""
+    with atomic_open(path, "w") as handle:
+        frame.to_csv(handle, index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
+
+
+def summarize_targets(frame: pd.DataFrame) -> pd.DataFrame:
+    """Share reached, mean distance, sigma, steps to reach per controller and phase."""
+    if frame.empty:
+        return frame
+    grouped = frame.groupby(["controller", "phase", "reward", "goal"], sort=False)
+    out = grouped.agg(
+        targets=("reached", "size"),
+        reached_pct=("reached", lambda r: 100.0 * float(np.mean(r))),
+        mean_dist_deg=("mean_dist_deg", "mean"),
+        sigma_deg=("sigma_deg", "mean"),
+        steps_to_reach=("steps_to_reach", "mean"),
+        ee_pos_err_mm=("ee_pos_err_mm", "mean"),
+    )
+    return out.reset_index()

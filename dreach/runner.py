@@ -1,0 +1,313 @@
+"""The closed loop of paper Fig. 6: encode, simulate, decode, command the arm, reward, score.
+
+B independent runs (one per seed) step together: one engine call advances every run's
+networks by one 150 ms cycle. Each run moves through its own phases and targets at its own pace.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .metrics import ReachTracker, d_total, sigma
+from .results import StepLog
+from .reward import compute_reward
+from .spec import ExperimentSpec, MetricsSpec
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One phase as the loop runs it."""
+
+    name: str
+    reward: str
+    goal: str
+    targets: int | None = None
+    steps: int | None = None
+
+
+def train_phases(spec: ExperimentSpec) -> list[Phase]:
+    """The spec's schedule as loop phases (names default to train1, train2, ...)."""
+    return [
+        Phase(p.name or f"train{i + 1}", p.reward, p.resolved_goal, p.targets, p.steps)
+        for i, p in enumerate(spec.schedule)
+    ]
+
+
+def eval_phase(spec: ExperimentSpec, n_targets: int, learning: str | None = None) -> Phase:
+    """The evaluation phase: every test target once, learning frozen (reward none) or online."""
+    learning = learning or spec.evaluation.learning
+    return Phase("test", "none" if learning == "frozen" else "towards", "towards", n_targets)
+
+
+@dataclass(frozen=True)
+class TargetSet:
+    """Targets of one dataset split: IK joint angles (deg) and tool poses."""
+
+    ids: np.ndarray  # (T,)
+    q_deg: np.ndarray  # (T, n_joints)
+    pos_m: np.ndarray  # (T, 3)
+    quat_xyzw: np.ndarray  # (T, 4)
+
+    @classmethod
+    def from_frame(cls, frame, n_joints: int, limit: int | None = None) -> TargetSet:
+        """Build from a dataset DataFrame (columns id, x_m, ..., q1_deg ... qN_deg)."""
+        frame = frame.iloc[:limit] if limit else frame
+        q_cols = [f"q{i + 1}_deg" for i in range(n_joints)]
+        return cls(
+            ids=frame["id"].to_numpy(dtype=np.int64),
+            q_deg=frame[q_cols].to_numpy(dtype=np.float64),
+            pos_m=frame[["x_m", "y_m", "z_m"]].to_numpy(dtype=np.float64),
+            quat_xyzw=frame[["quat_x", "quat_y", "quat_z", "quat_w"]].to_numpy(dtype=np.float64),
+        )
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+@dataclass
+class StepOut:
+    """What a controller did in one cycle, per run and joint."""
+
+    delta_deg: np.ndarray
+    s_up: np.ndarray
+    s_down: np.ndarray
+    dopamine: np.ndarray
+    w_mean_up: np.ndarray
+    w_mean_down: np.ndarray
+
+
+class SNNController:
+    """The paper's controller: the per-joint dopamine-STDP networks (numba or NEST engine)."""
+
+    name = "snn"
+
+    def __init__(self, networks) -> None:
+        self.networks = networks
+
+    def step(self, angle_deg, target_deg, reward_up, reward_down, plastic) -> StepOut:
+        """One cycle of every run's networks; dtheta = gain * (S_up - S_down)."""
+        res = self.networks.step(angle_deg, target_deg, reward_up, reward_down, plastic)
+        w_up, w_down = self.networks.weight_means()
+        return StepOut(
+            res.delta_deg, res.s_up, res.s_down, res.dopamine.sum(axis=-1), w_up, w_down
+        )
+
+
+class IKController:
+    """The classical baseline: move each joint toward its IK angle at the arm's top speed."""
+
+    name = "ik"
+
+    def __init__(self, max_step_deg: float) -> None:
+        self.max_step_deg = max_step_deg
+
+    def step(self, angle_deg, target_deg, reward_up, reward_down, plastic) -> StepOut:
+        """A speed-limited step toward the IK solution (no network, no learning)."""
+        delta = np.clip(target_deg - angle_deg, -self.max_step_deg, self.max_step_deg)
+        zeros = np.zeros_like(delta)
+        return StepOut(delta, zeros.astype(np.int64), zeros.astype(np.int64), zeros, zeros, zeros)
+
+
+@dataclass
+class LoopResult:
+    """Rows of every finished target, and whether the loop was interrupted."""
+
+    target_rows: list[dict] = field(default_factory=list)
+    interrupted: bool = False
+    steps: int = 0
+
+
+def _rot_err_deg(q_a: np.ndarray, q_b: np.ndarray) -> float:
+    """Angle (deg) of the rotation between two unit quaternions (x, y, z, w)."""
+    dot = abs(float(np.dot(q_a / np.linalg.norm(q_a), q_b / np.linalg.norm(q_b))))
+    return float(np.degrees(2.0 * np.arccos(min(1.0, dot))))
+
+
+@contextlib.contextmanager
+def _no_progress() -> Iterator[None]:
+    yield None
+
+
+def closed_loop(
+    controller,
+    arms: list,
+    dof: int,
+    targets: TargetSet,
+    phases: list[Phase],
+    metrics: MetricsSpec,
+    seeds: list[int],
+    step_log: StepLog,
+    on_step=None,
+) -> LoopResult:
+    """Run ``phases`` for every run (one arm and seed each) and score every target.
+
+    Args:
+        controller: an object with ``name`` and ``step(angle, target, r_up, r_down, plastic)``.
+        arms: one Arm per run; the first ``dof`` joints are driven, the others sit at the IK angle.
+        dof: joints driven by the controller.
+        targets: the targets, taken in order (and cyclically) across the phases.
+        phases: the schedule; each run moves to the next phase when its length is used up.
+        metrics: the reach rules.
+        seeds: one per run (only used to label rows).
+        step_log: receives one row per run, step and joint.
+        on_step: optional callback ``(n_done_targets, step)`` for progress display.
+    """
+    n_runs = len(arms)
+    n_full = arms[0].n_joints
+    result = LoopResult()
+    q = np.zeros((n_runs, n_full))
+    for b, arm in enumerate(arms):
+        q[b] = arm.reset()
+    target_full = np.zeros((n_runs, n_full))
+    target_ix = np.zeros(n_runs, dtype=np.int64)
+    ptr = np.zeros(n_runs, dtype=np.int64)
+    phase_ix = np.zeros(n_runs, dtype=np.int64)
+    done_in_phase = np.zeros(n_runs, dtype=np.int64)
+    steps_in_phase = np.zeros(n_runs, dtype=np.int64)
+    step_in_target = np.zeros(n_runs, dtype=np.int64)
+    seq = np.zeros(n_runs, dtype=np.int64)
+    finished = np.zeros(n_runs, dtype=bool)
+    prev_dist = np.zeros((n_runs, dof))
+    reward_up = np.zeros((n_runs, dof))
+    reward_down = np.zeros((n_runs, dof))
+    tracker = ReachTracker(n_runs, metrics)
+    seeds_arr = np.asarray(seeds, dtype=np.int64)
+    n_done = 0
+
+    def goal_of(b: int) -> str:
+        return phases[phase_ix[b]].goal
+
+    def set_target(b: int) -> None:
+        tix = int(ptr[b] % len(targets))
+        target_ix[b] = tix
+        target_full[b] = targets.q_deg[tix]
+        q[b, dof:] = target_full[b, dof:]  # joints the network does not drive sit at their IK angle
+        arms[b].set_joint_angles_deg(q[b])
+        prev_dist[b] = np.abs(q[b, :dof] - target_full[b, :dof])
+        reward_up[b] = 0.0
+        reward_down[b] = 0.0
+        step_in_target[b] = 0
+        tracker.reset(np.arange(n_runs) == b, goal_of(b))
+
+    def record_target(b: int, reached: bool, steps_to_reach: float) -> None:
+        nonlocal n_done
+        phase = phases[phase_ix[b]]
+        dist = np.abs(q[b, :dof] - target_full[b, :dof])
+        pos, quat = arms[b].fk_deg(q[b])
+        tix = target_ix[b]
+        result.target_rows.append({
+            "controller": controller.name,
+            "seed": int(seeds_arr[b]),
+            "phase": phase.name,
+            "reward": phase.reward,
+            "goal": phase.goal,
+            "target_id": int(targets.ids[tix]),
+            "dof": dof,
+            "reached": int(reached),
+            "steps_to_reach": steps_to_reach,
+            "mean_dist_deg": float(d_total(dist[None], np.zeros((1, dof)))[0]),
+            "sigma_deg": float(sigma(dist[None], np.zeros((1, dof)))[0]),
+            "ee_pos_err_mm": 1000.0 * float(np.linalg.norm(pos - targets.pos_m[tix])),
+            "ee_rot_err_deg": _rot_err_deg(quat, targets.quat_xyzw[tix]),
+        })
+        seq[b] += 1
+        n_done += 1
+
+    def next_phase(b: int) -> bool:
+        phase_ix[b] += 1
+        done_in_phase[b] = 0
+        steps_in_phase[b] = 0
+        if phase_ix[b] >= len(phases):
+            finished[b] = True
+            return False
+        return True
+
+    for b in range(n_runs):
+        set_target(b)
+
+    step = 0
+    try:
+        while not finished.all():
+            active = ~finished
+            plastic = active & np.array([phases[min(p, len(phases) - 1)].reward != "none"
+                                         for p in phase_ix])
+            angle = q[:, :dof]
+            target = target_full[:, :dof]
+            out = controller.step(angle, target, reward_up, reward_down, plastic)
+            for b in np.flatnonzero(active):
+                cmd = q[b].copy()
+                cmd[:dof] = q[b, :dof] + out.delta_deg[b]
+                q[b] = arms[b].command(cmd)
+            dist = np.abs(q[:, :dof] - target)
+            step_log.add(
+                {
+                    "controller": np.full(active.sum(), controller.name, dtype=object),
+                    "seed": seeds_arr[active],
+                    "phase": np.array([phases[p].name for p in phase_ix[active]], dtype=object),
+                    "reward": np.array([phases[p].reward for p in phase_ix[active]], dtype=object),
+                    "goal": np.array([phases[p].goal for p in phase_ix[active]], dtype=object),
+                    "target_id": targets.ids[target_ix[active]],
+                    "step": step_in_target[active],
+                    "_seq": seq[active],
+                },
+                {
+                    "angle_deg": q[active, :dof],
+                    "target_deg": target[active],
+                    "dist_deg": dist[active],
+                    "dopamine": out.dopamine[active],
+                    "s_up": out.s_up[active],
+                    "s_down": out.s_down[active],
+                    "w_mean_up": out.w_mean_up[active],
+                    "w_mean_down": out.w_mean_down[active],
+                },
+            )
+            # Reward of this cycle, delivered to the reward populations during the next one.
+            reward_up[:] = 0.0
+            reward_down[:] = 0.0
+            kinds = np.array([phases[min(p, len(phases) - 1)].reward for p in phase_ix])
+            for kind in set(kinds[active].tolist()):
+                rows = active & (kinds == kind)
+                r = compute_reward(kind, prev_dist[rows], dist[rows], out.s_up[rows], out.s_down[rows])
+                reward_up[rows] = r.reward_up
+                reward_down[rows] = r.reward_down
+            prev_dist[:] = dist
+            done = tracker.update(d_total(q[:, :dof], target), active)
+            step_in_target[active] += 1
+            steps_in_phase[active] += 1
+            for b in np.flatnonzero(active):
+                phase = phases[phase_ix[b]]
+                target_done = bool(done[b])
+                if target_done:
+                    record_target(b, bool(tracker.reached[b]), float(tracker.steps_to_reach[b]))
+                    done_in_phase[b] += 1
+                    ptr[b] += 1
+                phase_over = (phase.targets is not None and done_in_phase[b] >= phase.targets) or (
+                    phase.steps is not None and steps_in_phase[b] >= phase.steps
+                )
+                if phase_over and not target_done:
+                    record_target(b, False, float("nan"))  # cut by the phase; the target carries on
+                if phase_over and not next_phase(b):
+                    continue
+                if target_done:
+                    set_target(b)
+                elif phase_over:
+                    tracker.reset(np.arange(n_runs) == b, goal_of(b))
+                    step_in_target[b] = 0
+            step += 1
+            result.steps = step
+            if on_step is not None:
+                on_step(n_done, step)
+    except KeyboardInterrupt:
+        result.interrupted = True
+    return result
+
+
+def planned_targets(phases: list[Phase], n_runs: int) -> int | None:
+    """Targets the loop will score, if every phase is measured in targets."""
+    if any(p.targets is None for p in phases):
+        return None
+    return n_runs * sum(p.targets for p in phases)
