@@ -191,7 +191,7 @@ def closed_loop(
         reward_up[b] = 0.0
         reward_down[b] = 0.0
         step_in_target[b] = 0
-        tracker.reset(np.arange(n_runs) == b, goal_of(b))
+        tracker.restart(np.arange(n_runs) == b, goal_of(b))
 
     def record_target(b: int, reached: bool, steps_to_reach: float) -> None:
         nonlocal n_done
@@ -271,11 +271,13 @@ def closed_loop(
             kinds = np.array([phases[min(p, len(phases) - 1)].reward for p in phase_ix])
             for kind in set(kinds[active].tolist()):
                 rows = active & (kinds == kind)
-                r = compute_reward(kind, prev_dist[rows], dist[rows], out.s_up[rows], out.s_down[rows])
+                r = compute_reward(
+                    kind, prev_dist[rows], dist[rows], out.s_up[rows], out.s_down[rows]
+                )
                 reward_up[rows] = r.reward_up
                 reward_down[rows] = r.reward_down
             prev_dist[:] = dist
-            done = tracker.update(d_total(q[:, :dof], target), active)
+            done = tracker.update(d_total(q[:, :dof], target), sigma(q[:, :dof], target))
             step_in_target[active] += 1
             steps_in_phase[active] += 1
             for b in np.flatnonzero(active):
@@ -295,7 +297,7 @@ def closed_loop(
                 if target_done:
                     set_target(b)
                 elif phase_over:
-                    tracker.reset(np.arange(n_runs) == b, goal_of(b))
+                    tracker.restart(np.arange(n_runs) == b, goal_of(b))
                     step_in_target[b] = 0
             step += 1
             result.steps = step

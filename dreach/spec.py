@@ -292,6 +292,8 @@ class SweepSpec(_Model):
     dof: list[Annotated[int, Field(ge=1, le=CHAIN_MAX_DOF)]] = Field(..., min_length=1)
     train_targets: list[PositiveInt] = Field(..., min_length=1)
     workers: int = Field(0, ge=0, description="local processes (0: one per core)")
+    executor: Literal["local", "dask"] = Field("local", description="where cells run")
+    dask_address: str | None = Field(None, description="dask scheduler (default: a local cluster)")
 
 
 class OutputSpec(_Model):

@@ -1,0 +1,121 @@
+"""Sweeps (paper Fig. 8): DoF x initially learned targets, every cell a train-then-test run.
+
+Cells run in parallel on local processes (one per core by default) or on a Dask cluster
+(``sweep.executor: dask``). Each cell batches all run seeds into one engine, writes its own
+``targets.csv`` under ``cells/``, and the sweep aggregates them into ``fig8.csv`` and the plots.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .exceptions import DreachError
+from .results import write_csv
+from .spec import ExperimentSpec, PhaseSpec
+
+
+def cell_spec(spec: ExperimentSpec, dof: int, train_targets: int, out_dir: Path) -> ExperimentSpec:
+    """The spec of one cell: ``dof`` driven joints, learn ``train_targets`` towards, then test."""
+    data = spec.model_dump()
+    data["sweep"] = None
+    data["robot"]["dof"] = dof
+    data["schedule"] = [PhaseSpec(reward="towards", targets=train_targets).model_dump()]
+    data["output"] = {**data["output"], "dir": str(out_dir), "steps_csv": False, "plots": False}
+    return ExperimentSpec.model_validate(data)
+
+
+def _run_cell(args: tuple[dict, int, int, str]) -> tuple[int, int, str, float]:
+    data, dof, k, out = args
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    from . import experiment
+
+    spec = cell_spec(ExperimentSpec.model_validate(data), dof, k, Path(out))
+    res = experiment.run(spec, Path(out), show_progress=False)
+    return dof, k, out, res.wall_s
+
+
+def fig8_table(cells: pd.DataFrame) -> pd.DataFrame:
+    """Per controller, DoF and learned-target count: reached share, distance, sigma, time."""
+    test = cells[cells["phase"] == "test"]
+    grouped = test.groupby(["controller", "dof", "train_targets"])
+    table = grouped.agg(
+        targets=("reached", "size"),
+        reached_pct=("reached", lambda r: 100.0 * float(np.mean(r))),
+        mean_dist_deg=("mean_dist_deg", "mean"),
+        sigma_deg=("sigma_deg", "mean"),
+        steps_to_reach=("steps_to_reach", "mean"),
+        steps_sd=("steps_to_reach", "std"),
+        ee_pos_err_mm=("ee_pos_err_mm", "mean"),
+    )
+    return table.reset_index()
+
+
+def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True):
+    """Run every cell of ``spec.sweep`` and aggregate; returns an ExperimentResult-like object."""
+    from .experiment import ExperimentResult, load_targets
+
+    sweep = spec.sweep
+    assert sweep is not None
+    start = time.perf_counter()
+    out_dir = Path(out_dir)
+    load_targets(spec, "train")  # generate / validate the datasets once, before any worker starts
+    load_targets(spec, "test")
+    jobs = [
+        (spec.model_dump(), dof, k, str(out_dir / "cells" / f"dof{dof}_k{k}"))
+        for dof in sweep.dof for k in sweep.train_targets
+    ]
+    workers = sweep.workers or os.cpu_count() or 1
+    if sweep.executor == "dask":
+        done = _run_dask(jobs, sweep.dask_address)
+    else:
+        done = _run_local(jobs, workers, show_progress)
+    frames = []
+    for dof, k, cell_out, _ in sorted(done):
+        frame = pd.read_csv(Path(cell_out) / "targets.csv")
+        frame.insert(frame.columns.get_loc("dof") + 1, "train_targets", k)
+        frames.append(frame)
+    cells = pd.concat(frames, ignore_index=True)
+    write_csv(cells, out_dir / "targets.csv")
+    table = fig8_table(cells)
+    write_csv(table, out_dir / "fig8.csv")
+    if spec.output.plots:
+        from .plots import plot_fig8
+
+        plot_fig8(table, out_dir)
+    summary = table.rename(columns={"train_targets": "phase"})
+    summary.insert(2, "reward", "none")
+    summary.insert(3, "goal", "towards")
+    return ExperimentResult(out_dir, cells, summary, False, time.perf_counter() - start)
+
+
+def _run_local(jobs, workers: int, show_progress: bool) -> list:
+    if workers == 1:
+        return [_run_cell(job) for job in jobs]
+    from rich.progress import Progress
+
+    results = []
+    with ProcessPoolExecutor(max_workers=workers) as pool, Progress(
+        transient=True, disable=not show_progress
+    ) as progress:
+        task = progress.add_task("sweep cells", total=len(jobs))
+        for res in pool.map(_run_cell, jobs):
+            results.append(res)
+            progress.advance(task)
+    return results
+
+
+def _run_dask(jobs, address: str | None) -> list:
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise DreachError(
+            "sweep.executor: dask needs the dask extra; install it with pip install 'dreach[dask]'"
+        ) from None
+    with Client(address) if address else Client(processes=True) as client:
+        return client.gather(client.map(_run_cell, jobs))

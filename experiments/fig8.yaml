@@ -1,0 +1,12 @@
+# Paper Fig. 8: UR5 with DoF 1-6 x initially learned targets 1-10 x 10 runs x 100 test targets.
+name: fig8
+robot: {kind: ur5, dof: 6}
+dataset:
+  train: {n: 100, seed: 1, path: data/ur5_train.csv}
+  test: {n: 100, seed: 2, path: data/ur5_test.csv}
+sweep:
+  dof: [1, 2, 3, 4, 5, 6]
+  train_targets: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
+evaluation: {learning: frozen, baseline: true}
+runs: {seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]}
+output: {dir: results/fig8, steps_csv: false}
