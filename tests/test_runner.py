@@ -1,0 +1,73 @@
+"""The closed loop on controllers whose behaviour is known: the IK baseline and a frozen arm."""
+
+import numpy as np
+
+from dreach.arm.env import Arm
+from dreach.results import StepLog
+from dreach.runner import IKController, Phase, StepOut, TargetSet, closed_loop
+from dreach.spec import MetricsSpec, RobotSpec
+
+
+def _targets(q_rows):
+    q = np.zeros((len(q_rows), 6))
+    for i, row in enumerate(q_rows):
+        q[i, : len(row)] = row
+    n = len(q_rows)
+    return TargetSet(np.arange(10, 10 + n), q, np.zeros((n, 3)), np.tile([0, 0, 0, 1.0], (n, 1)))
+
+
+class Frozen:
+    """A controller that never moves."""
+
+    name = "frozen"
+
+    def step(self, angle, target, r_up, r_down, plastic):
+        z = np.zeros_like(angle)
+        return StepOut(z, z.astype(np.int64), z.astype(np.int64), z, z, z)
+
+
+def _arms(n, dof=1):
+    return [Arm(RobotSpec(kind="ur5", dof=dof)) for _ in range(n)]
+
+
+def test_ik_baseline_reaches_at_the_hand_computed_step():
+    arms = _arms(2)
+    max_step = arms[0].max_step_deg  # 180 deg/s * 0.15 s = 27 deg
+    assert max_step == 27.0
+    targets = _targets([[54.0], [-27.0]])
+    log = StepLog()
+    res = closed_loop(IKController(max_step), arms, 1, targets, [Phase("p", "none", "towards", 2)],
+                      MetricsSpec(), [0, 1], log)
+    rows = res.target_rows
+    assert len(rows) == 4  # 2 runs x 2 targets
+    # 54 deg away: 27, 0 -> at target from step 2, reached on step 2 + 99.
+    assert [r["steps_to_reach"] for r in rows if r["seed"] == 0] == [101.0, 102.0]
+    assert all(r["reached"] == 1 and r["mean_dist_deg"] == 0.0 for r in rows)
+    steps = log.frame()
+    first = steps[(steps.seed == 0) & (steps.target_id == 10)]
+    assert first["step"].tolist() == list(range(101))
+    np.testing.assert_allclose(first["angle_deg"].to_numpy()[:3], [27.0, 54.0, 54.0])
+
+
+def test_timeout_and_phase_cut_by_steps():
+    arms = _arms(1)
+    targets = _targets([[90.0], [10.0]])
+    metrics = MetricsSpec(timeout_steps=30)
+    phases = [Phase("a", "none", "towards", steps=45), Phase("b", "none", "away", targets=1)]
+    res = closed_loop(Frozen(), arms, 1, targets, phases, metrics, [0], StepLog(enabled=False))
+    rows = res.target_rows
+    # target 10 times out at 30 steps; target 11 is cut after 15 more steps when phase a ends;
+    # in phase b (goal away, > 120 deg) the same target 11 times out again.
+    assert [(r["phase"], r["target_id"], r["reached"]) for r in rows] == [
+        ("a", 10, 0), ("a", 11, 0), ("b", 11, 0)]
+    assert np.isnan(rows[0]["steps_to_reach"]) and np.isnan(rows[1]["steps_to_reach"])
+    assert res.steps == 30 + 15 + 30
+
+
+def test_away_goal_reached_by_staying_far():
+    arms = _arms(1)
+    targets = _targets([[150.0]])
+    res = closed_loop(Frozen(), arms, 1, targets, [Phase("x", "none", "away", 1)], MetricsSpec(),
+                      [3], StepLog(enabled=False))
+    assert res.target_rows[0]["reached"] == 1 and res.target_rows[0]["steps_to_reach"] == 100
+    assert res.target_rows[0]["seed"] == 3
