@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .baseline import IKBaselineController
 from .metrics import ReachTracker, d_total, sigma
 from .results import StepLog
 from .reward import compute_reward
@@ -98,16 +99,17 @@ class SNNController:
 
 
 class IKController:
-    """The classical baseline: move each joint toward its IK angle at the arm's top speed."""
+    """The classical baseline (paper's contrast): IK per target, each joint moved toward its IK
+    angle at the arm's top speed (:class:`dreach.baseline.IKBaselineController`)."""
 
     name = "ik"
 
     def __init__(self, max_step_deg: float) -> None:
-        self.max_step_deg = max_step_deg
+        self.baseline = IKBaselineController(max_step_deg)
 
     def step(self, angle_deg, target_deg, reward_up, reward_down, plastic) -> StepOut:
-        """A speed-limited step toward the IK solution (no network, no learning)."""
-        delta = np.clip(target_deg - angle_deg, -self.max_step_deg, self.max_step_deg)
+        """One speed-limited step toward the IK solution (no network, no learning)."""
+        delta = self.baseline.act(angle_deg, target_deg) - angle_deg
         zeros = np.zeros_like(delta)
         return StepOut(delta, zeros.astype(np.int64), zeros.astype(np.int64), zeros, zeros, zeros)
 
