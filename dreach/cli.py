@@ -98,6 +98,10 @@ def _finish(result) -> None:
 
     typer.echo(summary_table(result.summary))
     typer.echo(f"wrote {result.out_dir} in {result.wall_s:.1f} s")
+    if getattr(result, "realtime", None):
+        rt = result.realtime
+        typer.echo(f"real-time pacing: {rt['cycles']} cycles of {rt['period_ms']:.0f} ms, "
+                   f"{rt['overruns']} overran their budget (worst by {rt['max_late_ms']:.1f} ms)")
     if result.interrupted:
         typer.echo("interrupted: the files hold every target finished before the stop", err=True)
         raise typer.Exit(130)
@@ -141,18 +145,24 @@ def run(
     spec: Path = typer.Argument(..., help="experiment spec (YAML)"),
     out: Path | None = typer.Option(None, help="output directory (default: spec output.dir)"),
     progress: bool = typer.Option(True, help="show a progress bar"),
+    realtime: bool = typer.Option(False, help="pace every 150 ms cycle to the wall clock"),
+    gui: bool = typer.Option(False, help="show the arm in the pybullet GUI (needs a display)"),
 ) -> None:
     """The whole spec: every run seed, train then evaluate, plots and a summary table."""
     from . import experiment
     from .spec import load_spec
 
     spec_obj = load_spec(spec)
+    if gui:
+        robot = spec_obj.robot.model_copy(update={"gui": True})
+        spec_obj = spec_obj.model_copy(update={"robot": robot})
     if spec_obj.sweep is not None:
         from .sweep import run_sweep
 
         _finish(run_sweep(spec_obj, _out_dir(spec_obj, out), show_progress=progress))
         return
-    _finish(experiment.run(spec_obj, _out_dir(spec_obj, out), show_progress=progress))
+    _finish(experiment.run(spec_obj, _out_dir(spec_obj, out), show_progress=progress,
+                           realtime=realtime))
 
 
 def main() -> None:

@@ -25,6 +25,7 @@ from .results import TARGET_COLUMNS, StepLog, summarize_targets, write_csv
 from .runner import (
     IKController,
     LoopResult,
+    Pacer,
     Phase,
     SNNController,
     TargetSet,
@@ -45,6 +46,7 @@ class ExperimentResult:
     summary: pd.DataFrame
     interrupted: bool
     wall_s: float
+    realtime: dict | None = None
 
 
 # ------------------------------------------------------------------------------------ building
@@ -161,13 +163,14 @@ def _progress(total: int | None, label: str) -> tuple[Callable, Callable]:
     return on_step, progress.stop
 
 
-def _loop(controller, spec, arms, targets, phases, label, show_progress) -> tuple[LoopResult, StepLog]:
+def _loop(controller, spec, arms, targets, phases, label, show_progress,
+          pacer: Pacer | None = None) -> tuple[LoopResult, StepLog]:
     log = StepLog(enabled=spec.output.steps_csv)
     on_step, close = (_progress(planned_targets(phases, len(arms)), label) if show_progress
                       else (None, lambda: None))
     try:
         res = closed_loop(controller, arms, spec.robot.dof, targets, phases, spec.metrics,
-                          list(spec.runs.seeds), log, on_step=on_step)
+                          list(spec.runs.seeds), log, on_step=on_step, pacer=pacer)
     finally:
         close()
     return res, log
@@ -186,15 +189,21 @@ def evaluate(spec: ExperimentSpec, weights: Path, out_dir: Path, learning: str |
                     learning=learning, show_progress=show_progress)
 
 
-def run(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True) -> ExperimentResult:
-    """Train then evaluate every run seed, with the IK baseline beside it."""
-    return _execute(spec, out_dir, do_train=True, do_eval=True, show_progress=show_progress)
+def run(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True,
+        realtime: bool = False) -> ExperimentResult:
+    """Train then evaluate every run seed, with the IK baseline beside it.
+
+    ``realtime`` paces every SNN cycle to the wall clock (step_ms) and reports overruns.
+    """
+    return _execute(spec, out_dir, do_train=True, do_eval=True, show_progress=show_progress,
+                    realtime=realtime)
 
 
 def _execute(spec: ExperimentSpec, out_dir: Path, do_train: bool, do_eval: bool,
              weights: Path | None = None, learning: str | None = None,
-             show_progress: bool = True) -> ExperimentResult:
+             show_progress: bool = True, realtime: bool = False) -> ExperimentResult:
     start = time.perf_counter()
+    pacer = Pacer(spec.network.step_ms / 1000.0) if realtime else None
     out_dir = ensure_writable_dir(Path(out_dir))
     seeds = list(spec.runs.seeds)
     # Everything that can fail on bad input is checked before the first simulated step.
@@ -211,14 +220,15 @@ def _execute(spec: ExperimentSpec, out_dir: Path, do_train: bool, do_eval: bool,
         interrupted = False
         if do_train:
             res, log = _loop(controller, spec, arms, train_targets, train_phases(spec), "train",
-                             show_progress)
+                             show_progress, pacer)
             results.append(res)
             logs.append(log)
             interrupted = res.interrupted
             save_weights(networks, out_dir / "weights.npz")
         if do_eval and not interrupted:
             phase: Phase = eval_phase(spec, len(test_targets), learning)
-            res, log = _loop(controller, spec, arms, test_targets, [phase], "test", show_progress)
+            res, log = _loop(controller, spec, arms, test_targets, [phase], "test", show_progress,
+                             pacer)
             results.append(res)
             logs.append(log)
             interrupted = res.interrupted
@@ -236,13 +246,15 @@ def _execute(spec: ExperimentSpec, out_dir: Path, do_train: bool, do_eval: bool,
     wall_s = time.perf_counter() - start
     command = "run" if do_train and do_eval else ("train" if do_train else "evaluate")
     targets = _write_outputs(out_dir, spec, results, logs, command, wall_s,
-                             {"weights_in": str(weights) if weights else None})
+                             {"weights_in": str(weights) if weights else None,
+                              "realtime": pacer.stats() if pacer else None})
     summary = summarize_targets(targets)
     if spec.output.plots and not targets.empty:
         from .plots import plot_run
 
         plot_run(out_dir, targets, logs, spec)
-    return ExperimentResult(out_dir, targets, summary, any(r.interrupted for r in results), wall_s)
+    return ExperimentResult(out_dir, targets, summary, any(r.interrupted for r in results), wall_s,
+                            pacer.stats() if pacer else None)
 
 
 def summary_table(summary: pd.DataFrame) -> str:

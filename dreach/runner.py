@@ -6,8 +6,7 @@ networks by one 150 ms cycle. Each run moves through its own phases and targets 
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -114,6 +113,39 @@ class IKController:
         return StepOut(delta, zeros.astype(np.int64), zeros.astype(np.int64), zeros, zeros, zeros)
 
 
+class Pacer:
+    """Paces each control cycle to the wall clock (the way a robot is driven) and counts overruns.
+
+    Deadlines are absolute (start + k * period), so a late cycle does not shift the later ones.
+    """
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self.cycles = 0
+        self.overruns = 0
+        self.max_late_s = 0.0
+        self._start: float | None = None
+
+    def tick(self) -> None:
+        """Call once per finished cycle: sleeps until the cycle's deadline, or records an overrun."""
+        now = time.perf_counter()
+        if self._start is None:
+            self._start = now - self.period_s  # the first cycle started one period ago
+        self.cycles += 1
+        deadline = self._start + self.cycles * self.period_s
+        if now > deadline:
+            self.overruns += 1
+            self.max_late_s = max(self.max_late_s, now - deadline)
+        else:
+            time.sleep(deadline - now)
+
+    def stats(self) -> dict:
+        """Cycles run, cycles that overran their budget, worst lateness (ms)."""
+        return {"cycles": self.cycles, "overruns": self.overruns,
+                "max_late_ms": round(1000.0 * self.max_late_s, 3),
+                "period_ms": 1000.0 * self.period_s}
+
+
 @dataclass
 class LoopResult:
     """Rows of every finished target, and whether the loop was interrupted."""
@@ -129,11 +161,6 @@ def _rot_err_deg(q_a: np.ndarray, q_b: np.ndarray) -> float:
     return float(np.degrees(2.0 * np.arccos(min(1.0, dot))))
 
 
-@contextlib.contextmanager
-def _no_progress() -> Iterator[None]:
-    yield None
-
-
 def closed_loop(
     controller,
     arms: list,
@@ -144,6 +171,7 @@ def closed_loop(
     seeds: list[int],
     step_log: StepLog,
     on_step=None,
+    pacer: Pacer | None = None,
 ) -> LoopResult:
     """Run ``phases`` for every run (one arm and seed each) and score every target.
 
@@ -157,6 +185,7 @@ def closed_loop(
         seeds: one per run (only used to label rows).
         step_log: receives one row per run, step and joint.
         on_step: optional callback ``(n_done_targets, step)`` for progress display.
+        pacer: optional :class:`Pacer` that holds every cycle to the wall clock.
     """
     n_runs = len(arms)
     n_full = arms[0].n_joints
@@ -305,6 +334,8 @@ def closed_loop(
             result.steps = step
             if on_step is not None:
                 on_step(n_done, step)
+            if pacer is not None:
+                pacer.tick()
     except KeyboardInterrupt:
         result.interrupted = True
     return result
