@@ -71,3 +71,17 @@ def test_away_goal_reached_by_staying_far():
                       [3], StepLog(enabled=False))
     assert res.target_rows[0]["reached"] == 1 and res.target_rows[0]["steps_to_reach"] == 100
     assert res.target_rows[0]["seed"] == 3
+
+
+def test_interrupt_keeps_every_finished_target():
+    arms = _arms(1)
+    targets = _targets([[27.0], [54.0], [81.0]])
+
+    def stop_after(n_done, step):
+        if step == 150:  # the first target is done (step 100), the second is under way
+            raise KeyboardInterrupt
+
+    res = closed_loop(IKController(27.0), arms, 1, targets, [Phase("p", "none", "towards", 3)],
+                      MetricsSpec(), [0], StepLog(), on_step=stop_after)
+    assert res.interrupted and res.steps == 150
+    assert [r["target_id"] for r in res.target_rows] == [10]
