@@ -187,13 +187,41 @@ class SubtractSpec(_Model):
         return self
 
 
+# Parameter presets: ``paper`` is the paper's section III exactly as printed (the field defaults);
+# ``dreach`` holds our departures from it, each measured in docs/presets.md. A preset only changes
+# defaults: a value written in the spec always wins.
+NETWORK_PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "dreach": {},
+}
+
+
+def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
 class NetworkSpec(_Model):
     """The per-joint network (paper Fig. 2) and how it is simulated."""
 
     backend: Literal["numba", "nest"] = Field("numba", description="simulator")
     preset: Literal["paper", "dreach"] = Field(
-        "paper", description="which parameter preset the defaults below came from (for reports)"
+        "paper",
+        description="parameter preset for every field not given: paper (section III as printed) "
+        "or dreach (our tuned departures, docs/presets.md)",
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _apply_preset(cls, data: Any) -> Any:
+        if isinstance(data, dict) and data.get("preset") in NETWORK_PRESETS:
+            return _deep_merge(NETWORK_PRESETS[data["preset"]], data)
+        return data
     resolution_ms: PositiveMs = Field(0.1, description="integration step")
     step_ms: PositiveMs = Field(150.0, description="one control cycle")
     gain_deg_per_spike: float = Field(0.005, gt=0.0, description="decoder: dtheta = gain*(S_up-S_down)")
