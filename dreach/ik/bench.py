@@ -1,0 +1,62 @@
+"""The Trac-IK benchmark protocol on the UR5: solve rate and solve times of :func:`solve_ik`.
+
+Protocol (Beeson & Ames 2015, trac_ik README): ``n`` joint configurations uniform within the
+joint limits, FK (placo) to a 6-D pose, IK seeded from the mid-limit configuration (all
+zeros), 1e-5 m / 1e-5 rad pose error, a per-solve budget of ``timeout_ms`` (restarts until it
+is spent); a failure, or a success after the budget, counts as a failure at ``timeout_ms``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..io import package_versions
+from .solver import load_robot_model, solve_ik
+
+BENCH_TOL = 1e-5
+MAX_RESTARTS = 100_000  # the time budget ends a solve, not the restart count
+
+
+def run_bench_ik(n: int, seed: int, timeout_ms: float = 5.0, method: str = "dls") -> dict:
+    """Run the protocol; returns solve_rate, mean/median/p99/max ms, n and solver effort."""
+    t0 = time.perf_counter()
+    model = load_robot_model("ur5")
+    rng = np.random.default_rng(seed)
+    q_true = rng.uniform(model.lower_deg, model.upper_deg, size=(n, model.n_joints))
+    targets = [model.fk(q) for q in q_true]
+    seed_deg = 0.5 * (model.lower_deg + model.upper_deg)
+    solve_ik(model, targets[0], seed_deg, method=method)  # compile / load the kernel once
+    restart_rng = np.random.default_rng([seed, 1])
+    times_ms = np.empty(n)
+    solved = np.zeros(n, dtype=bool)
+    iterations = np.empty(n)
+    restarts = np.empty(n)
+    for i, target in enumerate(targets):
+        res = solve_ik(
+            model, target, seed_deg, pos_tol_m=BENCH_TOL, rot_tol_rad=BENCH_TOL,
+            restarts=MAX_RESTARTS, rng=restart_rng, timeout_ms=timeout_ms, method=method,
+        )  # fmt: skip
+        ok = res.converged and res.time_ms <= timeout_ms
+        solved[i] = ok
+        times_ms[i] = res.time_ms if ok else timeout_ms
+        iterations[i], restarts[i] = res.iterations, res.restarts_used
+    return {
+        "robot": "ur5",
+        "n": int(n),
+        "seed": int(seed),
+        "method": method,
+        "timeout_ms": float(timeout_ms),
+        "tol": BENCH_TOL,
+        "solve_rate": float(solved.mean()),
+        "failures": int((~solved).sum()),
+        "mean_ms": float(times_ms.mean()),
+        "median_ms": float(np.median(times_ms)),
+        "p99_ms": float(np.percentile(times_ms, 99)),
+        "max_ms": float(times_ms.max()),
+        "mean_iterations": float(iterations.mean()),
+        "mean_restarts": float(restarts.mean()),
+        "wall_s": time.perf_counter() - t0,
+        "versions": package_versions("placo", "pin", "numba", "numpy"),
+    }

@@ -1,0 +1,289 @@
+"""Target datasets: sampled tool poses kept only with a valid IK solution, written as CSV + JSON.
+
+UR5 (paper section IV-A): x, y, z uniform in ``position_box_m``; orientation ``paper`` =
+roll, pitch, yaw uniform in +-``orientation_range_rad`` (R = Rz(yaw) Ry(pitch) Rx(roll)) or
+``so3`` = uniform rotations; each pose is kept when :func:`~dreach.ik.solver.solve_ik` meets
+the spec's tolerances. The IK restarts of sampled pose i draw from
+``default_rng([seed, i])``, so the same seed gives the same rows, whatever the machine load.
+
+Chain: 6-D box poses make little sense for a redundant chain, so joint configurations are
+drawn uniformly within the limits and their FK is recorded (IK errors are then 0).
+
+Every kept row is cross-checked with pybullet's FK (:class:`~dreach.arm.env.Arm`, an
+implementation independent of pinocchio); rows off by more than 1e-4 m / 1e-4 rad are
+rejected and counted. The JSON sidecar holds everything except run-time figures (the returned
+dict adds ``wall_s`` and solve times), so CSV and JSON both reproduce byte for byte.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..arm.chain import chain_fk_matrix, matrix_to_quat_xyzw
+from ..exceptions import DatasetError, DreachError, OutputError, RobotError
+from ..io import atomic_open, ensure_writable_dir, package_versions, sha256_file, write_json_atomic
+from ..spec import CHAIN_MAX_DOF, UR5_DOF, DatasetSpec, ExperimentSpec, RobotSpec
+from .solver import load_robot_model, pose_errors, pose_to_matrix, solve_ik
+
+FORMAT_VERSION = 1
+POSE_COLUMNS = ["x_m", "y_m", "z_m", "quat_x", "quat_y", "quat_z", "quat_w"]
+FK_CHECK_POS_M = 1e-4
+FK_CHECK_ROT_RAD = 1e-4
+MAX_TRIES_PER_TARGET = 1000
+POSE_FMT = "{:.9f}"
+JOINT_FMT = "{:.9f}"
+ERR_FMT = "{:.3e}"
+
+
+def dataset_columns(n_joints: int) -> list[str]:
+    """The CSV's columns, in order."""
+    q = [f"q{i + 1}_deg" for i in range(n_joints)]
+    return ["id", *POSE_COLUMNS, *q, "ik_pos_err_m", "ik_rot_err_rad"]
+
+
+def sidecar_path(csv_path: str | Path) -> Path:
+    """The JSON sidecar beside a dataset CSV."""
+    return Path(csv_path).with_suffix(".json")
+
+
+def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (fixed-axis roll, pitch, yaw; rad)."""
+    cr, sr, cp, sp, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
+                              np.cos(yaw), np.sin(yaw))  # fmt: skip
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def _sample_pose(rng: np.random.Generator, dataset: DatasetSpec) -> np.ndarray:
+    """One 4x4 target pose drawn as the paper does (or with a uniform rotation for so3)."""
+    lo, hi = dataset.position_box_m
+    pos = rng.uniform(lo, hi, 3)
+    if dataset.orientation == "paper":
+        a = dataset.orientation_range_rad
+        rot = rpy_to_matrix(*rng.uniform(-a, a, 3))
+    else:
+        quat = rng.standard_normal(4)
+        rot = pose_to_matrix(np.zeros(3), quat)[:3, :3]
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = rot, pos
+    return out
+
+
+def _check_args(robot: str, dof: int | None, n: int) -> int:
+    """Validate robot, dof and n; return the number of joints in the CSV."""
+    if robot not in ("ur5", "chain"):
+        raise RobotError(f"unknown robot {robot!r}; allowed: ur5, chain")
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n <= 0:
+        raise DreachError(f"n: must be a positive integer, got {n!r}")
+    if robot == "ur5":
+        if dof is not None and not 1 <= dof <= UR5_DOF:
+            raise RobotError(f"ur5: dof {dof} is out of range; allowed: 1-{UR5_DOF}")
+        return UR5_DOF
+    if dof is None or not 1 <= dof <= CHAIN_MAX_DOF:
+        raise RobotError(f"chain: dof {dof} is out of range; allowed: 1-{CHAIN_MAX_DOF}")
+    return dof
+
+
+def _pose_key(t: np.ndarray) -> tuple[str, ...]:
+    """The pose as written in the CSV (used to keep train and test disjoint)."""
+    return tuple(POSE_FMT.format(v) for v in (*t[:3, 3], *matrix_to_quat_xyzw(t[:3, :3])))
+
+
+def generate_dataset(
+    robot: str,
+    dof: int | None,
+    n: int,
+    seed: int,
+    out: Path,
+    dataset: DatasetSpec,
+    exclude: set[tuple[str, ...]] | None = None,
+) -> dict:
+    """Sample ``n`` targets, write ``out`` (CSV) and its JSON sidecar; return the sidecar dict.
+
+    ``exclude`` holds pose keys (see :func:`_pose_key`) that must not appear (the other split).
+    Raises IKDidNotConverge-free: unreachable poses are simply rejected; DreachError subclasses
+    for bad arguments or an unwritable path (checked before any work).
+    """
+    from ..arm.env import Arm
+
+    t0 = time.perf_counter()
+    n_joints = _check_args(robot, dof, n)
+    out = Path(out)
+    if out.is_dir():
+        raise OutputError(f"{out}: is a directory, expected a CSV path")
+    ensure_writable_dir(out.parent if str(out.parent) else Path("."))
+    exclude = exclude or set()
+    rng = np.random.default_rng(seed)
+    ik = dataset.ik
+    model = load_robot_model("ur5") if robot == "ur5" else None
+    rows: list[str] = []
+    tried = rejected = fk_rejected = duplicates = 0
+    iters, restarts, solve_ms = [], [], []
+    max_fk_pos = max_fk_rot = max_ik_pos = max_ik_rot = 0.0
+    keys: set[tuple[str, ...]] = set()
+    lower = upper = None
+    with Arm(RobotSpec(kind=robot, dof=n_joints)) as arm:
+        lower, upper = arm.lower_deg, arm.upper_deg
+        while len(rows) < n:
+            if tried >= MAX_TRIES_PER_TARGET * n:
+                raise DatasetError(
+                    f"{out}: kept only {len(rows)} of {n} targets after {tried} tries "
+                    "(box unreachable? widen the tolerances or change position_box_m)"
+                )
+            i_try = tried
+            tried += 1
+            if robot == "chain":
+                q_deg = rng.uniform(lower, upper)
+                target = chain_fk_matrix(q_deg)
+                pos_err = rot_err = 0.0
+            else:
+                target = _sample_pose(rng, dataset)
+                res = solve_ik(
+                    model, target, pos_tol_m=ik.pos_tol_m, rot_tol_rad=ik.rot_tol_rad,
+                    restarts=ik.restarts, max_iters=ik.max_iters,
+                    rng=np.random.default_rng([seed, i_try]),
+                )  # fmt: skip
+                solve_ms.append(res.time_ms)
+                if not res.converged:
+                    rejected += 1
+                    continue
+                iters.append(res.iterations)
+                restarts.append(res.restarts_used)
+                q_deg, pos_err, rot_err = res.q_deg, res.pos_err_m, res.rot_err_rad
+            key = _pose_key(target)
+            if key in exclude or key in keys:
+                duplicates += 1
+                rejected += 1
+                continue
+            # cross-check with pybullet FK (the chain's Arm FK is the numpy product)
+            fk_pos, fk_quat = arm.fk_deg(q_deg)
+            fp, fr = pose_errors(target, pose_to_matrix(fk_pos, fk_quat))
+            if fp > FK_CHECK_POS_M or fr > FK_CHECK_ROT_RAD:
+                fk_rejected += 1
+                rejected += 1
+                continue
+            max_fk_pos, max_fk_rot = max(max_fk_pos, fp), max(max_fk_rot, fr)
+            max_ik_pos, max_ik_rot = max(max_ik_pos, pos_err), max(max_ik_rot, rot_err)
+            keys.add(key)
+            fields = [str(len(rows)), *key, *(JOINT_FMT.format(v) for v in q_deg)]
+            fields += [ERR_FMT.format(pos_err), ERR_FMT.format(rot_err)]
+            rows.append(",".join(fields))
+    with atomic_open(out, "w") as handle:
+        handle.write(",".join(dataset_columns(n_joints)) + "\n")
+        handle.write("\n".join(rows) + "\n")
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "csv": str(out),
+        "sha256": sha256_file(out),
+        "robot": robot,
+        "dof": dof,
+        "n_joints": n_joints,
+        "seed": seed,
+        "n": n,
+        "tried": tried,
+        "kept": len(rows),
+        "rejected": rejected,
+        "rejected_duplicates": duplicates,
+        "rejected_fk_check": fk_rejected,
+        "sampling": "joint-space uniform within limits, FK recorded" if robot == "chain" else
+        f"position uniform in {list(dataset.position_box_m)} m, orientation {dataset.orientation}"
+        + (f" rpy in +-{dataset.orientation_range_rad} rad" if dataset.orientation == "paper" else ""),
+        "dataset_spec": dataset.model_dump(mode="json"),
+        "joint_lower_deg": [float(v) for v in lower],
+        "joint_upper_deg": [float(v) for v in upper],
+        "solver": {
+            "method": "dls (numba) on placo/pinocchio model" if robot == "ur5" else "none (FK)",
+            "mean_iterations": float(np.mean(iters)) if iters else 0.0,
+            "mean_restarts": float(np.mean(restarts)) if restarts else 0.0,
+            "max_restarts": int(max(restarts)) if restarts else 0,
+            "max_ik_pos_err_m": max_ik_pos,
+            "max_ik_rot_err_rad": max_ik_rot,
+        },
+        "fk_check": {
+            "by": "pybullet" if robot == "ur5" else "numpy chain FK",
+            "max_pos_err_m": max_fk_pos,
+            "max_rot_err_rad": max_fk_rot,
+            "tol_pos_m": FK_CHECK_POS_M,
+            "tol_rot_rad": FK_CHECK_ROT_RAD,
+        },
+        "versions": package_versions("dreach", "placo", "pin", "pybullet", "numpy", "numba"),
+    }
+    write_json_atomic(sidecar_path(out), meta)
+    return {
+        **meta,
+        "wall_s": time.perf_counter() - t0,
+        "mean_solve_ms": float(np.mean(solve_ms)) if solve_ms else 0.0,
+    }
+
+
+def generate_spec_datasets(spec: ExperimentSpec) -> list[dict]:
+    """Write a spec's train and test sets (train first; test drops any pose in train)."""
+    ds, robot = spec.dataset, spec.robot
+    dof = robot.dof
+    train = generate_dataset(robot.kind, dof, ds.train.n, ds.train.seed, Path(ds.train.path), ds)
+    frame = load_dataset(ds.train.path, robot.n_joints)
+    exclude = {tuple(POSE_FMT.format(v) for v in row) for row in frame[POSE_COLUMNS].to_numpy()}
+    test = generate_dataset(
+        robot.kind, dof, ds.test.n, ds.test.seed, Path(ds.test.path), ds, exclude=exclude
+    )
+    return [train, test]
+
+
+def load_dataset(path: str | Path, n_joints: int) -> pd.DataFrame:
+    """Read a dataset CSV, checking columns, joint count, values and the sidecar's sha256.
+
+    Raises DatasetError (one line naming the file and the problem).
+    """
+    import json
+
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: dataset file not found")
+    raw = path.read_bytes()
+    if not raw:
+        raise DatasetError(f"{path}: the file is empty")
+    if not raw.endswith(b"\n"):
+        raise DatasetError(f"{path}: truncated file (the last line is incomplete)")
+    lines = raw.decode("utf-8", errors="replace").splitlines()
+    header = lines[0].split(",")
+    q_cols = [c for c in header if c.startswith("q") and c.endswith("_deg")]
+    expected = dataset_columns(n_joints)
+    if len(q_cols) != n_joints:
+        raise DatasetError(f"{path}: {len(q_cols)} joint columns, expected {n_joints} (q1_deg..)")
+    missing = [c for c in expected if c not in header]
+    if missing:
+        raise DatasetError(f"{path}: missing column(s) {', '.join(missing)}")
+    for number, line in enumerate(lines[1:], start=2):
+        if line.count(",") != len(header) - 1:
+            raise DatasetError(
+                f"{path}: line {number} has {line.count(',') + 1} fields, expected {len(header)}"
+            )
+    try:
+        frame = pd.read_csv(path, dtype={c: np.float64 for c in header if c != "id"})
+        frame["id"] = frame["id"].astype(np.int64)
+    except (ValueError, pd.errors.ParserError) as exc:
+        raise DatasetError(f"{path}: unparsable rows ({str(exc).splitlines()[0]})") from None
+    bad = frame.columns[frame.isna().any()].tolist()
+    if bad:
+        row = int(np.flatnonzero(frame[bad[0]].isna().to_numpy())[0]) + 2
+        raise DatasetError(f"{path}: NaN or empty value in column {bad[0]} (line {row})")
+    side = sidecar_path(path)
+    if not side.is_file():
+        raise DatasetError(f"{path}: JSON sidecar {side.name} not found")
+    try:
+        meta = json.loads(side.read_text())
+        want = meta["sha256"]
+    except (ValueError, KeyError, TypeError):
+        raise DatasetError(f"{side}: damaged JSON sidecar (no sha256)") from None
+    if sha256_file(path) != want:
+        raise DatasetError(f"{path}: sha256 does not match its JSON sidecar {side.name}")
+    return frame
