@@ -1,4 +1,4 @@
-"""Plain-Python reference models (NEST iaf_psc_exp, stdp_dopamine_synapse, STICK) that the engine is checked against.
+"""Plain-Python references (NEST iaf_psc_exp, stdp_dopamine_synapse, STICK) to check the engine.
 
 Speed does not matter here: every function is a readable loop that follows NEST 3.10's own order of
 operations (see docs/models.md). The numba engine and the NEST backend are tested against these.
@@ -22,12 +22,14 @@ __all__ = [
     "neuron_trace",
     "dopamine_synapse_trace",
     "stick_neuron",
+    "SUBTRACT_NEURONS",
     "subtract",
     "subtract_spikes",
+    "subtract_wiring",
 ]
 
-# NEST 3.10 defaults (models/iaf_psc_exp.cpp). Absolute mV: NEST keeps V_th, V_reset and V_m at these
-# absolute values when only E_L is changed.
+# NEST 3.10 defaults (models/iaf_psc_exp.cpp). Absolute mV: NEST keeps V_th, V_reset and V_m at
+# these absolute values when only E_L is changed.
 IAF_PSC_EXP_DEFAULTS: dict[str, float] = {
     "C_m": 250.0,
     "tau_m": 10.0,
@@ -104,7 +106,9 @@ def _to_steps(times_ms: Sequence[float], resolution_ms: float, name: str) -> np.
 def _delay_steps(delay_ms: float, resolution_ms: float, name: str) -> int:
     d = int(_to_steps([delay_ms], resolution_ms, name)[0])
     if d < 1:
-        raise ReferenceInputError(f"{name}={delay_ms} must be at least one step ({resolution_ms} ms)")
+        raise ReferenceInputError(
+            f"{name}={delay_ms} must be at least one step ({resolution_ms} ms)"
+        )
     return d
 
 
@@ -124,7 +128,7 @@ def _merged(defaults: Mapping[str, float], params: Mapping[str, float] | None, w
 
 
 def _propagator_32(tau_syn: float, tau_m: float, c_m: float, h: float) -> float:
-    """NEST's IAFPropagatorExp::evaluate(h): I_syn -> V_m propagator, with the singular-case fallback."""
+    """NEST's IAFPropagatorExp::evaluate(h): the I_syn -> V_m propagator, singular case included."""
     inv_beta = (tau_m - tau_syn) / (tau_syn * tau_m)
     with np.errstate(divide="ignore", invalid="ignore"):
         beta = np.float64(tau_syn * tau_m) / np.float64(tau_m - tau_syn)  # inf if tau_m == tau_syn
@@ -135,7 +139,9 @@ def _propagator_32(tau_syn: float, tau_m: float, c_m: float, h: float) -> float:
     return h / c_m * math.exp(-h / tau_m)
 
 
-def iaf_psc_exp_propagators(params: Mapping[str, float] | None = None, resolution_ms: float = 0.1) -> dict:
+def iaf_psc_exp_propagators(
+    params: Mapping[str, float] | None = None, resolution_ms: float = 0.1
+) -> dict:
     """The exact-integration propagators NEST's iaf_psc_exp computes in pre_run_hook().
 
     Returns a dict with P11ex, P11in (synaptic current decay), P22 (membrane decay), P21ex, P21in
@@ -182,8 +188,9 @@ def neuron_trace(
     `delay_ms` and a multimeter recording V_m every step, run by `nest.Simulate(t_stop_ms)`.
 
     Args:
-        spike_times_ms: (n,) times of the generator spikes, on the grid; the input reaches the neuron
-            at t + delay_ms (its current jumps in the step ending there; V responds one step later).
+        spike_times_ms: (n,) times of the generator spikes, on the grid; the input reaches the
+            neuron at t + delay_ms (the current jumps in the step ending then; V follows a step
+            later).
         weights_pa: (n,) PSC amplitudes; weight >= 0 goes to the excitatory current, < 0 inhibitory.
         t_stop_ms: simulated time (a multiple of resolution_ms).
         params: NEST parameter names (C_m, tau_m, E_L, V_th, V_reset, t_ref, tau_syn_ex, tau_syn_in,
@@ -205,7 +212,7 @@ def neuron_trace(
         raise ReferenceInputError("weights_pa must have one weight per spike time")
     d = _delay_steps(delay_ms, resolution_ms, "delay_ms")
 
-    # Ring buffers indexed by the step in which the input takes effect (step s covers (s-1)h .. s h).
+    # Buffers indexed by the step in which an input takes effect (step s covers (s-1)h .. s h).
     ex_in = np.zeros(n_steps + 1)
     in_in = np.zeros(n_steps + 1)
     for s, wk in zip(in_steps + d, w):
@@ -226,7 +233,12 @@ def neuron_trace(
     for s in range(1, n_steps + 1):
         # 1. membrane update with the currents of the previous step (skipped while refractory)
         if r_ref == 0:
-            v = v * prop["P22"] + i_ex * prop["P21ex"] + i_in * prop["P21in"] + p["I_e"] * prop["P20"]
+            v = (
+                v * prop["P22"]
+                + i_ex * prop["P21ex"]
+                + i_in * prop["P21in"]
+                + p["I_e"] * prop["P20"]
+            )
         else:
             r_ref -= 1
         # 2. synaptic currents decay, 3. inputs arriving in this step are added
@@ -265,7 +277,8 @@ class _DopamineSynapse:
         cp = self.cp
         taus = (cp["tau_c"] + cp["tau_n"]) / (cp["tau_c"] * cp["tau_n"])
         self.weight = self.weight - c0 * (
-            n0 / taus * math.expm1(taus * minus_dt) - cp["b"] * cp["tau_c"] * math.expm1(minus_dt / cp["tau_c"])
+            n0 / taus * math.expm1(taus * minus_dt)
+            - cp["b"] * cp["tau_c"] * math.expm1(minus_dt / cp["tau_c"])
         )
         if self.weight < cp["Wmin"]:
             self.weight = cp["Wmin"]
@@ -275,7 +288,10 @@ class _DopamineSynapse:
     def _update_dopamine(self, dopa: list) -> None:
         minus_dt = dopa[self.dopa_idx][0] - dopa[self.dopa_idx + 1][0]
         self.dopa_idx += 1
-        self.n = self.n * math.exp(minus_dt / self.cp["tau_n"]) + dopa[self.dopa_idx][1] / self.cp["tau_n"]
+        self.n = (
+            self.n * math.exp(minus_dt / self.cp["tau_n"])
+            + dopa[self.dopa_idx][1] / self.cp["tau_n"]
+        )
 
     def _process_dopa_spikes(self, dopa: list, t0: float, t1: float) -> None:
         """Integrate w, n, c from t0 to t1, splitting at the dopamine spikes in (t0, t1]."""
@@ -296,14 +312,16 @@ class _DopamineSynapse:
         self.c = self.c * math.exp((t0 - t1) / tau_c)
 
     def _facilitation_loop(self, dopa: list, post, t_until: float, t_spike: float | None) -> float:
-        """Post spikes archived in (t_last_update - d, t_until - d]: integrate to each, facilitate."""
+        """Post spikes archived in (t_last - d, t_until - d]: integrate to each, facilitate."""
         t0 = self.t_last_update
         for t_post in post.history(self.t_last_update - self.delay, t_until - self.delay):
             self._process_dopa_spikes(dopa, t0, t_post + self.delay)
             t0 = t_post + self.delay
             minus_dt = self.t_last_update - t0
             if t_spike is None or t_spike - t_post > _STDP_EPS:
-                self.c += self.cp["A_plus"] * (self.kplus * math.exp(minus_dt / self.cp["tau_plus"]))
+                self.c += self.cp["A_plus"] * (
+                    self.kplus * math.exp(minus_dt / self.cp["tau_plus"])
+                )
         return t0
 
     def send(self, t_spike: float, dopa: list, post) -> float:
@@ -312,7 +330,9 @@ class _DopamineSynapse:
         self._process_dopa_spikes(dopa, t0, t_spike)
         self.c -= self.cp["A_minus"] * post.k_value(t_spike - self.delay)
         sent_weight = self.weight
-        self.kplus = self.kplus * math.exp((self.t_last_update - t_spike) / self.cp["tau_plus"]) + 1.0
+        self.kplus = (
+            self.kplus * math.exp((self.t_last_update - t_spike) / self.cp["tau_plus"]) + 1.0
+        )
         self.t_last_update = t_spike
         return sent_weight
 
@@ -327,7 +347,7 @@ class _DopamineSynapse:
 
 
 class _PostArchive:
-    """The postsynaptic ArchivingNode: spike history with K_minus (kept whole; NEST prunes unread entries)."""
+    """The postsynaptic ArchivingNode: spike history with K_minus (kept whole; NEST prunes it)."""
 
     def __init__(self, tau_minus_ms: float):
         self.tau_minus_inv = 1.0 / tau_minus_ms
@@ -367,20 +387,21 @@ def dopamine_synapse_trace(
     min_delay_ms: float = 1.0,
     deliver_interval: int = 1,
 ) -> dict:
-    """Weights of one NEST stdp_dopamine_synapse between two parrot neurons, as NEST 3.10 computes them.
+    """Weights of one NEST stdp_dopamine_synapse between two parrots, as NEST 3.10 computes them.
 
-    Models `nest.Simulate(t_stop_ms)` of: parrot_pre --stdp_dopamine_synapse(delay_ms, receptor 1)-->
-    parrot_post; parrot_dopa --static(vt_delay_ms)--> volume_transmitter(deliver_interval); the kernel's
-    min_delay is `min_delay_ms` (the smallest delay in the network, e.g. the generator -> parrot
-    connections). All input times are the times **at which the parrots spike** (a parrot driven by a
-    spike_generator with delay D spikes at generator time + D, exactly). The volume transmitter
-    registers a dopamine spike at t_dopa + vt_delay_ms. Duplicate dopamine times add multiplicity.
+    Models `nest.Simulate(t_stop_ms)` of: parrot_pre --stdp_dopamine_synapse(delay_ms, receptor
+    1)--> parrot_post; parrot_dopa --static(vt_delay_ms)--> volume_transmitter(deliver_interval);
+    the kernel's min_delay is `min_delay_ms` (the smallest delay in the network, e.g. of the
+    generator -> parrot connections). All input times are the times **at which the parrots
+    spike** (a parrot driven by a spike_generator with delay D spikes at generator time + D).
+    The volume transmitter registers a dopamine spike at t_dopa + vt_delay_ms. Duplicate dopamine
+    times add multiplicity.
 
-    NEST's schedule is reproduced: time runs in slices of min_delay; a presynaptic spike emitted in a
-    slice is delivered (synapse `send()`: facilitation by archived post spikes, weight integration,
+    NEST's schedule is reproduced: time runs in slices of min_delay; a presynaptic spike emitted in
+    a slice is delivered (synapse `send()`: facilitation by archived post spikes, integration,
     depression by K_minus(t_pre - delay), record the weight, Kplus += 1) at the start of the next
-    slice, i.e. after the volume transmitter's update at the end of the slice in which it was emitted
-    (so the weight is integrated backwards from that trigger to t_pre). Every
+    slice, i.e. after the volume transmitter's update at the end of the slice in which it was
+    emitted (so the weight is integrated backwards from that trigger to t_pre). Every
     deliver_interval * min_delay the volume transmitter calls trigger_update_weight(), which
     integrates w, c, n, Kplus to the trigger time and clips w to [Wmin, Wmax] at each segment.
 
@@ -398,9 +419,9 @@ def dopamine_synapse_trace(
         deliver_interval: volume transmitter trigger period in units of min_delay.
 
     Returns:
-        dict with `pre_times_ms` (k,) the delivered pre spikes (weight_recorder `times`), `weights` (k,)
-        (weight_recorder `weights`), `final_weight` (GetStatus weight after the Simulate), and the final
-        `c`, `n`, `Kplus` (GetStatus of the connection).
+        dict with `pre_times_ms` (k,) the delivered pre spikes (weight_recorder `times`),
+        `weights` (k,) (weight_recorder `weights`), `final_weight` (GetStatus weight after the
+        Simulate), and the final `c`, `n`, `Kplus` (GetStatus of the connection).
     """
     cp = _merged(STDP_DOPAMINE_DEFAULTS, params, "stdp_dopamine_synapse")
     if cp["Wmin"] > cp["Wmax"]:
@@ -421,7 +442,9 @@ def dopamine_synapse_trace(
         raise ReferenceInputError("deliver_interval must be >= 1")
     for name, st in (("pre_times_ms", pre), ("post_times_ms", post)):
         if np.any(np.diff(st) <= 0):
-            raise ReferenceInputError(f"{name} must be strictly increasing (one parrot spike per step)")
+            raise ReferenceInputError(
+                f"{name} must be strictly increasing (one parrot spike per step)"
+            )
         if st.size and st[0] < 1:
             raise ReferenceInputError(f"{name} must be > 0")
     trigger_period = int(deliver_interval) * min_d
@@ -437,13 +460,13 @@ def dopamine_synapse_trace(
     rec_w: list[float] = []
     for origin in range(0, n_steps, min_d):
         end = min(origin + min_d, n_steps)
-        # 1. deliver the pre spikes emitted in the previous slice (stamps in (origin - min_d, origin])
+        # 1. deliver the pre spikes emitted in the previous slice (stamps in (origin-min_d, origin])
         if origin > 0:
             for s in pre[(pre > origin - min_d) & (pre <= origin)]:
                 t_spike = _step_ms(int(s), tics)
                 rec_w.append(syn.send(t_spike, spikecounter, archive))
                 rec_t.append(t_spike)
-        # 2. node updates in this slice: the post parrot archives its spikes, the VT collects dopamine
+        # 2. node updates: the post parrot archives its spikes, the VT collects dopamine
         for s in post[(post > origin) & (post <= end)]:
             archive.set_spiketime(_step_ms(int(s), tics))
         for s in range(origin + 1, end + 1):
@@ -462,3 +485,260 @@ def dopamine_synapse_trace(
         "n": syn.n,
         "Kplus": syn.kplus,
     }
+
+
+# --------------------------------------------------------------------------------------------------
+# STICK (Lagorce & Benosman 2015): non-leaky neuron with V, g_e, g_f, gate; interval coding
+
+
+def _stick_params(params: Mapping[str, float] | None) -> dict:
+    p = _merged(STICK_DEFAULTS, params, "STICK")
+    if min(p["V_t"], p["tau_m"], p["tau_f"], p["T_cod"], p["T_syn"]) <= 0 or p["T_min"] < 0:
+        raise ReferenceInputError(
+            "STICK: V_t, tau_m, tau_f, T_cod, T_syn must be > 0 and T_min >= 0"
+        )
+    return p
+
+
+def _stick_first_crossing(
+    v0: float, g_e: float, g_f0: float, gate: float, p: Mapping, dt_max: float
+):
+    """First t in [0, dt_max] with V(t) >= V_t.
+
+    V(t) = v0 + (g_e t + gate g_f0 tau_f (1 - e^{-t/tau_f})) / tau_m.
+    """
+    tau_m, tau_f, v_t = p["tau_m"], p["tau_f"], p["V_t"]
+    a = gate * g_f0
+
+    def v(t: float) -> float:
+        return v0 + (g_e * t - a * tau_f * math.expm1(-t / tau_f)) / tau_m
+
+    if v0 >= v_t:
+        return 0.0
+    if a == 0.0:  # constant ramp: closed form, so w_acc reaches V_t exactly at T_max
+        if g_e <= 0.0:
+            return None
+        t = (v_t - v0) * tau_m / g_e
+        return t if t <= dt_max else None
+    # dV/dt = (g_e + a e^{-t/tau_f}) / tau_m changes sign at most once: V is unimodal on [0, dt_max]
+    t_turn = dt_max
+    if g_e * a < 0:
+        t_star = -tau_f * math.log(-g_e / a)
+        if 0.0 < t_star < dt_max:
+            t_turn = t_star
+    candidates = [(0.0, t_turn), (t_turn, dt_max)]
+    for lo, hi in candidates:
+        if v(hi) >= v_t and v(lo) < v_t:  # V is monotone on [lo, hi]
+            for _ in range(200):
+                mid = 0.5 * (lo + hi)
+                if v(mid) >= v_t:
+                    hi = mid
+                else:
+                    lo = mid
+                if hi - lo <= 1e-14 * max(1.0, hi):
+                    break
+            return hi
+    return None
+
+
+def stick_neuron(
+    events: Sequence[tuple[float, str, float]],
+    t_stop_ms: float,
+    params: Mapping[str, float] | None = None,
+) -> dict:
+    """One STICK neuron, integrated exactly between events (event-driven, continuous time).
+
+    tau_m dV/dt = g_e + gate g_f;  dg_e/dt = 0;  tau_f dg_f/dt = -g_f (g_f always decays, as in the
+    Brian2 implementation). Synapse kinds: "V" (V += w), "ge" (g_e += w), "gf" (g_f += w), "gate"
+    (gate = 1 if w > 0 else 0). Events at one time are all applied before the threshold test. A
+    spike (V >= V_t) resets V, g_e, g_f and gate to 0.
+
+    Args:
+        events: (time_ms, kind, weight) input events at the neuron (delays already applied).
+        t_stop_ms: end of the simulation.
+        params: STICK parameters (V_t, tau_m, tau_f; the coding constants are unused here).
+
+    Returns:
+        dict with `spike_times_ms` (k,) and the final state `V`, `g_e`, `g_f`, `gate`.
+    """
+    p = _stick_params(params)
+    kinds = {"V", "ge", "gf", "gate"}
+    evs = sorted((float(t), str(k), float(w)) for t, k, w in events)
+    for _, k, _ in evs:
+        if k not in kinds:
+            raise ReferenceInputError(
+                f"stick_neuron: unknown synapse kind {k!r}; allowed: {sorted(kinds)}"
+            )
+    v = g_e = g_f = gate = 0.0
+    t = 0.0
+    spikes: list[float] = []
+    i = 0
+    times = sorted({e[0] for e in evs if e[0] <= t_stop_ms}) + [float(t_stop_ms)]
+    for t_next in times:
+        # integrate from t to t_next, looking for a threshold crossing
+        while True:
+            dt = t_next - t
+            t_cross = _stick_first_crossing(v, g_e, g_f, gate, p, dt) if dt > 0 else None
+            if t_cross is None:
+                v = (
+                    v
+                    + (g_e * dt - gate * g_f * p["tau_f"] * math.expm1(-dt / p["tau_f"]))
+                    / p["tau_m"]
+                )
+                g_f = g_f * math.exp(-dt / p["tau_f"])
+                t = t_next
+                break
+            spikes.append(t + t_cross)
+            v = g_e = g_f = gate = 0.0
+            t = t + t_cross
+        # apply all events at t_next, then test the threshold
+        while i < len(evs) and evs[i][0] == t_next:
+            _, kind, w = evs[i]
+            if kind == "V":
+                v += w
+            elif kind == "ge":
+                g_e += w
+            elif kind == "gf":
+                g_f += w
+            else:
+                gate = 1.0 if w > 0 else 0.0
+            i += 1
+        if v >= p["V_t"]:
+            spikes.append(t_next)
+            v = g_e = g_f = gate = 0.0
+    return {"spike_times_ms": np.array(spikes), "V": v, "g_e": g_e, "g_f": g_f, "gate": gate}
+
+
+SUBTRACT_NEURONS = (
+    "input1",
+    "input2",
+    "sync1",
+    "sync2",
+    "inb1",
+    "inb2",
+    "output+",
+    "output-",
+    "zero",
+)
+
+
+def subtract_wiring(params: Mapping[str, float] | None = None, t_neu_ms: float = 0.1) -> list:
+    """The STICK subtractor's V-synapses as (source, target, weight, delay_ms) (anchors 3.5)."""
+    p = _stick_params(params)
+    we, wi = p["V_t"], -p["V_t"]
+    ts, tn, tmin = p["T_syn"], t_neu_ms, p["T_min"]
+    d = 3 * ts + 2 * tn
+    return [
+        ("input1", "sync1", 0.5 * we, ts),
+        ("input2", "sync2", 0.5 * we, ts),
+        ("sync1", "inb1", we, ts),
+        ("sync1", "inb2", wi, ts),
+        ("sync1", "output+", we, tmin + d),
+        ("sync1", "output-", we, d),
+        ("sync1", "zero", 0.5 * we, tn),
+        ("sync1", "zero", 0.5 * wi, 2 * tn),
+        ("sync2", "inb2", we, ts),
+        ("sync2", "inb1", wi, ts),
+        ("sync2", "output-", we, tmin + d),
+        ("sync2", "output+", we, d),
+        ("sync2", "zero", 0.5 * we, tn),
+        ("sync2", "zero", 0.5 * wi, 2 * tn),
+        ("zero", "zero", we, tn),
+        ("zero", "inb2", wi, tn),
+        ("zero", "output-", 2 * wi, tn),
+        ("inb1", "output+", 2 * wi, ts),
+        ("inb2", "output-", 2 * wi, ts),
+        ("output+", "inb2", 0.5 * we, ts),
+        ("output-", "inb1", 0.5 * we, ts),
+    ]
+
+
+def subtract_spikes(
+    x1: float,
+    x2: float,
+    params: Mapping[str, float] | None = None,
+    t_neu_ms: float = 0.1,
+    resolution_ms: float = 0.1,
+    t_start_ms: float = 0.0,
+) -> dict:
+    """Spikes of the STICK subtract block for inputs x1, x2 in [0, 1], on a clocked grid.
+
+    Each input neuron spikes at t_start_ms and at t_start_ms + T_min + x T_cod (rounded to the
+    grid). Every other neuron is a non-leaky V-only STICK neuron: in each step it adds the V-synapse
+    kicks that arrive in that step, spikes if V >= V_t (stamped at that step) and resets to 0; its
+    spikes reach the targets after the integer-step delays of `subtract_wiring`.
+
+    Returns:
+        dict mapping every neuron name to its spike times (ms), plus `value` (the signed decoded
+        result, see `subtract`).
+    """
+    p = _stick_params(params)
+    for name, x in (("x1", x1), ("x2", x2)):
+        if not 0.0 <= float(x) <= 1.0:
+            raise ReferenceInputError(f"subtract: {name}={x} is outside [0, 1]")
+    h = float(resolution_ms)
+    if t_neu_ms < h - 1e-12:
+        raise ReferenceInputError(
+            f"subtract: t_neu_ms={t_neu_ms} is shorter than resolution_ms={h}"
+        )
+    wiring = [(s, t, w, int(round(dl / h))) for s, t, w, dl in subtract_wiring(params, t_neu_ms)]
+    out: dict[str, list[int]] = {n: [] for n in SUBTRACT_NEURONS}
+    s0 = int(round(t_start_ms / h))
+    for name, x in (("input1", x1), ("input2", x2)):
+        out[name] = [s0, s0 + int(round((p["T_min"] + float(x) * p["T_cod"]) / h))]
+    arrivals: dict[int, dict[str, float]] = {}
+
+    def emit(src: str, step: int) -> None:
+        for s, t, w, dl in wiring:
+            if s == src:
+                slot = arrivals.setdefault(step + dl, {})
+                slot[t] = slot.get(t, 0.0) + w
+
+    for name in ("input1", "input2"):
+        for step in out[name]:
+            emit(name, step)
+    v = {n: 0.0 for n in SUBTRACT_NEURONS[2:]}
+    while arrivals:
+        step = min(arrivals)
+        kicks = arrivals.pop(step)
+        for target in SUBTRACT_NEURONS[
+            2:
+        ]:  # fixed order; all delays >= 1 step, so order is irrelevant
+            if target in kicks:
+                v[target] += kicks[target]
+                if v[target] >= p["V_t"]:
+                    v[target] = 0.0
+                    out[target].append(step)
+                    emit(target, step)
+        if step > s0 + 100 * int(round((p["T_min"] + p["T_cod"]) / h)):
+            raise ReferenceInputError("subtract: the network did not settle (runaway activity)")
+    result = {n: np.array(out[n]) * h for n in SUBTRACT_NEURONS}
+    result["value"] = _decode_subtract(out["output+"], out["output-"], p, h)
+    result["final_v"] = dict(v)
+    return result
+
+
+def _decode_subtract(plus: list[int], minus: list[int], p: Mapping[str, float], h: float) -> float:
+    if len(plus) == 2 and not minus:
+        return ((plus[1] - plus[0]) * h - p["T_min"]) / p["T_cod"]
+    if len(minus) == 2 and not plus:
+        return -((minus[1] - minus[0]) * h - p["T_min"]) / p["T_cod"]
+    raise ReferenceInputError(
+        f"subtract: cannot decode {len(plus)} output+ and {len(minus)} output- spikes "
+        "(expected 2 on one of them)"
+    )
+
+
+def subtract(
+    x1: float,
+    x2: float,
+    params: Mapping[str, float] | None = None,
+    t_neu_ms: float = 0.1,
+    resolution_ms: float = 0.1,
+) -> float:
+    """x1 - x2 computed by the STICK subtract block and decoded from its output spikes.
+
+    Two spikes on output+ decode as +(dt - T_min)/T_cod, two on output- as -(dt - T_min)/T_cod.
+    The result is exact up to the grid: |value - (x1 - x2)| <= resolution_ms / T_cod.
+    """
+    return subtract_spikes(x1, x2, params, t_neu_ms, resolution_ms)["value"]
