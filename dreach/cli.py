@@ -89,6 +89,22 @@ def bench_ik(
         typer.echo(json.dumps(result, sort_keys=True))
 
 
+@app.command("check-dataset")
+def check_dataset_cmd(
+    csv: Path = typer.Argument(..., help="dataset CSV (its .json sidecar beside it)"),
+    robot: str = typer.Option("ur5", help="ur5 or chain"),
+    dof: int | None = typer.Option(None, help="joints of a chain robot (1-4096)"),
+) -> None:
+    """Load a dataset (columns, values, sha256) and re-check every row with pybullet FK."""
+    from .ik.dataset import check_dataset
+
+    res = check_dataset(csv, robot=robot, dof=dof)
+    typer.echo(
+        f"{res['csv']}: {res['rows']} rows OK (max FK error {res['max_fk_pos_err_m']:.2e} m, "
+        f"{res['max_fk_rot_err_rad']:.2e} rad)"
+    )
+
+
 def _out_dir(spec_obj, out: Path | None) -> Path:
     return out if out is not None else Path(spec_obj.output.dir)
 

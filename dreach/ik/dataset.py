@@ -287,3 +287,30 @@ def load_dataset(path: str | Path, n_joints: int) -> pd.DataFrame:
     if sha256_file(path) != want:
         raise DatasetError(f"{path}: sha256 does not match its JSON sidecar {side.name}")
     return frame
+
+
+def check_dataset(path: str | Path, robot: str = "ur5", dof: int | None = None) -> dict:
+    """Load a dataset and re-check every row with the Arm's FK (pybullet for the UR5).
+
+    Raises DatasetError for a damaged file or a row whose FK misses its pose by more than
+    1e-4 m / 1e-4 rad; returns rows and the largest FK discrepancies.
+    """
+    from ..arm.env import Arm
+
+    n_joints = _check_args(robot, dof, 1)
+    frame = load_dataset(path, n_joints)
+    q = frame[[f"q{i + 1}_deg" for i in range(n_joints)]].to_numpy()
+    poses = frame[POSE_COLUMNS].to_numpy()
+    worst_pos = worst_rot = 0.0
+    with Arm(RobotSpec(kind=robot, dof=n_joints)) as arm:
+        for row_id, q_row, pose in zip(frame["id"], q, poses, strict=True):
+            fk_pos, fk_quat = arm.fk_deg(q_row)
+            fp, fr = pose_errors(pose_to_matrix(pose[:3], pose[3:]), pose_to_matrix(fk_pos, fk_quat))
+            if fp > FK_CHECK_POS_M or fr > FK_CHECK_ROT_RAD:
+                raise DatasetError(
+                    f"{path}: row id {row_id}: FK of its joint angles misses its pose by "
+                    f"{fp:.2e} m / {fr:.2e} rad (allowed {FK_CHECK_POS_M} m / {FK_CHECK_ROT_RAD} rad)"
+                )
+            worst_pos, worst_rot = max(worst_pos, fp), max(worst_rot, fr)
+    return {"csv": str(path), "rows": len(frame), "max_fk_pos_err_m": worst_pos,
+            "max_fk_rot_err_rad": worst_rot}  # fmt: skip
