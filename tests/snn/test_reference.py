@@ -213,3 +213,12 @@ def test_subtract_on_random_pairs():
 def test_subtract_rejects_values_outside_unit_interval():
     with pytest.raises(ReferenceInputError, match="outside"):
         subtract(1.2, 0.3)
+
+
+def test_synapse_inputs_nest_would_reject_are_rejected():
+    with pytest.raises(ReferenceInputError, match="strictly increasing"):
+        dopamine_synapse_trace([5.0, 5.0], [], [], 10.0)
+    with pytest.raises(ReferenceInputError, match="Wmin"):
+        dopamine_synapse_trace([], [], [], 10.0, {"Wmin": 5.0, "Wmax": 1.0})
+    with pytest.raises(ReferenceInputError, match="min_delay_ms"):
+        dopamine_synapse_trace([], [], [], 10.0, delay_ms=0.5)
