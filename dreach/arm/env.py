@@ -72,7 +72,9 @@ def _tmp_dir() -> Path:
 def robot_data_share() -> Path:
     """The installed example-robot-data ``share`` folder (holds ``example-robot-data/robots``)."""
     try:
-        share = Path(str(metadata.distribution("example-robot-data").locate_file("cmeel.prefix/share")))
+        share = Path(
+            str(metadata.distribution("example-robot-data").locate_file("cmeel.prefix/share"))
+        )
     except metadata.PackageNotFoundError:
         raise RobotError("the example-robot-data package is not installed") from None
     if not (share / "example-robot-data" / "robots").is_dir():
@@ -191,7 +193,9 @@ class Arm:
                 " (use tool_pose, the numpy FK)"
             )
         self._sync()
-        state = self._client.getLinkState(self._body, self._tool_link, computeForwardKinematics=True)
+        state = self._client.getLinkState(
+            self._body, self._tool_link, computeForwardKinematics=True
+        )
         return np.array(state[4]), np.array(state[5])
 
     # ------------------------------------------------------------------------------- contract
@@ -232,7 +236,12 @@ class Arm:
         v_max = np.deg2rad(self.robot.max_speed_deg_s)
         for j, q_t, f in zip(self._joint_idx, target, self._effort):
             c.setJointMotorControl2(
-                self._body, j, p.POSITION_CONTROL, targetPosition=float(q_t), force=f, maxVelocity=v_max
+                self._body,
+                j,
+                p.POSITION_CONTROL,
+                targetPosition=float(q_t),
+                force=f,
+                maxVelocity=v_max,
             )
         for _ in range(int(round(self.step_ms / 1000.0 / DYNAMIC_TIMESTEP_S))):
             c.stepSimulation()
@@ -267,7 +276,9 @@ class Arm:
     def _check_shape(self, q_deg: np.ndarray) -> np.ndarray:
         q = np.asarray(q_deg, dtype=float).reshape(-1)
         if q.shape != (self.n_joints,):
-            raise RobotError(f"{self.kind}: expected {self.n_joints} joint angles, got {q.shape[0]}")
+            raise RobotError(
+                f"{self.kind}: expected {self.n_joints} joint angles, got {q.shape[0]}"
+            )
         return q
 
     # ------------------------------------------------------------------------------ lifecycle

@@ -78,6 +78,17 @@ def _sample_pose(rng: np.random.Generator, dataset: DatasetSpec) -> np.ndarray:
     return out
 
 
+def _sampling_text(robot: str, dataset: DatasetSpec) -> str:
+    """How the targets were drawn, for the sidecar."""
+    if robot == "chain":
+        return "joint-space uniform within limits, FK recorded"
+    box = list(dataset.position_box_m)
+    text = f"position uniform in {box} m, orientation {dataset.orientation}"
+    if dataset.orientation == "paper":
+        text += f" (roll, pitch, yaw in +-{dataset.orientation_range_rad} rad)"
+    return text
+
+
 def _check_args(robot: str, dof: int | None, n: int) -> int:
     """Validate robot, dof and n; return the number of joints in the CSV."""
     if robot not in ("ur5", "chain"):
@@ -194,9 +205,7 @@ def generate_dataset(
         "rejected": rejected,
         "rejected_duplicates": duplicates,
         "rejected_fk_check": fk_rejected,
-        "sampling": "joint-space uniform within limits, FK recorded" if robot == "chain" else
-        f"position uniform in {list(dataset.position_box_m)} m, orientation {dataset.orientation}"
-        + (f" rpy in +-{dataset.orientation_range_rad} rad" if dataset.orientation == "paper" else ""),
+        "sampling": _sampling_text(robot, dataset),
         "dataset_spec": dataset.model_dump(mode="json"),
         "joint_lower_deg": [float(v) for v in lower],
         "joint_upper_deg": [float(v) for v in upper],
@@ -268,14 +277,19 @@ def load_dataset(path: str | Path, n_joints: int) -> pd.DataFrame:
                 f"{path}: line {number} has {line.count(',') + 1} fields, expected {len(header)}"
             )
     try:
-        frame = pd.read_csv(path, dtype={c: np.float64 for c in header if c != "id"})
-        frame["id"] = frame["id"].astype(np.int64)
+        frame = pd.read_csv(path, dtype=np.float64)
     except (ValueError, pd.errors.ParserError) as exc:
         raise DatasetError(f"{path}: unparsable rows ({str(exc).splitlines()[0]})") from None
     bad = frame.columns[frame.isna().any()].tolist()
     if bad:
         row = int(np.flatnonzero(frame[bad[0]].isna().to_numpy())[0]) + 2
         raise DatasetError(f"{path}: NaN or empty value in column {bad[0]} (line {row})")
+    if not np.all(np.isfinite(frame.to_numpy())):
+        raise DatasetError(f"{path}: infinite value in the data")
+    ids = frame["id"].to_numpy()
+    if not np.array_equal(ids, np.round(ids)):
+        raise DatasetError(f"{path}: column id holds non-integer values")
+    frame["id"] = ids.astype(np.int64)
     side = sidecar_path(path)
     if not side.is_file():
         raise DatasetError(f"{path}: JSON sidecar {side.name} not found")
@@ -305,11 +319,14 @@ def check_dataset(path: str | Path, robot: str = "ur5", dof: int | None = None) 
     with Arm(RobotSpec(kind=robot, dof=n_joints)) as arm:
         for row_id, q_row, pose in zip(frame["id"], q, poses, strict=True):
             fk_pos, fk_quat = arm.fk_deg(q_row)
-            fp, fr = pose_errors(pose_to_matrix(pose[:3], pose[3:]), pose_to_matrix(fk_pos, fk_quat))
+            fp, fr = pose_errors(
+                pose_to_matrix(pose[:3], pose[3:]), pose_to_matrix(fk_pos, fk_quat)
+            )
             if fp > FK_CHECK_POS_M or fr > FK_CHECK_ROT_RAD:
                 raise DatasetError(
                     f"{path}: row id {row_id}: FK of its joint angles misses its pose by "
-                    f"{fp:.2e} m / {fr:.2e} rad (allowed {FK_CHECK_POS_M} m / {FK_CHECK_ROT_RAD} rad)"
+                    f"{fp:.2e} m / {fr:.2e} rad "
+                    f"(allowed {FK_CHECK_POS_M} m / {FK_CHECK_ROT_RAD} rad)"
                 )
             worst_pos, worst_rot = max(worst_pos, fp), max(worst_rot, fr)
     return {"csv": str(path), "rows": len(frame), "max_fk_pos_err_m": worst_pos,

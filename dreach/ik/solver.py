@@ -106,7 +106,11 @@ def _fk_jac(q, place_r, place_p, axes, tool_r, tool_p, rot, pos, jac, scratch) -
     cp = np.zeros(3)
     for i in range(n):
         for r in range(3):
-            cp[r] += cur_r[r, 0] * place_p[i, 0] + cur_r[r, 1] * place_p[i, 1] + cur_r[r, 2] * place_p[i, 2]
+            cp[r] += (
+                cur_r[r, 0] * place_p[i, 0]
+                + cur_r[r, 1] * place_p[i, 1]
+                + cur_r[r, 2] * place_p[i, 2]
+            )
         _matmul3(cur_r, place_r[i], tmp)
         a = axes[i]
         for r in range(3):
@@ -200,7 +204,9 @@ def _dls_solve(
             for i in range(3):  # rel = R_t R^T
                 for j in range(3):
                     rel[i, j] = (
-                        target_r[i, 0] * rot[j, 0] + target_r[i, 1] * rot[j, 1] + target_r[i, 2] * rot[j, 2]
+                        target_r[i, 0] * rot[j, 0]
+                        + target_r[i, 1] * rot[j, 1]
+                        + target_r[i, 2] * rot[j, 2]
                     )
             re = _log3(rel, w)
             err[3], err[4], err[5] = w[0], w[1], w[2]
@@ -289,14 +295,20 @@ class RobotModel:
             j = model.parents[j]
         chain.reverse()
         names, place_r, place_p, axes = [], [], [], []
-        unit = {"JointModelRX": (1.0, 0, 0), "JointModelRY": (0, 1.0, 0), "JointModelRZ": (0, 0, 1.0)}
+        unit = {
+            "JointModelRX": (1.0, 0, 0),
+            "JointModelRY": (0, 1.0, 0),
+            "JointModelRZ": (0, 0, 1.0),
+        }
         for j in chain:
             kind = model.joints[j].shortname()
             placement = model.jointPlacements[j]
             if kind == "JointModelFreeFlyer":  # placo's floating base, kept at identity
                 continue
             if kind not in unit:
-                raise RobotError(f"{self.urdf_path}: joint {model.names[j]} is {kind}; IK needs RX/RY/RZ")
+                raise RobotError(
+                    f"{self.urdf_path}: joint {model.names[j]} is {kind}; IK needs RX/RY/RZ"
+                )
             names.append(model.names[j])
             place_r.append(placement.rotation)
             place_p.append(placement.translation)
