@@ -1,0 +1,363 @@
+"""The batched per-joint networks (paper Fig. 2) on the numba engine: state, build, step, checkpoint.
+
+Layout of one joint's network (``g = batch * n_joints + joint`` indexes every array's first axis):
+iaf_psc_exp neurons ``[smaller N_s | greater N_s | up N_a | down N_a | reward_up N_r |
+reward_down N_r]``, the 9 STICK neurons of the subtract block, and the plastic synapses
+sensory (2 N_s) -> action (2 N_a) stored post-major, ``w[g, post, pre]``.
+
+Order of one cycle (see :mod:`dreach.snn.kernels` for the per-step order): the subtract block
+computes sign(angle - target) from this cycle's angles; the sensory population latched by the
+*previous* cycle's sign (or, in the first cycle, by the sign of the initial angles) receives the
+Poisson state drive; spikes of the action populations are counted and decoded.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from ..exceptions import DreachError, SpecError, WeightsError
+from ..spec import NetworkSpec, NeuronSpec
+from . import kernels as K
+from . import rng
+
+# numba's OpenMP layer crashes next to NEST's OpenMP runtime in one process; workqueue does not.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "workqueue"
+
+# STICK neuron constants the subtract block does not depend on (it uses V-synapses only).
+STICK_TAU_M_MS = 100.0
+STICK_TAU_F_MS = 20.0
+CHECKPOINT_VERSION = 1
+STATE_ARRAYS = (
+    "v", "i_ex", "i_in", "refr", "ring_ex", "ring_in", "sv", "sring", "kplus", "kminus",
+    "w", "ct", "hl", "pring", "dring", "n_vt", "sign_latched",
+)
+
+
+class StepResult(NamedTuple):
+    """What one control cycle returns (arrays shaped (n_batch, n_joints[, 2]))."""
+
+    s_up: np.ndarray
+    s_down: np.ndarray
+    delta_deg: np.ndarray
+    sign: np.ndarray
+    dopamine: np.ndarray
+
+
+def iaf_propagators(nrn: NeuronSpec, h: float) -> tuple[np.ndarray, int]:
+    """NEST iaf_psc_exp propagators: row [P22, P21ex, P21in, P11ex, P11in, P20 I_e, theta, V_reset]."""
+    p22 = math.exp(-h / nrn.tau_m_ms)
+
+    def p21(tau_syn: float) -> float:
+        # NEST's IAFPropagatorExp::evaluate with the tau_m == tau_syn fallback
+        if tau_syn == nrn.tau_m_ms:
+            return h / nrn.c_m_pf * math.exp(-h / nrn.tau_m_ms)
+        inv_beta = (nrn.tau_m_ms - tau_syn) / (tau_syn * nrn.tau_m_ms)
+        gamma = tau_syn * nrn.tau_m_ms / (nrn.tau_m_ms - tau_syn) / nrn.c_m_pf
+        val = gamma * math.exp(-h / tau_syn) * math.expm1(h * inv_beta)
+        if math.isfinite(val) and val > 0 and abs(val) >= np.finfo(float).tiny:
+            return val
+        return h / nrn.c_m_pf * math.exp(-h / nrn.tau_m_ms)
+
+    p20 = nrn.tau_m_ms / nrn.c_m_pf * (1.0 - p22)
+    row = np.array([
+        p22, p21(nrn.tau_syn_ex_ms), p21(nrn.tau_syn_in_ms), math.exp(-h / nrn.tau_syn_ex_ms),
+        math.exp(-h / nrn.tau_syn_in_ms), p20 * nrn.i_e_pa, nrn.v_th_mv - nrn.e_l_mv,
+        nrn.v_reset_mv - nrn.e_l_mv,
+    ])
+    return row, int(round(nrn.t_ref_ms / h))
+
+
+def stick_wiring(net: NetworkSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The subtract block's V-synapses as (n, 4) [pre, post, delay_steps, channel] and weights."""
+    s, h = net.subtract, net.resolution_ms
+    we, wi = s.v_t_mv, -s.v_t_mv
+    ts, tn, tmin = s.t_syn_ms, s.t_neu_ms, s.t_min_ms
+    d = 3 * ts + 2 * tn
+    a1, a2, s1, s2, b1, b2, op, om, z = range(9)
+    table = [
+        (a1, s1, 0.5 * we, ts), (a2, s2, 0.5 * we, ts),
+        (s1, b1, we, ts), (s1, b2, wi, ts), (s1, op, we, tmin + d), (s1, om, we, d),
+        (s1, z, 0.5 * we, tn), (s1, z, 0.5 * wi, 2 * tn),
+        (s2, b2, we, ts), (s2, b1, wi, ts), (s2, om, we, tmin + d), (s2, op, we, d),
+        (s2, z, 0.5 * we, tn), (s2, z, 0.5 * wi, 2 * tn),
+        (z, z, we, tn), (z, b2, wi, tn), (z, om, 2 * wi, tn),
+        (b1, op, 2 * wi, ts), (b2, om, 2 * wi, ts), (op, b2, 0.5 * we, ts), (om, b1, 0.5 * we, ts),
+    ]
+    conn = np.array([(a, b, max(1, int(round(dl / h))), K.CH_V) for a, b, _, dl in table],
+                    dtype=np.int64)
+    return conn, np.array([x[2] for x in table])
+
+
+def encode_steps(net: NetworkSpec, angle_deg: np.ndarray) -> np.ndarray:
+    """Grid steps between the two interval-code spikes: round((T_min + x T_cod) / h)."""
+    s = net.subtract
+    x = np.clip((angle_deg - s.angle_min_deg) / (s.angle_max_deg - s.angle_min_deg), 0.0, 1.0)
+    return np.rint((s.t_min_ms + x * s.t_cod_ms) / net.resolution_ms).astype(np.int64)
+
+
+def spec_fingerprint(net: NetworkSpec) -> str:
+    """The spec fields the engine's state depends on (all but backend/preset), as JSON."""
+    d = net.model_dump(mode="json")
+    d.pop("backend", None)
+    d.pop("preset", None)
+    return json.dumps(d, sort_keys=True)
+
+
+class JointNetworks:
+    """Every joint's network of every batch member (run), advanced together one cycle per step()."""
+
+    def __init__(self, net: NetworkSpec, n_batch: int, n_joints: int, seeds: Sequence[int]):
+        if n_batch < 1 or n_joints < 1:
+            raise DreachError(f"JointNetworks: n_batch ({n_batch}) and n_joints ({n_joints}) must be >= 1")
+        if len(seeds) != n_batch:
+            raise DreachError(f"JointNetworks: seeds: need one seed per batch member ({n_batch}), got {len(seeds)}")
+        self.net = net
+        self.n_batch, self.n_joints = int(n_batch), int(n_joints)
+        self.seeds = rng.seeds_array(seeds)
+        pops = net.populations
+        self.n_s, self.n_a, self.n_r = pops.sensory, pops.action, pops.reward
+        self.n_pre, self.n_post = 2 * self.n_s, 2 * self.n_a
+        self.n_iaf = self.n_pre + self.n_post + 2 * self.n_r
+        self.h = net.resolution_ms
+        self.n_steps = net.substeps_per_step
+        self.d_steps = int(round(net.synapse.delay_ms / self.h))
+        self._build_params()
+        self._alloc()
+        self.cycle = 0
+        self.started = False
+        self.last_inputs: dict | None = None
+
+    # ------------------------------------------------------------------ build
+    def _build_params(self) -> None:
+        net, h = self.net, self.h
+        rows, refs = [], []
+        for nrn, n in ((net.sensory_neuron, self.n_pre), (net.action_neuron, self.n_post),
+                       (net.reward_neuron, 2 * self.n_r)):
+            row, nref = iaf_propagators(nrn, h)
+            rows += [row] * n
+            refs += [nref] * n
+        self.nprm = np.ascontiguousarray(np.array(rows))
+        self.nref = np.array(refs, dtype=np.int64)
+        self.pop_sizes = [self.n_s, self.n_s, self.n_a, self.n_a, self.n_r, self.n_r]
+        self.pop_w = np.array([net.state_drive.weight_pa] * 2 + [net.exploration.weight_pa] * 2
+                              + [net.reward_drive.weight_pa] * 2)
+        self.stick_conn, self.stick_w = stick_wiring(net)
+        self.r_stick = int(self.stick_conn[:, 2].max())
+        hf = h / STICK_TAU_M_MS
+        self.stick_prm = np.array([hf, STICK_TAU_F_MS / STICK_TAU_M_MS * -math.expm1(-h / STICK_TAU_F_MS),
+                                   math.exp(-h / STICK_TAU_F_MS), net.subtract.v_t_mv])
+        # the subtract block's whole activity must fit in one cycle
+        s = net.subtract
+        last_ms = (self.d_steps * h + s.t_min_ms + s.t_cod_ms + 2 * s.t_syn_ms + s.t_min_ms
+                   + 3 * s.t_syn_ms + 2 * s.t_neu_ms + s.t_syn_ms + h)
+        if last_ms >= net.step_ms:
+            raise SpecError(
+                f"network.subtract: t_min_ms + t_cod_ms ({s.t_min_ms} + {s.t_cod_ms}) leave the "
+                f"subtract block's activity ({last_ms:.1f} ms) longer than step_ms ({net.step_ms})"
+            )
+        sy = net.synapse
+        self.syn_prm = np.array([sy.w_min, sy.w_max, 1.0 / sy.tau_n_ms,
+                                 sy.b * sy.tau_c_ms * -math.expm1(-h / sy.tau_c_ms)])
+        t = (np.arange(self.n_steps) + 1) * h
+        kappa = 1.0 / sy.tau_c_ms + 1.0 / sy.tau_n_ms
+        tab = np.empty((self.n_steps, 8))
+        tab[:, 0] = np.exp(-t / sy.tau_c_ms)
+        tab[:, 1] = np.exp(t / sy.tau_c_ms)
+        tab[:, 2] = np.exp(t / sy.tau_plus_ms)
+        tab[:, 3] = np.exp(t / sy.tau_minus_ms)
+        tab[:, 4] = sy.a_plus * np.exp(t / sy.tau_c_ms - t / sy.tau_plus_ms)
+        tab[:, 5] = sy.a_minus * np.exp(t / sy.tau_c_ms - t / sy.tau_minus_ms)
+        tab[:, 6] = math.exp(-kappa * h)
+        tab[:, 7] = -math.expm1(-kappa * h) / kappa
+        self.tab = tab
+        self.trig_steps = max(1, int(round(1.0 / h)))
+        self.flush_each = bool(sy.b != 0.0)
+
+    def _alloc(self) -> None:
+        g, ni, d = self.n_batch * self.n_joints, self.n_iaf, self.d_steps
+        self.v = np.zeros((g, ni))
+        self.i_ex = np.zeros((g, ni))
+        self.i_in = np.zeros((g, ni))
+        self.refr = np.zeros((g, ni), dtype=np.int64)
+        self.ring_ex = np.zeros((g, d, ni))
+        self.ring_in = np.zeros((g, d, ni))
+        self.sv = np.zeros((g, 4, K.N_STICK))
+        self.sring = np.zeros((g, self.r_stick, 4, K.N_STICK))
+        self.kplus = np.zeros((g, self.n_pre))
+        self.kminus = np.zeros((g, self.n_post))
+        sy = self.net.synapse
+        w0 = rng.initial_weights(self.seeds, self.n_joints, self.n_pre, self.n_post,
+                                 sy.w_init_min, sy.w_init_max)
+        self.w = np.ascontiguousarray(w0.reshape(g, self.n_pre, self.n_post).transpose(0, 2, 1))
+        self.ct = np.zeros((g, self.n_post, self.n_pre))
+        self.hl = np.zeros((g, self.n_post, self.n_pre))
+        self.pring = np.zeros((g, d, self.n_post), dtype=np.bool_)
+        self.dring = np.zeros((g, d, 2))
+        self.n_vt = np.zeros((g, 2))
+        self.sign_latched = np.zeros(g, dtype=np.int64)
+
+    # ------------------------------------------------------------------ inputs
+    def _check_inputs(self, angle_deg, target_deg, reward_up, reward_down, plastic):
+        shape = (self.n_batch, self.n_joints)
+        out = []
+        for name, a in (("angle_deg", angle_deg), ("target_deg", target_deg),
+                        ("reward_up", reward_up), ("reward_down", reward_down)):
+            arr = np.asarray(a, dtype=np.float64)
+            if arr.shape != shape:
+                raise DreachError(f"JointNetworks.step: {name} must have shape {shape}, got {arr.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise DreachError(f"JointNetworks.step: {name} contains NaN or inf")
+            if name.startswith("reward") and (arr.min() < 0.0 or arr.max() > 1.0):
+                raise DreachError(f"JointNetworks.step: {name} must lie in [0, 1]")
+            out.append(arr)
+        pl = np.asarray(plastic)
+        if pl.shape != (self.n_batch,):
+            raise DreachError(f"JointNetworks.step: plastic must have shape ({self.n_batch},), got {pl.shape}")
+        out.append(np.ascontiguousarray(pl.astype(np.bool_)))
+        return out
+
+    def input_steps(self, angle_deg: np.ndarray, target_deg: np.ndarray) -> np.ndarray:
+        """(G, 2, 2) arrival steps of the input neurons' kicks (input1 = angle, input2 = target)."""
+        g = self.n_batch * self.n_joints
+        n1 = encode_steps(self.net, angle_deg).reshape(g)
+        n2 = encode_steps(self.net, target_deg).reshape(g)
+        st = np.empty((g, 2, 2), dtype=np.int64)
+        st[:, :, 0] = self.d_steps  # first spike emitted at the first grid stamp, arrives d later
+        st[:, 0, 1] = self.d_steps + n1
+        st[:, 1, 1] = self.d_steps + n2
+        return st
+
+    def source_lambdas(self, reward_up: np.ndarray, reward_down: np.ndarray) -> np.ndarray:
+        """(G, 6) Poisson mean per step of each population's source in this cycle."""
+        net, g = self.net, self.n_batch * self.n_joints
+        hs = self.h / 1000.0
+        lam = np.zeros((g, 6))
+        state = net.state_drive.rate_hz * hs
+        lam[:, 0] = np.where(self.sign_latched < 0, state, 0.0)
+        lam[:, 1] = np.where(self.sign_latched > 0, state, 0.0)
+        u = rng.exploration_uniforms(self.seeds, self.n_joints, self.cycle).reshape(g, 2)
+        lam[:, 2:4] = u * net.exploration.rate_hz * hs
+        lam[:, 4] = reward_up.reshape(g) * net.reward_drive.rate_hz * hs
+        lam[:, 5] = reward_down.reshape(g) * net.reward_drive.rate_hz * hs
+        return lam
+
+    # ------------------------------------------------------------------ step
+    def step(self, angle_deg, target_deg, reward_up, reward_down, plastic, *,
+             record_inputs: bool = False) -> StepResult:
+        """Advance every network by one cycle; see the module docstring for the order.
+
+        Args:
+            angle_deg, target_deg, reward_up, reward_down: float (n_batch, n_joints); rewards in [0, 1].
+            plastic: bool (n_batch,); False freezes that run's weights exactly (traces still evolve).
+            record_inputs: keep the drawn source counts and subtract-block kicks in ``last_inputs``.
+        """
+        ang, tgt, r_up, r_dn, pl = self._check_inputs(angle_deg, target_deg, reward_up, reward_down,
+                                                      plastic)
+        g = self.n_batch * self.n_joints
+        in_steps = self.input_steps(ang, tgt)
+        if not self.started:
+            self.sign_latched[:] = np.where(in_steps[:, 0, 1] >= in_steps[:, 1, 1], 1, -1)
+            self.started = True
+        lam = self.source_lambdas(r_up, r_dn)
+        rec = (np.zeros((g, self.n_iaf, self.n_steps), dtype=np.int32) if record_inputs
+               else np.zeros((0, 0, 0), dtype=np.int32))
+        s_up = np.zeros(g, dtype=np.int64)
+        s_down = np.zeros(g, dtype=np.int64)
+        sign = np.zeros(g, dtype=np.int64)
+        dopa = np.zeros((g, 2))
+        if record_inputs:
+            self.last_inputs = {"counts": rec, "in_steps": in_steps.copy(), "lam": lam.copy(),
+                                "sign_latched": self.sign_latched.copy(), "cycle": self.cycle}
+        K.run_cycle(
+            self.cycle, self.n_steps, self.n_joints, self.seeds, pl, lam, in_steps, self.nprm,
+            self.nref, self.pop_w, self.n_s, self.n_a, self.n_r, self.d_steps,
+            self.net.wta_weight_pa, self.stick_conn, self.stick_w, self.stick_prm, self.syn_prm,
+            self.tab, self.trig_steps, self.flush_each, self.v, self.i_ex, self.i_in, self.refr,
+            self.ring_ex, self.ring_in, self.sv, self.sring, self.kplus, self.kminus, self.w,
+            self.ct, self.hl, self.pring, self.dring, self.n_vt, self.sign_latched, s_up, s_down,
+            sign, dopa, rec,
+        )
+        self.cycle += 1
+        shape = (self.n_batch, self.n_joints)
+        s_up, s_down = s_up.reshape(shape), s_down.reshape(shape)
+        delta = self.net.gain_deg_per_spike * (s_up - s_down).astype(np.float64)
+        return StepResult(s_up, s_down, delta, sign.reshape(shape).astype(np.int8),
+                          dopa.reshape(self.n_batch, self.n_joints, 2))
+
+    # ------------------------------------------------------------------ weights
+    def weights(self) -> np.ndarray:
+        """(n_batch, n_joints, 2 N_s, 2 N_a) weights [pre: smaller, greater; post: up, down]."""
+        w = self.w.reshape(self.n_batch, self.n_joints, self.n_post, self.n_pre)
+        return np.ascontiguousarray(w.transpose(0, 1, 3, 2))
+
+    def weight_means(self) -> tuple[np.ndarray, np.ndarray]:
+        """Mean weight onto up and onto down, each (n_batch, n_joints)."""
+        w = self.w.reshape(self.n_batch, self.n_joints, self.n_post, self.n_pre)
+        return w[:, :, : self.n_a].mean(axis=(2, 3)), w[:, :, self.n_a :].mean(axis=(2, 3))
+
+    # ------------------------------------------------------------------ checkpoint
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """Every state array plus cycle counter, seeds and the spec fingerprint (copies)."""
+        d = {k: getattr(self, k).copy() for k in STATE_ARRAYS}
+        d["cycle"] = np.array(self.cycle, dtype=np.int64)
+        d["started"] = np.array(self.started)
+        d["seeds"] = self.seeds.copy()
+        d["shape"] = np.array([self.n_batch, self.n_joints], dtype=np.int64)
+        d["spec"] = np.array(spec_fingerprint(self.net))
+        d["version"] = np.array(CHECKPOINT_VERSION)
+        return d
+
+    def load_state_dict(self, d) -> None:
+        """Restore a state_dict bit-exactly; WeightsError if it belongs to another network."""
+        missing = [k for k in (*STATE_ARRAYS, "cycle", "seeds", "shape", "spec") if k not in d]
+        if missing:
+            raise WeightsError(f"checkpoint: missing arrays {missing}")
+        shape = tuple(int(x) for x in np.asarray(d["shape"]))
+        if shape != (self.n_batch, self.n_joints):
+            raise WeightsError(f"checkpoint: shape (n_batch, n_joints) {shape} does not match "
+                               f"{(self.n_batch, self.n_joints)}")
+        if str(np.asarray(d["spec"])) != spec_fingerprint(self.net):
+            raise WeightsError("checkpoint: its network spec differs from this network's spec")
+        for k in STATE_ARRAYS:
+            cur = getattr(self, k)
+            new = np.asarray(d[k])
+            if new.shape != cur.shape or new.dtype != cur.dtype:
+                raise WeightsError(f"checkpoint: array {k} has shape {new.shape} {new.dtype}, "
+                                   f"expected {cur.shape} {cur.dtype}")
+            cur[...] = new
+        self.cycle = int(np.asarray(d["cycle"]))
+        self.started = bool(np.asarray(d.get("started", True)))
+        self.seeds = np.ascontiguousarray(np.asarray(d["seeds"], dtype=np.uint64))
+
+    def save(self, path) -> None:
+        """Write the state to an .npz checkpoint (atomically)."""
+        from ..io import atomic_open
+
+        with atomic_open(Path(path), "wb") as fh:
+            np.savez(fh, **self.state_dict())
+
+    @classmethod
+    def load(cls, path, net: NetworkSpec) -> JointNetworks:
+        """A network restored from an .npz checkpoint written by :meth:`save`."""
+        try:
+            with np.load(Path(path), allow_pickle=False) as z:
+                d = {k: z[k] for k in z.files}
+        except FileNotFoundError:
+            raise WeightsError(f"{path}: checkpoint not found") from None
+        except (OSError, ValueError) as exc:
+            raise WeightsError(f"{path}: not a readable .npz checkpoint ({exc})") from None
+        if "shape" not in d or "seeds" not in d:
+            raise WeightsError(f"{path}: not a dreach engine checkpoint (no shape/seeds)")
+        n_batch, n_joints = (int(x) for x in d["shape"])
+        obj = cls(net, n_batch, n_joints, [int(s) for s in d["seeds"]])
+        obj.load_state_dict(d)
+        return obj

@@ -1,0 +1,68 @@
+"""Counter-based random numbers shared by the numba engine and the NEST backend.
+
+Every draw is ``uniform(stream_key(seed, joint, index, stream), counter)`` (splitmix64 of a
+Weyl sequence, see :mod:`dreach.snn.kernels`), so a network's random numbers depend only on its
+run seed, its joint, the neuron or synapse, the stream and the grid step or cycle: never on the
+batch position, the thread count or the scheduling.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import kernels as K
+
+__all__ = ["initial_weights", "exploration_uniforms", "draw_source_counts", "seeds_array"]
+
+
+def seeds_array(seeds) -> np.ndarray:
+    """Run seeds as a contiguous uint64 array."""
+    return np.ascontiguousarray(np.asarray([int(s) for s in seeds], dtype=np.uint64))
+
+
+def initial_weights(seeds, n_joints: int, n_pre: int, n_post: int, w_lo: float, w_hi: float):
+    """(n_batch, n_joints, n_pre, n_post) initial weights, uniform in [w_lo, w_hi] per seed."""
+    s = seeds_array(seeds)
+    u = np.empty((s.shape[0], n_joints, n_pre * n_post))
+    K.uniform_block(s, n_joints, n_pre * n_post, K.STREAM_WEIGHTS, 0, u)
+    return (w_lo + (w_hi - w_lo) * u).reshape(s.shape[0], n_joints, n_pre, n_post)
+
+
+def exploration_uniforms(seeds, n_joints: int, cycle: int) -> np.ndarray:
+    """(n_batch, n_joints, 2) uniforms of cycle ``cycle`` for the up/down exploration rates."""
+    s = seeds_array(seeds)
+    u = np.empty((s.shape[0], n_joints, 2))
+    K.uniform_block(s, n_joints, 2, K.STREAM_EXPLORE, cycle, u)
+    return u
+
+
+def draw_source_counts(seeds, n_joints, cycle, n_steps, lam, n_iaf_by_pop) -> np.ndarray:
+    """Poisson source counts (G, n_iaf, n_steps) exactly as the engine draws them in-kernel.
+
+    Args:
+        lam: (G, 6) mean count per step of each population's source (G = batch * joints).
+        n_iaf_by_pop: the six population sizes [N_s, N_s, N_a, N_a, N_r, N_r].
+    """
+    s = seeds_array(seeds)
+    pops = np.repeat(np.arange(6), n_iaf_by_pop)
+    out = np.zeros((lam.shape[0], pops.size, n_steps), dtype=np.int32)
+    _draw_counts(s, n_joints, cycle, n_steps, np.ascontiguousarray(lam, dtype=np.float64), pops, out)
+    return out
+
+
+@K.njit(**K.NJIT_FLAGS)
+def _draw_counts(seeds, n_joints, cycle, n_steps, lam, pops, out):
+    for g in range(lam.shape[0]):
+        seed = seeds[g // n_joints]
+        joint = g % n_joints
+        for i in range(pops.shape[0]):
+            la = lam[g, pops[i]]
+            if la <= 0.0:
+                continue
+            p0 = math.exp(-la)
+            key = K.stream_key(seed, joint, i, K.STREAM_POISSON)
+            key_big = K.stream_key(seed, joint, i, K.STREAM_POISSON_BIG)
+            for j in range(n_steps):
+                out[g, i, j] = K.poisson_count(key, key_big, cycle * n_steps + j, la, p0)
