@@ -111,6 +111,21 @@ def uniform_block(seeds, n_joints, n_index, stream, counter, out):
 
 
 @njit(**NJIT_FLAGS)
+def iaf_update(v, i_ex, i_in, refr, in_ex, in_in, p22, p21ex, p21in, p11ex, p11in, p20ie, theta,
+               v_reset, nref):
+    """One grid step of iaf_psc_exp in NEST's order; returns (v, i_ex, i_in, refr, spiked)."""
+    if refr == 0:
+        v = v * p22 + i_ex * p21ex + i_in * p21in + p20ie
+    else:
+        refr -= 1
+    i_ex = i_ex * p11ex + in_ex
+    i_in = i_in * p11in + in_in
+    if v >= theta:
+        return v_reset, i_ex, i_in, nref, True
+    return v, i_ex, i_in, refr, False
+
+
+@njit(**NJIT_FLAGS)
 def stick_update(v, ge, gf, gate, in_v, in_ge, in_gf, in_gate, h_over_tau_m, p_f, decay_f, v_t):
     """One grid step of a STICK neuron; returns (v, ge, gf, gate, spiked)."""
     v = v + h_over_tau_m * ge + gate * gf * p_f
@@ -186,7 +201,9 @@ def run_cycle(
     s_down,
     sign_out,
     dopa_mean,
+    nspk,
     rec,
+    rec_spk,
 ):
     """Advance every network (g = b * n_joints + j) by one cycle of ``n_steps`` grid steps.
 
@@ -204,7 +221,9 @@ def run_cycle(
             A_plus e^{T/tau_c - T/tau_plus}, A_minus e^{T/tau_c - T/tau_minus}, e^{-kappa h},
             (1 - e^{-kappa h}) / kappa; row n_steps-1 also gives the end-of-cycle rescaling.
         trig_steps: volume-transmitter trigger interval in steps (flushes when flush_each).
+        nspk: (G, n_iaf + 9) spike count of every neuron in this cycle (zeroed here).
         rec: (G, n_iaf, n_steps) int32 recording of the drawn source counts, or shape (0, 0, 0).
+        rec_spk: (G, n_iaf + 9, n_steps) bool spike raster when recording, else shape (0, 0, 0).
     """
     n_g = v.shape[0]
     n_iaf = v.shape[1]
@@ -250,6 +269,8 @@ def run_cycle(
             keys[i] = stream_key(seed, joint, i, STREAM_POISSON)
             keys_big[i] = stream_key(seed, joint, i, STREAM_POISSON_BIG)
         spk = np.zeros(n_iaf, dtype=np.bool_)
+        for i in range(n_iaf + N_STICK):
+            nspk[g, i] = 0
         sspk = np.zeros(N_STICK, dtype=np.bool_)
         a_vt = np.zeros(2)
         nt_vt = np.zeros(2)
@@ -266,25 +287,22 @@ def run_cycle(
             sslot = gs % r_stick
             # ---- 1. iaf_psc_exp neurons
             for i in range(n_iaf):
-                if refr[g, i] == 0:
-                    v[g, i] = (
-                        v[g, i] * nprm[i, 0]
-                        + i_ex[g, i] * nprm[i, 1]
-                        + i_in[g, i] * nprm[i, 2]
-                        + nprm[i, 5]
-                    )
-                else:
-                    refr[g, i] -= 1
-                i_ex[g, i] = i_ex[g, i] * nprm[i, 3] + ring_ex[g, slot, i]
-                i_in[g, i] = i_in[g, i] * nprm[i, 4] + ring_in[g, slot, i]
+                vv, ie, ii, rr, fired = iaf_update(
+                    v[g, i], i_ex[g, i], i_in[g, i], refr[g, i], ring_ex[g, slot, i],
+                    ring_in[g, slot, i], nprm[i, 0], nprm[i, 1], nprm[i, 2], nprm[i, 3],
+                    nprm[i, 4], nprm[i, 5], nprm[i, 6], nprm[i, 7], nref[i],
+                )
+                v[g, i] = vv
+                i_ex[g, i] = ie
+                i_in[g, i] = ii
+                refr[g, i] = rr
                 ring_ex[g, slot, i] = 0.0
                 ring_in[g, slot, i] = 0.0
-                if v[g, i] >= nprm[i, 6]:
-                    refr[g, i] = nref[i]
-                    v[g, i] = nprm[i, 7]
-                    spk[i] = True
-                else:
-                    spk[i] = False
+                spk[i] = fired
+                if fired:
+                    nspk[g, i] += 1
+                    if do_rec:
+                        rec_spk[g, i, j] = True
             # ---- 2. STICK subtract block (external V_t kicks onto the input neurons)
             for k in range(2):
                 if in_steps[g, k, 0] == j or in_steps[g, k, 1] == j:
@@ -311,6 +329,10 @@ def run_cycle(
                 for c in range(4):
                     sring[g, sslot, c, k] = 0.0
                 sspk[k] = fired
+                if fired:
+                    nspk[g, n_iaf + k] += 1
+                    if do_rec:
+                        rec_spk[g, n_iaf + k, j] = True
             if first_sign == 0:
                 if sspk[OUT_PLUS]:
                     first_sign = 1

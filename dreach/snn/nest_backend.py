@@ -185,6 +185,8 @@ class NestJointNetworks:
         gg = self.lut_g[senders - self.id_min]
         ii = self.lut_i[senders - self.id_min]
         self.last_spikes = (gg, ii, times)
+        self.last_counts = np.zeros((self.G, a.n_iaf + 9), dtype=np.int64)
+        np.add.at(self.last_counts, (gg, ii), 1)
         s_up = np.zeros(self.G, dtype=np.int64)
         s_dn = np.zeros(self.G, dtype=np.int64)
         up0 = a.n_pre
@@ -232,6 +234,10 @@ class NestJointNetworks:
         self.pending_dopa = np.zeros_like(self.pending_dopa)
         self.pending_dopa[:, :, : d + 1] = arr[:, :, S : S + d + 1]
         return acc / S
+
+    def population_counts(self) -> np.ndarray:
+        """(n_batch, n_joints, 8) spikes per population in the last cycle (engine's order)."""
+        return self.aux.population_counts(self.last_counts)
 
     # ------------------------------------------------------------------ weights
     def weights(self) -> np.ndarray:

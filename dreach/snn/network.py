@@ -135,6 +135,8 @@ class JointNetworks:
         self.cycle = 0
         self.started = False
         self.last_inputs: dict | None = None
+        # spikes of every neuron in the last cycle: (G, n_iaf + 9), iaf first, then the STICK block
+        self.last_counts = np.zeros((n_batch * n_joints, self.n_iaf + K.N_STICK), dtype=np.int64)
 
     # ------------------------------------------------------------------ build
     def _build_params(self) -> None:
@@ -274,9 +276,12 @@ class JointNetworks:
         s_down = np.zeros(g, dtype=np.int64)
         sign = np.zeros(g, dtype=np.int64)
         dopa = np.zeros((g, 2))
+        rec_spk = (np.zeros((g, self.n_iaf + K.N_STICK, self.n_steps), dtype=np.bool_)
+                   if record_inputs else np.zeros((0, 0, 0), dtype=np.bool_))
         if record_inputs:
-            self.last_inputs = {"counts": rec, "in_steps": in_steps.copy(), "lam": lam.copy(),
-                                "sign_latched": self.sign_latched.copy(), "cycle": self.cycle}
+            self.last_inputs = {"counts": rec, "spikes": rec_spk, "in_steps": in_steps.copy(),
+                                "lam": lam.copy(), "sign_latched": self.sign_latched.copy(),
+                                "cycle": self.cycle}
         K.run_cycle(
             self.cycle, self.n_steps, self.n_joints, self.seeds, pl, lam, in_steps, self.nprm,
             self.nref, self.pop_w, self.n_s, self.n_a, self.n_r, self.d_steps,
@@ -284,7 +289,7 @@ class JointNetworks:
             self.tab, self.trig_steps, self.flush_each, self.v, self.i_ex, self.i_in, self.refr,
             self.ring_ex, self.ring_in, self.sv, self.sring, self.kplus, self.kminus, self.w,
             self.ct, self.hl, self.pring, self.dring, self.n_vt, self.sign_latched, s_up, s_down,
-            sign, dopa, rec,
+            sign, dopa, self.last_counts, rec, rec_spk,
         )
         self.cycle += 1
         shape = (self.n_batch, self.n_joints)
@@ -292,6 +297,17 @@ class JointNetworks:
         delta = self.net.gain_deg_per_spike * (s_up - s_down).astype(np.float64)
         return StepResult(s_up, s_down, delta, sign.reshape(shape).astype(np.int8),
                           dopa.reshape(self.n_batch, self.n_joints, 2))
+
+    POPULATIONS = ("smaller", "greater", "up", "down", "reward_up", "reward_down", "output+",
+                   "output-")
+
+    def population_counts(self, per_neuron: np.ndarray | None = None) -> np.ndarray:
+        """(n_batch, n_joints, 8) spikes per population in the last cycle, see ``POPULATIONS``."""
+        c = self.last_counts if per_neuron is None else per_neuron
+        edges = np.cumsum([0] + self.pop_sizes)
+        out = np.stack([c[:, edges[k] : edges[k + 1]].sum(axis=1) for k in range(6)]
+                       + [c[:, self.n_iaf + K.OUT_PLUS], c[:, self.n_iaf + K.OUT_MINUS]], axis=1)
+        return out.reshape(self.n_batch, self.n_joints, 8)
 
     # ------------------------------------------------------------------ weights
     def weights(self) -> np.ndarray:

@@ -1,0 +1,65 @@
+"""The numba engine against the NEST backend: same networks, same trains, same spikes and weights."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dreach.snn.nest_backend import NestJointNetworks
+from dreach.snn.network import JointNetworks
+from dreach.spec import NetworkSpec
+
+pytestmark = pytest.mark.nest
+
+# Share of population-cycles whose spike counts must agree exactly. Weights and potentials agree
+# to ~1e-13 relative, so a count can differ only if some V lands within that of V_th (a
+# floating-point tie); none was seen in practice, but such a tie would make the runs diverge.
+MIN_AGREE = 0.99
+# Weights (pA, in [10, 1000]) agree to this absolute tolerance while the spikes agree.
+W_ATOL_PA = 1e-7
+
+
+def _run_pair(n_batch, n_joints, seeds, n_cycles, rng_seed):
+    net = NetworkSpec()
+    eng = JointNetworks(net, n_batch, n_joints, seeds)
+    nst = NestJointNetworks(net, n_batch, n_joints, seeds)
+    rs = np.random.default_rng(rng_seed)
+    shape = (n_batch, n_joints)
+    angle_e = np.zeros(shape)
+    angle_n = np.zeros(shape)
+    target = rs.uniform(-60, 60, shape)
+    plastic = np.ones(n_batch, dtype=bool)
+    agree = total = 0
+    w_err = []
+    for c in range(n_cycles):
+        if c % 25 == 0:
+            target = rs.uniform(-60, 60, shape)
+        r_up = (rs.random(shape) < 0.4).astype(float)
+        r_dn = (rs.random(shape) < 0.3).astype(float) * 0.5
+        a = eng.step(angle_e, target, r_up, r_dn, plastic)
+        b = nst.step(angle_n, target, r_up, r_dn, plastic)
+        pa, pb = eng.population_counts(), nst.population_counts()
+        agree += int(np.sum(pa == pb))
+        total += pa.size
+        np.testing.assert_array_equal(a.sign, b.sign)
+        if c % 25 == 24:
+            w_err.append(float(np.abs(eng.weights() - nst.weights()).max()))
+        angle_e = angle_e + a.delta_deg
+        angle_n = angle_n + b.delta_deg
+    return agree / total, w_err, eng.weights()
+
+
+def test_one_joint_100_cycles_spikes_and_weights_match_nest():
+    """100 cycles, plasticity on, reward on random cycles: counts and weights equal NEST's."""
+    share, w_err, w = _run_pair(1, 1, [11], 100, 0)
+    assert share >= MIN_AGREE
+    assert max(w_err) <= W_ATOL_PA, w_err
+    # the run did learn something (weights left their initial 10-40 pA range)
+    assert w.max() > 100.0
+
+
+def test_two_joints_two_runs_match_nest():
+    """A batch of 2 runs x 2 joints (4 networks, 8 volume transmitters) for 40 cycles."""
+    share, w_err, _ = _run_pair(2, 2, [4, 9], 50, 1)
+    assert share >= MIN_AGREE
+    assert max(w_err) <= W_ATOL_PA, w_err
