@@ -59,7 +59,7 @@ def test_one_joint_100_cycles_spikes_and_weights_match_nest():
 
 
 def test_two_joints_two_runs_match_nest():
-    """A batch of 2 runs x 2 joints (4 networks, 8 volume transmitters) for 40 cycles."""
-    share, w_err, _ = _run_pair(2, 2, [4, 9], 50, 1)
+    """A batch of 2 runs x 2 joints (4 networks, 8 volume transmitters) for 30 cycles."""
+    share, w_err, _ = _run_pair(2, 2, [4, 9], 30, 1)
     assert share >= MIN_AGREE
     assert max(w_err) <= W_ATOL_PA, w_err

@@ -1,0 +1,134 @@
+"""Kernel pieces against independent references: reference.neuron_trace, the STICK subtract, the RNG."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dreach.snn import kernels as K
+from dreach.snn import rng
+from dreach.snn.network import JointNetworks, iaf_propagators
+from dreach.snn.reference import neuron_trace, subtract
+from dreach.spec import NetworkSpec, NeuronSpec
+
+
+def _kernel_trace(nrn: NeuronSpec, times_ms, weights_pa, t_stop_ms, h=0.1, delay_ms=1.0):
+    """Drive kernels.iaf_update step by step with spike_generator-like inputs (delay d)."""
+    row, nref = iaf_propagators(nrn, h)
+    n = int(round(t_stop_ms / h))
+    ex = np.zeros(n + 1)
+    inh = np.zeros(n + 1)
+    d = int(round(delay_ms / h))
+    for t, w in zip(times_ms, weights_pa):
+        s = int(round(t / h)) + d  # the step (1-based) that ends at t + d
+        if s <= n:
+            (ex if w >= 0 else inh)[s] += w
+    v = i_ex = i_in = 0.0
+    refr = 0
+    vs, spikes = [], []
+    for s in range(1, n + 1):
+        v, i_ex, i_in, refr, fired = K.iaf_update(v, i_ex, i_in, refr, ex[s], inh[s], *row, nref)
+        if fired:
+            spikes.append(s * h)
+        vs.append(v + nrn.e_l_mv)
+    return np.array(vs), np.array(spikes)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("kind", ["sensory", "action"])
+def test_iaf_update_equals_reference_neuron_trace(seed, kind):
+    """V_m within 1e-9 mV and identical spike times on random mixed-sign input trains."""
+    net = NetworkSpec()
+    nrn = net.sensory_neuron if kind == "sensory" else net.action_neuron
+    rs = np.random.default_rng(seed)
+    times = np.sort(rs.integers(1, 3000, 400)) * 0.1
+    weights = rs.uniform(-150, 450, times.size)
+    v_k, sp_k = _kernel_trace(nrn, times, weights, 300.0)
+    params = {"C_m": nrn.c_m_pf, "tau_m": nrn.tau_m_ms, "E_L": nrn.e_l_mv, "V_th": nrn.v_th_mv,
+              "V_reset": nrn.v_reset_mv, "t_ref": nrn.t_ref_ms, "tau_syn_ex": nrn.tau_syn_ex_ms,
+              "tau_syn_in": nrn.tau_syn_in_ms, "I_e": nrn.i_e_pa}
+    ref = neuron_trace(times, weights, 300.0, params)
+    assert len(sp_k) > 3  # the trains do make it spike
+    np.testing.assert_allclose(v_k, ref["v_m"], atol=1e-9, rtol=0)
+    np.testing.assert_allclose(sp_k, ref["spike_times_ms"], atol=1e-9)
+
+
+def test_stick_update_charges_linearly_with_ge():
+    """A g_e of V_t tau_m / T charges a STICK neuron from 0 to V_t in exactly T (no leak)."""
+    h, tau_m, v_t, t_ms = 0.1, 100.0, 10.0, 25.0
+    ge_w = v_t * tau_m / t_ms
+    v = ge = gf = gate = 0.0
+    fired_at = None
+    for s in range(1, 400):
+        v, ge, gf, gate, fired = K.stick_update(v, ge, gf, gate, 0.0, ge_w if s == 1 else 0.0,
+                                                0.0, 0.0, h / tau_m, 0.0, 1.0, v_t)
+        if fired:
+            fired_at = s
+            break
+    # input at step 1, charge from step 2 on: V_t reached after T / h steps of charging; the sum
+    # of 250 rounded increments may land just below V_t, so one step late is allowed
+    assert fired_at in (1 + int(round(t_ms / h)), 2 + int(round(t_ms / h)))
+
+
+@pytest.mark.parametrize("angle,target", [(10.0, 30.0), (30.0, 10.0), (5.0, 5.0), (-200.0, 150.0),
+                                          (359.0, -359.0), (1.0, 0.0)])
+def test_subtract_block_sign_matches_reference_subtract(angle, target):
+    """The engine's subtract block output (+1 greater / -1 smaller) equals reference.subtract's sign."""
+    net = NetworkSpec()
+    eng = JointNetworks(net, 1, 1, [0])
+    z = np.zeros((1, 1))
+    res = eng.step(z + angle, z + target, z, z, np.ones(1, bool))
+    s = net.subtract
+    x1 = (angle - s.angle_min_deg) / (s.angle_max_deg - s.angle_min_deg)
+    x2 = (target - s.angle_min_deg) / (s.angle_max_deg - s.angle_min_deg)
+    value = subtract(x1, x2)
+    assert int(res.sign[0, 0]) == (1 if value >= 0 else -1)
+    counts = eng.population_counts()[0, 0]
+    # exactly one output neuron fires, twice (interval code of |x1 - x2|)
+    assert sorted(counts[6:].tolist()) == [0, 2]
+
+
+def test_uniforms_are_uniform_and_streams_independent():
+    """Mean 1/2, variance 1/12 within 5 sigma; two streams uncorrelated."""
+    n = 200_000
+    a = np.array([K.uniform(K.stream_key(1, 0, 0, 1), c) for c in range(n)])
+    b = np.array([K.uniform(K.stream_key(1, 0, 1, 1), c) for c in range(n)])
+    assert a.min() >= 0.0 and a.max() < 1.0
+    assert abs(a.mean() - 0.5) < 5 * math.sqrt(1 / 12 / n)
+    assert abs(a.var() - 1 / 12) < 5 * 0.0745 / math.sqrt(n)
+    assert abs(np.corrcoef(a, b)[0, 1]) < 5 / math.sqrt(n)
+
+
+@pytest.mark.parametrize("lam", [0.003, 0.2, 5.0, 80.0])
+def test_poisson_counts_mean_and_variance(lam):
+    """Mean and variance of the per-step counts equal lam within 5 standard errors."""
+    n = 100_000
+    key, kb = K.stream_key(3, 1, 2, K.STREAM_POISSON), K.stream_key(3, 1, 2, K.STREAM_POISSON_BIG)
+    x = np.array([K.poisson_count(key, kb, c, lam, math.exp(-lam)) for c in range(n)], float)
+    assert abs(x.mean() - lam) < 5 * math.sqrt(lam / n)
+    assert abs(x.var() - lam) < 5 * lam * math.sqrt(2.0 / n) + 5 * math.sqrt(lam / n)
+
+
+def test_shared_draws_equal_in_kernel_draws():
+    """rng.draw_source_counts (what the NEST backend gets) equals the engine's in-kernel draws."""
+    net = NetworkSpec()
+    eng = JointNetworks(net, 2, 3, [5, 6])
+    z = np.zeros((2, 3))
+    for c in range(2):
+        eng.step(z, z + 20.0, z + 0.7, z + 0.2, np.ones(2, bool), record_inputs=True)
+        li = eng.last_inputs
+        counts = rng.draw_source_counts(eng.seeds, 3, li["cycle"], eng.n_steps, li["lam"],
+                                        eng.pop_sizes)
+        np.testing.assert_array_equal(counts, li["counts"])
+        assert counts.sum() > 1000
+
+
+def test_initial_weights_seeded_and_in_range():
+    """Same seed -> same weights; other seed -> other weights; all in [w_init_min, w_init_max]."""
+    a = rng.initial_weights([1, 2], 3, 40, 40, 10.0, 40.0)
+    b = rng.initial_weights([1], 3, 40, 40, 10.0, 40.0)
+    np.testing.assert_array_equal(a[0], b[0])
+    assert not np.array_equal(a[0], a[1])
+    assert a.min() >= 10.0 and a.max() <= 40.0
