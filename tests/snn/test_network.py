@@ -1,0 +1,184 @@
+"""JointNetworks: delays, plasticity switches, bounds, determinism, checkpoints and bad input."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+
+from dreach.exceptions import DreachError, WeightsError
+from dreach.snn.network import JointNetworks
+from dreach.spec import NetworkSpec
+
+
+def _net(**kw) -> NetworkSpec:
+    return NetworkSpec.model_validate(kw)
+
+
+def _drive(eng: JointNetworks, n_cycles: int, reward: float = 1.0, plastic=True, seed=0):
+    """Run n_cycles with moving targets and rewards; return the stacked StepResults."""
+    rs = np.random.default_rng(seed)
+    shape = (eng.n_batch, eng.n_joints)
+    angle = np.zeros(shape)
+    out = []
+    for c in range(n_cycles):
+        target = np.full(shape, 40.0 if (c // 10) % 2 == 0 else -40.0)
+        r_up = reward * (rs.random(shape) < 0.5)
+        r_dn = reward * (rs.random(shape) < 0.5)
+        pl = np.full(eng.n_batch, plastic, dtype=bool)
+        res = eng.step(angle, target, r_up, r_dn, pl)
+        angle = angle + res.delta_deg
+        out.append(res)
+    return out
+
+
+def test_spike_reaches_targets_exactly_one_delay_later():
+    """With one sensory spike enough to fire an action neuron, the action spike comes d + 1 steps
+    after it: the input lands in the step ending at t + d and V responds in the next step."""
+    net = _net(action_neuron={"c_m_pf": 1.0, "tau_m_ms": 50.0},
+               synapse={"w_init_min": 900.0, "w_init_max": 1000.0},
+               exploration={"rate_hz": 0.0, "weight_pa": 30.0}, wta_weight_pa=0.0)
+    eng = JointNetworks(net, 1, 1, [0])
+    z = np.zeros((1, 1))
+    eng.step(z, z + 50.0, z, z, np.zeros(1, bool), record_inputs=True)
+    spk = eng.last_inputs["spikes"][0]
+    first_sensory = np.nonzero(spk[: eng.n_pre].any(axis=0))[0][0]
+    first_action = np.nonzero(spk[eng.n_pre : eng.n_pre + eng.n_post].any(axis=0))[0][0]
+    assert first_action - first_sensory == eng.d_steps + 1
+
+
+def test_zero_dopamine_leaves_weights_unchanged():
+    """No reward ever: n stays 0, so no weight moves (bit for bit), though STDP traces do."""
+    eng = JointNetworks(NetworkSpec(), 2, 2, [0, 1])
+    w0 = eng.weights()
+    _drive(eng, 20, reward=0.0)
+    np.testing.assert_array_equal(eng.weights(), w0)
+    assert np.abs(eng.ct).max() > 0.0
+
+
+def test_plastic_false_freezes_weights_bit_for_bit():
+    """plastic=False with reward on: weights identical; the plastic twin's weights do move."""
+    frozen = JointNetworks(NetworkSpec(), 1, 2, [3])
+    learning = JointNetworks(NetworkSpec(), 1, 2, [3])
+    w0 = frozen.weights()
+    _drive(frozen, 20, plastic=False)
+    _drive(learning, 20, plastic=True)
+    np.testing.assert_array_equal(frozen.weights(), w0)
+    assert np.abs(learning.weights() - w0).max() > 10.0
+
+
+def test_extreme_inputs_stay_finite_and_bounded():
+    """Huge rates, weights and learning rates for 60 cycles: no NaN, weights within [Wmin, Wmax]."""
+    net = _net(state_drive={"rate_hz": 1e6, "weight_pa": 1e5},
+               reward_drive={"rate_hz": 1e6, "weight_pa": 1e5},
+               exploration={"rate_hz": 1e6, "weight_pa": 1e5},
+               synapse={"a_plus": 1e4, "a_minus": 1e4, "tau_n_ms": 0.5, "tau_c_ms": 5000.0},
+               wta_weight_pa=-1e5)
+    eng = JointNetworks(net, 1, 2, [0])
+    res = _drive(eng, 60, reward=1.0)
+    w = eng.weights()
+    assert np.all(np.isfinite(w)) and w.min() >= 10.0 and w.max() <= 1000.0
+    for name in ("v", "i_ex", "i_in", "ct", "kplus", "kminus", "n_vt"):
+        assert np.all(np.isfinite(getattr(eng, name))), name
+    assert all(np.all(np.isfinite(r.dopamine)) for r in res)
+    # b != 0 path (flush at every dopamine spike and trigger) under the same abuse
+    eng_b = JointNetworks(_net(synapse={"b": 0.5, "a_plus": 1e3}), 1, 1, [0])
+    _drive(eng_b, 20)
+    wb = eng_b.weights()
+    assert np.all(np.isfinite(wb)) and wb.min() >= 10.0 and wb.max() <= 1000.0
+
+
+def test_checkpoint_restore_then_continue_is_bit_identical(tmp_path):
+    """save after 6 cycles, load, run 6 more == 12 uninterrupted cycles, bit for bit."""
+    net = NetworkSpec()
+    ref = JointNetworks(net, 2, 3, [7, 8])
+    res_ref = _drive(ref, 6) + _drive(ref, 6, seed=1)
+    part = JointNetworks(net, 2, 3, [7, 8])
+    _drive(part, 6)
+    path = tmp_path / "ck.npz"
+    part.save(path)
+    restored = JointNetworks.load(path, net)
+    res_b = _drive(restored, 6, seed=1)
+    for a, b in zip(res_ref[6:], res_b):
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y)
+    sd_a, sd_b = ref.state_dict(), restored.state_dict()
+    for k in sd_a:
+        np.testing.assert_array_equal(sd_a[k], sd_b[k], err_msg=k)
+
+
+def test_checkpoint_of_other_network_is_rejected(tmp_path):
+    """Wrong shape or other spec -> WeightsError (one line)."""
+    eng = JointNetworks(NetworkSpec(), 1, 2, [0])
+    path = tmp_path / "ck.npz"
+    eng.save(path)
+    with pytest.raises(WeightsError, match="shape"):
+        JointNetworks(NetworkSpec(), 1, 3, [0]).load_state_dict(dict(np.load(path)))
+    with pytest.raises(WeightsError, match="spec"):
+        JointNetworks.load(path, _net(populations={"sensory": 10}))
+    with pytest.raises(WeightsError, match="not found"):
+        JointNetworks.load(tmp_path / "missing.npz", NetworkSpec())
+
+
+def test_one_and_two_threads_give_identical_runs():
+    """Same seeds, 1 vs 2 numba threads: identical spikes and weights (counter-based RNG)."""
+    out = []
+    for threads in (1, 2):
+        numba.set_num_threads(threads)
+        eng = JointNetworks(NetworkSpec(), 2, 3, [1, 2])
+        res = _drive(eng, 8)
+        out.append((np.stack([r.s_up for r in res]), np.stack([r.s_down for r in res]),
+                    eng.weights()))
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    for a, b in zip(*out):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_same_seed_same_run_whatever_the_batch_position():
+    """Seeds [5, 9] and [9, 5]: the runs are swapped copies of each other; seed 5 twice: equal."""
+    a = JointNetworks(NetworkSpec(), 2, 2, [5, 9])
+    b = JointNetworks(NetworkSpec(), 2, 2, [9, 5])
+    ra, rb = _drive(a, 5, reward=0.0), _drive(b, 5, reward=0.0)
+    for x, y in zip(ra, rb):
+        np.testing.assert_array_equal(x.s_up[0], y.s_up[1])
+        np.testing.assert_array_equal(x.s_down[1], y.s_down[0])
+    np.testing.assert_array_equal(a.weights()[0], b.weights()[1])
+
+
+def test_decoder_and_first_cycle_sign():
+    """delta = gain (S_up - S_down); the first cycle drives the population of sign(angle - target)."""
+    net = NetworkSpec()
+    eng = JointNetworks(net, 1, 2, [0])
+    angle = np.array([[50.0, -50.0]])
+    res = eng.step(angle, np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)), np.ones(1, bool))
+    np.testing.assert_allclose(res.delta_deg, net.gain_deg_per_spike * (res.s_up - res.s_down))
+    pc = eng.population_counts()[0]
+    assert pc[0, 1] > 0 and pc[0, 0] == 0  # joint 0 is greater: 'greater' driven
+    assert pc[1, 0] > 0 and pc[1, 1] == 0  # joint 1 is smaller
+    np.testing.assert_array_equal(res.sign, [[1, -1]])
+
+
+@pytest.mark.parametrize("bad", ["shape", "nan", "reward", "plastic"])
+def test_bad_step_input_is_rejected(bad):
+    """Wrong shapes, NaN, rewards outside [0, 1] and a wrong plastic shape raise DreachError."""
+    eng = JointNetworks(NetworkSpec(), 2, 3, [0, 1])
+    z = np.zeros((2, 3))
+    args = [z, z, z, z, np.ones(2, bool)]
+    if bad == "shape":
+        args[0] = np.zeros((3, 2))
+    elif bad == "nan":
+        args[1] = np.full((2, 3), np.nan)
+    elif bad == "reward":
+        args[2] = z + 2.0
+    else:
+        args[4] = np.ones(3, bool)
+    with pytest.raises(DreachError):
+        eng.step(*args)
+
+
+def test_constructor_rejects_bad_sizes():
+    """Seeds count must equal n_batch; sizes >= 1."""
+    with pytest.raises(DreachError, match="seeds"):
+        JointNetworks(NetworkSpec(), 2, 1, [0])
+    with pytest.raises(DreachError):
+        JointNetworks(NetworkSpec(), 1, 0, [0])
