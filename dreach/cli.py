@@ -105,6 +105,40 @@ def check_dataset_cmd(
     )
 
 
+@app.command("bench-realtime")
+def bench_realtime(
+    dof: str = typer.Option("1,2,4,6,8,13,16,32,64,128,256,512,1024,2048,4096",
+                            help="comma list of DoF (UR5 up to 6, generated chain beyond)"),
+    backend: str = typer.Option("numba,nest", help="comma list: numba, nest"),
+    threads: str = typer.Option("1,2", help="comma list of thread counts"),
+    cycles: int = typer.Option(20, help="timed 150 ms control cycles per row"),
+    warmup: int = typer.Option(3, help="untimed cycles before the timed ones"),
+    loop: str = typer.Option("snn", help="snn (network step alone) or full (whole cycle); comma list"),
+    max_cycle_s: float = typer.Option(2.0, help="stop a row whose cycle takes longer (over_bound)"),
+    max_build_s: float = typer.Option(120.0, help="do not build a DoF predicted to take longer"),
+    seed: int = typer.Option(0, help="network and target seed"),
+    out: Path = typer.Option(Path("results/bench_realtime"), help="output directory"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON object as the last line"),
+) -> None:
+    """Real-time factor against DoF, numba and NEST side by side (paper Fig. 10)."""
+    import json
+
+    from . import bench_realtime as br
+
+    config = br.BenchConfig(
+        dofs=br.parse_list(dof, "--dof", int), backends=br.parse_list(backend, "--backend"),
+        threads=br.parse_list(threads, "--threads", int), loops=br.parse_list(loop, "--loop"),
+        cycles=cycles, warmup=warmup, max_cycle_s=max_cycle_s, max_build_s=max_build_s, seed=seed,
+    ).check()
+    br.ensure_out_dir(out)
+    result = br.run_bench(config, on_row=lambda row: typer.echo(br.format_row(row)))
+    paths = br.write_outputs(result, out)
+    typer.echo(br.format_summary(result["summary"]))
+    typer.echo("wrote " + ", ".join(str(p) for p in paths))
+    if json_out:
+        typer.echo(json.dumps(br.jsonable(result), sort_keys=True))
+
+
 def _out_dir(spec_obj, out: Path | None) -> Path:
     return out if out is not None else Path(spec_obj.output.dir)
 

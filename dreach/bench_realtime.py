@@ -1,0 +1,660 @@
+"""``dreach bench-realtime``: wall seconds per 150 ms control cycle against DoF, numba and NEST side by side (paper Fig. 10)."""
+
+from __future__ import annotations
+
+import gc
+import inspect
+import math
+import os
+import re
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .exceptions import DreachError
+from .reward import compute_reward
+from .spec import CHAIN_MAX_DOF, UR5_DOF, MetricsSpec, NetworkSpec, RobotSpec
+
+BACKENDS = ("numba", "nest")
+LOOPS = ("snn", "full")
+PAPER_REALTIME_DOF = 13  # paper section IV-C / Fig. 10: NEST 2 on a 2014 desktop
+NEST_BASELINE_REALTIME_DOF = {1: 4, 2: 6}  # research/nest-baseline.md, NEST 3.10 on this machine
+# nest-baseline.md: wall seconds per 150 ms step of a throw-away NEST 3.10 model (1 / 2 threads).
+NEST_BASELINE_SEC = {
+    1: {1: 0.0275, 2: 0.0561, 4: 0.133, 6: 0.208, 8: 0.304, 13: 0.585, 16: 0.765, 32: 2.57, 64: 8.59},
+    2: {1: 0.0193, 2: 0.0356, 4: 0.0703, 6: 0.142, 8: 0.219, 13: 0.365, 16: 0.461, 32: 1.51},
+}
+SUBTRACT_NEURONS = 9  # the STICK subtract block of one joint
+ROW_FIELDS = [
+    "order", "dof", "backend", "threads", "loop", "status", "note", "n_cycles", "build_s",
+    "sec_per_cycle", "p10_s", "p90_s", "rtf", "snn_sec_per_cycle", "neurons", "plastic_synapses",
+    "spikes_per_cycle", "neuron_updates_per_s", "synapse_events_per_s", "peak_rss_mb",
+]
+
+
+class BackendMissing(Exception):
+    """A simulator backend that cannot be imported here (reported as status ``missing``)."""
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """What one ``bench-realtime`` run measures."""
+
+    dofs: tuple[int, ...] = (1, 2, 4, 6, 8, 13, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096)
+    backends: tuple[str, ...] = BACKENDS
+    threads: tuple[int, ...] = (1, 2)
+    loops: tuple[str, ...] = ("snn",)
+    cycles: int = 20
+    warmup: int = 3
+    max_cycle_s: float = 2.0
+    max_build_s: float = 120.0
+    seed: int = 0
+
+    def check(self) -> BenchConfig:
+        """Raise DreachError naming the option when a value is out of range."""
+        bad = [d for d in self.dofs if not 1 <= d <= CHAIN_MAX_DOF]
+        if not self.dofs or bad:
+            raise DreachError(f"bench-realtime: --dof: values must be 1-{CHAIN_MAX_DOF}, got {bad}")
+        for name, values, allowed in (("--backend", self.backends, BACKENDS), ("--loop", self.loops, LOOPS)):
+            unknown = [v for v in values if v not in allowed]
+            if not values or unknown:
+                raise DreachError(
+                    f"bench-realtime: {name}: unknown {unknown}; allowed: {', '.join(allowed)}"
+                )
+        if not self.threads or min(self.threads) < 1:
+            raise DreachError(f"bench-realtime: --threads: values must be >= 1, got {list(self.threads)}")
+        if self.cycles < 1 or self.warmup < 0:
+            raise DreachError("bench-realtime: --cycles must be >= 1 and --warmup >= 0")
+        if not self.max_cycle_s > 0 or not self.max_build_s > 0:
+            raise DreachError("bench-realtime: --max-cycle-s and --max-build-s must be > 0")
+        return self
+
+
+def parse_list(text: str, option: str, kind: type = str) -> tuple:
+    """``"1,2,4"`` -> ``(1, 2, 4)``; raises DreachError naming ``option`` on a bad item."""
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    try:
+        return tuple(kind(t) for t in items)
+    except ValueError:
+        raise DreachError(f"bench-realtime: {option}: expected a comma list of {kind.__name__}, got {text!r}") from None
+
+
+def plan(config: BenchConfig) -> list[tuple[int, str, int, str]]:
+    """The run order (dof, loop, threads, backend): backends innermost, so they alternate A B A B."""
+    return [(d, lp, t, b) for d in config.dofs for lp in config.loops for t in config.threads
+            for b in config.backends]
+
+
+def load_engine(backend: str) -> type:
+    """The engine class of ``backend``; raises BackendMissing when it cannot be imported."""
+    try:
+        if backend == "nest":
+            from .snn.nest_backend import NestJointNetworks as engine
+        else:
+            from .snn.network import JointNetworks as engine
+    except ImportError as exc:  # the simulator (or the engine module) is not installed
+        raise BackendMissing(f"{backend}: {exc}") from None
+    return engine
+
+
+# ------------------------------------------------------------------------------ measurement
+def _rss_hwm_reset() -> None:
+    """Reset the kernel's RSS high-water mark of this process (Linux >= 4.0), if allowed."""
+    try:
+        with open("/proc/self/clear_refs", "w") as handle:
+            handle.write("5")
+    except OSError:
+        pass
+
+
+def _rss_hwm_mb() -> float:
+    """This process's RSS high-water mark (VmHWM) in MiB; ru_maxrss where /proc is absent."""
+    try:
+        with open("/proc/self/status") as handle:
+            return int(re.search(r"VmHWM:\s+(\d+)", handle.read()).group(1)) / 1024.0
+    except (OSError, AttributeError):
+        import resource
+
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def robot_for(dof: int) -> RobotSpec:
+    """The UR5 up to 6 driven joints, a generated chain beyond."""
+    return RobotSpec(kind="ur5", dof=dof) if dof <= UR5_DOF else RobotSpec(kind="chain", dof=dof)
+
+
+def network_sizes(net: NetworkSpec) -> tuple[int, int]:
+    """(neurons, plastic synapses) of one joint: 2 sensory, 2 action, 2 reward populations and
+    the subtract block; sensory -> action all-to-all plastic."""
+    p = net.populations
+    n_sensory, n_action = 2 * p.sensory, 2 * p.action
+    return n_sensory + n_action + 2 * p.reward + SUBTRACT_NEURONS, n_sensory * n_action
+
+
+def _set_threads(backend: str, engine: type, threads: int) -> dict:
+    """Thread setting for one build: numba in-process (set_num_threads), NEST as a keyword or
+    as ``local_num_threads`` in its kernel status. Returns extra constructor keywords."""
+    if backend == "numba":
+        import numba
+
+        if threads > numba.config.NUMBA_NUM_THREADS:
+            raise DreachError(
+                f"bench-realtime: --threads: numba has {numba.config.NUMBA_NUM_THREADS} threads here, "
+                f"got {threads} (set NUMBA_NUM_THREADS)"
+            )
+        numba.set_num_threads(threads)
+        return {}
+    try:
+        params = inspect.signature(engine).parameters
+    except (TypeError, ValueError):
+        params = {}
+    if "threads" in params:
+        return {"threads": threads}
+    if backend == "nest":
+        import nest
+
+        nest.SetKernelStatus({"local_num_threads": threads})
+    return {}
+
+
+def _engine_threads(backend: str, networks, requested: int) -> int:
+    """Threads the built engine really uses (NEST: its kernel status)."""
+    if backend == "nest" and type(networks).__module__.startswith("dreach.snn"):
+        import nest
+
+        return int(nest.GetKernelStatus("local_num_threads"))
+    return requested
+
+
+def _targets_deg(rng: np.random.Generator, n_full: int) -> np.ndarray:
+    return rng.uniform(-90.0, 90.0, size=n_full)
+
+
+def _pop_counts(networks, res) -> np.ndarray:
+    """(8,) spikes per population of the last cycle, summed over joints (engine's
+    ``population_counts`` order: smaller, greater, up, down, reward_up, reward_down, output+,
+    output-); only up and down when the engine cannot tell."""
+    if hasattr(networks, "population_counts"):
+        return np.asarray(networks.population_counts(), dtype=float).reshape(-1, 8).sum(axis=0)
+    out = np.zeros(8)
+    out[2], out[3] = np.sum(res.s_up), np.sum(res.s_down)
+    return out
+
+
+def synapse_events(net: NetworkSpec, counts: np.ndarray) -> float:
+    """Synaptic events of one cycle from its spike counts per population (see docs/benchmarks.md).
+
+    A sensory spike: one event at each of the 2 N_a plastic synapses it is pre of. An action
+    spike: one at each of the 2 N_s plastic synapses it is post of, plus one delivery on each of
+    its N_a winner-take-all synapses. A reward spike: its delivery to the volume transmitter plus
+    one dopamine event at each of the 2 N_s * N_a plastic synapses that transmitter serves.
+    """
+    n_s, n_a = net.populations.sensory, net.populations.action
+    sensory, action, reward = counts[0] + counts[1], counts[2] + counts[3], counts[4] + counts[5]
+    return float(sensory * 2 * n_a + action * (2 * n_s + n_a) + reward * (1 + 2 * n_s * n_a))
+
+
+class _Samples:
+    """Per-cycle wall seconds (whole cycle, network part) and spike counts, with the bound rule:
+    a timed cycle over ``bound_s`` stops the row; a warm-up cycle only beyond 10 x ``bound_s``."""
+
+    def __init__(self, warmup: int, bound_s: float) -> None:
+        self.warmup, self.bound_s = warmup, bound_s
+        self.secs: list[float] = []
+        self.snn_s: list[float] = []
+        self.counts: list[np.ndarray] = []
+
+    def over(self) -> bool:
+        """Whether the last cycle ends the row."""
+        limit = self.bound_s if len(self.secs) > self.warmup else 10.0 * self.bound_s
+        return bool(self.secs) and self.secs[-1] > limit
+
+
+class _TimedController:
+    """Wraps the real SNNController: times its step and reads the spike counts (untimed)."""
+
+    name = "snn"
+
+    def __init__(self, inner, samples: _Samples) -> None:
+        self.inner, self.samples = inner, samples
+        self.t_first: float | None = None
+        self.untimed_s = 0.0
+
+    def step(self, *args):
+        t0 = time.perf_counter()
+        if self.t_first is None:
+            self.t_first = t0
+        out = self.inner.step(*args)
+        t1 = time.perf_counter()
+        self.samples.snn_s.append(t1 - t0)
+        self.samples.counts.append(_pop_counts(self.inner.networks, out))
+        self.untimed_s = time.perf_counter() - t1
+        return out
+
+
+class _OverBound(Exception):
+    """Raised from the loop callback to stop a cycle that ran over the bound."""
+
+
+def _time_snn(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) -> None:
+    """Time ``networks.step`` alone; arm and ``towards`` reward run between steps, untimed."""
+    q = arm.reset()
+    target_full = _targets_deg(rng, arm.n_joints)
+    q[dof:] = target_full[dof:]
+    arm.set_joint_angles_deg(q)
+    q = arm.joint_angles_deg()
+    target = target_full[None, :dof]
+    prev = np.abs(q[None, :dof] - target)
+    r_up = np.zeros((1, dof))
+    r_down = np.zeros((1, dof))
+    plastic = np.ones(1, dtype=bool)
+    for _ in range(n_cycles):
+        t0 = time.perf_counter()
+        res = networks.step(q[None, :dof], target, r_up, r_down, plastic)
+        dt = time.perf_counter() - t0
+        samples.secs.append(dt)
+        samples.snn_s.append(dt)
+        samples.counts.append(_pop_counts(networks, res))
+        if samples.over():
+            return
+        cmd = q.copy()
+        cmd[:dof] += np.asarray(res.delta_deg)[0]
+        q = arm.command(cmd)
+        dist = np.abs(q[None, :dof] - target)
+        r = compute_reward("towards", prev, dist, res.s_up, res.s_down)
+        r_up, r_down, prev = r.reward_up, r.reward_down, dist
+
+
+def _time_full(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) -> None:
+    """Time whole cycles of the runner's closed loop (encode, network, decode, arm, reward, log)."""
+    from .results import StepLog
+    from .runner import Phase, SNNController, TargetSet, closed_loop
+
+    q_t = _targets_deg(rng, arm.n_joints)
+    pos, quat = arm.fk_deg(q_t)
+    targets = TargetSet(np.zeros(1, dtype=np.int64), q_t[None], pos[None], quat[None])
+    ctrl = _TimedController(SNNController(networks), samples)
+    last: list[float] = []
+
+    def on_step(_n_done: int, _step: int) -> None:
+        now = time.perf_counter()
+        start = last[0] if last else ctrl.t_first
+        samples.secs.append(now - start - ctrl.untimed_s)  # minus reading the spike counts
+        last[:] = [now]
+        if samples.over():
+            raise _OverBound
+
+    # targets never finish within the run: hold and timeout beyond it
+    metrics = MetricsSpec(timeout_steps=n_cycles + 2, hold_steps=n_cycles + 2)
+    try:
+        closed_loop(ctrl, [arm], dof, targets, [Phase("bench", "towards", "towards", steps=n_cycles)],
+                    metrics, [0], StepLog(), on_step=on_step)
+    except _OverBound:
+        pass
+
+
+def bench_one(engine: type, backend: str, dof: int, threads: int, loop: str,
+              config: BenchConfig) -> dict:
+    """Build one DoF's networks on ``backend`` and time warm-up + timed cycles (batch 1)."""
+    from .arm.env import Arm
+
+    net = NetworkSpec(backend=backend)
+    neurons, synapses = network_sizes(net)
+    row = _empty_row(dof, backend, threads, loop)
+    row.update(neurons=neurons * dof, plastic_synapses=synapses * dof)
+    kwargs = _set_threads(backend, engine, threads)
+    gc.collect()
+    _rss_hwm_reset()
+    t0 = time.perf_counter()
+    networks = engine(net, 1, dof, [config.seed], **kwargs)
+    row["build_s"] = time.perf_counter() - t0
+    actual = _engine_threads(backend, networks, threads)
+    notes = [] if actual == threads else [f"engine ran {actual} threads"]
+    arm = Arm(robot_for(dof), step_ms=net.step_ms)
+    samples = _Samples(config.warmup, config.max_cycle_s)
+    timer = _time_full if loop == "full" else _time_snn
+    try:
+        timer(networks, arm, dof, config.warmup + config.cycles, samples,
+              np.random.default_rng(config.seed))
+    finally:
+        arm.close()
+        if hasattr(networks, "close"):
+            networks.close()
+    row["peak_rss_mb"] = _rss_hwm_mb()
+    n = len(samples.secs)
+    over = samples.over()
+    if over:  # stopped: the figures are those of the cycle that ran over
+        kept = slice(n - 1, n)
+        kind = "warm-up" if n <= config.warmup else "timed"
+        notes.append(f"stopped at {kind} cycle {n}: {samples.secs[-1]:.3g} s > bound")
+    else:
+        kept = slice(config.warmup, n)
+    _fill_times(row, net, samples.secs[kept], samples.snn_s[kept], samples.counts[kept])
+    row["status"] = "over_bound" if over else "ok"
+    row["note"] = "; ".join(notes)
+    del networks
+    gc.collect()
+    return row
+
+
+def _empty_row(dof: int, backend: str, threads: int, loop: str) -> dict:
+    row = dict.fromkeys(ROW_FIELDS, math.nan)
+    row.update(dof=dof, backend=backend, threads=threads, loop=loop, status="", note="", n_cycles=0)
+    return row
+
+
+def _fill_times(row: dict, net: NetworkSpec, secs, snn_s, counts) -> None:
+    secs = np.asarray(secs, dtype=float)
+    sec = float(np.median(secs))
+    mean_counts = np.mean(np.asarray(counts, dtype=float), axis=0)
+    row.update(
+        n_cycles=len(secs), sec_per_cycle=sec, p10_s=float(np.percentile(secs, 10)),
+        p90_s=float(np.percentile(secs, 90)), rtf=net.step_ms / 1000.0 / sec,
+        snn_sec_per_cycle=float(np.median(snn_s)), spikes_per_cycle=float(mean_counts.sum()),
+        neuron_updates_per_s=row["neurons"] * net.substeps_per_step / sec,
+        synapse_events_per_s=synapse_events(net, mean_counts) / sec,
+    )
+
+
+def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
+              on_row: Callable[[dict], None] | None = None) -> dict:
+    """Every (dof, loop, threads, backend) of ``config`` in interleaved order: ``{rows, summary}``.
+
+    A backend that cannot be loaded gives ``missing`` rows. Once a (backend, threads, loop) series
+    runs over ``max_cycle_s`` (or over ``max_build_s`` to build, or is predicted to from the last
+    build's seconds per joint), its larger DoF are not built and are reported ``over_bound``.
+    """
+    config.check()
+    load_before = os.getloadavg()
+    engines: dict[str, type | str] = {}
+    for backend in config.backends:
+        try:
+            engines[backend] = loader(backend)
+        except BackendMissing as exc:
+            engines[backend] = str(exc)
+    jit_s = _warm_engines(engines, config)
+    stopped: dict[tuple, str] = {}
+    last_build: dict[tuple, tuple[int, float]] = {}
+    rows: list[dict] = []
+    for dof, loop, threads, backend in plan(config):
+        key = (backend, threads, loop)
+        engine = engines[backend]
+        predicted = None
+        if key in last_build:
+            d0, b0 = last_build[key]
+            predicted = b0 * dof / d0
+        if isinstance(engine, str):
+            row = _empty_row(dof, backend, threads, loop)
+            row.update(status="missing", note=engine)
+        elif key in stopped:
+            row = _empty_row(dof, backend, threads, loop)
+            row.update(status="over_bound", note=f"not run: {stopped[key]}")
+        elif predicted is not None and predicted > config.max_build_s:
+            row = _empty_row(dof, backend, threads, loop)
+            row.update(status="over_bound",
+                       note=f"not built: predicted build {predicted:.0f} s > {config.max_build_s:g} s")
+            stopped[key] = f"dof {dof} predicted over the build bound"
+        else:
+            row = bench_one(engine, backend, dof, threads, loop, config)
+            last_build[key] = (dof, max(row["build_s"], 1e-9))
+            if row["status"] == "over_bound":
+                stopped[key] = f"dof {dof} already over the cycle bound"
+            elif row["build_s"] > config.max_build_s:
+                stopped[key] = f"dof {dof} took {row['build_s']:.0f} s to build"
+        row["order"] = len(rows)
+        rows.append(row)
+        if on_row is not None:
+            on_row(row)
+    _restore_numba_threads()
+    summary = summarize(rows)
+    summary["jit_warmup_s"] = jit_s
+    # other work on the machine skews the figures: keep the 1-minute load average around the run
+    summary["load_avg_1min"] = {"before": load_before[0], "after": os.getloadavg()[0]}
+    summary["config"] = {k: list(v) if isinstance(v, tuple) else v
+                         for k, v in config.__dict__.items()}
+    return {"rows": rows, "summary": summary}
+
+
+def _warm_engines(engines: dict, config: BenchConfig) -> float:
+    """Compile (numba) / load (NEST) each engine once at 1 DoF so no row pays for the JIT."""
+    t0 = time.perf_counter()
+    for backend, engine in engines.items():
+        if isinstance(engine, str):
+            continue
+        _set_threads(backend, engine, 1)
+        net = NetworkSpec(backend=backend)
+        networks = engine(net, 1, 1, [config.seed])
+        z = np.zeros((1, 1))
+        for _ in range(2):
+            networks.step(z, z + 10.0, z + 1.0, z, np.ones(1, dtype=bool))
+        if hasattr(networks, "close"):
+            networks.close()
+        del networks
+    return time.perf_counter() - t0
+
+
+def _restore_numba_threads() -> None:
+    import numba
+
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+
+
+# ---------------------------------------------------------------------------------- summary
+def _fit(dofs: Sequence[float], secs: Sequence[float]) -> dict | None:
+    """Least-squares sec_per_cycle = intercept + slope * dof, and its R^2."""
+    if len(dofs) < 3:
+        return None
+    x, y = np.asarray(dofs, float), np.asarray(secs, float)
+    slope, intercept = np.polyfit(x, y, 1)
+    resid = y - (intercept + slope * x)
+    ss_tot = float(np.sum((y - y.mean()) ** 2))
+    r2 = 1.0 - float(np.sum(resid**2)) / ss_tot if ss_tot > 0 else 1.0
+    return {"s_per_joint_cycle": float(slope), "intercept_s": float(intercept), "r2": r2,
+            "points": len(x)}
+
+
+def series_name(backend: str, threads: int, loop: str) -> str:
+    """Label of one line of the figure, e.g. ``numba/1t/snn``."""
+    return f"{backend}/{threads}t/{loop}"
+
+
+def summarize(rows: list[dict]) -> dict:
+    """Largest real-time DoF and cost slope per series, numba/NEST ratio per DoF, the goals."""
+    ok = [r for r in rows if r["status"] == "ok"]
+    series: dict[str, dict] = {}
+    for r in rows:
+        name = series_name(r["backend"], r["threads"], r["loop"])
+        s = series.setdefault(name, {"largest_realtime_dof": None, "fit": None, "status": set()})
+        s["status"].add(r["status"])
+    for name, s in series.items():
+        mine = sorted((r for r in ok if series_name(r["backend"], r["threads"], r["loop"]) == name),
+                      key=lambda r: r["dof"])
+        rt = [r["dof"] for r in mine if r["rtf"] >= 1.0]
+        s["largest_realtime_dof"] = max(rt) if rt else None
+        s["fit"] = _fit([r["dof"] for r in mine], [r["sec_per_cycle"] for r in mine])
+        s["status"] = sorted(s["status"])
+    ratios = []
+    by_key = {(r["dof"], r["threads"], r["loop"], r["backend"]): r for r in ok}
+    for (dof, threads, loop, backend), r in sorted(by_key.items()):
+        other = by_key.get((dof, threads, loop, "nest"))
+        if backend == "numba" and other is not None:
+            ratios.append({"dof": dof, "threads": threads, "loop": loop,
+                           "nest_over_numba": other["sec_per_cycle"] / r["sec_per_cycle"]})
+    return {"series": series, "speed_ratio": ratios, "goals": _goals(ok, series, ratios),
+            "paper_realtime_dof": PAPER_REALTIME_DOF,
+            "nest_baseline_realtime_dof": {str(k): v for k, v in NEST_BASELINE_REALTIME_DOF.items()}}
+
+
+def _goals(ok: list[dict], series: dict, ratios: list[dict]) -> list[dict]:
+    """Issue 5 section 2, measured where this run has the rows (None: not measured)."""
+    def find(dof, backend, threads, loop):
+        return next((r for r in ok if (r["dof"], r["backend"], r["threads"], r["loop"])
+                     == (dof, backend, threads, loop)), None)
+
+    goals = []
+    r13 = find(13, "numba", 1, "snn")
+    goals.append(("numba snn, 1 thread: 13 DoF at >= 100x real time (rtf)",
+                  r13 and r13["rtf"], ">=", 100.0))
+    numba_snn = [s for n, s in series.items() if n.startswith("numba/") and n.endswith("/snn")]
+    best = max((s["largest_realtime_dof"] or 0 for s in numba_snn), default=0)
+    goals.append(("largest real-time DoF, numba snn, any thread count", best or None, ">=", 1000.0))
+    ratio13 = [x["nest_over_numba"] for x in ratios if x["dof"] == 13 and x["loop"] == "snn"]
+    goals.append(("NEST/numba seconds per cycle at 13 DoF, same run (min over threads)",
+                  min(ratio13) if ratio13 else None, ">=", 100.0))
+    pairs = [(find(6, "numba", t, "full"), find(6, "numba", t, "snn")) for t in (1, 2)]
+    fr = [f["sec_per_cycle"] / s["sec_per_cycle"] for f, s in pairs if f and s]
+    goals.append(("full/snn seconds per cycle at 6 DoF, numba (max over threads)",
+                  max(fr) if fr else None, "<=", 2.0))
+    r2 = [s["fit"]["r2"] for n, s in series.items() if n.startswith("numba/") and s["fit"]]
+    goals.append(("cost linear in DoF: R^2 of the fit, numba (min over series)",
+                  min(r2) if r2 else None, ">=", 0.98))
+    out = []
+    for text, value, op, need in goals:
+        passed = None if value is None else bool(value >= need if op == ">=" else value <= need)
+        out.append({"goal": text, "measured": value, "need": f"{op} {need:g}", "passed": passed})
+    return out
+
+
+# ----------------------------------------------------------------------------------- output
+def _clean(value):
+    """JSON/CSV-friendly scalar: NaN -> None, numpy -> Python."""
+    if isinstance(value, float | np.floating):
+        return None if math.isnan(value) else float(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def jsonable(result: dict) -> dict:
+    """``result`` with NaN as null (strict JSON)."""
+    def walk(obj):
+        if isinstance(obj, dict):
+            return {str(k): walk(v) for k, v in obj.items()}
+        if isinstance(obj, list | tuple):
+            return [walk(v) for v in obj]
+        return _clean(obj)
+
+    return walk(result)
+
+
+def write_outputs(result: dict, out_dir: Path) -> list[Path]:
+    """``bench.csv`` (one row per measurement), ``bench.json`` (rows, summary, versions) and
+    ``bench.png`` (Fig. 10 style), each written atomically."""
+    import csv
+
+    from .io import atomic_open, ensure_writable_dir, package_versions, write_json_atomic
+
+    out_dir = ensure_writable_dir(Path(out_dir))
+    csv_path, json_path, png_path = out_dir / "bench.csv", out_dir / "bench.json", out_dir / "bench.png"
+    with atomic_open(csv_path) as handle:
+        writer = csv.DictWriter(handle, fieldnames=ROW_FIELDS, lineterminator="\n")
+        writer.writeheader()
+        for row in result["rows"]:
+            writer.writerow({k: _csv_cell(row[k]) for k in ROW_FIELDS})
+    meta = jsonable(result)
+    meta["versions"] = package_versions("numpy", "numba", "nest-simulator", "pybullet")
+    write_json_atomic(json_path, meta)
+    plot_rtf(result["rows"], png_path)
+    return [csv_path, json_path, png_path]
+
+
+def _csv_cell(value):
+    value = _clean(value)
+    if value is None:
+        return ""
+    return f"{value:.6g}" if isinstance(value, float) else value
+
+
+def plot_rtf(rows: list[dict], path: Path) -> None:
+    """Real-time factor against DoF, log-log, one line per series; rtf = 1 and the paper marked."""
+    import tempfile
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    names = sorted({series_name(r["backend"], r["threads"], r["loop"]) for r in rows})
+    for i, name in enumerate(names):
+        mine = sorted((r for r in rows if series_name(r["backend"], r["threads"], r["loop"]) == name
+                       and r["status"] in ("ok", "over_bound") and not math.isnan(r["rtf"])),
+                      key=lambda r: r["dof"])
+        if not mine:
+            continue
+        color = f"C{i}"
+        style = "-" if name.startswith("numba") else "--"
+        ok = [r for r in mine if r["status"] == "ok"]
+        ax.plot([r["dof"] for r in mine], [r["rtf"] for r in mine], style, color=color, label=name)
+        ax.plot([r["dof"] for r in ok], [r["rtf"] for r in ok], "o", color=color, ms=4)
+        over = [r for r in mine if r["status"] == "over_bound"]
+        ax.plot([r["dof"] for r in over], [r["rtf"] for r in over], "x", color=color, ms=7)
+    for threads, table in NEST_BASELINE_SEC.items():
+        ax.plot(list(table), [0.15 / s for s in table.values()], ":", color="grey", lw=1,
+                label=f"NEST 3.10 baseline, {threads}t (nest-baseline.md)")
+    ax.axhline(1.0, color="k", lw=1)
+    ax.text(1.05, 1.08, "real time (rtf = 1)", fontsize=8)
+    ax.axvline(PAPER_REALTIME_DOF, color="r", lw=0.8, ls="-.")
+    ax.text(PAPER_REALTIME_DOF * 1.05, 0.02, "paper: 13 DoF", color="r", fontsize=8)
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("degrees of freedom (one network per joint)")
+    ax.set_ylabel("real-time factor (150 ms / wall s per cycle)")
+    ax.set_title("Real-time factor against DoF (cf. paper Fig. 10); x: stopped over the bound")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _fmt(value, spec: str) -> str:
+    value = _clean(value)
+    return "-" if value is None else format(value, spec)
+
+
+def format_row(row: dict) -> str:
+    """One line of the table."""
+    return (f"{row['dof']:>5} {row['backend']:<6} {row['threads']:>2}t {row['loop']:<4} "
+            f"{row['status']:<10} build {_fmt(row['build_s'], '8.3f')} s  "
+            f"{_fmt(row['sec_per_cycle'], '10.3e')} s/cycle "
+            f"[{_fmt(row['p10_s'], '.2e')}, {_fmt(row['p90_s'], '.2e')}]  "
+            f"rtf {_fmt(row['rtf'], '9.3g')}  {_fmt(row['neuron_updates_per_s'], '.3g')} nu/s  "
+            f"{_fmt(row['synapse_events_per_s'], '.3g')} se/s  {_fmt(row['peak_rss_mb'], '.0f')} MiB")
+
+
+def format_summary(summary: dict) -> str:
+    """Largest real-time DoF per series, slopes, ratios, goals, and the paper's figure."""
+    lines = ["series            largest real-time DoF   s per joint-cycle (R^2)"]
+    for name, s in summary["series"].items():
+        fit = s["fit"]
+        slope = f"{fit['s_per_joint_cycle']:.3e} (R^2 {fit['r2']:.4f})" if fit else "-"
+        lines.append(f"{name:<17} {str(s['largest_realtime_dof'] or '-'):>21}   {slope}")
+    lines.append(
+        f"paper (NEST 2, 2014 desktop): {PAPER_REALTIME_DOF} DoF in real time (Fig. 10); NEST 3.10 "
+        f"on this machine (nest-baseline.md): about {NEST_BASELINE_REALTIME_DOF[1]} (1 thread) / "
+        f"{NEST_BASELINE_REALTIME_DOF[2]} (2 threads)")
+    if summary["speed_ratio"]:
+        lines.append("NEST / numba seconds per cycle: " + ", ".join(
+            f"{x['dof']} DoF {x['threads']}t {x['loop']}: {x['nest_over_numba']:.0f}x"
+            for x in summary["speed_ratio"]))
+    for g in summary["goals"]:
+        mark = {True: "PASS", False: "FAIL", None: "n/a "}[g["passed"]]
+        lines.append(f"[{mark}] {g['goal']} {g['need']}: measured {_fmt(g['measured'], '.4g')}")
+    return "\n".join(lines)
+
+
+def ensure_out_dir(out_dir: Path) -> Path:
+    """Check the output directory before a long run (raises OutputError naming it)."""
+    from .io import ensure_writable_dir
+
+    return ensure_writable_dir(Path(out_dir))

@@ -1,0 +1,171 @@
+"""``dreach bench-realtime``: interleaved order, row fields and their arithmetic, missing and
+over-bound paths (fake engine), and a real smoke run of both backends through the CLI."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import pytest
+
+from dreach import bench_realtime as br
+from dreach.spec import NetworkSpec
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class _Result(NamedTuple):
+    s_up: np.ndarray
+    s_down: np.ndarray
+    delta_deg: np.ndarray
+    sign: np.ndarray
+    dopamine: np.ndarray
+
+
+class FakeNetworks:
+    """The engine API (constructor, step, population_counts, weight_means) with fixed spike
+    counts per joint and cycle: 30 smaller, 60 up, 40 down, 5 reward_up, 1 output+."""
+
+    built: list = []
+
+    def __init__(self, net, n_batch, n_joints, seeds):
+        self.net, self.shape = net, (n_batch, n_joints)
+        self.calls = 0
+        FakeNetworks.built.append(n_joints)
+
+    def step(self, angle_deg, target_deg, reward_up, reward_down, plastic):
+        assert np.shape(angle_deg) == self.shape and np.shape(plastic) == (self.shape[0],)
+        self.calls += 1
+        up, down = np.full(self.shape, 60), np.full(self.shape, 40)
+        return _Result(up, down, self.net.gain_deg_per_spike * (up - down),
+                       np.ones(self.shape, np.int8), np.zeros(self.shape + (2,)))
+
+    def population_counts(self):
+        """smaller, greater, up, down, reward_up, reward_down, output+, output- per joint."""
+        return np.broadcast_to(np.array([30, 0, 60, 40, 5, 0, 1, 0]), self.shape + (8,))
+
+    def weight_means(self):
+        return np.full(self.shape, 20.0), np.full(self.shape, 20.0)
+
+
+def _loader_nest_missing(backend):
+    if backend == "nest":
+        raise br.BackendMissing("nest: simulated absence")
+    return FakeNetworks
+
+
+def test_interleaved_order_fields_and_missing_backend():
+    """Backends alternate within each DoF; the absent one gives 'missing' rows, not none."""
+    config = br.BenchConfig(dofs=(1, 2), backends=("numba", "nest"), threads=(1,),
+                            loops=("snn", "full"), cycles=3, warmup=1)
+    result = br.run_bench(config, loader=_loader_nest_missing)
+    rows = result["rows"]
+    keys = [(r["dof"], r["loop"], r["backend"]) for r in rows]
+    assert keys == [(1, "snn", "numba"), (1, "snn", "nest"), (1, "full", "numba"),
+                    (1, "full", "nest"), (2, "snn", "numba"), (2, "snn", "nest"),
+                    (2, "full", "numba"), (2, "full", "nest")]
+    assert [r["order"] for r in rows] == list(range(8))
+    assert all(set(br.ROW_FIELDS) <= set(r) for r in rows)
+    assert [r["status"] for r in rows] == ["ok", "missing"] * 4
+    assert all("simulated absence" in r["note"] for r in rows if r["backend"] == "nest")
+    net = NetworkSpec()
+    for r in rows[::2]:
+        assert r["n_cycles"] == 3
+        assert r["neurons"] == 109 * r["dof"] and r["plastic_synapses"] == 1600 * r["dof"]
+        assert r["rtf"] == pytest.approx(0.15 / r["sec_per_cycle"], rel=1e-12)
+        assert r["p10_s"] <= r["sec_per_cycle"] <= r["p90_s"]
+        assert r["neuron_updates_per_s"] == pytest.approx(
+            r["neurons"] * net.substeps_per_step / r["sec_per_cycle"], rel=1e-12)
+        # per joint: 30 sensory spikes x 40 plastic synapses, 100 action spikes x (40 plastic
+        # + 20 WTA), 5 reward spikes x (1 volume transmitter + 800 dopamine synapses)
+        assert r["spikes_per_cycle"] == 136 * r["dof"]
+        assert r["synapse_events_per_s"] == pytest.approx(
+            (30 * 40 + 100 * 60 + 5 * 801) * r["dof"] / r["sec_per_cycle"], rel=1e-12)
+        assert r["peak_rss_mb"] > 10
+        if r["loop"] == "full":  # the whole cycle contains the network call
+            assert r["sec_per_cycle"] > r["snn_sec_per_cycle"]
+    series = result["summary"]["series"]
+    assert series["nest/1t/snn"]["largest_realtime_dof"] is None
+    assert series["numba/1t/snn"]["status"] == ["ok"]
+
+
+@pytest.mark.parametrize(("warmup", "loop", "kind"), [(2, "snn", "warm-up"), (0, "full", "timed")])
+def test_over_bound_stops_after_first_cycle_and_skips_larger_dof(warmup, loop, kind):
+    """A tiny bound: the first cycle stops the row, larger DoF of that series are not built."""
+    FakeNetworks.built = []
+    config = br.BenchConfig(dofs=(1, 2, 4), backends=("numba",), threads=(1,), loops=(loop,),
+                            cycles=5, warmup=warmup, max_cycle_s=1e-12)
+    rows = br.run_bench(config, loader=lambda b: FakeNetworks)["rows"]
+    assert [r["status"] for r in rows] == ["over_bound"] * 3
+    # warm-up cycles stop only beyond 10 x the bound; 1e-11 s is far beyond it too
+    assert rows[0]["n_cycles"] == 1 and f"stopped at {kind} cycle 1" in rows[0]["note"]
+    assert rows[0]["rtf"] == pytest.approx(0.15 / rows[0]["sec_per_cycle"])
+    assert all(np.isnan(r["sec_per_cycle"]) and "not run" in r["note"] for r in rows[1:])
+    assert FakeNetworks.built == [1, 1]  # the 1-DoF warm-up build, then only the 1-DoF row
+
+
+def test_build_bound_predicts_and_skips():
+    """A build bound below the measured build time stops the series at the next DoF."""
+    config = br.BenchConfig(dofs=(1, 64), backends=("numba",), threads=(1,), cycles=2,
+                            warmup=0, max_build_s=1e-12)
+    rows = br.run_bench(config, loader=lambda b: FakeNetworks)["rows"]
+    assert rows[0]["status"] == "ok" and rows[1]["status"] == "over_bound"
+    assert "not run" in rows[1]["note"]
+
+
+def test_load_engine_reports_missing_module(monkeypatch):
+    """An engine module that cannot be imported raises BackendMissing (the 'missing' path)."""
+    monkeypatch.setitem(sys.modules, "dreach.snn.nest_backend", None)
+    with pytest.raises(br.BackendMissing, match="nest"):
+        br.load_engine("nest")
+
+
+def test_linear_fit_recovers_slope():
+    """The cost slope: exact line in, slope, intercept and R^2 = 1 out."""
+    dofs = [1, 4, 16, 64]
+    fit = br._fit(dofs, [0.002 + 3e-4 * d for d in dofs])
+    assert fit["s_per_joint_cycle"] == pytest.approx(3e-4, rel=1e-9)
+    assert fit["intercept_s"] == pytest.approx(0.002, rel=1e-9)
+    assert fit["r2"] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_real_engines_cli_smoke(tmp_path):
+    """numba and NEST, both loops, 1 and 2 DoF, through the CLI: CSV, PNG, JSON last line."""
+    out = tmp_path / "bench"
+    proc = subprocess.run(
+        [sys.executable, "-m", "dreach.cli", "bench-realtime", "--dof", "1,2", "--backend",
+         "numba,nest", "--threads", "1", "--cycles", "2", "--warmup", "1", "--loop", "snn,full",
+         "--out", str(out), "--json"],
+        capture_output=True, text=True, cwd=ROOT, timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    rows = result["rows"]
+    assert [(r["dof"], r["loop"], r["backend"]) for r in rows] == [
+        (d, lp, b) for d in (1, 2) for lp in ("snn", "full") for b in ("numba", "nest")]
+    assert [r["status"] for r in rows] == ["ok"] * 8, [r["note"] for r in rows]
+    for r in rows:
+        assert r["n_cycles"] == 2 and r["threads"] == 1
+        assert r["rtf"] == pytest.approx(0.15 / r["sec_per_cycle"], rel=1e-9)
+        assert r["build_s"] > 0 and r["peak_rss_mb"] > 50
+    summary = result["summary"]
+    assert summary["paper_realtime_dof"] == 13
+    assert {x["dof"] for x in summary["speed_ratio"]} == {1, 2}
+    with open(out / "bench.csv") as handle:
+        table = list(csv.DictReader(handle))
+    assert list(table[0]) == br.ROW_FIELDS and len(table) == 8
+    assert (out / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "13 DoF in real time" in proc.stdout
+
+
+def test_cli_bad_option_is_one_line():
+    proc = subprocess.run(
+        [sys.executable, "-m", "dreach.cli", "bench-realtime", "--backend", "numba,brian"],
+        capture_output=True, text=True, cwd=ROOT,
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        "error: bench-realtime: --backend: unknown ['brian']; allowed: numba, nest"]
