@@ -7,16 +7,14 @@ renamed, so an interrupted or failed run never leaves a half-written file.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
-import os
 import subprocess
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from .exceptions import DatasetError, WeightsError
@@ -81,24 +79,25 @@ def make_networks(spec: ExperimentSpec, seeds: list[int]):
 
 
 def load_weights(networks, path: Path) -> None:
-    """Restore a checkpoint into ``networks`` (raises WeightsError when it does not fit)."""
-    if not Path(path).exists():
-        raise WeightsError(f"{path}: weights file not found")
-    networks.load_state(path)
+    """Restore a checkpoint into ``networks``; WeightsError naming the file when it does not fit."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            state = {k: npz[k] for k in npz.files}
+    except FileNotFoundError:
+        raise WeightsError(f"{path}: weights file not found") from None
+    except (OSError, ValueError) as exc:
+        raise WeightsError(f"{path}: not a readable .npz checkpoint ({exc})") from None
+    try:
+        networks.load_state_dict(state)
+    except WeightsError as exc:
+        raise WeightsError(f"{path}: {str(exc).removeprefix('checkpoint: ')}") from None
 
 
 def save_weights(networks, path: Path) -> None:
-    """Write the networks' checkpoint atomically."""
+    """Write the networks' checkpoint (atomically: temporary file, then rename)."""
     ensure_writable_dir(path.parent)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".npz", dir=path.parent)
-    os.close(fd)
-    try:
-        networks.save(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+    networks.save(path)
 
 
 # ------------------------------------------------------------------------------------- outputs
@@ -113,13 +112,14 @@ def _git_commit() -> str:
 
 def _write_outputs(out_dir: Path, spec: ExperimentSpec, results: list[LoopResult],
                    step_logs: list[StepLog], command: str, wall_s: float,
-                   extra: dict | None = None) -> pd.DataFrame:
+                   extra: dict | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     rows = [row for res in results for row in res.target_rows]
     targets = pd.DataFrame(rows, columns=TARGET_COLUMNS)
     write_csv(targets, out_dir / "targets.csv")
+    steps = pd.concat([log.frame() for log in step_logs], ignore_index=True) if step_logs \
+        else pd.DataFrame()
     if spec.output.steps_csv:
-        frames = [log.frame() for log in step_logs]
-        write_csv(pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(), out_dir / "steps.csv")
+        write_csv(steps, out_dir / "steps.csv")
     text = resolved_yaml(spec)
     write_text_atomic(out_dir / "spec.resolved.yaml", text)
     manifest = {
@@ -136,7 +136,7 @@ def _write_outputs(out_dir: Path, spec: ExperimentSpec, results: list[LoopResult
     }
     manifest.update(extra or {})
     write_json_atomic(out_dir / "manifest.json", manifest)
-    return targets
+    return targets, steps
 
 
 def _progress(total: int | None, label: str) -> tuple[Callable, Callable]:
@@ -245,14 +245,14 @@ def _execute(spec: ExperimentSpec, out_dir: Path, do_train: bool, do_eval: bool,
             arm.close()
     wall_s = time.perf_counter() - start
     command = "run" if do_train and do_eval else ("train" if do_train else "evaluate")
-    targets = _write_outputs(out_dir, spec, results, logs, command, wall_s,
+    targets, steps = _write_outputs(out_dir, spec, results, logs, command, wall_s,
                              {"weights_in": str(weights) if weights else None,
                               "realtime": pacer.stats() if pacer else None})
     summary = summarize_targets(targets)
     if spec.output.plots and not targets.empty:
         from .plots import plot_run
 
-        plot_run(out_dir, targets, logs, spec)
+        plot_run(out_dir, targets, steps, spec)
     return ExperimentResult(out_dir, targets, summary, any(r.interrupted for r in results), wall_s,
                             pacer.stats() if pacer else None)
 

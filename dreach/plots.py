@@ -26,7 +26,7 @@ def _save(fig, path: Path) -> None:
             os.unlink(tmp)
 
 
-def plot_run(out_dir: Path, targets: pd.DataFrame, step_logs, spec) -> list[Path]:
+def plot_run(out_dir: Path, targets: pd.DataFrame, steps: pd.DataFrame, spec) -> list[Path]:
     """Reached share per phase; for the SNN's first seed and joint, the Fig. 9 panels."""
     written = []
     fig, ax = plt.subplots(figsize=(7, 3.2))
@@ -40,8 +40,6 @@ def plot_run(out_dir: Path, targets: pd.DataFrame, step_logs, spec) -> list[Path
     path = Path(out_dir) / "reached.png"
     _save(fig, path)
     written.append(path)
-    frames = [log.frame() for log in step_logs if log.enabled]
-    steps = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
     if not steps.empty:
         snn = steps[(steps["controller"] == "snn") & (steps["seed"] == spec.runs.seeds[0])
                     & (steps["joint"] == 0)]
