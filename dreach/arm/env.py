@@ -42,6 +42,7 @@ UR5_LOWER_DEG = -UR5_UPPER_DEG
 TOOL_FRAME = "tool0"
 DYNAMIC_TIMESTEP_S = 1.0 / 240.0
 PYBULLET_MAX_LINK_INDEX = 126  # getLinkState fails beyond this link index (measured)
+CHAIN_DYNAMIC_MAX_DOF = 7  # pybullet position control of longer chains diverges (measured)
 
 
 @contextlib.contextmanager
@@ -125,6 +126,10 @@ class Arm:
     Starting State:
         all joints at 0 deg (the paper's start pose).
 
+    Dynamic stepping of the chain (no gravity) is offered up to 7 joints only: with 8 joints
+    pybullet misses a 10 deg command by 0.4 deg after 3 cycles, with 16 by 20 deg, with 64 it
+    diverges (measured; more solver iterations or heavier links did not help).
+
     For a chain, pybullet loads lazily (dynamic stepping, the GUI or :meth:`pybullet_tool_pose`);
     its FK comes from :func:`dreach.arm.chain.chain_fk` (pybullet's getLinkState cannot reach
     link indices above 126), so a 4096-joint chain stays cheap.
@@ -142,6 +147,15 @@ class Arm:
         else:
             self.joint_names = chain_joint_names(self.n_joints)
             self.urdf_path = chain_urdf_path(self.n_joints)
+        if (
+            self.kind == "chain"
+            and robot.stepping == "dynamic"
+            and self.n_joints > CHAIN_DYNAMIC_MAX_DOF
+        ):
+            raise RobotError(
+                f"chain: dynamic stepping supports dof <= {CHAIN_DYNAMIC_MAX_DOF}, got "
+                f"{self.n_joints} (pybullet's position control diverges); use stepping: kinematic"
+            )
         self.lower_deg, self.upper_deg = robot_limits_deg(self.kind, self.n_joints)
         self.max_step_deg = robot.max_speed_deg_s * self.step_ms / 1000.0
         self._q_deg = np.zeros(self.n_joints)
@@ -163,7 +177,8 @@ class Arm:
             mode = p.GUI if self.robot.gui else p.DIRECT
             self._client = bullet_client.BulletClient(connection_mode=mode)
             c = self._client
-            c.setGravity(0.0, 0.0, -9.81)
+            # the chain is a kinematic scaling toy: no gravity (its 0.1 kg links would sag)
+            c.setGravity(0.0, 0.0, -9.81 if self.kind == "ur5" else 0.0)
             c.setTimeStep(DYNAMIC_TIMESTEP_S)
             self._body = c.loadURDF(str(self.urdf_path), useFixedBase=True)
         index = {}

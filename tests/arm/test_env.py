@@ -147,3 +147,14 @@ def test_dynamic_mode_reaches_nearby_command() -> None:
             assert np.all(np.abs(new - q) <= arm.max_step_deg + 0.5)
             q = new
         np.testing.assert_allclose(q, target, atol=DYN_TOL_DEG)
+
+
+def test_dynamic_chain_small_and_refused_when_long() -> None:
+    """A 7-joint chain in dynamic mode reaches a 10 deg command within 0.5 deg in 3 cycles;
+    longer chains are refused with a RobotError (pybullet diverges on them)."""
+    with Arm(RobotSpec(kind="chain", dof=7, stepping="dynamic")) as arm:
+        for _ in range(3):
+            q = arm.command(np.full(7, 10.0))
+        np.testing.assert_allclose(q, 10.0, atol=DYN_TOL_DEG)
+    with pytest.raises(RobotError, match="dynamic stepping supports dof <= 7"):
+        Arm(RobotSpec(kind="chain", dof=8, stepping="dynamic"))
