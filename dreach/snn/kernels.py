@@ -18,8 +18,10 @@ Equations (h = resolution, all times relative to the cycle start T0, T_j = (j + 
   For b = 0 and n >= 0 the weight moves monotonically between events, so this equals NEST's
   piecewise-clipped result; for b != 0 every synapse is also flushed at each dopamine arrival and
   each volume-transmitter trigger, as NEST clips there.
-* Random numbers: ``u = mix64(key + counter * GAMMA)`` (splitmix64) with a key per
-  (seed, joint, neuron, stream) and the global grid step as counter: independent of threads.
+* Random numbers: ``z = mix64(key + counter * GAMMA)`` (splitmix64) with a key per
+  (seed, joint, neuron, stream); the Poisson sources use the global grid step s as counter, one
+  hash (counter s // 2) giving the 32-bit uniforms of steps s (high half) and s + 1 (low half).
+  Nothing depends on threads or scheduling.
 """
 
 from __future__ import annotations
@@ -53,6 +55,9 @@ _S27 = np.uint64(27)
 _S31 = np.uint64(31)
 _S11 = np.uint64(11)
 _INV53 = 1.0 / 9007199254740992.0
+_S32 = np.uint64(32)
+_LO32 = np.uint64(0xFFFFFFFF)
+_INV32 = 1.0 / 4294967296.0
 
 
 @njit(**NJIT_FLAGS)
@@ -80,11 +85,25 @@ def uniform(key, counter):
 
 
 @njit(**NJIT_FLAGS)
-def poisson_count(key, key_big, counter, lam, p0):
-    """Poisson(lam) spike count of one grid step (``p0 = exp(-lam)``); inversion, normal if lam > 30."""
-    if lam <= 0.0:
+def step_uniform(key, counter):
+    """Uniform in [0, 1) (32-bit) of grid step ``counter``: one hash serves two steps."""
+    z = mix64(np.uint64(key) + np.uint64(counter >> 1) * _GAMMA)
+    return half_uniform(z, counter)
+
+
+@njit(**NJIT_FLAGS)
+def half_uniform(z, counter):
+    """The high (even counter) or low (odd counter) 32 bits of the hash z as a uniform."""
+    if (counter & 1) == 0:
+        return float(z >> _S32) * _INV32
+    return float(z & _LO32) * _INV32
+
+
+@njit(**NJIT_FLAGS)
+def poisson_from_u(u, key_big, counter, lam, p0):
+    """Poisson(lam) count from the uniform u (``p0 = exp(-lam)``); inversion, normal if lam > 30."""
+    if lam <= 0.0 or u <= p0:
         return 0
-    u = uniform(key, counter)
     if lam <= 30.0:
         k = 0
         p = p0
@@ -99,6 +118,14 @@ def poisson_count(key, key_big, counter, lam, p0):
     z = math.sqrt(-2.0 * math.log(1.0 - u)) * math.cos(2.0 * math.pi * u2)
     x = math.floor(lam + math.sqrt(lam) * z + 0.5)
     return int(x) if x > 0.0 else 0
+
+
+@njit(**NJIT_FLAGS)
+def poisson_count(key, key_big, counter, lam, p0):
+    """Poisson(lam) spike count of grid step ``counter`` of the stream ``key``."""
+    if lam <= 0.0:
+        return 0
+    return poisson_from_u(step_uniform(key, counter), key_big, counter, lam, p0)
 
 
 @njit(**NJIT_FLAGS)
@@ -123,6 +150,26 @@ def iaf_update(v, i_ex, i_in, refr, in_ex, in_in, p22, p21ex, p21in, p11ex, p11i
     if v >= theta:
         return v_reset, i_ex, i_in, nref, True
     return v, i_ex, i_in, refr, False
+
+
+@njit(**NJIT_FLAGS)
+def draw_counts(seeds, n_joints, cycle, n_steps, lam, pops, out):
+    """Source counts out[g, i, j] exactly as run_cycle draws them (for the NEST backend).
+
+    Kept in this module: numba's cache does not track functions inlined from other modules.
+    """
+    for g in range(lam.shape[0]):
+        seed = seeds[g // n_joints]
+        joint = g % n_joints
+        for i in range(pops.shape[0]):
+            la = lam[g, pops[i]]
+            if la <= 0.0:
+                continue
+            p0 = math.exp(-la)
+            key = stream_key(seed, joint, i, STREAM_POISSON)
+            key_big = stream_key(seed, joint, i, STREAM_POISSON_BIG)
+            for j in range(n_steps):
+                out[g, i, j] = poisson_count(key, key_big, cycle * n_steps + j, la, p0)
 
 
 @njit(**NJIT_FLAGS)
@@ -166,7 +213,6 @@ def run_cycle(
     lam,
     in_steps,
     nprm,
-    nref,
     pop_w,
     n_s,
     n_a,
@@ -180,20 +226,18 @@ def run_cycle(
     tab,
     trig_steps,
     flush_each,
-    v,
-    i_ex,
-    i_in,
-    refr,
-    ring_ex,
-    ring_in,
+    st,
+    ring,
     sv,
     sring,
+    scount,
     kplus,
     kminus,
     w,
     ct,
     hl,
     pring,
+    pcount,
     dring,
     n_vt,
     sign_latched,
@@ -212,8 +256,10 @@ def run_cycle(
         lam: (G, 6) Poisson mean per neuron per step of the sources onto the populations
             [smaller, greater, up, down, reward_up, reward_down].
         in_steps: (G, 2, 2) arrival steps of the two V_t kicks onto input1/input2.
-        nprm: (n_iaf, 8) P22, P21ex, P21in, P11ex, P11in, P20*I_e, theta, V_reset (rel. E_L).
-        nref: (n_iaf,) refractory steps. pop_w: (6,) weight (pA) of each population's source.
+        nprm: (9, n_iaf) P22, P21ex, P21in, P11ex, P11in, P20*I_e, theta, V_reset (rel. E_L),
+            refractory steps (as float). pop_w: (6,) weight (pA) of each population's source.
+        st: (G, 4, n_iaf) iaf state rows V (rel. E_L), I_ex, I_in, refractory steps left.
+        ring: (G, d, 2, n_iaf) inputs (pA) arriving per step, excitatory and inhibitory.
         stick_conn: (n_conn, 4) pre, post, delay_steps, channel; stick_conn_w: (n_conn,) weight.
         stick_prm: (4,) h/tau_m, tau_f/tau_m (1 - e^{-h/tau_f}), e^{-h/tau_f}, V_t.
         syn_prm: (4,) Wmin, Wmax, 1/tau_n, b-increment factor (b * tau_c * (1 - e^{-h/tau_c})).
@@ -221,248 +267,296 @@ def run_cycle(
             A_plus e^{T/tau_c - T/tau_plus}, A_minus e^{T/tau_c - T/tau_minus}, e^{-kappa h},
             (1 - e^{-kappa h}) / kappa; row n_steps-1 also gives the end-of-cycle rescaling.
         trig_steps: volume-transmitter trigger interval in steps (flushes when flush_each).
-        nspk: (G, n_iaf + 9) spike count of every neuron in this cycle (zeroed here).
-        rec: (G, n_iaf, n_steps) int32 recording of the drawn source counts, or shape (0, 0, 0).
-        rec_spk: (G, n_iaf + 9, n_steps) bool spike raster when recording, else shape (0, 0, 0).
+        pring, pcount: (G, d, n_post) indices of the action neurons that spiked per ring slot,
+            and how many (they reach their synapses d later).
+        scount: (G, R) number of STICK inputs pending per ring slot (idle steps are skipped).
+        nspk: (G, n_iaf + 9) spike count of every neuron in this cycle.
+        rec: (G, n_iaf, n_steps) int32 recording of the drawn source counts, or shape (G, 0, 0).
+        rec_spk: (G, n_iaf + 9, n_steps) bool spike raster when recording, else shape (G, 0, 0).
     """
-    n_g = v.shape[0]
-    n_iaf = v.shape[1]
+    n_g = st.shape[0]
+    do_rec = rec.shape[1] > 0
+    for g in prange(n_g):
+        b = g // n_joints
+        rec_g = rec[g]
+        rsp_g = rec_spk[g]
+        res = _cycle_one(
+            g % n_joints, seeds[b], plastic[b], cycle * n_steps, n_steps, lam[g], in_steps[g],
+            nprm, pop_w, n_s, n_a, n_r, d_steps, w_wta, stick_conn, stick_conn_w, stick_prm,
+            syn_prm, tab, trig_steps, flush_each, st[g], ring[g], sv[g], sring[g], scount[g], kplus[g], kminus[g], w[g], ct[g], hl[g],
+            pring[g], pcount[g], dring[g], n_vt[g], nspk[g], do_rec, rec_g, rsp_g,
+        )
+        s_up[g] = res[0]
+        s_down[g] = res[1]
+        sign_out[g] = res[2]
+        if res[2] != 0:
+            sign_latched[g] = res[2]
+        dopa_mean[g, 0] = res[3]
+        dopa_mean[g, 1] = res[4]
+
+
+@njit(**NJIT_FLAGS)
+def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s, n_a, n_r,
+               d_steps, w_wta, stick_conn, stick_conn_w, stick_prm, syn_prm, tab, trig_steps,
+               flush_each, st, ring, sv, sring, scount, kplus,
+               kminus, w, ct, hl, pring, pcount, dring, n_vt, nspk, do_rec, rec, rec_spk):
+    """One network's cycle (all arrays are this network's views); returns the cycle's outputs."""
+    n_iaf = st.shape[1]
     n_pre = 2 * n_s
     n_post = 2 * n_a
-    r_stick = sring.shape[1]
+    up0 = n_pre
+    rw0 = n_pre + n_post
+    r_stick = sring.shape[0]
     n_conn = stick_conn.shape[0]
     w_min = syn_prm[0]
     w_max = syn_prm[1]
     inv_tau_n = syn_prm[2]
     b_inc = syn_prm[3]
-    do_rec = rec.shape[0] > 0
-    g0 = cycle * n_steps
-    up0 = n_pre
-    rw0 = n_pre + n_post
-    for g in prange(n_g):
-        b = g // n_joints
-        joint = g % n_joints
-        seed = seeds[b]
-        learn = plastic[b]
-        # per-neuron source parameters for this cycle
-        keys = np.empty(n_iaf, dtype=np.uint64)
-        keys_big = np.empty(n_iaf, dtype=np.uint64)
-        lam_n = np.zeros(n_iaf)
-        p0_n = np.ones(n_iaf)
-        w_n = np.zeros(n_iaf)
+    # the Poisson sources of this cycle: only neurons whose source has a nonzero rate
+    src = np.empty(n_iaf, dtype=np.int64)
+    keys = np.empty(n_iaf, dtype=np.uint64)
+    keys_big = np.empty(n_iaf, dtype=np.uint64)
+    zc = np.zeros(n_iaf, dtype=np.uint64)
+    lam_n = np.empty(n_iaf)
+    p0_n = np.empty(n_iaf)
+    w_n = np.empty(n_iaf)
+    n_src = 0
+    for i in range(n_iaf):
+        if i < n_s:
+            pop = 0
+        elif i < n_pre:
+            pop = 1
+        elif i < n_pre + n_a:
+            pop = 2
+        elif i < rw0:
+            pop = 3
+        elif i < rw0 + n_r:
+            pop = 4
+        else:
+            pop = 5
+        if lam[pop] > 0.0:
+            src[n_src] = i
+            lam_n[n_src] = lam[pop]
+            p0_n[n_src] = math.exp(-lam[pop])
+            w_n[n_src] = pop_w[pop]
+            keys[n_src] = stream_key(seed, joint, i, STREAM_POISSON)
+            keys_big[n_src] = stream_key(seed, joint, i, STREAM_POISSON_BIG)
+            n_src += 1
+    spk = np.zeros(n_iaf, dtype=np.bool_)
+    fired_list = np.empty(n_iaf, dtype=np.int64)
+    sspk = np.zeros(N_STICK, dtype=np.bool_)
+    for i in range(n_iaf + N_STICK):
+        nspk[i] = 0
+    a0 = 0.0
+    a1 = 0.0
+    nt0 = n_vt[0]
+    nt1 = n_vt[1]
+    dsum0 = 0.0
+    dsum1 = 0.0
+    cnt_up = 0
+    cnt_down = 0
+    first_sign = 0
+    for j in range(n_steps):
+        gs = g0 + j
+        slot = gs % d_steps
+        # ---- 1. iaf_psc_exp neurons (NEST order); one state array and one ring so it vectorises
         for i in range(n_iaf):
-            if i < n_s:
-                pop = 0
-            elif i < n_pre:
-                pop = 1
-            elif i < n_pre + n_a:
-                pop = 2
-            elif i < rw0:
-                pop = 3
-            elif i < rw0 + n_r:
-                pop = 4
-            else:
-                pop = 5
-            lam_n[i] = lam[g, pop]
-            p0_n[i] = math.exp(-lam[g, pop])
-            w_n[i] = pop_w[pop]
-            keys[i] = stream_key(seed, joint, i, STREAM_POISSON)
-            keys_big[i] = stream_key(seed, joint, i, STREAM_POISSON_BIG)
-        spk = np.zeros(n_iaf, dtype=np.bool_)
-        for i in range(n_iaf + N_STICK):
-            nspk[g, i] = 0
-        sspk = np.zeros(N_STICK, dtype=np.bool_)
-        a_vt = np.zeros(2)
-        nt_vt = np.zeros(2)
-        nt_vt[0] = n_vt[g, 0]
-        nt_vt[1] = n_vt[g, 1]
-        dsum0 = 0.0
-        dsum1 = 0.0
-        cnt_up = 0
-        cnt_down = 0
-        first_sign = 0
-        for j in range(n_steps):
-            gs = g0 + j
-            slot = gs % d_steps
-            sslot = gs % r_stick
-            # ---- 1. iaf_psc_exp neurons
-            for i in range(n_iaf):
-                vv, ie, ii, rr, fired = iaf_update(
-                    v[g, i], i_ex[g, i], i_in[g, i], refr[g, i], ring_ex[g, slot, i],
-                    ring_in[g, slot, i], nprm[i, 0], nprm[i, 1], nprm[i, 2], nprm[i, 3],
-                    nprm[i, 4], nprm[i, 5], nprm[i, 6], nprm[i, 7], nref[i],
-                )
-                v[g, i] = vv
-                i_ex[g, i] = ie
-                i_in[g, i] = ii
-                refr[g, i] = rr
-                ring_ex[g, slot, i] = 0.0
-                ring_in[g, slot, i] = 0.0
-                spk[i] = fired
-                if fired:
-                    nspk[g, i] += 1
-                    if do_rec:
-                        rec_spk[g, i, j] = True
-            # ---- 2. STICK subtract block (external V_t kicks onto the input neurons)
-            for k in range(2):
-                if in_steps[g, k, 0] == j or in_steps[g, k, 1] == j:
-                    sring[g, sslot, CH_V, k] += stick_prm[3]
+            r = st[3, i]
+            vi = st[0, i]
+            vn = vi * nprm[0, i] + st[1, i] * nprm[1, i] + st[2, i] * nprm[2, i] + nprm[5, i]
+            vi = vn if r == 0.0 else vi
+            r = r - 1.0 if r > 0.0 else 0.0
+            st[1, i] = st[1, i] * nprm[3, i] + ring[slot, 0, i]
+            st[2, i] = st[2, i] * nprm[4, i] + ring[slot, 1, i]
+            ring[slot, 0, i] = 0.0
+            ring[slot, 1, i] = 0.0
+            f = vi >= nprm[6, i]
+            st[0, i] = nprm[7, i] if f else vi
+            st[3, i] = nprm[8, i] if f else r
+            spk[i] = f
+        n_fired = 0
+        for i in range(n_iaf):
+            if spk[i]:
+                fired_list[n_fired] = i
+                n_fired += 1
+        for m in range(n_fired):
+            i = fired_list[m]
+            nspk[i] += 1
+            if do_rec:
+                rec_spk[i, j] = True
+        # ---- 2. STICK subtract block (skipped while no input is pending and g_e = g_f = 0)
+        sslot = gs % r_stick
+        for k in range(2):
+            if in_steps[k, 0] == j or in_steps[k, 1] == j:
+                sring[sslot, CH_V, k] += stick_prm[3]
+                scount[sslot] += 1
+        idle = scount[sslot] == 0
+        if idle:
+            for k in range(N_STICK):
+                if sv[1, k] != 0.0 or sv[2, k] != 0.0:
+                    idle = False
+                    break
+        if not idle:
+            scount[sslot] = 0
+            any_s = False
             for k in range(N_STICK):
                 vv, ge, gf, gt, fired = stick_update(
-                    sv[g, 0, k],
-                    sv[g, 1, k],
-                    sv[g, 2, k],
-                    sv[g, 3, k],
-                    sring[g, sslot, CH_V, k],
-                    sring[g, sslot, CH_GE, k],
-                    sring[g, sslot, CH_GF, k],
-                    sring[g, sslot, CH_GATE, k],
-                    stick_prm[0],
-                    stick_prm[1],
-                    stick_prm[2],
-                    stick_prm[3],
+                    sv[0, k], sv[1, k], sv[2, k], sv[3, k], sring[sslot, CH_V, k],
+                    sring[sslot, CH_GE, k], sring[sslot, CH_GF, k], sring[sslot, CH_GATE, k],
+                    stick_prm[0], stick_prm[1], stick_prm[2], stick_prm[3],
                 )
-                sv[g, 0, k] = vv
-                sv[g, 1, k] = ge
-                sv[g, 2, k] = gf
-                sv[g, 3, k] = gt
+                sv[0, k] = vv
+                sv[1, k] = ge
+                sv[2, k] = gf
+                sv[3, k] = gt
                 for c in range(4):
-                    sring[g, sslot, c, k] = 0.0
+                    sring[sslot, c, k] = 0.0
                 sspk[k] = fired
                 if fired:
-                    nspk[g, n_iaf + k] += 1
+                    any_s = True
+                    nspk[n_iaf + k] += 1
                     if do_rec:
-                        rec_spk[g, n_iaf + k, j] = True
-            if first_sign == 0:
-                if sspk[OUT_PLUS]:
-                    first_sign = 1
-                elif sspk[OUT_MINUS]:
-                    first_sign = -1
-            for e in range(n_conn):
-                if sspk[stick_conn[e, 0]]:
-                    ts = (gs + stick_conn[e, 2]) % r_stick
-                    sring[g, ts, stick_conn[e, 3], stick_conn[e, 1]] += stick_conn_w[e]
-            # ---- 3. volume transmitters: A(T_j), dopamine arriving at T_j
-            flush_vt0 = False
-            flush_vt1 = False
-            for vt in range(2):
-                a_vt[vt] += nt_vt[vt] * tab[j, 7] - b_inc * (tab[j - 1, 0] if j > 0 else 1.0)
-                nt_vt[vt] *= tab[j, 6]
-                cnt = dring[g, slot, vt]
-                if cnt > 0.0:
-                    nt_vt[vt] += cnt * inv_tau_n * tab[j, 0]
-                    dring[g, slot, vt] = 0.0
-                    if flush_each:
-                        if vt == 0:
-                            flush_vt0 = True
-                        else:
-                            flush_vt1 = True
-            dsum0 += nt_vt[0] * tab[j, 1]
-            dsum1 += nt_vt[1] * tab[j, 1]
-            if flush_each and learn:
-                if (j + 1) % trig_steps == 0:
-                    flush_vt0 = True
-                    flush_vt1 = True
-                if flush_vt0 or flush_vt1:
-                    for q in range(n_post):
-                        if (q < n_a and flush_vt0) or (q >= n_a and flush_vt1):
-                            _integrate_row(w[g, q], ct[g, q], hl[g, q], a_vt[0 if q < n_a else 1],
-                                           w_min, w_max)
-            # ---- 4. post spikes arriving at the synapses (emitted d earlier): facilitation
-            fac = tab[j, 4]
+                        rec_spk[n_iaf + k, j] = True
+            if any_s:
+                if first_sign == 0:
+                    if sspk[OUT_PLUS]:
+                        first_sign = 1
+                    elif sspk[OUT_MINUS]:
+                        first_sign = -1
+                for e in range(n_conn):
+                    if sspk[stick_conn[e, 0]]:
+                        ts = (gs + stick_conn[e, 2]) % r_stick
+                        sring[ts, stick_conn[e, 3], stick_conn[e, 1]] += stick_conn_w[e]
+                        scount[ts] += 1
+        # ---- 3. volume transmitters: A(T_j), then dopamine arriving at T_j
+        ec_prev = tab[j - 1, 0] if j > 0 else 1.0
+        a0 += nt0 * tab[j, 7] - b_inc * ec_prev
+        a1 += nt1 * tab[j, 7] - b_inc * ec_prev
+        nt0 *= tab[j, 6]
+        nt1 *= tab[j, 6]
+        c0 = dring[slot, 0]
+        c1 = dring[slot, 1]
+        if c0 > 0.0:
+            nt0 += c0 * inv_tau_n * tab[j, 0]
+            dring[slot, 0] = 0.0
+        if c1 > 0.0:
+            nt1 += c1 * inv_tau_n * tab[j, 0]
+            dring[slot, 1] = 0.0
+        dsum0 += nt0 * tab[j, 1]
+        dsum1 += nt1 * tab[j, 1]
+        if flush_each and learn:
+            trig = (j + 1) % trig_steps == 0
+            f0 = trig or c0 > 0.0
+            f1 = trig or c1 > 0.0
             for q in range(n_post):
-                if pring[g, slot, q]:
-                    a_now = a_vt[0 if q < n_a else 1]
+                if (q < n_a and f0) or (q >= n_a and f1):
+                    _integrate_row(w[q], ct[q], hl[q], a0 if q < n_a else a1, w_min, w_max)
+        # ---- 4. post spikes arriving at the synapses (emitted d earlier): facilitation
+        pr = pring[slot]
+        n_arr = pcount[slot]
+        fac = tab[j, 4]
+        for m in range(n_arr):
+            q = pr[m]
+            if True:
+                if learn:
+                    _integrate_row(w[q], ct[q], hl[q], a0 if q < n_a else a1, w_min, w_max)
+                ctq = ct[q]
+                for p in range(n_pre):
+                    ctq[p] += fac * kplus[p]
+        # ---- 5. pre spikes at T_j: depression, then transmission with the weight
+        dep = tab[j, 5]
+        for m in range(n_fired):
+            p = fired_list[m]
+            if p >= n_pre:
+                break
+            if True:
+                for q in range(n_post):
                     if learn:
-                        _integrate_row(w[g, q], ct[g, q], hl[g, q], a_now, w_min, w_max)
-                    for p in range(n_pre):
-                        ct[g, q, p] += fac * kplus[g, p]
-            # ---- 5. pre spikes at T_j: depression, transmission with the weight after it
-            dep = tab[j, 5]
-            for p in range(n_pre):
-                if spk[p]:
-                    for q in range(n_post):
-                        a_now = a_vt[0 if q < n_a else 1]
-                        if learn:
-                            ww = w[g, q, p] + ct[g, q, p] * (a_now - hl[g, q, p])
-                            if ww < w_min:
-                                ww = w_min
-                            elif ww > w_max:
-                                ww = w_max
-                            w[g, q, p] = ww
-                            hl[g, q, p] = a_now
-                        ct[g, q, p] -= dep * kminus[g, q]
-                        ww = w[g, q, p]
-                        if ww >= 0.0:
-                            ring_ex[g, slot, up0 + q] += ww
-                        else:
-                            ring_in[g, slot, up0 + q] += ww
-            # ---- 6. traces: K_minus (post arrivals), K_plus (pre spikes); store post spikes
-            for q in range(n_post):
-                if pring[g, slot, q]:
-                    kminus[g, q] += tab[j, 3]
-                pring[g, slot, q] = spk[up0 + q]
-            for p in range(n_pre):
-                if spk[p]:
-                    kplus[g, p] += tab[j, 2]
-            # ---- 7. winner-take-all, reward spikes -> volume transmitters, decoder counts
+                        a_now = a0 if q < n_a else a1
+                        ww = w[q, p] + ct[q, p] * (a_now - hl[q, p])
+                        if ww < w_min:
+                            ww = w_min
+                        elif ww > w_max:
+                            ww = w_max
+                        w[q, p] = ww
+                        hl[q, p] = a_now
+                    ct[q, p] -= dep * kminus[q]
+                    ww = w[q, p]
+                    if ww >= 0.0:
+                        ring[slot, 0, up0 + q] += ww
+                    else:
+                        ring[slot, 1, up0 + q] += ww
+        # ---- 6. traces: K_minus (post arrivals), K_plus (pre spikes); store post spikes
+        for m in range(n_arr):
+            kminus[pr[m]] += tab[j, 3]
+        n_arr = 0
+        for m in range(n_fired):
+            i = fired_list[m]
+            if i >= up0 and i < rw0:
+                pr[n_arr] = i - up0
+                n_arr += 1
+        pcount[slot] = n_arr
+        for m in range(n_fired):
+            p = fired_list[m]
+            if p >= n_pre:
+                break
+            kplus[p] += tab[j, 2]
+        # ---- 7. winner-take-all, reward spikes -> volume transmitters, decoder counts
+        if n_fired > 0:
             n_up_now = 0
             n_down_now = 0
             for q in range(n_a):
-                if spk[up0 + q]:
-                    n_up_now += 1
-                if spk[up0 + n_a + q]:
-                    n_down_now += 1
+                n_up_now += spk[up0 + q]
+                n_down_now += spk[up0 + n_a + q]
             cnt_up += n_up_now
             cnt_down += n_down_now
-            if n_up_now > 0 or n_down_now > 0:
+            if n_up_now > 0:
+                x = n_up_now * w_wta
                 for q in range(n_a):
-                    if n_up_now > 0:
-                        _add_channel(ring_ex, ring_in, g, slot, up0 + n_a + q, n_up_now * w_wta)
-                    if n_down_now > 0:
-                        _add_channel(ring_ex, ring_in, g, slot, up0 + q, n_down_now * w_wta)
+                    if x >= 0.0:
+                        ring[slot, 0, up0 + n_a + q] += x
+                    else:
+                        ring[slot, 1, up0 + n_a + q] += x
+            if n_down_now > 0:
+                x = n_down_now * w_wta
+                for q in range(n_a):
+                    if x >= 0.0:
+                        ring[slot, 0, up0 + q] += x
+                    else:
+                        ring[slot, 1, up0 + q] += x
             for r in range(n_r):
-                if spk[rw0 + r]:
-                    dring[g, slot, 0] += 1.0
-                if spk[rw0 + n_r + r]:
-                    dring[g, slot, 1] += 1.0
-            # ---- 8. Poisson sources emitted this step (arrive d later)
-            for i in range(n_iaf):
-                if lam_n[i] > 0.0:
-                    k = poisson_count(keys[i], keys_big[i], gs, lam_n[i], p0_n[i])
-                    if k > 0:
-                        _add_channel(ring_ex, ring_in, g, slot, i, k * w_n[i])
-                        if do_rec:
-                            rec[g, i, j] = k
-        # ---- end of cycle: flush every synapse, move the reference time to the next cycle
-        last = n_steps - 1
-        if learn:
-            for q in range(n_post):
-                _integrate_row(w[g, q], ct[g, q], hl[g, q], a_vt[0 if q < n_a else 1],
-                               w_min, w_max)
-        ec_end = tab[last, 0]
+                dring[slot, 0] += spk[rw0 + r]
+                dring[slot, 1] += spk[rw0 + n_r + r]
+        # ---- 8. Poisson sources emitted this step (arrive d later); one hash per two steps
+        if (gs & 1) == 0 or j == 0:
+            c2 = np.uint64(gs >> 1) * _GAMMA
+            for m in range(n_src):
+                zc[m] = mix64(keys[m] + c2)
+        for m in range(n_src):
+            u = half_uniform(zc[m], gs)
+            if u > p0_n[m]:
+                k = poisson_from_u(u, keys_big[m], gs, lam_n[m], p0_n[m])
+                i = src[m]
+                x = k * w_n[m]
+                if x >= 0.0:
+                    ring[slot, 0, i] += x
+                else:
+                    ring[slot, 1, i] += x
+                if do_rec:
+                    rec[i, j] = k
+    # ---- end of cycle: flush every synapse, move the reference time to the next cycle
+    last = n_steps - 1
+    if learn:
         for q in range(n_post):
-            kminus[g, q] /= tab[last, 3]
-            for p in range(n_pre):
-                ct[g, q, p] *= ec_end
-                hl[g, q, p] = 0.0
+            _integrate_row(w[q], ct[q], hl[q], a0 if q < n_a else a1, w_min, w_max)
+    ec_end = tab[last, 0]
+    for q in range(n_post):
+        kminus[q] /= tab[last, 3]
         for p in range(n_pre):
-            kplus[g, p] /= tab[last, 2]
-        n_vt[g, 0] = nt_vt[0] * tab[last, 1]
-        n_vt[g, 1] = nt_vt[1] * tab[last, 1]
-        s_up[g] = cnt_up
-        s_down[g] = cnt_down
-        sign_out[g] = first_sign
-        if first_sign != 0:
-            sign_latched[g] = first_sign
-        dopa_mean[g, 0] = dsum0 / n_steps
-        dopa_mean[g, 1] = dsum1 / n_steps
-
-
-@njit(**NJIT_FLAGS)
-def _add_channel(ring_ex, ring_in, g, slot, i, x):
-    """Route a weighted input into the excitatory (x >= 0) or inhibitory channel, as NEST does."""
-    if x >= 0.0:
-        ring_ex[g, slot, i] += x
-    else:
-        ring_in[g, slot, i] += x
+            ct[q, p] *= ec_end
+            hl[q, p] = 0.0
+    for p in range(n_pre):
+        kplus[p] /= tab[last, 2]
+    n_vt[0] = nt0 * tab[last, 1]
+    n_vt[1] = nt1 * tab[last, 1]
+    return cnt_up, cnt_down, first_sign, dsum0 / n_steps, dsum1 / n_steps

@@ -37,8 +37,8 @@ STICK_TAU_M_MS = 100.0
 STICK_TAU_F_MS = 20.0
 CHECKPOINT_VERSION = 1
 STATE_ARRAYS = (
-    "v", "i_ex", "i_in", "refr", "ring_ex", "ring_in", "sv", "sring", "kplus", "kminus",
-    "w", "ct", "hl", "pring", "dring", "n_vt", "sign_latched",
+    "st", "ring", "sv", "sring", "scount", "kplus", "kminus",
+    "w", "ct", "hl", "pring", "pcount", "dring", "n_vt", "sign_latched",
 )
 
 
@@ -147,8 +147,8 @@ class JointNetworks:
             row, nref = iaf_propagators(nrn, h)
             rows += [row] * n
             refs += [nref] * n
-        self.nprm = np.ascontiguousarray(np.array(rows))
-        self.nref = np.array(refs, dtype=np.int64)
+        # (9, n_iaf): one row per parameter, the last the refractory steps (exact as float)
+        self.nprm = np.ascontiguousarray(np.vstack([np.array(rows).T, np.array(refs, float)]))
         self.pop_sizes = [self.n_s, self.n_s, self.n_a, self.n_a, self.n_r, self.n_r]
         self.pop_w = np.array([net.state_drive.weight_pa] * 2 + [net.exploration.weight_pa] * 2
                               + [net.reward_drive.weight_pa] * 2)
@@ -186,14 +186,11 @@ class JointNetworks:
 
     def _alloc(self) -> None:
         g, ni, d = self.n_batch * self.n_joints, self.n_iaf, self.d_steps
-        self.v = np.zeros((g, ni))
-        self.i_ex = np.zeros((g, ni))
-        self.i_in = np.zeros((g, ni))
-        self.refr = np.zeros((g, ni), dtype=np.int64)
-        self.ring_ex = np.zeros((g, d, ni))
-        self.ring_in = np.zeros((g, d, ni))
+        self.st = np.zeros((g, 4, ni))  # V (rel. E_L), I_ex, I_in, refractory steps left
+        self.ring = np.zeros((g, d, 2, ni))
         self.sv = np.zeros((g, 4, K.N_STICK))
         self.sring = np.zeros((g, self.r_stick, 4, K.N_STICK))
+        self.scount = np.zeros((g, self.r_stick), dtype=np.int64)
         self.kplus = np.zeros((g, self.n_pre))
         self.kminus = np.zeros((g, self.n_post))
         sy = self.net.synapse
@@ -202,7 +199,8 @@ class JointNetworks:
         self.w = np.ascontiguousarray(w0.reshape(g, self.n_pre, self.n_post).transpose(0, 2, 1))
         self.ct = np.zeros((g, self.n_post, self.n_pre))
         self.hl = np.zeros((g, self.n_post, self.n_pre))
-        self.pring = np.zeros((g, d, self.n_post), dtype=np.bool_)
+        self.pring = np.zeros((g, d, self.n_post), dtype=np.int64)
+        self.pcount = np.zeros((g, d), dtype=np.int64)
         self.dring = np.zeros((g, d, 2))
         self.n_vt = np.zeros((g, 2))
         self.sign_latched = np.zeros(g, dtype=np.int64)
@@ -271,25 +269,25 @@ class JointNetworks:
             self.started = True
         lam = self.source_lambdas(r_up, r_dn)
         rec = (np.zeros((g, self.n_iaf, self.n_steps), dtype=np.int32) if record_inputs
-               else np.zeros((0, 0, 0), dtype=np.int32))
+               else np.zeros((g, 0, 0), dtype=np.int32))
         s_up = np.zeros(g, dtype=np.int64)
         s_down = np.zeros(g, dtype=np.int64)
         sign = np.zeros(g, dtype=np.int64)
         dopa = np.zeros((g, 2))
         rec_spk = (np.zeros((g, self.n_iaf + K.N_STICK, self.n_steps), dtype=np.bool_)
-                   if record_inputs else np.zeros((0, 0, 0), dtype=np.bool_))
+                   if record_inputs else np.zeros((g, 0, 0), dtype=np.bool_))
         if record_inputs:
             self.last_inputs = {"counts": rec, "spikes": rec_spk, "in_steps": in_steps.copy(),
                                 "lam": lam.copy(), "sign_latched": self.sign_latched.copy(),
                                 "cycle": self.cycle}
         K.run_cycle(
             self.cycle, self.n_steps, self.n_joints, self.seeds, pl, lam, in_steps, self.nprm,
-            self.nref, self.pop_w, self.n_s, self.n_a, self.n_r, self.d_steps,
-            self.net.wta_weight_pa, self.stick_conn, self.stick_w, self.stick_prm, self.syn_prm,
-            self.tab, self.trig_steps, self.flush_each, self.v, self.i_ex, self.i_in, self.refr,
-            self.ring_ex, self.ring_in, self.sv, self.sring, self.kplus, self.kminus, self.w,
-            self.ct, self.hl, self.pring, self.dring, self.n_vt, self.sign_latched, s_up, s_down,
-            sign, dopa, self.last_counts, rec, rec_spk,
+            self.pop_w, self.n_s, self.n_a, self.n_r, self.d_steps, self.net.wta_weight_pa,
+            self.stick_conn, self.stick_w, self.stick_prm, self.syn_prm, self.tab,
+            self.trig_steps, self.flush_each, self.st, self.ring, self.sv, self.sring,
+            self.scount, self.kplus, self.kminus, self.w, self.ct, self.hl, self.pring,
+            self.pcount, self.dring, self.n_vt, self.sign_latched, s_up, s_down, sign, dopa,
+            self.last_counts, rec, rec_spk,
         )
         self.cycle += 1
         shape = (self.n_batch, self.n_joints)
@@ -297,6 +295,21 @@ class JointNetworks:
         delta = self.net.gain_deg_per_spike * (s_up - s_down).astype(np.float64)
         return StepResult(s_up, s_down, delta, sign.reshape(shape).astype(np.int8),
                           dopa.reshape(self.n_batch, self.n_joints, 2))
+
+    @property
+    def v(self) -> np.ndarray:
+        """(G, n_iaf) membrane potentials relative to E_L (a view)."""
+        return self.st[:, 0]
+
+    @property
+    def i_ex(self) -> np.ndarray:
+        """(G, n_iaf) excitatory synaptic currents (pA, a view)."""
+        return self.st[:, 1]
+
+    @property
+    def i_in(self) -> np.ndarray:
+        """(G, n_iaf) inhibitory synaptic currents (pA, a view)."""
+        return self.st[:, 2]
 
     POPULATIONS = ("smaller", "greater", "up", "down", "reward_up", "reward_down", "output+",
                    "output-")

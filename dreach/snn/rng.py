@@ -8,8 +8,6 @@ batch position, the thread count or the scheduling.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from . import kernels as K
@@ -48,21 +46,5 @@ def draw_source_counts(seeds, n_joints, cycle, n_steps, lam, n_iaf_by_pop) -> np
     s = seeds_array(seeds)
     pops = np.repeat(np.arange(6), n_iaf_by_pop)
     out = np.zeros((lam.shape[0], pops.size, n_steps), dtype=np.int32)
-    _draw_counts(s, n_joints, cycle, n_steps, np.ascontiguousarray(lam, dtype=np.float64), pops, out)
+    K.draw_counts(s, n_joints, cycle, n_steps, np.ascontiguousarray(lam, dtype=np.float64), pops, out)
     return out
-
-
-@K.njit(**K.NJIT_FLAGS)
-def _draw_counts(seeds, n_joints, cycle, n_steps, lam, pops, out):
-    for g in range(lam.shape[0]):
-        seed = seeds[g // n_joints]
-        joint = g % n_joints
-        for i in range(pops.shape[0]):
-            la = lam[g, pops[i]]
-            if la <= 0.0:
-                continue
-            p0 = math.exp(-la)
-            key = K.stream_key(seed, joint, i, K.STREAM_POISSON)
-            key_big = K.stream_key(seed, joint, i, K.STREAM_POISSON_BIG)
-            for j in range(n_steps):
-                out[g, i, j] = K.poisson_count(key, key_big, cycle * n_steps + j, la, p0)
