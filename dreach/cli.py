@@ -100,8 +100,8 @@ def check_dataset_cmd(
 
     res = check_dataset(csv, robot=robot, dof=dof)
     typer.echo(
-        f"{res['csv']}: {res['rows']} rows OK (max FK error {res['max_fk_pos_err_m']:.2e} m, "
-        f"{res['max_fk_rot_err_rad']:.2e} rad)"
+        f"{res['csv']}: {res['rows']} rows OK (max {res['fk_by']} FK error "
+        f"{res['max_fk_pos_err_m']:.2e} m, {res['max_fk_rot_err_rad']:.2e} rad)"
     )
 
 

@@ -10,8 +10,9 @@ Chain: 6-D box poses make little sense for a redundant chain, so joint configura
 drawn uniformly within the limits and their FK is recorded (IK errors are then 0).
 
 Every kept row is cross-checked with pybullet's FK (:class:`~dreach.arm.env.Arm`, an
-implementation independent of pinocchio); rows off by more than 1e-4 m / 1e-4 rad are
-rejected and counted. The JSON sidecar holds everything except run-time figures (the returned
+implementation independent of pinocchio; chains above 126 joints: the numpy chain FK, as
+pybullet cannot read those links); rows off by more than 1e-4 m / 1e-4 rad are rejected and
+counted. The JSON sidecar holds everything except run-time figures (the returned
 dict adds ``wall_s`` and solve times), so CSV and JSON both reproduce byte for byte.
 """
 
@@ -89,6 +90,23 @@ def _sampling_text(robot: str, dataset: DatasetSpec) -> str:
     return text
 
 
+def _fk_checker(arm) -> tuple[str, object]:
+    """The FK used to re-check rows: pybullet for the UR5 and chains of <= 126 joints (its
+    getLinkState limit), else the chain's numpy FK (itself tested against pybullet)."""
+    from ..arm.env import PYBULLET_MAX_LINK_INDEX
+
+    if arm.kind == "ur5":
+        return "pybullet", arm.fk_deg
+    if arm.n_joints <= PYBULLET_MAX_LINK_INDEX:
+
+        def fk(q_deg):
+            arm.set_joint_angles_deg(q_deg)
+            return arm.pybullet_tool_pose()
+
+        return "pybullet", fk
+    return "numpy chain FK", arm.fk_deg
+
+
 def _check_args(robot: str, dof: int | None, n: int) -> int:
     """Validate robot, dof and n; return the number of joints in the CSV."""
     if robot not in ("ur5", "chain"):
@@ -144,6 +162,7 @@ def generate_dataset(
     lower = upper = None
     with Arm(RobotSpec(kind=robot, dof=n_joints)) as arm:
         lower, upper = arm.lower_deg, arm.upper_deg
+        fk_by, fk = _fk_checker(arm)
         while len(rows) < n:
             if tried >= MAX_TRIES_PER_TARGET * n:
                 raise DatasetError(
@@ -175,8 +194,7 @@ def generate_dataset(
                 duplicates += 1
                 rejected += 1
                 continue
-            # cross-check with pybullet FK (the chain's Arm FK is the numpy product)
-            fk_pos, fk_quat = arm.fk_deg(q_deg)
+            fk_pos, fk_quat = fk(q_deg)
             fp, fr = pose_errors(target, pose_to_matrix(fk_pos, fk_quat))
             if fp > FK_CHECK_POS_M or fr > FK_CHECK_ROT_RAD:
                 fk_rejected += 1
@@ -218,7 +236,7 @@ def generate_dataset(
             "max_ik_rot_err_rad": max_ik_rot,
         },
         "fk_check": {
-            "by": "pybullet" if robot == "ur5" else "numpy chain FK",
+            "by": fk_by,
             "max_pos_err_m": max_fk_pos,
             "max_rot_err_rad": max_fk_rot,
             "tol_pos_m": FK_CHECK_POS_M,
@@ -317,8 +335,9 @@ def check_dataset(path: str | Path, robot: str = "ur5", dof: int | None = None) 
     poses = frame[POSE_COLUMNS].to_numpy()
     worst_pos = worst_rot = 0.0
     with Arm(RobotSpec(kind=robot, dof=n_joints)) as arm:
+        fk_by, fk = _fk_checker(arm)
         for row_id, q_row, pose in zip(frame["id"], q, poses, strict=True):
-            fk_pos, fk_quat = arm.fk_deg(q_row)
+            fk_pos, fk_quat = fk(q_row)
             fp, fr = pose_errors(
                 pose_to_matrix(pose[:3], pose[3:]), pose_to_matrix(fk_pos, fk_quat)
             )
@@ -330,4 +349,4 @@ def check_dataset(path: str | Path, robot: str = "ur5", dof: int | None = None) 
                 )
             worst_pos, worst_rot = max(worst_pos, fp), max(worst_rot, fr)
     return {"csv": str(path), "rows": len(frame), "max_fk_pos_err_m": worst_pos,
-            "max_fk_rot_err_rad": worst_rot}  # fmt: skip
+            "max_fk_rot_err_rad": worst_rot, "fk_by": fk_by}  # fmt: skip
