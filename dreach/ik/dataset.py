@@ -139,8 +139,9 @@ def generate_dataset(
     """Sample ``n`` targets, write ``out`` (CSV) and its JSON sidecar; return the sidecar dict.
 
     ``exclude`` holds pose keys (see :func:`_pose_key`) that must not appear (the other split).
-    Raises IKDidNotConverge-free: unreachable poses are simply rejected; DreachError subclasses
-    for bad arguments or an unwritable path (checked before any work).
+    Unreachable poses are rejected and counted, never raised. Bad arguments (RobotError,
+    DreachError) and an unwritable path (OutputError) are reported before any work; the CSV
+    and JSON are written atomically, so a failure leaves no partial file.
     """
     from ..arm.env import Arm
 
