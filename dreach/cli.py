@@ -215,6 +215,43 @@ def run(
                            realtime=realtime))
 
 
+@app.command("bench-engine")
+def bench_engine_cmd(
+    dofs: str = typer.Option("1,6,13,1000", help="comma list of joint counts"),
+    backends: str = typer.Option("numba,nest", help="comma list: numba, nest"),
+    cycles: int = typer.Option(20, help="timed cycles per numba row"),
+    nest_cycles: int = typer.Option(5, help="timed cycles per NEST row"),
+    nest_max_dof: int = typer.Option(32, help="larger NEST sizes are extrapolated, not run"),
+    threads: int | None = typer.Option(None, help="numba threads (default: all cores)"),
+    out: Path | None = typer.Option(None, help="write the rows as CSV here"),
+) -> None:
+    """Engine speed: seconds per 150 ms cycle, real-time factor, numba vs NEST, time breakdown."""
+    from .snn.bench import bench_engine, format_table, write_csv
+
+    try:
+        dof_list = [int(x) for x in dofs.split(",") if x.strip()]
+    except ValueError:
+        raise DreachError(f"bench-engine: --dofs: expected a comma list of integers, got {dofs!r}") from None
+    be = [b.strip() for b in backends.split(",") if b.strip()]
+    bad = [b for b in be if b not in ("numba", "nest")]
+    if bad or not be:
+        raise DreachError(f"bench-engine: --backends: unknown {bad or be}; allowed: numba, nest")
+    if not dof_list or min(dof_list) < 1:
+        raise DreachError(f"bench-engine: --dofs: joint counts must be >= 1, got {dofs!r}")
+    if threads is not None:
+        import numba
+
+        if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
+            raise DreachError(f"bench-engine: --threads: allowed 1-{numba.config.NUMBA_NUM_THREADS}")
+        numba.set_num_threads(threads)
+    rows = bench_engine(dofs=dof_list, backends=be, cycles=cycles, nest_cycles=nest_cycles,
+                        nest_max_dof=nest_max_dof)
+    typer.echo(format_table(rows))
+    if out is not None:
+        write_csv(rows, out)
+        typer.echo(f"wrote {out}")
+
+
 def main() -> None:
     """Entry point: run the app, turning DreachError into one line and exit code 2."""
     try:
