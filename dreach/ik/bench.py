@@ -8,6 +8,7 @@ is spent); a failure, or a success after the budget, counts as a failure at ``ti
 
 from __future__ import annotations
 
+import gc
 import time
 
 import numpy as np
@@ -33,15 +34,12 @@ def run_bench_ik(n: int, seed: int, timeout_ms: float = 5.0, method: str = "dls"
     solved = np.zeros(n, dtype=bool)
     iterations = np.empty(n)
     restarts = np.empty(n)
-    for i, target in enumerate(targets):
-        res = solve_ik(
-            model, target, seed_deg, pos_tol_m=BENCH_TOL, rot_tol_rad=BENCH_TOL,
-            restarts=MAX_RESTARTS, rng=restart_rng, timeout_ms=timeout_ms, method=method,
-        )  # fmt: skip
-        ok = res.converged and res.time_ms <= timeout_ms
-        solved[i] = ok
-        times_ms[i] = res.time_ms if ok else timeout_ms
-        iterations[i], restarts[i] = res.iterations, res.restarts_used
+    gc.disable()  # a collection pause inside one 5 ms budget would count as a failure
+    try:
+        _timed_loop(model, targets, seed_deg, restart_rng, timeout_ms, method,
+                    solved, times_ms, iterations, restarts)  # fmt: skip
+    finally:
+        gc.enable()
     return {
         "robot": "ur5",
         "n": int(n),
@@ -60,3 +58,18 @@ def run_bench_ik(n: int, seed: int, timeout_ms: float = 5.0, method: str = "dls"
         "wall_s": time.perf_counter() - t0,
         "versions": package_versions("placo", "pin", "numba", "numpy"),
     }
+
+
+def _timed_loop(
+    model, targets, seed_deg, rng, timeout_ms, method, solved, times_ms, iters, restarts
+):
+    """Solve every target under the budget; fill the per-target arrays."""
+    for i, target in enumerate(targets):
+        res = solve_ik(
+            model, target, seed_deg, pos_tol_m=BENCH_TOL, rot_tol_rad=BENCH_TOL,
+            restarts=MAX_RESTARTS, rng=rng, timeout_ms=timeout_ms, method=method,
+        )  # fmt: skip
+        ok = res.converged and res.time_ms <= timeout_ms
+        solved[i] = ok
+        times_ms[i] = res.time_ms if ok else timeout_ms
+        iters[i], restarts[i] = res.iterations, res.restarts_used
