@@ -1,4 +1,4 @@
-"""``dreach bench-realtime``: wall seconds per 150 ms control cycle against DoF, numba and NEST side by side (paper Fig. 10)."""
+"""``dreach bench-realtime``: seconds per 150 ms cycle against DoF, numba and NEST side by side."""
 
 from __future__ import annotations
 
@@ -24,14 +24,15 @@ PAPER_REALTIME_DOF = 13  # paper section IV-C / Fig. 10: NEST 2 on a 2014 deskto
 NEST_BASELINE_REALTIME_DOF = {1: 4, 2: 6}  # research/nest-baseline.md, NEST 3.10 on this machine
 # nest-baseline.md: wall seconds per 150 ms step of a throw-away NEST 3.10 model (1 / 2 threads).
 NEST_BASELINE_SEC = {
-    1: {1: 0.0275, 2: 0.0561, 4: 0.133, 6: 0.208, 8: 0.304, 13: 0.585, 16: 0.765, 32: 2.57, 64: 8.59},
+    1: {1: 0.0275, 2: 0.0561, 4: 0.133, 6: 0.208, 8: 0.304, 13: 0.585, 16: 0.765, 32: 2.57,
+        64: 8.59},
     2: {1: 0.0193, 2: 0.0356, 4: 0.0703, 6: 0.142, 8: 0.219, 13: 0.365, 16: 0.461, 32: 1.51},
 }
 SUBTRACT_NEURONS = 9  # the STICK subtract block of one joint
 ROW_FIELDS = [
     "order", "dof", "backend", "threads", "loop", "status", "note", "n_cycles", "build_s",
     "sec_per_cycle", "p10_s", "p90_s", "rtf", "snn_sec_per_cycle", "neurons", "plastic_synapses",
-    "spikes_per_cycle", "neuron_updates_per_s", "synapse_events_per_s", "peak_rss_mb",
+    "spikes_per_cycle", "neuron_updates_per_s", "synapse_events_per_s", "peak_rss_mb", "load_1min",
 ]
 
 
@@ -58,14 +59,16 @@ class BenchConfig:
         bad = [d for d in self.dofs if not 1 <= d <= CHAIN_MAX_DOF]
         if not self.dofs or bad:
             raise DreachError(f"bench-realtime: --dof: values must be 1-{CHAIN_MAX_DOF}, got {bad}")
-        for name, values, allowed in (("--backend", self.backends, BACKENDS), ("--loop", self.loops, LOOPS)):
+        for name, values, allowed in (("--backend", self.backends, BACKENDS),
+                                      ("--loop", self.loops, LOOPS)):
             unknown = [v for v in values if v not in allowed]
             if not values or unknown:
                 raise DreachError(
                     f"bench-realtime: {name}: unknown {unknown}; allowed: {', '.join(allowed)}"
                 )
         if not self.threads or min(self.threads) < 1:
-            raise DreachError(f"bench-realtime: --threads: values must be >= 1, got {list(self.threads)}")
+            raise DreachError(
+                f"bench-realtime: --threads: values must be >= 1, got {list(self.threads)}")
         if self.cycles < 1 or self.warmup < 0:
             raise DreachError("bench-realtime: --cycles must be >= 1 and --warmup >= 0")
         if not self.max_cycle_s > 0 or not self.max_build_s > 0:
@@ -79,11 +82,12 @@ def parse_list(text: str, option: str, kind: type = str) -> tuple:
     try:
         return tuple(kind(t) for t in items)
     except ValueError:
-        raise DreachError(f"bench-realtime: {option}: expected a comma list of {kind.__name__}, got {text!r}") from None
+        raise DreachError(f"bench-realtime: {option}: expected a comma list of {kind.__name__}, "
+                          f"got {text!r}") from None
 
 
 def plan(config: BenchConfig) -> list[tuple[int, str, int, str]]:
-    """The run order (dof, loop, threads, backend): backends innermost, so they alternate A B A B."""
+    """The run order (dof, loop, threads, backend): backends innermost, alternating A B A B."""
     return [(d, lp, t, b) for d in config.dofs for lp in config.loops for t in config.threads
             for b in config.backends]
 
@@ -142,7 +146,8 @@ def _set_threads(backend: str, engine: type, threads: int) -> dict:
 
         if threads > numba.config.NUMBA_NUM_THREADS:
             raise DreachError(
-                f"bench-realtime: --threads: numba has {numba.config.NUMBA_NUM_THREADS} threads here, "
+                f"bench-realtime: --threads: numba has {numba.config.NUMBA_NUM_THREADS} threads "
+                "here, "
                 f"got {threads} (set NUMBA_NUM_THREADS)"
             )
         numba.set_num_threads(threads)
@@ -290,8 +295,8 @@ def _time_full(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) -
     # targets never finish within the run: hold and timeout beyond it
     metrics = MetricsSpec(timeout_steps=n_cycles + 2, hold_steps=n_cycles + 2)
     try:
-        closed_loop(ctrl, [arm], dof, targets, [Phase("bench", "towards", "towards", steps=n_cycles)],
-                    metrics, [0], StepLog(), on_step=on_step)
+        phases = [Phase("bench", "towards", "towards", steps=n_cycles)]
+        closed_loop(ctrl, [arm], dof, targets, phases, metrics, [0], StepLog(), on_step=on_step)
     except _OverBound:
         pass
 
@@ -324,6 +329,7 @@ def bench_one(engine: type, backend: str, dof: int, threads: int, loop: str,
         if hasattr(networks, "close"):
             networks.close()
     row["peak_rss_mb"] = _rss_hwm_mb()
+    row["load_1min"] = os.getloadavg()[0]  # other work on the 2 cores skews the figures
     n = len(samples.secs)
     over = samples.over()
     if over:  # stopped: the figures are those of the cycle that ran over
@@ -365,7 +371,9 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
 
     A backend that cannot be loaded gives ``missing`` rows. Once a (backend, threads, loop) series
     runs over ``max_cycle_s`` (or over ``max_build_s`` to build, or is predicted to from the last
-    build's seconds per joint), its larger DoF are not built and are reported ``over_bound``.
+    build's seconds per joint), its larger DoF are not built and are reported ``over_bound``. A row
+    that raises is reported ``error`` (with the message) and ends its series; Ctrl-C ends the run
+    with the rows measured so far (``summary["interrupted"]``).
     """
     config.check()
     load_before = os.getloadavg()
@@ -376,34 +384,40 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
         except BackendMissing as exc:
             engines[backend] = str(exc)
     jit_s = _warm_engines(engines, config)
-    stopped: dict[tuple, str] = {}
+    stopped: dict[tuple, tuple[str, str]] = {}  # series -> (status, why its larger DoF do not run)
     last_build: dict[tuple, tuple[int, float]] = {}
     rows: list[dict] = []
+    interrupted = False
     for dof, loop, threads, backend in plan(config):
         key = (backend, threads, loop)
         engine = engines[backend]
+        row = _empty_row(dof, backend, threads, loop)
         predicted = None
         if key in last_build:
-            d0, b0 = last_build[key]
-            predicted = b0 * dof / d0
+            predicted = last_build[key][1] * dof / last_build[key][0]
         if isinstance(engine, str):
-            row = _empty_row(dof, backend, threads, loop)
             row.update(status="missing", note=engine)
         elif key in stopped:
-            row = _empty_row(dof, backend, threads, loop)
-            row.update(status="over_bound", note=f"not run: {stopped[key]}")
+            row.update(status=stopped[key][0], note=f"not run: {stopped[key][1]}")
         elif predicted is not None and predicted > config.max_build_s:
-            row = _empty_row(dof, backend, threads, loop)
-            row.update(status="over_bound",
-                       note=f"not built: predicted build {predicted:.0f} s > {config.max_build_s:g} s")
-            stopped[key] = f"dof {dof} predicted over the build bound"
+            row.update(status="over_bound", note=f"not built: predicted build {predicted:.0f} s "
+                                                 f"> {config.max_build_s:g} s")
+            stopped[key] = ("over_bound", f"dof {dof} predicted over the build bound")
         else:
-            row = bench_one(engine, backend, dof, threads, loop, config)
-            last_build[key] = (dof, max(row["build_s"], 1e-9))
-            if row["status"] == "over_bound":
-                stopped[key] = f"dof {dof} already over the cycle bound"
-            elif row["build_s"] > config.max_build_s:
-                stopped[key] = f"dof {dof} took {row['build_s']:.0f} s to build"
+            try:
+                row = bench_one(engine, backend, dof, threads, loop, config)
+            except KeyboardInterrupt:
+                interrupted = True
+                break
+            except Exception as exc:  # one failing row must not lose the others
+                row.update(status="error", note=f"{type(exc).__name__}: {exc}"[:300])
+                stopped[key] = ("error", f"dof {dof} failed")
+            else:
+                last_build[key] = (dof, max(row["build_s"], 1e-9))
+                if row["status"] == "over_bound":
+                    stopped[key] = ("over_bound", f"dof {dof} already over the cycle bound")
+                elif row["build_s"] > config.max_build_s:
+                    stopped[key] = ("over_bound", f"dof {dof} took {row['build_s']:.0f} s to build")
         row["order"] = len(rows)
         rows.append(row)
         if on_row is not None:
@@ -411,6 +425,7 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
     _restore_numba_threads()
     summary = summarize(rows)
     summary["jit_warmup_s"] = jit_s
+    summary["interrupted"] = interrupted
     # other work on the machine skews the figures: keep the 1-minute load average around the run
     summary["load_avg_1min"] = {"before": load_before[0], "after": os.getloadavg()[0]}
     summary["config"] = {k: list(v) if isinstance(v, tuple) else v
@@ -485,7 +500,8 @@ def summarize(rows: list[dict]) -> dict:
                            "nest_over_numba": other["sec_per_cycle"] / r["sec_per_cycle"]})
     return {"series": series, "speed_ratio": ratios, "goals": _goals(ok, series, ratios),
             "paper_realtime_dof": PAPER_REALTIME_DOF,
-            "nest_baseline_realtime_dof": {str(k): v for k, v in NEST_BASELINE_REALTIME_DOF.items()}}
+            "nest_baseline_realtime_dof": {str(k): v
+                                           for k, v in NEST_BASELINE_REALTIME_DOF.items()}}
 
 
 def _goals(ok: list[dict], series: dict, ratios: list[dict]) -> list[dict]:
@@ -548,7 +564,8 @@ def write_outputs(result: dict, out_dir: Path) -> list[Path]:
     from .io import atomic_open, ensure_writable_dir, package_versions, write_json_atomic
 
     out_dir = ensure_writable_dir(Path(out_dir))
-    csv_path, json_path, png_path = out_dir / "bench.csv", out_dir / "bench.json", out_dir / "bench.png"
+    csv_path, json_path = out_dir / "bench.csv", out_dir / "bench.json"
+    png_path = out_dir / "bench.png"
     with atomic_open(csv_path) as handle:
         writer = csv.DictWriter(handle, fieldnames=ROW_FIELDS, lineterminator="\n")
         writer.writeheader()
@@ -629,7 +646,8 @@ def format_row(row: dict) -> str:
             f"{_fmt(row['sec_per_cycle'], '10.3e')} s/cycle "
             f"[{_fmt(row['p10_s'], '.2e')}, {_fmt(row['p90_s'], '.2e')}]  "
             f"rtf {_fmt(row['rtf'], '9.3g')}  {_fmt(row['neuron_updates_per_s'], '.3g')} nu/s  "
-            f"{_fmt(row['synapse_events_per_s'], '.3g')} se/s  {_fmt(row['peak_rss_mb'], '.0f')} MiB")
+            f"{_fmt(row['synapse_events_per_s'], '.3g')} se/s  "
+            f"{_fmt(row['peak_rss_mb'], '.0f')} MiB  load {_fmt(row['load_1min'], '.1f')}")
 
 
 def format_summary(summary: dict) -> str:

@@ -113,7 +113,7 @@ def bench_realtime(
     threads: str = typer.Option("1,2", help="comma list of thread counts"),
     cycles: int = typer.Option(20, help="timed 150 ms control cycles per row"),
     warmup: int = typer.Option(3, help="untimed cycles before the timed ones"),
-    loop: str = typer.Option("snn", help="snn (network step alone) or full (whole cycle); comma list"),
+    loop: str = typer.Option("snn", help="snn (network step alone), full (whole cycle), or both"),
     max_cycle_s: float = typer.Option(2.0, help="stop a row whose cycle takes longer (over_bound)"),
     max_build_s: float = typer.Option(120.0, help="do not build a DoF predicted to take longer"),
     seed: int = typer.Option(0, help="network and target seed"),
@@ -137,6 +137,9 @@ def bench_realtime(
     typer.echo("wrote " + ", ".join(str(p) for p in paths))
     if json_out:
         typer.echo(json.dumps(br.jsonable(result), sort_keys=True))
+    if result["summary"]["interrupted"]:
+        typer.echo("interrupted: the files hold the rows measured before the stop", err=True)
+        raise typer.Exit(130)
 
 
 def _out_dir(spec_obj, out: Path | None) -> Path:

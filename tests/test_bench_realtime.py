@@ -116,6 +116,27 @@ def test_build_bound_predicts_and_skips():
     assert "not run" in rows[1]["note"]
 
 
+class FailingNetworks(FakeNetworks):
+    """Fails from 2 joints on (the 1-joint warm-up build still works)."""
+
+    def step(self, *args):
+        if self.shape[1] >= 2:
+            raise RuntimeError("simulated engine failure")
+        return super().step(*args)
+
+
+def test_failing_row_is_reported_and_ends_its_series_only():
+    """An engine that raises gives an 'error' row with the message; the other backend goes on."""
+    config = br.BenchConfig(dofs=(1, 2, 4), backends=("numba", "nest"), threads=(1,), cycles=2,
+                            warmup=0)
+    rows = br.run_bench(config, loader=lambda b: FailingNetworks if b == "nest" else FakeNetworks)
+    status = [(r["dof"], r["backend"], r["status"]) for r in rows["rows"]]
+    assert status == [(1, "numba", "ok"), (1, "nest", "ok"), (2, "numba", "ok"),
+                      (2, "nest", "error"), (4, "numba", "ok"), (4, "nest", "error")]
+    assert "RuntimeError: simulated engine failure" in rows["rows"][3]["note"]
+    assert rows["rows"][5]["note"] == "not run: dof 2 failed"
+
+
 def test_load_engine_reports_missing_module(monkeypatch):
     """An engine module that cannot be imported raises BackendMissing (the 'missing' path)."""
     monkeypatch.setitem(sys.modules, "dreach.snn.nest_backend", None)
