@@ -32,7 +32,8 @@ SUBTRACT_NEURONS = 9  # the STICK subtract block of one joint
 ROW_FIELDS = [
     "order", "dof", "backend", "threads", "loop", "status", "note", "n_cycles", "build_s",
     "sec_per_cycle", "p10_s", "p90_s", "rtf", "snn_sec_per_cycle", "neurons", "plastic_synapses",
-    "spikes_per_cycle", "neuron_updates_per_s", "synapse_events_per_s", "peak_rss_mb", "load_1min",
+    "spikes_per_cycle", "sensory_spikes", "action_spikes", "reward_spikes",
+    "neuron_updates_per_s", "synapse_events_per_s", "peak_rss_mb", "load_1min",
 ]
 
 
@@ -190,16 +191,14 @@ def _pop_counts(networks, res) -> np.ndarray:
 
 
 def synapse_events(net: NetworkSpec, counts: np.ndarray) -> float:
-    """Synaptic events of one cycle from its spike counts per population (see docs/benchmarks.md).
+    """Spike events at the plastic synapses in one cycle, from its spike counts per population.
 
-    A sensory spike: one event at each of the 2 N_a plastic synapses it is pre of. An action
-    spike: one at each of the 2 N_s plastic synapses it is post of, plus one delivery on each of
-    its N_a winner-take-all synapses. A reward spike: its delivery to the volume transmitter plus
-    one dopamine event at each of the 2 N_s * N_a plastic synapses that transmitter serves.
+    A sensory spike is one event at each of the 2 N_a plastic synapses it is pre of (delivery and
+    pre-side STDP update); an action spike one at each of the 2 N_s it is post of (post-side
+    update). The same count as ``dreach bench-engine`` (:mod:`dreach.snn.bench`).
     """
     n_s, n_a = net.populations.sensory, net.populations.action
-    sensory, action, reward = counts[0] + counts[1], counts[2] + counts[3], counts[4] + counts[5]
-    return float(sensory * 2 * n_a + action * (2 * n_s + n_a) + reward * (1 + 2 * n_s * n_a))
+    return float((counts[0] + counts[1]) * 2 * n_a + (counts[2] + counts[3]) * 2 * n_s)
 
 
 class _Samples:
@@ -360,6 +359,8 @@ def _fill_times(row: dict, net: NetworkSpec, secs, snn_s, counts) -> None:
         n_cycles=len(secs), sec_per_cycle=sec, p10_s=float(np.percentile(secs, 10)),
         p90_s=float(np.percentile(secs, 90)), rtf=net.step_ms / 1000.0 / sec,
         snn_sec_per_cycle=float(np.median(snn_s)), spikes_per_cycle=float(mean_counts.sum()),
+        sensory_spikes=float(mean_counts[0:2].sum()), action_spikes=float(mean_counts[2:4].sum()),
+        reward_spikes=float(mean_counts[4:6].sum()),
         neuron_updates_per_s=row["neurons"] * net.substeps_per_step / sec,
         synapse_events_per_s=synapse_events(net, mean_counts) / sec,
     )

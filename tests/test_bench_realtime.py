@@ -79,11 +79,12 @@ def test_interleaved_order_fields_and_missing_backend():
         assert r["p10_s"] <= r["sec_per_cycle"] <= r["p90_s"]
         assert r["neuron_updates_per_s"] == pytest.approx(
             r["neurons"] * net.substeps_per_step / r["sec_per_cycle"], rel=1e-12)
-        # per joint: 30 sensory spikes x 40 plastic synapses, 100 action spikes x (40 plastic
-        # + 20 WTA), 5 reward spikes x (1 volume transmitter + 800 dopamine synapses)
+        # per joint: 30 sensory spikes x 40 plastic synapses out, 100 action spikes x 40 in
         assert r["spikes_per_cycle"] == 136 * r["dof"]
+        assert (r["sensory_spikes"], r["action_spikes"], r["reward_spikes"]) == (
+            30 * r["dof"], 100 * r["dof"], 5 * r["dof"])
         assert r["synapse_events_per_s"] == pytest.approx(
-            (30 * 40 + 100 * 60 + 5 * 801) * r["dof"] / r["sec_per_cycle"], rel=1e-12)
+            (30 * 40 + 100 * 40) * r["dof"] / r["sec_per_cycle"], rel=1e-12)
         assert r["peak_rss_mb"] > 10
         if r["loop"] == "full":  # the whole cycle contains the network call
             assert r["sec_per_cycle"] > r["snn_sec_per_cycle"]
