@@ -192,7 +192,9 @@ class SubtractSpec(_Model):
 # defaults: a value written in the spec always wins.
 NETWORK_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
-    "dreach": {},
+    # b > 0: co-active synapses that go unrewarded are depressed (dw = c (n - b)); with b = 0
+    # every co-active pathway only grows, all four saturate at Wmax and the arm stalls.
+    "dreach": {"synapse": {"b": 0.1}},
 }
 
 
