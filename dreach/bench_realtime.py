@@ -202,8 +202,12 @@ def synapse_events(net: NetworkSpec, counts: np.ndarray) -> float:
 
 
 class _Samples:
-    """Per-cycle wall seconds (whole cycle, network part) and spike counts, with the bound rule:
-    a timed cycle over ``bound_s`` stops the row; a warm-up cycle only beyond 10 x ``bound_s``."""
+    """Per-cycle wall seconds (whole cycle, network part) and spike counts, with the bound rule.
+
+    The row stops after its first timed cycle if that cycle and the one before it (the last
+    warm-up cycle, if any) both took longer than ``bound_s``: one noisy cycle on a shared machine
+    does not end a series. A warm-up cycle alone stops the row only beyond 10 x ``bound_s``.
+    """
 
     def __init__(self, warmup: int, bound_s: float) -> None:
         self.warmup, self.bound_s = warmup, bound_s
@@ -213,8 +217,14 @@ class _Samples:
 
     def over(self) -> bool:
         """Whether the last cycle ends the row."""
-        limit = self.bound_s if len(self.secs) > self.warmup else 10.0 * self.bound_s
-        return bool(self.secs) and self.secs[-1] > limit
+        n, secs = len(self.secs), self.secs
+        if n == 0:
+            return False
+        if n <= self.warmup:
+            return secs[-1] > 10.0 * self.bound_s
+        if n == self.warmup + 1:
+            return secs[-1] > self.bound_s and (n == 1 or secs[-2] > self.bound_s)
+        return False
 
 
 class _TimedController:

@@ -5,6 +5,7 @@ import csv
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import NamedTuple
 
@@ -106,6 +107,29 @@ def test_over_bound_stops_after_first_cycle_and_skips_larger_dof(warmup, loop, k
     assert rows[0]["rtf"] == pytest.approx(0.15 / rows[0]["sec_per_cycle"])
     assert all(np.isnan(r["sec_per_cycle"]) and "not run" in r["note"] for r in rows[1:])
     assert FakeNetworks.built == [1, 1]  # the 1-DoF warm-up build, then only the 1-DoF row
+
+
+class SlowCyclesNetworks(FakeNetworks):
+    """Sleeps 0.1 s in the cycles listed in ``slow`` (counted per build, from 0)."""
+
+    slow: tuple = ()
+
+    def step(self, *args):
+        if self.shape[1] > 1 and self.calls in self.slow:
+            time.sleep(0.1)
+        return super().step(*args)
+
+
+@pytest.mark.parametrize(("slow", "status"), [((2,), "ok"), ((1, 2), "over_bound")])
+def test_one_slow_cycle_does_not_stop_a_row(slow, status):
+    """With 2 warm-up cycles and a 0.03 s bound: a slow first timed cycle alone is noise; a slow
+    last warm-up cycle and first timed cycle stop the row."""
+    SlowCyclesNetworks.slow = slow
+    config = br.BenchConfig(dofs=(2,), backends=("numba",), threads=(1,), cycles=3, warmup=2,
+                            max_cycle_s=0.03)
+    row = br.run_bench(config, loader=lambda b: SlowCyclesNetworks)["rows"][0]
+    assert row["status"] == status
+    assert row["n_cycles"] == (3 if status == "ok" else 1)
 
 
 def test_build_bound_predicts_and_skips():
