@@ -16,7 +16,7 @@ import numpy as np
 
 from .exceptions import DreachError
 from .reward import compute_reward
-from .spec import CHAIN_MAX_DOF, UR5_DOF, MetricsSpec, NetworkSpec, RobotSpec
+from .spec import CHAIN_MAX_DOF, NETWORK_PRESETS, UR5_DOF, MetricsSpec, NetworkSpec, RobotSpec
 
 BACKENDS = ("numba", "nest")
 LOOPS = ("snn", "full")
@@ -54,6 +54,7 @@ class BenchConfig:
     max_cycle_s: float = 2.0
     max_build_s: float = 120.0
     seed: int = 0
+    preset: str = "paper"
 
     def check(self) -> BenchConfig:
         """Raise DreachError naming the option when a value is out of range."""
@@ -72,6 +73,9 @@ class BenchConfig:
                 f"bench-realtime: --threads: values must be >= 1, got {list(self.threads)}")
         if self.cycles < 1 or self.warmup < 0:
             raise DreachError("bench-realtime: --cycles must be >= 1 and --warmup >= 0")
+        if self.preset not in NETWORK_PRESETS:
+            raise DreachError(f"bench-realtime: --preset: unknown {self.preset!r}; allowed: "
+                              f"{', '.join(NETWORK_PRESETS)}")
         if not self.max_cycle_s > 0 or not self.max_build_s > 0:
             raise DreachError("bench-realtime: --max-cycle-s and --max-build-s must be > 0")
         return self
@@ -315,7 +319,7 @@ def bench_one(engine: type, backend: str, dof: int, threads: int, loop: str,
     """Build one DoF's networks on ``backend`` and time warm-up + timed cycles (batch 1)."""
     from .arm.env import Arm
 
-    net = NetworkSpec(backend=backend)
+    net = NetworkSpec(backend=backend, preset=config.preset)
     neurons, synapses = network_sizes(net)
     row = _empty_row(dof, backend, threads, loop)
     row.update(neurons=neurons * dof, plastic_synapses=synapses * dof)
@@ -451,7 +455,7 @@ def _warm_engines(engines: dict, config: BenchConfig) -> float:
         if isinstance(engine, str):
             continue
         _set_threads(backend, engine, 1)
-        net = NetworkSpec(backend=backend)
+        net = NetworkSpec(backend=backend, preset=config.preset)
         networks = engine(net, 1, 1, [config.seed])
         z = np.zeros((1, 1))
         for _ in range(2):
@@ -568,11 +572,17 @@ def jsonable(result: dict) -> dict:
 
 
 def write_outputs(result: dict, out_dir: Path) -> list[Path]:
-    """``bench.csv`` (one row per measurement), ``bench.json`` (rows, summary, versions) and
-    ``bench.png`` (Fig. 10 style), each written atomically."""
+    """``bench.csv`` (one row per measurement), ``bench.json`` (rows, summary, versions),
+    ``bench.png`` (Fig. 10 style) and ``bench.md`` (the table), each written atomically."""
     import csv
 
-    from .io import atomic_open, ensure_writable_dir, package_versions, write_json_atomic
+    from .io import (
+        atomic_open,
+        ensure_writable_dir,
+        package_versions,
+        write_json_atomic,
+        write_text_atomic,
+    )
 
     out_dir = ensure_writable_dir(Path(out_dir))
     csv_path, json_path = out_dir / "bench.csv", out_dir / "bench.json"
@@ -586,7 +596,9 @@ def write_outputs(result: dict, out_dir: Path) -> list[Path]:
     meta["versions"] = package_versions("numpy", "numba", "nest-simulator", "pybullet")
     write_json_atomic(json_path, meta)
     plot_rtf(result["rows"], png_path)
-    return [csv_path, json_path, png_path]
+    md_path = out_dir / "bench.md"
+    write_text_atomic(md_path, markdown_table(result))
+    return [csv_path, json_path, png_path, md_path]
 
 
 def _csv_cell(value):
@@ -621,14 +633,16 @@ def plot_rtf(rows: list[dict], path: Path) -> None:
         over = [r for r in mine if r["status"] == "over_bound"]
         ax.plot([r["dof"] for r in over], [r["rtf"] for r in over], "x", color=color, ms=7)
     for threads, table in NEST_BASELINE_SEC.items():
-        ax.plot(list(table), [0.15 / s for s in table.values()], ":", color="grey", lw=1,
-                label=f"NEST 3.10 baseline, {threads}t (nest-baseline.md)")
+        ax.plot(list(table), [0.15 / s for s in table.values()], ":" if threads == 1 else "-.",
+                color="grey", lw=1, label=f"NEST 3.10 baseline, {threads}t (nest-baseline.md)")
     ax.axhline(1.0, color="k", lw=1)
     ax.text(1.05, 1.08, "real time (rtf = 1)", fontsize=8)
     ax.axvline(PAPER_REALTIME_DOF, color="r", lw=0.8, ls="-.")
     ax.text(PAPER_REALTIME_DOF * 1.05, 0.02, "paper: 13 DoF", color="r", fontsize=8)
     ax.set_xscale("log", base=2)
     ax.set_yscale("log")
+    dofs = sorted({r["dof"] for r in rows})
+    ax.set_xticks(dofs, [str(d) for d in dofs], fontsize=7)
     ax.set_xlabel("degrees of freedom (one network per joint)")
     ax.set_ylabel("real-time factor (150 ms / wall s per cycle)")
     ax.set_title("Real-time factor against DoF (cf. paper Fig. 10); x: stopped over the bound")
@@ -680,6 +694,36 @@ def format_summary(summary: dict) -> str:
         mark = {True: "PASS", False: "FAIL", None: "n/a "}[g["passed"]]
         lines.append(f"[{mark}] {g['goal']} {g['need']}: measured {_fmt(g['measured'], '.4g')}")
     return "\n".join(lines)
+
+
+def markdown_table(result: dict) -> str:
+    """The rows and the goals as Markdown (``bench.md``, for the README)."""
+    def cell(value, spec):
+        return _fmt(value, spec) if not isinstance(value, str) else value
+
+    lines = ["| DoF | backend | threads | loop | status | build s | s/cycle (median) | p10-p90 s "
+             "| RTF | neuron upd/s | syn events/s | peak RSS MiB | load |",
+             "|---:|---|---:|---|---|---:|---:|---|---:|---:|---:|---:|---:|"]
+    skipped: dict[str, tuple[int, str]] = {}
+    for r in result["rows"]:
+        if r["note"].startswith("not "):  # not run / not built: one line per series below
+            skipped.setdefault(series_name(r["backend"], r["threads"], r["loop"]),
+                               (r["dof"], r["note"]))
+            continue
+        spread = (f"{_fmt(r['p10_s'], '.3g')}-{_fmt(r['p90_s'], '.3g')}"
+                  if r["status"] in ("ok", "over_bound") and r["n_cycles"] else "-")
+        lines.append(
+            f"| {r['dof']} | {r['backend']} | {r['threads']} | {r['loop']} | {r['status']} | "
+            f"{cell(r['build_s'], '.3f')} | {cell(r['sec_per_cycle'], '.4g')} | {spread} | "
+            f"{cell(r['rtf'], '.3g')} | {cell(r['neuron_updates_per_s'], '.3g')} | "
+            f"{cell(r['synapse_events_per_s'], '.3g')} | {cell(r['peak_rss_mb'], '.0f')} | "
+            f"{cell(r['load_1min'], '.1f')} |")
+    lines += [f"\n{name}: from {dof} DoF on {note}." for name, (dof, note) in skipped.items()]
+    lines += ["", "| goal (issue 5 section 2) | need | measured | result |", "|---|---|---:|---|"]
+    for g in result["summary"]["goals"]:
+        mark = {True: "pass", False: "FAIL", None: "not measured"}[g["passed"]]
+        lines.append(f"| {g['goal']} | {g['need']} | {_fmt(g['measured'], '.4g')} | {mark} |")
+    return "\n".join(lines) + "\n"
 
 
 def ensure_out_dir(out_dir: Path) -> Path:

@@ -117,6 +117,7 @@ def bench_realtime(
     max_cycle_s: float = typer.Option(2.0, help="stop a row whose cycle takes longer (over_bound)"),
     max_build_s: float = typer.Option(120.0, help="do not build a DoF predicted to take longer"),
     seed: int = typer.Option(0, help="network and target seed"),
+    preset: str = typer.Option("paper", help="network parameter preset: paper or dreach"),
     out: Path = typer.Option(Path("results/bench_realtime"), help="output directory"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object as the last line"),
 ) -> None:
@@ -129,6 +130,7 @@ def bench_realtime(
         dofs=br.parse_list(dof, "--dof", int), backends=br.parse_list(backend, "--backend"),
         threads=br.parse_list(threads, "--threads", int), loops=br.parse_list(loop, "--loop"),
         cycles=cycles, warmup=warmup, max_cycle_s=max_cycle_s, max_build_s=max_build_s, seed=seed,
+        preset=preset,
     ).check()
     br.ensure_out_dir(out)
     result = br.run_bench(config, on_row=lambda row: typer.echo(br.format_row(row)))
