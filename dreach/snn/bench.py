@@ -12,7 +12,7 @@ import numpy as np
 from ..spec import NetworkSpec
 
 FIELDS = (
-    "dof", "backend", "threads", "build_s", "sec_per_cycle", "rtf", "neuron_updates_per_s",
+    "dof", "backend", "threads", "build_s", "sec_per_cycle", "sec_per_cycle_min", "rtf", "rtf_best", "neuron_updates_per_s",
     "synapse_events_per_s", "spikes_per_cycle", "t_neurons_frac", "t_delivery_frac",
     "t_plasticity_frac", "speedup_vs_nest", "measured_cycles", "note",
 )
@@ -64,13 +64,15 @@ def _bench_numba(net: NetworkSpec, dof: int, cycles: int, seed: int) -> dict:
     _drive_cycles(silent, 1, rs, True, False)
     t_silent, _, _ = _drive_cycles(silent, max(3, cycles // 2), rs, True, False)
     sec = float(np.median(t_full))
-    f_neu = min(1.0, float(np.median(t_silent)) / sec)
-    f_pla = max(0.0, (sec - float(np.median(t_frozen))) / sec)
+    best = float(t_full.min())  # the breakdown uses each variant's fastest cycle (load-robust)
+    f_neu = min(1.0, float(t_silent.min()) / best)
+    f_pla = max(0.0, (best - float(t_frozen.min())) / best)
     n_neurons = eng.n_iaf + 9
     events = (pre * eng.n_post + post * eng.n_pre) / cycles
     return {
         "dof": dof, "backend": "numba", "threads": numba.get_num_threads(), "build_s": build_s,
         "sec_per_cycle": sec, "rtf": net.step_ms / 1000.0 / sec,
+        "sec_per_cycle_min": float(t_full.min()), "rtf_best": net.step_ms / 1000.0 / t_full.min(),
         "neuron_updates_per_s": dof * n_neurons * eng.n_steps / sec,
         "synapse_events_per_s": events / sec, "spikes_per_cycle": (pre + post) / cycles,
         "t_neurons_frac": f_neu, "t_delivery_frac": max(0.0, 1.0 - f_neu - f_pla),
@@ -92,6 +94,7 @@ def _bench_nest(net: NetworkSpec, dof: int, cycles: int, seed: int, threads: int
     return {
         "dof": dof, "backend": "nest", "threads": threads, "build_s": build_s,
         "sec_per_cycle": sec, "rtf": net.step_ms / 1000.0 / sec,
+        "sec_per_cycle_min": float(t_full.min()), "rtf_best": net.step_ms / 1000.0 / t_full.min(),
         "neuron_updates_per_s": dof * (a.n_iaf + 9) * a.n_steps / sec,
         "synapse_events_per_s": (pre * a.n_post + post * a.n_pre) / cycles / sec,
         "spikes_per_cycle": (pre + post) / cycles, "t_neurons_frac": float("nan"),
@@ -134,8 +137,10 @@ def bench_engine(
                     nest_rows[row["dof"]] = row
                 base = nest_rows[max(measured)]
                 sec = base["sec_per_cycle"] * dof / base["dof"]
+                sec_min = base["sec_per_cycle_min"] * dof / base["dof"]
                 row = {**base, "dof": dof, "build_s": float("nan"), "sec_per_cycle": sec,
                        "rtf": net.step_ms / 1000.0 / sec, "measured_cycles": 0,
+                       "sec_per_cycle_min": sec_min, "rtf_best": net.step_ms / 1000.0 / sec_min,
                        "neuron_updates_per_s": base["neuron_updates_per_s"],
                        "synapse_events_per_s": base["synapse_events_per_s"],
                        "note": f"extrapolated linearly from {base['dof']} joints (lower bound)"}
@@ -151,6 +156,7 @@ def bench_engine(
 def format_table(rows: list[dict]) -> str:
     """The benchmark rows as a fixed-width text table."""
     head = (f"{'dof':>5} {'backend':>7} {'thr':>3} {'build_s':>8} {'s/cycle':>10} {'RTF':>9} "
+            f"{'RTF best':>9} "
             f"{'neuron upd/s':>13} {'syn ev/s':>10} {'neu%':>5} {'deliv%':>6} {'plast%':>6} "
             f"{'x NEST':>7}")
     lines = [head]
@@ -159,7 +165,8 @@ def format_table(rows: list[dict]) -> str:
             return "  -" if x != x else f"{100 * x:5.0f}"
         lines.append(
             f"{r['dof']:>5} {r['backend']:>7} {r['threads']:>3} {r['build_s']:>8.2f} "
-            f"{r['sec_per_cycle']:>10.5f} {r['rtf']:>9.2f} {r['neuron_updates_per_s']:>13.3g} "
+            f"{r['sec_per_cycle']:>10.5f} {r['rtf']:>9.2f} {r['rtf_best']:>9.2f} "
+            f"{r['neuron_updates_per_s']:>13.3g} "
             f"{r['synapse_events_per_s']:>10.3g} {pct(r['t_neurons_frac']):>5} "
             f"{pct(r['t_delivery_frac']):>6} {pct(r['t_plasticity_frac']):>6} "
             f"{r['speedup_vs_nest']:>7.1f}" + (f"  ({r['note']})" if r["note"].startswith("extra") else "")

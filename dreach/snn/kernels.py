@@ -296,6 +296,74 @@ def run_cycle(
 
 
 @njit(**NJIT_FLAGS)
+def run_cycle_serial(
+    cycle,
+    n_steps,
+    n_joints,
+    seeds,
+    plastic,
+    lam,
+    in_steps,
+    nprm,
+    pop_w,
+    n_s,
+    n_a,
+    n_r,
+    d_steps,
+    w_wta,
+    stick_conn,
+    stick_conn_w,
+    stick_prm,
+    syn_prm,
+    tab,
+    trig_steps,
+    flush_each,
+    st,
+    ring,
+    sv,
+    sring,
+    scount,
+    kplus,
+    kminus,
+    w,
+    ct,
+    hl,
+    pring,
+    pcount,
+    dring,
+    n_vt,
+    sign_latched,
+    s_up,
+    s_down,
+    sign_out,
+    dopa_mean,
+    nspk,
+    rec,
+    rec_spk,
+):
+    """:func:`run_cycle` on one thread (small batches: no wait for other threads)."""
+    n_g = st.shape[0]
+    do_rec = rec.shape[1] > 0
+    for g in range(n_g):
+        b = g // n_joints
+        rec_g = rec[g]
+        rsp_g = rec_spk[g]
+        res = _cycle_one(
+            g % n_joints, seeds[b], plastic[b], cycle * n_steps, n_steps, lam[g], in_steps[g],
+            nprm, pop_w, n_s, n_a, n_r, d_steps, w_wta, stick_conn, stick_conn_w, stick_prm,
+            syn_prm, tab, trig_steps, flush_each, st[g], ring[g], sv[g], sring[g], scount[g], kplus[g], kminus[g], w[g], ct[g], hl[g],
+            pring[g], pcount[g], dring[g], n_vt[g], nspk[g], do_rec, rec_g, rsp_g,
+        )
+        s_up[g] = res[0]
+        s_down[g] = res[1]
+        sign_out[g] = res[2]
+        if res[2] != 0:
+            sign_latched[g] = res[2]
+        dopa_mean[g, 0] = res[3]
+        dopa_mean[g, 1] = res[4]
+
+
+@njit(**NJIT_FLAGS)
 def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s, n_a, n_r,
                d_steps, w_wta, stick_conn, stick_conn_w, stick_prm, syn_prm, tab, trig_steps,
                flush_each, st, ring, sv, sring, scount, kplus,

@@ -36,6 +36,7 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 STICK_TAU_M_MS = 100.0
 STICK_TAU_F_MS = 20.0
 CHECKPOINT_VERSION = 1
+PARALLEL_MIN_NETWORKS = 16  # fewer networks than this run on one thread
 STATE_ARRAYS = (
     "st", "ring", "sv", "sring", "scount", "kplus", "kminus",
     "w", "ct", "hl", "pring", "pcount", "dring", "n_vt", "sign_latched",
@@ -280,7 +281,11 @@ class JointNetworks:
             self.last_inputs = {"counts": rec, "spikes": rec_spk, "in_steps": in_steps.copy(),
                                 "lam": lam.copy(), "sign_latched": self.sign_latched.copy(),
                                 "cycle": self.cycle}
-        K.run_cycle(
+        # threads only pay off with several networks per thread; a parallel region also waits for
+        # every thread, which costs scheduler time slices on a loaded machine
+        kernel = K.run_cycle if g >= PARALLEL_MIN_NETWORKS and numba.get_num_threads() > 1 \
+            else K.run_cycle_serial
+        kernel(
             self.cycle, self.n_steps, self.n_joints, self.seeds, pl, lam, in_steps, self.nprm,
             self.pop_w, self.n_s, self.n_a, self.n_r, self.d_steps, self.net.wta_weight_pa,
             self.stick_conn, self.stick_w, self.stick_prm, self.syn_prm, self.tab,

@@ -105,7 +105,8 @@ def test_uniforms_are_uniform_and_streams_independent():
 def test_poisson_counts_mean_and_variance(lam):
     """Mean and variance of the per-step counts equal lam within 5 standard errors."""
     n = 100_000
-    key, kb = K.stream_key(3, 1, 2, K.STREAM_POISSON), K.stream_key(3, 1, 2, K.STREAM_POISSON_BIG)
+    key = np.uint64(K.stream_key(3, 1, 2, K.STREAM_POISSON))
+    kb = np.uint64(K.stream_key(3, 1, 2, K.STREAM_POISSON_BIG))
     x = np.array([K.poisson_count(key, kb, c, lam, math.exp(-lam)) for c in range(n)], float)
     assert abs(x.mean() - lam) < 5 * math.sqrt(lam / n)
     assert abs(x.var() - lam) < 5 * lam * math.sqrt(2.0 / n) + 5 * math.sqrt(lam / n)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from dreach.exceptions import DreachError, WeightsError
-from dreach.snn.network import JointNetworks
+from dreach.snn.network import PARALLEL_MIN_NETWORKS, JointNetworks
 from dreach.spec import NetworkSpec
 
 
@@ -121,17 +121,22 @@ def test_checkpoint_of_other_network_is_rejected(tmp_path):
 
 
 def test_one_and_two_threads_give_identical_runs():
-    """Same seeds, 1 vs 2 numba threads: identical spikes and weights (counter-based RNG)."""
+    """Same seeds, 1 vs 2 numba threads (parallel kernel, 18 networks): identical spikes, weights."""
     out = []
     for threads in (1, 2):
         numba.set_num_threads(threads)
-        eng = JointNetworks(NetworkSpec(), 2, 3, [1, 2])
-        res = _drive(eng, 8)
+        eng = JointNetworks(NetworkSpec(), 2, 9, [1, 2])
+        assert eng.n_batch * eng.n_joints >= PARALLEL_MIN_NETWORKS
+        res = _drive(eng, 5)
         out.append((np.stack([r.s_up for r in res]), np.stack([r.s_down for r in res]),
                     eng.weights()))
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     for a, b in zip(*out):
         np.testing.assert_array_equal(a, b)
+    # the serial kernel (used for small batches) gives the same networks the same spikes
+    big = np.stack([r.s_up for r in _drive(JointNetworks(NetworkSpec(), 2, 9, [1, 2]), 5, 0.0)])
+    small = np.stack([r.s_up for r in _drive(JointNetworks(NetworkSpec(), 1, 9, [1]), 5, 0.0)])
+    np.testing.assert_array_equal(small[:, 0], big[:, 0])
 
 
 def test_same_seed_same_run_whatever_the_batch_position():
