@@ -94,9 +94,10 @@ def step_uniform(key, counter):
 @njit(**NJIT_FLAGS)
 def half_uniform(z, counter):
     """The high (even counter) or low (odd counter) 32 bits of the hash z as a uniform."""
+    # (signed conversions: the halves are < 2^32, and uint64 -> float is slow on x86)
     if (counter & 1) == 0:
-        return float(z >> _S32) * _INV32
-    return float(z & _LO32) * _INV32
+        return float(np.int64(z >> _S32)) * _INV32
+    return float(np.int64(z & _LO32)) * _INV32
 
 
 @njit(**NJIT_FLAGS)
@@ -411,7 +412,7 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
             keys_big[n_src] = stream_key(seed, joint, i, STREAM_POISSON_BIG)
             n_src += 1
     spk = np.zeros(n_iaf, dtype=np.bool_)
-    fired_list = np.empty(n_iaf, dtype=np.int64)
+    fired_list = np.empty(n_iaf + 1, dtype=np.int64)
     sspk = np.zeros(N_STICK, dtype=np.bool_)
     for i in range(n_iaf + N_STICK):
         nspk[i] = 0
@@ -443,10 +444,9 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
             st[3, i] = nprm[8, i] if f else r
             spk[i] = f
         n_fired = 0
-        for i in range(n_iaf):
-            if spk[i]:
-                fired_list[n_fired] = i
-                n_fired += 1
+        for i in range(n_iaf):  # branch-free compaction of the spiking neurons
+            fired_list[n_fired] = i
+            n_fired += spk[i]
         for m in range(n_fired):
             i = fired_list[m]
             nspk[i] += 1
