@@ -7,6 +7,7 @@ import inspect
 import math
 import os
 import re
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -170,13 +171,21 @@ def _set_threads(backend: str, engine: type, threads: int) -> dict:
     return {}
 
 
-def _engine_threads(backend: str, networks, requested: int) -> int:
-    """Threads the built engine really uses (NEST: its kernel status)."""
-    if backend == "nest" and type(networks).__module__.startswith("dreach.snn"):
+def _parallel_min_networks(engine: type) -> int:
+    """Fewest networks the engine runs in parallel (its module's ``PARALLEL_MIN_NETWORKS``)."""
+    return int(getattr(sys.modules.get(engine.__module__), "PARALLEL_MIN_NETWORKS", 1))
+
+
+def _engine_threads(backend: str, networks, requested: int, n_networks: int) -> int:
+    """Threads the built engine really uses: NEST's kernel status; numba's serial kernel below
+    ``PARALLEL_MIN_NETWORKS``."""
+    if not type(networks).__module__.startswith("dreach.snn"):
+        return requested
+    if backend == "nest":
         import nest
 
         return int(nest.GetKernelStatus("local_num_threads"))
-    return requested
+    return 1 if n_networks < _parallel_min_networks(type(networks)) else requested
 
 
 def _targets_deg(rng: np.random.Generator, n_full: int) -> np.ndarray:
@@ -329,8 +338,8 @@ def bench_one(engine: type, backend: str, dof: int, threads: int, loop: str,
     t0 = time.perf_counter()
     networks = engine(net, 1, dof, [config.seed], **kwargs)
     row["build_s"] = time.perf_counter() - t0
-    actual = _engine_threads(backend, networks, threads)
-    notes = [] if actual == threads else [f"engine ran {actual} threads"]
+    actual = _engine_threads(backend, networks, threads, dof)
+    notes = [] if actual == threads else [f"engine ran {actual} thread(s) at this size"]
     arm = Arm(robot_for(dof), step_ms=net.step_ms)
     samples = _Samples(config.warmup, config.max_cycle_s)
     timer = _time_full if loop == "full" else _time_snn
@@ -449,20 +458,24 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
 
 
 def _warm_engines(engines: dict, config: BenchConfig) -> float:
-    """Compile (numba) / load (NEST) each engine once at 1 DoF so no row pays for the JIT."""
+    """Compile (numba) / load (NEST) each engine once so no row pays for it: 1 DoF, and for numba
+    also the size its parallel kernel starts at, with each thread count."""
     t0 = time.perf_counter()
     for backend, engine in engines.items():
         if isinstance(engine, str):
             continue
-        _set_threads(backend, engine, 1)
-        net = NetworkSpec(backend=backend, preset=config.preset)
-        networks = engine(net, 1, 1, [config.seed])
-        z = np.zeros((1, 1))
-        for _ in range(2):
-            networks.step(z, z + 10.0, z + 1.0, z, np.ones(1, dtype=bool))
-        if hasattr(networks, "close"):
-            networks.close()
-        del networks
+        sizes = {1, _parallel_min_networks(engine)} if backend == "numba" else {1}
+        for threads in config.threads if backend == "numba" else (1,):
+            for dof in sorted(sizes):
+                net = NetworkSpec(backend=backend, preset=config.preset)
+                networks = engine(net, 1, dof, [config.seed],
+                                  **_set_threads(backend, engine, threads))
+                z = np.zeros((1, dof))
+                for _ in range(2):
+                    networks.step(z, z + 10.0, z + 1.0, z, np.ones(1, dtype=bool))
+                if hasattr(networks, "close"):
+                    networks.close()
+                del networks
     return time.perf_counter() - t0
 
 
