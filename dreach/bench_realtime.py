@@ -685,7 +685,8 @@ def format_row(row: dict) -> str:
             f"[{_fmt(row['p10_s'], '.2e')}, {_fmt(row['p90_s'], '.2e')}]  "
             f"rtf {_fmt(row['rtf'], '9.3g')}  {_fmt(row['neuron_updates_per_s'], '.3g')} nu/s  "
             f"{_fmt(row['synapse_events_per_s'], '.3g')} se/s  "
-            f"{_fmt(row['peak_rss_mb'], '.0f')} MiB  load {_fmt(row['load_1min'], '.1f')}")
+            f"{_fmt(row['peak_rss_mb'], '.0f')} MiB  load {_fmt(row['load_1min'], '.1f')}"
+            + (f"  ({row['note']})" if row["note"] else ""))
 
 
 def format_summary(summary: dict) -> str:
