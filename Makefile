@@ -18,8 +18,7 @@ install: $(STAMP)
 
 # The main job end to end on embedded defaults.
 run: $(STAMP)
-	$(BIN)/dreach gen-dataset --spec experiments/quickstart.yaml
-	$(BIN)/dreach validate experiments/quickstart.yaml
+	$(BIN)/dreach run experiments/quickstart.yaml
 
 # The whole test suite (pytest's exit 5, "no tests collected", counts as a failure here).
 test: $(STAMP)

@@ -4,6 +4,7 @@ robot: {kind: ur5, dof: 6}
 dataset:
   train: {n: 100, seed: 1, path: data/ur5_train.csv}
   test: {n: 100, seed: 2, path: data/ur5_test.csv}
+network: {preset: dreach}
 sweep:
   dof: [1, 2, 3, 4, 5, 6]
   train_targets: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
