@@ -19,8 +19,8 @@ MIN_AGREE = 0.99
 W_ATOL_PA = 1e-7
 
 
-def _run_pair(n_batch, n_joints, seeds, n_cycles, rng_seed):
-    net = NetworkSpec()
+def _run_pair(n_batch, n_joints, seeds, n_cycles, rng_seed, net=None):
+    net = net or NetworkSpec()
     eng = JointNetworks(net, n_batch, n_joints, seeds)
     nst = NestJointNetworks(net, n_batch, n_joints, seeds)
     rs = np.random.default_rng(rng_seed)
@@ -61,5 +61,13 @@ def test_one_joint_100_cycles_spikes_and_weights_match_nest():
 def test_two_joints_two_runs_match_nest():
     """A batch of 2 runs x 2 joints (4 networks, 8 volume transmitters) for 30 cycles."""
     share, w_err, _ = _run_pair(2, 2, [4, 9], 30, 1)
+    assert share >= MIN_AGREE
+    assert max(w_err) <= W_ATOL_PA, w_err
+
+
+def test_baseline_b_nonzero_matches_nest():
+    """b > 0 (weights also move where n < b; flushed at every dopamine spike and 1 ms trigger)."""
+    net = NetworkSpec.model_validate({"synapse": {"b": 0.05}})
+    share, w_err, _ = _run_pair(1, 1, [2], 30, 2, net)
     assert share >= MIN_AGREE
     assert max(w_err) <= W_ATOL_PA, w_err
