@@ -356,8 +356,9 @@ def bench_one(engine: type, backend: str, dof: int, threads: int, loop: str,
     over = samples.over()
     if over:  # stopped: the figures are those of the cycle that ran over
         kept = slice(n - 1, n)
-        kind = "warm-up" if n <= config.warmup else "timed"
-        notes.append(f"stopped at {kind} cycle {n}: {samples.secs[-1]:.3g} s > bound")
+        kind = f"warm-up cycle {n}" if n <= config.warmup else "the first timed cycle"
+        notes.append(f"stopped at {kind}: {samples.secs[-1]:.3g} s > bound "
+                     f"{config.max_cycle_s:g} s")
     else:
         kept = slice(config.warmup, n)
     _fill_times(row, net, samples.secs[kept], samples.snn_s[kept], samples.counts[kept])

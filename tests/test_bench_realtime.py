@@ -94,7 +94,8 @@ def test_interleaved_order_fields_and_missing_backend():
     assert series["numba/1t/snn"]["status"] == ["ok"]
 
 
-@pytest.mark.parametrize(("warmup", "loop", "kind"), [(2, "snn", "warm-up"), (0, "full", "timed")])
+@pytest.mark.parametrize(("warmup", "loop", "kind"),
+                         [(2, "snn", "warm-up cycle 1"), (0, "full", "the first timed cycle")])
 def test_over_bound_stops_after_first_cycle_and_skips_larger_dof(warmup, loop, kind):
     """A tiny bound: the first cycle stops the row, larger DoF of that series are not built."""
     FakeNetworks.built = []
@@ -103,7 +104,7 @@ def test_over_bound_stops_after_first_cycle_and_skips_larger_dof(warmup, loop, k
     rows = br.run_bench(config, loader=lambda b: FakeNetworks)["rows"]
     assert [r["status"] for r in rows] == ["over_bound"] * 3
     # warm-up cycles stop only beyond 10 x the bound; 1e-11 s is far beyond it too
-    assert rows[0]["n_cycles"] == 1 and f"stopped at {kind} cycle 1" in rows[0]["note"]
+    assert rows[0]["n_cycles"] == 1 and f"stopped at {kind}:" in rows[0]["note"]
     assert rows[0]["rtf"] == pytest.approx(0.15 / rows[0]["sec_per_cycle"])
     assert all(np.isnan(r["sec_per_cycle"]) and "not run" in r["note"] for r in rows[1:])
     assert FakeNetworks.built == [1, 1]  # the 1-DoF warm-up build, then only the 1-DoF row
