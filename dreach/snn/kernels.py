@@ -386,6 +386,8 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
     keys = np.empty(n_iaf, dtype=np.uint64)
     keys_big = np.empty(n_iaf, dtype=np.uint64)
     zc = np.zeros(n_iaf, dtype=np.uint64)
+    cbuf = np.zeros(n_iaf, dtype=np.int64)
+    s1_n = np.empty(n_iaf)
     lam_n = np.empty(n_iaf)
     p0_n = np.empty(n_iaf)
     w_n = np.empty(n_iaf)
@@ -407,6 +409,9 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
             src[n_src] = i
             lam_n[n_src] = lam[pop]
             p0_n[n_src] = math.exp(-lam[pop])
+            # P(k <= 1) rounded exactly as poisson_from_u accumulates it; for lam > 30 every
+            # u > P(0) goes to the exact draw (c = 2)
+            s1_n[n_src] = p0_n[n_src] + p0_n[n_src] * (lam[pop] / 1) if lam[pop] <= 30.0 else p0_n[n_src]
             w_n[n_src] = pop_w[pop]
             keys[n_src] = stream_key(seed, joint, i, STREAM_POISSON)
             keys_big[n_src] = stream_key(seed, joint, i, STREAM_POISSON_BIG)
@@ -595,23 +600,41 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
             for r in range(n_r):
                 dring[slot, 0] += spk[rw0 + r]
                 dring[slot, 1] += spk[rw0 + n_r + r]
-        # ---- 8. Poisson sources emitted this step (arrive d later); one hash per two steps
-        if (gs & 1) == 0 or j == 0:
-            c2 = np.uint64(gs >> 1) * _GAMMA
+        # ---- 8. Poisson sources emitted this step (arrive d later); one hash per two steps.
+        # Branch-free: c = [u > P(0)] + [u > P(<=1)] for every source, counts >= 2 finished after.
+        if n_src > 0:
+            if (gs & 1) == 0 or j == 0:
+                c2 = np.uint64(gs >> 1) * _GAMMA
+                for m in range(n_src):
+                    zc[m] = mix64(keys[m] + c2)
+            n_big = 0
+            if (gs & 1) == 0:
+                for m in range(n_src):
+                    u = float(np.int64(zc[m] >> _S32)) * _INV32
+                    c = np.int64(u > p0_n[m]) + np.int64(u > s1_n[m])
+                    cbuf[m] = c
+                    n_big += c >> 1
+            else:
+                for m in range(n_src):
+                    u = float(np.int64(zc[m] & _LO32)) * _INV32
+                    c = np.int64(u > p0_n[m]) + np.int64(u > s1_n[m])
+                    cbuf[m] = c
+                    n_big += c >> 1
+            if n_big > 0:
+                for m in range(n_src):
+                    if cbuf[m] == 2:
+                        cbuf[m] = poisson_from_u(half_uniform(zc[m], gs), keys_big[m], gs,
+                                                 lam_n[m], p0_n[m])
             for m in range(n_src):
-                zc[m] = mix64(keys[m] + c2)
-        for m in range(n_src):
-            u = half_uniform(zc[m], gs)
-            if u > p0_n[m]:
-                k = poisson_from_u(u, keys_big[m], gs, lam_n[m], p0_n[m])
                 i = src[m]
-                x = k * w_n[m]
-                if x >= 0.0:
+                x = cbuf[m] * w_n[m]
+                if x > 0.0:
                     ring[slot, 0, i] += x
-                else:
+                elif x < 0.0:
                     ring[slot, 1, i] += x
-                if do_rec:
-                    rec[i, j] = k
+            if do_rec:
+                for m in range(n_src):
+                    rec[src[m], j] = cbuf[m]
     # ---- end of cycle: flush every synapse, move the reference time to the next cycle
     last = n_steps - 1
     if learn:

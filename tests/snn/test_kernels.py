@@ -118,6 +118,9 @@ def test_shared_draws_equal_in_kernel_draws():
     eng = JointNetworks(net, 2, 3, [5, 6])
     z = np.zeros((2, 3))
     for c in range(2):
+        if c == 1:  # second cycle: a huge reward rate (mean 45 per step: the normal branch)
+            eng.net = NetworkSpec.model_validate({"reward_drive": {"rate_hz": 450000.0,
+                                                                   "weight_pa": 100.0}})
         eng.step(z, z + 20.0, z + 0.7, z + 0.2, np.ones(2, bool), record_inputs=True)
         li = eng.last_inputs
         counts = rng.draw_source_counts(eng.seeds, 3, li["cycle"], eng.n_steps, li["lam"],
