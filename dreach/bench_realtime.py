@@ -527,14 +527,16 @@ def summarize(rows: list[dict]) -> dict:
         if backend == "numba" and other is not None:
             ratios.append({"dof": dof, "threads": threads, "loop": loop,
                            "nest_over_numba": other["sec_per_cycle"] / r["sec_per_cycle"]})
-    return {"series": series, "speed_ratio": ratios, "goals": _goals(ok, series, ratios),
+    return {"series": series, "speed_ratio": ratios, "goals": _goals(rows, series, ratios),
             "paper_realtime_dof": PAPER_REALTIME_DOF,
             "nest_baseline_realtime_dof": {str(k): v
                                            for k, v in NEST_BASELINE_REALTIME_DOF.items()}}
 
 
-def _goals(ok: list[dict], series: dict, ratios: list[dict]) -> list[dict]:
+def _goals(rows: list[dict], series: dict, ratios: list[dict]) -> list[dict]:
     """Issue 5 section 2, measured where this run has the rows (None: not measured)."""
+    ok = [r for r in rows if r["status"] == "ok"]
+
     def find(dof, backend, threads, loop):
         return next((r for r in ok if (r["dof"], r["backend"], r["threads"], r["loop"])
                      == (dof, backend, threads, loop)), None)
@@ -545,7 +547,11 @@ def _goals(ok: list[dict], series: dict, ratios: list[dict]) -> list[dict]:
                   r13 and r13["rtf"], ">=", 100.0))
     numba_snn = [s for n, s in series.items() if n.startswith("numba/") and n.endswith("/snn")]
     best = max((s["largest_realtime_dof"] or 0 for s in numba_snn), default=0)
-    goals.append(("largest real-time DoF, numba snn, any thread count", best or None, ">=", 1000.0))
+    # decided only by a real-time row at >= 1000 DoF or a too-slow row at <= 1000 DoF
+    slow = any(r["backend"] == "numba" and r["loop"] == "snn" and r["dof"] <= 1000
+               and (r["rtf"] < 1.0 or r["status"] == "over_bound") for r in rows)
+    goals.append(("largest real-time DoF, numba snn, any thread count",
+                  best if best >= 1000 or slow else None, ">=", 1000.0))
     ratio13 = [x["nest_over_numba"] for x in ratios if x["dof"] == 13 and x["loop"] == "snn"]
     goals.append(("NEST/numba seconds per cycle at 13 DoF, same run (min over threads)",
                   min(ratio13) if ratio13 else None, ">=", 100.0))

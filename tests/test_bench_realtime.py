@@ -217,3 +217,27 @@ def test_cli_bad_option_is_one_line():
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert proc.stderr.strip().splitlines() == [
         "error: bench-realtime: --backend: unknown ['brian']; allowed: numba, nest"]
+
+
+def _row(dof, backend, threads, loop, sec, status="ok"):
+    row = br._empty_row(dof, backend, threads, loop)
+    row.update(status=status, sec_per_cycle=sec, rtf=0.15 / sec)
+    return row
+
+
+def test_goals_pass_fail_and_not_measured():
+    """Goals from synthetic rows: each threshold on the right side, undecidable ones None."""
+    rows = [_row(13, "numba", 1, "snn", 0.001), _row(13, "nest", 1, "snn", 0.05),
+            _row(6, "numba", 1, "snn", 0.002), _row(6, "numba", 1, "full", 0.005),
+            _row(1024, "numba", 2, "snn", 0.1), _row(2048, "numba", 2, "snn", 0.2)]
+    goals = {g["goal"].split(":")[0].split(",")[0]: g for g in br.summarize(rows)["goals"]}
+    assert goals["numba snn"]["measured"] == pytest.approx(150.0)
+    assert goals["numba snn"]["passed"] is True
+    assert goals["largest real-time DoF"]["measured"] == 1024  # 2048 runs at rtf 0.75
+    assert goals["largest real-time DoF"]["passed"] is True
+    assert goals["NEST/numba seconds per cycle at 13 DoF"]["measured"] == pytest.approx(50.0)
+    assert goals["NEST/numba seconds per cycle at 13 DoF"]["passed"] is False
+    assert goals["full/snn seconds per cycle at 6 DoF"]["measured"] == pytest.approx(2.5)
+    assert goals["full/snn seconds per cycle at 6 DoF"]["passed"] is False
+    only_small = br.summarize([_row(6, "numba", 1, "snn", 0.002)])["goals"]
+    assert [g["passed"] for g in only_small] == [None] * 5
