@@ -32,7 +32,8 @@ NEST_BASELINE_SEC = {
 SUBTRACT_NEURONS = 9  # the STICK subtract block of one joint
 ROW_FIELDS = [
     "order", "dof", "backend", "threads", "loop", "status", "note", "n_cycles", "build_s",
-    "sec_per_cycle", "p10_s", "p90_s", "rtf", "snn_sec_per_cycle", "neurons", "plastic_synapses",
+    "sec_per_cycle", "p10_s", "p90_s", "rtf", "min_s", "rtf_best", "snn_sec_per_cycle",
+    "neurons", "plastic_synapses",
     "spikes_per_cycle", "sensory_spikes", "action_spikes", "reward_spikes",
     "neuron_updates_per_s", "synapse_events_per_s", "peak_rss_mb", "load_1min",
 ]
@@ -382,6 +383,7 @@ def _fill_times(row: dict, net: NetworkSpec, secs, snn_s, counts) -> None:
     row.update(
         n_cycles=len(secs), sec_per_cycle=sec, p10_s=float(np.percentile(secs, 10)),
         p90_s=float(np.percentile(secs, 90)), rtf=net.step_ms / 1000.0 / sec,
+        min_s=float(secs.min()), rtf_best=net.step_ms / 1000.0 / float(secs.min()),
         snn_sec_per_cycle=float(np.median(snn_s)), spikes_per_cycle=float(mean_counts.sum()),
         sensory_spikes=float(mean_counts[0:2].sum()), action_spikes=float(mean_counts[2:4].sum()),
         reward_spikes=float(mean_counts[4:6].sum()),
@@ -511,13 +513,16 @@ def summarize(rows: list[dict]) -> dict:
     series: dict[str, dict] = {}
     for r in rows:
         name = series_name(r["backend"], r["threads"], r["loop"])
-        s = series.setdefault(name, {"largest_realtime_dof": None, "fit": None, "status": set()})
+        s = series.setdefault(name, {"largest_realtime_dof": None, "fit": None, "status": set(),
+                                     "largest_realtime_dof_best": None})
         s["status"].add(r["status"])
     for name, s in series.items():
         mine = sorted((r for r in ok if series_name(r["backend"], r["threads"], r["loop"]) == name),
                       key=lambda r: r["dof"])
         rt = [r["dof"] for r in mine if r["rtf"] >= 1.0]
         s["largest_realtime_dof"] = max(rt) if rt else None
+        best = [r["dof"] for r in mine if r["rtf_best"] >= 1.0]  # fastest cycle: load-robust
+        s["largest_realtime_dof_best"] = max(best) if best else None
         s["fit"] = _fit([r["dof"] for r in mine], [r["sec_per_cycle"] for r in mine])
         s["status"] = sorted(s["status"])
     ratios = []
@@ -698,11 +703,12 @@ def format_row(row: dict) -> str:
 
 def format_summary(summary: dict) -> str:
     """Largest real-time DoF per series, slopes, ratios, goals, and the paper's figure."""
-    lines = ["series            largest real-time DoF   s per joint-cycle (R^2)"]
+    lines = ["series          real-time up to DoF (median / best cycle)   s per joint-cycle (R^2)"]
     for name, s in summary["series"].items():
         fit = s["fit"]
         slope = f"{fit['s_per_joint_cycle']:.3e} (R^2 {fit['r2']:.4f})" if fit else "-"
-        lines.append(f"{name:<17} {str(s['largest_realtime_dof'] or '-'):>21}   {slope}")
+        rt = f"{s['largest_realtime_dof'] or '-'} / {s['largest_realtime_dof_best'] or '-'}"
+        lines.append(f"{name:<15} {rt:>41}   {slope}")
     lines.append(
         f"paper (NEST 2, 2014 desktop): {PAPER_REALTIME_DOF} DoF in real time (Fig. 10); NEST 3.10 "
         f"on this machine (nest-baseline.md): about {NEST_BASELINE_REALTIME_DOF[1]} (1 thread) / "
@@ -740,6 +746,15 @@ def markdown_table(result: dict) -> str:
             f"{cell(r['synapse_events_per_s'], '.3g')} | {cell(r['peak_rss_mb'], '.0f')} | "
             f"{cell(r['load_1min'], '.1f')} |")
     lines += [f"\n{name}: from {dof} DoF on {note}." for name, (dof, note) in skipped.items()]
+    lines += ["", "| series | largest real-time DoF (median) | (best cycle) | s per joint-cycle "
+              "| intercept s | R^2 |", "|---|---:|---:|---:|---:|---:|"]
+    for name, ser in result["summary"]["series"].items():
+        fit = ser["fit"] or {}
+        lines.append(f"| {name} | {ser['largest_realtime_dof'] or '-'} | "
+                     f"{ser['largest_realtime_dof_best'] or '-'} | "
+                     f"{_fmt(fit.get('s_per_joint_cycle', math.nan), '.3e')} | "
+                     f"{_fmt(fit.get('intercept_s', math.nan), '.3g')} | "
+                     f"{_fmt(fit.get('r2', math.nan), '.4f')} |")
     lines += ["", "| goal (issue 5 section 2) | need | measured | result |", "|---|---|---:|---|"]
     for g in result["summary"]["goals"]:
         mark = {True: "pass", False: "FAIL", None: "not measured"}[g["passed"]]
