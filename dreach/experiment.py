@@ -258,12 +258,11 @@ def _execute(spec: ExperimentSpec, out_dir: Path, do_train: bool, do_eval: bool,
 
 
 def summary_table(summary: pd.DataFrame) -> str:
-    """The summary as an aligned text table."""
+    """The summary as an aligned text table (floats to two decimals, blanks for NaN)."""
     if summary.empty:
         return "(no targets finished)"
     fmt = summary.copy()
-    for col in ("reached_pct", "mean_dist_deg", "sigma_deg", "steps_to_reach", "ee_pos_err_mm"):
-        fmt[col] = fmt[col].map(lambda v: "" if pd.isna(v) else f"{v:.2f}")
+    for col in fmt.columns:
+        if pd.api.types.is_float_dtype(fmt[col]):
+            fmt[col] = fmt[col].map(lambda v: "" if pd.isna(v) else f"{v:.2f}")
     return fmt.to_string(index=False)
-
-

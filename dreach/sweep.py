@@ -88,10 +88,7 @@ def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True):
         from .plots import plot_fig8
 
         plot_fig8(table, out_dir)
-    summary = table.rename(columns={"train_targets": "phase"})
-    summary.insert(2, "reward", "none")
-    summary.insert(3, "goal", "towards")
-    return ExperimentResult(out_dir, cells, summary, False, time.perf_counter() - start)
+    return ExperimentResult(out_dir, cells, table, False, time.perf_counter() - start)
 
 
 def _run_local(jobs, workers: int, show_progress: bool) -> list:
