@@ -1,0 +1,47 @@
+"""A tiny Fig. 8 sweep on local processes: every cell runs, the table aggregates them."""
+
+from pathlib import Path
+
+import pandas as pd
+
+from dreach.spec import ExperimentSpec
+from dreach.sweep import cell_spec, run_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _spec(tmp_path):
+    return ExperimentSpec.model_validate({
+        "robot": {"kind": "ur5", "dof": 6},
+        "dataset": {"train": {"path": str(ROOT / "data/ur5_train.csv")},
+                    "test": {"path": str(ROOT / "data/ur5_test.csv")}},
+        "network": {"preset": "dreach"},
+        "sweep": {"dof": [1, 2], "train_targets": [1, 2], "workers": 2},
+        "metrics": {"hold_steps": 10, "miss_reset_steps": 5, "timeout_steps": 40},
+        "evaluation": {"targets": 2},
+        "runs": {"seeds": [0, 1]},
+        "output": {"dir": str(tmp_path), "steps_csv": False},
+    })
+
+
+def test_cell_spec_sets_dof_schedule_and_output(tmp_path):
+    cell = cell_spec(_spec(tmp_path), 2, 5, tmp_path / "c")
+    assert cell.robot.dof == 2 and cell.sweep is None
+    assert [(p.reward, p.targets) for p in cell.schedule] == [("towards", 5)]
+    assert not cell.output.steps_csv and cell.output.dir == str(tmp_path / "c")
+
+
+def test_sweep_runs_every_cell_and_aggregates(tmp_path):
+    res = run_sweep(_spec(tmp_path), tmp_path, show_progress=False)
+    table = pd.read_csv(tmp_path / "fig8.csv")
+    cells = pd.read_csv(tmp_path / "targets.csv")
+    # 2 DoF x 2 learned-target counts x 2 controllers
+    assert len(table) == 8 and set(table["controller"]) == {"snn", "ik"}
+    assert (table["targets"] == 2 * 2).all()  # 2 seeds x 2 test targets per cell
+    test = cells[cells["phase"] == "test"]
+    assert sorted(test.groupby(["dof", "train_targets"]).size().unique()) == [8]
+    ik = table[table["controller"] == "ik"]
+    assert (ik["reached_pct"] == 100.0).all()
+    for name in ("fig8a_distance.png", "fig8b_time.png"):
+        assert (tmp_path / name).stat().st_size > 1000
+    assert len(res.summary) == 8
