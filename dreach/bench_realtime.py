@@ -723,6 +723,25 @@ def format_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def pivot_table(rows: list[dict]) -> str:
+    """Markdown: one line per DoF, one column per series: seconds per cycle (rtf)."""
+    names = list(dict.fromkeys(series_name(r["backend"], r["threads"], r["loop"]) for r in rows))
+    by = {(r["dof"], series_name(r["backend"], r["threads"], r["loop"])): r for r in rows}
+    lines = ["| DoF | " + " | ".join(f"{n} s/cycle (rtf)" for n in names) + " |",
+             "|---:|" + "---:|" * len(names)]
+    for dof in sorted({r["dof"] for r in rows}):
+        cells = []
+        for n in names:
+            r = by.get((dof, n))
+            if r is None or r["status"] not in ("ok", "over_bound") or not r["n_cycles"]:
+                cells.append(r["status"] if r is not None else "")
+            else:
+                mark = " over bound" if r["status"] == "over_bound" else ""
+                cells.append(f"{r['sec_per_cycle']:.3g} ({r['rtf']:.3g}){mark}")
+        lines.append(f"| {dof} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def markdown_table(result: dict) -> str:
     """The rows and the goals as Markdown (``bench.md``, for the README)."""
     def cell(value, spec):
@@ -731,6 +750,7 @@ def markdown_table(result: dict) -> str:
     lines = ["| DoF | backend | threads | loop | status | build s | s/cycle (median) | p10-p90 s "
              "| RTF | neuron upd/s | syn events/s | peak RSS MiB | load |",
              "|---:|---|---:|---|---|---:|---:|---|---:|---:|---:|---:|---:|"]
+    lines = [pivot_table(result["rows"])] + lines
     skipped: dict[str, tuple[int, str]] = {}
     for r in result["rows"]:
         if r["note"].startswith("not "):  # not run / not built: one line per series below
