@@ -205,7 +205,9 @@ def test_real_engines_cli_smoke(tmp_path):
         table = list(csv.DictReader(handle))
     assert list(table[0]) == br.ROW_FIELDS and len(table) == 8
     assert (out / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert (out / "bench.md").read_text().startswith("| DoF | backend |")
+    md = (out / "bench.md").read_text()
+    assert md.startswith("| DoF | numba/1t/snn s/cycle (rtf) | nest/1t/snn s/cycle (rtf) |")
+    assert "| DoF | backend |" in md
     assert "13 DoF in real time" in proc.stdout
 
 
