@@ -1,4 +1,4 @@
-"""Engine benchmark: seconds per 150 ms cycle and real-time factor, numba vs NEST, and where time goes."""
+"""Engine benchmark: seconds per 150 ms cycle, real-time factor, numba vs NEST, where time goes."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ import numpy as np
 from ..spec import NetworkSpec
 
 FIELDS = (
-    "dof", "backend", "threads", "build_s", "sec_per_cycle", "sec_per_cycle_min", "rtf", "rtf_best", "neuron_updates_per_s",
+    "dof", "backend", "threads", "build_s", "sec_per_cycle", "sec_per_cycle_min", "rtf", "rtf_best",
+    "neuron_updates_per_s",
     "synapse_events_per_s", "spikes_per_cycle", "t_neurons_frac", "t_delivery_frac",
     "t_plasticity_frac", "speedup_vs_nest", "measured_cycles", "note",
 )
@@ -169,7 +170,8 @@ def format_table(rows: list[dict]) -> str:
             f"{r['neuron_updates_per_s']:>13.3g} "
             f"{r['synapse_events_per_s']:>10.3g} {pct(r['t_neurons_frac']):>5} "
             f"{pct(r['t_delivery_frac']):>6} {pct(r['t_plasticity_frac']):>6} "
-            f"{r['speedup_vs_nest']:>7.1f}" + (f"  ({r['note']})" if r["note"].startswith("extra") else "")
+            f"{r['speedup_vs_nest']:>7.1f}"
+            + (f"  ({r['note']})" if r["note"].startswith("extra") else "")
         )
     return "\n".join(lines)
 

@@ -284,7 +284,8 @@ def run_cycle(
         res = _cycle_one(
             g % n_joints, seeds[b], plastic[b], cycle * n_steps, n_steps, lam[g], in_steps[g],
             nprm, pop_w, n_s, n_a, n_r, d_steps, w_wta, stick_conn, stick_conn_w, stick_prm,
-            syn_prm, tab, trig_steps, flush_each, st[g], ring[g], sv[g], sring[g], scount[g], kplus[g], kminus[g], w[g], ct[g], hl[g],
+            syn_prm, tab, trig_steps, flush_each, st[g], ring[g], sv[g], sring[g], scount[g],
+            kplus[g], kminus[g], w[g], ct[g], hl[g],
             pring[g], pcount[g], dring[g], n_vt[g], nspk[g], do_rec, rec_g, rsp_g,
         )
         s_up[g] = res[0]
@@ -352,7 +353,8 @@ def run_cycle_serial(
         res = _cycle_one(
             g % n_joints, seeds[b], plastic[b], cycle * n_steps, n_steps, lam[g], in_steps[g],
             nprm, pop_w, n_s, n_a, n_r, d_steps, w_wta, stick_conn, stick_conn_w, stick_prm,
-            syn_prm, tab, trig_steps, flush_each, st[g], ring[g], sv[g], sring[g], scount[g], kplus[g], kminus[g], w[g], ct[g], hl[g],
+            syn_prm, tab, trig_steps, flush_each, st[g], ring[g], sv[g], sring[g], scount[g],
+            kplus[g], kminus[g], w[g], ct[g], hl[g],
             pring[g], pcount[g], dring[g], n_vt[g], nspk[g], do_rec, rec_g, rsp_g,
         )
         s_up[g] = res[0]
@@ -411,7 +413,8 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
             p0_n[n_src] = math.exp(-lam[pop])
             # P(k <= 1) rounded exactly as poisson_from_u accumulates it; for lam > 30 every
             # u > P(0) goes to the exact draw (c = 2)
-            s1_n[n_src] = p0_n[n_src] + p0_n[n_src] * (lam[pop] / 1) if lam[pop] <= 30.0 else p0_n[n_src]
+            s1 = p0_n[n_src] + p0_n[n_src] * (lam[pop] / 1)
+            s1_n[n_src] = s1 if lam[pop] <= 30.0 else p0_n[n_src]
             w_n[n_src] = pop_w[pop]
             keys[n_src] = stream_key(seed, joint, i, STREAM_POISSON)
             keys_big[n_src] = stream_key(seed, joint, i, STREAM_POISSON_BIG)

@@ -32,7 +32,7 @@ def _iaf_params(nrn: NeuronSpec) -> dict:
 
 
 class NestJointNetworks:
-    """NEST twin of :class:`~dreach.snn.network.JointNetworks` (same constructor, step and weights)."""
+    """NEST twin of :class:`~dreach.snn.network.JointNetworks` (same constructor, step, weights)."""
 
     def __init__(self, net: NetworkSpec, n_batch: int, n_joints: int, seeds: Sequence[int],
                  threads: int = 1):
@@ -77,7 +77,7 @@ class NestJointNetworks:
             iaf = sens + act + rew
             stick = nest.Create("iaf_psc_delta", 9, params=stick_params)
             gens = nest.Create("spike_generator", a.n_iaf)
-            nest.Connect(gens, iaf, "one_to_one", {"weight": pop_w.reshape(-1, 1).ravel(), "delay": d})
+            nest.Connect(gens, iaf, "one_to_one", {"weight": pop_w, "delay": d})
             in_gens = nest.Create("spike_generator", 2)
             nest.Connect(in_gens, stick[0:2], "one_to_one", {"weight": s.v_t_mv, "delay": d})
             for (pre, post, dl, _), wt in zip(a.stick_conn, a.stick_w):
@@ -211,7 +211,7 @@ class NestJointNetworks:
                           dopa.reshape(self.n_batch, self.n_joints, 2))
 
     def _dopamine_mean(self, gg, ii, times) -> np.ndarray:
-        """Mean over the cycle's step ends of each volume transmitter's n, from the reward spikes."""
+        """Mean over the cycle's step ends of each VT's n, computed from the reward spikes."""
         a = self.aux
         S, d, h = a.n_steps, a.d_steps, a.h
         t0 = self.cycle * self.net.step_ms

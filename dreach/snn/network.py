@@ -1,4 +1,4 @@
-"""The batched per-joint networks (paper Fig. 2) on the numba engine: state, build, step, checkpoint.
+"""The batched per-joint networks (paper Fig. 2) on the numba engine: state, step, checkpoint.
 
 Layout of one joint's network (``g = batch * n_joints + joint`` indexes every array's first axis):
 iaf_psc_exp neurons ``[smaller N_s | greater N_s | up N_a | down N_a | reward_up N_r |
@@ -54,7 +54,7 @@ class StepResult(NamedTuple):
 
 
 def iaf_propagators(nrn: NeuronSpec, h: float) -> tuple[np.ndarray, int]:
-    """NEST iaf_psc_exp propagators: row [P22, P21ex, P21in, P11ex, P11in, P20 I_e, theta, V_reset]."""
+    """NEST iaf_psc_exp propagators [P22, P21ex, P21in, P11ex, P11in, P20 I_e, theta, V_reset]."""
     p22 = math.exp(-h / nrn.tau_m_ms)
 
     def p21(tau_syn: float) -> float:
@@ -118,9 +118,11 @@ class JointNetworks:
 
     def __init__(self, net: NetworkSpec, n_batch: int, n_joints: int, seeds: Sequence[int]):
         if n_batch < 1 or n_joints < 1:
-            raise DreachError(f"JointNetworks: n_batch ({n_batch}) and n_joints ({n_joints}) must be >= 1")
+            raise DreachError(
+                f"JointNetworks: n_batch ({n_batch}) and n_joints ({n_joints}) must be >= 1")
         if len(seeds) != n_batch:
-            raise DreachError(f"JointNetworks: seeds: need one seed per batch member ({n_batch}), got {len(seeds)}")
+            raise DreachError(f"JointNetworks: seeds: need one seed per batch member ({n_batch}), "
+                              f"got {len(seeds)}")
         self.net = net
         self.n_batch, self.n_joints = int(n_batch), int(n_joints)
         self.seeds = rng.seeds_array(seeds)
@@ -156,7 +158,8 @@ class JointNetworks:
         self.stick_conn, self.stick_w = stick_wiring(net)
         self.r_stick = int(self.stick_conn[:, 2].max())
         hf = h / STICK_TAU_M_MS
-        self.stick_prm = np.array([hf, STICK_TAU_F_MS / STICK_TAU_M_MS * -math.expm1(-h / STICK_TAU_F_MS),
+        pf = STICK_TAU_F_MS / STICK_TAU_M_MS * -math.expm1(-h / STICK_TAU_F_MS)
+        self.stick_prm = np.array([hf, pf,
                                    math.exp(-h / STICK_TAU_F_MS), net.subtract.v_t_mv])
         # the subtract block's whole activity must fit in one cycle
         s = net.subtract
@@ -214,7 +217,8 @@ class JointNetworks:
                         ("reward_up", reward_up), ("reward_down", reward_down)):
             arr = np.asarray(a, dtype=np.float64)
             if arr.shape != shape:
-                raise DreachError(f"JointNetworks.step: {name} must have shape {shape}, got {arr.shape}")
+                raise DreachError(
+                    f"JointNetworks.step: {name} must have shape {shape}, got {arr.shape}")
             if not np.all(np.isfinite(arr)):
                 raise DreachError(f"JointNetworks.step: {name} contains NaN or inf")
             if name.startswith("reward") and (arr.min() < 0.0 or arr.max() > 1.0):
@@ -222,7 +226,8 @@ class JointNetworks:
             out.append(arr)
         pl = np.asarray(plastic)
         if pl.shape != (self.n_batch,):
-            raise DreachError(f"JointNetworks.step: plastic must have shape ({self.n_batch},), got {pl.shape}")
+            raise DreachError(
+                f"JointNetworks.step: plastic must have shape ({self.n_batch},), got {pl.shape}")
         out.append(np.ascontiguousarray(pl.astype(np.bool_)))
         return out
 
@@ -257,8 +262,9 @@ class JointNetworks:
         """Advance every network by one cycle; see the module docstring for the order.
 
         Args:
-            angle_deg, target_deg, reward_up, reward_down: float (n_batch, n_joints); rewards in [0, 1].
-            plastic: bool (n_batch,); False freezes that run's weights exactly (traces still evolve).
+            angle_deg, target_deg, reward_up, reward_down: float (n_batch, n_joints); rewards
+                in [0, 1].
+            plastic: bool (n_batch,); False freezes that run's weights exactly (traces evolve).
             record_inputs: keep the drawn source counts and subtract-block kicks in ``last_inputs``.
         """
         ang, tgt, r_up, r_dn, pl = self._check_inputs(angle_deg, target_deg, reward_up, reward_down,

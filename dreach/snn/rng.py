@@ -46,5 +46,6 @@ def draw_source_counts(seeds, n_joints, cycle, n_steps, lam, n_iaf_by_pop) -> np
     s = seeds_array(seeds)
     pops = np.repeat(np.arange(6), n_iaf_by_pop)
     out = np.zeros((lam.shape[0], pops.size, n_steps), dtype=np.int32)
-    K.draw_counts(s, n_joints, cycle, n_steps, np.ascontiguousarray(lam, dtype=np.float64), pops, out)
+    lam = np.ascontiguousarray(lam, dtype=np.float64)
+    K.draw_counts(s, n_joints, cycle, n_steps, lam, pops, out)
     return out

@@ -1,4 +1,4 @@
-"""Kernel pieces against independent references: reference.neuron_trace, the STICK subtract, the RNG."""
+"""Kernel pieces against independent references: reference.neuron_trace, STICK subtract, RNG."""
 
 from __future__ import annotations
 
@@ -75,7 +75,7 @@ def test_stick_update_charges_linearly_with_ge():
 @pytest.mark.parametrize("angle,target", [(10.0, 30.0), (30.0, 10.0), (5.0, 5.0), (-200.0, 150.0),
                                           (359.0, -359.0), (1.0, 0.0)])
 def test_subtract_block_sign_matches_reference_subtract(angle, target):
-    """The engine's subtract block output (+1 greater / -1 smaller) equals reference.subtract's sign."""
+    """The engine's subtract block sign (+1 greater, -1 smaller) is reference.subtract's sign."""
     net = NetworkSpec()
     eng = JointNetworks(net, 1, 1, [0])
     z = np.zeros((1, 1))

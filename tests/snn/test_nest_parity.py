@@ -1,4 +1,4 @@
-"""The numba engine against the NEST backend: same networks, same trains, same spikes and weights."""
+"""The numba engine against the NEST backend: same networks and trains, same spikes and weights."""
 
 from __future__ import annotations
 

@@ -121,7 +121,7 @@ def test_checkpoint_of_other_network_is_rejected(tmp_path):
 
 
 def test_one_and_two_threads_give_identical_runs():
-    """Same seeds, 1 vs 2 numba threads (parallel kernel, 18 networks): identical spikes, weights."""
+    """Same seeds, 1 vs 2 numba threads (parallel kernel, 18 networks): identical spikes/weights."""
     out = []
     for threads in (1, 2):
         numba.set_num_threads(threads)
@@ -151,7 +151,7 @@ def test_same_seed_same_run_whatever_the_batch_position():
 
 
 def test_decoder_and_first_cycle_sign():
-    """delta = gain (S_up - S_down); the first cycle drives the population of sign(angle - target)."""
+    """delta = gain (S_up - S_down); the first cycle drives the population of sign(angle-target)."""
     net = NetworkSpec()
     eng = JointNetworks(net, 1, 2, [0])
     angle = np.array([[50.0, -50.0]])
