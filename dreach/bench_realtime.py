@@ -648,7 +648,10 @@ def plot_rtf(rows: list[dict], path: Path) -> None:
         mine = sorted((r for r in rows if series_name(r["backend"], r["threads"], r["loop"]) == name
                        and r["status"] in ("ok", "over_bound") and not math.isnan(r["rtf"])),
                       key=lambda r: r["dof"])
-        if not mine:
+        if not mine:  # nothing measured: say why in the legend
+            status = sorted({r["status"] for r in rows
+                             if series_name(r["backend"], r["threads"], r["loop"]) == name})
+            ax.plot([], [], " ", label=f"{name}: {', '.join(status)} (no figure)")
             continue
         color = f"C{i}"
         style = "-" if name.startswith("numba") else "--"
@@ -661,12 +664,13 @@ def plot_rtf(rows: list[dict], path: Path) -> None:
         ax.plot(list(table), [0.15 / s for s in table.values()], ":" if threads == 1 else "-.",
                 color="grey", lw=1, label=f"NEST 3.10 baseline, {threads}t (nest-baseline.md)")
     ax.axhline(1.0, color="k", lw=1)
-    ax.text(1.05, 1.08, "real time (rtf = 1)", fontsize=8)
+    ax.text(0.99, 1.08, "real time (rtf = 1)", fontsize=8, ha="right",
+            transform=ax.get_yaxis_transform())
     ax.axvline(PAPER_REALTIME_DOF, color="r", lw=0.8, ls="-.")
     ax.text(PAPER_REALTIME_DOF * 1.05, 0.02, "paper: 13 DoF", color="r", fontsize=8)
     ax.set_xscale("log", base=2)
     ax.set_yscale("log")
-    dofs = sorted({r["dof"] for r in rows})
+    dofs = sorted({r["dof"] for r in rows if r["dof"] & (r["dof"] - 1) == 0})  # powers of 2
     ax.set_xticks(dofs, [str(d) for d in dofs], fontsize=7)
     ax.set_xlabel("degrees of freedom (one network per joint)")
     ax.set_ylabel("real-time factor (150 ms / wall s per cycle)")
