@@ -103,6 +103,8 @@ def load_engine(backend: str) -> type:
     """The engine class of ``backend``; raises BackendMissing when it cannot be imported."""
     try:
         if backend == "nest":
+            import nest  # noqa: F401  (the backend imports it lazily, at build time)
+
             from .snn.nest_backend import NestJointNetworks as engine
         else:
             from .snn.network import JointNetworks as engine

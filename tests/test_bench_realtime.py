@@ -163,9 +163,10 @@ def test_failing_row_is_reported_and_ends_its_series_only():
     assert rows["rows"][5]["note"] == "not run: dof 2 failed"
 
 
-def test_load_engine_reports_missing_module(monkeypatch):
-    """An engine module that cannot be imported raises BackendMissing (the 'missing' path)."""
-    monkeypatch.setitem(sys.modules, "dreach.snn.nest_backend", None)
+@pytest.mark.parametrize("module", ["dreach.snn.nest_backend", "nest"])
+def test_load_engine_reports_missing_module(monkeypatch, module):
+    """An engine module or simulator that cannot be imported raises BackendMissing."""
+    monkeypatch.setitem(sys.modules, module, None)
     with pytest.raises(br.BackendMissing, match="nest"):
         br.load_engine("nest")
 
