@@ -148,16 +148,15 @@ def network_sizes(net: NetworkSpec) -> tuple[int, int]:
 
 
 def _set_threads(backend: str, engine: type, threads: int) -> dict:
-    """Thread setting for one build: numba in-process (set_num_threads), NEST as a keyword or
-    as ``local_num_threads`` in its kernel status. Returns extra constructor keywords."""
+    """Thread setting for one build: numba in-process (``set_num_threads``); otherwise the
+    engine's ``threads`` keyword (NEST: ``local_num_threads``). Returns constructor keywords."""
     if backend == "numba":
         import numba
 
         if threads > numba.config.NUMBA_NUM_THREADS:
             raise DreachError(
                 f"bench-realtime: --threads: numba has {numba.config.NUMBA_NUM_THREADS} threads "
-                "here, "
-                f"got {threads} (set NUMBA_NUM_THREADS)"
+                f"here, got {threads} (set NUMBA_NUM_THREADS)"
             )
         numba.set_num_threads(threads)
         return {}
@@ -165,13 +164,7 @@ def _set_threads(backend: str, engine: type, threads: int) -> dict:
         params = inspect.signature(engine).parameters
     except (TypeError, ValueError):
         params = {}
-    if "threads" in params:
-        return {"threads": threads}
-    if backend == "nest":
-        import nest
-
-        nest.SetKernelStatus({"local_num_threads": threads})
-    return {}
+    return {"threads": threads} if "threads" in params else {}
 
 
 def _parallel_min_networks(engine: type) -> int:
@@ -406,13 +399,13 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
     """
     config.check()
     load_before = os.getloadavg()
-    engines: dict[str, type | str] = {}
+    engines: dict[str, type | str | tuple] = {}  # class, missing reason, or ("error", message)
     for backend in config.backends:
         try:
             engines[backend] = loader(backend)
         except BackendMissing as exc:
             engines[backend] = str(exc)
-    jit_s = _warm_engines(engines, config)
+    jit_s = _warm_engines(engines, config)  # a backend that fails here gets 'error' rows
     stopped: dict[tuple, tuple[str, str]] = {}  # series -> (status, why its larger DoF do not run)
     last_build: dict[tuple, tuple[int, float]] = {}
     rows: list[dict] = []
@@ -426,6 +419,8 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
             predicted = last_build[key][1] * dof / last_build[key][0]
         if isinstance(engine, str):
             row.update(status="missing", note=engine)
+        elif isinstance(engine, tuple):
+            row.update(status=engine[0], note=engine[1])
         elif key in stopped:
             row.update(status=stopped[key][0], note=f"not run: {stopped[key][1]}")
         elif predicted is not None and predicted > config.max_build_s:
@@ -464,23 +459,27 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
 
 def _warm_engines(engines: dict, config: BenchConfig) -> float:
     """Compile (numba) / load (NEST) each engine once so no row pays for it: 1 DoF, and for numba
-    also the size its parallel kernel starts at, with each thread count."""
+    also the size its parallel kernel starts at, with each thread count. An engine that fails
+    is replaced in ``engines`` by ``("error", message)``."""
     t0 = time.perf_counter()
-    for backend, engine in engines.items():
-        if isinstance(engine, str):
+    for backend, engine in list(engines.items()):
+        if not isinstance(engine, type):
             continue
         sizes = {1, _parallel_min_networks(engine)} if backend == "numba" else {1}
-        for threads in config.threads if backend == "numba" else (1,):
-            for dof in sorted(sizes):
-                net = NetworkSpec(backend=backend, preset=config.preset)
-                networks = engine(net, 1, dof, [config.seed],
-                                  **_set_threads(backend, engine, threads))
-                z = np.zeros((1, dof))
-                for _ in range(2):
-                    networks.step(z, z + 10.0, z + 1.0, z, np.ones(1, dtype=bool))
-                if hasattr(networks, "close"):
-                    networks.close()
-                del networks
+        try:
+            for threads in config.threads if backend == "numba" else (1,):
+                for dof in sorted(sizes):
+                    net = NetworkSpec(backend=backend, preset=config.preset)
+                    networks = engine(net, 1, dof, [config.seed],
+                                      **_set_threads(backend, engine, threads))
+                    z = np.zeros((1, dof))
+                    for _ in range(2):
+                        networks.step(z, z + 10.0, z + 1.0, z, np.ones(1, dtype=bool))
+                    if hasattr(networks, "close"):
+                        networks.close()
+                    del networks
+        except Exception as exc:  # reported in every row of the backend
+            engines[backend] = ("error", f"warm-up failed: {type(exc).__name__}: {exc}"[:300])
     return time.perf_counter() - t0
 
 

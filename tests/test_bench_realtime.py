@@ -163,6 +163,18 @@ def test_failing_row_is_reported_and_ends_its_series_only():
     assert rows["rows"][5]["note"] == "not run: dof 2 failed"
 
 
+class BrokenNetworks(FakeNetworks):
+    def step(self, *args):
+        raise RuntimeError("broken from the start")
+
+
+def test_engine_failing_at_warm_up_gives_error_rows():
+    config = br.BenchConfig(dofs=(1, 2), backends=("numba", "nest"), threads=(1,), cycles=2)
+    rows = br.run_bench(config, loader=lambda b: BrokenNetworks if b == "nest" else FakeNetworks)
+    assert [r["status"] for r in rows["rows"]] == ["ok", "error", "ok", "error"]
+    assert rows["rows"][1]["note"] == "warm-up failed: RuntimeError: broken from the start"
+
+
 @pytest.mark.parametrize("module", ["dreach.snn.nest_backend", "nest"])
 def test_load_engine_reports_missing_module(monkeypatch, module):
     """An engine module or simulator that cannot be imported raises BackendMissing."""
