@@ -6,6 +6,7 @@ advances every network by one control cycle of ``n_steps`` grid steps (``prange`
 
 Equations (h = resolution, all times relative to the cycle start T0, T_j = (j + 1) h):
 
+* Potentials, currents and dopamine traces below 1e-300 in magnitude are flushed to 0 (TINY).
 * iaf_psc_exp (NEST 3.10 order, V relative to E_L): if not refractory
   ``V <- P22 V + P21ex I_ex + P21in I_in + P20 I_e`` else count down; ``I <- P11 I + arrivals``;
   ``V >= theta`` -> spike stamped at the step end, ``V <- V_reset``, refractory for t_ref/h steps.
@@ -34,6 +35,11 @@ from numba import njit, prange
 # One place for the numba flags (exactness first: no fastmath, NEST's rounding order matters).
 NJIT_FLAGS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 NJIT_PARALLEL_FLAGS = {**NJIT_FLAGS, "parallel": True}
+
+# Decaying values below this are set to 0: x * decay can get stuck at the smallest subnormal
+# numbers (round to nearest), and every operation on a subnormal costs ~100 cycles. NEST keeps
+# them; a difference of 1e-300 mV or pA cannot move a spike.
+TINY = 1e-300
 
 # STICK subtract block: neuron indices (anchors section 3.5).
 IN1, IN2, SYNC1, SYNC2, INB1, INB2, OUT_PLUS, OUT_MINUS, ZERO = range(9)
@@ -146,8 +152,11 @@ def iaf_update(v, i_ex, i_in, refr, in_ex, in_in, p22, p21ex, p21in, p11ex, p11i
         v = v * p22 + i_ex * p21ex + i_in * p21in + p20ie
     else:
         refr -= 1
+    v = v if abs(v) >= TINY else 0.0
     i_ex = i_ex * p11ex + in_ex
     i_in = i_in * p11in + in_in
+    i_ex = i_ex if abs(i_ex) >= TINY else 0.0
+    i_in = i_in if abs(i_in) >= TINY else 0.0
     if v >= theta:
         return v_reset, i_ex, i_in, nref, True
     return v, i_ex, i_in, refr, False
@@ -258,7 +267,7 @@ def run_cycle(
             [smaller, greater, up, down, reward_up, reward_down].
         in_steps: (G, 2, 2) arrival steps of the two V_t kicks onto input1/input2.
         nprm: (9, n_iaf) P22, P21ex, P21in, P11ex, P11in, P20*I_e, theta, V_reset (rel. E_L),
-            refractory steps (as float). pop_w: (6,) weight (pA) of each population's source.
+            refractory steps (as float); equal within each group (sensory, action, reward). pop_w: (6,) weight (pA) of each population's source.
         st: (G, 4, n_iaf) iaf state rows V (rel. E_L), I_ex, I_in, refractory steps left.
         ring: (G, d, 2, n_iaf) inputs (pA) arriving per step, excitatory and inhibitory.
         stick_conn: (n_conn, 4) pre, post, delay_steps, channel; stick_conn_w: (n_conn,) weight.
@@ -435,16 +444,29 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
     first_sign = 0
     for j in range(n_steps):
         gs = g0 + j
-        slot = gs % d_steps
+        # ring slots kept incrementally: a 64-bit integer division per step costs ~40-90 cycles
+        if j == 0:
+            slot = gs % d_steps
+            sslot = gs % r_stick
+        else:
+            slot += 1
+            if slot == d_steps:
+                slot = 0
+            sslot += 1
+            if sslot == r_stick:
+                sslot = 0
         # ---- 1. iaf_psc_exp neurons (NEST order); one state array and one ring so it vectorises
         for i in range(n_iaf):
             r = st[3, i]
             vi = st[0, i]
             vn = vi * nprm[0, i] + st[1, i] * nprm[1, i] + st[2, i] * nprm[2, i] + nprm[5, i]
             vi = vn if r == 0.0 else vi
+            vi = vi if abs(vi) >= TINY else 0.0
             r = r - 1.0 if r > 0.0 else 0.0
-            st[1, i] = st[1, i] * nprm[3, i] + ring[slot, 0, i]
-            st[2, i] = st[2, i] * nprm[4, i] + ring[slot, 1, i]
+            ie = st[1, i] * nprm[3, i] + ring[slot, 0, i]
+            ii = st[2, i] * nprm[4, i] + ring[slot, 1, i]
+            st[1, i] = ie if abs(ie) >= TINY else 0.0
+            st[2, i] = ii if abs(ii) >= TINY else 0.0
             ring[slot, 0, i] = 0.0
             ring[slot, 1, i] = 0.0
             f = vi >= nprm[6, i]
@@ -461,7 +483,6 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
             if do_rec:
                 rec_spk[i, j] = True
         # ---- 2. STICK subtract block (skipped while no input is pending and g_e = g_f = 0)
-        sslot = gs % r_stick
         for k in range(2):
             if in_steps[k, 0] == j or in_steps[k, 1] == j:
                 sring[sslot, CH_V, k] += stick_prm[3]
@@ -501,15 +522,17 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
                         first_sign = -1
                 for e in range(n_conn):
                     if sspk[stick_conn[e, 0]]:
-                        ts = (gs + stick_conn[e, 2]) % r_stick
+                        ts = sslot + stick_conn[e, 2]
+                        if ts >= r_stick:
+                            ts -= r_stick
                         sring[ts, stick_conn[e, 3], stick_conn[e, 1]] += stick_conn_w[e]
                         scount[ts] += 1
         # ---- 3. volume transmitters: A(T_j), then dopamine arriving at T_j
         ec_prev = tab[j - 1, 0] if j > 0 else 1.0
         a0 += nt0 * tab[j, 7] - b_inc * ec_prev
         a1 += nt1 * tab[j, 7] - b_inc * ec_prev
-        nt0 *= tab[j, 6]
-        nt1 *= tab[j, 6]
+        nt0 = nt0 * tab[j, 6] if nt0 >= TINY else 0.0
+        nt1 = nt1 * tab[j, 6] if nt1 >= TINY else 0.0
         c0 = dring[slot, 0]
         c1 = dring[slot, 1]
         if c0 > 0.0:
