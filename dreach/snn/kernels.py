@@ -267,7 +267,7 @@ def run_cycle(
             [smaller, greater, up, down, reward_up, reward_down].
         in_steps: (G, 2, 2) arrival steps of the two V_t kicks onto input1/input2.
         nprm: (9, n_iaf) P22, P21ex, P21in, P11ex, P11in, P20*I_e, theta, V_reset (rel. E_L),
-            refractory steps (as float); equal within each group (sensory, action, reward). pop_w: (6,) weight (pA) of each population's source.
+            refractory steps (as float). pop_w: (6,) weight (pA) of each population's source.
         st: (G, 4, n_iaf) iaf state rows V (rel. E_L), I_ex, I_in, refractory steps left.
         ring: (G, d, 2, n_iaf) inputs (pA) arriving per step, excitatory and inhibitory.
         stick_conn: (n_conn, 4) pre, post, delay_steps, channel; stick_conn_w: (n_conn,) weight.
@@ -398,6 +398,8 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
     keys_big = np.empty(n_iaf, dtype=np.uint64)
     zc = np.zeros(n_iaf, dtype=np.uint64)
     cbuf = np.zeros(n_iaf, dtype=np.int64)
+    nz = np.zeros(n_iaf + 1, dtype=np.int64)
+    ch_n = np.zeros(n_iaf, dtype=np.int64)
     s1_n = np.empty(n_iaf)
     lam_n = np.empty(n_iaf)
     p0_n = np.empty(n_iaf)
@@ -425,6 +427,7 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
             s1 = p0_n[n_src] + p0_n[n_src] * (lam[pop] / 1)
             s1_n[n_src] = s1 if lam[pop] <= 30.0 else p0_n[n_src]
             w_n[n_src] = pop_w[pop]
+            ch_n[n_src] = 0 if pop_w[pop] >= 0.0 else 1  # excitatory or inhibitory channel
             keys[n_src] = stream_key(seed, joint, i, STREAM_POISSON)
             keys_big[n_src] = stream_key(seed, joint, i, STREAM_POISSON_BIG)
             n_src += 1
@@ -633,34 +636,31 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
                 c2 = np.uint64(gs >> 1) * _GAMMA
                 for m in range(n_src):
                     zc[m] = mix64(keys[m] + c2)
-            n_big = 0
+            n_nz = 0
             if (gs & 1) == 0:
                 for m in range(n_src):
                     u = float(np.int64(zc[m] >> _S32)) * _INV32
                     c = np.int64(u > p0_n[m]) + np.int64(u > s1_n[m])
                     cbuf[m] = c
-                    n_big += c >> 1
+                    nz[n_nz] = m  # branch-free compaction of the sources that fire
+                    n_nz += c != 0
             else:
                 for m in range(n_src):
                     u = float(np.int64(zc[m] & _LO32)) * _INV32
                     c = np.int64(u > p0_n[m]) + np.int64(u > s1_n[m])
                     cbuf[m] = c
-                    n_big += c >> 1
-            if n_big > 0:
-                for m in range(n_src):
-                    if cbuf[m] == 2:
-                        cbuf[m] = poisson_from_u(half_uniform(zc[m], gs), keys_big[m], gs,
-                                                 lam_n[m], p0_n[m])
-            for m in range(n_src):
-                i = src[m]
-                x = cbuf[m] * w_n[m]
-                if x > 0.0:
-                    ring[slot, 0, i] += x
-                elif x < 0.0:
-                    ring[slot, 1, i] += x
-            if do_rec:
-                for m in range(n_src):
-                    rec[src[m], j] = cbuf[m]
+                    nz[n_nz] = m
+                    n_nz += c != 0
+            for t in range(n_nz):
+                m = nz[t]
+                c = cbuf[m]
+                if c == 2:
+                    c = poisson_from_u(half_uniform(zc[m], gs), keys_big[m], gs, lam_n[m],
+                                       p0_n[m])
+                    cbuf[m] = c
+                ring[slot, ch_n[m], src[m]] += c * w_n[m]
+                if do_rec:
+                    rec[src[m], j] = c
     # ---- end of cycle: flush every synapse, move the reference time to the next cycle
     last = n_steps - 1
     if learn:
