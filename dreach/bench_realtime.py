@@ -35,7 +35,7 @@ ROW_FIELDS = [
     "sec_per_cycle", "p10_s", "p90_s", "rtf", "min_s", "rtf_best", "snn_sec_per_cycle",
     "neurons", "plastic_synapses",
     "spikes_per_cycle", "sensory_spikes", "action_spikes", "reward_spikes",
-    "neuron_updates_per_s", "synapse_events_per_s", "peak_rss_mb", "load_1min",
+    "neuron_updates_per_s", "synapse_events_per_s", "peak_rss_mb", "rss_added_mb", "load_1min",
 ]
 
 
@@ -121,6 +121,21 @@ def _rss_hwm_reset() -> None:
             handle.write("5")
     except OSError:
         pass
+
+
+def _proc_kib(path: str, field: str) -> float | None:
+    """A ``field: N kB`` line of a /proc file in KiB (None where unavailable)."""
+    try:
+        with open(path) as handle:
+            return float(re.search(rf"{field}:\s+(\d+)", handle.read()).group(1))
+    except (OSError, AttributeError):
+        return None
+
+
+def _rss_mb() -> float:
+    """This process's resident memory now (VmRSS) in MiB (NaN where unavailable)."""
+    kib = _proc_kib("/proc/self/status", "VmRSS")
+    return math.nan if kib is None else kib / 1024.0
 
 
 def _rss_hwm_mb() -> float:
@@ -213,9 +228,9 @@ def synapse_events(net: NetworkSpec, counts: np.ndarray) -> float:
 class _Samples:
     """Per-cycle wall seconds (whole cycle, network part) and spike counts, with the bound rule.
 
-    The row stops after its first timed cycle if that cycle and the one before it (the last
-    warm-up cycle, if any) both took longer than ``bound_s``: one noisy cycle on a shared machine
-    does not end a series. A warm-up cycle alone stops the row only beyond 10 x ``bound_s``.
+    Up to and including the first timed cycle, the row stops when two consecutive cycles took
+    longer than ``bound_s`` (one noisy cycle on a shared machine does not end a series), when one
+    cycle took longer than 10 x ``bound_s``, or, without warm-up, when the first cycle is over.
     """
 
     def __init__(self, warmup: int, bound_s: float) -> None:
@@ -226,14 +241,12 @@ class _Samples:
 
     def over(self) -> bool:
         """Whether the last cycle ends the row."""
-        n, secs = len(self.secs), self.secs
-        if n == 0:
+        n, secs, bound = len(self.secs), self.secs, self.bound_s
+        if n == 0 or n > self.warmup + 1:
             return False
-        if n <= self.warmup:
-            return secs[-1] > 10.0 * self.bound_s
-        if n == self.warmup + 1:
-            return secs[-1] > self.bound_s and (n == 1 or secs[-2] > self.bound_s)
-        return False
+        if secs[-1] > 10.0 * bound or (n == 1 and self.warmup == 0 and secs[-1] > bound):
+            return True
+        return n >= 2 and secs[-1] > bound and secs[-2] > bound
 
 
 class _TimedController:
@@ -330,6 +343,7 @@ def bench_one(engine: type, backend: str, dof: int, threads: int, loop: str,
     row.update(neurons=neurons * dof, plastic_synapses=synapses * dof)
     kwargs = _set_threads(backend, engine, threads)
     gc.collect()
+    rss_before = _rss_mb()
     _rss_hwm_reset()
     t0 = time.perf_counter()
     networks = engine(net, 1, dof, [config.seed], **kwargs)
@@ -347,6 +361,7 @@ def bench_one(engine: type, backend: str, dof: int, threads: int, loop: str,
         if hasattr(networks, "close"):
             networks.close()
     row["peak_rss_mb"] = _rss_hwm_mb()
+    row["rss_added_mb"] = row["peak_rss_mb"] - rss_before  # what this row's build and run added
     row["load_1min"] = os.getloadavg()[0]  # other work on the 2 cores skews the figures
     n = len(samples.secs)
     over = samples.over()
@@ -392,8 +407,8 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
     """Every (dof, loop, threads, backend) of ``config`` in interleaved order: ``{rows, summary}``.
 
     A backend that cannot be loaded gives ``missing`` rows. Once a (backend, threads, loop) series
-    runs over ``max_cycle_s`` (or over ``max_build_s`` to build, or is predicted to from the last
-    build's seconds per joint), its larger DoF are not built and are reported ``over_bound``. A row
+    runs over ``max_cycle_s`` (or over ``max_build_s`` to build), or its next DoF is predicted to
+    (:func:`_predicted_over`), its larger DoF are not built and are reported ``over_bound``. A row
     that raises is reported ``error`` (with the message) and ends its series; Ctrl-C ends the run
     with the rows measured so far (``summary["interrupted"]``).
     """
@@ -407,26 +422,23 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
             engines[backend] = str(exc)
     jit_s = _warm_engines(engines, config)  # a backend that fails here gets 'error' rows
     stopped: dict[tuple, tuple[str, str]] = {}  # series -> (status, why its larger DoF do not run)
-    last_build: dict[tuple, tuple[int, float]] = {}
+    last_row: dict[tuple, dict] = {}  # series -> its last measured row (for the predictions)
     rows: list[dict] = []
     interrupted = False
     for dof, loop, threads, backend in plan(config):
         key = (backend, threads, loop)
         engine = engines[backend]
         row = _empty_row(dof, backend, threads, loop)
-        predicted = None
-        if key in last_build:
-            predicted = last_build[key][1] * dof / last_build[key][0]
+        skip = _predicted_over(last_row.get(key), dof, config)
         if isinstance(engine, str):
             row.update(status="missing", note=engine)
         elif isinstance(engine, tuple):
             row.update(status=engine[0], note=engine[1])
         elif key in stopped:
             row.update(status=stopped[key][0], note=f"not run: {stopped[key][1]}")
-        elif predicted is not None and predicted > config.max_build_s:
-            row.update(status="over_bound", note=f"not built: predicted build {predicted:.0f} s "
-                                                 f"> {config.max_build_s:g} s")
-            stopped[key] = ("over_bound", f"dof {dof} predicted over the build bound")
+        elif skip is not None:
+            row.update(status="over_bound", note=f"not built: {skip}")
+            stopped[key] = ("over_bound", f"dof {dof} predicted over a bound")
         else:
             try:
                 row = bench_one(engine, backend, dof, threads, loop, config)
@@ -437,7 +449,7 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
                 row.update(status="error", note=f"{type(exc).__name__}: {exc}"[:300])
                 stopped[key] = ("error", f"dof {dof} failed")
             else:
-                last_build[key] = (dof, max(row["build_s"], 1e-9))
+                last_row[key] = row
                 if row["status"] == "over_bound":
                     stopped[key] = ("over_bound", f"dof {dof} already over the cycle bound")
                 elif row["build_s"] > config.max_build_s:
@@ -455,6 +467,25 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
     summary["config"] = {k: list(v) if isinstance(v, tuple) else v
                          for k, v in config.__dict__.items()}
     return {"rows": rows, "summary": summary}
+
+
+def _predicted_over(last: dict | None, dof: int, config: BenchConfig) -> str | None:
+    """Why ``dof`` should not be built, scaling the series' last row linearly in DoF (a lower
+    bound for NEST, whose cost per joint grows): build time over ``max_build_s``, one cycle over
+    10 x ``max_cycle_s``, or memory over 80 % of what the machine has available."""
+    if last is None:
+        return None
+    scale = dof / last["dof"]
+    build_s, cycle_s = last["build_s"] * scale, last["sec_per_cycle"] * scale
+    if build_s > config.max_build_s:
+        return f"predicted build {build_s:.0f} s > {config.max_build_s:g} s"
+    if cycle_s > 10.0 * config.max_cycle_s:
+        return f"predicted cycle {cycle_s:.0f} s > 10 x {config.max_cycle_s:g} s"
+    avail_kib = _proc_kib("/proc/meminfo", "MemAvailable")
+    mem_mb = max(last["rss_added_mb"], 0.0) * scale
+    if avail_kib is not None and mem_mb > 0.8 * avail_kib / 1024.0:
+        return f"predicted memory {mem_mb:.0f} MiB > 80 % of {avail_kib / 1024.0:.0f} MiB available"
+    return None
 
 
 def _warm_engines(engines: dict, config: BenchConfig) -> float:

@@ -121,16 +121,29 @@ class SlowCyclesNetworks(FakeNetworks):
         return super().step(*args)
 
 
-@pytest.mark.parametrize(("slow", "status"), [((2,), "ok"), ((1, 2), "over_bound")])
-def test_one_slow_cycle_does_not_stop_a_row(slow, status):
-    """With 2 warm-up cycles and a 0.03 s bound: a slow first timed cycle alone is noise; a slow
-    last warm-up cycle and first timed cycle stop the row."""
+@pytest.mark.parametrize(("slow", "status", "where"), [
+    ((2,), "ok", ""), ((0, 2), "ok", ""), ((1, 2), "over_bound", "the first timed cycle"),
+    ((0, 1), "over_bound", "warm-up cycle 2")])
+def test_one_slow_cycle_does_not_stop_a_row(slow, status, where):
+    """With 2 warm-up cycles and a 0.03 s bound: single slow cycles are noise; two slow cycles
+    in a row (up to the first timed one) stop the row."""
     SlowCyclesNetworks.slow = slow
     config = br.BenchConfig(dofs=(2,), backends=("numba",), threads=(1,), cycles=3, warmup=2,
                             max_cycle_s=0.03)
     row = br.run_bench(config, loader=lambda b: SlowCyclesNetworks)["rows"][0]
     assert row["status"] == status
     assert row["n_cycles"] == (3 if status == "ok" else 1)
+    assert f"stopped at {where}:" in row["note"] if where else row["note"] == ""
+
+
+def test_predictions_skip_a_build():
+    """Linear scaling of the series' last row: build time, one cycle, memory."""
+    config = br.BenchConfig(max_cycle_s=2.0, max_build_s=100.0)
+    last = {"dof": 10, "build_s": 1.0, "sec_per_cycle": 1.0, "rss_added_mb": 1.0}
+    assert br._predicted_over(last, 100, config) is None  # 10 s build, 10 s cycle
+    assert "predicted build 200 s" in br._predicted_over({**last, "build_s": 20.0}, 100, config)
+    assert "predicted cycle 30 s" in br._predicted_over(last, 300, config)
+    assert "predicted memory" in br._predicted_over({**last, "rss_added_mb": 1e8}, 20, config)
 
 
 def test_build_bound_predicts_and_skips():
