@@ -636,21 +636,18 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
                 c2 = np.uint64(gs >> 1) * _GAMMA
                 for m in range(n_src):
                     zc[m] = mix64(keys[m] + c2)
-            n_nz = 0
             if (gs & 1) == 0:
                 for m in range(n_src):
                     u = float(np.int64(zc[m] >> _S32)) * _INV32
-                    c = np.int64(u > p0_n[m]) + np.int64(u > s1_n[m])
-                    cbuf[m] = c
-                    nz[n_nz] = m  # branch-free compaction of the sources that fire
-                    n_nz += c != 0
+                    cbuf[m] = np.int64(u > p0_n[m]) + np.int64(u > s1_n[m])
             else:
                 for m in range(n_src):
                     u = float(np.int64(zc[m] & _LO32)) * _INV32
-                    c = np.int64(u > p0_n[m]) + np.int64(u > s1_n[m])
-                    cbuf[m] = c
-                    nz[n_nz] = m
-                    n_nz += c != 0
+                    cbuf[m] = np.int64(u > p0_n[m]) + np.int64(u > s1_n[m])
+            n_nz = 0
+            for m in range(n_src):  # branch-free compaction of the sources that fire
+                nz[n_nz] = m
+                n_nz += cbuf[m] != 0
             for t in range(n_nz):
                 m = nz[t]
                 c = cbuf[m]
