@@ -254,6 +254,53 @@ class NestJointNetworks:
         w = self.weights()
         return w[..., : self.aux.n_a].mean(axis=(2, 3)), w[..., self.aux.n_a :].mean(axis=(2, 3))
 
+    # ------------------------------------------------------------------ checkpoints (weights)
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """The weights (post-major, like the engine's ``w``), shape, seeds, cycle and spec.
+
+        NEST's other state (potentials, traces, queued spikes) is not captured: restoring such a
+        checkpoint restores the weights only.
+        """
+        from .network import spec_fingerprint
+
+        a = self.aux
+        w = self.weights().reshape(self.G, a.n_pre, a.n_post).transpose(0, 2, 1)
+        return {"w": np.ascontiguousarray(w), "shape": np.array([self.n_batch, self.n_joints]),
+                "seeds": a.seeds.copy(), "cycle": np.array(self.cycle),
+                "spec": np.array(spec_fingerprint(self.net)), "backend": np.array("nest")}
+
+    def load_state_dict(self, d) -> None:
+        """Set the weights from an engine or NEST checkpoint; WeightsError if it does not fit."""
+        from ..exceptions import WeightsError
+        from .network import spec_fingerprint
+
+        a = self.aux
+        for k in ("w", "shape", "spec"):
+            if k not in d:
+                raise WeightsError(f"checkpoint: missing array {k!r}")
+        shape = tuple(int(x) for x in np.asarray(d["shape"]))
+        if shape != (self.n_batch, self.n_joints):
+            raise WeightsError(f"checkpoint: shape (n_batch, n_joints) {shape} does not match "
+                               f"{(self.n_batch, self.n_joints)}")
+        if str(np.asarray(d["spec"])) != spec_fingerprint(self.net):
+            raise WeightsError("checkpoint: its network spec differs from this network's spec")
+        w = np.asarray(d["w"], dtype=float)
+        if w.shape != (self.G, a.n_post, a.n_pre):
+            raise WeightsError(f"checkpoint: w has shape {w.shape}, expected "
+                               f"{(self.G, a.n_post, a.n_pre)}")
+        for g in range(self.G):
+            for c, p, q in self.conns[g]:
+                c.set({"weight": w[g][q, p].tolist()})
+
+    def save(self, path) -> None:
+        """Write :meth:`state_dict` to an .npz (atomically)."""
+        from pathlib import Path
+
+        from ..io import atomic_open
+
+        with atomic_open(Path(path), "wb") as fh:
+            np.savez(fh, **self.state_dict())
+
     def close(self) -> None:
         """End the prepared NEST simulation."""
         try:

@@ -71,3 +71,18 @@ def test_baseline_b_nonzero_matches_nest():
     share, w_err, _ = _run_pair(1, 1, [2], 30, 2, net)
     assert share >= MIN_AGREE
     assert max(w_err) <= W_ATOL_PA, w_err
+
+
+def test_nest_takes_the_engine_checkpoint_weights(tmp_path):
+    """An engine checkpoint's weights load into the NEST backend (and come back out equal)."""
+    net = NetworkSpec()
+    eng = JointNetworks(net, 1, 2, [5])
+    z = np.zeros((1, 2))
+    for _ in range(5):
+        eng.step(z, z + 30.0, z + 1.0, z, np.ones(1, bool))
+    nst = NestJointNetworks(net, 1, 2, [5])
+    nst.load_state_dict(eng.state_dict())
+    np.testing.assert_array_equal(nst.weights(), eng.weights())
+    path = tmp_path / "nest.npz"
+    nst.save(path)
+    assert dict(np.load(path))["w"].shape == eng.w.shape
