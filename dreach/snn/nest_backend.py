@@ -20,6 +20,7 @@ from ..spec import NetworkSpec, NeuronSpec
 from . import rng
 from .network import JointNetworks, StepResult
 
+NEST_MAX_NETWORKS = 200  # each VT needs its own stdp_dopamine_synapse copy (NEST: 511 models)
 STICK_NEST_TAU_M_MS = 1.0e300  # exp(-0.1 / 1e300) == 1.0 in double precision: no leak at all
 
 
@@ -38,6 +39,11 @@ class NestJointNetworks:
                  threads: int = 1):
         import nest
 
+        if n_batch * n_joints > NEST_MAX_NETWORKS:
+            raise DreachError(
+                f"NEST backend: {n_batch} runs x {n_joints} joints = {n_batch * n_joints} "
+                f"networks; allowed at most {NEST_MAX_NETWORKS} (two synapse models per network, "
+                "NEST's limit is 511 models)")
         self.nest = nest
         self.net = net
         # the numba engine object only supplies parameters, encodings and source rates here
