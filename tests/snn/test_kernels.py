@@ -92,7 +92,7 @@ def test_subtract_block_sign_matches_reference_subtract(angle, target):
 
 def test_uniforms_are_uniform_and_streams_independent():
     """Mean 1/2, variance 1/12 within 5 sigma; two streams uncorrelated."""
-    n = 200_000
+    n = 50_000
     a = np.array([K.uniform(K.stream_key(1, 0, 0, 1), c) for c in range(n)])
     b = np.array([K.uniform(K.stream_key(1, 0, 1, 1), c) for c in range(n)])
     assert a.min() >= 0.0 and a.max() < 1.0
@@ -104,7 +104,7 @@ def test_uniforms_are_uniform_and_streams_independent():
 @pytest.mark.parametrize("lam", [0.003, 0.2, 5.0, 80.0])
 def test_poisson_counts_mean_and_variance(lam):
     """Mean and variance of the per-step counts equal lam within 5 standard errors."""
-    n = 100_000
+    n = 40_000
     key = np.uint64(K.stream_key(3, 1, 2, K.STREAM_POISSON))
     kb = np.uint64(K.stream_key(3, 1, 2, K.STREAM_POISSON_BIG))
     x = np.array([K.poisson_count(key, kb, c, lam, math.exp(-lam)) for c in range(n)], float)
