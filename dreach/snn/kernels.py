@@ -213,6 +213,19 @@ def _integrate_row(w_row, ct_row, hl_row, a_now, w_min, w_max):
         hl_row[p] = a_now
 
 
+@njit(**NJIT_FLAGS)
+def _integrate_flat(w, ct, hl, a_now, w_min, w_max):
+    """Every synapse of the flat arrays up to now: w += C (A - A_last), clipped.
+
+    Branch-free and indexed from 0 (numba's negative-index wraparound otherwise blocks SIMD);
+    min/max equal the two-sided clip exactly (w_min <= w_max, values finite).
+    """
+    for k in range(w.shape[0]):
+        x = w[k] + ct[k] * (a_now - hl[k])
+        w[k] = min(max(x, w_min), w_max)
+        hl[k] = a_now
+
+
 @njit(**NJIT_PARALLEL_FLAGS)
 def run_cycle(
     cycle,
@@ -445,6 +458,12 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
     cnt_up = 0
     cnt_down = 0
     first_sign = 0
+    # flat views of the plastic synapses: the rows onto `up` (VT_up) come first, contiguous
+    n_vt_syn = n_a * n_pre
+    wf = w.reshape(n_post * n_pre)
+    ctf = ct.reshape(n_post * n_pre)
+    hlf = hl.reshape(n_post * n_pre)
+    tcount = 0
     for j in range(n_steps):
         gs = g0 + j
         # ring slots kept incrementally: a 64-bit integer division per step costs ~40-90 cycles
@@ -547,12 +566,15 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
         dsum0 += nt0 * tab[j, 1]
         dsum1 += nt1 * tab[j, 1]
         if flush_each and learn:
-            trig = (j + 1) % trig_steps == 0
-            f0 = trig or c0 > 0.0
-            f1 = trig or c1 > 0.0
-            for q in range(n_post):
-                if (q < n_a and f0) or (q >= n_a and f1):
-                    _integrate_row(w[q], ct[q], hl[q], a0 if q < n_a else a1, w_min, w_max)
+            # (a counter, not (j + 1) % trig_steps: a 64-bit division costs ~40-90 cycles)
+            tcount += 1
+            trig = tcount == trig_steps
+            if trig:
+                tcount = 0
+            if trig or c0 > 0.0:
+                _integrate_flat(wf[:n_vt_syn], ctf[:n_vt_syn], hlf[:n_vt_syn], a0, w_min, w_max)
+            if trig or c1 > 0.0:
+                _integrate_flat(wf[n_vt_syn:], ctf[n_vt_syn:], hlf[n_vt_syn:], a1, w_min, w_max)
         # ---- 4. post spikes arriving at the synapses (emitted d earlier): facilitation
         pr = pring[slot]
         n_arr = pcount[slot]
