@@ -51,7 +51,6 @@ class NestJointNetworks:
         self.n_batch, self.n_joints = self.aux.n_batch, self.aux.n_joints
         self.G = self.n_batch * self.n_joints
         self.cycle = 0
-        self.n_read = 0
         self.started = False
         self.sign_latched = np.zeros(self.G, dtype=np.int64)
         self.n_vt = np.zeros((self.G, 2))
@@ -184,10 +183,14 @@ class NestJointNetworks:
         for g, ws in saved.items():
             for (c, _, _), wv in zip(self.conns[g], ws):
                 c.set({"weight": wv})
-        ev = self.rec.get("events")  # n_events cannot be reset inside Prepare/Run: slice the new
-        senders = np.asarray(ev["senders"], dtype=np.int64)[self.n_read :]
-        times = np.asarray(ev["times"], dtype=float)[self.n_read :]
-        self.n_read += senders.size
+        # n_events cannot be reset inside Prepare/Run, and with several threads the events come in
+        # one block per thread, not in time order: select this cycle's spikes by their time.
+        ev = self.rec.get("events")
+        t_end = (self.cycle + 1) * self.net.step_ms
+        all_times = np.asarray(ev["times"], dtype=float)
+        new = (all_times > t_end - self.net.step_ms + 1e-9) & (all_times <= t_end + 1e-9)
+        senders = np.asarray(ev["senders"], dtype=np.int64)[new]
+        times = all_times[new]
         gg = self.lut_g[senders - self.id_min]
         ii = self.lut_i[senders - self.id_min]
         self.last_spikes = (gg, ii, times)
