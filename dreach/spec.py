@@ -14,7 +14,14 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    AliasChoices,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_validator,
+)
 
 from .exceptions import SpecError
 
@@ -36,6 +43,7 @@ class RobotSpec(_Model):
     kind: Literal["ur5", "chain"] = Field("ur5", description="the UR5, or a generated serial chain")
     dof: int = Field(
         UR5_DOF,
+        validation_alias=AliasChoices("dof", "controlled_joints"),
         ge=1,
         le=CHAIN_MAX_DOF,
         description="ur5: joints the SNN drives (1-6, the first k; the others sit at their IK "
@@ -228,7 +236,6 @@ class NetworkSpec(_Model):
     step_ms: PositiveMs = Field(150.0, description="one control cycle")
     gain_deg_per_spike: float = Field(0.005, gt=0.0, description="decoder: dtheta = gain*(S_up-S_down)")
     populations: PopulationSizes = PopulationSizes()
-    neuron: NeuronSpec = NeuronSpec()
     sensory_neuron: NeuronSpec = NeuronSpec(c_m_pf=100.0, tau_m_ms=10.0)
     action_neuron: NeuronSpec = NeuronSpec(c_m_pf=50.0, tau_m_ms=50.0)
     reward_neuron: NeuronSpec = NeuronSpec(c_m_pf=50.0, tau_m_ms=50.0)
@@ -245,6 +252,14 @@ class NetworkSpec(_Model):
 
     @model_validator(mode="after")
     def _grid(self) -> NetworkSpec:
+        # The engine tabulates e^{t/tau} over one cycle: beyond e^700 float64 overflows.
+        floor_ms = self.step_ms / 700.0
+        for name in ("tau_plus_ms", "tau_minus_ms", "tau_c_ms", "tau_n_ms"):
+            value = getattr(self.synapse, name)
+            if value < floor_ms:
+                raise ValueError(
+                    f"synapse.{name} ({value}) must be at least step_ms/700 = {floor_ms:.3g} ms"
+                )
         ratio = self.step_ms / self.resolution_ms
         if abs(ratio - round(ratio)) > 1e-9:
             raise ValueError(

@@ -20,9 +20,9 @@ def _write(tmp_path: Path, data) -> Path:
 def test_defaults_are_the_papers_values():
     spec = ExperimentSpec()
     net = spec.network
-    assert (net.neuron.e_l_mv, net.neuron.c_m_pf, net.neuron.tau_m_ms) == (-70.0, 250.0, 10.0)
-    assert (net.neuron.t_ref_ms, net.neuron.v_th_mv, net.neuron.v_reset_mv) == (2.0, -55.0, -70.0)
-    assert net.neuron.tau_syn_ex_ms == 2.0 and net.neuron.i_e_pa == 0.0
+    for nrn in (net.sensory_neuron, net.action_neuron, net.reward_neuron):
+        assert (nrn.e_l_mv, nrn.t_ref_ms, nrn.v_th_mv, nrn.v_reset_mv) == (-70.0, 2.0, -55.0, -70.0)
+        assert (nrn.tau_syn_ex_ms, nrn.tau_syn_in_ms, nrn.i_e_pa) == (2.0, 2.0, 0.0)
     assert (net.sensory_neuron.c_m_pf, net.sensory_neuron.tau_m_ms) == (100.0, 10.0)
     assert (net.action_neuron.c_m_pf, net.action_neuron.tau_m_ms) == (50.0, 50.0)
     assert (net.reward_neuron.c_m_pf, net.reward_neuron.tau_m_ms) == (50.0, 50.0)
@@ -56,7 +56,9 @@ def test_resolved_yaml_round_trips(tmp_path):
          "schedule[1].reward", "'towards', 'away' or 'none'"),
         ({"netwrk": {}}, "netwrk", "unknown key"),
         ({"network": {"synapse": {"w_min": 100, "w_max": 10}}}, "network.synapse", "w_min"),
-        ({"network": {"neuron": {"tau_m_ms": -1}}}, "network.neuron.tau_m_ms", "greater than 0"),
+        ({"network": {"action_neuron": {"tau_m_ms": -1}}}, "network.action_neuron.tau_m_ms",
+         "greater than 0"),
+        ({"network": {"synapse": {"tau_plus_ms": 0.1}}}, "network", "synapse.tau_plus_ms"),
         ({"network": {"resolution_ms": 0.7}}, "network", "must divide step_ms"),
         ({"network": {"populations": {"action": 0}}}, "network.populations.action", "greater than 0"),
         ({"robot": {"kind": "ur5", "dof": 7}}, "robot", "1-6"),
@@ -87,3 +89,8 @@ def test_yaml_syntax_error_names_the_line(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(SpecError, match="not found"):
         load_spec(tmp_path / "nope.yaml")
+
+
+def test_controlled_joints_is_an_alias_of_dof():
+    spec = ExperimentSpec.model_validate({"robot": {"kind": "ur5", "controlled_joints": 3}})
+    assert spec.robot.dof == 3
