@@ -54,7 +54,7 @@ def load_targets(spec: ExperimentSpec, split: str, limit: int | None = None) -> 
 
     split_spec = getattr(spec.dataset, split)
     path = Path(split_spec.path)
-    if not path.exists():
+    if not path.exists():  # both splits are made together (the test split drops train poses)
         generate_spec_datasets(spec)
     frame = load_dataset(path, spec.robot.n_joints)
     if len(frame) == 0:
@@ -88,6 +88,11 @@ def load_weights(networks, path: Path) -> None:
         raise WeightsError(f"{path}: weights file not found") from None
     except (OSError, ValueError) as exc:
         raise WeightsError(f"{path}: not a readable .npz checkpoint ({exc})") from None
+    if "seeds" in state and [int(x) for x in state["seeds"]] != [int(x) for x in networks.seeds]:
+        raise WeightsError(
+            f"{path}: trained with seeds {[int(x) for x in state['seeds']]}, but runs.seeds is "
+            f"{[int(x) for x in networks.seeds]}; give the same seeds"
+        )
     try:
         networks.load_state_dict(state)
     except WeightsError as exc:

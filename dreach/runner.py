@@ -119,8 +119,10 @@ class Pacer:
     Deadlines are absolute (start + k * period), so a late cycle does not shift the later ones.
     """
 
-    def __init__(self, period_s: float) -> None:
+    def __init__(self, period_s: float, clock=time.perf_counter, sleep=time.sleep) -> None:
         self.period_s = period_s
+        self._clock = clock
+        self._sleep = sleep
         self.cycles = 0
         self.overruns = 0
         self.max_late_s = 0.0
@@ -128,7 +130,7 @@ class Pacer:
 
     def tick(self) -> None:
         """Call once per finished cycle: sleeps until the cycle's deadline, or records an overrun."""
-        now = time.perf_counter()
+        now = self._clock()
         if self._start is None:
             self._start = now - self.period_s  # the first cycle started one period ago
         self.cycles += 1
@@ -137,7 +139,7 @@ class Pacer:
             self.overruns += 1
             self.max_late_s = max(self.max_late_s, now - deadline)
         else:
-            time.sleep(deadline - now)
+            self._sleep(deadline - now)
 
     def stats(self) -> dict:
         """Cycles run, cycles that overran their budget, worst lateness (ms)."""
@@ -249,6 +251,8 @@ def closed_loop(
         n_done += 1
 
     def next_phase(b: int) -> bool:
+        reward_up[b] = 0.0  # a reward earned under the old phase's function is not delivered
+        reward_down[b] = 0.0
         phase_ix[b] += 1
         done_in_phase[b] = 0
         steps_in_phase[b] = 0

@@ -7,6 +7,7 @@ Cells run in parallel on local processes (one per core by default) or on a Dask 
 
 from __future__ import annotations
 
+import hashlib
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -16,8 +17,9 @@ import numpy as np
 import pandas as pd
 
 from .exceptions import DreachError
+from .io import package_versions, write_json_atomic, write_text_atomic
 from .results import write_csv
-from .spec import ExperimentSpec, PhaseSpec
+from .spec import ExperimentSpec, PhaseSpec, resolved_yaml
 
 
 def cell_spec(spec: ExperimentSpec, dof: int, train_targets: int, out_dir: Path) -> ExperimentSpec:
@@ -32,7 +34,9 @@ def cell_spec(spec: ExperimentSpec, dof: int, train_targets: int, out_dir: Path)
 
 def _run_cell(args: tuple[dict, int, int, str]) -> tuple[int, int, str, float]:
     data, dof, k, out = args
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    import numba
+
+    numba.set_num_threads(1)  # one core per worker process: the cells are the parallelism
     from . import experiment
 
     spec = cell_spec(ExperimentSpec.model_validate(data), dof, k, Path(out))
@@ -82,6 +86,17 @@ def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True):
         frames.append(frame)
     cells = pd.concat(frames, ignore_index=True)
     write_csv(cells, out_dir / "targets.csv")
+    text = resolved_yaml(spec)
+    write_text_atomic(out_dir / "spec.resolved.yaml", text)
+    wall_s = time.perf_counter() - start
+    write_json_atomic(out_dir / "manifest.json", {
+        "command": "run (sweep)", "experiment": spec.name, "seeds": list(spec.runs.seeds),
+        "spec_sha256": hashlib.sha256(text.encode()).hexdigest(), "cells": len(jobs),
+        "workers": 1 if sweep.executor == "local" and workers == 1 else workers,
+        "executor": sweep.executor, "wall_s": round(wall_s, 3),
+        "cell_wall_s": {f"dof{d}_k{k}": round(w, 3) for d, k, _, w in sorted(done)},
+        "versions": package_versions("dreach", "numpy", "numba", "pybullet", "placo", "pandas"),
+    })
     table = fig8_table(cells)
     write_csv(table, out_dir / "fig8.csv")
     if spec.output.plots:

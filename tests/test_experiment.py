@@ -141,3 +141,11 @@ def test_evaluate_learning_modes(tmp_path, learning):
                               learning=learning, show_progress=False)
     snn = res.targets[res.targets["controller"] == "snn"]
     assert set(snn["reward"]) == {"none" if learning == "frozen" else "towards"}
+
+
+def test_evaluate_with_other_seeds_is_refused(tmp_path):
+    spec = _spec(tmp_path)
+    experiment.train(spec, tmp_path / "t", show_progress=False)
+    other = _spec(tmp_path, runs={"seeds": [7, 8]})
+    with pytest.raises(experiment.WeightsError, match="trained with seeds"):
+        experiment.evaluate(other, tmp_path / "t/weights.npz", tmp_path / "e", show_progress=False)

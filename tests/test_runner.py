@@ -85,3 +85,25 @@ def test_interrupt_keeps_every_finished_target():
                       MetricsSpec(), [0], StepLog(), on_step=stop_after)
     assert res.interrupted and res.steps == 150
     assert [r["target_id"] for r in res.target_rows] == [10]
+
+
+def test_pacer_holds_cycles_to_the_wall_clock_and_counts_overruns():
+    from dreach.runner import Pacer
+
+    now = [100.0]
+    slept = []
+
+    def sleep(dt):
+        slept.append(round(dt, 9))
+        now[0] += dt
+
+    pacer = Pacer(0.15, clock=lambda: now[0], sleep=sleep)
+    for work_s in (0.05, 0.10, 0.20, 0.01):
+        now[0] += work_s  # the cycle's work
+        pacer.tick()
+    # deadlines at 100 + k*0.15 from the first cycle's start (100 - 0.15 + 0.05 = 99.9):
+    # cycle 1 ends exactly on time, 2 waits 0.05, 3 overruns by 0.05, 4 waits 0.09
+    assert slept == [0.0, 0.05, 0.09]
+    stats = pacer.stats()
+    assert stats["cycles"] == 4 and stats["overruns"] == 1
+    assert abs(stats["max_late_ms"] - 50.0) < 1e-6
