@@ -77,5 +77,6 @@ def summarize_targets(frame: pd.DataFrame) -> pd.DataFrame:
         sigma_deg=("sigma_deg", "mean"),
         steps_to_reach=("steps_to_reach", "mean"),
         ee_pos_err_mm=("ee_pos_err_mm", "mean"),
+        ee_rot_err_deg=("ee_rot_err_deg", "mean"),
     )
     return out.reset_index()

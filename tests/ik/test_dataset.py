@@ -96,9 +96,14 @@ def test_committed_sets_reproduce_byte_for_byte(tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
     metas = generate_spec_datasets(spec)
     for meta, name in zip(metas, ("ur5_train", "ur5_test"), strict=True):
-        for ext in ("csv", "json"):
-            new = (tmp_path / "data" / f"{name}.{ext}").read_bytes()
-            assert new == (REPO / "data" / f"{name}.{ext}").read_bytes(), f"{name}.{ext}"
+        new = (tmp_path / "data" / f"{name}.csv").read_bytes()
+        assert new == (REPO / "data" / f"{name}.csv").read_bytes(), f"{name}.csv"
+        # the sidecar too, except the package versions it records (a newer install may differ)
+        side_new = json.loads((tmp_path / "data" / f"{name}.json").read_text())
+        side_old = json.loads((REPO / "data" / f"{name}.json").read_text())
+        side_new.pop("versions", None)
+        side_old.pop("versions", None)
+        assert side_new == side_old, f"{name}.json"
         assert meta["kept"] == 100
     train = load_dataset(tmp_path / "data/ur5_train.csv", 6)
     test = load_dataset(tmp_path / "data/ur5_test.csv", 6)
