@@ -201,29 +201,19 @@ def stick_update(v, ge, gf, gate, in_v, in_ge, in_gf, in_gate, h_over_tau_m, p_f
 
 
 @njit(**NJIT_FLAGS)
-def _integrate_row(w_row, ct_row, hl_row, a_now, w_min, w_max):
-    """Bring every synapse of one post neuron's row up to now: w += C (A - A_last), clipped."""
-    for p in range(w_row.shape[0]):
-        w = w_row[p] + ct_row[p] * (a_now - hl_row[p])
-        if w < w_min:
-            w = w_min
-        elif w > w_max:
-            w = w_max
-        w_row[p] = w
-        hl_row[p] = a_now
+def _integrate_flat(w, ct, hl, k0, n, a_now, w_min, w_max):
+    """Flat synapses k0..k0+n-1 up to now: w += C (A - A_last), clipped.
 
-
-@njit(**NJIT_FLAGS)
-def _integrate_flat(w, ct, hl, a_now, w_min, w_max):
-    """Every synapse of the flat arrays up to now: w += C (A - A_last), clipped.
-
-    Branch-free and indexed from 0 (numba's negative-index wraparound otherwise blocks SIMD);
-    min/max equal the two-sided clip exactly (w_min <= w_max, values finite).
+    Branch-free, unsigned indices (numba's negative-index wraparound otherwise blocks SIMD; no
+    slices, whose reference counting costs atomics); min/max equal the two-sided clip exactly
+    (w_min <= w_max, values finite).
     """
-    for k in range(w.shape[0]):
-        x = w[k] + ct[k] * (a_now - hl[k])
-        w[k] = min(max(x, w_min), w_max)
-        hl[k] = a_now
+    lo = np.uint64(k0)
+    for k in range(np.uint64(n)):
+        i = lo + k
+        x = w[i] + ct[i] * (a_now - hl[i])
+        w[i] = min(max(x, w_min), w_max)
+        hl[i] = a_now
 
 
 @njit(**NJIT_PARALLEL_FLAGS)
@@ -572,21 +562,21 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
             if trig:
                 tcount = 0
             if trig or c0 > 0.0:
-                _integrate_flat(wf[:n_vt_syn], ctf[:n_vt_syn], hlf[:n_vt_syn], a0, w_min, w_max)
+                _integrate_flat(wf, ctf, hlf, 0, n_vt_syn, a0, w_min, w_max)
             if trig or c1 > 0.0:
-                _integrate_flat(wf[n_vt_syn:], ctf[n_vt_syn:], hlf[n_vt_syn:], a1, w_min, w_max)
+                _integrate_flat(wf, ctf, hlf, n_vt_syn, n_vt_syn, a1, w_min, w_max)
         # ---- 4. post spikes arriving at the synapses (emitted d earlier): facilitation
         pr = pring[slot]
         n_arr = pcount[slot]
         fac = tab[j, 4]
         for m in range(n_arr):
             q = pr[m]
-            if True:
-                if learn:
-                    _integrate_row(w[q], ct[q], hl[q], a0 if q < n_a else a1, w_min, w_max)
-                ctq = ct[q]
-                for p in range(n_pre):
-                    ctq[p] += fac * kplus[p]
+            if learn:
+                _integrate_flat(wf, ctf, hlf, q * n_pre, n_pre, a0 if q < n_a else a1, w_min,
+                                w_max)
+            q0 = np.uint64(q * n_pre)
+            for p in range(np.uint64(n_pre)):
+                ctf[q0 + p] += fac * kplus[p]
         # ---- 5. pre spikes at T_j: depression, then transmission with the weight
         dep = tab[j, 5]
         for m in range(n_fired):
@@ -683,8 +673,8 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
     # ---- end of cycle: flush every synapse, move the reference time to the next cycle
     last = n_steps - 1
     if learn:
-        for q in range(n_post):
-            _integrate_row(w[q], ct[q], hl[q], a0 if q < n_a else a1, w_min, w_max)
+        _integrate_flat(wf, ctf, hlf, 0, n_vt_syn, a0, w_min, w_max)
+        _integrate_flat(wf, ctf, hlf, n_vt_syn, n_vt_syn, a1, w_min, w_max)
     ec_end = tab[last, 0]
     for q in range(n_post):
         kminus[q] /= tab[last, 3]
