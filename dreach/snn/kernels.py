@@ -434,8 +434,10 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
             keys[n_src] = stream_key(seed, joint, i, STREAM_POISSON)
             keys_big[n_src] = stream_key(seed, joint, i, STREAM_POISSON_BIG)
             n_src += 1
-    spk = np.zeros(n_iaf, dtype=np.bool_)
-    fired_list = np.empty(n_iaf + 1, dtype=np.int64)
+    n_words = (n_iaf + 7) // 8
+    spk = np.zeros(8 * n_words, dtype=np.bool_)  # padding flags stay False
+    spk_w = spk.view(np.uint64)
+    fired_list = np.empty(8 * n_words + 1, dtype=np.int64)
     sspk = np.zeros(N_STICK, dtype=np.bool_)
     for i in range(n_iaf + N_STICK):
         nspk[i] = 0
@@ -485,10 +487,14 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
             st[0, i] = nprm[7, i] if f else vi
             st[3, i] = nprm[8, i] if f else r
             spk[i] = f
+        # compaction of the spiking neurons (ascending): about one spike per step, so look at
+        # the flags eight at a time and scan only the nonzero words
         n_fired = 0
-        for i in range(n_iaf):  # branch-free compaction of the spiking neurons
-            fired_list[n_fired] = i
-            n_fired += spk[i]
+        for wd in range(n_words):
+            if spk_w[wd] != 0:
+                for i in range(wd * 8, wd * 8 + 8):
+                    fired_list[n_fired] = i
+                    n_fired += spk[i]
         for m in range(n_fired):
             i = fired_list[m]
             nspk[i] += 1
