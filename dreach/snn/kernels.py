@@ -456,6 +456,8 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
     ctf = ct.reshape(n_post * n_pre)
     hlf = hl.reshape(n_post * n_pre)
     tcount = 0
+    n_a_u = np.uint64(n_a)
+    up0_u = np.uint64(up0)
     for j in range(n_steps):
         gs = g0 + j
         # ring slots kept incrementally: a 64-bit integer division per step costs ~40-90 cycles
@@ -623,30 +625,40 @@ def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s,
             kplus[p] += tab[j, 2]
         # ---- 7. winner-take-all, reward spikes -> volume transmitters, decoder counts
         if n_fired > 0:
+            # counted from the (ascending) list of fired neurons; the reward counts are small
+            # integers, so adding them at once equals adding each spike's 1.0 (exact)
             n_up_now = 0
             n_down_now = 0
-            for q in range(n_a):
-                n_up_now += spk[up0 + q]
-                n_down_now += spk[up0 + n_a + q]
+            n_rw_up = 0
+            n_rw_down = 0
+            for m in range(n_fired):
+                i = fired_list[m]
+                if i >= up0:
+                    if i < up0 + n_a:
+                        n_up_now += 1
+                    elif i < rw0:
+                        n_down_now += 1
+                    elif i < rw0 + n_r:
+                        n_rw_up += 1
+                    else:
+                        n_rw_down += 1
             cnt_up += n_up_now
             cnt_down += n_down_now
             if n_up_now > 0:
                 x = n_up_now * w_wta
-                for q in range(n_a):
-                    if x >= 0.0:
-                        ring[slot, 0, up0 + n_a + q] += x
-                    else:
-                        ring[slot, 1, up0 + n_a + q] += x
+                ch = 0 if x >= 0.0 else 1
+                lo = np.uint64(up0 + n_a)
+                for q in range(n_a_u):
+                    ring[slot, ch, lo + q] += x
             if n_down_now > 0:
                 x = n_down_now * w_wta
-                for q in range(n_a):
-                    if x >= 0.0:
-                        ring[slot, 0, up0 + q] += x
-                    else:
-                        ring[slot, 1, up0 + q] += x
-            for r in range(n_r):
-                dring[slot, 0] += spk[rw0 + r]
-                dring[slot, 1] += spk[rw0 + n_r + r]
+                ch = 0 if x >= 0.0 else 1
+                for q in range(n_a_u):
+                    ring[slot, ch, up0_u + q] += x
+            if n_rw_up > 0:
+                dring[slot, 0] += n_rw_up
+            if n_rw_down > 0:
+                dring[slot, 1] += n_rw_down
         # ---- 8. Poisson sources emitted this step (arrive d later); one hash per two steps.
         # Branch-free: c = [u > P(0)] + [u > P(<=1)] for every source, counts >= 2 finished after.
         if n_src > 0:
