@@ -51,6 +51,8 @@ def gen_dataset(
         raise RobotError(f"gen-dataset: --robot: unknown robot {robot!r}; allowed: ur5, chain")
     if n <= 0:
         raise DreachError(f"gen-dataset: --n: must be a positive integer, got {n}")
+    if robot == "chain" and dof is None:
+        raise RobotError("gen-dataset: --dof: required for --robot chain; allowed: 1-4096")
     meta = generate_dataset(robot=robot, dof=dof, n=n, seed=seed, out=out, dataset=DatasetSpec())
     typer.echo(_dataset_summary(meta))
 
