@@ -68,7 +68,7 @@ def plot_fig9(rows: pd.DataFrame, path: Path) -> None:
     phases = rows["phase"].to_numpy()
     edges = [0] + [i for i in range(1, len(phases)) if phases[i] != phases[i - 1]] + [len(phases)]
     for ax in axes:
-        for a, b in zip(edges[:-1], edges[1:]):
+        for a in edges[:-1]:
             ax.axvline(a, color="grey", lw=0.6)
     for a, b in zip(edges[:-1], edges[1:]):
         axes[0].text((a + b) / 2, 1.02, f"{phases[a]} ({rows['reward'].iloc[a]})",

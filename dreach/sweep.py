@@ -80,7 +80,7 @@ def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True):
     else:
         done = _run_local(jobs, workers, show_progress)
     frames = []
-    for dof, k, cell_out, _ in sorted(done):
+    for _dof, k, cell_out, _ in sorted(done):
         frame = pd.read_csv(Path(cell_out) / "targets.csv")
         frame.insert(frame.columns.get_loc("dof") + 1, "train_targets", k)
         frames.append(frame)
