@@ -65,17 +65,22 @@ def write_csv(frame: pd.DataFrame, path: Path) -> None:
         frame.to_csv(handle, index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
 
 
-def summarize_targets(frame: pd.DataFrame) -> pd.DataFrame:
-    """Share reached, mean distance, sigma, steps to reach per controller and phase."""
+def summarize_targets(frame: pd.DataFrame,
+                      by: tuple[str, ...] = ("controller", "phase", "reward", "goal"),
+                      sort: bool = False) -> pd.DataFrame:
+    """Per group: targets, share reached, mean distance, sigma, steps to reach (mean, sd), EE errors.
+
+    Means of steps_to_reach skip the targets not reached (blank in targets.csv).
+    """
     if frame.empty:
         return frame
-    grouped = frame.groupby(["controller", "phase", "reward", "goal"], sort=False)
-    out = grouped.agg(
+    out = frame.groupby(list(by), sort=sort).agg(
         targets=("reached", "size"),
         reached_pct=("reached", lambda r: 100.0 * float(np.mean(r))),
         mean_dist_deg=("mean_dist_deg", "mean"),
         sigma_deg=("sigma_deg", "mean"),
         steps_to_reach=("steps_to_reach", "mean"),
+        steps_sd=("steps_to_reach", "std"),
         ee_pos_err_mm=("ee_pos_err_mm", "mean"),
         ee_rot_err_deg=("ee_rot_err_deg", "mean"),
     )

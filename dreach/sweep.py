@@ -13,12 +13,11 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from .exceptions import DreachError
 from .io import package_versions, write_json_atomic, write_text_atomic
-from .results import write_csv
+from .results import summarize_targets, write_csv
 from .spec import ExperimentSpec, PhaseSpec, resolved_yaml
 
 
@@ -47,17 +46,7 @@ def _run_cell(args: tuple[dict, int, int, str]) -> tuple[int, int, str, float]:
 def fig8_table(cells: pd.DataFrame) -> pd.DataFrame:
     """Per controller, DoF and learned-target count: reached share, distance, sigma, time."""
     test = cells[cells["phase"] == "test"]
-    grouped = test.groupby(["controller", "dof", "train_targets"])
-    table = grouped.agg(
-        targets=("reached", "size"),
-        reached_pct=("reached", lambda r: 100.0 * float(np.mean(r))),
-        mean_dist_deg=("mean_dist_deg", "mean"),
-        sigma_deg=("sigma_deg", "mean"),
-        steps_to_reach=("steps_to_reach", "mean"),
-        steps_sd=("steps_to_reach", "std"),
-        ee_pos_err_mm=("ee_pos_err_mm", "mean"),
-    )
-    return table.reset_index()
+    return summarize_targets(test, by=("controller", "dof", "train_targets"), sort=True)
 
 
 def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True):
