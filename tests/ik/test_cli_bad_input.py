@@ -37,7 +37,7 @@ def _assert_one_line_error(code: int, err: str, *words: str) -> None:
         (["--robot", "ur10"], ["unknown robot", "ur5, chain"]),
         (["--robot", "chain", "--dof", "5000"], ["dof 5000", "1-4096"]),
         (["--robot", "chain", "--dof", "0"], ["dof 0", "1-4096"]),
-        (["--robot", "chain"], ["dof None", "1-4096"]),
+        (["--robot", "chain"], ["--dof", "required", "1-4096"]),
         (["--robot", "ur5", "--dof", "7"], ["dof 7", "1-6"]),
         (["--n", "0"], ["--n", "positive"]),
         (["--n", "-3"], ["--n", "positive"]),
