@@ -281,18 +281,10 @@ class NestJointNetworks:
     def load_state_dict(self, d) -> None:
         """Set the weights from an engine or NEST checkpoint; WeightsError if it does not fit."""
         from ..exceptions import WeightsError
-        from .network import spec_fingerprint
+        from .network import check_checkpoint
 
         a = self.aux
-        for k in ("w", "shape", "spec"):
-            if k not in d:
-                raise WeightsError(f"checkpoint: missing array {k!r}")
-        shape = tuple(int(x) for x in np.asarray(d["shape"]))
-        if shape != (self.n_batch, self.n_joints):
-            raise WeightsError(f"checkpoint: shape (n_batch, n_joints) {shape} does not match "
-                               f"{(self.n_batch, self.n_joints)}")
-        if str(np.asarray(d["spec"])) != spec_fingerprint(self.net):
-            raise WeightsError("checkpoint: its network spec differs from this network's spec")
+        check_checkpoint(d, ("w",), self.n_batch, self.n_joints, self.net)
         w = np.asarray(d["w"], dtype=float)
         if w.shape != (self.G, a.n_post, a.n_pre):
             raise WeightsError(f"checkpoint: w has shape {w.shape}, expected "

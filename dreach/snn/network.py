@@ -113,6 +113,19 @@ def spec_fingerprint(net: NetworkSpec) -> str:
     return json.dumps(d, sort_keys=True)
 
 
+def check_checkpoint(d, arrays, n_batch: int, n_joints: int, net: NetworkSpec) -> None:
+    """WeightsError unless checkpoint ``d`` has ``arrays`` and fits this shape and spec."""
+    missing = [k for k in (*arrays, "shape", "spec") if k not in d]
+    if missing:
+        raise WeightsError(f"checkpoint: missing arrays {missing}")
+    shape = tuple(int(x) for x in np.asarray(d["shape"]))
+    if shape != (n_batch, n_joints):
+        raise WeightsError(f"checkpoint: shape (n_batch, n_joints) {shape} does not match "
+                           f"{(n_batch, n_joints)}")
+    if str(np.asarray(d["spec"])) != spec_fingerprint(net):
+        raise WeightsError("checkpoint: its network spec differs from this network's spec")
+
+
 class JointNetworks:
     """Every joint's network of every batch member (run), advanced together one cycle per step()."""
 
@@ -358,15 +371,8 @@ class JointNetworks:
 
     def load_state_dict(self, d) -> None:
         """Restore a state_dict bit-exactly; WeightsError if it belongs to another network."""
-        missing = [k for k in (*STATE_ARRAYS, "cycle", "seeds", "shape", "spec") if k not in d]
-        if missing:
-            raise WeightsError(f"checkpoint: missing arrays {missing}")
-        shape = tuple(int(x) for x in np.asarray(d["shape"]))
-        if shape != (self.n_batch, self.n_joints):
-            raise WeightsError(f"checkpoint: shape (n_batch, n_joints) {shape} does not match "
-                               f"{(self.n_batch, self.n_joints)}")
-        if str(np.asarray(d["spec"])) != spec_fingerprint(self.net):
-            raise WeightsError("checkpoint: its network spec differs from this network's spec")
+        check_checkpoint(d, (*STATE_ARRAYS, "cycle", "seeds"), self.n_batch, self.n_joints,
+                         self.net)
         for k in STATE_ARRAYS:
             cur = getattr(self, k)
             new = np.asarray(d[k])
