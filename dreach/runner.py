@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .baseline import IKBaselineController
-from .metrics import ReachTracker, d_total, sigma
+from .metrics import ReachTracker, dist_deg, mean_over_joints, sigma_over_joints
 from .results import StepLog
 from .reward import compute_reward
 from .spec import ExperimentSpec, MetricsSpec
@@ -209,6 +209,10 @@ def closed_loop(
     reward_down = np.zeros((n_runs, dof))
     tracker = ReachTracker(n_runs, metrics)
     seeds_arr = np.asarray(seeds, dtype=np.int64)
+    # per-phase labels as arrays, indexed by each run's phase (finished runs keep their last one)
+    phase_name = np.array([p.name for p in phases], dtype=object)
+    phase_reward = np.array([p.reward for p in phases], dtype=object)
+    phase_goal = np.array([p.goal for p in phases], dtype=object)
     n_done = 0
 
     def goal_of(b: int) -> str:
@@ -229,7 +233,7 @@ def closed_loop(
     def record_target(b: int, reached: bool, steps_to_reach: float) -> None:
         nonlocal n_done
         phase = phases[phase_ix[b]]
-        dist = np.abs(q[b, :dof] - target_full[b, :dof])
+        dist = dist_deg(q[b, :dof], target_full[b, :dof])
         pos, quat = arms[b].fk_deg(q[b])
         tix = target_ix[b]
         result.target_rows.append({
@@ -242,8 +246,8 @@ def closed_loop(
             "dof": dof,
             "reached": int(reached),
             "steps_to_reach": steps_to_reach,
-            "mean_dist_deg": float(d_total(dist[None], np.zeros((1, dof)))[0]),
-            "sigma_deg": float(sigma(dist[None], np.zeros((1, dof)))[0]),
+            "mean_dist_deg": float(mean_over_joints(dist)),
+            "sigma_deg": float(sigma_over_joints(dist)),
             "ee_pos_err_mm": 1000.0 * float(np.linalg.norm(pos - targets.pos_m[tix])),
             "ee_rot_err_deg": _rot_err_deg(quat, targets.quat_xyzw[tix]),
         })
@@ -268,8 +272,9 @@ def closed_loop(
     try:
         while not finished.all():
             active = ~finished
-            plastic = active & np.array([phases[min(p, len(phases) - 1)].reward != "none"
-                                         for p in phase_ix])
+            live = np.minimum(phase_ix, len(phases) - 1)
+            kinds = phase_reward[live]
+            plastic = active & (kinds != "none")
             angle = q[:, :dof]
             target = target_full[:, :dof]
             out = controller.step(angle, target, reward_up, reward_down, plastic)
@@ -277,14 +282,14 @@ def closed_loop(
                 cmd = q[b].copy()
                 cmd[:dof] = q[b, :dof] + out.delta_deg[b]
                 q[b] = arms[b].command(cmd)
-            dist = np.abs(q[:, :dof] - target)
+            dist = dist_deg(q[:, :dof], target)
             step_log.add(
                 {
                     "controller": np.full(active.sum(), controller.name, dtype=object),
                     "seed": seeds_arr[active],
-                    "phase": np.array([phases[p].name for p in phase_ix[active]], dtype=object),
-                    "reward": np.array([phases[p].reward for p in phase_ix[active]], dtype=object),
-                    "goal": np.array([phases[p].goal for p in phase_ix[active]], dtype=object),
+                    "phase": phase_name[live[active]],
+                    "reward": kinds[active],
+                    "goal": phase_goal[live[active]],
                     "target_id": targets.ids[target_ix[active]],
                     "step": step_in_target[active],
                     "_seq": seq[active],
@@ -303,7 +308,6 @@ def closed_loop(
             # Reward of this cycle, delivered to the reward populations during the next one.
             reward_up[:] = 0.0
             reward_down[:] = 0.0
-            kinds = np.array([phases[min(p, len(phases) - 1)].reward for p in phase_ix])
             for kind in set(kinds[active].tolist()):
                 rows = active & (kinds == kind)
                 r = compute_reward(
@@ -312,7 +316,7 @@ def closed_loop(
                 reward_up[rows] = r.reward_up
                 reward_down[rows] = r.reward_down
             prev_dist[:] = dist
-            done = tracker.update(d_total(q[:, :dof], target), sigma(q[:, :dof], target))
+            done = tracker.update(mean_over_joints(dist), sigma_over_joints(dist))
             step_in_target[active] += 1
             steps_in_phase[active] += 1
             for b in np.flatnonzero(active):
