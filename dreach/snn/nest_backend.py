@@ -18,7 +18,7 @@ import numpy as np
 from ..exceptions import DreachError
 from ..spec import NetworkSpec, NeuronSpec
 from . import rng
-from .network import JointNetworks, StepResult
+from .network import JointNetworks, StepResult, decode
 
 NEST_MAX_NETWORKS = 200  # each VT needs its own stdp_dopamine_synapse copy (NEST: 511 models)
 STICK_NEST_TAU_M_MS = 1.0e300  # exp(-0.1 / 1e300) == 1.0 in double precision: no leak at all
@@ -213,11 +213,7 @@ class NestJointNetworks:
         self.sign_latched[sign != 0] = sign[sign != 0]
         dopa = self._dopamine_mean(gg, ii, times)
         self.cycle += 1
-        shape = (self.n_batch, self.n_joints)
-        s_up, s_dn = s_up.reshape(shape), s_dn.reshape(shape)
-        delta = self.net.gain_deg_per_spike * (s_up - s_dn).astype(np.float64)
-        return StepResult(s_up, s_dn, delta, sign.reshape(shape).astype(np.int8),
-                          dopa.reshape(self.n_batch, self.n_joints, 2))
+        return decode(self.net, self.n_batch, self.n_joints, s_up, s_dn, sign, dopa)
 
     def _dopamine_mean(self, gg, ii, times) -> np.ndarray:
         """Mean over the cycle's step ends of each VT's n, computed from the reward spikes."""

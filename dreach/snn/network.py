@@ -53,6 +53,15 @@ class StepResult(NamedTuple):
     dopamine: np.ndarray
 
 
+def decode(net: NetworkSpec, n_batch: int, n_joints: int, s_up, s_down, sign, dopa) -> StepResult:
+    """The cycle's result from flat per-network counts: dtheta = gain * (S_up - S_down) (eq. 1)."""
+    shape = (n_batch, n_joints)
+    s_up, s_down = s_up.reshape(shape), s_down.reshape(shape)
+    delta = net.gain_deg_per_spike * (s_up - s_down).astype(np.float64)
+    return StepResult(s_up, s_down, delta, sign.reshape(shape).astype(np.int8),
+                      dopa.reshape(n_batch, n_joints, 2))
+
+
 def iaf_propagators(nrn: NeuronSpec, h: float) -> tuple[np.ndarray, int]:
     """NEST iaf_psc_exp propagators [P22, P21ex, P21in, P11ex, P11in, P20 I_e, theta, V_reset]."""
     p22 = math.exp(-h / nrn.tau_m_ms)
@@ -314,11 +323,7 @@ class JointNetworks:
             self.last_counts, rec, rec_spk,
         )
         self.cycle += 1
-        shape = (self.n_batch, self.n_joints)
-        s_up, s_down = s_up.reshape(shape), s_down.reshape(shape)
-        delta = self.net.gain_deg_per_spike * (s_up - s_down).astype(np.float64)
-        return StepResult(s_up, s_down, delta, sign.reshape(shape).astype(np.int8),
-                          dopa.reshape(self.n_batch, self.n_joints, 2))
+        return decode(self.net, self.n_batch, self.n_joints, s_up, s_down, sign, dopa)
 
     @property
     def v(self) -> np.ndarray:
