@@ -222,6 +222,31 @@ def run(
                            realtime=realtime))
 
 
+@app.command()
+def render(
+    run_dir: Path = typer.Argument(..., help="output directory of a finished run"),
+    out: Path | None = typer.Option(None, help="FILE.gif or FILE.mp4 (default: RUN_DIR/replay_CONTROLLER.gif)"),
+    targets: str | None = typer.Option(None, help="target ids to show, e.g. 0-9,12 (default: all)"),
+    controller: str = typer.Option("snn", help="snn, ik, or both (side by side on the test targets)"),
+    fps: float = typer.Option(20.0, help="frames per second of the video (1-60)"),
+    size: str = typer.Option("480x360", help="WIDTHxHEIGHT in pixels (both: split in two panels)"),
+    every: int = typer.Option(1, help="draw every K-th control step"),
+    seed: int | None = typer.Option(None, help="which run (default: the spec's first seed)"),
+    phase: str | None = typer.Option(None, help="only this phase (default: all; test for ik/both)"),
+    overwrite: bool = typer.Option(False, help="replace --out if it exists"),
+    progress: bool = typer.Option(True, help="show a progress bar"),
+) -> None:
+    """Replay a finished run from its outputs as a GIF or MP4 (headless pybullet, no simulation)."""
+    from .render import render_run
+
+    res = render_run(run_dir, out, controller=controller, targets=targets, fps=fps, size=size,
+                     every=every, seed=seed, phase=phase, overwrite=overwrite,
+                     show_progress=progress)
+    mb = res.out.stat().st_size / 1e6
+    typer.echo(f"wrote {res.out}: {res.frames} frames, {mb:.2f} MB; rendered at "
+               f"{res.render_fps:.1f} frames/s ({res.wall_s:.1f} s with encoding)")
+
+
 @app.command("bench-engine")
 def bench_engine_cmd(
     dofs: str = typer.Option("1,6,13,1000", help="comma list of joint counts"),

@@ -1,7 +1,8 @@
 """``dreach train`` / ``evaluate`` / ``run``: build everything from a spec, loop, write the outputs.
 
-Each command writes into its output directory: ``targets.csv``, ``steps.csv``, ``weights.npz``,
-``spec.resolved.yaml`` and ``manifest.json``; every file is written to a temporary file first and
+Each command writes into its output directory: ``targets.csv``, ``steps.csv`` (with
+``target_poses.csv``, what ``dreach render`` replays), ``weights.npz``, ``spec.resolved.yaml`` and
+``manifest.json``; every file is written to a temporary file first and
 renamed, so an interrupted or failed run never leaves a half-written file.
 """
 
@@ -19,7 +20,7 @@ import pandas as pd
 
 from .exceptions import DatasetError, WeightsError
 from .io import ensure_writable_dir, package_versions, write_json_atomic, write_text_atomic
-from .results import TARGET_COLUMNS, StepLog, summarize_targets, write_csv
+from .results import STEP_COLUMNS, TARGET_COLUMNS, StepLog, summarize_targets, write_csv
 from .runner import (
     IKController,
     LoopResult,
@@ -63,10 +64,13 @@ def load_targets(spec: ExperimentSpec, split: str, limit: int | None = None) -> 
 
 
 def make_arms(spec: ExperimentSpec, n_runs: int) -> list:
-    """One arm per run (the runs move independently)."""
+    """One arm per run (the runs move independently); with ``robot.gui`` the first run's arm is
+    shown (pybullet allows one GUI window per process)."""
     from .arm.env import Arm
 
-    return [Arm(spec.robot, step_ms=spec.network.step_ms) for _ in range(n_runs)]
+    headless = spec.robot.model_copy(update={"gui": False})
+    return [Arm(spec.robot if b == 0 else headless, step_ms=spec.network.step_ms)
+            for b in range(n_runs)]
 
 
 def make_networks(spec: ExperimentSpec, seeds: list[int]):
@@ -105,6 +109,89 @@ def save_weights(networks, path: Path) -> None:
     networks.save(path)
 
 
+# ------------------------------------------------------------------------------ replay outputs
+PATHWAY_COLUMNS = ["w_smaller_up", "w_smaller_down", "w_greater_up", "w_greater_down"]
+
+
+def pathway_means(weights: np.ndarray) -> np.ndarray:
+    """Mean weight of each sensory->action pathway, (B, J, 4) in ``PATHWAY_COLUMNS`` order, from
+    ``weights`` (B, J, 2 N_s, 2 N_a) [pre: smaller, greater; post: up, down]."""
+    b, j, n_pre, n_post = weights.shape
+    w = weights.reshape(b, j, 2, n_pre // 2, 2, n_post // 2)
+    return w.mean(axis=(3, 5)).reshape(b, j, 4)
+
+
+class PathwayStepLog(StepLog):
+    """Step rows plus the four pathway mean weights (paper Fig. 9) after each step; zeros for a
+    controller without networks (the IK baseline)."""
+
+    columns = STEP_COLUMNS + PATHWAY_COLUMNS
+
+    def __init__(self, enabled: bool, networks, seeds: list[int]) -> None:
+        super().__init__(enabled)
+        self.networks = networks
+        self._run_of_seed: dict[int, int] = {}
+        for b, seed in enumerate(seeds):  # equal seeds are equal runs: either row will do
+            self._run_of_seed.setdefault(int(seed), b)
+
+    def add(self, meta: dict[str, np.ndarray], per_joint: dict[str, np.ndarray]) -> None:
+        """As :meth:`StepLog.add`, reading the pathway means of the logged runs."""
+        if not self.enabled:
+            return
+        shape = next(iter(per_joint.values())).shape
+        if self.networks is None:
+            means = np.zeros(shape + (4,))
+        else:
+            rows = [self._run_of_seed[int(s)] for s in meta["seed"]]
+            means = pathway_means(np.asarray(self.networks.weights()))[rows]
+        super().add(meta, {**per_joint, **{c: means[..., k] for k, c in enumerate(PATHWAY_COLUMNS)}})
+
+
+def pose_columns(n_joints: int) -> list[str]:
+    """Columns of ``target_poses.csv``."""
+    return (["phase", "target_id", "x_m", "y_m", "z_m", "quat_x", "quat_y", "quat_z", "quat_w"]
+            + [f"q{i + 1}_deg" for i in range(n_joints)])
+
+
+def write_target_poses(path: Path, steps: pd.DataFrame, phase_targets: dict[str, TargetSet],
+                       n_joints: int) -> None:
+    """One row per (phase, target) the steps visited: the target's pose and the IK angle of every
+    joint (the driven joints aim at it, the others are held at it), so a replay needs no dataset."""
+    rows = []
+    if not steps.empty:
+        visited = steps[["phase", "target_id"]].drop_duplicates()
+        for phase, ids in visited.groupby("phase", sort=False)["target_id"]:
+            targets = phase_targets.get(phase)
+            if targets is None:
+                continue
+            index = {int(t): k for k, t in enumerate(targets.ids)}
+            for tid in sorted({int(t) for t in ids}):
+                k = index[tid]
+                rows.append([phase, tid, *targets.pos_m[k], *targets.quat_xyzw[k],
+                             *targets.q_deg[k]])
+    write_csv(pd.DataFrame(rows, columns=pose_columns(n_joints)), path)
+
+
+class _ShowTargets:
+    """Wraps a controller for the GUI: moves the target marker of each shown arm to its target."""
+
+    def __init__(self, controller, arms: list, targets: TargetSet, dof: int) -> None:
+        self.controller, self.arms, self.targets, self.dof = controller, arms, targets, dof
+        self.name = controller.name
+        self._shown: list[np.ndarray | None] = [None] * len(arms)
+
+    def step(self, angle_deg, target_deg, *args):
+        for b, arm in enumerate(self.arms):
+            if arm.robot.gui and (self._shown[b] is None
+                                  or not np.array_equal(self._shown[b], target_deg[b])):
+                match = np.flatnonzero(np.all(self.targets.q_deg[:, : self.dof] == target_deg[b],
+                                              axis=1))
+                if len(match):
+                    arm.show_target(self.targets.pos_m[match[0]], self.targets.quat_xyzw[match[0]])
+                self._shown[b] = np.array(target_deg[b])
+        return self.controller.step(angle_deg, target_deg, *args)
+
+
 # ------------------------------------------------------------------------------------- outputs
 def _git_commit() -> str:
     try:
@@ -117,7 +204,8 @@ def _git_commit() -> str:
 
 def _write_outputs(out_dir: Path, spec: ExperimentSpec, results: list[LoopResult],
                    step_logs: list[StepLog], command: str, wall_s: float,
-                   extra: dict | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+                   extra: dict | None = None,
+                   phase_targets: dict[str, TargetSet] | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     rows = [row for res in results for row in res.target_rows]
     targets = pd.DataFrame(rows, columns=TARGET_COLUMNS)
     write_csv(targets, out_dir / "targets.csv")
@@ -125,6 +213,8 @@ def _write_outputs(out_dir: Path, spec: ExperimentSpec, results: list[LoopResult
         else pd.DataFrame()
     if spec.output.steps_csv:
         write_csv(steps, out_dir / "steps.csv")
+        write_target_poses(out_dir / "target_poses.csv", steps, phase_targets or {},
+                           spec.robot.n_joints)
     text = resolved_yaml(spec)
     write_text_atomic(out_dir / "spec.resolved.yaml", text)
     manifest = {
@@ -170,7 +260,10 @@ def _progress(total: int | None, label: str) -> tuple[Callable, Callable]:
 
 def _loop(controller, spec, arms, targets, phases, label, show_progress,
           pacer: Pacer | None = None) -> tuple[LoopResult, StepLog]:
-    log = StepLog(enabled=spec.output.steps_csv)
+    log = PathwayStepLog(spec.output.steps_csv, getattr(controller, "networks", None),
+                         list(spec.runs.seeds))
+    if spec.robot.gui:
+        controller = _ShowTargets(controller, arms, targets, spec.robot.dof)
     on_step, close = (_progress(planned_targets(phases, len(arms)), label) if show_progress
                       else (None, lambda: None))
     try:
@@ -220,6 +313,7 @@ def _execute(spec: ExperimentSpec, out_dir: Path, do_train: bool, do_eval: bool,
     arms = make_arms(spec, len(seeds))
     results: list[LoopResult] = []
     logs: list[StepLog] = []
+    phase_targets = {p.name: train_targets for p in train_phases(spec)} if do_train else {}
     try:
         controller = SNNController(networks)
         interrupted = False
@@ -232,6 +326,7 @@ def _execute(spec: ExperimentSpec, out_dir: Path, do_train: bool, do_eval: bool,
             save_weights(networks, out_dir / "weights.npz")
         if do_eval and not interrupted:
             phase: Phase = eval_phase(spec, len(test_targets), learning)
+            phase_targets[phase.name] = test_targets
             res, log = _loop(controller, spec, arms, test_targets, [phase], "test", show_progress,
                              pacer)
             results.append(res)
@@ -252,7 +347,7 @@ def _execute(spec: ExperimentSpec, out_dir: Path, do_train: bool, do_eval: bool,
     command = "run" if do_train and do_eval else ("train" if do_train else "evaluate")
     targets, steps = _write_outputs(out_dir, spec, results, logs, command, wall_s,
                              {"weights_in": str(weights) if weights else None,
-                              "realtime": pacer.stats() if pacer else None})
+                              "realtime": pacer.stats() if pacer else None}, phase_targets)
     summary = summarize_targets(targets)
     if spec.output.plots and not targets.empty:
         from .plots import plot_run

@@ -23,6 +23,8 @@ FLOAT_FORMAT = "%.6f"
 class StepLog:
     """Per-step, per-joint rows, stored as column chunks (one chunk per step) until written."""
 
+    columns = STEP_COLUMNS  # a subclass that adds per-joint columns lists them here
+
     def __init__(self, enabled: bool = True) -> None:
         self.enabled = enabled
         self._chunks: list[dict[str, np.ndarray]] = []
@@ -41,10 +43,10 @@ class StepLog:
         self._chunks.append(chunk)
 
     def frame(self) -> pd.DataFrame:
-        """All rows as a DataFrame in STEP_COLUMNS order."""
+        """All rows as a DataFrame in ``columns`` order."""
         if not self._chunks:
-            return pd.DataFrame({c: [] for c in STEP_COLUMNS})
-        names = STEP_COLUMNS + ["_seq"]
+            return pd.DataFrame({c: [] for c in self.columns})
+        names = list(self.columns) + ["_seq"]
         cols = {c: np.concatenate([ch[c] for ch in self._chunks]) for c in names}
         return sort_steps(pd.DataFrame(cols)[names])
 

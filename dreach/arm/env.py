@@ -102,6 +102,17 @@ def chain_urdf_path(n: int) -> Path:
     return write_chain_urdf(n, _tmp_dir())
 
 
+@functools.lru_cache(maxsize=8)
+def chain_visual_urdf_path(n: int) -> Path:
+    """The chain's URDF with a cylinder per link (for the GUI and ``dreach render``)."""
+    from .scene import chain_visual_urdf_text
+
+    chain_urdf_path(n)  # the same range check
+    path = _tmp_dir() / f"chain{n}_visual.urdf"
+    path.write_text(chain_visual_urdf_text(n))
+    return path
+
+
 def robot_limits_deg(kind: str, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
     """Documented (lower, upper) joint limits in degrees."""
     if kind == "ur5":
@@ -162,6 +173,7 @@ class Arm:
         self._client = None
         self._body = -1
         self._synced = False
+        self._marker: list[int] | None = None
         if robot.gui or self.kind == "ur5" or robot.stepping == "dynamic":
             self._connect()
 
@@ -180,7 +192,9 @@ class Arm:
             # the chain is a kinematic scaling toy: no gravity (its 0.1 kg links would sag)
             c.setGravity(0.0, 0.0, -9.81 if self.kind == "ur5" else 0.0)
             c.setTimeStep(DYNAMIC_TIMESTEP_S)
-            self._body = c.loadURDF(str(self.urdf_path), useFixedBase=True)
+            shown = self.robot.gui and self.kind == "chain"  # the chain's own URDF has no geometry
+            urdf = chain_visual_urdf_path(self.n_joints) if shown else self.urdf_path
+            self._body = c.loadURDF(str(urdf), useFixedBase=True)
         index = {}
         for j in range(c.getNumJoints(self._body)):
             info = c.getJointInfo(self._body, j)
@@ -295,6 +309,20 @@ class Arm:
                 f"{self.kind}: expected {self.n_joints} joint angles, got {q.shape[0]}"
             )
         return q
+
+    def show_target(self, pos_m: np.ndarray, quat_xyzw: np.ndarray) -> None:
+        """Draw the target (a sphere with a small frame for its orientation) in the GUI; a no-op
+        without the GUI."""
+        if not self.robot.gui or self._client is None:
+            return
+        from .scene import UR5_REACH_M, add_target_marker, place_target_marker, target_radius_m
+
+        if self._marker is None:
+            reach = UR5_REACH_M if self.kind == "ur5" else 0.1 * self.n_joints
+            self._marker = add_target_marker(self._client, target_radius_m(min(reach, 2.0)))
+            self._client.resetDebugVisualizerCamera(1.9 * min(reach, 4.0), 50.0, -22.0,
+                                                    [0.0, 0.0, 0.1])
+        place_target_marker(self._client, self._marker, pos_m, quat_xyzw)
 
     # ------------------------------------------------------------------------------ lifecycle
     def close(self) -> None:
