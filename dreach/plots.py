@@ -46,18 +46,32 @@ def plot_run(out_dir: Path, targets: pd.DataFrame, steps: pd.DataFrame, spec) ->
     return written
 
 
-def plot_fig9(rows: pd.DataFrame, path: Path) -> None:
-    """Fig. 9 for one joint: (a) angle, target and weights; (b) distance and dopamine, by phase."""
+PATHWAYS = (("w_smaller_up", "smaller -> up"), ("w_smaller_down", "smaller -> down"),
+            ("w_greater_up", "greater -> up"), ("w_greater_down", "greater -> down"))
+
+
+def plot_fig9(rows: pd.DataFrame, path: Path) -> list[tuple[float, float, float, float]]:
+    """Fig. 9 for one joint: (a) angle and target; (b) the mean weight of each of the four
+    sensory -> action pathways; (c) distance and dopamine; phases marked and labelled.
+
+    Returns the phase labels' extents (x0, y0, x1, y1 in pixels), which do not overlap: a label
+    that would touch the one before it on its row moves up a row.
+    """
     t = np.arange(len(rows))
     fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True)
     axes[0].plot(t, rows["angle_deg"], lw=0.8, label="joint angle")
     axes[0].plot(t, rows["target_deg"], lw=0.8, ls="--", label="target")
     axes[0].set_ylabel("angle (deg)")
     axes[0].legend(loc="upper right", fontsize=8)
-    axes[1].plot(t, rows["w_mean_up"], lw=0.8, label="mean weight onto up")
-    axes[1].plot(t, rows["w_mean_down"], lw=0.8, label="mean weight onto down")
-    axes[1].set_ylabel("weight (pA)")
-    axes[1].legend(loc="upper right", fontsize=8)
+    if all(col in rows for col, _ in PATHWAYS):
+        for (col, label), colour in zip(PATHWAYS, ("tab:blue", "tab:cyan", "tab:red", "tab:orange")):
+            axes[1].plot(t, rows[col], lw=0.9, color=colour, label=label)
+        axes[1].set_ylabel("mean weight (pA)")
+    else:  # a steps.csv written before the pathway columns existed
+        axes[1].plot(t, rows["w_mean_up"], lw=0.8, label="mean weight onto up")
+        axes[1].plot(t, rows["w_mean_down"], lw=0.8, label="mean weight onto down")
+        axes[1].set_ylabel("weight (pA)")
+    axes[1].legend(loc="upper right", fontsize=8, ncol=2)
     axes[2].plot(t, rows["dist_deg"], lw=0.8, color="k", label="distance to target")
     axes[2].set_ylabel("distance (deg)")
     ax2 = axes[2].twinx()
@@ -70,11 +84,33 @@ def plot_fig9(rows: pd.DataFrame, path: Path) -> None:
     for ax in axes:
         for a in edges[:-1]:
             ax.axvline(a, color="grey", lw=0.6)
-    for a, b in zip(edges[:-1], edges[1:]):
-        axes[0].text((a + b) / 2, 1.02, f"{phases[a]} ({rows['reward'].iloc[a]})",
-                     transform=axes[0].get_xaxis_transform(), ha="center", fontsize=8)
-    fig.suptitle("Learning and unlearning by reward function (paper Fig. 9)", y=1.0)
+    labels = [(a, b, f"{phases[a]} ({rows['reward'].iloc[a]})") for a, b in zip(edges[:-1], edges[1:])]
+    extents = _phase_labels(fig, axes[0], labels)
+    rows_used = round((max(e[1] for e in extents) - min(e[1] for e in extents)) / fig.dpi / 0.3)
+    fig.suptitle("Learning and unlearning by reward function (paper Fig. 9)", y=1.0 + 0.025 * rows_used)
     _save(fig, path)
+    return extents
+
+
+def _phase_labels(fig, ax, labels: list[tuple[int, int, str]]) -> list[tuple[float, float, float, float]]:
+    """Write each phase's label centred over its span, on the lowest row where it touches no
+    other label; returns their extents in pixels."""
+    renderer = fig.canvas.get_renderer()
+    placed: list[tuple[int, float, float]] = []  # (row, x0, x1)
+    extents = []
+    for a, b, text in labels:
+        row = 0
+        while True:
+            label = ax.text((a + b) / 2, 1.02 + 0.11 * row, text, transform=ax.get_xaxis_transform(),
+                            ha="center", va="bottom", fontsize=8)
+            box = label.get_window_extent(renderer)
+            if all(r != row or box.x0 > x1 + 2 or box.x1 < x0 - 2 for r, x0, x1 in placed):
+                break
+            label.remove()
+            row += 1
+        placed.append((row, box.x0, box.x1))
+        extents.append((box.x0, box.y0, box.x1, box.y1))
+    return extents
 
 
 def plot_fig8(table: pd.DataFrame, out_dir: Path) -> list[Path]:

@@ -195,6 +195,10 @@ class Arm:
             shown = self.robot.gui and self.kind == "chain"  # the chain's own URDF has no geometry
             urdf = chain_visual_urdf_path(self.n_joints) if shown else self.urdf_path
             self._body = c.loadURDF(str(urdf), useFixedBase=True)
+            if self.robot.gui:  # the 3D view only (no side panels), looking at the whole arm
+                reach = 0.95 if self.kind == "ur5" else 0.1 * self.n_joints
+                c.configureDebugVisualizer(p.COV_ENABLE_GUI, 0)
+                c.resetDebugVisualizerCamera(2.0 * min(reach, 4.0), 50.0, -22.0, [0.0, 0.0, 0.1])
         index = {}
         for j in range(c.getNumJoints(self._body)):
             info = c.getJointInfo(self._body, j)
@@ -320,8 +324,6 @@ class Arm:
         if self._marker is None:
             reach = UR5_REACH_M if self.kind == "ur5" else 0.1 * self.n_joints
             self._marker = add_target_marker(self._client, target_radius_m(min(reach, 2.0)))
-            self._client.resetDebugVisualizerCamera(1.9 * min(reach, 4.0), 50.0, -22.0,
-                                                    [0.0, 0.0, 0.1])
         place_target_marker(self._client, self._marker, pos_m, quat_xyzw)
 
     # ------------------------------------------------------------------------------ lifecycle
