@@ -283,7 +283,8 @@ class FrameInfo:
 def iter_frames(replay: Replay, size: tuple[int, int], every: int = 1,
                 with_masks: bool = False) -> Iterator[tuple[np.ndarray, list[FrameInfo], list]]:
     """Render the replay: yields (image (H, W, 3) uint8, per panel FrameInfo, per panel
-    segmentation mask (body id per pixel) if ``with_masks``)."""
+    (segmentation mask: body id per pixel, the scene's image before the overlays) if
+    ``with_masks``)."""
     from PIL import Image, ImageDraw
 
     from .arm.env import robot_limits_deg
@@ -335,7 +336,7 @@ def iter_frames(replay: Replay, size: tuple[int, int], every: int = 1,
                 ], font)
                 canvas.paste(img, (p * pw, 0))
                 infos.append(info)
-                masks.append(seg if with_masks else None)
+                masks.append((seg, rgb) if with_masks else None)
             if n_panels > 1:
                 ImageDraw.Draw(canvas).line([(pw, 0), (pw, height)], fill=CAPTION_BG, width=2)
             yield np.asarray(canvas), infos, masks
