@@ -232,22 +232,25 @@ def frame_plan(replay: Replay, every: int) -> list[tuple[int, int]]:
     return plan
 
 
-def _camera(replay: Replay, scene, width: int, height: int):
-    from .arm.scene import UR5_REACH_M, Camera, chain_link_positions
+def _camera(replay: Replay, width: int, height: int):
+    """A fixed camera that sees the whole replay, and the radius (m) of the sphere it frames."""
+    from .arm.scene import UR5_REACH_M, Camera, chain_link_positions, chain_link_radius_m
 
     if replay.kind == "ur5":
-        return Camera.framing([0.0, 0.0, 0.05], 0.85 * UR5_REACH_M, width, height)
+        radius = 0.85 * UR5_REACH_M
+        return Camera.framing([0.0, 0.0, 0.05], radius, width, height), radius
     points = [pose.pos_m[None] for pose in replay.poses.values()]
     for panel in replay.panels:
         for visit in panel:
             held = replay.pose(visit).q_deg[replay.dof:]
-            for k in sorted({0, len(visit) // 2, len(visit) - 1}):
+            for k in sorted(set(np.linspace(0, len(visit) - 1, 24).astype(int).tolist())):
                 points.append(chain_link_positions(np.concatenate([visit.angle_deg[k], held])))
     pts = np.vstack(points)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     center = (lo + hi) / 2
-    radius = float(np.linalg.norm(pts - center, axis=1).max()) + 2 * scene.link_radius_m
-    return Camera.framing(center, max(radius, 0.1), width, height)
+    radius = max(float(np.linalg.norm(pts - center, axis=1).max())
+                 + 2 * chain_link_radius_m(replay.n_joints), 0.1)
+    return Camera.framing(center, radius, width, height), radius
 
 
 def _font(size: int):
@@ -294,10 +297,10 @@ def iter_frames(replay: Replay, size: tuple[int, int], every: int = 1,
     n_panels = len(replay.panels)
     pw = width // n_panels
     lower, upper = robot_limits_deg(replay.kind, replay.n_joints)
-    scene = Scene(replay.kind, replay.n_joints)
+    camera, radius_m = _camera(replay, pw, height)
+    scene = Scene(replay.kind, replay.n_joints, marker_radius_m=0.035 * radius_m)
     font = _font(max(10, min(height // 26, pw // 24)))
     try:
-        camera = _camera(replay, scene, pw, height)
         trails: list[list[np.ndarray]] = [[] for _ in range(n_panels)]
         last_visit = -1
         for v, k in frame_plan(replay, every):

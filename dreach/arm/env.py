@@ -198,7 +198,8 @@ class Arm:
             if self.robot.gui:  # the 3D view only (no side panels), looking at the whole arm
                 reach = 0.95 if self.kind == "ur5" else 0.1 * self.n_joints
                 c.configureDebugVisualizer(p.COV_ENABLE_GUI, 0)
-                c.resetDebugVisualizerCamera(2.0 * min(reach, 4.0), 50.0, -22.0, [0.0, 0.0, 0.1])
+                look_at = [0.0, 0.0, 0.1 if self.kind == "ur5" else 0.4 * min(reach, 4.0)]
+                c.resetDebugVisualizerCamera(1.7 * min(reach, 4.0), 50.0, -22.0, look_at)
         index = {}
         for j in range(c.getNumJoints(self._body)):
             info = c.getJointInfo(self._body, j)

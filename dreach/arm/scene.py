@@ -195,9 +195,10 @@ class Scene:
     Args:
         kind: ``ur5`` or ``chain``.
         n_joints: joints of the arm (all of them, driven and held).
+        marker_radius_m: the target sphere's radius (default: scaled to the robot's reach).
     """
 
-    def __init__(self, kind: str, n_joints: int) -> None:
+    def __init__(self, kind: str, n_joints: int, marker_radius_m: float | None = None) -> None:
         from .chain import chain_joint_names
         from .env import UR5_JOINT_NAMES, _quiet_fds, chain_visual_urdf_path
 
@@ -222,7 +223,8 @@ class Scene:
                 self.client.changeVisualShape(self.body, link, rgbaColor=UR5_LINK_RGBA[link % 2])
         self.reach_m = UR5_REACH_M if kind == "ur5" else CHAIN_LINK_M * n_joints
         self.link_radius_m = 0.06 if kind == "ur5" else chain_link_radius_m(n_joints)
-        self.marker = add_target_marker(self.client, target_radius_m(min(self.reach_m, 2.0)))
+        radius = target_radius_m(min(self.reach_m, 2.0)) if marker_radius_m is None else marker_radius_m
+        self.marker = add_target_marker(self.client, radius)
         self._q_deg = np.zeros(n_joints)
 
     def set_angles_deg(self, q_deg: np.ndarray) -> None:
