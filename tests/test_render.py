@@ -300,6 +300,18 @@ def test_run_gui_shows_the_arm_and_the_target_sphere(tmp_path):
             xvfb.wait()
 
 
+def test_run_gui_without_a_display_is_one_line_naming_the_option(tmp_path):
+    spec = tmp_path / "gui.yaml"
+    spec.write_text(yaml.safe_dump(_spec_data(tmp_path / "out")))
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    proc = subprocess.run([sys.executable, "-m", "dreach.cli", "run", str(spec), "--gui", "--no-progress"],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "robot.gui" in lines[0] and "xvfb-run" in lines[0], proc.stderr
+    assert not (tmp_path / "out" / "steps.csv").exists()
+
+
 # ------------------------------------------------------------------------------------ Fig. 9
 def test_fig9_phase_labels_do_not_overlap(tmp_path):
     from dreach.plots import plot_fig9

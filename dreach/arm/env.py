@@ -182,6 +182,10 @@ class Arm:
         """Open this arm's own pybullet client and load the robot (fixed base at the origin)."""
         if self._client is not None:
             return
+        if self.robot.gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+            # pybullet would exit the process without a word
+            raise RobotError("robot.gui: no display (DISPLAY is not set); run on a desktop, or "
+                             "under a virtual one: xvfb-run -a dreach run SPEC --gui")
         with _quiet_fds():
             import pybullet as p
             from pybullet_utils import bullet_client
