@@ -363,9 +363,14 @@ def _temp_beside(path: Path):
         raise
 
 
+GIF_CLEAR = 255  # palette index left free by the quantiser: "unchanged since the last frame"
+
+
 def _write_gif(frames: Iterator[np.ndarray], path: Path, fps: float) -> int:
-    """Encode as a looping GIF with one palette (taken from the first frame)."""
-    from PIL import Image
+    """Encode as a looping GIF, streamed to the file (memory does not grow with the clip): one
+    palette taken from the first frame; each later frame is the box of pixels that changed, the
+    unchanged ones inside it transparent."""
+    from PIL import GifImagePlugin, Image
 
     from .io import atomic_open
 
@@ -376,16 +381,43 @@ def _write_gif(frames: Iterator[np.ndarray], path: Path, fps: float) -> int:
     for j, colour in enumerate((TRAIL_RGB, CAPTION_BG, CAPTION_FG, (230, 20, 20))):
         swatch[2 * j: 2 * j + 2] = colour
     palette = Image.fromarray(np.vstack([first, swatch])).quantize(
-        colors=255, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+        colors=GIF_CLEAR, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    colours = palette.getpalette() or []
+    colours = (colours + [0] * 768)[:768]
 
-    def to_p(a: np.ndarray):
-        return Image.fromarray(a).quantize(palette=palette, dither=Image.Dither.NONE)
+    def indexed(a: np.ndarray) -> np.ndarray:
+        return np.asarray(Image.fromarray(a).quantize(palette=palette, dither=Image.Dither.NONE))
 
-    images = [to_p(first)] + [to_p(a) for a in frames]
+    def p_image(a: np.ndarray):
+        im = Image.fromarray(a, "P")
+        im.putpalette(colours)
+        return im
+
+    duration = round(1000.0 / fps)
+    count = 0
     with atomic_open(path, "wb") as handle:
-        images[0].save(handle, format="GIF", save_all=True, append_images=images[1:],
-                       duration=round(1000.0 / fps), loop=0, optimize=False, disposal=1)
-    return len(images)
+        prev = indexed(first)
+        header, _ = GifImagePlugin.getheader(p_image(prev), info={"loop": 0, "duration": duration})
+        handle.write(b"".join(header))
+        handle.write(b"".join(GifImagePlugin.getdata(p_image(prev), duration=duration)))
+        count = 1
+        for frame in frames:
+            cur = indexed(frame)
+            changed = cur != prev
+            rows, cols = np.flatnonzero(changed.any(axis=1)), np.flatnonzero(changed.any(axis=0))
+            if len(rows):
+                y0, y1, x0, x1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+                box = np.where(changed[y0:y1, x0:x1], cur[y0:y1, x0:x1], GIF_CLEAR).astype(np.uint8)
+            else:  # an unchanged frame still counts (one clear pixel)
+                y0 = x0 = 0
+                box = np.full((1, 1), GIF_CLEAR, np.uint8)
+            handle.write(b"".join(GifImagePlugin.getdata(
+                p_image(box), offset=(int(x0), int(y0)), duration=duration, disposal=1,
+                transparency=GIF_CLEAR)))
+            prev = cur
+            count += 1
+        handle.write(b";")
+    return count
 
 
 def _write_mp4(frames: Iterator[np.ndarray], path: Path, fps: float, size: tuple[int, int]) -> int:

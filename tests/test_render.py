@@ -71,9 +71,16 @@ def test_gif_has_one_frame_per_kth_step_and_decodes_back(run_dir, tmp_path):
                             size="320x240", show_progress=False)
     expected = _expected_frames(steps, ["snn"], None, EVERY)
     assert res.frames == expected
+    replay = render.load_replay(run_dir, "snn")
     with Image.open(tmp_path / "a.gif") as im:
         assert im.n_frames == expected
         assert im.size == (320, 240)
+        # every decoded frame (a changed box over the previous one) is the rendered frame, up to
+        # the 255-colour palette
+        for k, (frame, _, _) in enumerate(render.iter_frames(replay, (320, 240), every=EVERY)):
+            im.seek(k)
+            err = np.abs(np.asarray(im.convert("RGB")).astype(int) - frame)
+            assert err.mean() < 6.0 and np.percentile(err, 99) < 40, k
 
 
 def test_mp4_side_by_side_decodes_back_with_the_same_frames_and_size(run_dir, tmp_path):

@@ -112,11 +112,20 @@ def chain_link_positions(q_deg: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
+def _pybullet():
+    """The pybullet module, imported without its banner on stdout."""
+    from .env import _quiet_fds
+
+    with _quiet_fds():
+        import pybullet
+    return pybullet
+
+
 # ------------------------------------------------------------------------------ target marker
 def add_target_marker(client, radius_m: float) -> list[int]:
     """Create the target marker in a pybullet client (visual only, no collision); body ids
     [sphere, x axis, y axis, z axis]."""
-    import pybullet as p
+    p = _pybullet()
 
     sphere = client.createVisualShape(p.GEOM_SPHERE, radius=radius_m, rgbaColor=TARGET_RGBA)
     bodies = [client.createMultiBody(baseMass=0.0, baseVisualShapeIndex=sphere,
@@ -162,7 +171,7 @@ class Camera:
     def framing(cls, center_m, radius_m: float, width: int, height: int, yaw_deg: float = 50.0,
                 pitch_deg: float = -22.0, fov_deg: float = 40.0) -> Camera:
         """A camera that keeps a sphere (centre, radius) in view, seen from yaw/pitch."""
-        import pybullet as p
+        p = _pybullet()
 
         aspect = width / height
         half = math.radians(fov_deg) / 2  # vertical half-angle; the horizontal one is wider if aspect > 1
@@ -248,7 +257,7 @@ class Scene:
     def render(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
         """The image (H, W, 3) uint8 on a plain background and its segmentation (H, W) (body id
         per pixel, -1 for background)."""
-        import pybullet as p
+        p = _pybullet()
 
         _, _, rgba, _, seg = self.client.getCameraImage(
             camera.width, camera.height, list(camera.view), list(camera.proj),
