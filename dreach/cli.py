@@ -234,6 +234,7 @@ def render(
     seed: int | None = typer.Option(None, help="which run (default: the spec's first seed)"),
     phase: str | None = typer.Option(None, help="only this phase (default: all; test for ik/both)"),
     overwrite: bool = typer.Option(False, help="replace --out if it exists"),
+    renderer: str = typer.Option("tiny", help="tiny (CPU, no display) or egl (OpenGL: a GPU if present)"),
     progress: bool = typer.Option(True, help="show a progress bar"),
 ) -> None:
     """Replay a finished run from its outputs as a GIF or MP4 (headless pybullet, no simulation)."""
@@ -241,7 +242,7 @@ def render(
 
     res = render_run(run_dir, out, controller=controller, targets=targets, fps=fps, size=size,
                      every=every, seed=seed, phase=phase, overwrite=overwrite,
-                     show_progress=progress)
+                     show_progress=progress, renderer=renderer)
     mb = res.out.stat().st_size / 1e6
     typer.echo(f"wrote {res.out}: {res.frames} frames, {mb:.2f} MB; rendered at "
                f"{res.render_fps:.1f} frames/s ({res.wall_s:.1f} s with encoding)")

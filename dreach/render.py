@@ -2,7 +2,8 @@
 
 A replay reads ``spec.resolved.yaml`` (the robot), ``steps.csv`` (the driven joints' angles per step)
 and ``target_poses.csv`` (each target's pose and the angles of the joints held at it), places the
-arm of every step in a headless pybullet scene (TinyRenderer: no display, no GPU), draws the target
+arm of every step in a headless pybullet scene (TinyRenderer: no display, no GPU; or OpenGL
+through pybullet's EGL plugin), draws the target
 marker, the end effector's trail since the target appeared and a caption (controller, phase, target,
 step, mean joint distance, end-effector error), and encodes the frames (GIF through Pillow, MP4
 through imageio-ffmpeg). ``--controller both`` shows the SNN and the IK baseline side by side on
@@ -283,8 +284,8 @@ class FrameInfo:
     target_px: tuple[float, float]
 
 
-def iter_frames(replay: Replay, size: tuple[int, int], every: int = 1,
-                with_masks: bool = False) -> Iterator[tuple[np.ndarray, list[FrameInfo], list]]:
+def iter_frames(replay: Replay, size: tuple[int, int], every: int = 1, with_masks: bool = False,
+                renderer: str = "tiny") -> Iterator[tuple[np.ndarray, list[FrameInfo], list]]:
     """Render the replay: yields (image (H, W, 3) uint8, per panel FrameInfo, per panel
     (segmentation mask: body id per pixel, the scene's image before the overlays) if
     ``with_masks``)."""
@@ -298,7 +299,7 @@ def iter_frames(replay: Replay, size: tuple[int, int], every: int = 1,
     pw = width // n_panels
     lower, upper = robot_limits_deg(replay.kind, replay.n_joints)
     camera, radius_m = _camera(replay, pw, height)
-    scene = Scene(replay.kind, replay.n_joints, marker_radius_m=0.035 * radius_m)
+    scene = Scene(replay.kind, replay.n_joints, marker_radius_m=0.035 * radius_m, renderer=renderer)
     font = _font(max(10, min(height // 26, pw // 24)))
     try:
         trails: list[list[np.ndarray]] = [[] for _ in range(n_panels)]
@@ -457,7 +458,8 @@ class RenderResult:
 def render_run(run_dir: Path, out: Path | None = None, controller: str = "snn",
                targets: str | None = None, fps: float = 20.0, size: str = "480x360",
                every: int = 1, seed: int | None = None, phase: str | None = None,
-               overwrite: bool = False, show_progress: bool = True) -> RenderResult:
+               overwrite: bool = False, show_progress: bool = True,
+               renderer: str = "tiny") -> RenderResult:
     """Replay ``run_dir`` into a GIF or MP4 (see the module docstring)."""
     start = time.perf_counter()
     run_dir = Path(run_dir)
@@ -470,6 +472,8 @@ def render_run(run_dir: Path, out: Path | None = None, controller: str = "snn",
         raise DreachError(f"render: --fps: allowed 1-60, got {fps}")
     if every < 1:
         raise DreachError(f"render: --every: must be a positive integer, got {every}")
+    if renderer not in ("tiny", "egl"):
+        raise DreachError(f"render: --renderer: got {renderer!r}; allowed: tiny, egl")
     dims = parse_size(size)
     replay = load_replay(run_dir, controller, seed, phase, parse_ids(targets))
     n_frames = len(frame_plan(replay, every))
@@ -480,7 +484,7 @@ def render_run(run_dir: Path, out: Path | None = None, controller: str = "snn",
         bar, close = _progress(n_frames, out.name, show_progress)
         try:
             t = time.perf_counter()
-            for image, _, _ in iter_frames(replay, dims, every):
+            for image, _, _ in iter_frames(replay, dims, every, renderer=renderer):
                 render_s += time.perf_counter() - t
                 bar()
                 yield image

@@ -188,6 +188,30 @@ def test_pathway_means_match_a_plain_loop_and_the_up_down_means(run_dir):
                                snn["w_mean_down"], atol=2e-6)
 
 
+def test_egl_draws_what_tinyrenderer_draws():
+    from dreach.exceptions import DreachError
+
+    try:
+        egl = Scene("ur5", 6, renderer="egl")
+    except DreachError as exc:
+        pytest.skip(f"no EGL here: {exc}")
+    tiny = Scene("ur5", 6)
+    try:
+        cam = Camera.framing([0.0, 0.0, 0.05], 0.8, 320, 240)
+        masks = []
+        for scene in (egl, tiny):
+            scene.set_angles_deg([30.0, -60.0, 80.0, -40.0, 90.0, 0.0])
+            scene.set_target([-0.25, 0.45, 0.5], [0.0, 0.0, 0.0, 1.0])
+            masks.append(scene.render(cam)[1])
+        for body in (egl.body, egl.marker[0]):  # the arm and the sphere: same size, same place
+            (ey, ex), (ty, tx) = (np.nonzero(m == body) for m in masks)
+            assert len(ey) > 20 and abs(len(ey) - len(ty)) < 0.1 * len(ty)
+            assert abs(ex.mean() - tx.mean()) < 1.5 and abs(ey.mean() - ty.mean()) < 1.5
+    finally:
+        egl.close()
+        tiny.close()
+
+
 @pytest.mark.parametrize("n", [13, 64])
 def test_generated_chains_render_with_the_tip_where_the_fk_puts_it(n):
     q = np.random.default_rng(n).uniform(-50, 50, n)

@@ -9,6 +9,7 @@ projects world points into its images with the same camera.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import re
@@ -112,6 +113,11 @@ def chain_link_positions(q_deg: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
+def p_tiny() -> int:
+    """pybullet's ER_TINY_RENDERER constant."""
+    return _pybullet().ER_TINY_RENDERER
+
+
 def _pybullet():
     """The pybullet module, imported without its banner on stdout."""
     from .env import _quiet_fds
@@ -199,24 +205,41 @@ class Camera:
 
 # ------------------------------------------------------------------------------------ scene
 class Scene:
-    """A robot, the target marker and a camera in a headless pybullet client (TinyRenderer).
+    """A robot, the target marker and a camera in a headless pybullet client.
 
     Args:
         kind: ``ur5`` or ``chain``.
         n_joints: joints of the arm (all of them, driven and held).
         marker_radius_m: the target sphere's radius (default: scaled to the robot's reach).
+        renderer: ``tiny`` (pybullet's TinyRenderer, on the CPU) or ``egl`` (OpenGL through
+            pybullet's EGL plugin: a GPU where the driver offers one).
     """
 
-    def __init__(self, kind: str, n_joints: int, marker_radius_m: float | None = None) -> None:
+    def __init__(self, kind: str, n_joints: int, marker_radius_m: float | None = None,
+                 renderer: str = "tiny") -> None:
+        from ..exceptions import DreachError
         from .chain import chain_joint_names
         from .env import UR5_JOINT_NAMES, _quiet_fds, chain_visual_urdf_path
 
         self.kind, self.n_joints = kind, n_joints
         with _quiet_fds():
+            import pkgutil
+
             import pybullet as p
             from pybullet_utils import bullet_client
 
             self.client = bullet_client.BulletClient(connection_mode=p.DIRECT)
+            self._renderer = p.ER_TINY_RENDERER
+            if renderer == "egl":  # before any body is loaded, or the plugin never sees them
+                egl = pkgutil.get_loader("eglRenderer")
+                plugin = self.client.loadPlugin(egl.get_filename(), "_eglRendererPlugin") if egl else -1
+                if plugin < 0:
+                    self.client.disconnect()
+                    raise DreachError("render: --renderer egl: pybullet's EGL plugin could not be "
+                                      "loaded here; use --renderer tiny")
+                self._renderer = p.ER_BULLET_HARDWARE_OPENGL
+            elif renderer != "tiny":
+                raise DreachError(f"render: --renderer: got {renderer!r}; allowed: tiny, egl")
             urdf = ur5_render_urdf_path() if kind == "ur5" else chain_visual_urdf_path(n_joints)
             self.body = self.client.loadURDF(str(urdf), useFixedBase=True)
         names = UR5_JOINT_NAMES if kind == "ur5" else chain_joint_names(n_joints)
@@ -257,11 +280,13 @@ class Scene:
     def render(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
         """The image (H, W, 3) uint8 on a plain background and its segmentation (H, W) (body id
         per pixel, -1 for background)."""
-        p = _pybullet()
+        from .env import _quiet_fds
 
-        _, _, rgba, _, seg = self.client.getCameraImage(
-            camera.width, camera.height, list(camera.view), list(camera.proj),
-            renderer=p.ER_TINY_RENDERER, shadow=0)
+        quiet = _quiet_fds() if self._renderer != p_tiny() else contextlib.nullcontext()
+        with quiet:  # the EGL plugin prints its driver's name on stdout
+            _, _, rgba, _, seg = self.client.getCameraImage(
+                camera.width, camera.height, list(camera.view), list(camera.proj),
+                renderer=self._renderer, shadow=0)
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(camera.height, camera.width, 4)[..., :3]
         seg = np.asarray(seg).reshape(camera.height, camera.width)
         rgb = np.where((seg < 0)[..., None], np.array(BACKGROUND_RGB, np.uint8), rgb)
@@ -269,6 +294,9 @@ class Scene:
 
     def close(self) -> None:
         """Disconnect the client."""
+        from .env import _quiet_fds
+
         if self.client is not None:
-            self.client.disconnect()
+            with _quiet_fds():
+                self.client.disconnect()
             self.client = None
