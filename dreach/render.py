@@ -28,6 +28,9 @@ import pandas as pd
 from .exceptions import DreachError, OutputError
 
 FORMATS = (".gif", ".mp4")
+MAX_IDS = 1_000_000
+STEP_NEEDS = ["controller", "seed", "phase", "reward", "target_id", "step", "joint", "angle_deg",
+              "dist_deg"]
 TRAIL_RGB = (255, 140, 0)
 CAPTION_BG = (30, 33, 40)
 CAPTION_FG = (245, 245, 245)
@@ -89,6 +92,8 @@ def parse_ids(text: str | None) -> set[int] | None:
             a, b = int(lo), int(hi) if hi else int(lo)
             if b < a or a < 0:
                 raise ValueError
+            if b - a + len(out) > MAX_IDS:
+                raise DreachError(f"render: --targets: at most {MAX_IDS} ids, got {text!r}")
             out.update(range(a, b + 1))
     except ValueError:
         raise DreachError(f"render: --targets: expected ids like 0-9,12, got {text!r}") from None
@@ -153,6 +158,9 @@ def load_replay(run_dir: Path, controller: str = "snn", seed: int | None = None,
     if phase is None and controller != "snn":
         phase = "test"
     steps = _read_csv(steps_path)
+    missing = [c for c in STEP_NEEDS if c not in steps.columns]
+    if missing:
+        raise DreachError(f"{steps_path}: missing columns {', '.join(missing)}; not a steps.csv of dreach")
     steps = steps[steps["seed"] == seed]
     panels = []
     for name in names:
