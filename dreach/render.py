@@ -307,7 +307,7 @@ def iter_frames(replay: Replay, size: tuple[int, int], every: int = 1, with_mask
     pw = width // n_panels
     lower, upper = robot_limits_deg(replay.kind, replay.n_joints)
     camera, radius_m = _camera(replay, pw, height)
-    scene = Scene(replay.kind, replay.n_joints, marker_radius_m=0.035 * radius_m, renderer=renderer)
+    scene = Scene(replay.kind, replay.n_joints, marker_radius_m=0.045 * radius_m, renderer=renderer)
     font = _font(max(10, min(height // 26, pw // 24)))
     try:
         trails: list[list[np.ndarray]] = [[] for _ in range(n_panels)]
