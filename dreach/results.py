@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from .io import atomic_open
+
+if TYPE_CHECKING:
+    from .runner import TargetSet
 
 TARGET_COLUMNS = [
     "controller", "seed", "phase", "reward", "goal", "target_id", "dof", "reached",
@@ -18,6 +22,7 @@ STEP_COLUMNS = [
     "target_deg", "dist_deg", "dopamine", "s_up", "s_down", "w_mean_up", "w_mean_down",
 ]
 FLOAT_FORMAT = "%.6f"
+PATHWAY_COLUMNS = ["w_smaller_up", "w_smaller_down", "w_greater_up", "w_greater_down"]
 
 
 class StepLog:
@@ -49,6 +54,66 @@ class StepLog:
         names = list(self.columns) + ["_seq"]
         cols = {c: np.concatenate([ch[c] for ch in self._chunks]) for c in names}
         return sort_steps(pd.DataFrame(cols)[names])
+
+
+# ---------------------------------------------------------------- what a replay (dreach render) needs
+def pathway_means(weights: np.ndarray) -> np.ndarray:
+    """Mean weight of each sensory->action pathway, (B, J, 4) in ``PATHWAY_COLUMNS`` order, from
+    ``weights`` (B, J, 2 N_s, 2 N_a) [pre: smaller, greater; post: up, down]."""
+    b, j, n_pre, n_post = weights.shape
+    w = weights.reshape(b, j, 2, n_pre // 2, 2, n_post // 2)
+    return w.mean(axis=(3, 5)).reshape(b, j, 4)
+
+
+class PathwayStepLog(StepLog):
+    """Step rows plus the four pathway mean weights (paper Fig. 9) after each step; zeros for a
+    controller without networks (the IK baseline)."""
+
+    columns = STEP_COLUMNS + PATHWAY_COLUMNS
+
+    def __init__(self, enabled: bool, networks, seeds: list[int]) -> None:
+        super().__init__(enabled)
+        self.networks = networks
+        self._run_of_seed: dict[int, int] = {}
+        for b, seed in enumerate(seeds):  # equal seeds are equal runs: either row will do
+            self._run_of_seed.setdefault(int(seed), b)
+
+    def add(self, meta: dict[str, np.ndarray], per_joint: dict[str, np.ndarray]) -> None:
+        """As :meth:`StepLog.add`, reading the pathway means of the logged runs."""
+        if not self.enabled:
+            return
+        shape = next(iter(per_joint.values())).shape
+        if self.networks is None:
+            means = np.zeros(shape + (4,))
+        else:
+            rows = [self._run_of_seed[int(s)] for s in meta["seed"]]
+            means = pathway_means(np.asarray(self.networks.weights()))[rows]
+        super().add(meta, {**per_joint, **{c: means[..., k] for k, c in enumerate(PATHWAY_COLUMNS)}})
+
+
+def pose_columns(n_joints: int) -> list[str]:
+    """Columns of ``target_poses.csv``."""
+    return (["phase", "target_id", "x_m", "y_m", "z_m", "quat_x", "quat_y", "quat_z", "quat_w"]
+            + [f"q{i + 1}_deg" for i in range(n_joints)])
+
+
+def write_target_poses(path: Path, steps: pd.DataFrame, phase_targets: dict[str, TargetSet],
+                       n_joints: int) -> None:
+    """One row per (phase, target) the steps visited: the target's pose and the IK angle of every
+    joint (the driven joints aim at it, the others are held at it), so a replay needs no dataset."""
+    rows = []
+    if not steps.empty:
+        visited = steps[["phase", "target_id"]].drop_duplicates()
+        for phase, ids in visited.groupby("phase", sort=False)["target_id"]:
+            targets = phase_targets.get(phase)
+            if targets is None:
+                continue
+            index = {int(t): k for k, t in enumerate(targets.ids)}
+            for tid in sorted({int(t) for t in ids}):
+                k = index[tid]
+                rows.append([phase, tid, *targets.pos_m[k], *targets.quat_xyzw[k],
+                             *targets.q_deg[k]])
+    write_csv(pd.DataFrame(rows, columns=pose_columns(n_joints)), path)
 
 
 def sort_steps(frame: pd.DataFrame) -> pd.DataFrame:

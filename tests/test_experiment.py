@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from dreach import experiment
-from dreach.results import STEP_COLUMNS, TARGET_COLUMNS
+from dreach.results import PATHWAY_COLUMNS, STEP_COLUMNS, TARGET_COLUMNS
 from dreach.snn.network import JointNetworks
 from dreach.spec import ExperimentSpec
 
@@ -51,7 +51,7 @@ def test_run_writes_every_output_with_the_documented_columns(tmp_path):
     # 2 seeds: the train phase (cut by steps) + 2 test targets for the SNN + 2 for the IK baseline
     assert (targets["phase"] == "test").sum() == 2 * 2 * 2
     steps = pd.read_csv(out / "steps.csv")
-    assert list(steps.columns) == STEP_COLUMNS + experiment.PATHWAY_COLUMNS
+    assert list(steps.columns) == STEP_COLUMNS + PATHWAY_COLUMNS
     train = steps[steps["phase"] == "train1"]
     assert len(train) == 2 * 40  # 2 seeds x 40 steps x 1 joint
     for _seed, rows in train.groupby("seed"):

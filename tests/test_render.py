@@ -18,6 +18,7 @@ from PIL import Image
 from dreach import experiment, render
 from dreach.arm.chain import chain_fk
 from dreach.arm.scene import Camera, Scene, chain_link_positions
+from dreach.results import pathway_means
 from dreach.spec import ExperimentSpec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -173,7 +174,7 @@ def test_target_poses_hold_the_held_joints_and_each_targets_pose(run_dir):
 def test_pathway_means_match_a_plain_loop_and_the_up_down_means(run_dir):
     rng = np.random.default_rng(1)
     w = rng.uniform(0, 10, (2, 3, 8, 6))  # N_s = 4, N_a = 3
-    got = experiment.pathway_means(w)
+    got = pathway_means(w)
     for b in range(2):
         for j in range(3):
             ref = [w[b, j, :4, :3].mean(), w[b, j, :4, 3:].mean(), w[b, j, 4:, :3].mean(),
