@@ -35,7 +35,7 @@ def chain_link_rgba(i: int) -> tuple[float, ...]:
 
 def chain_link_radius_m(n: int) -> float:
     """Link radius: thicker for longer chains so they stay visible when the camera backs off."""
-    return float(np.clip(0.004 * math.sqrt(n) * 2.5, 0.015, 0.08))
+    return float(np.clip(0.01 * math.sqrt(n), 0.015, 0.08))
 
 
 def chain_visual_urdf_text(n: int) -> str:
@@ -254,7 +254,6 @@ class Scene:
             for link in range(-1, self.client.getNumJoints(self.body)):
                 self.client.changeVisualShape(self.body, link, rgbaColor=UR5_LINK_RGBA[link % 2])
         self.reach_m = UR5_REACH_M if kind == "ur5" else CHAIN_LINK_M * n_joints
-        self.link_radius_m = 0.06 if kind == "ur5" else chain_link_radius_m(n_joints)
         radius = target_radius_m(min(self.reach_m, 2.0)) if marker_radius_m is None else marker_radius_m
         self.marker = add_target_marker(self.client, radius)
         self._q_deg = np.zeros(n_joints)
