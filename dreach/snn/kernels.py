@@ -1,15 +1,32 @@
-"""Numba kernels of the engine: iaf_psc_exp, STICK, lazy dopamine-STDP and the counter-based RNG.
+"""Numba kernels of the engine: iaf_psc_exp, STICK, lazy dopamine-STDP, Poisson sources, RNG.
 
-Every function here is ``@njit`` over flat contiguous arrays; no I/O, no Python objects. The state
-of all networks is indexed by ``g = batch * n_joints + joint``; one call of :func:`run_cycle`
-advances every network by one control cycle of ``n_steps`` grid steps (``prange`` over ``g``).
+Every function here is ``@njit`` over flat contiguous arrays; no I/O, no Python objects besides
+the NamedTuples of arrays that group them (:class:`Params`, :class:`State`, :class:`CycleIn`,
+:class:`CycleOut`).
+
+Layout: networks ``g`` are grouped in blocks of ``L`` lanes (``g = block * L + lane``). The
+iaf neurons of a block are stored neuron-major with the lane innermost, ``k = i * L + lane``, so
+one neuron update is the same SIMD instruction for L networks; the arithmetic of each lane is
+that of one network alone (no cross-lane operation), so a network's result never depends on its
+block, its lane or its batch-mates. Synapses, traces, the STICK block and the volume transmitters
+are per network (``[g, ...]``).
+
+One step of a block runs the phases of ``docs/engine.md`` in order: :func:`iaf_step` (neurons),
+:func:`_collect_spikes`, :func:`_stick_step` (subtract block), :func:`_vt_step` (volume
+transmitters), :func:`_post_arrivals`, :func:`_pre_spikes`, :func:`_traces`,
+:func:`_wta_reward`, :func:`_sources`.
 
 Equations (h = resolution, all times relative to the cycle start T0, T_j = (j + 1) h):
 
-* Potentials, currents and dopamine traces below 1e-300 in magnitude are flushed to 0 (TINY).
 * iaf_psc_exp (NEST 3.10 order, V relative to E_L): if not refractory
   ``V <- P22 V + P21ex I_ex + P21in I_in + P20 I_e`` else count down; ``I <- P11 I + arrivals``;
   ``V >= theta`` -> spike stamped at the step end, ``V <- V_reset``, refractory for t_ref/h steps.
+  When tau_syn_ex == tau_syn_in (every preset) the two currents obey the same equation and are
+  kept as one sum ``I = I_ex + I_in`` (``Params.two_ch`` False): the same law, differing from
+  NEST's two-current sum in the last bits only.
+* Potentials and currents below ``FLUSH_BELOW`` in magnitude are set to 0 every
+  ``Params.flush_every`` steps and at the cycle end (never reaching subnormal numbers, on which
+  every operation costs ~100 cycles); the VTs' n below ``TINY``.
 * STICK (no leak): ``V <- V + h/tau_m g_e + gate g_f tau_f/tau_m (1 - e^{-h/tau_f})``,
   ``g_f <- g_f e^{-h/tau_f}``; then V/g_e/g_f/gate arrivals; ``V >= V_t`` -> spike, all reset to 0.
 * stdp_dopamine_synapse, integrated lazily: with ``C = c e^{T/tau_c}`` (constant between the
@@ -19,15 +36,20 @@ Equations (h = resolution, all times relative to the cycle start T0, T_j = (j + 
   For b = 0 and n >= 0 the weight moves monotonically between events, so this equals NEST's
   piecewise-clipped result; for b != 0 every synapse is also flushed at each dopamine arrival and
   each volume-transmitter trigger, as NEST clips there.
+* Poisson sources: one per iaf neuron, emitting iid Poisson(lam) counts per step, by inversion
+  of a 32-bit uniform (one splitmix64 hash serves two steps: high half even, low half odd). The
+  counts below 4 come from branch-free compares with P(X <= 0..3), one SIMD loop per population
+  of a block; the rare larger counts (and lam > 30, a normal approximation) are drawn exactly by
+  :func:`poisson_from_u`. ``draw_counts`` gives the NEST backend the very same counts.
 * Random numbers: ``z = mix64(key + counter * GAMMA)`` (splitmix64) with a key per
-  (seed, joint, neuron, stream); the Poisson sources use the global grid step s as counter, one
-  hash (counter s // 2) giving the 32-bit uniforms of steps s (high half) and s + 1 (low half).
-  Nothing depends on threads or scheduling.
+  (seed, joint, index, stream); the sources use the global grid step // 2 as counter. Nothing
+  depends on threads, blocks, lanes or scheduling.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -36,10 +58,27 @@ from numba import njit, prange
 NJIT_FLAGS = {"cache": True, "nogil": True, "fastmath": False, "error_model": "numpy"}
 NJIT_PARALLEL_FLAGS = {**NJIT_FLAGS, "parallel": True}
 
-# Decaying values below this are set to 0: x * decay can get stuck at the smallest subnormal
-# numbers (round to nearest), and every operation on a subnormal costs ~100 cycles. NEST keeps
-# them; a difference of 1e-300 mV or pA cannot move a spike.
+# Decaying values below these are set to 0 (see the module docstring); a difference of 1e-200 mV
+# or pA cannot move a spike.
 TINY = 1e-300
+FLUSH_BELOW = 1e-200
+
+# Most networks per block (one SIMD lane each).
+MAX_LANES = 8
+
+# iaf state rows S[row, k] and parameter columns nprm[type, col].
+V, I_EX, I_IN, REFR = range(4)
+P22, P21EX, P21IN, P11EX, P11IN, P20IE, THETA, V_RESET, NREF = range(9)
+N_TYPES = 3  # sensory, action, reward (one parameter row each)
+# Populations: [smaller, greater, up, down, reward_up, reward_down].
+SMALLER, GREATER, UP, DOWN, REWARD_UP, REWARD_DOWN = range(6)
+N_POPS = 6
+# Per-step table columns tab[j, col] (T = T_j).
+EXP_M_C, EXP_P_C, EXP_P_PLUS, EXP_P_MINUS, FAC, DEP, N_DECAY, N_GAIN = range(8)
+# Synapse parameters syn_prm[col]: Wmin, Wmax, 1/tau_n, b tau_c (1 - e^{-h/tau_c}).
+W_MIN, W_MAX, INV_TAU_N, B_INC = range(4)
+# STICK parameters stick_prm[col]: h/tau_m, tau_f/tau_m (1 - e^{-h/tau_f}), e^{-h/tau_f}, V_t.
+H_OVER_TAU_M, P_F, DECAY_F, V_T = range(4)
 
 # STICK subtract block: neuron indices (anchors section 3.5).
 IN1, IN2, SYNC1, SYNC2, INB1, INB2, OUT_PLUS, OUT_MINUS, ZERO = range(9)
@@ -48,10 +87,13 @@ N_STICK = 9
 CH_V, CH_GE, CH_GF, CH_GATE = range(4)
 
 # RNG streams.
-STREAM_POISSON = 1
-STREAM_POISSON_BIG = 2
+STREAM_POISSON = 1  # per neuron (populations drawn neuron by neuron)
+STREAM_POISSON_BIG = 2  # per neuron, second uniform of the normal approximation
 STREAM_WEIGHTS = 3
 STREAM_EXPLORE = 4
+
+# Sources: counts below N_THRESH come from branch-free threshold compares.
+N_THRESH = 4
 
 _GAMMA = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -66,7 +108,82 @@ _LO32 = np.uint64(0xFFFFFFFF)
 _INV32 = 1.0 / 4294967296.0
 
 
-@njit(**NJIT_FLAGS)
+class Params(NamedTuple):
+    """What the spec fixes: sizes, propagators, wiring, per-step tables (read only)."""
+
+    n_steps: int
+    d_steps: int
+    n_s: int
+    n_a: int
+    n_r: int
+    lanes: int
+    two_ch: bool  # separate I_ex / I_in (tau_syn_ex != tau_syn_in in some type)
+    flush_every: int  # steps between flushes of tiny potentials/currents (and at the cycle end)
+    type_lo: np.ndarray  # (3,) first neuron of each type
+    type_hi: np.ndarray  # (3,) one past its last neuron
+    nprm: np.ndarray  # (3, 9) columns P22 .. NREF
+    pop_lo: np.ndarray  # (6,) first neuron of each population
+    pop_n: np.ndarray  # (6,) its size
+    pop_w: np.ndarray  # (6,) weight (pA) of each population's source
+    w_wta: float
+    stick_conn: np.ndarray  # (n_conn, 4) pre, post, delay_steps, channel
+    stick_w: np.ndarray  # (n_conn,)
+    stick_prm: np.ndarray  # (4,)
+    syn_prm: np.ndarray  # (4,)
+    tab: np.ndarray  # (n_steps, 8); row n_steps-1 also gives the end-of-cycle rescaling
+    trig_steps: int  # volume-transmitter trigger interval in steps (flushes when flush_each)
+    flush_each: bool  # b != 0: flush every synapse at each trigger and dopamine arrival
+    neuron_of: np.ndarray  # (n_iaf * L,) k -> i
+    lane_of: np.ndarray  # (n_iaf * L,) k -> lane
+
+
+class State(NamedTuple):
+    """Everything that evolves (B blocks of L lanes, Gp = B L networks)."""
+
+    S: np.ndarray  # (B, 4, n_iaf L) rows V (rel. E_L), I_ex, I_in, refractory steps left
+    ring: np.ndarray  # (B, d, 2, n_iaf L) inputs (pA) per arrival slot, ex / in
+    sv: np.ndarray  # (Gp, 4, 9) STICK V, g_e, g_f, gate
+    sring: np.ndarray  # (Gp, R, 4, 9) STICK inputs per slot and channel
+    scount: np.ndarray  # (Gp, R) STICK inputs pending per slot (idle steps are skipped)
+    kplus: np.ndarray  # (Gp, n_pre) K_plus, scaled by e^{T/tau_plus}
+    kminus: np.ndarray  # (Gp, n_post) K_minus, scaled by e^{T/tau_minus}
+    w: np.ndarray  # (Gp, n_post, n_pre) weights (pA), post-major
+    ct: np.ndarray  # (Gp, n_post, n_pre) eligibility, scaled by e^{T/tau_c}
+    hl: np.ndarray  # (Gp, n_post, n_pre) A of the synapse's VT at its last update
+    pring: np.ndarray  # (Gp, d, n_post) action neurons that spiked per slot (arrive d later)
+    pcount: np.ndarray  # (Gp, d) how many
+    dring: np.ndarray  # (Gp, d, 2) reward spikes per slot and VT
+    src_key: np.ndarray  # (B, n_iaf L) uint64 key of each neuron's Poisson source
+    src_key_big: np.ndarray  # (B, n_iaf L) uint64 key of its second uniform (normal branch)
+    n_vt: np.ndarray  # (Gp, 2) dopamine concentration n of each VT (at the cycle start)
+    sign_latched: np.ndarray  # (Gp,) sensory population driven: -1 smaller, +1 greater
+
+
+class CycleIn(NamedTuple):
+    """The inputs of one cycle, per network."""
+
+    cycle: int  # RNG counter base = cycle * n_steps
+    seeds: np.ndarray  # (Gp,) uint64 run seed of each network
+    joints: np.ndarray  # (Gp,) joint index of each network
+    plastic: np.ndarray  # (Gp,) bool: integrate the weights
+    lam: np.ndarray  # (Gp, 6) Poisson mean per neuron and step of each population's source
+    in_steps: np.ndarray  # (Gp, 2, 2) arrival steps of the V_t kicks onto input1/input2 (-1: none)
+
+
+class CycleOut(NamedTuple):
+    """What one cycle returns, per network."""
+
+    s_up: np.ndarray  # (Gp,) spikes of `up`
+    s_down: np.ndarray  # (Gp,)
+    sign: np.ndarray  # (Gp,) first output of the subtract block (+1, -1, 0)
+    dopa: np.ndarray  # (Gp, 2) mean n of each VT over the cycle
+    nspk: np.ndarray  # (Gp, n_iaf + 9) spikes of every neuron
+    rec: np.ndarray  # (Gp, n_iaf, n_steps) int32 source counts when recording, else (Gp, 0, 0)
+    rec_spk: np.ndarray  # (Gp, n_iaf + 9, n_steps) bool spike raster when recording
+
+
+# ---------------------------------------------------------------------------------------- RNG
+@njit(inline="always", **NJIT_FLAGS)
 def mix64(z):
     """splitmix64 finaliser: a bijective 64-bit hash."""
     z = np.uint64(z)
@@ -90,20 +207,11 @@ def uniform(key, counter):
     return float(z >> _S11) * _INV53
 
 
-@njit(**NJIT_FLAGS)
-def step_uniform(key, counter):
-    """Uniform in [0, 1) (32-bit) of grid step ``counter``: one hash serves two steps."""
-    z = mix64(np.uint64(key) + np.uint64(counter >> 1) * _GAMMA)
-    return half_uniform(z, counter)
-
-
-@njit(**NJIT_FLAGS)
-def half_uniform(z, counter):
-    """The high (even counter) or low (odd counter) 32 bits of the hash z as a uniform."""
-    # (signed conversions: the halves are < 2^32, and uint64 -> float is slow on x86)
-    if (counter & 1) == 0:
-        return float(np.int64(z >> _S32)) * _INV32
-    return float(np.int64(z & _LO32)) * _INV32
+@njit(inline="always", **NJIT_FLAGS)
+def hi_uniform(z):
+    """The high 32 bits of the hash z as a uniform in [0, 1)."""
+    # (a signed conversion: the half is < 2^32, and uint64 -> float is slow on x86)
+    return float(np.int64(z >> _S32)) * _INV32
 
 
 @njit(**NJIT_FLAGS)
@@ -129,10 +237,13 @@ def poisson_from_u(u, key_big, counter, lam, p0):
 
 @njit(**NJIT_FLAGS)
 def poisson_count(key, key_big, counter, lam, p0):
-    """Poisson(lam) spike count of grid step ``counter`` of the stream ``key``."""
+    """Poisson(lam) count of grid step ``counter`` of the per-neuron stream ``key``: one hash
+    serves two steps (its high 32 bits the even step, its low 32 bits the odd one)."""
     if lam <= 0.0:
         return 0
-    return poisson_from_u(step_uniform(key, counter), key_big, counter, lam, p0)
+    z = mix64(np.uint64(key) + np.uint64(counter >> 1) * _GAMMA)
+    u = float(np.int64(z & _LO32 if (counter & 1) != 0 else z >> _S32)) * _INV32
+    return poisson_from_u(u, key_big, counter, lam, p0)
 
 
 @njit(**NJIT_FLAGS)
@@ -144,44 +255,197 @@ def uniform_block(seeds, n_joints, n_index, stream, counter, out):
                 out[b, j, i] = uniform(stream_key(seeds[b], j, i, stream), counter)
 
 
+# ------------------------------------------------------------------------------------ sources
 @njit(**NJIT_FLAGS)
-def iaf_update(v, i_ex, i_in, refr, in_ex, in_in, p22, p21ex, p21in, p11ex, p11in, p20ie, theta,
-               v_reset, nref):
-    """One grid step of iaf_psc_exp in NEST's order; returns (v, i_ex, i_in, refr, spiked)."""
-    if refr == 0:
-        v = v * p22 + i_ex * p21ex + i_in * p21in + p20ie
-    else:
-        refr -= 1
-    v = v if abs(v) >= TINY else 0.0
-    i_ex = i_ex * p11ex + in_ex
-    i_in = i_in * p11in + in_in
-    i_ex = i_ex if abs(i_ex) >= TINY else 0.0
-    i_in = i_in if abs(i_in) >= TINY else 0.0
-    if v >= theta:
-        return v_reset, i_ex, i_in, nref, True
-    return v, i_ex, i_in, refr, False
+def source_thresholds(lam, out):
+    """out[0..3] = P(X <= 0..3) for X ~ Poisson(lam), accumulated as :func:`poisson_from_u`
+    does, so that [u > out[0]] + ... + [u > out[3]] is its count whenever that is below 4. For
+    lam > 30 (the normal branch) every u > P(0) goes to the exact draw; lam <= 0: never a spike."""
+    if lam <= 0.0:
+        for k in range(N_THRESH):
+            out[k] = 2.0
+        return
+    p = math.exp(-lam)
+    s = p
+    out[0] = s
+    for k in range(1, N_THRESH):
+        p *= lam / k
+        s += p
+        out[k] = s if lam <= 30.0 else out[0]
 
 
 @njit(**NJIT_FLAGS)
-def draw_counts(seeds, n_joints, cycle, n_steps, lam, pops, out):
-    """Source counts out[g, i, j] exactly as run_cycle draws them (for the NEST backend).
+def _source_pop(zc, key, thr, w_k, ring_row, lo, hi, gs, hash_now):
+    """Phase 9 for the sources of one population in a block (k in [lo, hi)): SIMD loops.
+
+    Counts below N_THRESH come from the thresholds; returns whether some source needs its exact
+    count (>= N_THRESH, rare), which :func:`_source_fix` then adds.
+    """
+    if hash_now:
+        c2 = np.uint64(gs >> 1) * _GAMMA
+        for k in range(np.uint64(lo), np.uint64(hi)):
+            zc[k] = mix64(key[k] + c2)
+    odd = (gs & 1) != 0
+    n_big = 0
+    for k in range(np.uint64(lo), np.uint64(hi)):
+        z = zc[k]
+        u = float(np.int64(z & _LO32 if odd else z >> _S32)) * _INV32
+        c = (np.int64(u > thr[0, k]) + np.int64(u > thr[1, k]) + np.int64(u > thr[2, k])
+             + np.int64(u > thr[3, k]))
+        ring_row[k] += c * w_k[k]
+        n_big += c == N_THRESH
+    return n_big > 0
+
+
+@njit(**NJIT_FLAGS)
+def _source_fix(zc, key_big, thr, w_k, lam_k, ring_row, lo, hi, gs):
+    """The exact count of every source of [lo, hi) whose uniform lies above its last threshold."""
+    odd = (gs & 1) != 0
+    for k in range(lo, hi):
+        z = zc[k]
+        u = float(np.int64(z & _LO32 if odd else z >> _S32)) * _INV32
+        if u > thr[N_THRESH - 1, k]:
+            la = lam_k[k]
+            c = poisson_from_u(u, key_big[k], gs, la, math.exp(-la))
+            ring_row[k] += (c - N_THRESH) * w_k[k]
+
+
+@njit(**NJIT_FLAGS)
+def _source_record(zc, key, key_big, lam_k, w_k, ring_row, rec, lo, hi, gs, j, hash_now, g_lo,
+                   lane_of, neuron_of):
+    """:func:`_source_pop` with every count drawn exactly and recorded (tests, NEST parity)."""
+    if hash_now:
+        c2 = np.uint64(gs >> 1) * _GAMMA
+        for k in range(lo, hi):
+            zc[k] = mix64(key[k] + c2)
+    odd = (gs & 1) != 0
+    for k in range(lo, hi):
+        la = lam_k[k]
+        if la <= 0.0:
+            continue
+        z = zc[k]
+        u = float(np.int64(z & _LO32 if odd else z >> _S32)) * _INV32
+        c = poisson_from_u(u, key_big[k], gs, la, math.exp(-la))
+        if c > 0:
+            ring_row[k] += c * w_k[k]
+            rec[g_lo + lane_of[k], neuron_of[k], j] = c
+
+
+@njit(**NJIT_FLAGS)
+def source_keys(seeds, joints, n_networks, L, n_iaf, key, key_big):
+    """key[b, i L + lane] = stream_key(seed, joint, i, STREAM_POISSON) of network b L + lane
+    (and key_big with STREAM_POISSON_BIG); padding lanes keep 0."""
+    for g in range(n_networks):
+        b = g // L
+        lane = g - b * L
+        for i in range(n_iaf):
+            key[b, i * L + lane] = stream_key(seeds[g], joints[g], i, STREAM_POISSON)
+            key_big[b, i * L + lane] = stream_key(seeds[g], joints[g], i, STREAM_POISSON_BIG)
+
+
+@njit(**NJIT_FLAGS)
+def draw_counts(seeds, joints, cycle, n_steps, lam, pop_lo, pop_n, out):
+    """Source counts out[g, i, j] exactly as the engine draws them (for the NEST backend).
 
     Kept in this module: numba's cache does not track functions inlined from other modules.
     """
     for g in range(lam.shape[0]):
-        seed = seeds[g // n_joints]
-        joint = g % n_joints
-        for i in range(pops.shape[0]):
-            la = lam[g, pops[i]]
+        for pop in range(N_POPS):
+            la = lam[g, pop]
             if la <= 0.0:
                 continue
             p0 = math.exp(-la)
-            key = stream_key(seed, joint, i, STREAM_POISSON)
-            key_big = stream_key(seed, joint, i, STREAM_POISSON_BIG)
-            for j in range(n_steps):
-                out[g, i, j] = poisson_count(key, key_big, cycle * n_steps + j, la, p0)
+            for i in range(pop_lo[pop], pop_lo[pop] + pop_n[pop]):
+                key = stream_key(seeds[g], joints[g], i, STREAM_POISSON)
+                key_big = stream_key(seeds[g], joints[g], i, STREAM_POISSON_BIG)
+                for j in range(n_steps):
+                    out[g, i, j] = poisson_count(key, key_big, cycle * n_steps + j, la, p0)
 
 
+# ------------------------------------------------------------------------------------ neurons
+@njit(**NJIT_FLAGS)
+def iaf_step(S, ring, slot, spk, lo, hi, p22, p21, p11, p20ie, theta, v_reset, nref):
+    """One grid step of iaf_psc_exp for k in [lo, hi), one summed current (NEST's order).
+
+    Unsigned indices: numba's negative-index wraparound would keep LLVM from vectorising.
+    """
+    for k in range(np.uint64(lo), np.uint64(hi)):
+        r = S[REFR, k]
+        v = S[V, k]
+        cur = S[I_EX, k]
+        vn = v * p22 + cur * p21 + p20ie
+        v = vn if r == 0.0 else v
+        r = r - 1.0 if r > 0.0 else 0.0
+        S[I_EX, k] = cur * p11 + ring[slot, 0, k]
+        ring[slot, 0, k] = 0.0
+        f = v >= theta
+        S[V, k] = v_reset if f else v
+        S[REFR, k] = nref if f else r
+        spk[k] = f
+
+
+@njit(**NJIT_FLAGS)
+def iaf_step_2ch(S, ring, slot, spk, lo, hi, p22, p21ex, p21in, p11ex, p11in, p20ie, theta,
+                 v_reset, nref):
+    """:func:`iaf_step` with separate excitatory and inhibitory currents (tau_syn_ex != _in)."""
+    for k in range(np.uint64(lo), np.uint64(hi)):
+        r = S[REFR, k]
+        v = S[V, k]
+        ie = S[I_EX, k]
+        ii = S[I_IN, k]
+        vn = v * p22 + ie * p21ex + ii * p21in + p20ie
+        v = vn if r == 0.0 else v
+        r = r - 1.0 if r > 0.0 else 0.0
+        S[I_EX, k] = ie * p11ex + ring[slot, 0, k]
+        S[I_IN, k] = ii * p11in + ring[slot, 1, k]
+        ring[slot, 0, k] = 0.0
+        ring[slot, 1, k] = 0.0
+        f = v >= theta
+        S[V, k] = v_reset if f else v
+        S[REFR, k] = nref if f else r
+        spk[k] = f
+
+
+@njit(inline="always", **NJIT_FLAGS)
+def _neurons(nprm, type_lo, type_hi, L, two_ch, S, ring, slot, spk):
+    """Phase 1: every iaf neuron of the block, one flat SIMD loop per neuron type."""
+    for t in range(N_TYPES):
+        lo = type_lo[t] * L
+        hi = type_hi[t] * L
+        if two_ch:
+            iaf_step_2ch(S, ring, slot, spk, lo, hi, nprm[t, P22], nprm[t, P21EX], nprm[t, P21IN],
+                         nprm[t, P11EX], nprm[t, P11IN], nprm[t, P20IE], nprm[t, THETA],
+                         nprm[t, V_RESET], nprm[t, NREF])
+        else:
+            iaf_step(S, ring, slot, spk, lo, hi, nprm[t, P22], nprm[t, P21EX], nprm[t, P11EX],
+                     nprm[t, P20IE], nprm[t, THETA], nprm[t, V_RESET], nprm[t, NREF])
+
+
+@njit(**NJIT_FLAGS)
+def _flush_tiny(S, two_ch):
+    """Set |V|, |I| < FLUSH_BELOW to 0 (see the module docstring)."""
+    rows = 3 if two_ch else 2
+    for row in range(rows):
+        for k in range(np.uint64(S.shape[1])):
+            x = S[row, k]
+            S[row, k] = x if abs(x) >= FLUSH_BELOW else 0.0
+
+
+@njit(inline="always", **NJIT_FLAGS)
+def _collect_spikes(spk, fired):
+    """Phase 2: the flat indices k that spiked, ascending; about one per network and step, so
+    the flags are read eight at a time."""
+    spk_w = spk.view(np.uint64)
+    n = 0
+    for wd in range(spk_w.shape[0]):
+        if spk_w[wd] != 0:
+            for k in range(wd * 8, wd * 8 + 8):
+                fired[n] = k
+                n += spk[k]
+    return n
+
+
+# -------------------------------------------------------------------------------------- STICK
 @njit(**NJIT_FLAGS)
 def stick_update(v, ge, gf, gate, in_v, in_ge, in_gf, in_gate, h_over_tau_m, p_f, decay_f, v_t):
     """One grid step of a STICK neuron; returns (v, ge, gf, gate, spiked)."""
@@ -201,12 +465,67 @@ def stick_update(v, ge, gf, gate, in_v, in_ge, in_gf, in_gate, h_over_tau_m, p_f
 
 
 @njit(**NJIT_FLAGS)
+def _stick_step(sv, sring, scount, in_steps, stick_prm, stick_conn, stick_w, conductances, g, j,
+                sslot, sspk, nspk, n_iaf, do_rec, rec_spk):
+    """Phase 3 for network g: the subtract block (skipped while nothing is pending and
+    g_e = g_f = 0, which always holds without g_e/g_f synapses: ``conductances`` False); returns
+    the sign of its first output spike in this step (or 0)."""
+    r_stick = sring.shape[1]
+    for k in range(2):
+        if in_steps[g, k, 0] == j or in_steps[g, k, 1] == j:
+            sring[g, sslot, CH_V, k] += stick_prm[V_T]
+            scount[g, sslot] += 1
+    idle = scount[g, sslot] == 0
+    if idle and conductances:
+        for k in range(N_STICK):
+            if sv[g, 1, k] != 0.0 or sv[g, 2, k] != 0.0:
+                idle = False
+                break
+    if idle:
+        return 0
+    scount[g, sslot] = 0
+    any_s = False
+    for k in range(N_STICK):
+        vv, ge, gf, gt, fired = stick_update(
+            sv[g, 0, k], sv[g, 1, k], sv[g, 2, k], sv[g, 3, k], sring[g, sslot, CH_V, k],
+            sring[g, sslot, CH_GE, k], sring[g, sslot, CH_GF, k], sring[g, sslot, CH_GATE, k],
+            stick_prm[H_OVER_TAU_M], stick_prm[P_F], stick_prm[DECAY_F], stick_prm[V_T],
+        )
+        sv[g, 0, k] = vv
+        sv[g, 1, k] = ge
+        sv[g, 2, k] = gf
+        sv[g, 3, k] = gt
+        for c in range(4):
+            sring[g, sslot, c, k] = 0.0
+        sspk[k] = fired
+        if fired:
+            any_s = True
+            nspk[g, n_iaf + k] += 1
+            if do_rec:
+                rec_spk[g, n_iaf + k, j] = True
+    if not any_s:
+        return 0
+    for e in range(stick_conn.shape[0]):
+        if sspk[stick_conn[e, 0]]:
+            ts = sslot + stick_conn[e, 2]
+            if ts >= r_stick:
+                ts -= r_stick
+            sring[g, ts, stick_conn[e, 3], stick_conn[e, 1]] += stick_w[e]
+            scount[g, ts] += 1
+    if sspk[OUT_PLUS]:
+        return 1
+    if sspk[OUT_MINUS]:
+        return -1
+    return 0
+
+
+# ------------------------------------------------------------------------------- plasticity
+@njit(**NJIT_FLAGS)
 def _integrate_flat(w, ct, hl, k0, n, a_now, w_min, w_max):
     """Flat synapses k0..k0+n-1 up to now: w += C (A - A_last), clipped.
 
-    Branch-free, unsigned indices (numba's negative-index wraparound otherwise blocks SIMD; no
-    slices, whose reference counting costs atomics); min/max equal the two-sided clip exactly
-    (w_min <= w_max, values finite).
+    Branch-free, unsigned indices (SIMD; no slices, whose reference counting costs atomics);
+    min/max equal the two-sided clip exactly (w_min <= w_max, values finite).
     """
     lo = np.uint64(k0)
     for k in range(np.uint64(n)):
@@ -216,491 +535,329 @@ def _integrate_flat(w, ct, hl, k0, n, a_now, w_min, w_max):
         hl[i] = a_now
 
 
-@njit(**NJIT_PARALLEL_FLAGS)
-def run_cycle(
-    cycle,
-    n_steps,
-    n_joints,
-    seeds,
-    plastic,
-    lam,
-    in_steps,
-    nprm,
-    pop_w,
-    n_s,
-    n_a,
-    n_r,
-    d_steps,
-    w_wta,
-    stick_conn,
-    stick_conn_w,
-    stick_prm,
-    syn_prm,
-    tab,
-    trig_steps,
-    flush_each,
-    st,
-    ring,
-    sv,
-    sring,
-    scount,
-    kplus,
-    kminus,
-    w,
-    ct,
-    hl,
-    pring,
-    pcount,
-    dring,
-    n_vt,
-    sign_latched,
-    s_up,
-    s_down,
-    sign_out,
-    dopa_mean,
-    nspk,
-    rec,
-    rec_spk,
-):
-    """Advance every network (g = b * n_joints + j) by one cycle of ``n_steps`` grid steps.
+@njit(inline="always", **NJIT_FLAGS)
+def _vt_step(tab, b_inc, inv_tau_n, dring, g, lane, j, slot, a_vt, nt, dsum):
+    """Phase 4 for network g: A(T_j) of both VTs, then the dopamine arriving at T_j; returns
+    whether dopamine arrived at VT_up / VT_down."""
+    ec_prev = tab[j - 1, EXP_M_C] if j > 0 else 1.0
+    arrived0 = False
+    arrived1 = False
+    for v in range(2):
+        n = nt[lane, v]
+        a_vt[lane, v] += n * tab[j, N_GAIN] - b_inc * ec_prev
+        n = n * tab[j, N_DECAY] if n >= TINY else 0.0
+        c = dring[g, slot, v]
+        if c > 0.0:
+            n += c * inv_tau_n * tab[j, EXP_M_C]
+            dring[g, slot, v] = 0.0
+            if v == 0:
+                arrived0 = True
+            else:
+                arrived1 = True
+        nt[lane, v] = n
+        dsum[lane, v] += n * tab[j, EXP_P_C]
+    return arrived0, arrived1
 
-    Args:
-        cycle: index of this cycle (RNG counter base = cycle * n_steps).
-        lam: (G, 6) Poisson mean per neuron per step of the sources onto the populations
-            [smaller, greater, up, down, reward_up, reward_down].
-        in_steps: (G, 2, 2) arrival steps of the two V_t kicks onto input1/input2.
-        nprm: (9, n_iaf) P22, P21ex, P21in, P11ex, P11in, P20*I_e, theta, V_reset (rel. E_L),
-            refractory steps (as float). pop_w: (6,) weight (pA) of each population's source.
-        st: (G, 4, n_iaf) iaf state rows V (rel. E_L), I_ex, I_in, refractory steps left.
-        ring: (G, d, 2, n_iaf) inputs (pA) arriving per step, excitatory and inhibitory.
-        stick_conn: (n_conn, 4) pre, post, delay_steps, channel; stick_conn_w: (n_conn,) weight.
-        stick_prm: (4,) h/tau_m, tau_f/tau_m (1 - e^{-h/tau_f}), e^{-h/tau_f}, V_t.
-        syn_prm: (4,) Wmin, Wmax, 1/tau_n, b-increment factor (b * tau_c * (1 - e^{-h/tau_c})).
-        tab: (n_steps, 8) per step: e^{-T/tau_c}, e^{T/tau_c}, e^{T/tau_plus}, e^{T/tau_minus},
-            A_plus e^{T/tau_c - T/tau_plus}, A_minus e^{T/tau_c - T/tau_minus}, e^{-kappa h},
-            (1 - e^{-kappa h}) / kappa; row n_steps-1 also gives the end-of-cycle rescaling.
-        trig_steps: volume-transmitter trigger interval in steps (flushes when flush_each).
-        pring, pcount: (G, d, n_post) indices of the action neurons that spiked per ring slot,
-            and how many (they reach their synapses d later).
-        scount: (G, R) number of STICK inputs pending per ring slot (idle steps are skipped).
-        nspk: (G, n_iaf + 9) spike count of every neuron in this cycle.
-        rec: (G, n_iaf, n_steps) int32 recording of the drawn source counts, or shape (G, 0, 0).
-        rec_spk: (G, n_iaf + 9, n_steps) bool spike raster when recording, else shape (G, 0, 0).
+
+@njit(inline="always", **NJIT_FLAGS)
+def _post_arrivals(wf, ctf, hlf, kplus, pring, pcount, g, slot, n_pre, n_a, a0, a1, fac, learn,
+                   w_min, w_max):
+    """Phase 5 for network g: post spikes emitted d earlier reach their synapses: integrate each
+    row to T_j, then facilitation c += A_plus K_plus(T_j). ``wf, ctf, hlf``: flat (Gp n_syn)."""
+    base = g * 2 * n_a * n_pre
+    for m in range(pcount[g, slot]):
+        q = pring[g, slot, m]
+        if learn:
+            _integrate_flat(wf, ctf, hlf, base + q * n_pre, n_pre, a0 if q < n_a else a1,
+                            w_min, w_max)
+        q0 = np.uint64(base + q * n_pre)
+        for p in range(np.uint64(n_pre)):
+            ctf[q0 + p] += fac * kplus[g, p]
+
+
+@njit(inline="always", **NJIT_FLAGS)
+def _pre_spike(w, ct, hl, kminus, ring, slot, g, p, lane, L, up0, n_a, a0, a1, dep, learn,
+               w_min, w_max, two_ch):
+    """Phase 6 for one pre spike of neuron p in network g: integrate its column, depression
+    c -= A_minus K_minus, then transmission with the weight after it (NEST's ``send()`` order)."""
+    for q in range(2 * n_a):
+        if learn:
+            a_now = a0 if q < n_a else a1
+            ww = w[g, q, p] + ct[g, q, p] * (a_now - hl[g, q, p])
+            if ww < w_min:
+                ww = w_min
+            elif ww > w_max:
+                ww = w_max
+            w[g, q, p] = ww
+            hl[g, q, p] = a_now
+        ct[g, q, p] -= dep * kminus[g, q]
+        ww = w[g, q, p]
+        k = (up0 + q) * L + lane
+        if ww >= 0.0 or not two_ch:
+            ring[slot, 0, k] += ww
+        else:
+            ring[slot, 1, k] += ww
+
+
+# -------------------------------------------------------------------------------- block cycle
+@njit(**NJIT_FLAGS)
+def _block_cycle(blk, P, St, In, Out):
+    """Advance the L networks of block ``blk`` by one cycle of ``n_steps`` grid steps.
+
+    Every array is taken out of the NamedTuples once here: taking one out inside the step loop
+    costs reference-count atomics at every step.
     """
-    n_g = st.shape[0]
-    do_rec = rec.shape[1] > 0
-    for g in prange(n_g):
-        b = g // n_joints
-        rec_g = rec[g]
-        rsp_g = rec_spk[g]
-        res = _cycle_one(
-            g % n_joints, seeds[b], plastic[b], cycle * n_steps, n_steps, lam[g], in_steps[g],
-            nprm, pop_w, n_s, n_a, n_r, d_steps, w_wta, stick_conn, stick_conn_w, stick_prm,
-            syn_prm, tab, trig_steps, flush_each, st[g], ring[g], sv[g], sring[g], scount[g],
-            kplus[g], kminus[g], w[g], ct[g], hl[g],
-            pring[g], pcount[g], dring[g], n_vt[g], nspk[g], do_rec, rec_g, rsp_g,
-        )
-        s_up[g] = res[0]
-        s_down[g] = res[1]
-        sign_out[g] = res[2]
-        if res[2] != 0:
-            sign_latched[g] = res[2]
-        dopa_mean[g, 0] = res[3]
-        dopa_mean[g, 1] = res[4]
-
-
-@njit(**NJIT_FLAGS)
-def run_cycle_serial(
-    cycle,
-    n_steps,
-    n_joints,
-    seeds,
-    plastic,
-    lam,
-    in_steps,
-    nprm,
-    pop_w,
-    n_s,
-    n_a,
-    n_r,
-    d_steps,
-    w_wta,
-    stick_conn,
-    stick_conn_w,
-    stick_prm,
-    syn_prm,
-    tab,
-    trig_steps,
-    flush_each,
-    st,
-    ring,
-    sv,
-    sring,
-    scount,
-    kplus,
-    kminus,
-    w,
-    ct,
-    hl,
-    pring,
-    pcount,
-    dring,
-    n_vt,
-    sign_latched,
-    s_up,
-    s_down,
-    sign_out,
-    dopa_mean,
-    nspk,
-    rec,
-    rec_spk,
-):
-    """:func:`run_cycle` on one thread (small batches: no wait for other threads)."""
-    n_g = st.shape[0]
-    do_rec = rec.shape[1] > 0
-    for g in range(n_g):
-        b = g // n_joints
-        rec_g = rec[g]
-        rsp_g = rec_spk[g]
-        res = _cycle_one(
-            g % n_joints, seeds[b], plastic[b], cycle * n_steps, n_steps, lam[g], in_steps[g],
-            nprm, pop_w, n_s, n_a, n_r, d_steps, w_wta, stick_conn, stick_conn_w, stick_prm,
-            syn_prm, tab, trig_steps, flush_each, st[g], ring[g], sv[g], sring[g], scount[g],
-            kplus[g], kminus[g], w[g], ct[g], hl[g],
-            pring[g], pcount[g], dring[g], n_vt[g], nspk[g], do_rec, rec_g, rsp_g,
-        )
-        s_up[g] = res[0]
-        s_down[g] = res[1]
-        sign_out[g] = res[2]
-        if res[2] != 0:
-            sign_latched[g] = res[2]
-        dopa_mean[g, 0] = res[3]
-        dopa_mean[g, 1] = res[4]
-
-
-@njit(**NJIT_FLAGS)
-def _cycle_one(joint, seed, learn, g0, n_steps, lam, in_steps, nprm, pop_w, n_s, n_a, n_r,
-               d_steps, w_wta, stick_conn, stick_conn_w, stick_prm, syn_prm, tab, trig_steps,
-               flush_each, st, ring, sv, sring, scount, kplus,
-               kminus, w, ct, hl, pring, pcount, dring, n_vt, nspk, do_rec, rec, rec_spk):
-    """One network's cycle (all arrays are this network's views); returns the cycle's outputs."""
-    n_iaf = st.shape[1]
+    L = P.lanes
+    n_s, n_a, n_r = P.n_s, P.n_a, P.n_r
     n_pre = 2 * n_s
     n_post = 2 * n_a
     up0 = n_pre
     rw0 = n_pre + n_post
-    r_stick = sring.shape[0]
-    n_conn = stick_conn.shape[0]
-    w_min = syn_prm[0]
-    w_max = syn_prm[1]
-    inv_tau_n = syn_prm[2]
-    b_inc = syn_prm[3]
-    # the Poisson sources of this cycle: only neurons whose source has a nonzero rate
-    src = np.empty(n_iaf, dtype=np.int64)
-    keys = np.empty(n_iaf, dtype=np.uint64)
-    keys_big = np.empty(n_iaf, dtype=np.uint64)
-    zc = np.zeros(n_iaf, dtype=np.uint64)
-    cbuf = np.zeros(n_iaf, dtype=np.int64)
-    nz = np.zeros(n_iaf + 1, dtype=np.int64)
-    ch_n = np.zeros(n_iaf, dtype=np.int64)
-    s1_n = np.empty(n_iaf)
-    lam_n = np.empty(n_iaf)
-    p0_n = np.empty(n_iaf)
-    w_n = np.empty(n_iaf)
-    n_src = 0
-    for i in range(n_iaf):
-        if i < n_s:
-            pop = 0
-        elif i < n_pre:
-            pop = 1
-        elif i < n_pre + n_a:
-            pop = 2
-        elif i < rw0:
-            pop = 3
-        elif i < rw0 + n_r:
-            pop = 4
-        else:
-            pop = 5
-        if lam[pop] > 0.0:
-            src[n_src] = i
-            lam_n[n_src] = lam[pop]
-            p0_n[n_src] = math.exp(-lam[pop])
-            # P(k <= 1) rounded exactly as poisson_from_u accumulates it; for lam > 30 every
-            # u > P(0) goes to the exact draw (c = 2)
-            s1 = p0_n[n_src] + p0_n[n_src] * (lam[pop] / 1)
-            s1_n[n_src] = s1 if lam[pop] <= 30.0 else p0_n[n_src]
-            w_n[n_src] = pop_w[pop]
-            ch_n[n_src] = 0 if pop_w[pop] >= 0.0 else 1  # excitatory or inhibitory channel
-            keys[n_src] = stream_key(seed, joint, i, STREAM_POISSON)
-            keys_big[n_src] = stream_key(seed, joint, i, STREAM_POISSON_BIG)
-            n_src += 1
-    n_words = (n_iaf + 7) // 8
-    spk = np.zeros(8 * n_words, dtype=np.bool_)  # padding flags stay False
-    spk_w = spk.view(np.uint64)
-    fired_list = np.empty(8 * n_words + 1, dtype=np.int64)
-    sspk = np.zeros(N_STICK, dtype=np.bool_)
-    for i in range(n_iaf + N_STICK):
-        nspk[i] = 0
-    a0 = 0.0
-    a1 = 0.0
-    nt0 = n_vt[0]
-    nt1 = n_vt[1]
-    dsum0 = 0.0
-    dsum1 = 0.0
-    cnt_up = 0
-    cnt_down = 0
-    first_sign = 0
-    # flat views of the plastic synapses: the rows onto `up` (VT_up) come first, contiguous
+    n_iaf = rw0 + 2 * n_r
+    n_k = n_iaf * L
+    d = P.d_steps
+    n_steps = P.n_steps
+    two_ch = P.two_ch
+    tab = P.tab
+    nprm, type_lo, type_hi = P.nprm, P.type_lo, P.type_hi
+    pop_lo, pop_n, pop_w = P.pop_lo, P.pop_n, P.pop_w
+    neuron_of, lane_of = P.neuron_of, P.lane_of
+    stick_prm, stick_conn, stick_w = P.stick_prm, P.stick_conn, P.stick_w
+    conductances = False  # any g_e or g_f synapse in the block's wiring
+    for e in range(stick_conn.shape[0]):
+        if stick_conn[e, 3] == CH_GE or stick_conn[e, 3] == CH_GF:
+            conductances = True
+    w_min = P.syn_prm[W_MIN]
+    w_max = P.syn_prm[W_MAX]
+    inv_tau_n = P.syn_prm[INV_TAU_N]
+    b_inc = P.syn_prm[B_INC]
+    flush_each, trig_steps, flush_every = P.flush_each, P.trig_steps, P.flush_every
+    x_wta = P.w_wta
+    S = St.S[blk]
+    ring = St.ring[blk]
+    sv, sring, scount = St.sv, St.sring, St.scount
+    kplus, kminus = St.kplus, St.kminus
+    w, ct, hl = St.w, St.ct, St.hl
+    pring, pcount, dring = St.pring, St.pcount, St.dring
+    lam, in_steps = In.lam, In.in_steps
+    nspk, rec, rec_spk = Out.nspk, Out.rec, Out.rec_spk
+    r_stick = sring.shape[1]
+    do_rec = rec.shape[1] > 0
+    g0 = In.cycle * n_steps
+    g_lo = blk * L
+    n_syn = n_post * n_pre
     n_vt_syn = n_a * n_pre
-    wf = w.reshape(n_post * n_pre)
-    ctf = ct.reshape(n_post * n_pre)
-    hlf = hl.reshape(n_post * n_pre)
+    # flat views of every network's synapses, made once
+    wf = w.reshape(w.size)
+    ctf = ct.reshape(ct.size)
+    hlf = hl.reshape(hl.size)
+
+    # per-lane scalars of the cycle
+    a_vt = np.zeros((L, 2))
+    nt = np.empty((L, 2))
+    dsum = np.zeros((L, 2))
+    cnt = np.zeros((L, 2), dtype=np.int64)  # spikes of up, down in the cycle
+    step_cnt = np.zeros((L, 2), dtype=np.int64)  # ... in this step
+    first_sign = np.zeros(L, dtype=np.int64)
+    learn = np.empty(L, dtype=np.bool_)
+    for lane in range(L):
+        g = g_lo + lane
+        nt[lane, 0] = St.n_vt[g, 0]
+        nt[lane, 1] = St.n_vt[g, 1]
+        learn[lane] = In.plastic[g]
+        for i in range(n_iaf + N_STICK):
+            nspk[g, i] = 0
+
+    # sources of the cycle: per flat index k its weight, mean and thresholds (lanes whose
+    # population is off this cycle get thresholds above every uniform)
+    key_k, key_big_k = St.src_key[blk], St.src_key_big[blk]
+    zc = np.empty(n_k, dtype=np.uint64)
+    thr = np.empty((N_THRESH, n_k))
+    w_k = np.zeros(n_k)
+    lam_k = np.zeros(n_k)
+    pop_on = np.zeros(N_POPS, dtype=np.bool_)
+    t4 = np.empty(N_THRESH)
+    for lane in range(L):
+        g = g_lo + lane
+        for pop in range(N_POPS):
+            la = lam[g, pop]
+            source_thresholds(la, t4)
+            if la > 0.0:
+                pop_on[pop] = True
+            for i in range(pop_lo[pop], pop_lo[pop] + pop_n[pop]):
+                k = i * L + lane
+                lam_k[k] = la
+                w_k[k] = pop_w[pop]
+                for x in range(N_THRESH):
+                    thr[x, k] = t4[x]
+    pop_ch = np.zeros(N_POPS, dtype=np.int64)
+    for pop in range(N_POPS):
+        pop_ch[pop] = 0 if (pop_w[pop] >= 0.0 or not two_ch) else 1
+
+    n_words = (n_k + 7) // 8
+    spk = np.zeros(8 * n_words, dtype=np.bool_)  # padding flags stay False
+    fired = np.empty(8 * n_words + 1, dtype=np.int64)
+    sspk = np.zeros(N_STICK, dtype=np.bool_)
     tcount = 0
-    n_a_u = np.uint64(n_a)
-    up0_u = np.uint64(up0)
+    fcount = 0
+    slot = 0
+    sslot = 0
     for j in range(n_steps):
         gs = g0 + j
-        # ring slots kept incrementally: a 64-bit integer division per step costs ~40-90 cycles
+        # ring slots kept incrementally (a 64-bit division per step costs ~40-90 cycles)
         if j == 0:
-            slot = gs % d_steps
+            slot = gs % d
             sslot = gs % r_stick
         else:
             slot += 1
-            if slot == d_steps:
+            if slot == d:
                 slot = 0
             sslot += 1
             if sslot == r_stick:
                 sslot = 0
-        # ---- 1. iaf_psc_exp neurons (NEST order); one state array and one ring so it vectorises
-        for i in range(n_iaf):
-            r = st[3, i]
-            vi = st[0, i]
-            vn = vi * nprm[0, i] + st[1, i] * nprm[1, i] + st[2, i] * nprm[2, i] + nprm[5, i]
-            vi = vn if r == 0.0 else vi
-            vi = vi if abs(vi) >= TINY else 0.0
-            r = r - 1.0 if r > 0.0 else 0.0
-            ie = st[1, i] * nprm[3, i] + ring[slot, 0, i]
-            ii = st[2, i] * nprm[4, i] + ring[slot, 1, i]
-            st[1, i] = ie if abs(ie) >= TINY else 0.0
-            st[2, i] = ii if abs(ii) >= TINY else 0.0
-            ring[slot, 0, i] = 0.0
-            ring[slot, 1, i] = 0.0
-            f = vi >= nprm[6, i]
-            st[0, i] = nprm[7, i] if f else vi
-            st[3, i] = nprm[8, i] if f else r
-            spk[i] = f
-        # compaction of the spiking neurons (ascending): about one spike per step, so look at
-        # the flags eight at a time and scan only the nonzero words
-        n_fired = 0
-        for wd in range(n_words):
-            if spk_w[wd] != 0:
-                for i in range(wd * 8, wd * 8 + 8):
-                    fired_list[n_fired] = i
-                    n_fired += spk[i]
+        # ---- 1. neurons
+        _neurons(nprm, type_lo, type_hi, L, two_ch, S, ring, slot, spk)
+        fcount += 1
+        if fcount == flush_every:
+            fcount = 0
+            _flush_tiny(S, two_ch)
+        # ---- 2. spikes of the step (ascending k = i L + lane: per lane, ascending neuron)
+        n_fired = _collect_spikes(spk, fired)
         for m in range(n_fired):
-            i = fired_list[m]
-            nspk[i] += 1
+            k = fired[m]
+            g = g_lo + lane_of[k]
+            i = neuron_of[k]
+            nspk[g, i] += 1
             if do_rec:
-                rec_spk[i, j] = True
-        # ---- 2. STICK subtract block (skipped while no input is pending and g_e = g_f = 0)
-        for k in range(2):
-            if in_steps[k, 0] == j or in_steps[k, 1] == j:
-                sring[sslot, CH_V, k] += stick_prm[3]
-                scount[sslot] += 1
-        idle = scount[sslot] == 0
-        if idle:
-            for k in range(N_STICK):
-                if sv[1, k] != 0.0 or sv[2, k] != 0.0:
-                    idle = False
-                    break
-        if not idle:
-            scount[sslot] = 0
-            any_s = False
-            for k in range(N_STICK):
-                vv, ge, gf, gt, fired = stick_update(
-                    sv[0, k], sv[1, k], sv[2, k], sv[3, k], sring[sslot, CH_V, k],
-                    sring[sslot, CH_GE, k], sring[sslot, CH_GF, k], sring[sslot, CH_GATE, k],
-                    stick_prm[0], stick_prm[1], stick_prm[2], stick_prm[3],
-                )
-                sv[0, k] = vv
-                sv[1, k] = ge
-                sv[2, k] = gf
-                sv[3, k] = gt
-                for c in range(4):
-                    sring[sslot, c, k] = 0.0
-                sspk[k] = fired
-                if fired:
-                    any_s = True
-                    nspk[n_iaf + k] += 1
-                    if do_rec:
-                        rec_spk[n_iaf + k, j] = True
-            if any_s:
-                if first_sign == 0:
-                    if sspk[OUT_PLUS]:
-                        first_sign = 1
-                    elif sspk[OUT_MINUS]:
-                        first_sign = -1
-                for e in range(n_conn):
-                    if sspk[stick_conn[e, 0]]:
-                        ts = sslot + stick_conn[e, 2]
-                        if ts >= r_stick:
-                            ts -= r_stick
-                        sring[ts, stick_conn[e, 3], stick_conn[e, 1]] += stick_conn_w[e]
-                        scount[ts] += 1
-        # ---- 3. volume transmitters: A(T_j), then dopamine arriving at T_j
-        ec_prev = tab[j - 1, 0] if j > 0 else 1.0
-        a0 += nt0 * tab[j, 7] - b_inc * ec_prev
-        a1 += nt1 * tab[j, 7] - b_inc * ec_prev
-        nt0 = nt0 * tab[j, 6] if nt0 >= TINY else 0.0
-        nt1 = nt1 * tab[j, 6] if nt1 >= TINY else 0.0
-        c0 = dring[slot, 0]
-        c1 = dring[slot, 1]
-        if c0 > 0.0:
-            nt0 += c0 * inv_tau_n * tab[j, 0]
-            dring[slot, 0] = 0.0
-        if c1 > 0.0:
-            nt1 += c1 * inv_tau_n * tab[j, 0]
-            dring[slot, 1] = 0.0
-        dsum0 += nt0 * tab[j, 1]
-        dsum1 += nt1 * tab[j, 1]
-        if flush_each and learn:
+                rec_spk[g, i, j] = True
+        trig = False
+        if flush_each:
             # (a counter, not (j + 1) % trig_steps: a 64-bit division costs ~40-90 cycles)
             tcount += 1
             trig = tcount == trig_steps
             if trig:
                 tcount = 0
-            if trig or c0 > 0.0:
-                _integrate_flat(wf, ctf, hlf, 0, n_vt_syn, a0, w_min, w_max)
-            if trig or c1 > 0.0:
-                _integrate_flat(wf, ctf, hlf, n_vt_syn, n_vt_syn, a1, w_min, w_max)
-        # ---- 4. post spikes arriving at the synapses (emitted d earlier): facilitation
-        pr = pring[slot]
-        n_arr = pcount[slot]
-        fac = tab[j, 4]
-        for m in range(n_arr):
-            q = pr[m]
-            if learn:
-                _integrate_flat(wf, ctf, hlf, q * n_pre, n_pre, a0 if q < n_a else a1, w_min,
-                                w_max)
-            q0 = np.uint64(q * n_pre)
-            for p in range(np.uint64(n_pre)):
-                ctf[q0 + p] += fac * kplus[p]
-        # ---- 5. pre spikes at T_j: depression, then transmission with the weight
-        dep = tab[j, 5]
+        for lane in range(L):
+            g = g_lo + lane
+            # ---- 3. STICK subtract block
+            # (the test for pending input stays here: a call that can allocate costs ~80 cycles
+            # even when it returns at once)
+            if (conductances or scount[g, sslot] != 0 or in_steps[g, 0, 0] == j
+                    or in_steps[g, 0, 1] == j or in_steps[g, 1, 0] == j or in_steps[g, 1, 1] == j):
+                sg = _stick_step(sv, sring, scount, in_steps, stick_prm, stick_conn, stick_w,
+                                 conductances, g, j, sslot, sspk, nspk, n_iaf, do_rec, rec_spk)
+                if sg != 0 and first_sign[lane] == 0:
+                    first_sign[lane] = sg
+            # ---- 4. volume transmitters (b != 0: NEST clips every synapse at each trigger and
+            # dopamine arrival)
+            got0, got1 = _vt_step(tab, b_inc, inv_tau_n, dring, g, lane, j, slot, a_vt, nt, dsum)
+            if flush_each and learn[lane]:
+                base = g * n_syn
+                if trig or got0:
+                    _integrate_flat(wf, ctf, hlf, base, n_vt_syn, a_vt[lane, 0], w_min, w_max)
+                if trig or got1:
+                    _integrate_flat(wf, ctf, hlf, base + n_vt_syn, n_vt_syn, a_vt[lane, 1],
+                                    w_min, w_max)
+            # ---- 5. post spikes arriving at the synapses (emitted d earlier)
+            if pcount[g, slot] > 0:
+                _post_arrivals(wf, ctf, hlf, kplus, pring, pcount, g, slot, n_pre, n_a,
+                               a_vt[lane, 0], a_vt[lane, 1], tab[j, FAC], learn[lane], w_min,
+                               w_max)
+        # ---- 6. pre spikes at T_j; action and reward spike counts
         for m in range(n_fired):
-            p = fired_list[m]
-            if p >= n_pre:
-                break
-            if True:
-                for q in range(n_post):
-                    if learn:
-                        a_now = a0 if q < n_a else a1
-                        ww = w[q, p] + ct[q, p] * (a_now - hl[q, p])
-                        if ww < w_min:
-                            ww = w_min
-                        elif ww > w_max:
-                            ww = w_max
-                        w[q, p] = ww
-                        hl[q, p] = a_now
-                    ct[q, p] -= dep * kminus[q]
-                    ww = w[q, p]
-                    if ww >= 0.0:
-                        ring[slot, 0, up0 + q] += ww
-                    else:
-                        ring[slot, 1, up0 + q] += ww
-        # ---- 6. traces: K_minus (post arrivals), K_plus (pre spikes); store post spikes
-        for m in range(n_arr):
-            kminus[pr[m]] += tab[j, 3]
-        n_arr = 0
-        for m in range(n_fired):
-            i = fired_list[m]
-            if i >= up0 and i < rw0:
-                pr[n_arr] = i - up0
-                n_arr += 1
-        pcount[slot] = n_arr
-        for m in range(n_fired):
-            p = fired_list[m]
-            if p >= n_pre:
-                break
-            kplus[p] += tab[j, 2]
-        # ---- 7. winner-take-all, reward spikes -> volume transmitters, decoder counts
-        if n_fired > 0:
-            # counted from the (ascending) list of fired neurons; the reward counts are small
-            # integers, so adding them at once equals adding each spike's 1.0 (exact)
-            n_up_now = 0
-            n_down_now = 0
-            n_rw_up = 0
-            n_rw_down = 0
-            for m in range(n_fired):
-                i = fired_list[m]
-                if i >= up0:
-                    if i < up0 + n_a:
-                        n_up_now += 1
-                    elif i < rw0:
-                        n_down_now += 1
-                    elif i < rw0 + n_r:
-                        n_rw_up += 1
-                    else:
-                        n_rw_down += 1
-            cnt_up += n_up_now
-            cnt_down += n_down_now
-            if n_up_now > 0:
-                x = n_up_now * w_wta
-                ch = 0 if x >= 0.0 else 1
-                lo = np.uint64(up0 + n_a)
-                for q in range(n_a_u):
-                    ring[slot, ch, lo + q] += x
-            if n_down_now > 0:
-                x = n_down_now * w_wta
-                ch = 0 if x >= 0.0 else 1
-                for q in range(n_a_u):
-                    ring[slot, ch, up0_u + q] += x
-            if n_rw_up > 0:
-                dring[slot, 0] += n_rw_up
-            if n_rw_down > 0:
-                dring[slot, 1] += n_rw_down
-        # ---- 8. Poisson sources emitted this step (arrive d later); one hash per two steps.
-        # Branch-free: c = [u > P(0)] + [u > P(<=1)] for every source, counts >= 2 finished after.
-        if n_src > 0:
-            if (gs & 1) == 0 or j == 0:
-                c2 = np.uint64(gs >> 1) * _GAMMA
-                for m in range(n_src):
-                    zc[m] = mix64(keys[m] + c2)
-            if (gs & 1) == 0:
-                for m in range(n_src):
-                    u = float(np.int64(zc[m] >> _S32)) * _INV32
-                    cbuf[m] = np.int64(u > p0_n[m]) + np.int64(u > s1_n[m])
+            k = fired[m]
+            i = neuron_of[k]
+            lane = lane_of[k]
+            g = g_lo + lane
+            if i < n_pre:
+                _pre_spike(w, ct, hl, kminus, ring, slot, g, i, lane, L, up0, n_a, a_vt[lane, 0],
+                           a_vt[lane, 1], tab[j, DEP], learn[lane], w_min, w_max, two_ch)
+            elif i < rw0:
+                step_cnt[lane, 0 if i < up0 + n_a else 1] += 1
+            elif i < rw0 + n_r:
+                dring[g, slot, 0] += 1.0
             else:
-                for m in range(n_src):
-                    u = float(np.int64(zc[m] & _LO32)) * _INV32
-                    cbuf[m] = np.int64(u > p0_n[m]) + np.int64(u > s1_n[m])
-            n_nz = 0
-            for m in range(n_src):  # branch-free compaction of the sources that fire
-                nz[n_nz] = m
-                n_nz += cbuf[m] != 0
-            for t in range(n_nz):
-                m = nz[t]
-                c = cbuf[m]
-                if c == 2:
-                    c = poisson_from_u(half_uniform(zc[m], gs), keys_big[m], gs, lam_n[m],
-                                       p0_n[m])
-                    cbuf[m] = c
-                ring[slot, ch_n[m], src[m]] += c * w_n[m]
-                if do_rec:
-                    rec[src[m], j] = c
+                dring[g, slot, 1] += 1.0
+        # ---- 7. traces after use: K_minus for the post arrivals, K_plus for the pre spikes; the
+        # new post spikes take the arrivals' slot (they arrive d later)
+        for lane in range(L):
+            g = g_lo + lane
+            for m in range(pcount[g, slot]):
+                kminus[g, pring[g, slot, m]] += tab[j, EXP_P_MINUS]
+            pcount[g, slot] = 0
+        for m in range(n_fired):
+            k = fired[m]
+            i = neuron_of[k]
+            g = g_lo + lane_of[k]
+            if i < n_pre:
+                kplus[g, i] += tab[j, EXP_P_PLUS]
+            elif i < rw0:
+                pring[g, slot, pcount[g, slot]] = i - up0
+                pcount[g, slot] += 1
+        # ---- 8. winner-take-all: each action spike inhibits the other population (d later)
+        ch_wta = 0 if (x_wta >= 0.0 or not two_ch) else 1
+        for lane in range(L):
+            for side in range(2):
+                c = step_cnt[lane, side]
+                if c == 0:
+                    continue
+                cnt[lane, side] += c
+                step_cnt[lane, side] = 0
+                x = c * x_wta
+                lo = (up0 + n_a if side == 0 else up0) * L + lane
+                for q in range(n_a):
+                    ring[slot, ch_wta, lo + q * L] += x
+        # ---- 9. Poisson sources emitted this step (arrive d later)
+        hash_now = (gs & 1) == 0 or j == 0
+        for pop in range(N_POPS):
+            if not pop_on[pop]:
+                continue
+            lo = pop_lo[pop] * L
+            hi = (pop_lo[pop] + pop_n[pop]) * L
+            row = ring[slot, pop_ch[pop]]
+            if do_rec:
+                _source_record(zc, key_k, key_big_k, lam_k, w_k, row, rec, lo, hi, gs, j, hash_now,
+                               g_lo, lane_of, neuron_of)
+            elif _source_pop(zc, key_k, thr, w_k, row, lo, hi, gs, hash_now):
+                _source_fix(zc, key_big_k, thr, w_k, lam_k, row, lo, hi, gs)
+
     # ---- end of cycle: flush every synapse, move the reference time to the next cycle
+    _flush_tiny(S, two_ch)
     last = n_steps - 1
-    if learn:
-        _integrate_flat(wf, ctf, hlf, 0, n_vt_syn, a0, w_min, w_max)
-        _integrate_flat(wf, ctf, hlf, n_vt_syn, n_vt_syn, a1, w_min, w_max)
-    ec_end = tab[last, 0]
-    for q in range(n_post):
-        kminus[q] /= tab[last, 3]
+    ec_end = tab[last, EXP_M_C]
+    for lane in range(L):
+        g = g_lo + lane
+        base = g * n_syn
+        if learn[lane]:
+            _integrate_flat(wf, ctf, hlf, base, n_vt_syn, a_vt[lane, 0], w_min, w_max)
+            _integrate_flat(wf, ctf, hlf, base + n_vt_syn, n_vt_syn, a_vt[lane, 1], w_min, w_max)
+        for x in range(base, base + n_syn):
+            ctf[x] *= ec_end
+            hlf[x] = 0.0
+        for q in range(n_post):
+            kminus[g, q] /= tab[last, EXP_P_MINUS]
         for p in range(n_pre):
-            ct[q, p] *= ec_end
-            hl[q, p] = 0.0
-    for p in range(n_pre):
-        kplus[p] /= tab[last, 2]
-    n_vt[0] = nt0 * tab[last, 1]
-    n_vt[1] = nt1 * tab[last, 1]
-    return cnt_up, cnt_down, first_sign, dsum0 / n_steps, dsum1 / n_steps
+            kplus[g, p] /= tab[last, EXP_P_PLUS]
+        St.n_vt[g, 0] = nt[lane, 0] * tab[last, EXP_P_C]
+        St.n_vt[g, 1] = nt[lane, 1] * tab[last, EXP_P_C]
+        Out.s_up[g] = cnt[lane, 0]
+        Out.s_down[g] = cnt[lane, 1]
+        Out.sign[g] = first_sign[lane]
+        if first_sign[lane] != 0:
+            St.sign_latched[g] = first_sign[lane]
+        Out.dopa[g, 0] = dsum[lane, 0] / n_steps
+        Out.dopa[g, 1] = dsum[lane, 1] / n_steps
+
+
+@njit(**NJIT_PARALLEL_FLAGS)
+def run_cycle(P, St, In, Out):
+    """Every block's cycle, blocks spread over the numba threads (``prange``)."""
+    for blk in prange(St.S.shape[0]):
+        _block_cycle(blk, P, St, In, Out)
+
+
+@njit(**NJIT_FLAGS)
+def run_cycle_serial(P, St, In, Out):
+    """:func:`run_cycle` on the calling thread (few blocks: no wait for other threads)."""
+    for blk in range(St.S.shape[0]):
+        _block_cycle(blk, P, St, In, Out)

@@ -35,12 +35,30 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 # STICK neuron constants the subtract block does not depend on (it uses V-synapses only).
 STICK_TAU_M_MS = 100.0
 STICK_TAU_F_MS = 20.0
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
 PARALLEL_MIN_NETWORKS = 16  # fewer networks than this run on one thread
+# Per-network state arrays (checkpoints hold them in this layout whatever the blocking);
+# "st" (G, 4, n_iaf) and "ring" (G, d, 2, n_iaf) are the iaf state, kept in blocks in memory.
 STATE_ARRAYS = (
     "st", "ring", "sv", "sring", "scount", "kplus", "kminus",
     "w", "ct", "hl", "pring", "pcount", "dring", "n_vt", "sign_latched",
 )
+NETWORK_ARRAYS = STATE_ARRAYS[2:]
+# Every value below this many e-foldings of decay is flushed before it can turn subnormal.
+_FLUSH_EFOLDS = 230.0
+
+
+def lane_layout(n_networks: int) -> tuple[int, int]:
+    """(blocks, lanes): the fewest blocks of at most ``MAX_LANES`` lanes, lanes as even as can be."""
+    blocks = -(-n_networks // K.MAX_LANES)
+    return blocks, -(-n_networks // blocks)
+
+
+def _pad(x: np.ndarray, n: int, fill) -> np.ndarray:
+    """x with its first axis padded to n rows of ``fill`` (contiguous)."""
+    out = np.full((n, *x.shape[1:]), fill, dtype=x.dtype)
+    out[: x.shape[0]] = x
+    return out
 
 
 class StepResult(NamedTuple):
@@ -166,14 +184,17 @@ class JointNetworks:
     # ------------------------------------------------------------------ build
     def _build_params(self) -> None:
         net, h = self.net, self.h
-        rows, refs = [], []
-        for nrn, n in ((net.sensory_neuron, self.n_pre), (net.action_neuron, self.n_post),
-                       (net.reward_neuron, 2 * self.n_r)):
+        rows, refs, taus = [], [], []
+        sizes = (self.n_pre, self.n_post, 2 * self.n_r)
+        for nrn in (net.sensory_neuron, net.action_neuron, net.reward_neuron):
             row, nref = iaf_propagators(nrn, h)
-            rows += [row] * n
-            refs += [nref] * n
-        # (9, n_iaf): one row per parameter, the last the refractory steps (exact as float)
-        self.nprm = np.ascontiguousarray(np.vstack([np.array(rows).T, np.array(refs, float)]))
+            rows.append(np.append(row, float(nref)))  # NREF: refractory steps (exact as float)
+            refs.append(nref)
+            taus += [nrn.tau_m_ms, nrn.tau_syn_ex_ms, nrn.tau_syn_in_ms]
+        self.nprm = np.ascontiguousarray(np.array(rows))  # (3 types, 9 columns P22 .. NREF)
+        type_hi = np.cumsum(sizes)
+        self.two_ch = any(n.tau_syn_ex_ms != n.tau_syn_in_ms for n in
+                          (net.sensory_neuron, net.action_neuron, net.reward_neuron))
         self.pop_sizes = [self.n_s, self.n_s, self.n_a, self.n_a, self.n_r, self.n_r]
         self.pop_w = np.array([net.state_drive.weight_pa] * 2 + [net.exploration.weight_pa] * 2
                               + [net.reward_drive.weight_pa] * 2)
@@ -198,38 +219,94 @@ class JointNetworks:
         t = (np.arange(self.n_steps) + 1) * h
         kappa = 1.0 / sy.tau_c_ms + 1.0 / sy.tau_n_ms
         tab = np.empty((self.n_steps, 8))
-        tab[:, 0] = np.exp(-t / sy.tau_c_ms)
-        tab[:, 1] = np.exp(t / sy.tau_c_ms)
-        tab[:, 2] = np.exp(t / sy.tau_plus_ms)
-        tab[:, 3] = np.exp(t / sy.tau_minus_ms)
-        tab[:, 4] = sy.a_plus * np.exp(t / sy.tau_c_ms - t / sy.tau_plus_ms)
-        tab[:, 5] = sy.a_minus * np.exp(t / sy.tau_c_ms - t / sy.tau_minus_ms)
-        tab[:, 6] = math.exp(-kappa * h)
-        tab[:, 7] = -math.expm1(-kappa * h) / kappa
+        tab[:, K.EXP_M_C] = np.exp(-t / sy.tau_c_ms)
+        tab[:, K.EXP_P_C] = np.exp(t / sy.tau_c_ms)
+        tab[:, K.EXP_P_PLUS] = np.exp(t / sy.tau_plus_ms)
+        tab[:, K.EXP_P_MINUS] = np.exp(t / sy.tau_minus_ms)
+        tab[:, K.FAC] = sy.a_plus * np.exp(t / sy.tau_c_ms - t / sy.tau_plus_ms)
+        tab[:, K.DEP] = sy.a_minus * np.exp(t / sy.tau_c_ms - t / sy.tau_minus_ms)
+        tab[:, K.N_DECAY] = math.exp(-kappa * h)
+        tab[:, K.N_GAIN] = -math.expm1(-kappa * h) / kappa
         self.tab = tab
         self.trig_steps = max(1, int(round(1.0 / h)))
         self.flush_each = bool(sy.b != 0.0)
+        # steps a value can decay before it must be flushed (0: only at the cycle end)
+        every = int(_FLUSH_EFOLDS * min(taus) / h)
+        flush_every = max(1, every) if every < self.n_steps else 0
+        G = self.n_batch * self.n_joints
+        self.n_blocks, self.lanes = lane_layout(G)
+        L = self.lanes
+        k = np.arange(self.n_iaf * L)
+        self.params = K.Params(
+            n_steps=int(self.n_steps), d_steps=int(self.d_steps), n_s=int(self.n_s),
+            n_a=int(self.n_a), n_r=int(self.n_r), lanes=int(L), two_ch=bool(self.two_ch),
+            flush_every=int(flush_every),
+            type_lo=np.ascontiguousarray(type_hi - np.array(sizes), dtype=np.int64),
+            type_hi=np.ascontiguousarray(type_hi, dtype=np.int64), nprm=self.nprm,
+            pop_lo=np.ascontiguousarray(np.cumsum([0] + self.pop_sizes[:-1]), dtype=np.int64),
+            pop_n=np.array(self.pop_sizes, dtype=np.int64), pop_w=self.pop_w,
+            w_wta=float(net.wta_weight_pa), stick_conn=self.stick_conn, stick_w=self.stick_w,
+            stick_prm=self.stick_prm, syn_prm=self.syn_prm, tab=self.tab,
+            trig_steps=int(self.trig_steps), flush_each=bool(self.flush_each),
+            neuron_of=np.ascontiguousarray(k // L, dtype=np.int64),
+            lane_of=np.ascontiguousarray(k % L, dtype=np.int64),
+        )
 
     def _alloc(self) -> None:
-        g, ni, d = self.n_batch * self.n_joints, self.n_iaf, self.d_steps
-        self.st = np.zeros((g, 4, ni))  # V (rel. E_L), I_ex, I_in, refractory steps left
-        self.ring = np.zeros((g, d, 2, ni))
-        self.sv = np.zeros((g, 4, K.N_STICK))
-        self.sring = np.zeros((g, self.r_stick, 4, K.N_STICK))
-        self.scount = np.zeros((g, self.r_stick), dtype=np.int64)
-        self.kplus = np.zeros((g, self.n_pre))
-        self.kminus = np.zeros((g, self.n_post))
+        G, ni, d = self.n_batch * self.n_joints, self.n_iaf, self.d_steps
+        B, L = self.n_blocks, self.lanes
+        gp = B * L  # networks with the padding lanes of the last block
         sy = self.net.synapse
         w0 = rng.initial_weights(self.seeds, self.n_joints, self.n_pre, self.n_post,
                                  sy.w_init_min, sy.w_init_max)
-        self.w = np.ascontiguousarray(w0.reshape(g, self.n_pre, self.n_post).transpose(0, 2, 1))
-        self.ct = np.zeros((g, self.n_post, self.n_pre))
-        self.hl = np.zeros((g, self.n_post, self.n_pre))
-        self.pring = np.zeros((g, d, self.n_post), dtype=np.int64)
-        self.pcount = np.zeros((g, d), dtype=np.int64)
-        self.dring = np.zeros((g, d, 2))
-        self.n_vt = np.zeros((g, 2))
-        self.sign_latched = np.zeros(g, dtype=np.int64)
+        w = np.zeros((gp, self.n_post, self.n_pre))
+        w[:G] = w0.reshape(G, self.n_pre, self.n_post).transpose(0, 2, 1)
+        self.state = K.State(
+            S=np.zeros((B, 4, ni * L)), ring=np.zeros((B, d, 2, ni * L)),
+            sv=np.zeros((gp, 4, K.N_STICK)), sring=np.zeros((gp, self.r_stick, 4, K.N_STICK)),
+            scount=np.zeros((gp, self.r_stick), dtype=np.int64),
+            kplus=np.zeros((gp, self.n_pre)), kminus=np.zeros((gp, self.n_post)),
+            w=w, ct=np.zeros((gp, self.n_post, self.n_pre)),
+            hl=np.zeros((gp, self.n_post, self.n_pre)),
+            pring=np.zeros((gp, d, self.n_post), dtype=np.int64),
+            pcount=np.zeros((gp, d), dtype=np.int64), dring=np.zeros((gp, d, 2)),
+            n_vt=np.zeros((gp, 2)), sign_latched=np.zeros(gp, dtype=np.int64),
+            src_key=np.zeros((B, ni * L), dtype=np.uint64),
+            src_key_big=np.zeros((B, ni * L), dtype=np.uint64),
+        )
+        self._seeds_g = np.zeros(gp, dtype=np.uint64)
+        self._seeds_g[:G] = np.repeat(self.seeds, self.n_joints)
+        self._joints_g = np.zeros(gp, dtype=np.int64)
+        self._joints_g[:G] = np.tile(np.arange(self.n_joints), self.n_batch)
+        self._source_keys()
+
+    def _source_keys(self) -> None:
+        """Each neuron's Poisson-source stream keys (seed, joint, neuron), in the block layout."""
+        G, L = self.n_batch * self.n_joints, self.lanes
+        K.source_keys(self._seeds_g, self._joints_g, G, L, self.n_iaf, self.state.src_key,
+                      self.state.src_key_big)
+
+    def __getattr__(self, name):
+        # the per-network state arrays by name (views of the real networks, padding excluded)
+        if name in NETWORK_ARRAYS and "state" in self.__dict__:
+            return getattr(self.__dict__["state"], name)[: self.n_batch * self.n_joints]
+        raise AttributeError(name)
+
+    def _blocked_to_networks(self, x: np.ndarray) -> np.ndarray:
+        """(B, ..., n_iaf L) block array -> (G, ..., n_iaf) per network (a copy)."""
+        B, L, ni = self.n_blocks, self.lanes, self.n_iaf
+        mid = x.shape[1:-1]
+        y = x.reshape(B, *mid, ni, L)
+        y = np.moveaxis(y, -1, 1).reshape(B * L, *mid, ni)
+        return np.ascontiguousarray(y[: self.n_batch * self.n_joints])
+
+    def _networks_to_blocked(self, y: np.ndarray, out: np.ndarray) -> None:
+        """Inverse of :meth:`_blocked_to_networks`, written into ``out`` (padding lanes zero)."""
+        B, L, ni = self.n_blocks, self.lanes, self.n_iaf
+        mid = out.shape[1:-1]
+        full = np.zeros((B * L, *mid, ni))
+        full[: y.shape[0]] = y
+        out[...] = np.moveaxis(full.reshape(B, L, *mid, ni), 1, -1).reshape(out.shape)
 
     # ------------------------------------------------------------------ inputs
     def _check_inputs(self, angle_deg, target_deg, reward_up, reward_down, plastic):
@@ -296,49 +373,48 @@ class JointNetworks:
         if not self.started:
             self.sign_latched[:] = np.where(in_steps[:, 0, 1] >= in_steps[:, 1, 1], 1, -1)
             self.started = True
+        latched_before = self.sign_latched.copy()
         lam = self.source_lambdas(r_up, r_dn)
-        rec = (np.zeros((g, self.n_iaf, self.n_steps), dtype=np.int32) if record_inputs
-               else np.zeros((g, 0, 0), dtype=np.int32))
-        s_up = np.zeros(g, dtype=np.int64)
-        s_down = np.zeros(g, dtype=np.int64)
-        sign = np.zeros(g, dtype=np.int64)
-        dopa = np.zeros((g, 2))
-        rec_spk = (np.zeros((g, self.n_iaf + K.N_STICK, self.n_steps), dtype=np.bool_)
-                   if record_inputs else np.zeros((g, 0, 0), dtype=np.bool_))
-        if record_inputs:
-            self.last_inputs = {"counts": rec, "spikes": rec_spk, "in_steps": in_steps.copy(),
-                                "lam": lam.copy(), "sign_latched": self.sign_latched.copy(),
-                                "cycle": self.cycle}
+        gp = self.n_blocks * self.lanes
+        rec = (np.zeros((gp, self.n_iaf, self.n_steps), dtype=np.int32) if record_inputs
+               else np.zeros((gp, 0, 0), dtype=np.int32))
+        rec_spk = (np.zeros((gp, self.n_iaf + K.N_STICK, self.n_steps), dtype=np.bool_)
+                   if record_inputs else np.zeros((gp, 0, 0), dtype=np.bool_))
+        out = K.CycleOut(
+            s_up=np.zeros(gp, dtype=np.int64), s_down=np.zeros(gp, dtype=np.int64),
+            sign=np.zeros(gp, dtype=np.int64), dopa=np.zeros((gp, 2)),
+            nspk=np.zeros((gp, self.n_iaf + K.N_STICK), dtype=np.int64), rec=rec, rec_spk=rec_spk)
+        cin = K.CycleIn(cycle=int(self.cycle), seeds=self._seeds_g, joints=self._joints_g,
+                        plastic=_pad(np.repeat(pl, self.n_joints), gp, False),
+                        lam=_pad(lam, gp, 0.0), in_steps=_pad(in_steps, gp, -1))
         # threads only pay off with several networks per thread; a parallel region also waits for
         # every thread, which costs scheduler time slices on a loaded machine
         kernel = K.run_cycle if g >= PARALLEL_MIN_NETWORKS and numba.get_num_threads() > 1 \
             else K.run_cycle_serial
-        kernel(
-            self.cycle, self.n_steps, self.n_joints, self.seeds, pl, lam, in_steps, self.nprm,
-            self.pop_w, self.n_s, self.n_a, self.n_r, self.d_steps, self.net.wta_weight_pa,
-            self.stick_conn, self.stick_w, self.stick_prm, self.syn_prm, self.tab,
-            self.trig_steps, self.flush_each, self.st, self.ring, self.sv, self.sring,
-            self.scount, self.kplus, self.kminus, self.w, self.ct, self.hl, self.pring,
-            self.pcount, self.dring, self.n_vt, self.sign_latched, s_up, s_down, sign, dopa,
-            self.last_counts, rec, rec_spk,
-        )
+        kernel(self.params, self.state, cin, out)
+        if record_inputs:
+            self.last_inputs = {"counts": rec[:g], "spikes": rec_spk[:g], "in_steps": in_steps.copy(),
+                                "lam": lam.copy(), "sign_latched": latched_before, "cycle": self.cycle}
+        self.last_counts = out.nspk[:g]
         self.cycle += 1
-        return decode(self.net, self.n_batch, self.n_joints, s_up, s_down, sign, dopa)
+        return decode(self.net, self.n_batch, self.n_joints, out.s_up[:g], out.s_down[:g],
+                      out.sign[:g], out.dopa[:g])
 
     @property
     def v(self) -> np.ndarray:
-        """(G, n_iaf) membrane potentials relative to E_L (a view)."""
-        return self.st[:, 0]
+        """(G, n_iaf) membrane potentials relative to E_L (a copy)."""
+        return self._blocked_to_networks(self.state.S)[:, K.V]
 
     @property
     def i_ex(self) -> np.ndarray:
-        """(G, n_iaf) excitatory synaptic currents (pA, a view)."""
-        return self.st[:, 1]
+        """(G, n_iaf) excitatory synaptic currents (pA, a copy); the summed current when
+        tau_syn_ex == tau_syn_in (every preset), where the engine keeps one."""
+        return self._blocked_to_networks(self.state.S)[:, K.I_EX]
 
     @property
     def i_in(self) -> np.ndarray:
-        """(G, n_iaf) inhibitory synaptic currents (pA, a view)."""
-        return self.st[:, 2]
+        """(G, n_iaf) inhibitory synaptic currents (pA, a copy; 0 when summed into ``i_ex``)."""
+        return self._blocked_to_networks(self.state.S)[:, K.I_IN]
 
     POPULATIONS = ("smaller", "greater", "up", "down", "reward_up", "reward_down", "output+",
                    "output-")
@@ -364,8 +440,10 @@ class JointNetworks:
 
     # ------------------------------------------------------------------ checkpoint
     def state_dict(self) -> dict[str, np.ndarray]:
-        """Every state array plus cycle counter, seeds and the spec fingerprint (copies)."""
-        d = {k: getattr(self, k).copy() for k in STATE_ARRAYS}
+        """Every state array (per network), cycle counter, seeds and spec fingerprint (copies)."""
+        d = {k: getattr(self, k).copy() for k in NETWORK_ARRAYS}
+        d["st"] = self._blocked_to_networks(self.state.S)
+        d["ring"] = self._blocked_to_networks(self.state.ring)
         d["cycle"] = np.array(self.cycle, dtype=np.int64)
         d["started"] = np.array(self.started)
         d["seeds"] = self.seeds.copy()
@@ -378,16 +456,25 @@ class JointNetworks:
         """Restore a state_dict bit-exactly; WeightsError if it belongs to another network."""
         check_checkpoint(d, (*STATE_ARRAYS, "cycle", "seeds"), self.n_batch, self.n_joints,
                          self.net)
-        for k in STATE_ARRAYS:
+        G, ni, d_steps = self.n_batch * self.n_joints, self.n_iaf, self.d_steps
+        expect = {"st": ((G, 4, ni), np.float64), "ring": ((G, d_steps, 2, ni), np.float64)}
+        for k in NETWORK_ARRAYS:
             cur = getattr(self, k)
+            expect[k] = (cur.shape, cur.dtype)
+        for k, (shape, dtype) in expect.items():
             new = np.asarray(d[k])
-            if new.shape != cur.shape or new.dtype != cur.dtype:
+            if new.shape != shape or new.dtype != dtype:
                 raise WeightsError(f"checkpoint: array {k} has shape {new.shape} {new.dtype}, "
-                                   f"expected {cur.shape} {cur.dtype}")
-            cur[...] = new
+                                   f"expected {shape} {np.dtype(dtype)}")
+        for k in NETWORK_ARRAYS:
+            getattr(self, k)[...] = np.asarray(d[k])
+        self._networks_to_blocked(np.asarray(d["st"]), self.state.S)
+        self._networks_to_blocked(np.asarray(d["ring"]), self.state.ring)
         self.cycle = int(np.asarray(d["cycle"]))
         self.started = bool(np.asarray(d.get("started", True)))
         self.seeds = np.ascontiguousarray(np.asarray(d["seeds"], dtype=np.uint64))
+        self._seeds_g[:G] = np.repeat(self.seeds, self.n_joints)
+        self._source_keys()
 
     def save(self, path) -> None:
         """Write the state to an .npz checkpoint (atomically)."""

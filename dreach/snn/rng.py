@@ -40,12 +40,17 @@ def draw_source_counts(seeds, n_joints, cycle, n_steps, lam, n_iaf_by_pop) -> np
     """Poisson source counts (G, n_iaf, n_steps) exactly as the engine draws them in-kernel.
 
     Args:
-        lam: (G, 6) mean count per step of each population's source (G = batch * joints).
+        lam: (G, 6) mean count per neuron and step of each population's source
+            (G = batch * joints, g = batch * n_joints + joint).
         n_iaf_by_pop: the six population sizes [N_s, N_s, N_a, N_a, N_r, N_r].
     """
     s = seeds_array(seeds)
-    pops = np.repeat(np.arange(6), n_iaf_by_pop)
-    out = np.zeros((lam.shape[0], pops.size, n_steps), dtype=np.int32)
+    sizes = np.asarray(n_iaf_by_pop, dtype=np.int64)
+    pop_lo = np.ascontiguousarray(np.cumsum(sizes) - sizes)
     lam = np.ascontiguousarray(lam, dtype=np.float64)
-    K.draw_counts(s, n_joints, cycle, n_steps, lam, pops, out)
+    g = lam.shape[0]
+    seeds_g = np.ascontiguousarray(np.repeat(s, n_joints)[:g])
+    joints_g = np.ascontiguousarray(np.tile(np.arange(n_joints, dtype=np.int64), s.shape[0])[:g])
+    out = np.zeros((g, int(sizes.sum()), n_steps), dtype=np.int32)
+    K.draw_counts(seeds_g, joints_g, int(cycle), int(n_steps), lam, pop_lo, sizes, out)
     return out

@@ -14,8 +14,9 @@ from dreach.snn.reference import neuron_trace, subtract
 from dreach.spec import NetworkSpec, NeuronSpec
 
 
-def _kernel_trace(nrn: NeuronSpec, times_ms, weights_pa, t_stop_ms, h=0.1, delay_ms=1.0):
-    """Drive kernels.iaf_update step by step with spike_generator-like inputs (delay d)."""
+def _kernel_trace(nrn: NeuronSpec, times_ms, weights_pa, t_stop_ms, two_ch, h=0.1, delay_ms=1.0):
+    """Drive the engine's hot-loop neuron update (kernels.iaf_step / iaf_step_2ch, on a one-neuron
+    block) step by step with spike_generator-like inputs (delay d)."""
     row, nref = iaf_propagators(nrn, h)
     n = int(round(t_stop_ms / h))
     ex = np.zeros(n + 1)
@@ -25,27 +26,38 @@ def _kernel_trace(nrn: NeuronSpec, times_ms, weights_pa, t_stop_ms, h=0.1, delay
         s = int(round(t / h)) + d  # the step (1-based) that ends at t + d
         if s <= n:
             (ex if w >= 0 else inh)[s] += w
-    v = i_ex = i_in = 0.0
-    refr = 0
+    S = np.zeros((4, 1))
+    ring = np.zeros((1, 2, 1))
+    spk = np.zeros(8, dtype=np.bool_)
+    p22, p21ex, p21in, p11ex, p11in, p20ie, theta, v_reset = row
     vs, spikes = [], []
     for s in range(1, n + 1):
-        v, i_ex, i_in, refr, fired = K.iaf_update(v, i_ex, i_in, refr, ex[s], inh[s], *row, nref)
-        if fired:
+        if two_ch:
+            ring[0, 0, 0], ring[0, 1, 0] = ex[s], inh[s]
+            K.iaf_step_2ch(S, ring, 0, spk, 0, 1, p22, p21ex, p21in, p11ex, p11in, p20ie, theta,
+                           v_reset, float(nref))
+        else:
+            ring[0, 0, 0] = ex[s] + inh[s]
+            K.iaf_step(S, ring, 0, spk, 0, 1, p22, p21ex, p11ex, p20ie, theta, v_reset, float(nref))
+        if spk[0]:
             spikes.append(s * h)
-        vs.append(v + nrn.e_l_mv)
+        vs.append(S[K.V, 0] + nrn.e_l_mv)
     return np.array(vs), np.array(spikes)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-@pytest.mark.parametrize("kind", ["sensory", "action"])
+@pytest.mark.parametrize("kind", ["sensory", "action", "two_currents"])
 def test_iaf_update_equals_reference_neuron_trace(seed, kind):
-    """V_m within 1e-9 mV and identical spike times on random mixed-sign input trains."""
+    """V_m within 1e-9 mV and identical spike times on random mixed-sign input trains: the summed
+    current (tau_syn_ex == tau_syn_in, every preset) and two currents (tau_syn_in 5 ms)."""
     net = NetworkSpec()
     nrn = net.sensory_neuron if kind == "sensory" else net.action_neuron
+    if kind == "two_currents":
+        nrn = nrn.model_copy(update={"tau_syn_in_ms": 5.0})
     rs = np.random.default_rng(seed)
     times = np.sort(rs.integers(1, 3000, 400)) * 0.1
     weights = rs.uniform(-150, 450, times.size)
-    v_k, sp_k = _kernel_trace(nrn, times, weights, 300.0)
+    v_k, sp_k = _kernel_trace(nrn, times, weights, 300.0, two_ch=kind == "two_currents")
     params = {"C_m": nrn.c_m_pf, "tau_m": nrn.tau_m_ms, "E_L": nrn.e_l_mv, "V_th": nrn.v_th_mv,
               "V_reset": nrn.v_reset_mv, "t_ref": nrn.t_ref_ms, "tau_syn_ex": nrn.tau_syn_ex_ms,
               "tau_syn_in": nrn.tau_syn_in_ms, "I_e": nrn.i_e_pa}
