@@ -70,9 +70,14 @@ class BenchConfig:
                 raise DreachError(
                     f"bench-realtime: {name}: unknown {unknown}; allowed: {', '.join(allowed)}"
                 )
-        if not self.threads or min(self.threads) < 1:
+        import os
+
+        import numba
+
+        top = min(os.cpu_count() or 1, numba.config.NUMBA_NUM_THREADS)
+        if not self.threads or min(self.threads) < 1 or max(self.threads) > top:
             raise DreachError(
-                f"bench-realtime: --threads: values must be >= 1, got {list(self.threads)}")
+                f"bench-realtime: --threads: values must be 1-{top} (cores here), got {list(self.threads)}")
         if self.cycles < 1 or self.warmup < 0:
             raise DreachError("bench-realtime: --cycles must be >= 1 and --warmup >= 0")
         if self.preset not in NETWORK_PRESETS:
@@ -628,9 +633,12 @@ def jsonable(result: dict) -> dict:
     return walk(result)
 
 
-def write_outputs(result: dict, out_dir: Path) -> list[Path]:
+def write_outputs(result: dict, out_dir: Path, owned=None) -> list[Path]:
     """``bench.csv`` (one row per measurement), ``bench.json`` (rows, summary, versions),
-    ``bench.png`` (Fig. 10 style) and ``bench.md`` (the table), each written atomically."""
+    ``bench.png`` (Fig. 10 style) and ``bench.md`` (the table), each written atomically.
+
+    ``owned``: the :class:`~dreach.io.OutputDir` from :func:`claim_out_dir` (files registered
+    in its manifest before they are written)."""
     import csv
 
     from .io import (
@@ -642,6 +650,9 @@ def write_outputs(result: dict, out_dir: Path) -> list[Path]:
     )
 
     out_dir = ensure_writable_dir(Path(out_dir))
+    if owned is not None:
+        for name in OUTPUT_FILES:
+            owned.path(name)
     csv_path, json_path = out_dir / "bench.csv", out_dir / "bench.json"
     png_path = out_dir / "bench.png"
     with atomic_open(csv_path) as handle:
@@ -655,6 +666,8 @@ def write_outputs(result: dict, out_dir: Path) -> list[Path]:
     plot_rtf(result["rows"], png_path)
     md_path = out_dir / "bench.md"
     write_text_atomic(md_path, markdown_table(result))
+    if owned is not None:
+        owned.update(status="interrupted" if result["summary"].get("interrupted") else "complete")
     return [csv_path, json_path, png_path, md_path]
 
 
@@ -816,6 +829,20 @@ def markdown_table(result: dict) -> str:
         mark = {True: "pass", False: "FAIL", None: "not measured"}[g["passed"]]
         lines.append(f"| {g['goal']} | {g['need']} | {_fmt(g['measured'], '.4g')} | {mark} |")
     return "\n".join(lines) + "\n"
+
+
+OUTPUT_FILES = ("bench.csv", "bench.json", "bench.png", "bench.md")
+
+
+def claim_out_dir(out_dir: Path, config: BenchConfig, overwrite: bool = False):
+    """Own ``out_dir`` for this bench before it starts (refuses another run's outputs without
+    ``overwrite``; see :class:`dreach.io.OutputDir`)."""
+    import hashlib
+
+    from .io import OutputDir
+
+    sha = hashlib.sha256(repr(config).encode()).hexdigest()
+    return OutputDir.claim(out_dir, "bench-realtime", sha, overwrite=overwrite, planned=OUTPUT_FILES)
 
 
 def ensure_out_dir(out_dir: Path) -> Path:

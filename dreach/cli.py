@@ -10,7 +10,9 @@ from pathlib import Path
 
 import typer
 
-from .exceptions import DreachError, RobotError
+from .exceptions import DreachError, OutputError, RobotError
+
+MAX_TARGETS = 10_000_000
 
 app = typer.Typer(
     add_completion=False,
@@ -36,13 +38,18 @@ def gen_dataset(
     seed: int = typer.Option(0, help="sampling seed"),
     out: Path | None = typer.Option(None, help="output CSV (a .json sidecar goes beside it)"),
     spec: Path | None = typer.Option(None, help="make the train and test sets of this spec"),
+    force: bool = typer.Option(False, help="replace existing dataset files (never done otherwise)"),
 ) -> None:
     """Sample target poses, keep those with a valid IK solution, write CSV + JSON."""
     from .ik.dataset import generate_dataset, generate_spec_datasets
     from .spec import DatasetSpec, load_spec
 
+    if seed < 0:
+        raise DreachError(f"gen-dataset: --seed: must be an integer >= 0, got {seed}")
+    if n > MAX_TARGETS:
+        raise DreachError(f"gen-dataset: --n: at most {MAX_TARGETS}, got {n}")
     if spec is not None:
-        for meta in generate_spec_datasets(load_spec(spec)):
+        for meta in generate_spec_datasets(load_spec(spec), force=force):
             typer.echo(_dataset_summary(meta))
         return
     if out is None:
@@ -53,7 +60,8 @@ def gen_dataset(
         raise DreachError(f"gen-dataset: --n: must be a positive integer, got {n}")
     if robot == "chain" and dof is None:
         raise RobotError("gen-dataset: --dof: required for --robot chain; allowed: 1-4096")
-    meta = generate_dataset(robot=robot, dof=dof, n=n, seed=seed, out=out, dataset=DatasetSpec())
+    meta = generate_dataset(robot=robot, dof=dof, n=n, seed=seed, out=out, dataset=DatasetSpec(),
+                            force=force)
     typer.echo(_dataset_summary(meta))
 
 
@@ -79,8 +87,10 @@ def bench_ik(
 
     if robot != "ur5":
         raise RobotError(f"bench-ik: --robot: unknown robot {robot!r}; allowed: ur5")
-    if n <= 0:
-        raise DreachError(f"bench-ik: --n: must be a positive integer, got {n}")
+    if not 1 <= n <= MAX_TARGETS:
+        raise DreachError(f"bench-ik: --n: allowed 1-{MAX_TARGETS}, got {n}")
+    if not 0.0 < timeout_ms <= 60000.0:
+        raise DreachError(f"bench-ik: --timeout-ms: allowed (0, 60000], got {timeout_ms}")
     result = run_bench_ik(n=n, seed=seed, timeout_ms=timeout_ms)
     typer.echo(
         f"bench-ik {robot}: n={result['n']} solve rate {100 * result['solve_rate']:.2f} % | "
@@ -122,6 +132,7 @@ def bench_realtime(
     preset: str = typer.Option("paper", help="network parameter preset: paper or dreach"),
     out: Path = typer.Option(Path("results/bench_realtime"), help="output directory"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object as the last line"),
+    overwrite: bool = typer.Option(False, help="replace the outputs of an earlier bench in --out"),
 ) -> None:
     """Real-time factor against DoF, numba and NEST side by side (paper Fig. 10)."""
     import json
@@ -134,9 +145,9 @@ def bench_realtime(
         cycles=cycles, warmup=warmup, max_cycle_s=max_cycle_s, max_build_s=max_build_s, seed=seed,
         preset=preset,
     ).check()
-    br.ensure_out_dir(out)
+    owned = br.claim_out_dir(out, config, overwrite=overwrite)
     result = br.run_bench(config, on_row=lambda row: typer.echo(br.format_row(row)))
-    paths = br.write_outputs(result, out)
+    paths = br.write_outputs(result, out, owned)
     typer.echo(br.format_summary(result["summary"]))
     typer.echo("wrote " + ", ".join(str(p) for p in paths))
     if json_out:
@@ -150,7 +161,22 @@ def _out_dir(spec_obj, out: Path | None) -> Path:
     return out if out is not None else Path(spec_obj.output.dir)
 
 
+_RESUME: dict[str, str] = {}  # the command that resumes the running one (for an interrupt line)
+
+
+def _resume_command(command: str, spec: Path, out: Path | None, weights: Path | None = None) -> str:
+    text = f"dreach {command} {spec}"
+    if weights is not None:
+        text += f" --weights {weights}"
+    if out is not None:
+        text += f" --out {out}"
+    _RESUME["command"] = text + " --resume"
+    return _RESUME["command"]
+
+
 def _finish(result) -> None:
+    import signal
+
     from .experiment import summary_table
 
     typer.echo(summary_table(result.summary))
@@ -160,8 +186,19 @@ def _finish(result) -> None:
         typer.echo(f"real-time pacing: {rt['cycles']} cycles of {rt['period_ms']:.0f} ms, "
                    f"{rt['overruns']} overran their budget (worst by {rt['max_late_ms']:.1f} ms)")
     if result.interrupted:
-        typer.echo("interrupted: the files hold every target finished before the stop", err=True)
-        raise typer.Exit(130)
+        signum = getattr(result, "signum", None) or signal.SIGINT
+        name = signal.Signals(signum).name
+        how = f"; resume with: {_RESUME['command']}" if "command" in _RESUME else ""
+        typer.echo(f"interrupted by {name}: {result.out_dir} keeps every finished target{how}",
+                   err=True)
+        raise typer.Exit(128 + signum)
+
+
+_RESUME_OPT = typer.Option(False, help="continue the interrupted run in the output directory")
+_OVERWRITE_OPT = typer.Option(False, help="first remove the files an earlier run wrote in the output "
+                              "directory (only those)")
+_MAKE_OPT = typer.Option(False, help="generate a missing dataset (gen-dataset --spec) instead of "
+                         "refusing")
 
 
 @app.command()
@@ -169,22 +206,32 @@ def train(
     spec: Path = typer.Argument(..., help="experiment spec (YAML)"),
     out: Path | None = typer.Option(None, help="output directory (default: spec output.dir)"),
     progress: bool = typer.Option(True, help="show a progress bar"),
+    resume: bool = _RESUME_OPT,
+    overwrite: bool = _OVERWRITE_OPT,
+    make_datasets: bool = _MAKE_OPT,
 ) -> None:
     """Learn on the spec's training targets with its schedule; write the weights checkpoint."""
     from . import experiment
     from .spec import load_spec
 
+    _check_flags(resume, overwrite)
     spec_obj = load_spec(spec)
-    _finish(experiment.train(spec_obj, _out_dir(spec_obj, out), show_progress=progress))
+    hint = _resume_command("train", spec, out)
+    _finish(experiment.train(spec_obj, _out_dir(spec_obj, out), show_progress=progress, resume=resume,
+                             overwrite=overwrite, make_datasets=make_datasets,
+                             resume_hint=f" ({hint})"))
 
 
 @app.command()
 def evaluate(
     spec: Path = typer.Argument(..., help="experiment spec (YAML)"),
-    weights: Path = typer.Option(..., help="weights checkpoint (weights.npz from train)"),
+    weights: Path = typer.Option(..., help="weights checkpoint (weights.npz from train; read only)"),
     out: Path | None = typer.Option(None, help="output directory (default: spec output.dir)"),
     learning: str | None = typer.Option(None, help="frozen (default) or online"),
     progress: bool = typer.Option(True, help="show a progress bar"),
+    resume: bool = _RESUME_OPT,
+    overwrite: bool = _OVERWRITE_OPT,
+    make_datasets: bool = _MAKE_OPT,
 ) -> None:
     """Score the test targets from a checkpoint (learning frozen or online), with the IK baseline."""
     from . import experiment
@@ -192,9 +239,12 @@ def evaluate(
 
     if learning not in (None, "frozen", "online"):
         raise DreachError(f"evaluate: --learning: got {learning!r}; allowed: frozen, online")
+    _check_flags(resume, overwrite)
     spec_obj = load_spec(spec)
+    hint = _resume_command("evaluate", spec, out, weights)
     _finish(experiment.evaluate(spec_obj, weights, _out_dir(spec_obj, out), learning=learning,
-                                show_progress=progress))
+                                show_progress=progress, resume=resume, overwrite=overwrite,
+                                make_datasets=make_datasets, resume_hint=f" ({hint})"))
 
 
 @app.command()
@@ -204,22 +254,34 @@ def run(
     progress: bool = typer.Option(True, help="show a progress bar"),
     realtime: bool = typer.Option(False, help="pace every 150 ms cycle to the wall clock"),
     gui: bool = typer.Option(False, help="show the arm in the pybullet GUI (needs a display)"),
+    resume: bool = _RESUME_OPT,
+    overwrite: bool = _OVERWRITE_OPT,
+    make_datasets: bool = _MAKE_OPT,
 ) -> None:
     """The whole spec: every run seed, train then evaluate, plots and a summary table."""
     from . import experiment
     from .spec import load_spec
 
+    _check_flags(resume, overwrite)
     spec_obj = load_spec(spec)
     if gui:
         robot = spec_obj.robot.model_copy(update={"gui": True})
         spec_obj = spec_obj.model_copy(update={"robot": robot})
+    hint = _resume_command("run", spec, out)
+    opts = {"resume": resume, "overwrite": overwrite, "make_datasets": make_datasets,
+            "resume_hint": f" ({hint})"}
     if spec_obj.sweep is not None:
         from .sweep import run_sweep
 
-        _finish(run_sweep(spec_obj, _out_dir(spec_obj, out), show_progress=progress))
+        _finish(run_sweep(spec_obj, _out_dir(spec_obj, out), show_progress=progress, **opts))
         return
     _finish(experiment.run(spec_obj, _out_dir(spec_obj, out), show_progress=progress,
-                           realtime=realtime))
+                           realtime=realtime, **opts))
+
+
+def _check_flags(resume: bool, overwrite: bool) -> None:
+    if resume and overwrite:
+        raise DreachError("--resume and --overwrite exclude each other; give one")
 
 
 @app.command("bench-engine")
@@ -243,8 +305,13 @@ def bench_engine_cmd(
     bad = [b for b in be if b not in ("numba", "nest")]
     if bad or not be:
         raise DreachError(f"bench-engine: --backends: unknown {bad or be}; allowed: numba, nest")
-    if not dof_list or min(dof_list) < 1:
-        raise DreachError(f"bench-engine: --dofs: joint counts must be >= 1, got {dofs!r}")
+    if not dof_list or min(dof_list) < 1 or max(dof_list) > 4096:
+        raise DreachError(f"bench-engine: --dofs: joint counts must be 1-4096, got {dofs!r}")
+    if not 1 <= cycles <= 100_000 or not 1 <= nest_cycles <= 100_000:
+        raise DreachError(f"bench-engine: --cycles and --nest-cycles: allowed 1-100000, got "
+                          f"{cycles} and {nest_cycles}")
+    if nest_max_dof < 1:
+        raise DreachError(f"bench-engine: --nest-max-dof: must be >= 1, got {nest_max_dof}")
     if threads is not None:
         import numba
 
@@ -260,15 +327,28 @@ def bench_engine_cmd(
 
 
 def main() -> None:
-    """Entry point: run the app, turning DreachError into one line and exit code 2."""
+    """Entry point: one line on stderr for every user error (exit 2) and every stop by a signal
+    (exit 128 + its number: SIGINT 130, SIGTERM 143, SIGHUP 129)."""
+    from .io import Interrupted, install_signal_handlers
+
+    install_signal_handlers()
     try:
         app()
     except DreachError as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(2)
-    except KeyboardInterrupt:
-        typer.echo("interrupted", err=True)
-        sys.exit(130)
+    except OSError as exc:  # a full disk, a path taken by a directory, no permission
+        where = exc.filename or "output"
+        typer.echo(f"error: {OutputError(f'{where}: {exc.strerror or exc}')}", err=True)
+        sys.exit(2)
+    except KeyboardInterrupt as exc:
+        signum = exc.signum if isinstance(exc, Interrupted) else 2
+        import signal
+
+        how = f"; resume with: {_RESUME['command']}" if "command" in _RESUME else ""
+        typer.echo(f"interrupted by {signal.Signals(signum).name} before a checkpoint; nothing "
+                   f"half-written is left{how}", err=True)
+        sys.exit(128 + signum)
 
 
 if __name__ == "__main__":

@@ -1,28 +1,44 @@
 """``dreach train`` / ``evaluate`` / ``run``: build everything from a spec, loop, write the outputs.
 
-Each command writes into its output directory: ``targets.csv``, ``steps.csv``, ``weights.npz``,
-``spec.resolved.yaml`` and ``manifest.json``; every file is written to a temporary file first and
-renamed, so an interrupted or failed run never leaves a half-written file.
+A command is a list of stages (closed loops): ``train`` (the schedule), ``test`` (the SNN on the
+test targets) and ``ik`` (the classical baseline on them). It owns its output directory (see
+:class:`dreach.io.OutputDir`) and writes ``targets.csv``, ``steps.csv``, ``weights.npz``,
+``spec.resolved.yaml`` and ``manifest.json`` there, each through a temporary file and a rename.
+
+Resume: rows are appended to per-stage, per-run journal files under ``.resume/`` and a
+checkpoint (``.resume/state.npz``: every engine's state, the loop state, the journal sizes) is
+written atomically at target boundaries, at every stage end and when a signal stops the loop.
+``--resume`` truncates the journals to the checkpoint's sizes and continues from it; as every
+random number is keyed by (seed, joint, cycle), the outputs are the bytes of an uninterrupted run.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import subprocess
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from .exceptions import DatasetError, WeightsError
-from .io import ensure_writable_dir, package_versions, write_json_atomic, write_text_atomic
-from .results import TARGET_COLUMNS, StepLog, summarize_targets, write_csv
+from .exceptions import DatasetError, OutputError, SpecError, WeightsError
+from .io import (
+    OutputDir,
+    StopFlag,
+    atomic_open,
+    package_versions,
+    read_npz,
+    write_npz_atomic,
+    write_text_atomic,
+)
+from .results import STEP_COLUMNS, TARGET_COLUMNS, StepLog, csv_header, csv_rows, summarize_targets
 from .runner import (
     IKController,
-    LoopResult,
+    LoopState,
     Pacer,
     Phase,
     SNNController,
@@ -34,10 +50,15 @@ from .runner import (
 )
 from .spec import ExperimentSpec, resolved_yaml
 
+RESUME_DIR = ".resume"
+CHECKPOINT = f"{RESUME_DIR}/state.npz"
+OUTPUT_FILES = ("targets.csv", "steps.csv", "weights.npz", "spec.resolved.yaml", "reached.png",
+                "fig9_joint0.png")
+
 
 @dataclass
 class ExperimentResult:
-    """What a command produced."""
+    """What a command produced; ``signum`` is the signal that stopped it (None: not stopped)."""
 
     out_dir: Path
     targets: pd.DataFrame
@@ -45,20 +66,50 @@ class ExperimentResult:
     interrupted: bool
     wall_s: float
     realtime: dict | None = None
+    signum: int | None = None
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One closed loop of a command: which controller, on which split, with which phases."""
+
+    name: str
+    controller: str  # snn or ik
+    split: str  # train or test
+    phases: list[Phase] = field(default_factory=list)
+
+
+def command_stages(spec: ExperimentSpec, command: str, n_test: int, learning: str | None) -> list[Stage]:
+    """The stages of ``train``, ``evaluate`` or ``run``, in order."""
+    stages = []
+    if command in ("train", "run"):
+        stages.append(Stage("train", "snn", "train", train_phases(spec)))
+    if command in ("evaluate", "run"):
+        phase = eval_phase(spec, n_test, learning)
+        stages.append(Stage("test", "snn", "test", [phase]))
+        if spec.evaluation.baseline:
+            stages.append(Stage("ik", "ik", "test", [phase]))
+    return stages
 
 
 # ------------------------------------------------------------------------------------ building
-def load_targets(spec: ExperimentSpec, split: str, limit: int | None = None) -> TargetSet:
-    """The train or test targets of a spec (generated first if the CSV does not exist yet)."""
+def load_targets(spec: ExperimentSpec, split: str, limit: int | None = None,
+                 make_datasets: bool = False) -> TargetSet:
+    """The train or test targets of a spec; a missing CSV is an error unless ``make_datasets``."""
     from .ik.dataset import generate_spec_datasets, load_dataset
 
-    split_spec = getattr(spec.dataset, split)
-    path = Path(split_spec.path)
-    if not path.exists():  # both splits are made together (the test split drops train poses)
-        generate_spec_datasets(spec)
-    frame = load_dataset(path, spec.robot.n_joints)
+    path = Path(getattr(spec.dataset, split).path)
+    if not path.exists():
+        if not make_datasets:
+            raise DatasetError(f"{path}: dataset.{split}.path: file not found; make it with "
+                               "`dreach gen-dataset --spec SPEC` (or pass --make-datasets)")
+        generate_spec_datasets(spec, only_missing=True)
+    frame = load_dataset(path, spec.robot.n_joints, robot=spec.robot)
     if len(frame) == 0:
         raise DatasetError(f"{path}: the dataset holds no targets")
+    if limit is not None and limit > len(frame):
+        raise SpecError(f"evaluation.targets: {limit} exceeds the {len(frame)} targets of {path}; "
+                        f"allowed: 1-{len(frame)}")
     return TargetSet.from_frame(frame, spec.robot.n_joints, limit)
 
 
@@ -70,39 +121,110 @@ def make_arms(spec: ExperimentSpec, n_runs: int) -> list:
 
 
 def make_networks(spec: ExperimentSpec, seeds: list[int]):
-    """The per-joint networks of every run, on the spec's backend."""
+    """The per-joint networks of every run: one numba engine per run, or one batched NEST one."""
     if spec.network.backend == "nest":
-        from .snn.nest_backend import NestJointNetworks as Engine
-    else:
-        from .snn.network import JointNetworks as Engine
-    return Engine(spec.network, len(seeds), spec.robot.dof, list(seeds))
+        from .snn.nest_backend import NestJointNetworks
+
+        return NestJointNetworks(spec.network, len(seeds), spec.robot.dof, list(seeds))
+    from .batch import RunNetworks
+
+    return RunNetworks(spec.network, len(seeds), spec.robot.dof, list(seeds))
+
+
+def check_state(state: dict, path: Path, networks) -> None:
+    """WeightsError naming ``path`` unless the checkpoint's seeds and weights fit ``networks``."""
+    try:
+        seeds = [int(x) for x in np.asarray(state["seeds"]).reshape(-1)]
+    except (KeyError, TypeError, ValueError):
+        raise WeightsError(f"{path}: not a dreach checkpoint (no integer seeds array)") from None
+    want = [int(x) for x in networks.seeds]
+    if seeds != want:
+        raise WeightsError(f"{path}: trained with seeds {seeds}, but runs.seeds is {want}; "
+                           "give the same seeds")
+    for key, value in state.items():
+        arr = np.asarray(value)
+        if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+            raise WeightsError(f"{path}: array {key} holds NaN or inf; allowed: finite values")
+    w = np.asarray(state.get("w", np.zeros(0)))
+    syn = networks.net.synapse
+    if w.dtype.kind != "f" or (w.size and (w.min() < syn.w_min or w.max() > syn.w_max)):
+        raise WeightsError(f"{path}: array w must be float weights in [w_min, w_max] = "
+                           f"[{syn.w_min}, {syn.w_max}]")
 
 
 def load_weights(networks, path: Path) -> None:
-    """Restore a checkpoint into ``networks``; WeightsError naming the file when it does not fit."""
+    """Restore a checkpoint into ``networks`` (read only); WeightsError naming the file if it does
+    not fit."""
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            state = {k: npz[k] for k in npz.files}
-    except FileNotFoundError:
-        raise WeightsError(f"{path}: weights file not found") from None
-    except (OSError, ValueError) as exc:
-        raise WeightsError(f"{path}: not a readable .npz checkpoint ({exc})") from None
-    if "seeds" in state and [int(x) for x in state["seeds"]] != [int(x) for x in networks.seeds]:
-        raise WeightsError(
-            f"{path}: trained with seeds {[int(x) for x in state['seeds']]}, but runs.seeds is "
-            f"{[int(x) for x in networks.seeds]}; give the same seeds"
-        )
+    state = read_npz(path, "weights checkpoint")
+    check_state(state, path, networks)
     try:
         networks.load_state_dict(state)
     except WeightsError as exc:
         raise WeightsError(f"{path}: {str(exc).removeprefix('checkpoint: ')}") from None
+    except (TypeError, ValueError, KeyError) as exc:
+        raise WeightsError(f"{path}: arrays do not fit this network ({exc})") from None
 
 
 def save_weights(networks, path: Path) -> None:
-    """Write the networks' checkpoint (atomically: temporary file, then rename)."""
-    ensure_writable_dir(path.parent)
-    networks.save(path)
+    """Write the networks' checkpoint with stable bytes (temporary file, then rename)."""
+    write_npz_atomic(path, networks.state_dict())
+
+
+# ------------------------------------------------------------------------------------- journal
+class Journal:
+    """Rows of finished targets and steps, appended per stage and run to files under .resume/."""
+
+    def __init__(self, out: OutputDir, seeds: list[int], steps: bool) -> None:
+        self.out, self.seeds, self.steps = out, sorted(seeds), steps
+
+    def name(self, stage: int, seed: int, kind: str) -> str:
+        """Journal file of one stage, run and kind (targets or steps)."""
+        return f"{RESUME_DIR}/{stage}.{seed}.{kind}.csv"
+
+    def names(self) -> list[str]:
+        """Every journal file the manifest lists."""
+        return [n for n in self.out.manifest["files"] if n.startswith(f"{RESUME_DIR}/")
+                and n.endswith((".targets.csv", ".steps.csv"))]
+
+    def append(self, stage: int, recorder: StepLog) -> None:
+        """Move the recorder's rows to the journals (flushed to disk)."""
+        import os
+
+        targets, steps = recorder.take()
+        for kind, frame in (("targets", targets), ("steps", steps)):
+            if frame.empty:
+                continue
+            for seed, rows in frame.groupby("seed", sort=True):
+                path = self.out.path(self.name(stage, int(seed), kind))
+                path.parent.mkdir(exist_ok=True)
+                with open(path, "a", newline="") as fh:
+                    fh.write(csv_rows(rows))
+                    fh.flush()
+                    os.fsync(fh.fileno())
+
+    def sizes(self) -> dict[str, int]:
+        """Byte size of every journal file (what a checkpoint records)."""
+        return {n: (self.out.root / n).stat().st_size for n in self.names()
+                if (self.out.root / n).exists()}
+
+    def truncate(self, sizes: dict[str, int]) -> None:
+        """Cut every journal back to ``sizes`` (files not in it are emptied)."""
+        for name in self.names():
+            path = self.out.root / name
+            if path.exists():
+                with open(path, "r+b") as fh:
+                    fh.truncate(int(sizes.get(name, 0)))
+
+    def write_table(self, path: Path, kind: str, n_stages: int) -> None:
+        """The stages' journals of ``kind`` as one CSV (stages in order, runs by seed)."""
+        with atomic_open(path, "w") as out:
+            out.write(csv_header(TARGET_COLUMNS if kind == "targets" else STEP_COLUMNS))
+            for stage in range(n_stages):
+                for seed in self.seeds:
+                    src = self.out.root / self.name(stage, seed, kind)
+                    if src.exists():
+                        out.write(src.read_text())
 
 
 # ------------------------------------------------------------------------------------- outputs
@@ -113,35 +235,6 @@ def _git_commit() -> str:
         return out.stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
-
-
-def _write_outputs(out_dir: Path, spec: ExperimentSpec, results: list[LoopResult],
-                   step_logs: list[StepLog], command: str, wall_s: float,
-                   extra: dict | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
-    rows = [row for res in results for row in res.target_rows]
-    targets = pd.DataFrame(rows, columns=TARGET_COLUMNS)
-    write_csv(targets, out_dir / "targets.csv")
-    steps = pd.concat([log.frame() for log in step_logs], ignore_index=True) if step_logs \
-        else pd.DataFrame()
-    if spec.output.steps_csv:
-        write_csv(steps, out_dir / "steps.csv")
-    text = resolved_yaml(spec)
-    write_text_atomic(out_dir / "spec.resolved.yaml", text)
-    manifest = {
-        "command": command,
-        "experiment": spec.name,
-        "seeds": list(spec.runs.seeds),
-        "spec_sha256": hashlib.sha256(text.encode()).hexdigest(),
-        "git_commit": _git_commit(),
-        "versions": package_versions("dreach", "numpy", "numba", "pybullet", "placo", "pandas",
-                                     "nest-simulator"),
-        "wall_s": round(wall_s, 3),
-        "interrupted": any(r.interrupted for r in results),
-        "steps": [r.steps for r in results],
-    }
-    manifest.update(extra or {})
-    write_json_atomic(out_dir / "manifest.json", manifest)
-    return targets, steps
 
 
 def _progress(total: int | None, label: str) -> tuple[Callable, Callable]:
@@ -168,98 +261,191 @@ def _progress(total: int | None, label: str) -> tuple[Callable, Callable]:
     return on_step, progress.stop
 
 
-def _loop(controller, spec, arms, targets, phases, label, show_progress,
-          pacer: Pacer | None = None) -> tuple[LoopResult, StepLog]:
-    log = StepLog(enabled=spec.output.steps_csv)
-    on_step, close = (_progress(planned_targets(phases, len(arms)), label) if show_progress
-                      else (None, lambda: None))
-    try:
-        res = closed_loop(controller, arms, spec.robot.dof, targets, phases, spec.metrics,
-                          list(spec.runs.seeds), log, on_step=on_step, pacer=pacer)
-    finally:
-        close()
-    return res, log
+def spec_sha256(spec: ExperimentSpec) -> str:
+    """sha256 of the resolved spec (what ``--resume`` compares)."""
+    return hashlib.sha256(resolved_yaml(spec).encode()).hexdigest()
 
 
 # ------------------------------------------------------------------------------------ commands
-def train(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True) -> ExperimentResult:
+def train(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, **opts) -> ExperimentResult:
     """Learn on the training targets with the spec's schedule; write weights and results."""
-    return _execute(spec, out_dir, do_train=True, do_eval=False, show_progress=show_progress)
+    return _execute(spec, out_dir, "train", show_progress=show_progress, **opts)
 
 
 def evaluate(spec: ExperimentSpec, weights: Path, out_dir: Path, learning: str | None = None,
-             show_progress: bool = True) -> ExperimentResult:
+             show_progress: bool = True, **opts) -> ExperimentResult:
     """Score the test targets with learning frozen (default) or online, from a checkpoint."""
-    return _execute(spec, out_dir, do_train=False, do_eval=True, weights=weights,
-                    learning=learning, show_progress=show_progress)
+    return _execute(spec, out_dir, "evaluate", weights=weights, learning=learning,
+                    show_progress=show_progress, **opts)
 
 
-def run(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True,
-        realtime: bool = False) -> ExperimentResult:
+def run(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, realtime: bool = False,
+        **opts) -> ExperimentResult:
     """Train then evaluate every run seed, with the IK baseline beside it.
 
     ``realtime`` paces every SNN cycle to the wall clock (step_ms) and reports overruns.
+    Options: ``resume``, ``overwrite``, ``make_datasets`` (see :func:`_execute`).
     """
-    return _execute(spec, out_dir, do_train=True, do_eval=True, show_progress=show_progress,
-                    realtime=realtime)
+    return _execute(spec, out_dir, "run", show_progress=show_progress, realtime=realtime, **opts)
 
 
-def _execute(spec: ExperimentSpec, out_dir: Path, do_train: bool, do_eval: bool,
-             weights: Path | None = None, learning: str | None = None,
-             show_progress: bool = True, realtime: bool = False) -> ExperimentResult:
+def _execute(spec: ExperimentSpec, out_dir: Path, command: str, weights: Path | None = None,
+             learning: str | None = None, show_progress: bool = True, realtime: bool = False,
+             resume: bool = False, overwrite: bool = False, make_datasets: bool = False,
+             resume_hint: str = "") -> ExperimentResult:
+    """Check the inputs, claim ``out_dir``, run (or continue) the stages, write the outputs."""
     start = time.perf_counter()
-    pacer = Pacer(spec.network.step_ms / 1000.0) if realtime else None
-    out_dir = ensure_writable_dir(Path(out_dir))
     seeds = list(spec.runs.seeds)
-    # Everything that can fail on bad input is checked before the first simulated step.
-    train_targets = load_targets(spec, "train") if do_train else None
-    test_targets = load_targets(spec, "test", spec.evaluation.targets) if do_eval else None
+    sha = spec_sha256(spec)
+    if resume and spec.network.backend == "nest":
+        raise SpecError("network.backend: --resume needs the numba engine (NEST's state cannot be "
+                        "checkpointed)")
+    if resume and spec.robot.stepping == "dynamic":
+        raise SpecError("robot.stepping: --resume needs kinematic stepping (pybullet's dynamic "
+                        "state cannot be checkpointed)")
+    # Every input is checked before the output dir is touched or a step simulated.
+    do_train, do_eval = command in ("train", "run"), command in ("evaluate", "run")
+    split_targets = {}
+    if do_train:
+        split_targets["train"] = load_targets(spec, "train", make_datasets=make_datasets)
+    if do_eval:
+        split_targets["test"] = load_targets(spec, "test", spec.evaluation.targets, make_datasets)
     networks = make_networks(spec, seeds)
     if weights is not None:
         load_weights(networks, weights)
+    inputs = (weights, spec.dataset.train.path, spec.dataset.test.path)
+    out = OutputDir.claim(out_dir, command, sha, resume=resume, overwrite=overwrite,
+                          planned=(*OUTPUT_FILES, RESUME_DIR), inputs=inputs, resume_hint=resume_hint)
+    if out.resumed and out.manifest.get("status") == "complete":
+        return _result(out, start, None, None)
+    stages = command_stages(spec, command, len(split_targets.get("test", ())), learning)
+    journal = Journal(out, seeds, spec.output.steps_csv)
+    first, state = _restore(out, journal, networks, sha)
+    checkpoints = spec.network.backend == "numba" and spec.robot.stepping == "kinematic"
+    pacer = Pacer(spec.network.step_ms / 1000.0) if realtime else None
+    weights_stage = "train" if do_train else "test"
     arms = make_arms(spec, len(seeds))
-    results: list[LoopResult] = []
-    logs: list[StepLog] = []
+    signum = None
     try:
-        controller = SNNController(networks)
-        interrupted = False
-        if do_train:
-            res, log = _loop(controller, spec, arms, train_targets, train_phases(spec), "train",
-                             show_progress, pacer)
-            results.append(res)
-            logs.append(log)
-            interrupted = res.interrupted
-            save_weights(networks, out_dir / "weights.npz")
-        if do_eval and not interrupted:
-            phase: Phase = eval_phase(spec, len(test_targets), learning)
-            res, log = _loop(controller, spec, arms, test_targets, [phase], "test", show_progress,
-                             pacer)
-            results.append(res)
-            logs.append(log)
-            interrupted = res.interrupted
-            if not interrupted and spec.evaluation.baseline:
-                ik = IKController(arms[0].max_step_deg)
-                res, log = _loop(ik, spec, arms, test_targets, [phase], "ik baseline",
-                                 show_progress)
-                results.append(res)
-                logs.append(log)
-            if not do_train:
-                save_weights(networks, out_dir / "weights.npz")
+        with StopFlag() as stop:
+            for i in range(first, len(stages)):
+                stage = stages[i]
+                res = _run_stage(spec, stage, i, networks, arms, split_targets[stage.split], journal,
+                                 out, sha, state if i == first else None, stop, show_progress,
+                                 pacer if stage.controller == "snn" else None, checkpoints)
+                if res.interrupted:
+                    signum = stop.signum or res.signum or 2
+                    if res.clean and checkpoints:
+                        _checkpoint(out, journal, networks, sha, i, res.state)
+                    break
+                if stage.name == weights_stage:
+                    save_weights(networks, out.path("weights.npz"))
+                if checkpoints:
+                    _checkpoint(out, journal, networks, sha, i + 1, None)
     finally:
         for arm in arms:
             arm.close()
-    wall_s = time.perf_counter() - start
-    command = "run" if do_train and do_eval else ("train" if do_train else "evaluate")
-    targets, steps = _write_outputs(out_dir, spec, results, logs, command, wall_s,
-                             {"weights_in": str(weights) if weights else None,
-                              "realtime": pacer.stats() if pacer else None})
-    summary = summarize_targets(targets)
+    n_stages = len(stages)
+    journal.write_table(out.path("targets.csv"), "targets", n_stages)
+    if spec.output.steps_csv:
+        journal.write_table(out.path("steps.csv"), "steps", n_stages)
+    write_text_atomic(out.path("spec.resolved.yaml"), resolved_yaml(spec))
+    info = {"experiment": spec.name, "seeds": seeds, "git_commit": _git_commit(),
+            "versions": package_versions("dreach", "numpy", "numba", "pybullet", "placo", "pandas",
+                                         "nest-simulator"),
+            "weights_in": str(weights) if weights else None,
+            "realtime": pacer.stats() if pacer else None,
+            "wall_s": round(time.perf_counter() - start, 3)}
+    if signum is not None:
+        out.update(status="interrupted", **info)
+        return _result(out, start, pacer, signum)
+    targets = pd.read_csv(out.root / "targets.csv")
     if spec.output.plots and not targets.empty:
         from .plots import plot_run
 
-        plot_run(out_dir, targets, steps, spec)
-    return ExperimentResult(out_dir, targets, summary, any(r.interrupted for r in results), wall_s,
-                            pacer.stats() if pacer else None)
+        for name in ("reached.png", "fig9_joint0.png"):
+            out.path(name)
+        steps = pd.read_csv(out.root / "steps.csv") if spec.output.steps_csv else pd.DataFrame()
+        plot_run(out.root, targets, steps, spec)
+    out.update(status="complete", **info)
+    for name in [n for n in out.manifest["files"] if n.startswith(f"{RESUME_DIR}/")]:
+        (out.root / name).unlink(missing_ok=True)
+    out.update(files=[n for n in out.manifest["files"] if not n.startswith(f"{RESUME_DIR}/")])
+    if (out.root / RESUME_DIR).is_dir() and not any((out.root / RESUME_DIR).iterdir()):
+        (out.root / RESUME_DIR).rmdir()
+    return _result(out, start, pacer, None)
+
+
+def _run_stage(spec, stage: Stage, index: int, networks, arms, targets: TargetSet, journal: Journal,
+               out: OutputDir, sha: str, state_d: dict | None, stop, show_progress: bool,
+               pacer: Pacer | None, checkpoints: bool):
+    """One closed loop, its rows journaled and checkpointed at target boundaries."""
+    dof = spec.robot.dof
+    controller = SNNController(networks) if stage.controller == "snn" else \
+        IKController(arms[0].max_step_deg)
+    recorder = StepLog(enabled=spec.output.steps_csv)
+    state = None
+    if state_d is not None:
+        state = LoopState.from_state(state_d, arms, dof, targets, stage.phases, spec.metrics)
+    every_s = spec.output.checkpoint_s
+    last = [time.monotonic()]
+
+    def on_boundary(st: LoopState) -> None:
+        if checkpoints and time.monotonic() - last[0] >= every_s:
+            _checkpoint(out, journal, networks, sha, index, st, recorder)
+            last[0] = time.monotonic()
+
+    on_step, close = (_progress(planned_targets(stage.phases, len(arms)), stage.name)
+                      if show_progress else (None, lambda: None))
+    try:
+        res = closed_loop(controller, arms, dof, targets, stage.phases, spec.metrics,
+                          list(spec.runs.seeds), recorder, state=state, on_step=on_step,
+                          pacer=pacer, stop=stop, on_boundary=on_boundary)
+    finally:
+        close()
+        journal.append(index, recorder)
+    return res
+
+
+def _checkpoint(out: OutputDir, journal: Journal, networks, sha: str, stage: int,
+                state: LoopState | None, recorder: StepLog | None = None) -> None:
+    """Journal the recorder's rows, then write the state that continues from exactly there."""
+    if recorder is not None:
+        journal.append(stage, recorder)
+    meta = {"spec_sha256": sha, "stage": stage, "in_stage": state is not None,
+            "journal": journal.sizes()}
+    arrays = {f"net/{k}": v for k, v in networks.state_dict().items()}
+    if state is not None:
+        arrays.update(state.state_dict())
+    arrays["meta"] = np.array(json.dumps(meta, sort_keys=True))
+    write_npz_atomic(out.path(CHECKPOINT), arrays)
+
+
+def _restore(out: OutputDir, journal: Journal, networks, sha: str) -> tuple[int, dict | None]:
+    """(first stage, its loop state) from the checkpoint of a resumed dir; journals cut to it."""
+    path = out.root / CHECKPOINT
+    if not out.resumed or not path.exists():
+        journal.truncate({})
+        return 0, None
+    d = read_npz(path, "resume checkpoint")
+    try:
+        meta = json.loads(str(d["meta"]))
+        stage, in_stage, sizes = int(meta["stage"]), bool(meta["in_stage"]), dict(meta["journal"])
+    except (KeyError, ValueError, TypeError):
+        raise OutputError(f"{path}: damaged resume checkpoint; pass --overwrite to start over") from None
+    if meta.get("spec_sha256") != sha:
+        raise OutputError(f"{path}: written for another spec (sha256 differs); pass --overwrite")
+    networks.load_state_dict({k[4:]: v for k, v in d.items() if k.startswith("net/")})
+    journal.truncate(sizes)
+    return stage, ({k: v for k, v in d.items() if not k.startswith(("net/", "meta"))}
+                   if in_stage else None)
+
+
+def _result(out: OutputDir, start: float, pacer: Pacer | None, signum: int | None) -> ExperimentResult:
+    path = out.root / "targets.csv"
+    targets = pd.read_csv(path) if path.exists() else pd.DataFrame(columns=TARGET_COLUMNS)
+    return ExperimentResult(out.root, targets, summarize_targets(targets), signum is not None,
+                            time.perf_counter() - start, pacer.stats() if pacer else None, signum)
 
 
 def summary_table(summary: pd.DataFrame) -> str:

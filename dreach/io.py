@@ -84,3 +84,256 @@ def package_versions(*names: str) -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[name] = "missing"
     return out
+
+
+# ------------------------------------------------------------------------------ stable .npz
+def write_npz_atomic(path: str | os.PathLike[str], arrays: dict) -> None:
+    """Write ``arrays`` as an uncompressed .npz with fixed zip timestamps and sorted keys.
+
+    ``np.savez`` stamps each member with the current time, so equal arrays give other bytes a
+    second later; this writer gives the same bytes for the same arrays (and ``np.load`` reads it).
+    """
+    import zipfile
+
+    import numpy as np
+
+    with atomic_open(path, "wb") as handle, zipfile.ZipFile(handle, "w", zipfile.ZIP_STORED) as zf:
+        for key in sorted(arrays):
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.external_attr = 0o644 << 16
+            with zf.open(info, "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(arrays[key]), allow_pickle=False)
+
+
+def read_npz(path: str | os.PathLike[str], what: str = "checkpoint") -> dict:
+    """Every array of an .npz (no pickles); WeightsError naming the file if it cannot be read."""
+    import zipfile
+
+    import numpy as np
+
+    from .exceptions import WeightsError
+
+    p = Path(path)
+    if p.is_dir():
+        raise WeightsError(f"{p}: is a directory, expected a {what} (.npz)")
+    try:
+        with np.load(p, allow_pickle=False) as npz:
+            out = {k: npz[k] for k in npz.files}
+    except FileNotFoundError:
+        raise WeightsError(f"{p}: {what} file not found") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, RuntimeError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise WeightsError(f"{p}: not a readable .npz {what} ({first})") from None
+    if not out:
+        raise WeightsError(f"{p}: the .npz holds no arrays; expected a dreach {what}")
+    return out
+
+
+# ------------------------------------------------------------------------ owned output dirs
+MANIFEST = "manifest.json"
+MANIFEST_FORMAT = "dreach-output-dir"
+# Files every dreach version before manifests listed their files wrote (removable by --overwrite).
+LEGACY_FILES = ("targets.csv", "steps.csv", "weights.npz", "spec.resolved.yaml", MANIFEST,
+                "reached.png", "fig9_joint0.png", "fig8.csv", "fig8.png", "bench.csv", "bench.json",
+                "bench.png", "bench.md")
+
+
+class OutputDir:
+    """An output directory owned by one run: its manifest lists every file dreach wrote there.
+
+    :meth:`claim` refuses a directory that holds another run's outputs unless asked to resume it
+    (same command and spec sha256) or to overwrite it (which removes only the listed files).
+    Every file is registered (manifest rewritten) before it is written, so a kill at any moment
+    leaves nothing that a later ``--overwrite`` or ``--resume`` does not find, and temporary
+    files of registered names (``.NAME.*.tmp``) are removed on every claim.
+    """
+
+    def __init__(self, path: Path, manifest: dict, resumed: bool) -> None:
+        self.root = path
+        self.manifest = manifest
+        self.resumed = resumed
+
+    # ---------------------------------------------------------------------- claiming
+    @classmethod
+    def claim(cls, path: str | os.PathLike[str], command: str, spec_sha256: str, *,
+              resume: bool = False, overwrite: bool = False, planned: tuple[str, ...] = (),
+              inputs: tuple[str | os.PathLike[str], ...] = (), resume_hint: str = "") -> OutputDir:
+        """Take ``path`` for a run of ``command`` (see the class docstring); OutputError if not."""
+        root = Path(path)
+        if root.exists() and not root.is_dir():
+            raise OutputError(f"{root}: is a file, expected an output directory")
+        ensure_writable_dir(root)
+        old = cls._read_manifest(root)
+        listed = set(old["files"]) if old else set()
+        touched = {(root / n).resolve() for n in (*planned, *listed, MANIFEST)}
+        for inp in inputs:
+            if inp is not None and Path(inp).resolve() in touched:
+                raise OutputError(f"{inp}: is an input of this command and a file dreach writes in "
+                                  f"{root}; give another --out (inputs are never modified)")
+        if old is None:
+            if resume:
+                raise OutputError(f"{root}: nothing to resume (no {MANIFEST} of an earlier run); "
+                                  "drop --resume to start")
+            taken = [n for n in planned if (root / n).exists()]
+            if taken:
+                raise OutputError(f"{root}: holds {taken[0]}, not written by dreach (no {MANIFEST}); "
+                                  "give another --out")
+            return cls._fresh(root, command, spec_sha256)
+        if resume:
+            if old.get("command") != command or old.get("spec_sha256") != spec_sha256:
+                what = ("command " + str(old.get("command"))) if old.get("command") != command \
+                    else "spec (its sha256 differs)"
+                raise OutputError(f"{root}: cannot resume: the earlier run used another {what}; "
+                                  "pass --overwrite to start over or give another --out")
+            out = cls(root, old, resumed=True)
+            out.remove_temporaries()
+            return out
+        if overwrite:
+            cls(root, old, resumed=False).remove_files()
+            return cls._fresh(root, command, spec_sha256)
+        status = old.get("status", "complete")
+        raise OutputError(f"{root}: holds the outputs of another run ({old.get('command')}, {status}); "
+                          f"pass --resume to continue it{resume_hint}, --overwrite to replace it "
+                          "(removes only the files dreach wrote there), or give another --out")
+
+    @classmethod
+    def _fresh(cls, root: Path, command: str, spec_sha256: str) -> OutputDir:
+        out = cls(root, {"format": MANIFEST_FORMAT, "command": command, "spec_sha256": spec_sha256,
+                         "status": "running", "files": [MANIFEST]}, resumed=False)
+        out.save_manifest()
+        return out
+
+    @staticmethod
+    def _read_manifest(root: Path) -> dict | None:
+        path = root / MANIFEST
+        if not path.exists():
+            return None
+        try:
+            data = json.loads(path.read_bytes().decode("utf-8"))
+        except (OSError, ValueError, UnicodeDecodeError):
+            raise OutputError(f"{path}: damaged manifest; remove the directory's dreach files by "
+                              "hand or give another --out") from None
+        if not isinstance(data, dict):
+            raise OutputError(f"{path}: not a dreach manifest; give another --out")
+        files = data.get("files")
+        if files is None:  # written before manifests listed their files
+            files = [n for n in LEGACY_FILES if (root / n).exists()] + [MANIFEST]
+        if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+            raise OutputError(f"{path}: files: not a list of names; give another --out")
+        data["files"] = sorted(set(files) | {MANIFEST})
+        return data
+
+    # ---------------------------------------------------------------------- files
+    def path(self, name: str) -> Path:
+        """The path of output ``name`` (relative), registered in the manifest before any write."""
+        if Path(name).is_absolute() or ".." in Path(name).parts:
+            raise OutputError(f"{name}: output names must stay inside {self.root}")
+        if name not in self.manifest["files"]:
+            self.manifest["files"] = sorted({*self.manifest["files"], name})
+            self.save_manifest()
+        target = self.root / name
+        if target.is_dir():
+            raise OutputError(f"{target}: is a directory, expected a file name free for dreach")
+        return target
+
+    def update(self, **fields: Any) -> None:
+        """Set manifest fields (status, wall_s, ...) and rewrite it atomically."""
+        self.manifest.update(fields)
+        self.save_manifest()
+
+    def save_manifest(self) -> None:
+        """Rewrite manifest.json atomically."""
+        write_json_atomic(self.root / MANIFEST, self.manifest)
+
+    def remove_temporaries(self) -> None:
+        """Remove leftover temporary files of every registered name (a killed run's)."""
+        for name in self.manifest["files"]:
+            p = self.root / name
+            if p.parent.is_dir():
+                for tmp in p.parent.glob(f".{p.name}.*.tmp"):
+                    with contextlib.suppress(OSError):
+                        tmp.unlink()
+
+    def remove_files(self) -> None:
+        """Remove every file the manifest lists (and their temporaries, then empty subdirs)."""
+        self.remove_temporaries()
+        dirs = set()
+        for name in self.manifest["files"]:
+            p = self.root / name
+            if p.is_file() or p.is_symlink():
+                try:
+                    p.unlink()
+                except OSError as exc:
+                    raise OutputError(f"{p}: cannot remove ({exc.strerror})") from None
+            if len(Path(name).parts) > 1:
+                dirs.add(p.parent)
+        for d in sorted(dirs, key=lambda x: -len(x.parts)):
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        self.manifest["files"] = [MANIFEST]
+
+
+# ------------------------------------------------------------------------------------ signals
+class Interrupted(KeyboardInterrupt):
+    """A stop asked by a signal (SIGINT, SIGTERM, SIGHUP); ``exit_code`` is 128 + its number."""
+
+    def __init__(self, signum: int) -> None:
+        import signal
+
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+        self.exit_code = 128 + signum
+
+
+class StopFlag:
+    """Turns SIGINT/SIGTERM/SIGHUP into a request the closed loop reads between cycles.
+
+    Inside ``with StopFlag() as stop:`` the first signal only sets ``stop.signum`` (the loop ends
+    after the current cycle and writes a checkpoint); a second one raises :class:`Interrupted`.
+    Outside, :func:`install_signal_handlers` makes every one of them raise at once.
+    """
+
+    SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict = {}
+
+    def __bool__(self) -> bool:
+        return self.signum is not None
+
+    def _handler(self, signum, frame) -> None:
+        if self.signum is not None:
+            raise Interrupted(signum)
+        self.signum = signum
+
+    def __enter__(self) -> StopFlag:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for name in self.SIGNALS:
+                if hasattr(signal, name):
+                    sig = getattr(signal, name)
+                    self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+
+def _raise_interrupted(signum, frame) -> None:
+    raise Interrupted(signum)
+
+
+def install_signal_handlers() -> None:
+    """SIGTERM and SIGHUP raise :class:`Interrupted` like SIGINT (so ``finally`` blocks run)."""
+    import signal
+
+    for name in StopFlag.SIGNALS:
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), _raise_interrupted)

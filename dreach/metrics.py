@@ -53,6 +53,25 @@ def sigma(angle_deg: np.ndarray, target_deg: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------ reach rules
+def ee_errors(pos_m: np.ndarray, quat_xyzw: np.ndarray, target_pos_m: np.ndarray,
+              target_quat_xyzw: np.ndarray) -> tuple[float, float]:
+    """End-effector errors against a target pose: position in [mm], rotation angle in [deg].
+
+    The rotation error is the angle of the rotation between the two unit quaternions (x, y, z, w),
+    2 acos |<q_a, q_b>|, so q and -q (the same rotation) give 0.
+    """
+    pos_err_mm = 1000.0 * float(np.linalg.norm(np.asarray(pos_m) - np.asarray(target_pos_m)))
+    qa = np.asarray(quat_xyzw, dtype=np.float64)
+    qb = np.asarray(target_quat_xyzw, dtype=np.float64)
+    dot = abs(float(np.dot(qa / np.linalg.norm(qa), qb / np.linalg.norm(qb))))
+    return pos_err_mm, float(np.degrees(2.0 * np.arccos(min(1.0, dot))))
+
+
+TRACKER_ARRAYS = ("away", "hold", "misses", "steps", "done", "reached", "truncated", "last_at_target",
+                  "steps_to_reach", "final_dist_deg", "final_sigma_deg", "_sum_dist_deg",
+                  "_sum_sigma_deg")
+
+
 def check_goal(goal: str) -> str:
     """Return ``goal`` if it is a known reach criterion, else raise SpecError naming the allowed."""
     if goal not in GOALS:
@@ -184,6 +203,19 @@ class ReachTracker:
             (self.final_sigma_deg, np.nan), (self._sum_dist_deg, 0.0), (self._sum_sigma_deg, 0.0),
         ):
             arr[mask] = value
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """Every per-run counter (copies): what a checkpoint needs to continue bit for bit."""
+        return {k: getattr(self, k).copy() for k in TRACKER_ARRAYS}
+
+    def load_state_dict(self, d: dict) -> None:
+        """Restore :meth:`state_dict` (shapes and dtypes must match)."""
+        for k in TRACKER_ARRAYS:
+            cur = getattr(self, k)
+            new = np.asarray(d[k])
+            if new.shape != cur.shape:
+                raise ValueError(f"tracker state {k}: shape {new.shape}, expected {cur.shape}")
+            cur[...] = new
 
     @property
     def mean_dist_deg(self) -> np.ndarray:

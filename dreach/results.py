@@ -21,11 +21,16 @@ FLOAT_FORMAT = "%.6f"
 
 
 class StepLog:
-    """Per-step, per-joint rows, stored as column chunks (one chunk per step) until written."""
+    """The step recorder the runner attaches: per-step, per-joint rows and per-target rows.
+
+    Step rows are stored as column chunks (one chunk per step) until :meth:`frame` or
+    :meth:`take` turns them into a table; target rows as dicts.
+    """
 
     def __init__(self, enabled: bool = True) -> None:
         self.enabled = enabled
         self._chunks: list[dict[str, np.ndarray]] = []
+        self.targets: list[dict] = []
 
     def add(self, meta: dict[str, np.ndarray], per_joint: dict[str, np.ndarray]) -> None:
         """Add one step for R runs: ``meta`` columns have shape (R,), ``per_joint`` (R, J)."""
@@ -40,13 +45,24 @@ class StepLog:
             chunk[k] = np.asarray(v).reshape(-1)
         self._chunks.append(chunk)
 
+    def add_target(self, row: dict) -> None:
+        """Add one finished target (a targets.csv row)."""
+        self.targets.append(row)
+
     def frame(self) -> pd.DataFrame:
-        """All rows as a DataFrame in STEP_COLUMNS order."""
+        """All step rows as a DataFrame in STEP_COLUMNS order."""
         if not self._chunks:
             return pd.DataFrame({c: [] for c in STEP_COLUMNS})
         names = STEP_COLUMNS + ["_seq"]
         cols = {c: np.concatenate([ch[c] for ch in self._chunks]) for c in names}
         return sort_steps(pd.DataFrame(cols)[names])
+
+    def take(self) -> tuple[pd.DataFrame, pd.DataFrame]:
+        """(target rows, step rows) recorded since the last take, and forget them."""
+        targets = pd.DataFrame(self.targets, columns=TARGET_COLUMNS)
+        steps = self.frame()
+        self._chunks, self.targets = [], []
+        return targets, steps
 
 
 def sort_steps(frame: pd.DataFrame) -> pd.DataFrame:
@@ -57,6 +73,19 @@ def sort_steps(frame: pd.DataFrame) -> pd.DataFrame:
     keys = ["controller", "seed", "_seq", "step", "joint"]
     frame = frame.sort_values(keys, kind="stable").drop(columns="_seq")
     return frame.reset_index(drop=True)
+
+
+def csv_header(columns: list[str]) -> str:
+    """The header line pandas writes for ``columns``."""
+    return ",".join(columns) + "\n"
+
+
+def csv_rows(frame: pd.DataFrame) -> str:
+    """``frame``'s rows as CSV text without header, formatted exactly as :func:`write_csv` does."""
+    if frame.empty:
+        return ""
+    return frame.to_csv(None, index=False, header=False, float_format=FLOAT_FORMAT,
+                        lineterminator="\n")
 
 
 def write_csv(frame: pd.DataFrame, path: Path) -> None:

@@ -1,18 +1,21 @@
 """The closed loop of paper Fig. 6: encode, simulate, decode, command the arm, reward, score.
 
-B independent runs (one per seed) step together: one engine call advances every run's
-networks by one 150 ms cycle. Each run moves through its own phases and targets at its own pace.
+B independent runs (one per seed) step together, each through its own phases and targets at its
+own pace (:class:`Schedule`); a run that has finished waits without being stepped, so its rows do
+not depend on its batch-mates. The :class:`LoopState` between two cycles is what a checkpoint saves.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
 from .baseline import IKBaselineController
-from .metrics import ReachTracker, dist_deg, mean_over_joints, sigma_over_joints
+from .batch import RunNetworks
+from .metrics import ReachTracker, dist_deg, ee_errors, mean_over_joints, sigma_over_joints
 from .results import StepLog
 from .reward import compute_reward
 from .spec import ExperimentSpec, MetricsSpec
@@ -70,7 +73,7 @@ class TargetSet:
 
 @dataclass
 class StepOut:
-    """What a controller did in one cycle, per run and joint."""
+    """What a controller did in one cycle, per run and joint (inactive runs: zeros)."""
 
     delta_deg: np.ndarray
     s_up: np.ndarray
@@ -80,21 +83,36 @@ class StepOut:
     w_mean_down: np.ndarray
 
 
+class Controller(Protocol):
+    """What the loop drives: one cycle of every active run from its angles, targets and rewards."""
+
+    name: str
+
+    def step(self, active: np.ndarray, angle_deg: np.ndarray, target_deg: np.ndarray,
+             reward_up: np.ndarray, reward_down: np.ndarray, plastic: np.ndarray) -> StepOut:
+        """Args: active, plastic: (B,) bool; the others (B, dof) in [deg] or dopamine levels."""
+
+
 class SNNController:
-    """The paper's controller: the per-joint dopamine-STDP networks (numba or NEST engine)."""
+    """The paper's controller: the per-joint dopamine-STDP networks (numba or NEST engine).
+
+    With :class:`~dreach.batch.RunNetworks` (one engine per run) only active runs are stepped;
+    a single batched engine (NEST) steps every run, waiting ones with learning off.
+    """
 
     name = "snn"
 
     def __init__(self, networks) -> None:
         self.networks = networks
 
-    def step(self, angle_deg, target_deg, reward_up, reward_down, plastic) -> StepOut:
-        """One cycle of every run's networks; dtheta = gain * (S_up - S_down)."""
-        res = self.networks.step(angle_deg, target_deg, reward_up, reward_down, plastic)
+    def step(self, active, angle_deg, target_deg, reward_up, reward_down, plastic) -> StepOut:
+        """One cycle of the runs' networks; dtheta = gain * (S_up - S_down)."""
+        if isinstance(self.networks, RunNetworks):
+            res = self.networks.step(angle_deg, target_deg, reward_up, reward_down, plastic, active)
+        else:
+            res = self.networks.step(angle_deg, target_deg, reward_up, reward_down, plastic & active)
         w_up, w_down = self.networks.weight_means()
-        return StepOut(
-            res.delta_deg, res.s_up, res.s_down, res.dopamine.sum(axis=-1), w_up, w_down
-        )
+        return StepOut(res.delta_deg, res.s_up, res.s_down, res.dopamine.sum(axis=-1), w_up, w_down)
 
 
 class IKController:
@@ -106,7 +124,7 @@ class IKController:
     def __init__(self, max_step_deg: float) -> None:
         self.baseline = IKBaselineController(max_step_deg)
 
-    def step(self, angle_deg, target_deg, reward_up, reward_down, plastic) -> StepOut:
+    def step(self, active, angle_deg, target_deg, reward_up, reward_down, plastic) -> StepOut:
         """One speed-limited step toward the IK solution (no network, no learning)."""
         delta = self.baseline.act(angle_deg, target_deg) - angle_deg
         zeros = np.zeros_like(delta)
@@ -148,205 +166,260 @@ class Pacer:
                 "period_ms": 1000.0 * self.period_s}
 
 
+class Schedule:
+    """Where each run is in its phases: phase, target pointer and counters, all (B,) arrays.
+
+    Each run moves to its next phase when the current one's length (targets or steps) is used up,
+    at its own pace; ``finished`` runs wait. :meth:`state_dict` is what a checkpoint saves.
+    """
+
+    ARRAYS = ("phase_ix", "ptr", "done_in_phase", "steps_in_phase", "step_in_target", "seq",
+              "finished")
+
+    def __init__(self, phases: list[Phase], n_runs: int) -> None:
+        self.phases = phases
+        for name in self.ARRAYS[:-1]:
+            setattr(self, name, np.zeros(n_runs, dtype=np.int64))
+        self.finished = np.zeros(n_runs, dtype=bool)
+        self._name = np.array([p.name for p in phases], dtype=object)
+        self._reward = np.array([p.reward for p in phases], dtype=object)
+        self._goal = np.array([p.goal for p in phases], dtype=object)
+
+    def phase(self, b: int) -> Phase:
+        """Run ``b``'s current phase (its last one once finished)."""
+        return self.phases[min(int(self.phase_ix[b]), len(self.phases) - 1)]
+
+    def labels(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Phase name, reward and goal of the runs in ``rows`` (bool mask)."""
+        live = np.minimum(self.phase_ix, len(self.phases) - 1)[rows]
+        return self._name[live], self._reward[live], self._goal[live]
+
+    def rewards(self) -> np.ndarray:
+        """(B,) reward function of every run's current phase."""
+        return self._reward[np.minimum(self.phase_ix, len(self.phases) - 1)]
+
+    def count_step(self, b: int, target_done: bool) -> bool:
+        """Count one step of run ``b`` (and its target if done); True when its phase is used up."""
+        self.step_in_target[b] += 1
+        self.steps_in_phase[b] += 1
+        if target_done:
+            self.done_in_phase[b] += 1
+            self.ptr[b] += 1
+        p = self.phase(b)
+        return bool((p.targets is not None and self.done_in_phase[b] >= p.targets)
+                    or (p.steps is not None and self.steps_in_phase[b] >= p.steps))
+
+    def next_phase(self, b: int) -> bool:
+        """Move run ``b`` to its next phase; False (and finished) when there is none."""
+        self.phase_ix[b] += 1
+        self.done_in_phase[b] = 0
+        self.steps_in_phase[b] = 0
+        self.finished[b] = self.phase_ix[b] >= len(self.phases)
+        return not self.finished[b]
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """The counters (copies)."""
+        return {k: getattr(self, k).copy() for k in self.ARRAYS}
+
+    def load_state_dict(self, d: dict) -> None:
+        """Restore :meth:`state_dict`."""
+        for k in self.ARRAYS:
+            getattr(self, k)[...] = np.asarray(d[k])
+
+
+@dataclass
+class LoopState:
+    """Everything the loop carries from one cycle to the next, per run: the resume state."""
+
+    schedule: Schedule
+    tracker: ReachTracker
+    q: np.ndarray  # (B, n_joints) arm angles [deg]
+    target_full: np.ndarray  # (B, n_joints) IK angles of each run's target [deg]
+    target_ix: np.ndarray  # (B,) row of the target in the TargetSet
+    prev_dist: np.ndarray  # (B, dof) distance before the last move [deg]
+    reward_up: np.ndarray  # (B, dof) dopamine for the next cycle
+    reward_down: np.ndarray
+    step: int = 0
+    ARRAYS = ("q", "target_full", "target_ix", "prev_dist", "reward_up", "reward_down")
+
+    @classmethod
+    def start(cls, arms: list, dof: int, targets: TargetSet, phases: list[Phase],
+              metrics: MetricsSpec) -> LoopState:
+        """Arms at their start pose, every run on its first target."""
+        n, n_full = len(arms), arms[0].n_joints
+        st = cls(Schedule(phases, n), ReachTracker(n, metrics), np.array([a.reset() for a in arms]),
+                 np.zeros((n, n_full)), np.zeros(n, dtype=np.int64), np.zeros((n, dof)),
+                 np.zeros((n, dof)), np.zeros((n, dof)))
+        for b in range(n):
+            st.set_target(b, arms, targets)
+        return st
+
+    def set_target(self, b: int, arms: list, targets: TargetSet) -> None:
+        """Run ``b`` takes its next target (cyclically); undriven joints sit at their IK angle."""
+        dof = self.prev_dist.shape[1]
+        tix = int(self.schedule.ptr[b] % len(targets))
+        self.target_ix[b] = tix
+        self.target_full[b] = targets.q_deg[tix]
+        self.q[b, dof:] = self.target_full[b, dof:]
+        arms[b].set_joint_angles_deg(self.q[b])
+        self.prev_dist[b] = np.abs(self.q[b, :dof] - self.target_full[b, :dof])
+        self.reward_up[b] = self.reward_down[b] = 0.0
+        self.schedule.step_in_target[b] = 0
+        self.tracker.restart(self._only(b), self.schedule.phase(b).goal)
+
+    def end_phase(self, b: int) -> bool:
+        """Run ``b`` leaves its phase (a reward earned under it is not delivered); False if done."""
+        self.reward_up[b] = self.reward_down[b] = 0.0
+        return self.schedule.next_phase(b)
+
+    def _only(self, b: int) -> np.ndarray:
+        return np.arange(len(self.q)) == b
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """Arrays of the loop, its schedule and tracker under prefixes (copies)."""
+        d = {f"loop/{k}": getattr(self, k).copy() for k in self.ARRAYS}
+        d["loop/step"] = np.array(self.step, dtype=np.int64)
+        d.update({f"schedule/{k}": v for k, v in self.schedule.state_dict().items()})
+        d.update({f"tracker/{k}": v for k, v in self.tracker.state_dict().items()})
+        return d
+
+    @classmethod
+    def from_state(cls, d: dict, arms: list, dof: int, targets: TargetSet, phases: list[Phase],
+                   metrics: MetricsSpec) -> LoopState:
+        """The loop as :meth:`state_dict` left it; the arms are put back where they were."""
+        st = cls.start(arms, dof, targets, phases, metrics)
+        for k in cls.ARRAYS:
+            getattr(st, k)[...] = np.asarray(d[f"loop/{k}"])
+        st.step = int(np.asarray(d["loop/step"]))
+        st.schedule.load_state_dict({k: d[f"schedule/{k}"] for k in Schedule.ARRAYS})
+        st.tracker.load_state_dict({k.removeprefix("tracker/"): v for k, v in d.items()
+                                    if k.startswith("tracker/")})
+        for b, arm in enumerate(arms):
+            arm.set_joint_angles_deg(st.q[b])
+        return st
+
+
 @dataclass
 class LoopResult:
-    """Rows of every finished target, and whether the loop was interrupted."""
+    """Rows of every target finished in this call, and whether (and how) the loop was stopped.
+
+    ``interrupted`` with ``clean`` True: stopped between two cycles (the state is consistent
+    and can be checkpointed); False: an exception cut a cycle short.
+    """
 
     target_rows: list[dict] = field(default_factory=list)
     interrupted: bool = False
+    clean: bool = True
     steps: int = 0
+    state: LoopState | None = None
+    signum: int | None = None
 
 
-def _rot_err_deg(q_a: np.ndarray, q_b: np.ndarray) -> float:
-    """Angle (deg) of the rotation between two unit quaternions (x, y, z, w)."""
-    dot = abs(float(np.dot(q_a / np.linalg.norm(q_a), q_b / np.linalg.norm(q_b))))
-    return float(np.degrees(2.0 * np.arccos(min(1.0, dot))))
+def target_row(controller: str, seed: int, phase: Phase, target_id: int, dof: int, reached: bool,
+               steps_to_reach: float, q_deg: np.ndarray, target_deg: np.ndarray,
+               pose: tuple[np.ndarray, np.ndarray], target_pose: tuple[np.ndarray, np.ndarray]) -> dict:
+    """One targets.csv row: how the target ended and the joint and end-effector errors left."""
+    dist = dist_deg(q_deg[:dof], target_deg[:dof])
+    pos_err_mm, rot_err_deg = ee_errors(*pose, *target_pose)
+    return {"controller": controller, "seed": seed, "phase": phase.name, "reward": phase.reward,
+            "goal": phase.goal, "target_id": target_id, "dof": dof, "reached": int(reached),
+            "steps_to_reach": steps_to_reach, "mean_dist_deg": float(mean_over_joints(dist)),
+            "sigma_deg": float(sigma_over_joints(dist)), "ee_pos_err_mm": pos_err_mm,
+            "ee_rot_err_deg": rot_err_deg}
 
 
-def closed_loop(
-    controller,
-    arms: list,
-    dof: int,
-    targets: TargetSet,
-    phases: list[Phase],
-    metrics: MetricsSpec,
-    seeds: list[int],
-    step_log: StepLog,
-    on_step=None,
-    pacer: Pacer | None = None,
-) -> LoopResult:
+def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: list[Phase],
+                metrics: MetricsSpec, seeds: list[int], recorder: StepLog, *,
+                state: LoopState | None = None, on_step=None, pacer: Pacer | None = None,
+                stop=None, on_boundary=None) -> LoopResult:
     """Run ``phases`` for every run (one arm and seed each) and score every target.
 
+    Per cycle: the controller steps the active runs, the arms move (driven joints only), the
+    recorder gets one row per run and joint, each run's reward for the next cycle is computed
+    from its phase's function, the tracker counts the step, and the schedule moves each run to
+    its next target or phase (a phase cut by its step count scores the target it cuts).
+
     Args:
-        controller: an object with ``name`` and ``step(angle, target, r_up, r_down, plastic)``.
-        arms: one Arm per run; the first ``dof`` joints are driven, the others sit at the IK angle.
-        dof: joints driven by the controller.
-        targets: the targets, taken in order (and cyclically) across the phases.
-        phases: the schedule; each run moves to the next phase when its length is used up.
-        metrics: the reach rules.
-        seeds: one per run (only used to label rows).
-        step_log: receives one row per run, step and joint.
-        on_step: optional callback ``(n_done_targets, step)`` for progress display.
-        pacer: optional :class:`Pacer` that holds every cycle to the wall clock.
+        controller: a :class:`Controller`. arms: one Arm per run. dof: joints driven.
+        targets: taken in order (and cyclically) across the phases. seeds: one per run (labels).
+        recorder: receives step rows (``add``) and target rows (``add_target``).
+        state: continue from this :class:`LoopState` (a checkpoint) instead of the start.
+        on_step: ``(n_done, step)`` after every cycle (progress). pacer: holds cycles to the clock.
+        stop: truthy when the loop should end after the current cycle (a signal arrived).
+        on_boundary: ``(state)`` after every cycle in which a run ended a target (checkpoints).
     """
-    n_runs = len(arms)
-    n_full = arms[0].n_joints
-    result = LoopResult()
-    q = np.zeros((n_runs, n_full))
-    for b, arm in enumerate(arms):
-        q[b] = arm.reset()
-    target_full = np.zeros((n_runs, n_full))
-    target_ix = np.zeros(n_runs, dtype=np.int64)
-    ptr = np.zeros(n_runs, dtype=np.int64)
-    phase_ix = np.zeros(n_runs, dtype=np.int64)
-    done_in_phase = np.zeros(n_runs, dtype=np.int64)
-    steps_in_phase = np.zeros(n_runs, dtype=np.int64)
-    step_in_target = np.zeros(n_runs, dtype=np.int64)
-    seq = np.zeros(n_runs, dtype=np.int64)
-    finished = np.zeros(n_runs, dtype=bool)
-    prev_dist = np.zeros((n_runs, dof))
-    reward_up = np.zeros((n_runs, dof))
-    reward_down = np.zeros((n_runs, dof))
-    tracker = ReachTracker(n_runs, metrics)
-    seeds_arr = np.asarray(seeds, dtype=np.int64)
-    # per-phase labels as arrays, indexed by each run's phase (finished runs keep their last one)
-    phase_name = np.array([p.name for p in phases], dtype=object)
-    phase_reward = np.array([p.reward for p in phases], dtype=object)
-    phase_goal = np.array([p.goal for p in phases], dtype=object)
-    n_done = 0
-
-    def goal_of(b: int) -> str:
-        return phases[phase_ix[b]].goal
-
-    def set_target(b: int) -> None:
-        tix = int(ptr[b] % len(targets))
-        target_ix[b] = tix
-        target_full[b] = targets.q_deg[tix]
-        q[b, dof:] = target_full[b, dof:]  # joints the network does not drive sit at their IK angle
-        arms[b].set_joint_angles_deg(q[b])
-        prev_dist[b] = np.abs(q[b, :dof] - target_full[b, :dof])
-        reward_up[b] = 0.0
-        reward_down[b] = 0.0
-        step_in_target[b] = 0
-        tracker.restart(np.arange(n_runs) == b, goal_of(b))
-
-    def record_target(b: int, reached: bool, steps_to_reach: float) -> None:
-        nonlocal n_done
-        phase = phases[phase_ix[b]]
-        dist = dist_deg(q[b, :dof], target_full[b, :dof])
-        pos, quat = arms[b].fk_deg(q[b])
-        tix = target_ix[b]
-        result.target_rows.append({
-            "controller": controller.name,
-            "seed": int(seeds_arr[b]),
-            "phase": phase.name,
-            "reward": phase.reward,
-            "goal": phase.goal,
-            "target_id": int(targets.ids[tix]),
-            "dof": dof,
-            "reached": int(reached),
-            "steps_to_reach": steps_to_reach,
-            "mean_dist_deg": float(mean_over_joints(dist)),
-            "sigma_deg": float(sigma_over_joints(dist)),
-            "ee_pos_err_mm": 1000.0 * float(np.linalg.norm(pos - targets.pos_m[tix])),
-            "ee_rot_err_deg": _rot_err_deg(quat, targets.quat_xyzw[tix]),
-        })
-        seq[b] += 1
-        n_done += 1
-
-    def next_phase(b: int) -> bool:
-        reward_up[b] = 0.0  # a reward earned under the old phase's function is not delivered
-        reward_down[b] = 0.0
-        phase_ix[b] += 1
-        done_in_phase[b] = 0
-        steps_in_phase[b] = 0
-        if phase_ix[b] >= len(phases):
-            finished[b] = True
-            return False
-        return True
-
-    for b in range(n_runs):
-        set_target(b)
-
-    step = 0
+    st = state if state is not None else LoopState.start(arms, dof, targets, phases, metrics)
+    sched, tracker, q = st.schedule, st.tracker, st.q
+    result = LoopResult(state=st)
     try:
-        while not finished.all():
-            active = ~finished
-            live = np.minimum(phase_ix, len(phases) - 1)
-            kinds = phase_reward[live]
-            plastic = active & (kinds != "none")
-            angle = q[:, :dof]
-            target = target_full[:, :dof]
-            out = controller.step(angle, target, reward_up, reward_down, plastic)
+        while not sched.finished.all() and not stop:
+            active = ~sched.finished
+            kinds = sched.rewards()
+            target = st.target_full[:, :dof]
+            out = controller.step(active, q[:, :dof], target, st.reward_up, st.reward_down,
+                                  active & (kinds != "none"))
             for b in np.flatnonzero(active):
                 cmd = q[b].copy()
-                cmd[:dof] = q[b, :dof] + out.delta_deg[b]
+                cmd[:dof] += out.delta_deg[b]
                 q[b] = arms[b].command(cmd)
             dist = dist_deg(q[:, :dof], target)
-            step_log.add(
-                {
-                    "controller": np.full(active.sum(), controller.name, dtype=object),
-                    "seed": seeds_arr[active],
-                    "phase": phase_name[live[active]],
-                    "reward": kinds[active],
-                    "goal": phase_goal[live[active]],
-                    "target_id": targets.ids[target_ix[active]],
-                    "step": step_in_target[active],
-                    "_seq": seq[active],
-                },
-                {
-                    "angle_deg": q[active, :dof],
-                    "target_deg": target[active],
-                    "dist_deg": dist[active],
-                    "dopamine": out.dopamine[active],
-                    "s_up": out.s_up[active],
-                    "s_down": out.s_down[active],
-                    "w_mean_up": out.w_mean_up[active],
-                    "w_mean_down": out.w_mean_down[active],
-                },
-            )
-            # Reward of this cycle, delivered to the reward populations during the next one.
-            reward_up[:] = 0.0
-            reward_down[:] = 0.0
+            recorder.add(_step_meta(controller.name, seeds, sched, targets.ids[st.target_ix], active),
+                         {"angle_deg": q[active, :dof], "target_deg": target[active],
+                          "dist_deg": dist[active], "dopamine": out.dopamine[active],
+                          "s_up": out.s_up[active], "s_down": out.s_down[active],
+                          "w_mean_up": out.w_mean_up[active], "w_mean_down": out.w_mean_down[active]})
+            st.reward_up[:] = st.reward_down[:] = 0.0  # delivered during the next cycle
             for kind in set(kinds[active].tolist()):
                 rows = active & (kinds == kind)
-                r = compute_reward(
-                    kind, prev_dist[rows], dist[rows], out.s_up[rows], out.s_down[rows]
-                )
-                reward_up[rows] = r.reward_up
-                reward_down[rows] = r.reward_down
-            prev_dist[:] = dist
+                r = compute_reward(kind, st.prev_dist[rows], dist[rows], out.s_up[rows],
+                                   out.s_down[rows])
+                st.reward_up[rows], st.reward_down[rows] = r.reward_up, r.reward_down
+            st.prev_dist[:] = dist
             done = tracker.update(mean_over_joints(dist), sigma_over_joints(dist))
-            step_in_target[active] += 1
-            steps_in_phase[active] += 1
+            boundary = False
             for b in np.flatnonzero(active):
-                phase = phases[phase_ix[b]]
                 target_done = bool(done[b])
-                if target_done:
-                    record_target(b, bool(tracker.reached[b]), float(tracker.steps_to_reach[b]))
-                    done_in_phase[b] += 1
-                    ptr[b] += 1
-                phase_over = (phase.targets is not None and done_in_phase[b] >= phase.targets) or (
-                    phase.steps is not None and steps_in_phase[b] >= phase.steps
-                )
-                if phase_over and not target_done:
-                    record_target(b, False, float("nan"))  # cut by the phase; the target carries on
-                if phase_over and not next_phase(b):
+                phase_over = sched.count_step(b, target_done)
+                if target_done or phase_over:  # reached or timed out, or cut by its phase
+                    reached = target_done and bool(tracker.reached[b])
+                    row = target_row(controller.name, int(seeds[b]), sched.phase(b),
+                                     int(targets.ids[st.target_ix[b]]), dof, reached,
+                                     float(tracker.steps_to_reach[b]) if target_done else float("nan"),
+                                     q[b], st.target_full[b], arms[b].fk_deg(q[b]),
+                                     (targets.pos_m[st.target_ix[b]], targets.quat_xyzw[st.target_ix[b]]))
+                    recorder.add_target(row)
+                    result.target_rows.append(row)
+                    sched.seq[b] += 1
+                    boundary = True
+                if phase_over and not st.end_phase(b):
                     continue
                 if target_done:
-                    set_target(b)
-                elif phase_over:
-                    tracker.restart(np.arange(n_runs) == b, goal_of(b))
-                    step_in_target[b] = 0
-            step += 1
-            result.steps = step
+                    st.set_target(b, arms, targets)
+                elif phase_over:  # the cut target carries on into the next phase
+                    tracker.restart(st._only(b), sched.phase(b).goal)
+                    sched.step_in_target[b] = 0
+            st.step += 1
+            result.steps += 1
             if on_step is not None:
-                on_step(n_done, step)
+                on_step(len(result.target_rows), st.step)
+            if boundary and on_boundary is not None:
+                on_boundary(st)
             if pacer is not None:
                 pacer.tick()
-    except KeyboardInterrupt:
-        result.interrupted = True
+        result.interrupted = not sched.finished.all()
+    except KeyboardInterrupt as exc:
+        result.interrupted, result.clean = True, False
+        result.signum = getattr(exc, "signum", 2)
     return result
+
+
+def _step_meta(name: str, seeds, sched: Schedule, target_ids: np.ndarray, active: np.ndarray) -> dict:
+    """The per-run columns of one cycle's step rows (active runs only)."""
+    phase, reward, goal = sched.labels(active)
+    return {"controller": np.full(int(active.sum()), name, dtype=object),
+            "seed": np.asarray(seeds, dtype=np.int64)[active], "phase": phase, "reward": reward,
+            "goal": goal, "target_id": target_ids[active], "step": sched.step_in_target[active].copy(),
+            "_seq": sched.seq[active].copy()}
 
 
 def planned_targets(phases: list[Phase], n_runs: int) -> int | None:

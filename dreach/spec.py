@@ -28,12 +28,22 @@ from .exceptions import SpecError
 UR5_DOF = 6
 CHAIN_MAX_DOF = 4096
 
+# Sizes beyond these are refused with the limit named (a typo, not an experiment).
+MAX_TARGETS = 1_000_000
+MAX_STEPS = 1_000_000_000
+MAX_RUNS = 1024
+MAX_SEED = 2**63 - 1
+MAX_POPULATION = 10_000
+
 PositiveMs = Annotated[float, Field(gt=0.0)]
 PositiveInt = Annotated[int, Field(gt=0)]
+TargetCount = Annotated[int, Field(gt=0, le=MAX_TARGETS)]
+StepCount = Annotated[int, Field(gt=0, le=MAX_STEPS)]
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # floats are finite everywhere (no field documents NaN or inf)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 # --------------------------------------------------------------------------------------- robot
@@ -75,15 +85,15 @@ class IKSpec(_Model):
 
     pos_tol_m: float = Field(1e-5, gt=0.0, description="position error accepted")
     rot_tol_rad: float = Field(1e-5, gt=0.0, description="orientation error accepted")
-    restarts: int = Field(30, ge=1, description="random restarts before giving up")
-    max_iters: int = Field(200, ge=1, description="solver iterations per restart")
+    restarts: int = Field(30, ge=1, le=100_000, description="random restarts before giving up")
+    max_iters: int = Field(200, ge=1, le=1_000_000, description="solver iterations per restart")
 
 
 class DatasetSplitSpec(_Model):
     """One dataset split: how many targets, its seed and where its CSV lives."""
 
-    n: PositiveInt = Field(100, description="number of targets")
-    seed: int = Field(0, ge=0, description="sampling seed")
+    n: TargetCount = Field(100, description="number of targets")
+    seed: int = Field(0, ge=0, le=MAX_SEED, description="sampling seed")
     path: str = Field(..., description="CSV path (a JSON sidecar sits beside it)")
 
 
@@ -165,9 +175,10 @@ class SynapseSpec(_Model):
 class PopulationSizes(_Model):
     """Neurons per population of one joint's network."""
 
-    sensory: PositiveInt = Field(20, description="per sensory population (smaller, greater)")
-    action: PositiveInt = Field(20, description="per action population (up, down)")
-    reward: PositiveInt = Field(10, description="per reward population (up, down)")
+    sensory: int = Field(20, gt=0, le=MAX_POPULATION, description="per sensory population "
+                         "(smaller, greater)")
+    action: int = Field(20, gt=0, le=MAX_POPULATION, description="per action population (up, down)")
+    reward: int = Field(10, gt=0, le=MAX_POPULATION, description="per reward population (up, down)")
 
 
 class PoissonDrive(_Model):
@@ -287,8 +298,8 @@ class PhaseSpec(_Model):
     goal: Literal["towards", "away"] | None = Field(
         None, description="reach criterion; default: the reward's, and towards for none"
     )
-    targets: PositiveInt | None = Field(None, description="length in targets")
-    steps: PositiveInt | None = Field(None, description="length in control steps")
+    targets: TargetCount | None = Field(None, description="length in targets")
+    steps: StepCount | None = Field(None, description="length in control steps")
     name: str | None = None
 
     @model_validator(mode="after")
@@ -310,15 +321,26 @@ class MetricsSpec(_Model):
 
     reach_deg: float = Field(5.0, gt=0.0, description="towards: at target when d_total < this")
     away_deg: float = Field(120.0, gt=0.0, description="away: at target when d_total > this")
-    hold_steps: PositiveInt = Field(100, description="steps at target to count as reached")
-    miss_reset_steps: PositiveInt = Field(50, description="consecutive misses that reset the count")
-    timeout_steps: PositiveInt = Field(1000, description="give up on a target after this many")
+    hold_steps: StepCount = Field(100, description="steps at target to count as reached")
+    miss_reset_steps: StepCount = Field(50, description="consecutive misses that reset the count")
+    timeout_steps: StepCount = Field(1000, description="give up on a target after this many")
 
 
 class RunsSpec(_Model):
     """Independent runs (seeds) of the experiment."""
 
-    seeds: list[Annotated[int, Field(ge=0)]] = Field(default_factory=lambda: [0], min_length=1)
+    seeds: list[Annotated[int, Field(ge=0, le=MAX_SEED)]] = Field(
+        default_factory=lambda: [0], min_length=1, max_length=MAX_RUNS,
+        description="one independent run per seed (unique: a run is a function of spec and seed)")
+
+    @model_validator(mode="after")
+    def _unique(self) -> RunsSpec:
+        seen = set()
+        for s in self.seeds:
+            if s in seen:
+                raise ValueError(f"seed {s} appears twice; seeds must be unique")
+            seen.add(s)
+        return self
 
 
 class EvaluationSpec(_Model):
@@ -327,16 +349,17 @@ class EvaluationSpec(_Model):
     learning: Literal["frozen", "online"] = Field(
         "frozen", description="frozen: reward none, weights fixed; online: reward towards"
     )
-    targets: PositiveInt | None = Field(None, description="first N test targets (default: all)")
+    targets: TargetCount | None = Field(None, description="first N test targets (default: all; at "
+                                        "most the test set's size)")
     baseline: bool = Field(True, description="also score the classical IK controller (controller=ik)")
 
 
 class SweepSpec(_Model):
     """A grid over DoF and the number of initially learned targets (paper Fig. 8)."""
 
-    dof: list[Annotated[int, Field(ge=1, le=CHAIN_MAX_DOF)]] = Field(..., min_length=1)
-    train_targets: list[PositiveInt] = Field(..., min_length=1)
-    workers: int = Field(0, ge=0, description="local processes (0: one per core)")
+    dof: list[Annotated[int, Field(ge=1, le=CHAIN_MAX_DOF)]] = Field(..., min_length=1, max_length=4096)
+    train_targets: list[TargetCount] = Field(..., min_length=1, max_length=1000)
+    workers: int = Field(0, ge=0, le=1024, description="local processes (0: one per core)")
     executor: Literal["local", "dask"] = Field("local", description="where cells run")
     dask_address: str | None = Field(None, description="dask scheduler (default: a local cluster)")
 
@@ -347,6 +370,10 @@ class OutputSpec(_Model):
     dir: str = "results/default"
     steps_csv: bool = Field(True, description="write steps.csv (one row per step and joint)")
     plots: bool = Field(True, description="write the PNG plots")
+    checkpoint_s: float = Field(
+        10.0, ge=0.0, le=86400.0,
+        description="resume checkpoints: at a target boundary once this many wall seconds have "
+        "passed since the last one (0: at every target boundary); always at each stage's end")
 
 
 class ExperimentSpec(_Model):
@@ -411,22 +438,65 @@ def spec_from_dict(data: Any, source: str = "<spec>") -> ExperimentSpec:
         raise SpecError(format_validation_error(source, exc)) from None
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """YAML SafeLoader that refuses a key given twice in one mapping (instead of the last winning)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                hash(key)
+            except TypeError:
+                raise yaml.constructor.ConstructorError(
+                    None, None, "a mapping key must be a plain value", key_node.start_mark) from None
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r} (first on line {seen[key] + 1})",
+                    key_node.start_mark)
+            seen[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep=deep)
+
+
+def parse_yaml(text: str, source: str) -> Any:
+    """YAML text -> Python objects, with a one-line SpecError naming the line on any problem."""
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "?"
+        problem = getattr(exc, "problem", None) or "invalid YAML"
+        raise SpecError(f"{source}: {where}: {problem}") from None
+    except (RecursionError, ValueError, OverflowError) as exc:
+        raise SpecError(f"{source}: cannot read the YAML ({type(exc).__name__})") from None
+
+
+MAX_SPEC_BYTES = 1_000_000
+
+
 def load_spec(path: str | Path) -> ExperimentSpec:
-    """Read and validate a YAML spec file."""
+    """Read and validate a YAML spec file (UTF-8 text, not empty, no key given twice)."""
     p = Path(path)
     try:
-        text = p.read_text()
+        if p.is_dir():
+            raise SpecError(f"{p}: is a directory, expected a spec file (YAML)")
+        if p.stat().st_size > MAX_SPEC_BYTES:
+            raise SpecError(f"{p}: {p.stat().st_size} bytes; a spec holds at most {MAX_SPEC_BYTES}")
+        raw = p.read_bytes()
     except FileNotFoundError:
         raise SpecError(f"{p}: spec file not found") from None
     except OSError as exc:
         raise SpecError(f"{p}: cannot read spec ({exc.strerror})") from None
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "?"
-        problem = getattr(exc, "problem", None) or "invalid YAML"
-        raise SpecError(f"{p}: {where}: {problem}") from None
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise SpecError(f"{p}: not UTF-8 text (a binary file, or another encoding); specs are "
+                        "UTF-8 YAML") from None
+    if "\x00" in text:
+        raise SpecError(f"{p}: holds NUL bytes (a binary file?); specs are UTF-8 YAML")
+    data = parse_yaml(text, str(p))
+    if data is None:
+        raise SpecError(f"{p}: the spec is empty; give at least one key (see experiments/)")
     return spec_from_dict(data, str(p))
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import pandas as pd
 
 from .exceptions import DreachError
-from .io import package_versions, write_json_atomic, write_text_atomic
+from .io import package_versions, write_text_atomic
 from .results import summarize_targets, write_csv
 from .spec import ExperimentSpec, PhaseSpec, resolved_yaml
 
@@ -31,15 +31,18 @@ def cell_spec(spec: ExperimentSpec, dof: int, train_targets: int, out_dir: Path)
     return ExperimentSpec.model_validate(data)
 
 
-def _run_cell(args: tuple[dict, int, int, str]) -> tuple[int, int, str, float]:
-    data, dof, k, out = args
+def _run_cell(args: tuple) -> tuple[int, int, str, float]:
+    data, dof, k, out, opts = args
     import numba
 
     numba.set_num_threads(1)  # one core per worker process: the cells are the parallelism
     from . import experiment
 
     spec = cell_spec(ExperimentSpec.model_validate(data), dof, k, Path(out))
-    res = experiment.run(spec, Path(out), show_progress=False)
+    resume = opts["resume"] and (Path(out) / "manifest.json").exists()  # a cell not yet started
+    res = experiment.run(spec, Path(out), show_progress=False, resume=resume)
+    if res.interrupted:
+        raise KeyboardInterrupt
     return dof, k, out, res.wall_s
 
 
@@ -49,18 +52,36 @@ def fig8_table(cells: pd.DataFrame) -> pd.DataFrame:
     return summarize_targets(test, by=("controller", "dof", "train_targets"), sort=True)
 
 
-def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True):
-    """Run every cell of ``spec.sweep`` and aggregate; returns an ExperimentResult-like object."""
-    from .experiment import ExperimentResult, load_targets
+def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, resume: bool = False,
+              overwrite: bool = False, make_datasets: bool = False, resume_hint: str = ""):
+    """Run every cell of ``spec.sweep`` and aggregate; returns an ExperimentResult-like object.
+
+    The sweep owns ``out_dir`` and each cell its own ``cells/dof{d}_k{k}`` (resumed or
+    overwritten with the sweep); a cell's rows are those of the same cell run alone.
+    """
+    from .experiment import ExperimentResult, load_targets, spec_sha256
+    from .io import OutputDir
 
     sweep = spec.sweep
     assert sweep is not None
     start = time.perf_counter()
     out_dir = Path(out_dir)
-    load_targets(spec, "train")  # generate / validate the datasets once, before any worker starts
-    load_targets(spec, "test")
+    # validate the datasets once (generated only if asked), before any worker starts
+    load_targets(spec, "train", make_datasets=make_datasets)
+    load_targets(spec, "test", spec.evaluation.targets, make_datasets=make_datasets)
+    owned = OutputDir.claim(out_dir, "run (sweep)", spec_sha256(spec), resume=resume,
+                            overwrite=overwrite, planned=("targets.csv", "fig8.csv", "fig8.png",
+                                                          "spec.resolved.yaml"),
+                            resume_hint=resume_hint)
+    cells = [f"dof{dof}_k{k}" for dof in sweep.dof for k in sweep.train_targets]
+    for name in cells:
+        cell_dir = out_dir / "cells" / name
+        if overwrite and (cell_dir / "manifest.json").exists():
+            OutputDir.claim(cell_dir, "run", "", overwrite=True).remove_files()
+            (cell_dir / "manifest.json").unlink(missing_ok=True)
+    opts = {"resume": resume and owned.resumed}
     jobs = [
-        (spec.model_dump(), dof, k, str(out_dir / "cells" / f"dof{dof}_k{k}"))
+        (spec.model_dump(), dof, k, str(out_dir / "cells" / f"dof{dof}_k{k}"), opts)
         for dof in sweep.dof for k in sweep.train_targets
     ]
     workers = sweep.workers or os.cpu_count() or 1
@@ -74,12 +95,12 @@ def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True):
         frame.insert(frame.columns.get_loc("dof") + 1, "train_targets", k)
         frames.append(frame)
     cells = pd.concat(frames, ignore_index=True)
-    write_csv(cells, out_dir / "targets.csv")
+    write_csv(cells, owned.path("targets.csv"))
     text = resolved_yaml(spec)
-    write_text_atomic(out_dir / "spec.resolved.yaml", text)
+    write_text_atomic(owned.path("spec.resolved.yaml"), text)
     wall_s = time.perf_counter() - start
-    write_json_atomic(out_dir / "manifest.json", {
-        "command": "run (sweep)", "experiment": spec.name, "seeds": list(spec.runs.seeds),
+    owned.update(**{
+        "status": "complete", "experiment": spec.name, "seeds": list(spec.runs.seeds),
         "spec_sha256": hashlib.sha256(text.encode()).hexdigest(), "cells": len(jobs),
         "workers": 1 if sweep.executor == "local" and workers == 1 else workers,
         "executor": sweep.executor, "wall_s": round(wall_s, 3),
@@ -87,10 +108,12 @@ def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True):
         "versions": package_versions("dreach", "numpy", "numba", "pybullet", "placo", "pandas"),
     })
     table = fig8_table(cells)
-    write_csv(table, out_dir / "fig8.csv")
+    write_csv(table, owned.path("fig8.csv"))
     if spec.output.plots:
         from .plots import plot_fig8
 
+        owned.path("fig8a_distance.png")
+        owned.path("fig8b_time.png")
         plot_fig8(table, out_dir)
     return ExperimentResult(out_dir, cells, table, False, time.perf_counter() - start)
 

@@ -21,7 +21,7 @@ class Frozen:
 
     name = "frozen"
 
-    def step(self, angle, target, r_up, r_down, plastic):
+    def step(self, active, angle, target, r_up, r_down, plastic):
         z = np.zeros_like(angle)
         return StepOut(z, z.astype(np.int64), z.astype(np.int64), z, z, z)
 

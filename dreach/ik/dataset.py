@@ -135,6 +135,7 @@ def generate_dataset(
     out: Path,
     dataset: DatasetSpec,
     exclude: set[tuple[str, ...]] | None = None,
+    force: bool = False,
 ) -> dict:
     """Sample ``n`` targets, write ``out`` (CSV) and its JSON sidecar; return the sidecar dict.
 
@@ -150,6 +151,13 @@ def generate_dataset(
     out = Path(out)
     if out.is_dir():
         raise OutputError(f"{out}: is a directory, expected a CSV path")
+    if not force:
+        for p in (out, sidecar_path(out)):
+            if p.exists():
+                raise OutputError(f"{p}: exists; datasets are never replaced silently (pass --force "
+                                  "to regenerate it, or give another path)")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise DreachError(f"seed: must be an integer >= 0, got {seed!r}")
     ensure_writable_dir(out.parent if str(out.parent) else Path("."))
     exclude = exclude or set()
     rng = np.random.default_rng(seed)
@@ -253,30 +261,62 @@ def generate_dataset(
     }
 
 
-def generate_spec_datasets(spec: ExperimentSpec) -> list[dict]:
-    """Write a spec's train and test sets (train first; test drops any pose in train)."""
+def generate_spec_datasets(spec: ExperimentSpec, force: bool = False,
+                           only_missing: bool = False) -> list[dict]:
+    """Write a spec's train and test sets (train first; test drops any pose in train).
+
+    Refuses (OutputError) to replace an existing split unless ``force``; ``only_missing`` writes
+    just the splits whose CSV does not exist (the new one still avoids the other's poses).
+    """
     ds, robot = spec.dataset, spec.robot
     dof = robot.dof
-    train = generate_dataset(robot.kind, dof, ds.train.n, ds.train.seed, Path(ds.train.path), ds)
-    frame = load_dataset(ds.train.path, robot.n_joints)
-    exclude = {tuple(POSE_FMT.format(v) for v in row) for row in frame[POSE_COLUMNS].to_numpy()}
-    test = generate_dataset(
-        robot.kind, dof, ds.test.n, ds.test.seed, Path(ds.test.path), ds, exclude=exclude
-    )
-    return [train, test]
+    paths = {"train": Path(ds.train.path), "test": Path(ds.test.path)}
+    todo = [s for s in paths if not (only_missing and paths[s].exists())]
+    if not force:
+        for split in todo:
+            for p in (paths[split], sidecar_path(paths[split])):
+                if p.exists():
+                    raise OutputError(f"{p}: dataset.{split}.path exists; datasets are never "
+                                      "replaced silently (pass --force to regenerate both splits)")
+    metas = []
+
+    def poses_of(split: str) -> set[tuple[str, ...]]:
+        frame = load_dataset(paths[split], robot.n_joints, robot)
+        return {tuple(POSE_FMT.format(v) for v in row) for row in frame[POSE_COLUMNS].to_numpy()}
+
+    for split in todo:
+        if split == "test":
+            exclude = poses_of("train") if paths["train"].exists() else None
+        else:  # a train set made beside an existing test set avoids its poses too
+            exclude = poses_of("test") if "test" not in todo and paths["test"].exists() else None
+        sp = getattr(ds, split)
+        metas.append(generate_dataset(robot.kind, dof, sp.n, sp.seed, paths[split], ds,
+                                      exclude=exclude, force=True))
+    return metas
 
 
-def load_dataset(path: str | Path, n_joints: int) -> pd.DataFrame:
-    """Read a dataset CSV, checking columns, joint count, values and the sidecar's sha256.
-
-    Raises DatasetError (one line naming the file and the problem).
+def load_dataset(path: str | Path, n_joints: int, robot: RobotSpec | str | None = None) -> pd.DataFrame:
+    """Read a dataset CSV, checking columns, joint count, values, unique ids, the joint limits of
+    ``robot`` (a RobotSpec or kind; default: a UR5 for 6 joints, else a chain) and the sidecar's
+    sha256. Raises DatasetError (one line naming the file and the problem).
     """
     import json
 
+    from ..arm.env import robot_limits_deg
+
     path = Path(path)
+    if path.is_dir():
+        raise DatasetError(f"{path}: is a directory, expected a dataset CSV")
     if not path.is_file():
         raise DatasetError(f"{path}: dataset file not found")
-    raw = path.read_bytes()
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise DatasetError(f"{path}: not a UTF-8 text CSV") from None
     if not raw:
         raise DatasetError(f"{path}: the file is empty")
     if not raw.endswith(b"\n"):
@@ -309,13 +349,27 @@ def load_dataset(path: str | Path, n_joints: int) -> pd.DataFrame:
     if not np.array_equal(ids, np.round(ids)):
         raise DatasetError(f"{path}: column id holds non-integer values")
     frame["id"] = ids.astype(np.int64)
+    dup = frame["id"].duplicated().to_numpy()
+    if dup.any():
+        row = int(np.flatnonzero(dup)[0])
+        raise DatasetError(f"{path}: id {int(frame['id'].iloc[row])} appears twice (line {row + 2}); "
+                           "ids must be unique")
+    kind = robot.kind if isinstance(robot, RobotSpec) else (robot or ("ur5" if n_joints == UR5_DOF
+                                                                       else "chain"))
+    lower, upper = robot_limits_deg(kind, n_joints)
+    q = frame[[f"q{i + 1}_deg" for i in range(n_joints)]].to_numpy()
+    out = (q < lower - 1e-9) | (q > upper + 1e-9)
+    if out.any():
+        row, j = (int(x[0]) for x in np.nonzero(out))
+        raise DatasetError(f"{path}: q{j + 1}_deg = {q[row, j]} on line {row + 2} is outside the "
+                           f"{kind} joint limits [{lower[j]}, {upper[j]}] deg")
     side = sidecar_path(path)
     if not side.is_file():
         raise DatasetError(f"{path}: JSON sidecar {side.name} not found")
     try:
-        meta = json.loads(side.read_text())
+        meta = json.loads(side.read_bytes().decode("utf-8"))
         want = meta["sha256"]
-    except (ValueError, KeyError, TypeError):
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError, OSError):
         raise DatasetError(f"{side}: damaged JSON sidecar (no sha256)") from None
     if sha256_file(path) != want:
         raise DatasetError(f"{path}: sha256 does not match its JSON sidecar {side.name}")
@@ -331,7 +385,7 @@ def check_dataset(path: str | Path, robot: str = "ur5", dof: int | None = None) 
     from ..arm.env import Arm
 
     n_joints = _check_args(robot, dof, 1)
-    frame = load_dataset(path, n_joints)
+    frame = load_dataset(path, n_joints, robot)
     q = frame[[f"q{i + 1}_deg" for i in range(n_joints)]].to_numpy()
     poses = frame[POSE_COLUMNS].to_numpy()
     worst_pos = worst_rot = 0.0
