@@ -1,0 +1,179 @@
+"""Resume after a SIGKILL at any moment gives the bytes of an uninterrupted run; SIGTERM and SIGHUP
+stop like SIGINT; a run's rows do not depend on its batch-mates (train, evaluate, a sweep cell)."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+from tiny import ROOT, dreach, tiny_spec, write_spec
+
+from dreach import experiment
+from dreach.spec import ExperimentSpec
+
+OUTPUTS = ("targets.csv", "steps.csv", "weights.npz")
+
+# Each prelude SIGKILLs the process at one moment: (function patched, the nth of its calls that
+# match the condition on its arguments ``a`` kills, after or inside the call).
+KILL_AT = {
+    "training, after the 2nd checkpoint": ("_checkpoint", 2, "after", "True"),
+    "training, halfway through writing a checkpoint": ("write_npz_atomic", 3, "inside", "True"),
+    "evaluation, rows journaled but not checkpointed": ("Journal.append", 2, "after", "a[1] == 1"),
+    "IK baseline, after its 1st checkpoint": ("_checkpoint", 1, "after", "a[4] == 2 and a[5] is not None"),
+    "final writes, between targets.csv and steps.csv": ("Journal.write_table", 1, "after", "True"),
+}
+
+
+def _prelude(func: str, nth: int, where: str, when: str = "True") -> str:
+    owner, _, name = func.rpartition(".")
+    target = f"experiment.{owner}" if owner else "experiment"
+    body = {
+        "after": "res = orig(*a, **k)\n        if calls[0] == NTH and " + when + ":\n"
+                 "            os.kill(os.getpid(), signal.SIGKILL)\n"
+                 "        return res",
+        # kill while the temporary file is half-written: the partial temp file stays behind
+        "inside": f"if calls[0] == NTH and {when}:\n"
+                  "            p = a[0]; tmp = p.parent / ('.' + p.name + '.killed.tmp')\n"
+                  "            tmp.write_bytes(b'PK partial'); os.kill(os.getpid(), signal.SIGKILL)\n"
+                  "        return orig(*a, **k)",
+    }[where]
+    return (f"import os, signal\nfrom dreach import experiment\nNTH = {nth}\ncalls = [0]\n"
+            f"orig = {target}.{name}\n"
+            f"def patched(*a, **k):\n        calls[0] += bool({when})\n        {body}\n"
+            f"setattr({target}, '{name}', patched)\n")
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted run of the tiny spec."""
+    tmp = tmp_path_factory.mktemp("ref")
+    spec = write_spec(tmp / "tiny.yaml", tiny_spec())
+    out = dreach("run", str(spec), "--out", str(tmp / "ref"), "--no-progress")
+    assert out.returncode == 0, out.stderr
+    return spec, {n: (tmp / "ref" / n).read_bytes() for n in OUTPUTS}
+
+
+def _no_leftovers(out_dir):
+    left = [p.name for p in out_dir.rglob("*") if p.name.endswith(".tmp") or p.name == ".resume"]
+    assert left == [], left
+
+
+@pytest.mark.parametrize("moment", list(KILL_AT))
+def test_sigkill_then_resume_gives_the_uninterrupted_bytes(reference, tmp_path, moment):
+    spec, ref = reference
+    out_dir = tmp_path / "out"
+    killed = dreach("run", str(spec), "--out", str(out_dir), "--no-progress",
+                    prelude=_prelude(*KILL_AT[moment]))
+    assert killed.returncode == -signal.SIGKILL, (killed.returncode, killed.stderr[-2000:])
+    again = dreach("run", str(spec), "--out", str(out_dir), "--no-progress")
+    assert again.returncode == 2 and "--resume" in again.stderr and "--overwrite" in again.stderr
+    resumed = dreach("run", str(spec), "--out", str(out_dir), "--no-progress", "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    for name in OUTPUTS:
+        assert (out_dir / name).read_bytes() == ref[name], name
+    _no_leftovers(out_dir)
+
+
+def test_sigkill_at_a_wall_clock_moment_then_resume(reference, tmp_path):
+    """A kill from outside, at whatever the run is doing 0.5 s after its first checkpoint."""
+    spec, ref = reference
+    out_dir = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "dreach.cli", "run", str(spec), "--out",
+                             str(out_dir), "--no-progress"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, env={"PYTHONPATH": str(ROOT), "PATH": ""})
+    deadline = time.monotonic() + 120
+    while not (out_dir / ".resume/state.npz").exists() and proc.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(60)
+    resumed = dreach("run", str(spec), "--out", str(out_dir), "--no-progress", "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    for name in OUTPUTS:
+        assert (out_dir / name).read_bytes() == ref[name], name
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+def test_signal_stops_with_one_line_and_resumes(reference, tmp_path, sig):
+    spec, ref = reference
+    out_dir = tmp_path / "out"
+    # the signal arrives while the loop runs (from inside, at the 3rd checkpoint: deterministic)
+    prelude = ("import os, signal\nfrom dreach import experiment\norig = experiment._checkpoint\n"
+               "calls = [0]\ndef patched(*a, **k):\n    calls[0] += 1\n    orig(*a, **k)\n"
+               f"    if calls[0] == 3: os.kill(os.getpid(), {int(sig)})\n"
+               "experiment._checkpoint = patched\n")
+    stopped = dreach("run", str(spec), "--out", str(out_dir), "--no-progress", prelude=prelude)
+    assert stopped.returncode == 128 + sig, stopped.stderr
+    lines = stopped.stderr.strip().splitlines()
+    assert len(lines) == 1 and sig.name in lines[0] and "--resume" in lines[0], stopped.stderr
+    assert "Traceback" not in stopped.stderr
+    partial = pd.read_csv(out_dir / "targets.csv")
+    assert 0 < len(partial) < len(pd.read_csv(pd.io.common.BytesIO(ref["targets.csv"])))
+    assert not list(out_dir.rglob("*.tmp"))
+    resumed = dreach("run", str(spec), "--out", str(out_dir), "--no-progress", "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    for name in OUTPUTS:
+        assert (out_dir / name).read_bytes() == ref[name], name
+
+
+def test_resume_refuses_another_spec(reference, tmp_path):
+    spec, _ = reference
+    out_dir = tmp_path / "out"
+    prelude = _prelude("_checkpoint", 2, "after")
+    assert dreach("run", str(spec), "--out", str(out_dir), "--no-progress", prelude=prelude).returncode < 0
+    other = write_spec(tmp_path / "other.yaml", tiny_spec(metrics={"timeout_steps": 41}))
+    out = dreach("run", str(other), "--out", str(out_dir), "--no-progress", "--resume")
+    assert out.returncode == 2 and "sha256" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+# --------------------------------------------------------------------------- batch-mates
+def _spec(tmp_path, seeds, **over) -> ExperimentSpec:
+    return ExperimentSpec.model_validate(tiny_spec(seeds, **over))
+
+
+def _rows(path, seed) -> pd.DataFrame:
+    frame = pd.read_csv(path, dtype=str)
+    return frame[frame["seed"] == str(seed)].reset_index(drop=True)
+
+
+def test_a_run_alone_equals_the_same_run_among_batch_mates(tmp_path):
+    """Seed 6 alone, and at position 1 of [7, 6, 5]: the same targets.csv and steps.csv rows (train),
+    and, from each one's checkpoint, the same evaluation rows."""
+    alone, batch = _spec(tmp_path, [6]), _spec(tmp_path, [7, 6, 5])
+    experiment.train(alone, tmp_path / "a", show_progress=False)
+    experiment.train(batch, tmp_path / "b", show_progress=False)
+    steps_b = pd.read_csv(tmp_path / "b/steps.csv")
+    counts = steps_b.groupby("seed").size()
+    assert counts.nunique() > 1, "the runs must finish at different steps for the test to bite"
+    for name in ("targets.csv", "steps.csv"):
+        pd.testing.assert_frame_equal(_rows(tmp_path / "a" / name, 6), _rows(tmp_path / "b" / name, 6))
+    experiment.evaluate(alone, tmp_path / "a/weights.npz", tmp_path / "ea", show_progress=False)
+    experiment.evaluate(batch, tmp_path / "b/weights.npz", tmp_path / "eb", show_progress=False)
+    for name in ("targets.csv", "steps.csv"):
+        pd.testing.assert_frame_equal(_rows(tmp_path / "ea" / name, 6), _rows(tmp_path / "eb" / name, 6))
+
+
+def test_run_equals_train_then_evaluate(tmp_path):
+    spec = _spec(tmp_path, [5, 6])
+    experiment.run(spec, tmp_path / "r", show_progress=False)
+    experiment.train(spec, tmp_path / "t", show_progress=False)
+    experiment.evaluate(spec, tmp_path / "t/weights.npz", tmp_path / "e", show_progress=False)
+    run_rows = pd.read_csv(tmp_path / "r/targets.csv", dtype=str)
+    pd.testing.assert_frame_equal(run_rows[run_rows["phase"] == "test"].reset_index(drop=True),
+                                  pd.read_csv(tmp_path / "e/targets.csv", dtype=str))
+
+
+def test_a_sweep_cell_does_not_depend_on_its_batch_mates(tmp_path):
+    from dreach.sweep import run_sweep
+
+    sweep = {"dof": [1], "train_targets": [2], "workers": 1}
+    for name, seeds in (("alone", [6]), ("batch", [5, 6, 7])):
+        spec = _spec(tmp_path, seeds, sweep=sweep, output={"dir": str(tmp_path / name)})
+        run_sweep(spec, tmp_path / name, show_progress=False)
+    pd.testing.assert_frame_equal(_rows(tmp_path / "alone/targets.csv", 6),
+                                  _rows(tmp_path / "batch/targets.csv", 6))

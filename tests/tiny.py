@@ -1,0 +1,44 @@
+"""A tiny spec (1 DoF, 3 targets per stage, 40-step timeout) and a CLI runner for end-to-end tests."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def tiny_spec(seeds=(5, 6, 7), **over) -> dict:
+    """Runs finish their targets at different steps (reach 20 deg, hold 3), so some runs wait."""
+    data = {
+        "name": "tiny",
+        "robot": {"kind": "ur5", "dof": 1},
+        "dataset": {"train": {"n": 100, "seed": 1, "path": str(ROOT / "data/ur5_train.csv")},
+                    "test": {"n": 100, "seed": 2, "path": str(ROOT / "data/ur5_test.csv")}},
+        "network": {"preset": "dreach"},
+        "schedule": [{"reward": "towards", "targets": 3}],
+        "metrics": {"reach_deg": 20.0, "hold_steps": 3, "miss_reset_steps": 2, "timeout_steps": 40},
+        "evaluation": {"targets": 3},
+        "runs": {"seeds": list(seeds)},
+        "output": {"plots": False, "checkpoint_s": 0},
+    }
+    for key, value in over.items():
+        data[key] = {**data[key], **value} if isinstance(value, dict) and key in data else value
+    return data
+
+
+def write_spec(path: Path, data: dict) -> Path:
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def dreach(*args: str, prelude: str = "", timeout: float = 300) -> subprocess.CompletedProcess:
+    """Run the CLI in a fresh interpreter; ``prelude`` is Python run first (to patch a function)."""
+    code = f"import sys\n{prelude}\nfrom dreach.cli import main\nsys.argv = ['dreach', *sys.argv[1:]]\nmain()\n"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
+                          cwd=ROOT, env=env, timeout=timeout)
