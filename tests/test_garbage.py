@@ -1,0 +1,127 @@
+"""Property test: random bytes, random YAML and mutated valid files fed to every loader give a
+one-line DreachError or a valid result, never another exception; mutated datasets and checkpoints
+are never accepted with other contents."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from tiny import ROOT, tiny_spec
+
+from dreach import experiment
+from dreach.exceptions import DatasetError, DreachError, WeightsError
+from dreach.ik.dataset import load_dataset
+from dreach.spec import ExperimentSpec, load_spec
+
+SETTINGS = settings(max_examples=60, deadline=None,
+                    suppress_health_check=[HealthCheck.function_scoped_fixture])
+VALID_SPEC = (ROOT / "experiments/quickstart.yaml").read_bytes()
+DATASET = (ROOT / "data/ur5_test.csv").read_bytes()
+
+yaml_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+    max_leaves=12)
+
+
+def _mutate(data: bytes, edits) -> bytes:
+    buf = bytearray(data)
+    for pos, value, kind in edits:
+        if not buf:
+            break
+        i = pos % len(buf)
+        if kind == 0:
+            buf[i] = value
+        elif kind == 1:
+            del buf[i]
+        else:
+            buf.insert(i, value)
+    return bytes(buf)
+
+
+edits = st.lists(st.tuples(st.integers(0, 10**9), st.integers(0, 255), st.integers(0, 2)),
+                 min_size=1, max_size=6)
+
+
+def _one_line(exc: DreachError) -> None:
+    assert "\n" not in str(exc) and str(exc)
+
+
+def _load_spec_bytes(tmp_path, data: bytes):
+    path = tmp_path / "garbage.yaml"
+    path.write_bytes(data)
+    try:
+        return load_spec(path)
+    except DreachError as exc:
+        _one_line(exc)
+        return None
+
+
+@SETTINGS
+@given(data=st.binary(max_size=300))
+def test_random_bytes_as_a_spec(tmp_path, data):
+    _load_spec_bytes(tmp_path, data)
+
+
+@SETTINGS
+@given(value=yaml_values)
+def test_random_yaml_as_a_spec(tmp_path, value):
+    _load_spec_bytes(tmp_path, yaml.safe_dump(value).encode())
+
+
+@SETTINGS
+@given(changes=edits)
+def test_mutated_valid_spec(tmp_path, changes):
+    spec = _load_spec_bytes(tmp_path, _mutate(VALID_SPEC, changes))
+    if spec is not None:
+        assert isinstance(spec, ExperimentSpec)
+
+
+@pytest.fixture(scope="module")
+def dataset_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("ds")
+    shutil.copy(ROOT / "data/ur5_test.json", d / "ds.json")
+    return d
+
+
+@SETTINGS
+@given(changes=edits)
+def test_mutated_dataset_is_refused(dataset_dir, changes):
+    data = _mutate(DATASET, changes)
+    (dataset_dir / "ds.csv").write_bytes(data)
+    if data == DATASET:
+        return
+    with pytest.raises(DatasetError) as info:
+        load_dataset(dataset_dir / "ds.csv", 6)
+    _one_line(info.value)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    d = tmp_path_factory.mktemp("ck")
+    spec = ExperimentSpec.model_validate(tiny_spec([5], schedule=[{"reward": "towards", "steps": 3}]))
+    experiment.train(spec, d / "t", show_progress=False)
+    nets = experiment.make_networks(spec, [5])
+    return d, spec, (d / "t/weights.npz").read_bytes(), nets
+
+
+@SETTINGS
+@given(changes=edits)
+def test_mutated_checkpoint_is_refused_or_unchanged(checkpoint, changes):
+    d, spec, raw, nets = checkpoint
+    path = d / "m.npz"
+    path.write_bytes(_mutate(raw, changes))
+    try:
+        experiment.load_weights(nets, path)
+    except WeightsError as exc:
+        _one_line(exc)
+        return
+    with np.load(d / "t/weights.npz") as z:  # accepted: then the arrays must be the original ones
+        for key, value in nets.state_dict().items():
+            if key in z.files:
+                assert np.array_equal(value, z[key]), key
