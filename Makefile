@@ -20,8 +20,9 @@ install: $(STAMP)
 run: $(STAMP)
 	$(BIN)/dreach run experiments/quickstart.yaml
 
-# The whole test suite (pytest's exit 5, "no tests collected", counts as a failure here).
+# The linter, then the whole test suite (pytest's exit 5, "no tests collected", counts as a failure).
 test: $(STAMP)
+	$(BIN)/ruff check dreach tests
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)

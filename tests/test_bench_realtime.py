@@ -207,6 +207,7 @@ def test_linear_fit_recovers_slope():
 
 def test_real_engines_cli_smoke(tmp_path):
     """numba and NEST, both loops, 1 and 2 DoF, through the CLI: CSV, PNG, JSON last line."""
+    pytest.importorskip("nest", reason="NEST is not installed (the dev extra installs it; CI runs these tests)")
     out = tmp_path / "bench"
     proc = subprocess.run(
         [sys.executable, "-m", "dreach.cli", "bench-realtime", "--dof", "1,2", "--backend",

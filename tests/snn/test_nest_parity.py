@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dreach.snn.nest_backend import NestJointNetworks
-from dreach.snn.network import JointNetworks
-from dreach.spec import NetworkSpec
+pytest.importorskip("nest", reason="NEST is not installed (the dev extra installs it; CI runs these tests)")
+
+from dreach.snn.nest_backend import NestJointNetworks  # noqa: E402
+from dreach.snn.network import JointNetworks  # noqa: E402
+from dreach.spec import NetworkSpec  # noqa: E402
 
 pytestmark = pytest.mark.nest
 

@@ -2,11 +2,12 @@
 
 import warnings
 
-import nest
 import numpy as np
 import pytest
 
-from dreach.snn.reference import dopamine_synapse_trace, neuron_trace
+nest = pytest.importorskip("nest", reason="NEST is not installed (the dev extra installs it; CI runs these tests)")
+
+from dreach.snn.reference import dopamine_synapse_trace, neuron_trace  # noqa: E402
 
 PAPER_SYNAPSE = {
     "Wmin": 10.0,
