@@ -346,8 +346,8 @@ def main() -> None:
         import signal
 
         how = f"; resume with: {_RESUME['command']}" if "command" in _RESUME else ""
-        typer.echo(f"interrupted by {signal.Signals(signum).name} before a checkpoint; nothing "
-                   f"half-written is left{how}", err=True)
+        typer.echo(f"interrupted by {signal.Signals(signum).name}: no file is left half-written"
+                   f"{how}", err=True)
         sys.exit(128 + signum)
 
 

@@ -245,3 +245,13 @@ def test_damaged_checkpoints_are_weights_errors(tmp_path):
         with pytest.raises(WeightsError, match="bad.npz"):
             experiment.load_weights(nets, path)
         assert name
+
+
+def test_bench_realtime_owns_its_output_dir(tmp_path, capsys):
+    args = ("bench-realtime", "--dof", "1", "--backend", "numba", "--threads", "1", "--cycles", "1",
+            "--warmup", "0", "--loop", "snn", "--out", str(tmp_path / "b"))
+    code, _, err = run_cli(capsys, *args)
+    assert code == 0, err
+    line = one_line_error(capsys, *args)
+    assert "--overwrite" in line
+    assert run_cli(capsys, *args, "--overwrite")[0] == 0
