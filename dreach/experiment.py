@@ -32,6 +32,7 @@ from .io import (
     atomic_open,
     package_versions,
     read_npz,
+    sha256_file,
     write_npz_atomic,
     write_text_atomic,
 )
@@ -316,6 +317,12 @@ def _execute(spec: ExperimentSpec, out_dir: Path, command: str, weights: Path | 
     inputs = (weights, spec.dataset.train.path, spec.dataset.test.path)
     out = OutputDir.claim(out_dir, command, sha, resume=resume, overwrite=overwrite,
                           planned=(*OUTPUT_FILES, RESUME_DIR), inputs=inputs, resume_hint=resume_hint)
+    weights_sha = sha256_file(weights) if weights is not None else None
+    if out.resumed and out.manifest.get("weights_sha256") != weights_sha:
+        raise OutputError(f"{out.root}: cannot resume: --weights {weights} is not the checkpoint the "
+                          "interrupted run started from (sha256 differs); pass --overwrite")
+    if not out.resumed:
+        out.update(weights_sha256=weights_sha)
     if out.resumed and out.manifest.get("status") == "complete":
         return _result(out, start, None, None)
     stages = command_stages(spec, command, len(split_targets.get("test", ())), learning)

@@ -255,3 +255,16 @@ def test_bench_realtime_owns_its_output_dir(tmp_path, capsys):
     line = one_line_error(capsys, *args)
     assert "--overwrite" in line
     assert run_cli(capsys, *args, "--overwrite")[0] == 0
+
+
+def test_evaluate_resume_refuses_other_weights(tmp_path, capsys):
+    spec = write_spec(tmp_path / "s.yaml", tiny_spec([5], schedule=[{"reward": "towards", "steps": 3}]))
+    for name in ("t1", "t2"):
+        assert run_cli(capsys, "train", str(spec), "--out", str(tmp_path / name), "--no-progress")[0] == 0
+    other = tmp_path / "other.npz"
+    z = dict(np.load(tmp_path / "t2/weights.npz"))
+    z["w"] = np.clip(z["w"] - 0.5, 10.0, 1000.0)  # another (valid) checkpoint
+    np.savez(other, **z)
+    args = ("evaluate", str(spec), "--out", str(tmp_path / "e"), "--no-progress")
+    assert run_cli(capsys, *args, "--weights", str(tmp_path / "t1/weights.npz"))[0] == 0
+    one_line_error(capsys, *args, "--weights", str(other), "--resume", match="sha256 differs")

@@ -177,3 +177,27 @@ def test_a_sweep_cell_does_not_depend_on_its_batch_mates(tmp_path):
         run_sweep(spec, tmp_path / name, show_progress=False)
     pd.testing.assert_frame_equal(_rows(tmp_path / "alone/targets.csv", 6),
                                   _rows(tmp_path / "batch/targets.csv", 6))
+
+
+def test_a_run_is_the_same_at_one_and_two_threads(tmp_path):
+    """16 joints: the engine takes its parallel kernel at two threads; the bytes do not change."""
+    import os
+
+    from dreach.ik.dataset import generate_spec_datasets
+
+    data = tiny_spec([5, 6], robot={"kind": "chain", "dof": 16},
+                     dataset={"train": {"n": 3, "seed": 1, "path": str(tmp_path / "tr.csv")},
+                              "test": {"n": 2, "seed": 2, "path": str(tmp_path / "te.csv")}},
+                     metrics={"timeout_steps": 15}, evaluation={"targets": 2})
+    generate_spec_datasets(ExperimentSpec.model_validate(data))
+    spec = write_spec(tmp_path / "s.yaml", data)
+    outs = []
+    for threads in ("1", "2"):
+        out = tmp_path / f"t{threads}"
+        env = {**os.environ, "PYTHONPATH": str(ROOT), "NUMBA_NUM_THREADS": threads}
+        proc = subprocess.run([sys.executable, "-m", "dreach.cli", "run", str(spec), "--out", str(out),
+                               "--no-progress"], cwd=ROOT, env=env, capture_output=True, text=True,
+                              timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        outs.append({n: (out / n).read_bytes() for n in OUTPUTS})
+    assert outs[0] == outs[1]
