@@ -328,6 +328,9 @@ def _execute(spec: ExperimentSpec, out_dir: Path, command: str, weights: Path | 
     stages = command_stages(spec, command, len(split_targets.get("test", ())), learning)
     journal = Journal(out, seeds, spec.output.steps_csv)
     first, state = _restore(out, journal, networks, sha)
+    if not 0 <= first <= len(stages) or (state is not None and first == len(stages)):
+        raise OutputError(f"{out.root / CHECKPOINT}: stage {first} does not exist in {command}; "
+                          "pass --overwrite to start over")
     checkpoints = spec.network.backend == "numba" and spec.robot.stepping == "kinematic"
     pacer = Pacer(spec.network.step_ms / 1000.0) if realtime else None
     weights_stage = "train" if do_train else "test"
@@ -393,7 +396,11 @@ def _run_stage(spec, stage: Stage, index: int, networks, arms, targets: TargetSe
     recorder = StepLog(enabled=spec.output.steps_csv)
     state = None
     if state_d is not None:
-        state = LoopState.from_state(state_d, arms, dof, targets, stage.phases, spec.metrics)
+        try:
+            state = LoopState.from_state(state_d, arms, dof, targets, stage.phases, spec.metrics)
+        except (KeyError, ValueError, TypeError, IndexError):
+            raise OutputError(f"{out.root / CHECKPOINT}: the loop state does not fit this spec; "
+                              "pass --overwrite to start over") from None
     every_s = spec.output.checkpoint_s
     last = [time.monotonic()]
 

@@ -227,8 +227,11 @@ class OutputDir:
         files = data.get("files")
         if files is None:  # written before manifests listed their files
             files = [n for n in LEGACY_FILES if (root / n).exists()] + [MANIFEST]
-        if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
-            raise OutputError(f"{path}: files: not a list of names; give another --out")
+        if not isinstance(files, list) or not all(
+                isinstance(f, str) and f and not Path(f).is_absolute() and ".." not in Path(f).parts
+                for f in files):
+            raise OutputError(f"{path}: files: not a list of names inside the directory; give "
+                              "another --out")
         data["files"] = sorted(set(files) | {MANIFEST})
         return data
 

@@ -125,3 +125,50 @@ def test_mutated_checkpoint_is_refused_or_unchanged(checkpoint, changes):
         for key, value in nets.state_dict().items():
             if key in z.files:
                 assert np.array_equal(value, z[key]), key
+
+
+@SETTINGS
+@given(data=st.one_of(st.binary(max_size=200), yaml_values.map(lambda v: __import__("json").dumps(v).encode()),
+                      st.lists(st.text(max_size=12), max_size=5).map(
+                          lambda f: __import__("json").dumps({"command": "run", "files": f}).encode())))
+def test_garbage_manifest(tmp_path, data):
+    """A damaged manifest is an OutputError; --overwrite never removes a file outside the dir."""
+    from dreach.exceptions import OutputError
+    from dreach.io import OutputDir
+
+    out = tmp_path / "o"
+    out.mkdir(exist_ok=True)
+    (tmp_path / "outside.txt").write_text("keep")
+    (out / "manifest.json").write_bytes(data)
+    for opts in ({}, {"resume": True}, {"overwrite": True}):
+        try:
+            OutputDir.claim(out, "run", "sha", **opts)
+        except OutputError as exc:
+            _one_line(exc)
+        (out / "manifest.json").write_bytes(data)
+    assert (tmp_path / "outside.txt").read_text() == "keep"
+
+
+@pytest.fixture(scope="module")
+def resume_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rs")
+    spec = ExperimentSpec.model_validate(tiny_spec([5], output={"checkpoint_s": 0}))
+    from dreach.io import OutputDir
+
+    out = OutputDir.claim(d / "o", "run", "sha")
+    journal = experiment.Journal(out, [5], True)
+    nets = experiment.make_networks(spec, [5])
+    experiment._checkpoint(out, journal, nets, "sha", 0, None)
+    return out, journal, nets, (d / "o" / experiment.CHECKPOINT).read_bytes()
+
+
+@SETTINGS
+@given(changes=edits)
+def test_mutated_resume_checkpoint(resume_dir, changes):
+    out, journal, nets, raw = resume_dir
+    (out.root / experiment.CHECKPOINT).write_bytes(_mutate(raw, changes))
+    out.resumed = True
+    try:
+        experiment._restore(out, journal, nets, "sha")
+    except DreachError as exc:
+        _one_line(exc)
