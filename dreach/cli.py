@@ -341,7 +341,7 @@ def main() -> None:
         where = exc.filename or "output"
         typer.echo(f"error: {OutputError(f'{where}: {exc.strerror or exc}')}", err=True)
         sys.exit(2)
-    except KeyboardInterrupt as exc:
+    except (KeyboardInterrupt, Interrupted) as exc:
         signum = exc.signum if isinstance(exc, Interrupted) else 2
         import signal
 

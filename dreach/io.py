@@ -286,8 +286,12 @@ class OutputDir:
 
 
 # ------------------------------------------------------------------------------------ signals
-class Interrupted(KeyboardInterrupt):
-    """A stop asked by a signal (SIGINT, SIGTERM, SIGHUP); ``exit_code`` is 128 + its number."""
+class Interrupted(BaseException):
+    """A stop asked by a signal (SIGINT, SIGTERM, SIGHUP); ``exit_code`` is 128 + its number.
+
+    Not a KeyboardInterrupt, so that no layer between the signal and :func:`dreach.cli.main`
+    (typer turns KeyboardInterrupt into a silent exit 130) swallows which signal it was.
+    """
 
     def __init__(self, signum: int) -> None:
         import signal

@@ -15,6 +15,7 @@ import numpy as np
 
 from .baseline import IKBaselineController
 from .batch import RunNetworks
+from .io import Interrupted
 from .metrics import ReachTracker, dist_deg, ee_errors, mean_over_joints, sigma_over_joints
 from .results import StepLog
 from .reward import compute_reward
@@ -407,7 +408,7 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
             if pacer is not None:
                 pacer.tick()
         result.interrupted = not sched.finished.all()
-    except KeyboardInterrupt as exc:
+    except (KeyboardInterrupt, Interrupted) as exc:
         result.interrupted, result.clean = True, False
         result.signum = getattr(exc, "signum", 2)
     return result

@@ -201,3 +201,28 @@ def test_a_run_is_the_same_at_one_and_two_threads(tmp_path):
         assert proc.returncode == 0, proc.stderr[-2000:]
         outs.append({n: (out / n).read_bytes() for n in OUTPUTS})
     assert outs[0] == outs[1]
+
+
+@pytest.mark.parametrize("where", ["load_targets", "Journal.write_table"])
+def test_sigterm_during_start_up_or_final_writes(reference, tmp_path, where):
+    """Outside the loop a signal stops at once: one line, exit 143, no temporary file left."""
+    spec, ref = reference
+    out_dir = tmp_path / "out"
+    owner, _, name = where.rpartition(".")
+    target = f"experiment.{owner}" if owner else "experiment"
+    prelude = (f"import os, signal\nfrom dreach import experiment\norig = {target}.{name}\n"
+               "def patched(*a, **k):\n    os.kill(os.getpid(), signal.SIGTERM)\n"
+               "    return orig(*a, **k)\n"
+               f"setattr({target}, '{name}', patched)\n")
+    stopped = dreach("run", str(spec), "--out", str(out_dir), "--no-progress", prelude=prelude)
+    assert stopped.returncode == 143, stopped.stderr
+    lines = stopped.stderr.strip().splitlines()
+    assert len(lines) == 1 and "SIGTERM" in lines[0] and "Traceback" not in stopped.stderr
+    assert not list(tmp_path.rglob("*.tmp"))
+    if where == "load_targets":
+        assert not out_dir.exists()  # stopped before the output dir was claimed
+        return
+    resumed = dreach("run", str(spec), "--out", str(out_dir), "--no-progress", "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    for name in OUTPUTS:
+        assert (out_dir / name).read_bytes() == ref[name], name
