@@ -78,8 +78,9 @@ class BenchConfig:
         if not self.threads or min(self.threads) < 1 or max(self.threads) > top:
             raise DreachError(
                 f"bench-realtime: --threads: values must be 1-{top} (cores here), got {list(self.threads)}")
-        if self.cycles < 1 or self.warmup < 0:
-            raise DreachError("bench-realtime: --cycles must be >= 1 and --warmup >= 0")
+        if not 1 <= self.cycles <= 100_000 or not 0 <= self.warmup <= 100_000:
+            raise DreachError(f"bench-realtime: --cycles must be 1-100000 and --warmup 0-100000, got "
+                              f"{self.cycles} and {self.warmup}")
         if self.preset not in NETWORK_PRESETS:
             raise DreachError(f"bench-realtime: --preset: unknown {self.preset!r}; allowed: "
                               f"{', '.join(NETWORK_PRESETS)}")

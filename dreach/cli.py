@@ -335,7 +335,7 @@ def main() -> None:
     try:
         app()
     except DreachError as exc:
-        typer.echo(f"error: {exc}", err=True)
+        typer.echo("error: " + " ".join(str(exc).splitlines()), err=True)  # one line, always
         sys.exit(2)
     except OSError as exc:  # a full disk, a path taken by a directory, no permission
         where = exc.filename or "output"

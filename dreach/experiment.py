@@ -324,6 +324,7 @@ def _execute(spec: ExperimentSpec, out_dir: Path, command: str, weights: Path | 
     if not out.resumed:
         out.update(weights_sha256=weights_sha)
     if out.resumed and out.manifest.get("status") == "complete":
+        _drop_journal(out)  # a kill may have come between "complete" and this clean-up
         return _result(out, start, None, None)
     stages = command_stages(spec, command, len(split_targets.get("test", ())), learning)
     journal = Journal(out, seeds, spec.output.steps_csv)
@@ -355,20 +356,29 @@ def _execute(spec: ExperimentSpec, out_dir: Path, command: str, weights: Path | 
     finally:
         for arm in arms:
             arm.close()
-    n_stages = len(stages)
-    journal.write_table(out.path("targets.csv"), "targets", n_stages)
-    if spec.output.steps_csv:
-        journal.write_table(out.path("steps.csv"), "steps", n_stages)
-    write_text_atomic(out.path("spec.resolved.yaml"), resolved_yaml(spec))
     info = {"experiment": spec.name, "seeds": seeds, "git_commit": _git_commit(),
             "versions": package_versions("dreach", "numpy", "numba", "pybullet", "placo", "pandas",
                                          "nest-simulator"),
             "weights_in": str(weights) if weights else None,
-            "realtime": pacer.stats() if pacer else None,
-            "wall_s": round(time.perf_counter() - start, 3)}
-    if signum is not None:
+            "realtime": pacer.stats() if pacer else None}
+    _write_outputs(out, spec, journal, len(stages), complete=signum is None,
+                   info={**info, "wall_s": round(time.perf_counter() - start, 3)})
+    return _result(out, start, pacer, signum)
+
+
+def _write_outputs(out: OutputDir, spec: ExperimentSpec, journal: Journal, n_stages: int,
+                   complete: bool, info: dict) -> None:
+    """targets.csv and steps.csv from the journals, the resolved spec, plots and the manifest.
+
+    A complete run then drops its journals and checkpoint; an interrupted one keeps them.
+    """
+    journal.write_table(out.path("targets.csv"), "targets", n_stages)
+    if spec.output.steps_csv:
+        journal.write_table(out.path("steps.csv"), "steps", n_stages)
+    write_text_atomic(out.path("spec.resolved.yaml"), resolved_yaml(spec))
+    if not complete:
         out.update(status="interrupted", **info)
-        return _result(out, start, pacer, signum)
+        return
     targets = pd.read_csv(out.root / "targets.csv")
     if spec.output.plots and not targets.empty:
         from .plots import plot_run
@@ -378,12 +388,16 @@ def _execute(spec: ExperimentSpec, out_dir: Path, command: str, weights: Path | 
         steps = pd.read_csv(out.root / "steps.csv") if spec.output.steps_csv else pd.DataFrame()
         plot_run(out.root, targets, steps, spec)
     out.update(status="complete", **info)
+    _drop_journal(out)
+
+
+def _drop_journal(out: OutputDir) -> None:
+    """Remove the journals and checkpoint of a complete run (and their manifest entries)."""
     for name in [n for n in out.manifest["files"] if n.startswith(f"{RESUME_DIR}/")]:
         (out.root / name).unlink(missing_ok=True)
     out.update(files=[n for n in out.manifest["files"] if not n.startswith(f"{RESUME_DIR}/")])
     if (out.root / RESUME_DIR).is_dir() and not any((out.root / RESUME_DIR).iterdir()):
         (out.root / RESUME_DIR).rmdir()
-    return _result(out, start, pacer, None)
 
 
 def _run_stage(spec, stage: Stage, index: int, networks, arms, targets: TargetSet, journal: Journal,

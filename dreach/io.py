@@ -116,8 +116,6 @@ def write_npz_atomic(path: str | os.PathLike[str], arrays: dict) -> None:
 
 def read_npz(path: str | os.PathLike[str], what: str = "checkpoint") -> dict:
     """Every array of an .npz (no pickles); WeightsError naming the file if it cannot be read."""
-    import zipfile
-
     import numpy as np
 
     from .exceptions import WeightsError
@@ -130,8 +128,9 @@ def read_npz(path: str | os.PathLike[str], what: str = "checkpoint") -> dict:
             out = {k: npz[k] for k in npz.files}
     except FileNotFoundError:
         raise WeightsError(f"{p}: {what} file not found") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError, RuntimeError) as exc:
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    except Exception as exc:  # noqa: BLE001 - whatever np.load raises on bad bytes (a damaged
+        # zip, a bad .npy header: SyntaxError or tokenize.TokenError from its literal parser, ...)
+        first = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
         raise WeightsError(f"{p}: not a readable .npz {what} ({first})") from None
     if not out:
         raise WeightsError(f"{p}: the .npz holds no arrays; expected a dreach {what}")
@@ -228,8 +227,8 @@ class OutputDir:
         if files is None:  # written before manifests listed their files
             files = [n for n in LEGACY_FILES if (root / n).exists()] + [MANIFEST]
         if not isinstance(files, list) or not all(
-                isinstance(f, str) and f and not Path(f).is_absolute() and ".." not in Path(f).parts
-                for f in files):
+                isinstance(f, str) and f and "\x00" not in f and not Path(f).is_absolute()
+                and ".." not in Path(f).parts for f in files):
             raise OutputError(f"{path}: files: not a list of names inside the directory; give "
                               "another --out")
         data["files"] = sorted(set(files) | {MANIFEST})

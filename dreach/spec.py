@@ -408,7 +408,8 @@ def _format_loc(loc: tuple[Any, ...]) -> str:
         elif isinstance(part, str) and part.startswith(("function-", "literal[", "tagged")):
             continue
         else:
-            out += ("." if out else "") + str(part)
+            text = str(part)
+            out += ("." if out else "") + (text if text.isidentifier() else repr(text))
     return out or "(top level)"
 
 
@@ -423,7 +424,7 @@ def format_validation_error(source: str, exc: ValidationError) -> str:
     given_txt = "" if isinstance(given, dict) or err.get("type") == "missing" else f" (got {given!r})"
     more = len(exc.errors()) - 1
     tail = f" [+{more} more]" if more > 0 else ""
-    return f"{source}: {path}: {msg}{given_txt}{tail}"
+    return " ".join(f"{source}: {path}: {msg}{given_txt}{tail}".splitlines())  # one line, always
 
 
 def spec_from_dict(data: Any, source: str = "<spec>") -> ExperimentSpec:

@@ -18,7 +18,8 @@ from dreach.exceptions import DatasetError, DreachError, WeightsError
 from dreach.ik.dataset import load_dataset
 from dreach.spec import ExperimentSpec, load_spec
 
-SETTINGS = settings(max_examples=60, deadline=None,
+SETTINGS = settings(max_examples=int(__import__("os").environ.get("DREACH_FUZZ_EXAMPLES", 100)), deadline=None,
+                    derandomize="DREACH_FUZZ_EXAMPLES" not in __import__("os").environ,
                     suppress_health_check=[HealthCheck.function_scoped_fixture])
 VALID_SPEC = (ROOT / "experiments/quickstart.yaml").read_bytes()
 DATASET = (ROOT / "data/ur5_test.csv").read_bytes()
