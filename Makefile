@@ -16,9 +16,10 @@ $(STAMP): $(BIN)/python pyproject.toml
 
 install: $(STAMP)
 
-# The main job end to end on embedded defaults.
+# The main job end to end on embedded defaults (a rerun replaces the quickstart's earlier outputs:
+# --overwrite removes only the files dreach wrote in results/quickstart).
 run: $(STAMP)
-	$(BIN)/dreach run experiments/quickstart.yaml
+	$(BIN)/dreach run experiments/quickstart.yaml --overwrite
 
 # The linter, then the whole test suite (pytest's exit 5, "no tests collected", counts as a failure).
 test: $(STAMP)

@@ -19,6 +19,7 @@ from .exceptions import WeightsError
 from .snn.network import JointNetworks, StepResult
 
 HEADER_KEYS = ("seeds", "shape", "cycle", "run_cycles")
+PER_RUN = "per_run/"  # prefix of engine values that differ between runs and have no network axis
 
 
 def combine_states(states: Sequence[dict], n_joints: int) -> dict[str, np.ndarray]:
@@ -36,6 +37,9 @@ def combine_states(states: Sequence[dict], n_joints: int) -> dict[str, np.ndarra
             out[key] = np.concatenate(arrays, axis=0)
         elif all(a.shape == arrays[0].shape and np.array_equal(a, arrays[0]) for a in arrays):
             out[key] = arrays[0]
+        elif all(a.shape == arrays[0].shape for a in arrays):  # a per-run value (a flag, a counter)
+            out[key] = arrays[0]
+            out[f"{PER_RUN}{key}"] = np.stack(arrays)
         else:
             raise ValueError(f"engine state {key!r} is neither per network nor shared by the runs")
     out["run_cycles"] = np.array([int(np.asarray(s["cycle"])) for s in states], dtype=np.int64)
@@ -63,7 +67,10 @@ def split_state(d: dict, n_runs: int, n_joints: int) -> list[dict[str, np.ndarra
         part: dict[str, np.ndarray] = {}
         for key, value in d.items():
             arr = np.asarray(value)
-            if key in HEADER_KEYS:
+            if key in HEADER_KEYS or key.startswith(PER_RUN):
+                continue
+            if f"{PER_RUN}{key}" in d:
+                part[key] = np.asarray(d[f"{PER_RUN}{key}"])[b]
                 continue
             part[key] = arr[b * n_joints:(b + 1) * n_joints] if arr.ndim >= 1 and arr.shape[0] == g \
                 else arr

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pandas as pd
 import pytest
 from tiny import ROOT, dreach, tiny_spec, write_spec
@@ -226,3 +227,22 @@ def test_sigterm_during_start_up_or_final_writes(reference, tmp_path, where):
     assert resumed.returncode == 0, resumed.stderr
     for name in OUTPUTS:
         assert (out_dir / name).read_bytes() == ref[name], name
+
+
+def test_combined_checkpoints_split_back_bit_for_bit():
+    """Per-run engine states -> one checkpoint -> per-run states: every array equal, including
+    values that differ between runs without a network axis (each run's cycle counter)."""
+    from dreach.batch import RunNetworks, combine_states, split_state
+
+    spec = ExperimentSpec.model_validate(tiny_spec([3, 4, 9], robot={"kind": "ur5", "dof": 2}))
+    nets = RunNetworks(spec.network, 3, 2, [3, 4, 9])
+    z = np.zeros((3, 2))
+    for active in ([1, 1, 1], [1, 0, 1], [0, 0, 1]):  # the runs end up at cycles 2, 1 and 3
+        nets.step(z, z + 10.0, z, z, np.ones(3, dtype=bool), np.array(active, dtype=bool))
+    states = [e.state_dict() for e in nets.engines]
+    combined = combine_states(states, 2)
+    assert combined["run_cycles"].tolist() == [2, 1, 3] and combined["w"].shape[0] == 6
+    for orig, back in zip(states, split_state(combined, 3, 2), strict=True):
+        assert set(orig) == set(back)
+        for key in orig:
+            assert np.array_equal(np.asarray(orig[key]), np.asarray(back[key])), key
