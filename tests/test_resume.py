@@ -246,3 +246,23 @@ def test_combined_checkpoints_split_back_bit_for_bit():
         assert set(orig) == set(back)
         for key in orig:
             assert np.array_equal(np.asarray(orig[key]), np.asarray(back[key])), key
+
+
+def test_a_sweep_owns_its_dir_and_resumes(tmp_path):
+    from dreach.exceptions import OutputError
+    from dreach.sweep import run_sweep
+
+    sweep = {"dof": [1], "train_targets": [1, 2], "workers": 1}
+    spec = _spec(tmp_path, [5], sweep=sweep, output={"dir": str(tmp_path / "s")})
+    run_sweep(spec, tmp_path / "s", show_progress=False)
+    first = (tmp_path / "s/targets.csv").read_bytes()
+    with pytest.raises(OutputError, match="--resume"):
+        run_sweep(spec, tmp_path / "s", show_progress=False)
+    # a cell lost (as if killed before it started): resume reruns it and nothing else changes
+    cell = tmp_path / "s/cells/dof1_k2"
+    for p in cell.iterdir():
+        p.unlink()
+    run_sweep(spec, tmp_path / "s", show_progress=False, resume=True)
+    assert (tmp_path / "s/targets.csv").read_bytes() == first
+    run_sweep(spec, tmp_path / "s", show_progress=False, overwrite=True)
+    assert (tmp_path / "s/targets.csv").read_bytes() == first
