@@ -268,3 +268,13 @@ def test_evaluate_resume_refuses_other_weights(tmp_path, capsys):
     args = ("evaluate", str(spec), "--out", str(tmp_path / "e"), "--no-progress")
     assert run_cli(capsys, *args, "--weights", str(tmp_path / "t1/weights.npz"))[0] == 0
     one_line_error(capsys, *args, "--weights", str(other), "--resume", match="sha256 differs")
+
+
+@pytest.mark.parametrize("over,match", [({"network": {"backend": "nest"}}, "network.backend"),
+                                        ({"robot": {"kind": "ur5", "dof": 1, "stepping": "dynamic"}},
+                                         "robot.stepping")])
+def test_resume_is_refused_where_state_cannot_be_saved(tmp_path, capsys, over, match):
+    spec = write_spec(tmp_path / "s.yaml", tiny_spec([5], **over))
+    one_line_error(capsys, "run", str(spec), "--out", str(tmp_path / "o"), "--no-progress", "--resume",
+                   match=match)
+    assert not (tmp_path / "o").exists()
