@@ -843,7 +843,8 @@ def claim_out_dir(out_dir: Path, config: BenchConfig, overwrite: bool = False):
     from .io import OutputDir
 
     sha = hashlib.sha256(repr(config).encode()).hexdigest()
-    return OutputDir.claim(out_dir, "bench-realtime", sha, overwrite=overwrite, planned=OUTPUT_FILES)
+    return OutputDir.claim(out_dir, "bench-realtime", sha, overwrite=overwrite, planned=OUTPUT_FILES,
+                           resumable=False)
 
 
 def ensure_out_dir(out_dir: Path) -> Path:

@@ -165,7 +165,8 @@ class OutputDir:
     @classmethod
     def claim(cls, path: str | os.PathLike[str], command: str, spec_sha256: str, *,
               resume: bool = False, overwrite: bool = False, planned: tuple[str, ...] = (),
-              inputs: tuple[str | os.PathLike[str], ...] = (), resume_hint: str = "") -> OutputDir:
+              inputs: tuple[str | os.PathLike[str], ...] = (), resume_hint: str = "",
+              resumable: bool = True) -> OutputDir:
         """Take ``path`` for a run of ``command`` (see the class docstring); OutputError if not."""
         root = Path(path)
         if root.exists() and not root.is_dir():
@@ -200,9 +201,10 @@ class OutputDir:
             cls(root, old, resumed=False).remove_files()
             return cls._fresh(root, command, spec_sha256)
         status = old.get("status", "complete")
+        resume_txt = f"pass --resume to continue it{resume_hint}, " if resumable else "pass "
         raise OutputError(f"{root}: holds the outputs of another run ({old.get('command')}, {status}); "
-                          f"pass --resume to continue it{resume_hint}, --overwrite to replace it "
-                          "(removes only the files dreach wrote there), or give another --out")
+                          f"{resume_txt}--overwrite to replace it (removes only the files dreach "
+                          "wrote there), or give another --out")
 
     @classmethod
     def _fresh(cls, root: Path, command: str, spec_sha256: str) -> OutputDir:

@@ -253,7 +253,7 @@ def test_bench_realtime_owns_its_output_dir(tmp_path, capsys):
     code, _, err = run_cli(capsys, *args)
     assert code == 0, err
     line = one_line_error(capsys, *args)
-    assert "--overwrite" in line
+    assert "--overwrite" in line and "--resume" not in line  # a bench is not resumable
     assert run_cli(capsys, *args, "--overwrite")[0] == 0
 
 
