@@ -266,3 +266,21 @@ def test_a_sweep_owns_its_dir_and_resumes(tmp_path):
     assert (tmp_path / "s/targets.csv").read_bytes() == first
     run_sweep(spec, tmp_path / "s", show_progress=False, overwrite=True)
     assert (tmp_path / "s/targets.csv").read_bytes() == first
+
+
+@pytest.mark.parametrize("command", ["train", "evaluate"])
+def test_train_and_evaluate_resume_after_sigkill(tmp_path, command):
+    spec = write_spec(tmp_path / "tiny.yaml", tiny_spec())
+    extra = []
+    if command == "evaluate":
+        assert dreach("train", str(spec), "--out", str(tmp_path / "t"), "--no-progress").returncode == 0
+        extra = ["--weights", str(tmp_path / "t/weights.npz")]
+    ref = dreach(command, str(spec), *extra, "--out", str(tmp_path / "ref"), "--no-progress")
+    assert ref.returncode == 0, ref.stderr
+    out = ["--out", str(tmp_path / "k"), "--no-progress"]
+    killed = dreach(command, str(spec), *extra, *out, prelude=_prelude("_checkpoint", 2, "after"))
+    assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
+    resumed = dreach(command, str(spec), *extra, *out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    for name in OUTPUTS:
+        assert (tmp_path / "k" / name).read_bytes() == (tmp_path / "ref" / name).read_bytes(), name
