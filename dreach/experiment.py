@@ -321,8 +321,11 @@ def _execute(spec: ExperimentSpec, out_dir: Path, command: str, weights: Path | 
     if out.resumed and out.manifest.get("weights_sha256") != weights_sha:
         raise OutputError(f"{out.root}: cannot resume: --weights {weights} is not the checkpoint the "
                           "interrupted run started from (sha256 differs); pass --overwrite")
+    if out.resumed and out.manifest.get("learning") != learning:
+        raise OutputError(f"{out.root}: cannot resume: the interrupted run used --learning "
+                          f"{out.manifest.get('learning')}, not {learning}; pass --overwrite")
     if not out.resumed:
-        out.update(weights_sha256=weights_sha)
+        out.update(weights_sha256=weights_sha, learning=learning)
     if out.resumed and out.manifest.get("status") == "complete":
         _drop_journal(out)  # a kill may have come between "complete" and this clean-up
         return _result(out, start, None, None)

@@ -278,3 +278,12 @@ def test_resume_is_refused_where_state_cannot_be_saved(tmp_path, capsys, over, m
     one_line_error(capsys, "run", str(spec), "--out", str(tmp_path / "o"), "--no-progress", "--resume",
                    match=match)
     assert not (tmp_path / "o").exists()
+
+
+def test_evaluate_resume_refuses_another_learning_mode(tmp_path, capsys):
+    spec = write_spec(tmp_path / "s.yaml", tiny_spec([5], schedule=[{"reward": "towards", "steps": 3}]))
+    assert run_cli(capsys, "train", str(spec), "--out", str(tmp_path / "t"), "--no-progress")[0] == 0
+    args = ("evaluate", str(spec), "--weights", str(tmp_path / "t/weights.npz"), "--out",
+            str(tmp_path / "e"), "--no-progress")
+    assert run_cli(capsys, *args)[0] == 0
+    one_line_error(capsys, *args, "--learning", "online", "--resume", match="--learning")
