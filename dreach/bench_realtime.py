@@ -669,6 +669,7 @@ def write_outputs(result: dict, out_dir: Path, owned=None) -> list[Path]:
     write_text_atomic(md_path, markdown_table(result))
     if owned is not None:
         owned.update(status="interrupted" if result["summary"].get("interrupted") else "complete")
+        owned.release()
     return [csv_path, json_path, png_path, md_path]
 
 

@@ -317,6 +317,19 @@ def _execute(spec: ExperimentSpec, out_dir: Path, command: str, weights: Path | 
     inputs = (weights, spec.dataset.train.path, spec.dataset.test.path)
     out = OutputDir.claim(out_dir, command, sha, resume=resume, overwrite=overwrite,
                           planned=(*OUTPUT_FILES, RESUME_DIR), inputs=inputs, resume_hint=resume_hint)
+    try:
+        return _execute_in(out, spec, command, networks, split_targets, weights, learning,
+                           show_progress, realtime, start)
+    finally:
+        out.release()
+
+
+def _execute_in(out: OutputDir, spec: ExperimentSpec, command: str, networks, split_targets: dict,
+                weights: Path | None, learning: str | None, show_progress: bool, realtime: bool,
+                start: float) -> ExperimentResult:
+    """The stages of ``command`` in the claimed ``out`` (continued from its checkpoint if resumed)."""
+    seeds, sha = list(spec.runs.seeds), out.manifest["spec_sha256"]
+    do_train = command in ("train", "run")
     weights_sha = sha256_file(weights) if weights is not None else None
     if out.resumed and out.manifest.get("weights_sha256") != weights_sha:
         raise OutputError(f"{out.root}: cannot resume: --weights {weights} is not the checkpoint the "

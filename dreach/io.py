@@ -156,10 +156,31 @@ class OutputDir:
     files of registered names (``.NAME.*.tmp``) are removed on every claim.
     """
 
-    def __init__(self, path: Path, manifest: dict, resumed: bool) -> None:
+    def __init__(self, path: Path, manifest: dict, resumed: bool, lock_fd: int | None = None) -> None:
         self.root = path
         self.manifest = manifest
         self.resumed = resumed
+        self._lock_fd = lock_fd
+
+    @staticmethod
+    def _lock(root: Path) -> int:
+        """An exclusive flock on the directory itself: two processes never write into one dir."""
+        import fcntl
+
+        fd = os.open(root, os.O_RDONLY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise OutputError(f"{root}: another dreach process is writing into this directory; wait "
+                              "for it or give another --out") from None
+        return fd
+
+    def release(self) -> None:
+        """Let another process claim the directory (the OS also does so when this one dies)."""
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
 
     # ---------------------------------------------------------------------- claiming
     @classmethod
@@ -172,6 +193,18 @@ class OutputDir:
         if root.exists() and not root.is_dir():
             raise OutputError(f"{root}: is a file, expected an output directory")
         ensure_writable_dir(root)
+        lock = cls._lock(root)
+        try:
+            return cls._claim_locked(root, lock, command, spec_sha256, resume, overwrite, planned,
+                                     inputs, resume_hint, resumable)
+        except BaseException:
+            os.close(lock)
+            raise
+
+    @classmethod
+    def _claim_locked(cls, root: Path, lock: int, command: str, spec_sha256: str, resume: bool,
+                      overwrite: bool, planned: tuple[str, ...], inputs, resume_hint: str,
+                      resumable: bool) -> OutputDir:
         old = cls._read_manifest(root)
         listed = set(old["files"]) if old else set()
         touched = {(root / n).resolve() for n in (*planned, *listed, MANIFEST)}
@@ -187,19 +220,19 @@ class OutputDir:
             if taken:
                 raise OutputError(f"{root}: holds {taken[0]}, not written by dreach (no {MANIFEST}); "
                                   "give another --out")
-            return cls._fresh(root, command, spec_sha256)
+            return cls._fresh(root, command, spec_sha256, lock)
         if resume:
             if old.get("command") != command or old.get("spec_sha256") != spec_sha256:
                 what = ("command " + str(old.get("command"))) if old.get("command") != command \
                     else "spec (its sha256 differs)"
                 raise OutputError(f"{root}: cannot resume: the earlier run used another {what}; "
                                   "pass --overwrite to start over or give another --out")
-            out = cls(root, old, resumed=True)
+            out = cls(root, old, resumed=True, lock_fd=lock)
             out.remove_temporaries()
             return out
         if overwrite:
             cls(root, old, resumed=False).remove_files()
-            return cls._fresh(root, command, spec_sha256)
+            return cls._fresh(root, command, spec_sha256, lock)
         status = old.get("status", "complete")
         resume_txt = f"pass --resume to continue it{resume_hint}, " if resumable else "pass "
         raise OutputError(f"{root}: holds the outputs of another run ({old.get('command')}, {status}); "
@@ -207,9 +240,9 @@ class OutputDir:
                           "wrote there), or give another --out")
 
     @classmethod
-    def _fresh(cls, root: Path, command: str, spec_sha256: str) -> OutputDir:
+    def _fresh(cls, root: Path, command: str, spec_sha256: str, lock: int) -> OutputDir:
         out = cls(root, {"format": MANIFEST_FORMAT, "command": command, "spec_sha256": spec_sha256,
-                         "status": "running", "files": [MANIFEST]}, resumed=False)
+                         "status": "running", "files": [MANIFEST]}, resumed=False, lock_fd=lock)
         out.save_manifest()
         return out
 

@@ -59,7 +59,7 @@ def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, r
     The sweep owns ``out_dir`` and each cell its own ``cells/dof{d}_k{k}`` (resumed or
     overwritten with the sweep); a cell's rows are those of the same cell run alone.
     """
-    from .experiment import ExperimentResult, load_targets, spec_sha256
+    from .experiment import load_targets, spec_sha256
     from .io import OutputDir
 
     sweep = spec.sweep
@@ -73,11 +73,25 @@ def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, r
                             overwrite=overwrite, planned=("targets.csv", "fig8.csv", "fig8.png",
                                                           "spec.resolved.yaml"),
                             resume_hint=resume_hint)
+    try:
+        return _sweep_in(owned, spec, sweep, out_dir, start, show_progress, resume, overwrite)
+    finally:
+        owned.release()
+
+
+def _sweep_in(owned, spec: ExperimentSpec, sweep, out_dir: Path, start: float, show_progress: bool,
+              resume: bool, overwrite: bool):
+    """Every cell of the sweep in the claimed ``out_dir``, then the aggregate tables."""
+    from .experiment import ExperimentResult
+    from .io import OutputDir
+
     cells = [f"dof{dof}_k{k}" for dof in sweep.dof for k in sweep.train_targets]
     for name in cells:
         cell_dir = out_dir / "cells" / name
         if overwrite and (cell_dir / "manifest.json").exists():
-            OutputDir.claim(cell_dir, "run", "", overwrite=True).remove_files()
+            cell = OutputDir.claim(cell_dir, "run", "", overwrite=True)
+            cell.remove_files()
+            cell.release()
             (cell_dir / "manifest.json").unlink(missing_ok=True)
     opts = {"resume": resume and owned.resumed}
     jobs = [

@@ -287,3 +287,14 @@ def test_evaluate_resume_refuses_another_learning_mode(tmp_path, capsys):
             str(tmp_path / "e"), "--no-progress")
     assert run_cli(capsys, *args)[0] == 0
     one_line_error(capsys, *args, "--learning", "online", "--resume", match="--learning")
+
+
+def test_two_processes_never_write_into_one_dir(tmp_path):
+    from dreach.exceptions import OutputError
+    from dreach.io import OutputDir
+
+    first = OutputDir.claim(tmp_path / "o", "run", "sha")
+    with pytest.raises(OutputError, match="another dreach process"):
+        OutputDir.claim(tmp_path / "o", "run", "sha", resume=True)
+    first.release()
+    OutputDir.claim(tmp_path / "o", "run", "sha", resume=True).release()
