@@ -1,45 +1,26 @@
-"""The robot arm on pybullet: the UR5 (example-robot-data) or a generated chain, stepped per cycle.
+"""A described robot arm (:mod:`dreach.robots`) on pybullet, stepped per 150 ms control cycle.
 
-Frames: poses are of the ``tool0`` frame in the URDF's base frame (``base_link``; pybullet's
-root is the URDF's ``world`` link, which coincides with it). Joint limits are the documented
-ones, not necessarily the URDF's: UR5 +-360 deg for every joint except the elbow, +-180 deg
-(the example-robot-data URDF says the same: +-2 pi, elbow +-pi); chain +-180 deg.
+Frames: poses are of the robot's tool link in the URDF's root frame (for the UR5, ``tool0`` in
+``world``, which coincides with ``base_link``). Joint limits and speed limits are the robot
+description's (UR5: the documented +-360 deg, elbow +-180 deg, 180 deg/s; chain +-180 deg; other
+arms: their URDF's).
 """
 
 from __future__ import annotations
 
-import atexit
 import contextlib
-import functools
 import os
-import shutil
 import sys
-import tempfile
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
 from ..exceptions import RobotError
-from ..spec import CHAIN_MAX_DOF, RobotSpec
-from .chain import (
-    CHAIN_LIMIT_DEG,
-    chain_fk,
-    chain_joint_names,
-    write_chain_urdf,
-)
+from ..robots import Robot, builtin_robot, chain_robot, describe
+from ..spec import RobotSpec
+from .chain import chain_fk
 
-UR5_JOINT_NAMES = [
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-]
-UR5_UPPER_DEG = np.array([360.0, 360.0, 180.0, 360.0, 360.0, 360.0])
-UR5_LOWER_DEG = -UR5_UPPER_DEG
-TOOL_FRAME = "tool0"
+TOOL_FRAME = "tool0"  # the UR5's and the chain's tool link
 DYNAMIC_TIMESTEP_S = 1.0 / 240.0
 PYBULLET_MAX_LINK_INDEX = 126  # getLinkState fails beyond this link index (measured)
 CHAIN_DYNAMIC_MAX_DOF = 7  # pybullet position control of longer chains diverges (measured)
@@ -63,68 +44,42 @@ def _quiet_fds():
             os.close(fd)
 
 
-@functools.lru_cache(maxsize=1)
-def _tmp_dir() -> Path:
-    path = Path(tempfile.mkdtemp(prefix="dreach-urdf-"))
-    atexit.register(shutil.rmtree, path, True)
-    return path
-
-
-def robot_data_share() -> Path:
-    """The installed example-robot-data ``share`` folder (holds ``example-robot-data/robots``)."""
-    try:
-        share = Path(
-            str(metadata.distribution("example-robot-data").locate_file("cmeel.prefix/share"))
-        )
-    except metadata.PackageNotFoundError:
-        raise RobotError("the example-robot-data package is not installed") from None
-    if not (share / "example-robot-data" / "robots").is_dir():
-        raise RobotError(f"{share}: example-robot-data has no robots folder")
-    return share
-
-
-@functools.lru_cache(maxsize=1)
 def ur5_urdf_path() -> Path:
-    """A copy of ``ur5_robot.urdf`` whose ``package://`` mesh URIs point at the installed files."""
-    share = robot_data_share()
-    src = share / "example-robot-data/robots/ur_description/urdf/ur5_robot.urdf"
-    text = src.read_text().replace("package://", f"{share}/")
-    out = _tmp_dir() / "ur5_robot.urdf"
-    out.write_text(text)
-    return out
+    """The UR5's loadable URDF (``package://`` mesh URIs resolved to the installed files)."""
+    return builtin_robot("ur5").urdf_path
 
 
-@functools.lru_cache(maxsize=8)
 def chain_urdf_path(n: int) -> Path:
     """The generated chain's URDF (written once per process and size)."""
-    if not 1 <= n <= CHAIN_MAX_DOF:
-        raise RobotError(f"chain: dof {n} is out of range; allowed: 1-{CHAIN_MAX_DOF}")
-    return write_chain_urdf(n, _tmp_dir())
+    return chain_robot(n).urdf_path
 
 
 def robot_limits_deg(kind: str, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
-    """Documented (lower, upper) joint limits in degrees."""
+    """(lower, upper) joint limits in degrees of the UR5 or a chain (others: :mod:`dreach.robots`)."""
     if kind == "ur5":
-        return UR5_LOWER_DEG.copy(), UR5_UPPER_DEG.copy()
-    if kind == "chain":
-        return np.full(n_joints, -CHAIN_LIMIT_DEG), np.full(n_joints, CHAIN_LIMIT_DEG)
-    raise RobotError(f"unknown robot {kind!r}; allowed: ur5, chain")
+        r = builtin_robot("ur5")
+    elif kind == "chain":
+        r = chain_robot(n_joints)
+    else:
+        raise RobotError(f"unknown robot {kind!r}; allowed: ur5, chain")
+    return r.lower_deg.copy(), r.upper_deg.copy()
 
 
 class Arm:
     """A robot arm stepped in 150 ms control cycles.
 
     Description:
-        ``kinematic`` stepping (default) clips each joint's move to +-``max_step_deg`` and to the
+        ``kinematic`` stepping (default) clips each joint's move to +-``joint_step_deg`` (the spec's
+        speed limit, or the URDF's where lower, over one cycle) and to the
         joint limits and places the joints; it is pure numpy, and pybullet's state is only
         updated when FK or the GUI needs it. ``dynamic`` stepping runs pybullet POSITION_CONTROL
         (speed limit as maxVelocity, URDF effort limits, gravity -9.81 m/s^2) for ``step_ms`` of
         simulated time at 240 Hz and reads back the angles.
     Arguments:
-        robot: which arm (``kind``, ``dof`` for the chain), stepping mode, speed limit, GUI.
+        robot: which arm (:func:`dreach.robots.describe`), stepping mode, speed limit, GUI.
         step_ms: one control cycle.
     Starting State:
-        all joints at 0 deg (the paper's start pose).
+        the robot's home pose (UR5 and chain: all joints at 0 deg, the paper's start pose).
 
     Dynamic stepping of the chain (no gravity) is offered up to 7 joints only: with 8 joints
     pybullet misses a 10 deg command by 0.4 deg after 3 cycles, with 16 by 20 deg, with 64 it
@@ -139,30 +94,30 @@ class Arm:
     def __init__(self, robot: RobotSpec, step_ms: float = 150.0) -> None:
         self.robot = robot
         self.kind = robot.kind
+        self.description: Robot = describe(robot)
+        d = self.description
+        self.name = d.name
         self.step_ms = float(step_ms)
-        self.n_joints = robot.n_joints
-        if self.kind == "ur5":
-            self.joint_names = list(UR5_JOINT_NAMES)
-            self.urdf_path = ur5_urdf_path()
-        else:
-            self.joint_names = chain_joint_names(self.n_joints)
-            self.urdf_path = chain_urdf_path(self.n_joints)
-        if (
-            self.kind == "chain"
-            and robot.stepping == "dynamic"
-            and self.n_joints > CHAIN_DYNAMIC_MAX_DOF
-        ):
+        self.n_joints = d.n_joints
+        self.joint_names = list(d.joint_names)
+        self.urdf_path = d.urdf_path
+        self.tool_link = d.tool_link
+        if d.is_chain and robot.stepping == "dynamic" and self.n_joints > CHAIN_DYNAMIC_MAX_DOF:
             raise RobotError(
                 f"chain: dynamic stepping supports dof <= {CHAIN_DYNAMIC_MAX_DOF}, got "
                 f"{self.n_joints} (pybullet's position control diverges); use stepping: kinematic"
             )
-        self.lower_deg, self.upper_deg = robot_limits_deg(self.kind, self.n_joints)
+        self.lower_deg, self.upper_deg = d.lower_deg.copy(), d.upper_deg.copy()
+        self.home_deg = d.home_deg.copy()
         self.max_step_deg = robot.max_speed_deg_s * self.step_ms / 1000.0
-        self._q_deg = np.zeros(self.n_joints)
+        # per joint: the spec's speed limit, or the URDF's where that is lower
+        self.speed_deg_s = np.minimum(robot.max_speed_deg_s, d.speed_limit_deg_s)
+        self.joint_step_deg = self.speed_deg_s * self.step_ms / 1000.0
+        self._q_deg = self.home_deg.copy()
         self._client = None
         self._body = -1
         self._synced = False
-        if robot.gui or self.kind == "ur5" or robot.stepping == "dynamic":
+        if robot.gui or not d.is_chain or robot.stepping == "dynamic":
             self._connect()
 
     # ------------------------------------------------------------------------------- pybullet
@@ -178,14 +133,14 @@ class Arm:
             self._client = bullet_client.BulletClient(connection_mode=mode)
             c = self._client
             # the chain is a kinematic scaling toy: no gravity (its 0.1 kg links would sag)
-            c.setGravity(0.0, 0.0, -9.81 if self.kind == "ur5" else 0.0)
+            c.setGravity(0.0, 0.0, -9.81 if self.description.gravity else 0.0)
             c.setTimeStep(DYNAMIC_TIMESTEP_S)
             self._body = c.loadURDF(str(self.urdf_path), useFixedBase=True)
         index = {}
         for j in range(c.getNumJoints(self._body)):
             info = c.getJointInfo(self._body, j)
             index[info[1].decode()] = j
-            if info[12].decode() == TOOL_FRAME:
+            if info[12].decode() == self.tool_link:
                 self._tool_link = j
         self._joint_idx = [index[name] for name in self.joint_names]
         self._effort = [c.getJointInfo(self._body, j)[10] for j in self._joint_idx]
@@ -202,7 +157,7 @@ class Arm:
             self._synced = True
 
     def _pybullet_tool_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        if self.kind == "chain" and self.n_joints > PYBULLET_MAX_LINK_INDEX:
+        if self.description.is_chain and self.n_joints > PYBULLET_MAX_LINK_INDEX:
             raise RobotError(
                 f"chain: pybullet FK needs dof <= {PYBULLET_MAX_LINK_INDEX}, got {self.n_joints}"
                 " (use tool_pose, the numpy FK)"
@@ -215,8 +170,8 @@ class Arm:
 
     # ------------------------------------------------------------------------------- contract
     def reset(self, q_deg: np.ndarray | None = None) -> np.ndarray:
-        """Place the joints at ``q_deg`` (default all zeros); returns the angles (deg)."""
-        self.set_joint_angles_deg(np.zeros(self.n_joints) if q_deg is None else q_deg)
+        """Place the joints at ``q_deg`` (default the home pose); returns the angles (deg)."""
+        self.set_joint_angles_deg(self.home_deg if q_deg is None else q_deg)
         return self.joint_angles_deg()
 
     def joint_angles_deg(self) -> np.ndarray:
@@ -235,7 +190,7 @@ class Arm:
         """One control cycle towards ``q_cmd_deg`` (n_joints,); returns the angles reached."""
         q_cmd = np.clip(self._check_shape(q_cmd_deg), self.lower_deg, self.upper_deg)
         if self.robot.stepping == "kinematic":
-            move = np.clip(q_cmd - self._q_deg, -self.max_step_deg, self.max_step_deg)
+            move = np.clip(q_cmd - self._q_deg, -self.joint_step_deg, self.joint_step_deg)
             self._q_deg = np.clip(self._q_deg + move, self.lower_deg, self.upper_deg)
             self._synced = False
             if self.robot.gui:
@@ -248,15 +203,14 @@ class Arm:
 
         self._sync()
         c, target = self._client, np.deg2rad(q_cmd_deg)
-        v_max = np.deg2rad(self.robot.max_speed_deg_s)
-        for j, q_t, f in zip(self._joint_idx, target, self._effort):
+        for j, q_t, f, v_max in zip(self._joint_idx, target, self._effort, np.deg2rad(self.speed_deg_s)):
             c.setJointMotorControl2(
                 self._body,
                 j,
                 p.POSITION_CONTROL,
                 targetPosition=float(q_t),
                 force=f,
-                maxVelocity=v_max,
+                maxVelocity=float(v_max),
             )
         for _ in range(int(round(self.step_ms / 1000.0 / DYNAMIC_TIMESTEP_S))):
             c.stepSimulation()
@@ -265,8 +219,8 @@ class Arm:
         return self._q_deg.copy()
 
     def tool_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """Position (3,) in m and quaternion (x, y, z, w) of ``tool0`` in the base frame."""
-        if self.kind == "chain":
+        """Position (3,) in m and quaternion (x, y, z, w) of the tool link in the base frame."""
+        if self.description.is_chain:
             return chain_fk(self._q_deg)
         return self._pybullet_tool_pose()
 
@@ -278,7 +232,7 @@ class Arm:
         """Tool pose for arbitrary angles (clipped to the limits); the arm's state is restored."""
         saved, saved_synced = self._q_deg.copy(), self._synced
         q = np.clip(self._check_shape(q_deg), self.lower_deg, self.upper_deg)
-        if self.kind == "chain":
+        if self.description.is_chain:
             return chain_fk(q)
         self._q_deg, self._synced = q, False
         try:
@@ -292,7 +246,7 @@ class Arm:
         q = np.asarray(q_deg, dtype=float).reshape(-1)
         if q.shape != (self.n_joints,):
             raise RobotError(
-                f"{self.kind}: expected {self.n_joints} joint angles, got {q.shape[0]}"
+                f"{self.name}: expected {self.n_joints} joint angles, got {q.shape[0]}"
             )
         return q
 

@@ -6,6 +6,14 @@ roll, pitch, yaw uniform in +-``orientation_range_rad`` (R = Rz(yaw) Ry(pitch) R
 the spec's tolerances. The IK restarts of sampled pose i draw from
 ``default_rng([seed, i])``, so the same seed gives the same rows, whatever the machine load.
 
+Other arms with 6 or more joints: the same, with the box from the robot's sampled FK workspace
+(:meth:`dreach.robots.Robot.reach`, unless the spec sets ``position_box_m``), the ``paper``
+orientation drawn around the tool's orientation at the home pose (R = R_rpy R_home), IK seeded
+from the home pose and moved toward it (:func:`~dreach.ik.solver.toward_home`: whole turns taken
+out, and for redundant arms the self-motion followed toward home within the limits). Arms with
+fewer than 6 joints reach almost no sampled 6-D pose, so for them a joint configuration is drawn
+uniformly within the limits and its FK pose is solved by the same IK from home.
+
 Chain: 6-D box poses make little sense for a redundant chain, so joint configurations are
 drawn uniformly within the limits and their FK is recorded (IK errors are then 0).
 
@@ -24,11 +32,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..arm.chain import chain_fk_matrix, matrix_to_quat_xyzw
+from ..arm.chain import chain_fk_matrix
 from ..exceptions import DatasetError, DreachError, OutputError, RobotError
+from ..geometry import matrix_to_quat_xyzw, pose_errors, pose_to_matrix, rpy_to_matrix
 from ..io import atomic_open, ensure_writable_dir, package_versions, sha256_file, write_json_atomic
+from ..robots import BUILTIN, Robot, describe
 from ..spec import CHAIN_MAX_DOF, UR5_DOF, DatasetSpec, ExperimentSpec, RobotSpec
-from .solver import load_robot_model, pose_errors, pose_to_matrix, solve_ik
+from .solver import load_robot_model, solve_ik
 
 FORMAT_VERSION = 1
 POSE_COLUMNS = ["x_m", "y_m", "z_m", "quat_x", "quat_y", "quat_z", "quat_w"]
@@ -51,26 +61,30 @@ def sidecar_path(csv_path: str | Path) -> Path:
     return Path(csv_path).with_suffix(".json")
 
 
-def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll) (fixed-axis roll, pitch, yaw; rad)."""
-    cr, sr, cp, sp, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
-                              np.cos(yaw), np.sin(yaw))  # fmt: skip
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
+def dataset_box_m(robot: Robot, dataset: DatasetSpec) -> np.ndarray:
+    """The position box (3, 2) in m: the spec's ``position_box_m`` if set (and always for the
+    UR5, whose default is the paper's), else the robot's sampled-workspace box."""
+    if robot.paper_box or "position_box_m" in dataset.model_fields_set:
+        return np.array([dataset.position_box_m] * 3, dtype=float)
+    return robot.reach()["box_m"]
 
 
-def _sample_pose(rng: np.random.Generator, dataset: DatasetSpec) -> np.ndarray:
-    """One 4x4 target pose drawn as the paper does (or with a uniform rotation for so3)."""
-    lo, hi = dataset.position_box_m
-    pos = rng.uniform(lo, hi, 3)
+def _sample_pose(rng: np.random.Generator, dataset: DatasetSpec, box: np.ndarray | None = None,
+                 centre: np.ndarray | None = None) -> np.ndarray:
+    """One 4x4 target pose drawn as the paper does (or with a uniform rotation for so3).
+
+    ``box`` (3, 2) per-axis bounds (default: ``position_box_m`` for x, y, z); ``centre`` the
+    rotation the paper's roll, pitch, yaw perturb (default: the identity, the paper's)."""
+    if box is None:
+        lo, hi = dataset.position_box_m
+        pos = rng.uniform(lo, hi, 3)
+    else:
+        pos = rng.uniform(box[:, 0], box[:, 1])
     if dataset.orientation == "paper":
         a = dataset.orientation_range_rad
         rot = rpy_to_matrix(*rng.uniform(-a, a, 3))
+        if centre is not None:
+            rot = rot @ centre
     else:
         quat = rng.standard_normal(4)
         rot = pose_to_matrix(np.zeros(3), quat)[:3, :3]
@@ -79,23 +93,30 @@ def _sample_pose(rng: np.random.Generator, dataset: DatasetSpec) -> np.ndarray:
     return out
 
 
-def _sampling_text(robot: str, dataset: DatasetSpec) -> str:
+def _sampling_text(robot: Robot, dataset: DatasetSpec) -> str:
     """How the targets were drawn, for the sidecar."""
-    if robot == "chain":
+    if robot.is_chain:
         return "joint-space uniform within limits, FK recorded"
-    box = list(dataset.position_box_m)
-    text = f"position uniform in {box} m, orientation {dataset.orientation}"
+    if robot.n_joints < 6:
+        return "joint-space uniform within limits, FK pose solved by IK from home"
+    box = dataset_box_m(robot, dataset)
+    if robot.paper_box:
+        text = f"position uniform in {list(dataset.position_box_m)} m, orientation {dataset.orientation}"
+    else:
+        text = f"position uniform in x {list(box[0])}, y {list(box[1])}, z {list(box[2])} m, " \
+               f"orientation {dataset.orientation}"
     if dataset.orientation == "paper":
-        text += f" (roll, pitch, yaw in +-{dataset.orientation_range_rad} rad)"
+        text += f" (roll, pitch, yaw in +-{dataset.orientation_range_rad} rad"
+        text += ")" if robot.paper_box else " about the home tool orientation)"
     return text
 
 
 def _fk_checker(arm) -> tuple[str, object]:
-    """The FK used to re-check rows: pybullet for the UR5 and chains of <= 126 joints (its
+    """The FK used to re-check rows: pybullet for arms and chains of <= 126 joints (its
     getLinkState limit), else the chain's numpy FK (itself tested against pybullet)."""
     from ..arm.env import PYBULLET_MAX_LINK_INDEX
 
-    if arm.kind == "ur5":
+    if not arm.description.is_chain:
         return "pybullet", arm.fk_deg
     if arm.n_joints <= PYBULLET_MAX_LINK_INDEX:
 
@@ -107,19 +128,32 @@ def _fk_checker(arm) -> tuple[str, object]:
     return "numpy chain FK", arm.fk_deg
 
 
-def _check_args(robot: str, dof: int | None, n: int) -> int:
-    """Validate robot, dof and n; return the number of joints in the CSV."""
-    if robot not in ("ur5", "chain"):
-        raise RobotError(f"unknown robot {robot!r}; allowed: ur5, chain")
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n <= 0:
-        raise DreachError(f"n: must be a positive integer, got {n!r}")
+def robot_spec_for(robot: str | RobotSpec, dof: int | None = None) -> RobotSpec:
+    """The RobotSpec of a command-line robot name (ur5, chain with dof, or a built-in name)."""
+    if isinstance(robot, RobotSpec):
+        return robot
     if robot == "ur5":
         if dof is not None and not 1 <= dof <= UR5_DOF:
             raise RobotError(f"ur5: dof {dof} is out of range; allowed: 1-{UR5_DOF}")
-        return UR5_DOF
-    if dof is None or not 1 <= dof <= CHAIN_MAX_DOF:
-        raise RobotError(f"chain: dof {dof} is out of range; allowed: 1-{CHAIN_MAX_DOF}")
-    return dof
+        return RobotSpec(kind="ur5", dof=UR5_DOF)
+    if robot == "chain":
+        if dof is None or not 1 <= dof <= CHAIN_MAX_DOF:
+            raise RobotError(f"chain: dof {dof} is out of range; allowed: 1-{CHAIN_MAX_DOF}")
+        return RobotSpec(kind="chain", dof=dof)
+    if robot in BUILTIN:
+        spec = RobotSpec(kind="urdf", name=robot)
+        if dof is not None and not 1 <= dof <= spec.n_joints:
+            raise RobotError(f"{robot}: dof {dof} is out of range; allowed: 1-{spec.n_joints}")
+        return spec
+    raise RobotError(f"unknown robot {robot!r}; allowed: {', '.join(BUILTIN)}, chain")
+
+
+def _check_args(robot: str | RobotSpec, dof: int | None, n: int) -> RobotSpec:
+    """Validate robot, dof and n; return the robot's spec."""
+    spec = robot_spec_for(robot, dof)
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n <= 0:
+        raise DreachError(f"n: must be a positive integer, got {n!r}")
+    return spec
 
 
 def _pose_key(t: np.ndarray) -> tuple[str, ...]:
@@ -128,7 +162,7 @@ def _pose_key(t: np.ndarray) -> tuple[str, ...]:
 
 
 def generate_dataset(
-    robot: str,
+    robot: str | RobotSpec,
     dof: int | None,
     n: int,
     seed: int,
@@ -146,7 +180,9 @@ def generate_dataset(
     from ..arm.env import Arm
 
     t0 = time.perf_counter()
-    n_joints = _check_args(robot, dof, n)
+    robot_spec = _check_args(robot, dof, n)
+    desc = describe(robot_spec)
+    n_joints = desc.n_joints
     out = Path(out)
     if out.is_dir():
         raise OutputError(f"{out}: is a directory, expected a CSV path")
@@ -154,14 +190,18 @@ def generate_dataset(
     exclude = exclude or set()
     rng = np.random.default_rng(seed)
     ik = dataset.ik
-    model = load_robot_model("ur5") if robot == "ur5" else None
+    model = None if desc.is_chain else load_robot_model(desc)
+    box = None if desc.paper_box else dataset_box_m(desc, dataset)
+    centre = None if desc.paper_box else desc.home_tool_matrix()[:3, :3]
+    # the UR5 keeps the solver call its committed datasets were made with
+    seed_kw = {} if desc.paper_box else {"q_seed_deg": desc.home_deg, "nearest_home": True}
     rows: list[str] = []
     tried = rejected = fk_rejected = duplicates = 0
     iters, restarts, solve_ms = [], [], []
     max_fk_pos = max_fk_rot = max_ik_pos = max_ik_rot = 0.0
     keys: set[tuple[str, ...]] = set()
     lower = upper = None
-    with Arm(RobotSpec(kind=robot, dof=n_joints)) as arm:
+    with Arm(robot_spec) as arm:
         lower, upper = arm.lower_deg, arm.upper_deg
         fk_by, fk = _fk_checker(arm)
         while len(rows) < n:
@@ -172,16 +212,19 @@ def generate_dataset(
                 )
             i_try = tried
             tried += 1
-            if robot == "chain":
+            if desc.is_chain:
                 q_deg = rng.uniform(lower, upper)
                 target = chain_fk_matrix(q_deg)
                 pos_err = rot_err = 0.0
             else:
-                target = _sample_pose(rng, dataset)
+                if n_joints < 6:
+                    target = model.fk(rng.uniform(lower, upper))
+                else:
+                    target = _sample_pose(rng, dataset, box, centre)
                 res = solve_ik(
                     model, target, pos_tol_m=ik.pos_tol_m, rot_tol_rad=ik.rot_tol_rad,
                     restarts=ik.restarts, max_iters=ik.max_iters,
-                    rng=np.random.default_rng([seed, i_try]),
+                    rng=np.random.default_rng([seed, i_try]), **seed_kw,
                 )  # fmt: skip
                 solve_ms.append(res.time_ms)
                 if not res.converged:
@@ -214,7 +257,7 @@ def generate_dataset(
         "format_version": FORMAT_VERSION,
         "csv": str(out),
         "sha256": sha256_file(out),
-        "robot": robot,
+        "robot": desc.name,
         "dof": dof,
         "n_joints": n_joints,
         "seed": seed,
@@ -224,12 +267,13 @@ def generate_dataset(
         "rejected": rejected,
         "rejected_duplicates": duplicates,
         "rejected_fk_check": fk_rejected,
-        "sampling": _sampling_text(robot, dataset),
+        "sampling": _sampling_text(desc, dataset),
         "dataset_spec": dataset.model_dump(mode="json"),
         "joint_lower_deg": [float(v) for v in lower],
         "joint_upper_deg": [float(v) for v in upper],
         "solver": {
-            "method": "dls (numba) on placo/pinocchio model" if robot == "ur5" else "none (FK)",
+            "method": "none (FK)" if desc.is_chain else "dls (numba) on placo/pinocchio model"
+            + ("" if desc.paper_box else ", seeded from home, moved toward home"),
             "mean_iterations": float(np.mean(iters)) if iters else 0.0,
             "mean_restarts": float(np.mean(restarts)) if restarts else 0.0,
             "max_restarts": int(max(restarts)) if restarts else 0,
@@ -245,6 +289,9 @@ def generate_dataset(
         },
         "versions": package_versions("dreach", "placo", "pin", "pybullet", "numpy", "numba"),
     }
+    if not desc.paper_box:  # (the UR5's committed sidecars predate these keys)
+        meta["robot_frames"] = {"source": desc.source, "base_link": desc.base_link,
+                                "tool_link": desc.tool_link, "joints": list(desc.joint_names)}
     write_json_atomic(sidecar_path(out), meta)
     return {
         **meta,
@@ -257,11 +304,11 @@ def generate_spec_datasets(spec: ExperimentSpec) -> list[dict]:
     """Write a spec's train and test sets (train first; test drops any pose in train)."""
     ds, robot = spec.dataset, spec.robot
     dof = robot.dof
-    train = generate_dataset(robot.kind, dof, ds.train.n, ds.train.seed, Path(ds.train.path), ds)
+    train = generate_dataset(robot, dof, ds.train.n, ds.train.seed, Path(ds.train.path), ds)
     frame = load_dataset(ds.train.path, robot.n_joints)
     exclude = {tuple(POSE_FMT.format(v) for v in row) for row in frame[POSE_COLUMNS].to_numpy()}
     test = generate_dataset(
-        robot.kind, dof, ds.test.n, ds.test.seed, Path(ds.test.path), ds, exclude=exclude
+        robot, dof, ds.test.n, ds.test.seed, Path(ds.test.path), ds, exclude=exclude
     )
     return [train, test]
 
@@ -322,7 +369,7 @@ def load_dataset(path: str | Path, n_joints: int) -> pd.DataFrame:
     return frame
 
 
-def check_dataset(path: str | Path, robot: str = "ur5", dof: int | None = None) -> dict:
+def check_dataset(path: str | Path, robot: str | RobotSpec = "ur5", dof: int | None = None) -> dict:
     """Load a dataset and re-check every row with the Arm's FK (pybullet for the UR5).
 
     Raises DatasetError for a damaged file or a row whose FK misses its pose by more than
@@ -330,12 +377,13 @@ def check_dataset(path: str | Path, robot: str = "ur5", dof: int | None = None) 
     """
     from ..arm.env import Arm
 
-    n_joints = _check_args(robot, dof, 1)
+    robot_spec = _check_args(robot, dof, 1)
+    n_joints = robot_spec.n_joints
     frame = load_dataset(path, n_joints)
     q = frame[[f"q{i + 1}_deg" for i in range(n_joints)]].to_numpy()
     poses = frame[POSE_COLUMNS].to_numpy()
     worst_pos = worst_rot = 0.0
-    with Arm(RobotSpec(kind=robot, dof=n_joints)) as arm:
+    with Arm(robot_spec) as arm:
         fk_by, fk = _fk_checker(arm)
         for row_id, q_row, pose in zip(frame["id"], q, poses, strict=True):
             fk_pos, fk_quat = fk(q_row)

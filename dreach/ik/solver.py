@@ -13,22 +13,22 @@ restart loop and the final check:
 
 Whatever the method, the reported errors come from placo's own forward kinematics
 (``update_kinematics`` / ``get_T_world_frame``) of the returned angles, not from the kernel.
-Joint limits are the documented ones (:func:`dreach.arm.env.robot_limits_deg`); a joint whose
+Joint limits are the robot description's (:mod:`dreach.robots`); a joint whose
 range spans a full turn is wrapped by 2 pi back into its range instead of clipped. An
 unreachable target returns ``converged=False``; nothing here raises for it.
 """
 
 from __future__ import annotations
 
-import functools
 import time
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from ..arm.env import TOOL_FRAME, chain_urdf_path, robot_limits_deg, ur5_urdf_path
 from ..exceptions import RobotError
+from ..geometry import log3, pose_errors, pose_to_matrix
+from ..robots import Robot, builtin_robot, chain_robot
 
 NUMBA_FLAGS = {"cache": True, "fastmath": False}
 STEP_CLAMP_RAD = 0.5
@@ -49,40 +49,7 @@ class IKResult(NamedTuple):
 
 
 # ------------------------------------------------------------------------------------ kernel
-@njit(**NUMBA_FLAGS)
-def _log3(r: np.ndarray, out: np.ndarray) -> float:
-    """Rotation vector of ``r`` into ``out`` (3,); returns its angle (rad)."""
-    cos_t = 0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0)
-    cos_t = min(1.0, max(-1.0, cos_t))
-    theta = np.arccos(cos_t)
-    vx, vy, vz = r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]
-    if theta < 1e-7:
-        out[0], out[1], out[2] = 0.5 * vx, 0.5 * vy, 0.5 * vz
-        return np.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
-    if np.pi - theta > 1e-4:
-        k = theta / (2.0 * np.sin(theta))
-        out[0], out[1], out[2] = k * vx, k * vy, k * vz
-        return theta
-    # near pi: axis from the diagonal of (R + I) / 2 = a a^T, sign from the skew part
-    for i in range(3):
-        out[i] = np.sqrt(max(0.0, 0.5 * (r[i, i] + 1.0)))
-    if out[0] >= out[1] and out[0] >= out[2]:
-        out[1] = np.copysign(out[1], r[0, 1] + r[1, 0])
-        out[2] = np.copysign(out[2], r[0, 2] + r[2, 0])
-        s = vx
-    elif out[1] >= out[2]:
-        out[0] = np.copysign(out[0], r[0, 1] + r[1, 0])
-        out[2] = np.copysign(out[2], r[1, 2] + r[2, 1])
-        s = vy
-    else:
-        out[0] = np.copysign(out[0], r[0, 2] + r[2, 0])
-        out[1] = np.copysign(out[1], r[1, 2] + r[2, 1])
-        s = vz
-    norm = np.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
-    sign = -1.0 if s < 0.0 else 1.0
-    for i in range(3):
-        out[i] *= sign * theta / norm
-    return theta
+_log3 = log3  # the kernel's rotation log (one copy, in dreach.geometry)
 
 
 @njit(**NUMBA_FLAGS)
@@ -258,36 +225,37 @@ def _dls_solve(
 class RobotModel:
     """A robot for IK: placo's RobotWrapper plus the chain arrays the kernel needs.
 
-    Attributes: ``kind``, ``n_joints``, ``joint_names``, ``lower_deg``/``upper_deg``,
-    ``urdf_path``, ``placo_robot``.
+    Attributes: ``robot`` (the :class:`~dreach.robots.Robot`), ``kind``, ``n_joints``,
+    ``joint_names``, ``lower_deg``/``upper_deg``, ``home_deg``, ``tool_frame``, ``urdf_path``,
+    ``placo_robot``.
     """
 
-    def __init__(self, kind: str = "ur5", n_joints: int | None = None) -> None:
+    def __init__(self, robot: Robot | str = "ur5", n_joints: int | None = None) -> None:
         import placo
 
-        if kind == "ur5":
-            path = ur5_urdf_path()
-        elif kind == "chain":
-            if n_joints is None:
-                raise RobotError("chain: a dof (number of joints) is required")
-            path = chain_urdf_path(n_joints)
-        else:
-            raise RobotError(f"unknown robot {kind!r}; allowed: ur5, chain")
-        self.kind, self.urdf_path = kind, path
-        self.placo_robot = placo.RobotWrapper(str(path), placo.Flags.ignore_collisions)
+        robot = _as_robot(robot, n_joints)
+        self.robot = robot
+        self.kind = robot.name
+        self.urdf_path, self.tool_frame = robot.urdf_path, robot.tool_link
+        self.placo_robot = placo.RobotWrapper(str(robot.urdf_path), placo.Flags.ignore_collisions)
         self._read_chain()
+        if tuple(self.joint_names) != robot.joint_names:
+            raise RobotError(f"{robot.source}: placo finds joints {self.joint_names} between base and "
+                             f"{robot.tool_link}, the description {list(robot.joint_names)}")
         self.n_joints = len(self.joint_names)
-        self.lower_deg, self.upper_deg = robot_limits_deg(kind, self.n_joints)
+        self.lower_deg, self.upper_deg = robot.lower_deg.copy(), robot.upper_deg.copy()
+        self.home_deg = robot.home_deg.copy()
         for name, lo, hi in zip(self.joint_names, self.lower_deg, self.upper_deg, strict=True):
             self.placo_robot.set_joint_limits(name, np.deg2rad(lo), np.deg2rad(hi))
         self.lo_rad, self.hi_rad = np.deg2rad(self.lower_deg), np.deg2rad(self.upper_deg)
         self.wrap = (self.hi_rad - self.lo_rad) >= 2.0 * np.pi - 1e-9
         self._placo_solver = None
+        self._home_solver = None
 
     def _read_chain(self) -> None:
-        """Joint placements and axes from the pinocchio model, base to ``tool0``."""
+        """Joint placements and axes from the pinocchio model, base to the tool frame."""
         model = self.placo_robot.model
-        frame = model.frames[model.getFrameId(TOOL_FRAME)]
+        frame = model.frames[model.getFrameId(self.tool_frame)]
         chain = []
         j = frame.parentJoint
         while j > 0:
@@ -305,14 +273,18 @@ class RobotModel:
             placement = model.jointPlacements[j]
             if kind == "JointModelFreeFlyer":  # placo's floating base, kept at identity
                 continue
-            if kind not in unit:
+            if kind == "JointModelRevoluteUnaligned":
+                axis = tuple(np.asarray(model.joints[j].extract().axis, dtype=float))
+            elif kind in unit:
+                axis = unit[kind]
+            else:
                 raise RobotError(
-                    f"{self.urdf_path}: joint {model.names[j]} is {kind}; IK needs RX/RY/RZ"
+                    f"{self.urdf_path}: joint {model.names[j]} is {kind}; IK needs revolute joints"
                 )
             names.append(model.names[j])
             place_r.append(placement.rotation)
             place_p.append(placement.translation)
-            axes.append(unit[kind])
+            axes.append(axis)
         self.joint_names = names
         self.place_r = np.ascontiguousarray(place_r, dtype=float)
         self.place_p = np.ascontiguousarray(place_p, dtype=float)
@@ -320,57 +292,77 @@ class RobotModel:
         self.tool_r = np.ascontiguousarray(frame.placement.rotation, dtype=float)
         self.tool_p = np.ascontiguousarray(frame.placement.translation, dtype=float)
 
-    def fk(self, q_deg: np.ndarray) -> np.ndarray:
-        """Pose (4, 4) of ``tool0`` in the base frame, by placo (pinocchio) FK."""
+    def _set_q(self, q_rad: np.ndarray) -> None:
         robot = self.placo_robot
-        for name, v in zip(self.joint_names, np.deg2rad(q_deg), strict=True):
-            robot.set_joint(name, float(v))
-        robot.update_kinematics()
-        return np.array(robot.get_T_world_frame(TOOL_FRAME))
-
-    def placo_steps(self, target: np.ndarray, q_rad: np.ndarray, steps: int) -> np.ndarray:
-        """``steps`` QP steps of placo's KinematicsSolver (6-D frame task, joint limits)."""
-        import placo
-
-        robot = self.placo_robot
-        if self._placo_solver is None:
-            solver = placo.KinematicsSolver(robot)
-            solver.mask_fbase(True)
-            solver.enable_joint_limits(True)
-            self._frame_task = solver.add_frame_task(TOOL_FRAME, np.eye(4))
-            self._frame_task.configure(TOOL_FRAME, "soft", 1.0, 1.0)
-            self._placo_solver = solver
-        self._frame_task.T_world_frame = target
         for name, v in zip(self.joint_names, q_rad, strict=True):
             robot.set_joint(name, float(v))
         robot.update_kinematics()
+
+    def fk(self, q_deg: np.ndarray) -> np.ndarray:
+        """Pose (4, 4) of the tool frame in the base frame, by placo (pinocchio) FK."""
+        self._set_q(np.deg2rad(q_deg))
+        return np.array(self.placo_robot.get_T_world_frame(self.tool_frame))
+
+    def _solver(self, hard: bool):
+        """placo's KinematicsSolver with a 6-D frame task (soft, or hard with a soft posture task
+        pulling every joint to the home pose) and joint limits."""
+        import placo
+
+        solver = placo.KinematicsSolver(self.placo_robot)
+        solver.mask_fbase(True)
+        solver.enable_joint_limits(True)
+        frame = solver.add_frame_task(self.tool_frame, np.eye(4))
+        frame.configure(self.tool_frame, "hard" if hard else "soft", 1.0, 1.0)
+        if hard:
+            home = dict(zip(self.joint_names, np.deg2rad(self.home_deg).tolist(), strict=True))
+            joints = solver.add_joints_task()
+            joints.set_joints(home)
+            joints.configure("home", "soft", 1.0)
+        return solver, frame
+
+    def placo_steps(self, target: np.ndarray, q_rad: np.ndarray, steps: int,
+                    toward_home: bool = False) -> np.ndarray:
+        """``steps`` QP steps of placo's KinematicsSolver (6-D frame task, joint limits).
+
+        ``toward_home``: the frame task is a hard constraint and a soft posture task pulls the
+        joints to the home pose, so the pose holds while the redundancy moves toward home.
+        """
+        if toward_home:
+            if self._home_solver is None:
+                self._home_solver = self._solver(hard=True)
+            solver, frame = self._home_solver
+        else:
+            if self._placo_solver is None:
+                self._placo_solver = self._solver(hard=False)
+            solver, frame = self._placo_solver
+        frame.T_world_frame = target
+        self._set_q(q_rad)
         for _ in range(steps):
-            self._placo_solver.solve(True)
-            robot.update_kinematics()
-        return np.array([robot.get_joint(name) for name in self.joint_names])
+            solver.solve(True)
+            self.placo_robot.update_kinematics()
+        return np.array([self.placo_robot.get_joint(name) for name in self.joint_names])
 
 
-@functools.lru_cache(maxsize=4)
-def load_robot_model(kind: str = "ur5", n_joints: int | None = None) -> RobotModel:
-    """The (cached) IK model of a robot."""
-    return RobotModel(kind, n_joints)
+def _as_robot(robot: Robot | str, n_joints: int | None) -> Robot:
+    if isinstance(robot, Robot):
+        return robot
+    if robot == "chain":
+        if n_joints is None:
+            raise RobotError("chain: a dof (number of joints) is required")
+        return chain_robot(n_joints)
+    return builtin_robot(robot)
 
 
-def pose_to_matrix(pos_m: np.ndarray, quat_xyzw: np.ndarray) -> np.ndarray:
-    """4x4 homogeneous transform from a position and a quaternion (x, y, z, w)."""
-    from ..arm.chain import quat_xyzw_to_matrix
-
-    out = np.eye(4)
-    out[:3, :3] = quat_xyzw_to_matrix(quat_xyzw)
-    out[:3, 3] = pos_m
-    return out
+_MODELS: dict[str, RobotModel] = {}
 
 
-def pose_errors(t_a: np.ndarray, t_b: np.ndarray) -> tuple[float, float]:
-    """Position error (m) and rotation angle between two 4x4 poses (rad)."""
-    w = np.empty(3)
-    rot_err = _log3(np.ascontiguousarray(t_a[:3, :3] @ t_b[:3, :3].T), w)  # numpy @, not numba
-    return float(np.linalg.norm(t_a[:3, 3] - t_b[:3, 3])), float(rot_err)
+def load_robot_model(robot: Robot | str = "ur5", n_joints: int | None = None) -> RobotModel:
+    """The (cached per robot) IK model of a :class:`~dreach.robots.Robot`, or of ``"ur5"``, a
+    built-in name, or ``"chain"`` with ``n_joints``."""
+    robot = _as_robot(robot, n_joints)
+    if robot.key not in _MODELS:
+        _MODELS[robot.key] = RobotModel(robot)
+    return _MODELS[robot.key]
 
 
 # ------------------------------------------------------------------------------------- solve
@@ -386,13 +378,16 @@ def solve_ik(
     timeout_ms: float | None = None,
     method: str = "dls",
     placo_steps: int = 5,
+    nearest_home: bool = False,
 ) -> IKResult:
-    """Joint angles that put ``tool0`` at ``target`` (4x4, or (pos_m, quat_xyzw)).
+    """Joint angles that put the tool frame at ``target`` (4x4, or (pos_m, quat_xyzw)).
 
-    Starts from ``q_seed_deg`` (default mid-limits: zeros), then up to ``restarts`` random
+    Starts from ``q_seed_deg`` (default mid-limits), then up to ``restarts`` random
     configurations uniform within the limits (drawn from ``rng``; default a fixed seed 0).
     Stops at the first start meeting both tolerances, or when ``timeout_ms`` is spent
     (checked between batches of 4 starts). ``converged`` is judged on placo's FK.
+    ``nearest_home``: once solved, move the solution toward the home pose without leaving the
+    target (:func:`toward_home`).
     """
     t0 = time.perf_counter()
     m = robot_model
@@ -433,6 +428,9 @@ def solve_ik(
     q_deg = np.rad2deg(q_best)
     pos_err, rot_err = pose_errors(target, m.fk(q_deg))
     converged = pos_err < pos_tol_m and rot_err < rot_tol_rad
+    if converged and nearest_home:
+        q_deg, pos_err, rot_err, extra = toward_home(m, target, q_deg, pos_tol_m, rot_tol_rad, max_iters)
+        iterations += extra
     return IKResult(
         q_deg=q_deg,
         pos_err_m=pos_err,
@@ -442,3 +440,61 @@ def solve_ik(
         restarts_used=max(0, starts_used - 1),
         time_ms=(time.perf_counter() - t0) * 1e3,
     )
+
+
+HOME_QP_STEPS = 20
+HOME_QP_ROUNDS = 10
+
+
+def wrap_toward_home(m: RobotModel, q_deg: np.ndarray) -> np.ndarray:
+    """Each joint whose range spans a full turn moved by whole turns as close to home as its
+    limits allow (the pose does not change)."""
+    q = np.array(q_deg, dtype=float)
+    for i in np.flatnonzero(m.wrap):
+        turns = np.round((m.home_deg[i] - q[i]) / 360.0)
+        for t in (turns, turns - np.sign(turns)):
+            v = q[i] + 360.0 * t
+            if m.lower_deg[i] <= v <= m.upper_deg[i]:
+                q[i] = v
+                break
+    return q
+
+
+def toward_home(m: RobotModel, target: np.ndarray, q_deg: np.ndarray, pos_tol_m: float,
+                rot_tol_rad: float, max_iters: int) -> tuple[np.ndarray, float, float, int]:
+    """A solution of ``target`` near the home pose, starting from the solution ``q_deg``.
+
+    Full turns are taken out first (:func:`wrap_toward_home`); a redundant arm (more than 6
+    joints) then runs placo's QP with the pose as a hard task and a soft posture task toward home
+    (joint limits on), and the DLS kernel polishes the result back within the tolerances. The
+    moved solution is kept only if it meets the tolerances and is closer to home.
+    Returns (angles, pos_err_m, rot_err_rad, kernel iterations).
+    """
+    best = wrap_toward_home(m, q_deg)
+    iterations = 0
+    if m.n_joints > 6:
+        t_r, t_p = np.ascontiguousarray(target[:3, :3]), np.ascontiguousarray(target[:3, 3])
+        q0 = np.deg2rad(best)
+        for _ in range(HOME_QP_ROUNDS):  # until the QP stops moving (a stationary point)
+            try:
+                q1 = m.placo_steps(target, q0, HOME_QP_STEPS, toward_home=True)
+            except RuntimeError:  # placo: the hard pose task and the limits leave no step
+                break
+            moved = np.abs(q1 - q0).max()
+            q0 = q1
+            if moved < 1e-9:
+                break
+        q_out, stats = np.empty(m.n_joints), np.zeros(5)
+        _dls_solve(
+            q0[None, :], m.place_r, m.place_p, m.axes, m.tool_r, m.tool_p, t_r, t_p,
+            m.lo_rad, m.hi_rad, m.wrap, pos_tol_m, rot_tol_rad, int(max_iters), q_out, stats,
+        )  # fmt: skip
+        iterations = int(stats[1])
+        cand = wrap_toward_home(m, np.rad2deg(q_out))
+        pe, re = pose_errors(target, m.fk(cand))
+        if pe < pos_tol_m and re < rot_tol_rad and (
+            np.linalg.norm(cand - m.home_deg) < np.linalg.norm(best - m.home_deg)
+        ):
+            best = cand
+    pos_err, rot_err = pose_errors(target, m.fk(best))
+    return best, pos_err, rot_err, iterations

@@ -1,0 +1,129 @@
+"""Rotations and poses: quaternions (x, y, z, w), roll-pitch-yaw, 4x4 transforms, pose errors.
+
+One copy, used by the robot descriptions, the arm and the IK. ``log3`` is a numba function so
+the IK kernel can call it; everything else is plain numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+def matrix_to_quat_xyzw(r: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) of a rotation matrix, sign chosen so that w >= 0."""
+    m = np.asarray(r, dtype=float)
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0.0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = np.array(
+            [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
+        )
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = np.array(
+            [s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+        )
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = np.array(
+            [(m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+        )
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = np.array(
+            [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
+        )
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q
+
+
+def quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of a quaternion (x, y, z, w) (normalised first)."""
+    x, y, z, w = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (fixed-axis roll, pitch, yaw; rad), as URDF ``rpy``."""
+    cr, sr, cp, sp, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
+                              np.cos(yaw), np.sin(yaw))  # fmt: skip
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def pose_to_matrix(pos_m: np.ndarray, quat_xyzw: np.ndarray) -> np.ndarray:
+    """4x4 homogeneous transform from a position and a quaternion (x, y, z, w)."""
+    out = np.eye(4)
+    out[:3, :3] = quat_xyzw_to_matrix(quat_xyzw)
+    out[:3, 3] = pos_m
+    return out
+
+
+def xyz_rpy_to_matrix(xyz: np.ndarray, rpy: np.ndarray) -> np.ndarray:
+    """4x4 transform of a URDF ``<origin xyz rpy>``."""
+    out = np.eye(4)
+    out[:3, :3] = rpy_to_matrix(*rpy)
+    out[:3, 3] = xyz
+    return out
+
+
+def axis_angle_matrix(axis: np.ndarray, angle_rad: float) -> np.ndarray:
+    """Rotation (3, 3) by ``angle_rad`` about the unit ``axis`` (Rodrigues)."""
+    a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    k = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    return np.eye(3) + np.sin(angle_rad) * k + (1.0 - np.cos(angle_rad)) * (k @ k)
+
+
+@njit(cache=True, fastmath=False)
+def log3(r: np.ndarray, out: np.ndarray) -> float:
+    """Rotation vector of ``r`` (3, 3) into ``out`` (3,); returns its angle (rad)."""
+    cos_t = 0.5 * (r[0, 0] + r[1, 1] + r[2, 2] - 1.0)
+    cos_t = min(1.0, max(-1.0, cos_t))
+    theta = np.arccos(cos_t)
+    vx, vy, vz = r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]
+    if theta < 1e-7:
+        out[0], out[1], out[2] = 0.5 * vx, 0.5 * vy, 0.5 * vz
+        return np.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
+    if np.pi - theta > 1e-4:
+        k = theta / (2.0 * np.sin(theta))
+        out[0], out[1], out[2] = k * vx, k * vy, k * vz
+        return theta
+    # near pi: axis from the diagonal of (R + I) / 2 = a a^T, sign from the skew part
+    for i in range(3):
+        out[i] = np.sqrt(max(0.0, 0.5 * (r[i, i] + 1.0)))
+    if out[0] >= out[1] and out[0] >= out[2]:
+        out[1] = np.copysign(out[1], r[0, 1] + r[1, 0])
+        out[2] = np.copysign(out[2], r[0, 2] + r[2, 0])
+        s = vx
+    elif out[1] >= out[2]:
+        out[0] = np.copysign(out[0], r[0, 1] + r[1, 0])
+        out[2] = np.copysign(out[2], r[1, 2] + r[2, 1])
+        s = vy
+    else:
+        out[0] = np.copysign(out[0], r[0, 2] + r[2, 0])
+        out[1] = np.copysign(out[1], r[1, 2] + r[2, 1])
+        s = vz
+    norm = np.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
+    sign = -1.0 if s < 0.0 else 1.0
+    for i in range(3):
+        out[i] *= sign * theta / norm
+    return theta
+
+
+def pose_errors(t_a: np.ndarray, t_b: np.ndarray) -> tuple[float, float]:
+    """Position error (m) and rotation angle between two 4x4 poses (rad)."""
+    w = np.empty(3)
+    rot_err = log3(np.ascontiguousarray(t_a[:3, :3] @ t_b[:3, :3].T), w)  # numpy @, not numba
+    return float(np.linalg.norm(t_a[:3, 3] - t_b[:3, 3])), float(rot_err)
