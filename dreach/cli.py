@@ -28,9 +28,27 @@ def validate(spec: Path = typer.Argument(..., help="experiment spec (YAML)")) ->
     typer.echo(resolved_yaml(load_spec(spec)), nl=False)
 
 
+@app.command()
+def robots(json_out: bool = typer.Option(False, "--json", help="print one JSON object as the last line")) -> None:
+    """List the built-in robots: joints, tool frame, limits, speed, sampled reach and dataset box."""
+    import json
+
+    from .robots import robots_table
+
+    rows = robots_table()
+    for row in rows:
+        typer.echo(f"{row['name']}: {row['dof']} DoF, base {row['base_link']}, tool {row['tool_link']}, "
+                   f"reach {row['reach_m']:.3f} m, box {row['box_text']} | {row['note']}")
+        for j in row["joints"]:
+            typer.echo(f"    {j['name']}: [{j['lower_deg']:g}, {j['upper_deg']:g}] deg, "
+                       f"{j['speed_deg_s']:g} deg/s, home {j['home_deg']:g} deg")
+    if json_out:
+        typer.echo(json.dumps(rows, sort_keys=True))
+
+
 @app.command("gen-dataset")
 def gen_dataset(
-    robot: str = typer.Option("ur5", help="ur5 or chain"),
+    robot: str = typer.Option("ur5", help="ur5, chain or a built-in robot (dreach robots)"),
     dof: int | None = typer.Option(None, help="joints of a chain robot (1-4096)"),
     n: int = typer.Option(100, help="number of targets to keep"),
     seed: int = typer.Option(0, help="sampling seed"),
@@ -47,14 +65,22 @@ def gen_dataset(
         return
     if out is None:
         raise DreachError("gen-dataset: --out: an output CSV path is required (or give --spec)")
-    if robot not in ("ur5", "chain"):
-        raise RobotError(f"gen-dataset: --robot: unknown robot {robot!r}; allowed: ur5, chain")
+    _check_robot_option("gen-dataset", robot, chain=True)
     if n <= 0:
         raise DreachError(f"gen-dataset: --n: must be a positive integer, got {n}")
     if robot == "chain" and dof is None:
         raise RobotError("gen-dataset: --dof: required for --robot chain; allowed: 1-4096")
     meta = generate_dataset(robot=robot, dof=dof, n=n, seed=seed, out=out, dataset=DatasetSpec())
     typer.echo(_dataset_summary(meta))
+
+
+def _check_robot_option(command: str, robot: str, chain: bool) -> None:
+    """--robot names ur5, a built-in robot, or (where the command takes one) the chain."""
+    from .robots import BUILTIN
+
+    allowed = list(BUILTIN) + (["chain"] if chain else [])
+    if robot not in allowed:
+        raise RobotError(f"{command}: --robot: unknown robot {robot!r}; allowed: {', '.join(allowed)}")
 
 
 def _dataset_summary(meta: dict) -> str:
@@ -66,7 +92,7 @@ def _dataset_summary(meta: dict) -> str:
 
 @app.command("bench-ik")
 def bench_ik(
-    robot: str = typer.Option("ur5", help="robot (ur5)"),
+    robot: str = typer.Option("ur5", help="ur5 or a built-in robot (dreach robots)"),
     n: int = typer.Option(10000, help="random configurations"),
     seed: int = typer.Option(0, help="seed"),
     timeout_ms: float = typer.Option(5.0, help="per-solve time budget; failures count at it"),
@@ -75,17 +101,18 @@ def bench_ik(
     """The Trac-IK benchmark protocol: solve rate and solve times."""
     import json
 
-    from .ik.bench import run_bench_ik
+    from .ik.bench import TRAC_IK_PUBLISHED, run_bench_ik
 
-    if robot != "ur5":
-        raise RobotError(f"bench-ik: --robot: unknown robot {robot!r}; allowed: ur5")
+    _check_robot_option("bench-ik", robot, chain=False)
     if n <= 0:
         raise DreachError(f"bench-ik: --n: must be a positive integer, got {n}")
-    result = run_bench_ik(n=n, seed=seed, timeout_ms=timeout_ms)
+    result = run_bench_ik(n=n, seed=seed, timeout_ms=timeout_ms, robot=robot)
+    ref = TRAC_IK_PUBLISHED.get(robot)
+    ref_text = f" (Trac-IK v1.5.1 publishes {100 * ref[0]:.2f} % / {ref[1]} ms)" if ref else ""
     typer.echo(
         f"bench-ik {robot}: n={result['n']} solve rate {100 * result['solve_rate']:.2f} % | "
         f"mean {result['mean_ms']:.3f} ms | median {result['median_ms']:.3f} ms | "
-        f"p99 {result['p99_ms']:.3f} ms (Trac-IK v1.5.1 publishes 99.17 % / 0.37 ms)"
+        f"p99 {result['p99_ms']:.3f} ms{ref_text}"
     )
     if json_out:
         typer.echo(json.dumps(result, sort_keys=True))
@@ -94,12 +121,13 @@ def bench_ik(
 @app.command("check-dataset")
 def check_dataset_cmd(
     csv: Path = typer.Argument(..., help="dataset CSV (its .json sidecar beside it)"),
-    robot: str = typer.Option("ur5", help="ur5 or chain"),
+    robot: str = typer.Option("ur5", help="ur5, chain or a built-in robot (dreach robots)"),
     dof: int | None = typer.Option(None, help="joints of a chain robot (1-4096)"),
 ) -> None:
     """Load a dataset (columns, values, sha256) and re-check every row with pybullet FK."""
     from .ik.dataset import check_dataset
 
+    _check_robot_option("check-dataset", robot, chain=True)
     res = check_dataset(csv, robot=robot, dof=dof)
     typer.echo(
         f"{res['csv']}: {res['rows']} rows OK (max {res['fk_by']} FK error "

@@ -550,3 +550,23 @@ def robot_by_name(name: str, dof: int | None = None) -> Robot:
         return chain_robot(dof)
     return builtin_robot(name)
 
+
+
+def robots_table() -> list[dict]:
+    """One row per built-in robot (``dreach robots``): joints with limits, speed and home, frames,
+    sampled reach and the default dataset box."""
+    rows = []
+    for name in BUILTIN:
+        r = builtin_robot(name)
+        reach = r.reach()
+        box = reach["box_m"]
+        joints = [{"name": j, "lower_deg": float(lo), "upper_deg": float(hi), "speed_deg_s": float(v),
+                   "home_deg": float(h)}
+                  for j, lo, hi, v, h in zip(r.joint_names, r.lower_deg, r.upper_deg,
+                                              r.speed_limit_deg_s, r.home_deg, strict=True)]
+        box_text = (f"[{box[0, 0]:g}, {box[0, 1]:g}] m (the paper's)" if r.paper_box else
+                    " ".join(f"{a} [{lo:g}, {hi:g}]" for a, (lo, hi) in zip("xyz", box, strict=True)) + " m")
+        rows.append({"name": name, "dof": r.n_joints, "base_link": r.base_link, "tool_link": r.tool_link,
+                     "source": r.source, "note": r.note, "reach_m": reach["reach_m"],
+                     "box_m": box.tolist(), "box_text": box_text, "joints": joints})
+    return rows

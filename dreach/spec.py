@@ -156,8 +156,9 @@ class DatasetSpec(_Model):
 
     train: DatasetSplitSpec = DatasetSplitSpec(n=100, seed=1, path="data/ur5_train.csv")
     test: DatasetSplitSpec = DatasetSplitSpec(n=100, seed=2, path="data/ur5_test.csv")
-    position_box_m: tuple[float, float] = Field(
-        (-0.6, 0.6), description="x, y and z drawn uniformly in this range (paper: [-0.6, 0.6])"
+    position_box_m: tuple[float, float] | None = Field(
+        None, description="x, y and z drawn uniformly in this range; default: the UR5's [-0.6, 0.6] "
+        "(the paper's), other arms their sampled workspace box (dreach robots)"
     )
     orientation: Literal["paper", "so3"] = Field(
         "paper", description="paper: roll/pitch/yaw uniform in +-orientation_range_rad; so3: uniform"
@@ -167,7 +168,7 @@ class DatasetSpec(_Model):
 
     @model_validator(mode="after")
     def _box_ordered(self) -> DatasetSpec:
-        lo, hi = self.position_box_m
+        lo, hi = (-0.6, 0.6) if self.position_box_m is None else self.position_box_m
         if not lo < hi:
             raise ValueError(f"position_box_m must be [low, high] with low < high, got {[lo, hi]}")
         if self.train.path == self.test.path:

@@ -33,7 +33,7 @@ def test_defaults_are_the_papers_values():
     m = spec.metrics
     assert (m.reach_deg, m.away_deg, m.hold_steps, m.miss_reset_steps, m.timeout_steps) == (
         5.0, 120.0, 100, 50, 1000)
-    assert spec.dataset.position_box_m == (-0.6, 0.6)
+    assert spec.dataset.position_box_m is None  # the robot's default: the UR5's is the paper's [-0.6, 0.6]
 
 
 def test_every_committed_spec_validates():
@@ -63,7 +63,7 @@ def test_resolved_yaml_round_trips(tmp_path):
         ({"network": {"populations": {"action": 0}}}, "network.populations.action", "greater than 0"),
         ({"robot": {"kind": "ur5", "dof": 7}}, "robot", "1-6"),
         ({"robot": {"kind": "chain", "dof": 5000}}, "robot.dof", "4096"),
-        ({"robot": {"kind": "kuka"}}, "robot.kind", "'ur5' or 'chain'"),
+        ({"robot": {"kind": "kuka"}}, "robot.kind", "'ur5', 'chain' or 'urdf'"),
         ({"schedule": []}, "schedule", "at least 1"),
         ({"schedule": [{"reward": "towards", "targets": 0}]}, "schedule[0].targets", "greater than 0"),
         ({"schedule": [{"reward": "towards"}]}, "schedule[0]", "exactly one of targets or steps"),

@@ -1,8 +1,8 @@
-"""The Trac-IK benchmark protocol on the UR5: solve rate and solve times of :func:`solve_ik`.
+"""The Trac-IK benchmark protocol on a robot: solve rate and solve times of :func:`solve_ik`.
 
 Protocol (Beeson & Ames 2015, trac_ik README): ``n`` joint configurations uniform within the
 joint limits, FK (placo) to a 6-D pose, IK seeded from the mid-limit configuration (all
-zeros), 1e-5 m / 1e-5 rad pose error, a per-solve budget of ``timeout_ms`` (restarts until it
+zeros for the UR5), 1e-5 m / 1e-5 rad pose error, a per-solve budget of ``timeout_ms`` (restarts until it
 is spent); a failure, or a success after the budget, counts as a failure at ``timeout_ms``.
 """
 
@@ -20,10 +20,17 @@ BENCH_TOL = 1e-5
 MAX_RESTARTS = 100_000  # the time budget ends a solve, not the restart count
 
 
-def run_bench_ik(n: int, seed: int, timeout_ms: float = 5.0, method: str = "dls") -> dict:
-    """Run the protocol; returns solve_rate, mean/median/p99/max ms, n and solver effort."""
+# Trac-IK v1.5.1's published solve rate and mean time (5 ms budget) for the arms it reports
+TRAC_IK_PUBLISHED = {"ur5": (0.9917, 0.37), "panda": (0.9988, 0.37), "ur3": (0.9860, 0.45),
+                     "ur10": (0.9933, 0.36)}
+
+
+def run_bench_ik(n: int, seed: int, timeout_ms: float = 5.0, method: str = "dls",
+                 robot: str = "ur5") -> dict:
+    """Run the protocol on ``robot`` (a built-in name); returns solve_rate, mean/median/p99/max
+    ms, n and solver effort."""
     t0 = time.perf_counter()
-    model = load_robot_model("ur5")
+    model = load_robot_model(robot)
     rng = np.random.default_rng(seed)
     q_true = rng.uniform(model.lower_deg, model.upper_deg, size=(n, model.n_joints))
     targets = [model.fk(q) for q in q_true]
@@ -41,7 +48,7 @@ def run_bench_ik(n: int, seed: int, timeout_ms: float = 5.0, method: str = "dls"
     finally:
         gc.enable()
     return {
-        "robot": "ur5",
+        "robot": robot,
         "n": int(n),
         "seed": int(seed),
         "method": method,

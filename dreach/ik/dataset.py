@@ -62,9 +62,9 @@ def sidecar_path(csv_path: str | Path) -> Path:
 
 
 def dataset_box_m(robot: Robot, dataset: DatasetSpec) -> np.ndarray:
-    """The position box (3, 2) in m: the spec's ``position_box_m`` if set (and always for the
-    UR5, whose default is the paper's), else the robot's sampled-workspace box."""
-    if robot.paper_box or "position_box_m" in dataset.model_fields_set:
+    """The position box (3, 2) in m: the spec's ``position_box_m`` if set, else the robot's
+    default (:meth:`dreach.robots.Robot.reach`; the UR5's is the paper's [-0.6, 0.6] m)."""
+    if dataset.position_box_m is not None:
         return np.array([dataset.position_box_m] * 3, dtype=float)
     return robot.reach()["box_m"]
 
@@ -75,8 +75,8 @@ def _sample_pose(rng: np.random.Generator, dataset: DatasetSpec, box: np.ndarray
 
     ``box`` (3, 2) per-axis bounds (default: ``position_box_m`` for x, y, z); ``centre`` the
     rotation the paper's roll, pitch, yaw perturb (default: the identity, the paper's)."""
-    if box is None:
-        lo, hi = dataset.position_box_m
+    if box is None:  # the UR5's draw (x, y, z in one range), kept for its committed datasets
+        lo, hi = (-0.6, 0.6) if dataset.position_box_m is None else dataset.position_box_m
         pos = rng.uniform(lo, hi, 3)
     else:
         pos = rng.uniform(box[:, 0], box[:, 1])
@@ -99,9 +99,9 @@ def _sampling_text(robot: Robot, dataset: DatasetSpec) -> str:
         return "joint-space uniform within limits, FK recorded"
     if robot.n_joints < 6:
         return "joint-space uniform within limits, FK pose solved by IK from home"
-    box = dataset_box_m(robot, dataset)
-    if robot.paper_box:
-        text = f"position uniform in {list(dataset.position_box_m)} m, orientation {dataset.orientation}"
+    box = dataset_box_m(robot, dataset).tolist()
+    if robot.paper_box or dataset.position_box_m is not None:
+        text = f"position uniform in {box[0]} m, orientation {dataset.orientation}"
     else:
         text = f"position uniform in x {list(box[0])}, y {list(box[1])}, z {list(box[2])} m, " \
                f"orientation {dataset.orientation}"
@@ -191,7 +191,7 @@ def generate_dataset(
     rng = np.random.default_rng(seed)
     ik = dataset.ik
     model = None if desc.is_chain else load_robot_model(desc)
-    box = None if desc.paper_box else dataset_box_m(desc, dataset)
+    box = None if desc.paper_box or dataset.position_box_m is not None else dataset_box_m(desc, dataset)
     centre = None if desc.paper_box else desc.home_tool_matrix()[:3, :3]
     # the UR5 keeps the solver call its committed datasets were made with
     seed_kw = {} if desc.paper_box else {"q_seed_deg": desc.home_deg, "nearest_home": True}
@@ -268,7 +268,9 @@ def generate_dataset(
         "rejected_duplicates": duplicates,
         "rejected_fk_check": fk_rejected,
         "sampling": _sampling_text(desc, dataset),
-        "dataset_spec": dataset.model_dump(mode="json"),
+        "dataset_spec": {**dataset.model_dump(mode="json"),
+                         "position_box_m": dataset_box_m(desc, dataset).tolist()
+                         if box is not None else list(dataset_box_m(desc, dataset)[0])},
         "joint_lower_deg": [float(v) for v in lower],
         "joint_upper_deg": [float(v) for v in upper],
         "solver": {

@@ -34,7 +34,7 @@ def _assert_one_line_error(code: int, err: str, *words: str) -> None:
 @pytest.mark.parametrize(
     ("args", "words"),
     [
-        (["--robot", "ur10"], ["unknown robot", "ur5, chain"]),
+        (["--robot", "ur11"], ["unknown robot", "ur5, ur3, ur10, panda", "chain"]),
         (["--robot", "chain", "--dof", "5000"], ["dof 5000", "1-4096"]),
         (["--robot", "chain", "--dof", "0"], ["dof 0", "1-4096"]),
         (["--robot", "chain"], ["--dof", "required", "1-4096"]),
