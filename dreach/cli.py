@@ -96,6 +96,7 @@ def bench_ik(
     n: int = typer.Option(10000, help="random configurations"),
     seed: int = typer.Option(0, help="seed"),
     timeout_ms: float = typer.Option(5.0, help="per-solve time budget; failures count at it"),
+    clock: str = typer.Option("wall", help="wall (the protocol's) or cpu (this thread's CPU time)"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object as the last line"),
 ) -> None:
     """The Trac-IK benchmark protocol: solve rate and solve times."""
@@ -106,11 +107,13 @@ def bench_ik(
     _check_robot_option("bench-ik", robot, chain=False)
     if n <= 0:
         raise DreachError(f"bench-ik: --n: must be a positive integer, got {n}")
-    result = run_bench_ik(n=n, seed=seed, timeout_ms=timeout_ms, robot=robot)
+    if clock not in ("wall", "cpu"):
+        raise DreachError(f"bench-ik: --clock: got {clock!r}; allowed: wall, cpu")
+    result = run_bench_ik(n=n, seed=seed, timeout_ms=timeout_ms, robot=robot, clock=clock)
     ref = TRAC_IK_PUBLISHED.get(robot)
     ref_text = f" (Trac-IK v1.5.1 publishes {100 * ref[0]:.2f} % / {ref[1]} ms)" if ref else ""
     typer.echo(
-        f"bench-ik {robot}: n={result['n']} solve rate {100 * result['solve_rate']:.2f} % | "
+        f"bench-ik {robot} ({clock} clock): n={result['n']} solve rate {100 * result['solve_rate']:.2f} % | "
         f"mean {result['mean_ms']:.3f} ms | median {result['median_ms']:.3f} ms | "
         f"p99 {result['p99_ms']:.3f} ms{ref_text}"
     )

@@ -274,3 +274,30 @@ def test_robots_command_lists_builtins(monkeypatch, capsys) -> None:
     for name in NAMES:
         assert f"\n{name}: " in "\n" + out
     assert "panda: 7 DoF, base panda_link0, tool panda_hand_tcp" in out
+
+
+@pytest.mark.parametrize("experiment", ["panda", "so100"])
+def test_committed_robot_sets_reproduce_byte_for_byte(experiment: str, tmp_path: Path, monkeypatch) -> None:
+    """`gen-dataset --spec experiments/NAME.yaml` rewrites data/NAME_{train,test} as committed
+    (the sidecar too, except package versions), and the splits share no pose."""
+    import json
+
+    from dreach.ik.dataset import generate_spec_datasets
+    from dreach.spec import load_spec
+
+    repo = Path(__file__).resolve().parents[1]
+    spec = load_spec(repo / "experiments" / f"{experiment}.yaml")
+    monkeypatch.chdir(tmp_path)
+    generate_spec_datasets(spec)
+    for split in ("train", "test"):
+        name = f"{experiment}_{split}"
+        assert (tmp_path / "data" / f"{name}.csv").read_bytes() == (repo / "data" / f"{name}.csv").read_bytes()
+        new = json.loads((tmp_path / "data" / f"{name}.json").read_text())
+        old = json.loads((repo / "data" / f"{name}.json").read_text())
+        new.pop("versions"), old.pop("versions")
+        assert new == old, name
+    cols = ["x_m", "y_m", "z_m"]
+    n = spec.robot.n_joints
+    a = {tuple(r) for r in load_dataset(tmp_path / "data" / f"{experiment}_train.csv", n)[cols].to_numpy()}
+    b = {tuple(r) for r in load_dataset(tmp_path / "data" / f"{experiment}_test.csv", n)[cols].to_numpy()}
+    assert not a & b

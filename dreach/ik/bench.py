@@ -25,10 +25,14 @@ TRAC_IK_PUBLISHED = {"ur5": (0.9917, 0.37), "panda": (0.9988, 0.37), "ur3": (0.9
                      "ur10": (0.9933, 0.36)}
 
 
+CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}
+
+
 def run_bench_ik(n: int, seed: int, timeout_ms: float = 5.0, method: str = "dls",
-                 robot: str = "ur5") -> dict:
+                 robot: str = "ur5", clock: str = "wall") -> dict:
     """Run the protocol on ``robot`` (a built-in name); returns solve_rate, mean/median/p99/max
-    ms, n and solver effort."""
+    ms, n and solver effort. ``clock``: ``wall`` (the protocol's) or ``cpu`` (this thread's CPU
+    time: the same budget, not cut short when other processes take the cores)."""
     t0 = time.perf_counter()
     model = load_robot_model(robot)
     rng = np.random.default_rng(seed)
@@ -44,7 +48,7 @@ def run_bench_ik(n: int, seed: int, timeout_ms: float = 5.0, method: str = "dls"
     gc.disable()  # a collection pause inside one 5 ms budget would count as a failure
     try:
         _timed_loop(model, targets, seed_deg, restart_rng, timeout_ms, method,
-                    solved, times_ms, iterations, restarts)  # fmt: skip
+                    solved, times_ms, iterations, restarts, CLOCKS[clock])  # fmt: skip
     finally:
         gc.enable()
     return {
@@ -53,6 +57,7 @@ def run_bench_ik(n: int, seed: int, timeout_ms: float = 5.0, method: str = "dls"
         "seed": int(seed),
         "method": method,
         "timeout_ms": float(timeout_ms),
+        "clock": clock,
         "tol": BENCH_TOL,
         "solve_rate": float(solved.mean()),
         "failures": int((~solved).sum()),
@@ -68,13 +73,13 @@ def run_bench_ik(n: int, seed: int, timeout_ms: float = 5.0, method: str = "dls"
 
 
 def _timed_loop(
-    model, targets, seed_deg, rng, timeout_ms, method, solved, times_ms, iters, restarts
+    model, targets, seed_deg, rng, timeout_ms, method, solved, times_ms, iters, restarts, clock
 ):
     """Solve every target under the budget; fill the per-target arrays."""
     for i, target in enumerate(targets):
         res = solve_ik(
             model, target, seed_deg, pos_tol_m=BENCH_TOL, rot_tol_rad=BENCH_TOL,
-            restarts=MAX_RESTARTS, rng=rng, timeout_ms=timeout_ms, method=method,
+            restarts=MAX_RESTARTS, rng=rng, timeout_ms=timeout_ms, method=method, clock=clock,
         )  # fmt: skip
         ok = res.converged and res.time_ms <= timeout_ms
         solved[i] = ok
