@@ -289,7 +289,9 @@ def _read_joints(root: ET.Element, path: Path) -> tuple[set[str], list[_Joint]]:
 def _chain_to(path: Path, links: set[str], joints: list[_Joint], tool: str) -> tuple[str, list[_Joint]]:
     """Root link and the joints from it to ``tool``, base to tip (RobotError if not a tree)."""
     if tool not in links:
-        raise RobotError(f"{path}: unknown link {tool!r} for tool_link; links: {', '.join(sorted(links))}")
+        names = sorted(links)
+        shown = ", ".join(names[:12]) + (f", ... ({len(names)} links)" if len(names) > 12 else "")
+        raise RobotError(f"{path}: unknown link {tool!r} for tool_link; links: {shown}")
     parent_of: dict[str, _Joint] = {}
     for j in joints:
         if j.child in parent_of:
