@@ -21,6 +21,7 @@ Every problem is a one-line :class:`~dreach.exceptions.RobotError` naming the fi
 from __future__ import annotations
 
 import atexit
+import dataclasses
 import functools
 import hashlib
 import os
@@ -522,9 +523,8 @@ def builtin_robot(name: str) -> Robot:
                             source=f"example-robot-data {b.urdf}", note=b.note)
     if name == "ur5":  # the documented limits and speed (the URDF says the same positions)
         upper = np.array(UR5_UPPER_DEG)
-        robot = Robot(**{**robot.__dict__, "lower_deg": -upper, "upper_deg": upper,
-                         "speed_limit_deg_s": np.full(6, UR5_SPEED_DEG_S), "paper_box": True,
-                         "_cache": {}})
+        robot = dataclasses.replace(robot, lower_deg=-upper, upper_deg=upper, paper_box=True,
+                                    speed_limit_deg_s=np.full(6, UR5_SPEED_DEG_S), _cache={})
     return robot
 
 

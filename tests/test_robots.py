@@ -301,3 +301,22 @@ def test_committed_robot_sets_reproduce_byte_for_byte(experiment: str, tmp_path:
     a = {tuple(r) for r in load_dataset(tmp_path / "data" / f"{experiment}_train.csv", n)[cols].to_numpy()}
     b = {tuple(r) for r in load_dataset(tmp_path / "data" / f"{experiment}_test.csv", n)[cols].to_numpy()}
     assert not a & b
+
+
+def test_unloadable_mesh_is_one_line_at_gen_dataset(monkeypatch, capsys, tmp_path: Path) -> None:
+    """A URDF whose XML is fine but whose mesh placo cannot read: gen-dataset stops with one line
+    naming the file and the mesh, exit 2, and writes no dataset."""
+    import yaml
+
+    path = _user_urdf(tmp_path)
+    (tmp_path / "my_arm" / "meshes" / "box.obj").write_bytes(b"\x00\x01garbage")
+    out = tmp_path / "out"
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(yaml.safe_dump({
+        "robot": {"kind": "urdf", "path": str(path), "tool_link": "tip"},
+        "dataset": {"train": {"n": 3, "path": str(out / "tr.csv")}, "test": {"n": 3, "path": str(out / "te.csv")}},
+    }))
+    code, err = _run(monkeypatch, capsys, "gen-dataset", "--spec", str(spec))
+    assert code == 2 and err.count("\n") == 1, err
+    assert "placo cannot load the URDF" in err and "box.obj" in err and str(path) in err, err
+    assert not out.exists() or not any(out.iterdir())

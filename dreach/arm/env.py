@@ -135,7 +135,12 @@ class Arm:
             # the chain is a kinematic scaling toy: no gravity (its 0.1 kg links would sag)
             c.setGravity(0.0, 0.0, -9.81 if self.description.gravity else 0.0)
             c.setTimeStep(DYNAMIC_TIMESTEP_S)
-            self._body = c.loadURDF(str(self.urdf_path), useFixedBase=True)
+            try:
+                self._body = c.loadURDF(str(self.urdf_path), useFixedBase=True)
+            except p.error:
+                c.disconnect()
+                self._client = None
+                raise RobotError(f"{self.description.source}: pybullet cannot load the URDF") from None
         index = {}
         for j in range(c.getNumJoints(self._body)):
             info = c.getJointInfo(self._body, j)

@@ -252,7 +252,13 @@ class RobotModel:
         self.robot = robot
         self.kind = robot.name
         self.urdf_path, self.tool_frame = robot.urdf_path, robot.tool_link
-        self.placo_robot = placo.RobotWrapper(str(robot.urdf_path), placo.Flags.ignore_collisions)
+        try:
+            self.placo_robot = placo.RobotWrapper(str(robot.urdf_path), placo.Flags.ignore_collisions)
+        except Exception as exc:  # placo / pinocchio raise plain RuntimeErrors
+            lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+            said = next((ln for ln in lines if ln.startswith("message:")), lines[0] if lines else "no message")
+            said = said.removeprefix("message:").strip()
+            raise RobotError(f"{robot.source}: placo cannot load the URDF ({said})") from None
         self._read_chain()
         if tuple(self.joint_names) != robot.joint_names:
             raise RobotError(f"{robot.source}: placo finds joints {self.joint_names} between base and "
