@@ -320,3 +320,29 @@ def test_unloadable_mesh_is_one_line_at_gen_dataset(monkeypatch, capsys, tmp_pat
     assert code == 2 and err.count("\n") == 1, err
     assert "placo cannot load the URDF" in err and "box.obj" in err and str(path) in err, err
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_user_urdf_runs_end_to_end(tmp_path: Path) -> None:
+    """A user's 3-joint URDF: datasets made, trained and tested; the IK controller, which lands on
+    each target's IK angles, ends within 1e-3 mm and 1e-3 deg of every target pose."""
+    import pandas as pd
+
+    from dreach import experiment
+    from dreach.spec import spec_from_dict
+
+    path = _user_urdf(tmp_path)
+    spec = spec_from_dict({
+        "robot": {"kind": "urdf", "path": str(path), "tool_link": "tip"},
+        "dataset": {"train": {"n": 2, "seed": 1, "path": str(tmp_path / "tr.csv")},
+                    "test": {"n": 4, "seed": 2, "path": str(tmp_path / "te.csv")}},
+        "network": {"preset": "dreach"}, "schedule": [{"reward": "towards", "targets": 1}],
+        "evaluation": {"learning": "frozen", "targets": 4}, "output": {"plots": False, "steps_csv": False},
+    })
+    assert spec.robot.dof == 3
+    res = experiment.run(spec, tmp_path / "out", show_progress=False)
+    rows = pd.read_csv(tmp_path / "out" / "targets.csv")
+    ik = rows[rows["controller"] == "ik"]
+    assert len(ik) == 4 and ik["reached"].all()
+    assert ik["ee_pos_err_mm"].max() < 1e-3 and ik["ee_rot_err_deg"].max() < 1e-3
+    assert len(rows[rows["controller"] == "snn"]) == 1 + 4
+    assert not res.interrupted
