@@ -77,11 +77,9 @@ class RobotSpec(_Model):
     def _urdf_dof_default(cls, data: Any) -> Any:
         if isinstance(data, dict) and data.get("kind") == "urdf" and not {"dof", "controlled_joints"} & set(data):
             try:
-                robot = _describe_fields(data)
+                data = {**data, "dof": _describe_fields(data).n_joints}
             except DreachError as exc:
                 raise ValueError(str(exc)) from None
-            if robot is not None:
-                data = {**data, "dof": robot.n_joints}
         return data
 
     @model_validator(mode="after")
@@ -168,9 +166,9 @@ class DatasetSpec(_Model):
 
     @model_validator(mode="after")
     def _box_ordered(self) -> DatasetSpec:
-        lo, hi = (-0.6, 0.6) if self.position_box_m is None else self.position_box_m
-        if not lo < hi:
-            raise ValueError(f"position_box_m must be [low, high] with low < high, got {[lo, hi]}")
+        if self.position_box_m is not None and not self.position_box_m[0] < self.position_box_m[1]:
+            raise ValueError(f"position_box_m must be [low, high] with low < high, got "
+                             f"{list(self.position_box_m)}")
         if self.train.path == self.test.path:
             raise ValueError("train.path and test.path must differ (the sets are disjoint)")
         return self
