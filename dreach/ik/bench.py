@@ -1,8 +1,8 @@
-"""The Trac-IK benchmark protocol on the UR5: solve rate and solve times of :func:`solve_ik`.
+"""The Trac-IK benchmark protocol on a robot: solve rate and solve times of :func:`solve_ik`.
 
 Protocol (Beeson & Ames 2015, trac_ik README): ``n`` joint configurations uniform within the
 joint limits, FK (placo) to a 6-D pose, IK seeded from the mid-limit configuration (all
-zeros), 1e-5 m / 1e-5 rad pose error, a per-solve budget of ``timeout_ms`` (restarts until it
+zeros for the UR5), 1e-5 m / 1e-5 rad pose error, a per-solve budget of ``timeout_ms`` (restarts until it
 is spent); a failure, or a success after the budget, counts as a failure at ``timeout_ms``.
 """
 
@@ -20,10 +20,21 @@ BENCH_TOL = 1e-5
 MAX_RESTARTS = 100_000  # the time budget ends a solve, not the restart count
 
 
-def run_bench_ik(n: int, seed: int, timeout_ms: float = 5.0, method: str = "dls") -> dict:
-    """Run the protocol; returns solve_rate, mean/median/p99/max ms, n and solver effort."""
+# Trac-IK v1.5.1's published solve rate and mean time (5 ms budget) for the arms it reports
+TRAC_IK_PUBLISHED = {"ur5": (0.9917, 0.37), "panda": (0.9988, 0.37), "ur3": (0.9860, 0.45),
+                     "ur10": (0.9933, 0.36)}
+
+
+CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}
+
+
+def run_bench_ik(n: int, seed: int, timeout_ms: float = 5.0, method: str = "dls",
+                 robot: str = "ur5", clock: str = "wall") -> dict:
+    """Run the protocol on ``robot`` (a built-in name); returns solve_rate, mean/median/p99/max
+    ms, n and solver effort. ``clock``: ``wall`` (the protocol's) or ``cpu`` (this thread's CPU
+    time: the same budget, not cut short when other processes take the cores)."""
     t0 = time.perf_counter()
-    model = load_robot_model("ur5")
+    model = load_robot_model(robot)
     rng = np.random.default_rng(seed)
     q_true = rng.uniform(model.lower_deg, model.upper_deg, size=(n, model.n_joints))
     targets = [model.fk(q) for q in q_true]
@@ -37,15 +48,16 @@ def run_bench_ik(n: int, seed: int, timeout_ms: float = 5.0, method: str = "dls"
     gc.disable()  # a collection pause inside one 5 ms budget would count as a failure
     try:
         _timed_loop(model, targets, seed_deg, restart_rng, timeout_ms, method,
-                    solved, times_ms, iterations, restarts)  # fmt: skip
+                    solved, times_ms, iterations, restarts, CLOCKS[clock])  # fmt: skip
     finally:
         gc.enable()
     return {
-        "robot": "ur5",
+        "robot": robot,
         "n": int(n),
         "seed": int(seed),
         "method": method,
         "timeout_ms": float(timeout_ms),
+        "clock": clock,
         "tol": BENCH_TOL,
         "solve_rate": float(solved.mean()),
         "failures": int((~solved).sum()),
@@ -61,13 +73,13 @@ def run_bench_ik(n: int, seed: int, timeout_ms: float = 5.0, method: str = "dls"
 
 
 def _timed_loop(
-    model, targets, seed_deg, rng, timeout_ms, method, solved, times_ms, iters, restarts
+    model, targets, seed_deg, rng, timeout_ms, method, solved, times_ms, iters, restarts, clock
 ):
     """Solve every target under the budget; fill the per-target arrays."""
     for i, target in enumerate(targets):
         res = solve_ik(
             model, target, seed_deg, pos_tol_m=BENCH_TOL, rot_tol_rad=BENCH_TOL,
-            restarts=MAX_RESTARTS, rng=rng, timeout_ms=timeout_ms, method=method,
+            restarts=MAX_RESTARTS, rng=rng, timeout_ms=timeout_ms, method=method, clock=clock,
         )  # fmt: skip
         ok = res.converged and res.time_ms <= timeout_ms
         solved[i] = ok
