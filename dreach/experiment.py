@@ -1,36 +1,55 @@
 """``dreach train`` / ``evaluate`` / ``run``: build everything from a spec, loop, write the outputs.
 
-Each command writes into its output directory: ``targets.csv``, ``steps.csv`` (with
-``target_poses.csv``, what ``dreach render`` replays), ``weights.npz``, ``spec.resolved.yaml`` and
-``manifest.json``; every file is written to a temporary file first and
-renamed, so an interrupted or failed run never leaves a half-written file.
+A command is a list of stages (closed loops): ``train`` (the schedule), ``test`` (the SNN on the
+test targets) and ``ik`` (the classical baseline on them). It owns its output directory (see
+:class:`dreach.io.OutputDir`) and writes ``targets.csv``, ``steps.csv`` (with
+``target_poses.csv``: what ``dreach render`` replays), ``weights.npz``, ``spec.resolved.yaml`` and
+``manifest.json`` there, each through a temporary file and a rename.
+
+Resume: rows are appended to per-stage, per-run journal files under ``.resume/`` and a
+checkpoint (``.resume/state.npz``: every engine's state, the loop state, the journal sizes) is
+written atomically at target boundaries, at every stage end and when a signal stops the loop.
+``--resume`` truncates the journals to the checkpoint's sizes and continues from it; as every
+random number is keyed by (seed, joint, cycle), the outputs are the bytes of an uninterrupted run.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import subprocess
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from .exceptions import DatasetError, WeightsError
-from .io import ensure_writable_dir, package_versions, write_json_atomic, write_text_atomic
+from .exceptions import DatasetError, OutputError, SpecError, WeightsError
+from .io import (
+    OutputDir,
+    StopFlag,
+    atomic_open,
+    package_versions,
+    read_npz,
+    sha256_file,
+    write_npz_atomic,
+    write_text_atomic,
+)
 from .results import (
+    STEPS_CSV_COLUMNS,
     TARGET_COLUMNS,
-    PathwayStepLog,
     StepLog,
+    csv_header,
+    csv_rows,
+    pose_columns,
     summarize_targets,
-    write_csv,
-    write_target_poses,
+    target_pose_rows,
 )
 from .runner import (
     IKController,
-    LoopResult,
+    LoopState,
     Pacer,
     Phase,
     SNNController,
@@ -42,10 +61,15 @@ from .runner import (
 )
 from .spec import ExperimentSpec, resolved_yaml
 
+RESUME_DIR = ".resume"
+CHECKPOINT = f"{RESUME_DIR}/state.npz"
+OUTPUT_FILES = ("targets.csv", "steps.csv", "target_poses.csv", "weights.npz", "spec.resolved.yaml",
+                "reached.png", "fig9_joint0.png")
+
 
 @dataclass
 class ExperimentResult:
-    """What a command produced."""
+    """What a command produced; ``signum`` is the signal that stopped it (None: not stopped)."""
 
     out_dir: Path
     targets: pd.DataFrame
@@ -53,20 +77,50 @@ class ExperimentResult:
     interrupted: bool
     wall_s: float
     realtime: dict | None = None
+    signum: int | None = None
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One closed loop of a command: which controller, on which split, with which phases."""
+
+    name: str
+    controller: str  # snn or ik
+    split: str  # train or test
+    phases: list[Phase] = field(default_factory=list)
+
+
+def command_stages(spec: ExperimentSpec, command: str, n_test: int, learning: str | None) -> list[Stage]:
+    """The stages of ``train``, ``evaluate`` or ``run``, in order."""
+    stages = []
+    if command in ("train", "run"):
+        stages.append(Stage("train", "snn", "train", train_phases(spec)))
+    if command in ("evaluate", "run"):
+        phase = eval_phase(spec, n_test, learning)
+        stages.append(Stage("test", "snn", "test", [phase]))
+        if spec.evaluation.baseline:
+            stages.append(Stage("ik", "ik", "test", [phase]))
+    return stages
 
 
 # ------------------------------------------------------------------------------------ building
-def load_targets(spec: ExperimentSpec, split: str, limit: int | None = None) -> TargetSet:
-    """The train or test targets of a spec (generated first if the CSV does not exist yet)."""
+def load_targets(spec: ExperimentSpec, split: str, limit: int | None = None,
+                 make_datasets: bool = False) -> TargetSet:
+    """The train or test targets of a spec; a missing CSV is an error unless ``make_datasets``."""
     from .ik.dataset import generate_spec_datasets, load_dataset
 
-    split_spec = getattr(spec.dataset, split)
-    path = Path(split_spec.path)
-    if not path.exists():  # both splits are made together (the test split drops train poses)
-        generate_spec_datasets(spec)
-    frame = load_dataset(path, spec.robot.n_joints)
+    path = Path(getattr(spec.dataset, split).path)
+    if not path.exists():
+        if not make_datasets:
+            raise DatasetError(f"{path}: dataset.{split}.path: file not found; make it with "
+                               "`dreach gen-dataset --spec SPEC` (or pass --make-datasets)")
+        generate_spec_datasets(spec, only_missing=True)
+    frame = load_dataset(path, spec.robot.n_joints, robot=spec.robot)
     if len(frame) == 0:
         raise DatasetError(f"{path}: the dataset holds no targets")
+    if limit is not None and limit > len(frame):
+        raise SpecError(f"evaluation.targets: {limit} exceeds the {len(frame)} targets of {path}; "
+                        f"allowed: 1-{len(frame)}")
     return TargetSet.from_frame(frame, spec.robot.n_joints, limit)
 
 
@@ -81,60 +135,141 @@ def make_arms(spec: ExperimentSpec, n_runs: int) -> list:
 
 
 def make_networks(spec: ExperimentSpec, seeds: list[int]):
-    """The per-joint networks of every run, on the spec's backend."""
+    """The per-joint networks of every run: one numba engine per run, or one batched NEST one."""
     if spec.network.backend == "nest":
-        from .snn.nest_backend import NestJointNetworks as Engine
-    else:
-        from .snn.network import JointNetworks as Engine
-    return Engine(spec.network, len(seeds), spec.robot.dof, list(seeds))
+        from .snn.nest_backend import NestJointNetworks
+
+        return NestJointNetworks(spec.network, len(seeds), spec.robot.dof, list(seeds))
+    from .batch import RunNetworks
+
+    return RunNetworks(spec.network, len(seeds), spec.robot.dof, list(seeds))
+
+
+def check_state(state: dict, path: Path, networks) -> None:
+    """WeightsError naming ``path`` unless the checkpoint's seeds and weights fit ``networks``."""
+    try:
+        seeds = [int(x) for x in np.asarray(state["seeds"]).reshape(-1)]
+    except (KeyError, TypeError, ValueError):
+        raise WeightsError(f"{path}: not a dreach checkpoint (no integer seeds array)") from None
+    want = [int(x) for x in networks.seeds]
+    if seeds != want:
+        raise WeightsError(f"{path}: trained with seeds {seeds}, but runs.seeds is {want}; "
+                           "give the same seeds")
+    for key, value in state.items():
+        arr = np.asarray(value)
+        if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+            raise WeightsError(f"{path}: array {key} holds NaN or inf; allowed: finite values")
+    w = np.asarray(state.get("w", np.zeros(0)))
+    syn = networks.net.synapse
+    if w.dtype.kind != "f" or (w.size and (w.min() < syn.w_min or w.max() > syn.w_max)):
+        raise WeightsError(f"{path}: array w must be float weights in [w_min, w_max] = "
+                           f"[{syn.w_min}, {syn.w_max}]")
 
 
 def load_weights(networks, path: Path) -> None:
-    """Restore a checkpoint into ``networks``; WeightsError naming the file when it does not fit."""
+    """Restore a checkpoint into ``networks`` (read only); WeightsError naming the file if it does
+    not fit."""
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            state = {k: npz[k] for k in npz.files}
-    except FileNotFoundError:
-        raise WeightsError(f"{path}: weights file not found") from None
-    except (OSError, ValueError) as exc:
-        raise WeightsError(f"{path}: not a readable .npz checkpoint ({exc})") from None
-    if "seeds" in state and [int(x) for x in state["seeds"]] != [int(x) for x in networks.seeds]:
-        raise WeightsError(
-            f"{path}: trained with seeds {[int(x) for x in state['seeds']]}, but runs.seeds is "
-            f"{[int(x) for x in networks.seeds]}; give the same seeds"
-        )
+    state = read_npz(path, "weights checkpoint")
+    check_state(state, path, networks)
     try:
         networks.load_state_dict(state)
     except WeightsError as exc:
         raise WeightsError(f"{path}: {str(exc).removeprefix('checkpoint: ')}") from None
+    except (TypeError, ValueError, KeyError) as exc:
+        raise WeightsError(f"{path}: arrays do not fit this network ({exc})") from None
 
 
 def save_weights(networks, path: Path) -> None:
-    """Write the networks' checkpoint (atomically: temporary file, then rename)."""
-    ensure_writable_dir(path.parent)
-    networks.save(path)
+    """Write the networks' checkpoint with stable bytes (temporary file, then rename)."""
+    write_npz_atomic(path, networks.state_dict())
 
 
-# ---------------------------------------------------------------------------------------- GUI
-class _ShowTargets:
-    """Wraps a controller for the GUI: moves the target marker of each shown arm to its target."""
+# ------------------------------------------------------------------------------------- journal
+class Journal:
+    """Rows of finished targets, steps and visited target poses, appended per stage and run to
+    files under .resume/.
 
-    def __init__(self, controller, arms: list, targets: TargetSet, dof: int) -> None:
-        self.controller, self.arms, self.targets, self.dof = controller, arms, targets, dof
-        self.name = controller.name
-        self._shown: list[np.ndarray | None] = [None] * len(arms)
+    ``stage_targets`` holds each stage's TargetSet (where the poses of its visited targets are read).
+    """
 
-    def step(self, angle_deg, target_deg, *args):
-        for b, arm in enumerate(self.arms):
-            if arm.robot.gui and (self._shown[b] is None
-                                  or not np.array_equal(self._shown[b], target_deg[b])):
-                match = np.flatnonzero(np.all(self.targets.q_deg[:, : self.dof] == target_deg[b],
-                                              axis=1))
-                if len(match):
-                    arm.show_target(self.targets.pos_m[match[0]], self.targets.quat_xyzw[match[0]])
-                self._shown[b] = np.array(target_deg[b])
-        return self.controller.step(angle_deg, target_deg, *args)
+    KINDS = ("targets", "steps", "poses")
+
+    def __init__(self, out: OutputDir, seeds: list[int], steps: bool,
+                 stage_targets: list[TargetSet] | None = None) -> None:
+        self.out, self.seeds, self.steps = out, sorted(seeds), steps
+        self.stage_targets = stage_targets or []
+
+    def name(self, stage: int, seed: int, kind: str) -> str:
+        """Journal file of one stage, run and kind (targets, steps or poses)."""
+        return f"{RESUME_DIR}/{stage}.{seed}.{kind}.csv"
+
+    def names(self) -> list[str]:
+        """Every journal file the manifest lists."""
+        return [n for n in self.out.manifest["files"] if n.startswith(f"{RESUME_DIR}/")
+                and n.endswith(tuple(f".{k}.csv" for k in self.KINDS))]
+
+    def append(self, stage: int, recorder: StepLog) -> None:
+        """Move the recorder's rows to the journals (flushed to disk)."""
+        import os
+
+        targets, steps = recorder.take()
+        tables = [("targets", targets), ("steps", steps)]
+        if stage < len(self.stage_targets):  # the poses of the targets these steps visited
+            tables.append(("poses", steps))
+        for kind, frame in tables:
+            if frame.empty:
+                continue
+            for seed, rows in frame.groupby("seed", sort=True):
+                text = csv_rows(target_pose_rows(rows, self.stage_targets[stage]) if kind == "poses"
+                                else rows)
+                path = self.out.path(self.name(stage, int(seed), kind))
+                path.parent.mkdir(exist_ok=True)
+                with open(path, "a", newline="") as fh:
+                    fh.write(text)
+                    fh.flush()
+                    os.fsync(fh.fileno())
+
+    def sizes(self) -> dict[str, int]:
+        """Byte size of every journal file (what a checkpoint records)."""
+        return {n: (self.out.root / n).stat().st_size for n in self.names()
+                if (self.out.root / n).exists()}
+
+    def truncate(self, sizes: dict[str, int]) -> None:
+        """Cut every journal back to ``sizes`` (files not in it are emptied)."""
+        for name in self.names():
+            path = self.out.root / name
+            if path.exists():
+                with open(path, "r+b") as fh:
+                    fh.truncate(int(sizes.get(name, 0)))
+
+    def write_table(self, path: Path, kind: str, n_stages: int) -> None:
+        """The stages' journals of ``kind`` as one CSV (stages in order, runs by seed)."""
+        with atomic_open(path, "w") as out:
+            out.write(csv_header(TARGET_COLUMNS if kind == "targets" else STEPS_CSV_COLUMNS))
+            for stage in range(n_stages):
+                for seed in self.seeds:
+                    src = self.out.root / self.name(stage, seed, kind)
+                    if src.exists():
+                        out.write(src.read_text())
+
+    def write_poses(self, path: Path, n_stages: int, n_joints: int) -> None:
+        """``target_poses.csv``: one row per (phase, target) visited, in order of first visit
+        (stages in order, runs by seed), the journals' text kept as written (same bytes on resume,
+        however the rows were split between checkpoints)."""
+        columns = pose_columns(n_joints)
+        frames = []
+        for stage in range(n_stages):
+            for seed in self.seeds:
+                src = self.out.root / self.name(stage, seed, "poses")
+                if src.exists() and src.stat().st_size:
+                    frames.append(pd.read_csv(src, header=None, names=columns, dtype=str,
+                                              keep_default_na=False))
+        table = (pd.concat(frames, ignore_index=True).drop_duplicates(["phase", "target_id"])
+                 if frames else pd.DataFrame(columns=columns))
+        with atomic_open(path, "w") as out:
+            out.write(csv_header(columns))
+            out.write(csv_rows(table))
 
 
 # ------------------------------------------------------------------------------------- outputs
@@ -145,38 +280,6 @@ def _git_commit() -> str:
         return out.stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
-
-
-def _write_outputs(out_dir: Path, spec: ExperimentSpec, results: list[LoopResult],
-                   step_logs: list[StepLog], command: str, wall_s: float,
-                   extra: dict | None = None,
-                   phase_targets: dict[str, TargetSet] | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
-    rows = [row for res in results for row in res.target_rows]
-    targets = pd.DataFrame(rows, columns=TARGET_COLUMNS)
-    write_csv(targets, out_dir / "targets.csv")
-    steps = pd.concat([log.frame() for log in step_logs], ignore_index=True) if step_logs \
-        else pd.DataFrame()
-    if spec.output.steps_csv:
-        write_csv(steps, out_dir / "steps.csv")
-        write_target_poses(out_dir / "target_poses.csv", steps, phase_targets or {},
-                           spec.robot.n_joints)
-    text = resolved_yaml(spec)
-    write_text_atomic(out_dir / "spec.resolved.yaml", text)
-    manifest = {
-        "command": command,
-        "experiment": spec.name,
-        "seeds": list(spec.runs.seeds),
-        "spec_sha256": hashlib.sha256(text.encode()).hexdigest(),
-        "git_commit": _git_commit(),
-        "versions": package_versions("dreach", "numpy", "numba", "pybullet", "placo", "pandas",
-                                     "nest-simulator"),
-        "wall_s": round(wall_s, 3),
-        "interrupted": any(r.interrupted for r in results),
-        "steps": [r.steps for r in results],
-    }
-    manifest.update(extra or {})
-    write_json_atomic(out_dir / "manifest.json", manifest)
-    return targets, steps
 
 
 def _progress(total: int | None, label: str) -> tuple[Callable, Callable]:
@@ -203,103 +306,236 @@ def _progress(total: int | None, label: str) -> tuple[Callable, Callable]:
     return on_step, progress.stop
 
 
-def _loop(controller, spec, arms, targets, phases, label, show_progress,
-          pacer: Pacer | None = None) -> tuple[LoopResult, StepLog]:
-    log = PathwayStepLog(spec.output.steps_csv, getattr(controller, "networks", None),
-                         list(spec.runs.seeds))
-    if spec.robot.gui:
-        controller = _ShowTargets(controller, arms, targets, spec.robot.dof)
-    on_step, close = (_progress(planned_targets(phases, len(arms)), label) if show_progress
-                      else (None, lambda: None))
-    try:
-        res = closed_loop(controller, arms, spec.robot.dof, targets, phases, spec.metrics,
-                          list(spec.runs.seeds), log, on_step=on_step, pacer=pacer)
-    finally:
-        close()
-    return res, log
+def spec_sha256(spec: ExperimentSpec) -> str:
+    """sha256 of the resolved spec (what ``--resume`` compares)."""
+    return hashlib.sha256(resolved_yaml(spec).encode()).hexdigest()
 
 
 # ------------------------------------------------------------------------------------ commands
-def train(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True) -> ExperimentResult:
+def train(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, **opts) -> ExperimentResult:
     """Learn on the training targets with the spec's schedule; write weights and results."""
-    return _execute(spec, out_dir, do_train=True, do_eval=False, show_progress=show_progress)
+    return _execute(spec, out_dir, "train", show_progress=show_progress, **opts)
 
 
 def evaluate(spec: ExperimentSpec, weights: Path, out_dir: Path, learning: str | None = None,
-             show_progress: bool = True) -> ExperimentResult:
+             show_progress: bool = True, **opts) -> ExperimentResult:
     """Score the test targets with learning frozen (default) or online, from a checkpoint."""
-    return _execute(spec, out_dir, do_train=False, do_eval=True, weights=weights,
-                    learning=learning, show_progress=show_progress)
+    return _execute(spec, out_dir, "evaluate", weights=weights, learning=learning,
+                    show_progress=show_progress, **opts)
 
 
-def run(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True,
-        realtime: bool = False) -> ExperimentResult:
+def run(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, realtime: bool = False,
+        **opts) -> ExperimentResult:
     """Train then evaluate every run seed, with the IK baseline beside it.
 
     ``realtime`` paces every SNN cycle to the wall clock (step_ms) and reports overruns.
+    Options: ``resume``, ``overwrite``, ``make_datasets`` (see :func:`_execute`).
     """
-    return _execute(spec, out_dir, do_train=True, do_eval=True, show_progress=show_progress,
-                    realtime=realtime)
+    return _execute(spec, out_dir, "run", show_progress=show_progress, realtime=realtime, **opts)
 
 
-def _execute(spec: ExperimentSpec, out_dir: Path, do_train: bool, do_eval: bool,
-             weights: Path | None = None, learning: str | None = None,
-             show_progress: bool = True, realtime: bool = False) -> ExperimentResult:
+def _execute(spec: ExperimentSpec, out_dir: Path, command: str, weights: Path | None = None,
+             learning: str | None = None, show_progress: bool = True, realtime: bool = False,
+             resume: bool = False, overwrite: bool = False, make_datasets: bool = False,
+             resume_hint: str = "") -> ExperimentResult:
+    """Check the inputs, claim ``out_dir``, run (or continue) the stages, write the outputs."""
     start = time.perf_counter()
-    pacer = Pacer(spec.network.step_ms / 1000.0) if realtime else None
-    out_dir = ensure_writable_dir(Path(out_dir))
     seeds = list(spec.runs.seeds)
-    # Everything that can fail on bad input is checked before the first simulated step.
-    train_targets = load_targets(spec, "train") if do_train else None
-    test_targets = load_targets(spec, "test", spec.evaluation.targets) if do_eval else None
+    sha = spec_sha256(spec)
+    if resume and spec.network.backend == "nest":
+        raise SpecError("network.backend: --resume needs the numba engine (NEST's state cannot be "
+                        "checkpointed)")
+    if resume and spec.robot.stepping == "dynamic":
+        raise SpecError("robot.stepping: --resume needs kinematic stepping (pybullet's dynamic "
+                        "state cannot be checkpointed)")
+    # Every input is checked before the output dir is touched or a step simulated.
+    do_train, do_eval = command in ("train", "run"), command in ("evaluate", "run")
+    split_targets = {}
+    if do_train:
+        split_targets["train"] = load_targets(spec, "train", make_datasets=make_datasets)
+    if do_eval:
+        split_targets["test"] = load_targets(spec, "test", spec.evaluation.targets, make_datasets)
     networks = make_networks(spec, seeds)
     if weights is not None:
         load_weights(networks, weights)
-    arms = make_arms(spec, len(seeds))
-    results: list[LoopResult] = []
-    logs: list[StepLog] = []
-    phase_targets = {p.name: train_targets for p in train_phases(spec)} if do_train else {}
+    inputs = (weights, spec.dataset.train.path, spec.dataset.test.path)
+    out = OutputDir.claim(out_dir, command, sha, resume=resume, overwrite=overwrite,
+                          planned=(*OUTPUT_FILES, RESUME_DIR), inputs=inputs, resume_hint=resume_hint)
     try:
-        controller = SNNController(networks)
-        interrupted = False
-        if do_train:
-            res, log = _loop(controller, spec, arms, train_targets, train_phases(spec), "train",
-                             show_progress, pacer)
-            results.append(res)
-            logs.append(log)
-            interrupted = res.interrupted
-            save_weights(networks, out_dir / "weights.npz")
-        if do_eval and not interrupted:
-            phase: Phase = eval_phase(spec, len(test_targets), learning)
-            phase_targets[phase.name] = test_targets
-            res, log = _loop(controller, spec, arms, test_targets, [phase], "test", show_progress,
-                             pacer)
-            results.append(res)
-            logs.append(log)
-            interrupted = res.interrupted
-            if not interrupted and spec.evaluation.baseline:
-                ik = IKController(arms[0].max_step_deg)
-                res, log = _loop(ik, spec, arms, test_targets, [phase], "ik baseline",
-                                 show_progress)
-                results.append(res)
-                logs.append(log)
-            if not do_train:
-                save_weights(networks, out_dir / "weights.npz")
+        return _execute_in(out, spec, command, networks, split_targets, weights, learning,
+                           show_progress, realtime, start)
+    finally:
+        out.release()
+
+
+def _execute_in(out: OutputDir, spec: ExperimentSpec, command: str, networks, split_targets: dict,
+                weights: Path | None, learning: str | None, show_progress: bool, realtime: bool,
+                start: float) -> ExperimentResult:
+    """The stages of ``command`` in the claimed ``out`` (continued from its checkpoint if resumed)."""
+    seeds, sha = list(spec.runs.seeds), out.manifest["spec_sha256"]
+    do_train = command in ("train", "run")
+    weights_sha = sha256_file(weights) if weights is not None else None
+    if out.resumed and out.manifest.get("weights_sha256") != weights_sha:
+        raise OutputError(f"{out.root}: cannot resume: --weights {weights} is not the checkpoint the "
+                          "interrupted run started from (sha256 differs); pass --overwrite")
+    if out.resumed and out.manifest.get("learning") != learning:
+        raise OutputError(f"{out.root}: cannot resume: the interrupted run used --learning "
+                          f"{out.manifest.get('learning')}, not {learning}; pass --overwrite")
+    if not out.resumed:
+        out.update(weights_sha256=weights_sha, learning=learning)
+    if out.resumed and out.manifest.get("status") == "complete":
+        _drop_journal(out)  # a kill may have come between "complete" and this clean-up
+        return _result(out, start, None, None)
+    stages = command_stages(spec, command, len(split_targets.get("test", ())), learning)
+    journal = Journal(out, seeds, spec.output.steps_csv, [split_targets[s.split] for s in stages])
+    first, state = _restore(out, journal, networks, sha)
+    if not 0 <= first <= len(stages) or (state is not None and first == len(stages)):
+        raise OutputError(f"{out.root / CHECKPOINT}: stage {first} does not exist in {command}; "
+                          "pass --overwrite to start over")
+    checkpoints = spec.network.backend == "numba" and spec.robot.stepping == "kinematic"
+    pacer = Pacer(spec.network.step_ms / 1000.0) if realtime else None
+    weights_stage = "train" if do_train else "test"
+    arms = make_arms(spec, len(seeds))
+    signum = None
+    try:
+        with StopFlag() as stop:
+            for i in range(first, len(stages)):
+                stage = stages[i]
+                res = _run_stage(spec, stage, i, networks, arms, split_targets[stage.split], journal,
+                                 out, sha, state if i == first else None, stop, show_progress,
+                                 pacer if stage.controller == "snn" else None, checkpoints)
+                if res.interrupted:
+                    signum = stop.signum or res.signum or 2
+                    if res.clean and checkpoints:
+                        _checkpoint(out, journal, networks, sha, i, res.state)
+                    break
+                if stage.name == weights_stage:
+                    save_weights(networks, out.path("weights.npz"))
+                if checkpoints:
+                    _checkpoint(out, journal, networks, sha, i + 1, None)
     finally:
         for arm in arms:
             arm.close()
-    wall_s = time.perf_counter() - start
-    command = "run" if do_train and do_eval else ("train" if do_train else "evaluate")
-    targets, steps = _write_outputs(out_dir, spec, results, logs, command, wall_s,
-                             {"weights_in": str(weights) if weights else None,
-                              "realtime": pacer.stats() if pacer else None}, phase_targets)
-    summary = summarize_targets(targets)
+    info = {"experiment": spec.name, "seeds": seeds, "git_commit": _git_commit(),
+            "versions": package_versions("dreach", "numpy", "numba", "pybullet", "placo", "pandas",
+                                         "nest-simulator"),
+            "weights_in": str(weights) if weights else None,
+            "realtime": pacer.stats() if pacer else None}
+    _write_outputs(out, spec, journal, len(stages), complete=signum is None,
+                   info={**info, "wall_s": round(time.perf_counter() - start, 3)})
+    return _result(out, start, pacer, signum)
+
+
+def _write_outputs(out: OutputDir, spec: ExperimentSpec, journal: Journal, n_stages: int,
+                   complete: bool, info: dict) -> None:
+    """targets.csv, steps.csv and target_poses.csv from the journals, the resolved spec, plots
+    and the manifest.
+
+    A complete run then drops its journals and checkpoint; an interrupted one keeps them.
+    """
+    journal.write_table(out.path("targets.csv"), "targets", n_stages)
+    if spec.output.steps_csv:
+        journal.write_table(out.path("steps.csv"), "steps", n_stages)
+        journal.write_poses(out.path("target_poses.csv"), n_stages, spec.robot.n_joints)
+    write_text_atomic(out.path("spec.resolved.yaml"), resolved_yaml(spec))
+    if not complete:
+        out.update(status="interrupted", **info)
+        return
+    targets = pd.read_csv(out.root / "targets.csv")
     if spec.output.plots and not targets.empty:
         from .plots import plot_run
 
-        plot_run(out_dir, targets, steps, spec)
-    return ExperimentResult(out_dir, targets, summary, any(r.interrupted for r in results), wall_s,
-                            pacer.stats() if pacer else None)
+        for name in ("reached.png", "fig9_joint0.png"):
+            out.path(name)
+        steps = pd.read_csv(out.root / "steps.csv") if spec.output.steps_csv else pd.DataFrame()
+        plot_run(out.root, targets, steps, spec)
+    out.update(status="complete", **info)
+    _drop_journal(out)
+
+
+def _drop_journal(out: OutputDir) -> None:
+    """Remove the journals and checkpoint of a complete run (and their manifest entries)."""
+    for name in [n for n in out.manifest["files"] if n.startswith(f"{RESUME_DIR}/")]:
+        (out.root / name).unlink(missing_ok=True)
+    out.update(files=[n for n in out.manifest["files"] if not n.startswith(f"{RESUME_DIR}/")])
+    if (out.root / RESUME_DIR).is_dir() and not any((out.root / RESUME_DIR).iterdir()):
+        (out.root / RESUME_DIR).rmdir()
+
+
+def _run_stage(spec, stage: Stage, index: int, networks, arms, targets: TargetSet, journal: Journal,
+               out: OutputDir, sha: str, state_d: dict | None, stop, show_progress: bool,
+               pacer: Pacer | None, checkpoints: bool):
+    """One closed loop, its rows journaled and checkpointed at target boundaries."""
+    dof = spec.robot.dof
+    controller = SNNController(networks) if stage.controller == "snn" else \
+        IKController(arms[0].max_step_deg)
+    recorder = StepLog(enabled=spec.output.steps_csv)
+    state = None
+    if state_d is not None:
+        try:
+            state = LoopState.from_state(state_d, arms, dof, targets, stage.phases, spec.metrics)
+        except (KeyError, ValueError, TypeError, IndexError):
+            raise OutputError(f"{out.root / CHECKPOINT}: the loop state does not fit this spec; "
+                              "pass --overwrite to start over") from None
+    every_s = spec.output.checkpoint_s
+    last = [time.monotonic()]
+
+    def on_boundary(st: LoopState) -> None:
+        if checkpoints and time.monotonic() - last[0] >= every_s:
+            _checkpoint(out, journal, networks, sha, index, st, recorder)
+            last[0] = time.monotonic()
+
+    on_step, close = (_progress(planned_targets(stage.phases, len(arms)), stage.name)
+                      if show_progress else (None, lambda: None))
+    try:
+        res = closed_loop(controller, arms, dof, targets, stage.phases, spec.metrics,
+                          list(spec.runs.seeds), recorder, state=state, on_step=on_step,
+                          pacer=pacer, stop=stop, on_boundary=on_boundary)
+    finally:
+        close()
+        journal.append(index, recorder)
+    return res
+
+
+def _checkpoint(out: OutputDir, journal: Journal, networks, sha: str, stage: int,
+                state: LoopState | None, recorder: StepLog | None = None) -> None:
+    """Journal the recorder's rows, then write the state that continues from exactly there."""
+    if recorder is not None:
+        journal.append(stage, recorder)
+    meta = {"spec_sha256": sha, "stage": stage, "in_stage": state is not None,
+            "journal": journal.sizes()}
+    arrays = {f"net/{k}": v for k, v in networks.state_dict().items()}
+    if state is not None:
+        arrays.update(state.state_dict())
+    arrays["meta"] = np.array(json.dumps(meta, sort_keys=True))
+    write_npz_atomic(out.path(CHECKPOINT), arrays)
+
+
+def _restore(out: OutputDir, journal: Journal, networks, sha: str) -> tuple[int, dict | None]:
+    """(first stage, its loop state) from the checkpoint of a resumed dir; journals cut to it."""
+    path = out.root / CHECKPOINT
+    if not out.resumed or not path.exists():
+        journal.truncate({})
+        return 0, None
+    d = read_npz(path, "resume checkpoint")
+    try:
+        meta = json.loads(str(d["meta"]))
+        stage, in_stage, sizes = int(meta["stage"]), bool(meta["in_stage"]), dict(meta["journal"])
+    except (KeyError, ValueError, TypeError):
+        raise OutputError(f"{path}: damaged resume checkpoint; pass --overwrite to start over") from None
+    if meta.get("spec_sha256") != sha:
+        raise OutputError(f"{path}: written for another spec (sha256 differs); pass --overwrite")
+    networks.load_state_dict({k[4:]: v for k, v in d.items() if k.startswith("net/")})
+    journal.truncate(sizes)
+    return stage, ({k: v for k, v in d.items() if not k.startswith(("net/", "meta"))}
+                   if in_stage else None)
+
+
+def _result(out: OutputDir, start: float, pacer: Pacer | None, signum: int | None) -> ExperimentResult:
+    path = out.root / "targets.csv"
+    targets = pd.read_csv(path) if path.exists() else pd.DataFrame(columns=TARGET_COLUMNS)
+    return ExperimentResult(out.root, targets, summarize_targets(targets), signum is not None,
+                            time.perf_counter() - start, pacer.stats() if pacer else None, signum)
 
 
 def summary_table(summary: pd.DataFrame) -> str:

@@ -8,7 +8,9 @@ marker, the end effector's trail since the target appeared and a caption (contro
 step, mean joint distance, end-effector error), and encodes the frames (GIF through Pillow, MP4
 through imageio-ffmpeg). ``--controller both`` shows the SNN and the IK baseline side by side on
 the same test targets; the one that finishes a target first holds its last pose until the other
-finishes too. The output file is written to a temporary file and renamed.
+finishes too. The output file is written to a temporary file and renamed; written into a run's
+output dir (the default), it is first listed in that dir's manifest, so ``--overwrite`` of the run
+removes it with the run's other files.
 """
 
 from __future__ import annotations
@@ -72,6 +74,15 @@ class Replay:
     dof: int
     panels: list[list[Visit]]
     poses: dict[tuple[str, int], TargetPose]
+    robot: object = None  # the robot description (dreach.robots.Robot); None: from kind, n_joints
+
+    def description(self):
+        """The robot description (:class:`dreach.robots.Robot`)."""
+        from .robots import builtin_robot, chain_robot
+
+        if self.robot is None:
+            self.robot = chain_robot(self.n_joints) if self.kind == "chain" else builtin_robot(self.kind)
+        return self.robot
 
     def pose(self, visit: Visit) -> TargetPose:
         """The pose of a visit's target."""
@@ -176,8 +187,10 @@ def load_replay(run_dir: Path, controller: str = "snn", seed: int | None = None,
         panels.append(visits)
     if controller == "both":
         panels = _pair(panels, steps_path)
+    from .robots import describe
+
     return Replay(run_dir, spec.robot.kind, spec.robot.n_joints, spec.robot.dof, panels,
-                  _poses(_read_csv(poses_path), spec.robot.n_joints, poses_path))
+                  _poses(_read_csv(poses_path), spec.robot.n_joints, poses_path), describe(spec.robot))
 
 
 def _visits(rows: pd.DataFrame, dof: int) -> list[Visit]:
@@ -243,22 +256,33 @@ def frame_plan(replay: Replay, every: int) -> list[tuple[int, int]]:
 
 def _camera(replay: Replay, width: int, height: int):
     """A fixed camera that sees the whole replay, and the radius (m) of the sphere it frames."""
-    from .arm.scene import UR5_REACH_M, Camera, chain_link_positions, chain_link_radius_m
+    from .arm.scene import (
+        UR5_REACH_M,
+        Camera,
+        chain_link_positions,
+        chain_link_radius_m,
+        joint_positions_m,
+    )
 
+    robot = replay.description()
     if replay.kind == "ur5":
         radius = 0.85 * UR5_REACH_M
         return Camera.framing([0.0, 0.0, 0.05], radius, width, height), radius
+    # any other arm: a sphere around the targets and the joints of sampled steps
     points = [pose.pos_m[None] for pose in replay.poses.values()]
     for panel in replay.panels:
         for visit in panel:
             held = replay.pose(visit).q_deg[replay.dof:]
             for k in sorted(set(np.linspace(0, len(visit) - 1, 24).astype(int).tolist())):
-                points.append(chain_link_positions(np.concatenate([visit.angle_deg[k], held])))
+                q = np.concatenate([visit.angle_deg[k], held])
+                points.append(chain_link_positions(q) if robot.is_chain else joint_positions_m(robot, q))
     pts = np.vstack(points)
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     center = (lo + hi) / 2
-    radius = max(float(np.linalg.norm(pts - center, axis=1).max())
-                 + 2 * chain_link_radius_m(replay.n_joints), 0.1)
+    # the chain's links are thin cylinders; other arms' links are bodies of ~10 % of their reach
+    margin = (2 * chain_link_radius_m(replay.n_joints) if robot.is_chain
+              else 0.1 * float(np.linalg.norm(hi - lo)))
+    radius = max(float(np.linalg.norm(pts - center, axis=1).max()) + margin, 0.1)
     return Camera.framing(center, radius, width, height), radius
 
 
@@ -299,15 +323,15 @@ def iter_frames(replay: Replay, size: tuple[int, int], every: int = 1, with_mask
     ``with_masks``)."""
     from PIL import Image, ImageDraw
 
-    from .arm.env import robot_limits_deg
     from .arm.scene import Scene
 
     width, height = size
     n_panels = len(replay.panels)
     pw = width // n_panels
-    lower, upper = robot_limits_deg(replay.kind, replay.n_joints)
+    robot = replay.description()
+    lower, upper = robot.lower_deg, robot.upper_deg
     camera, radius_m = _camera(replay, pw, height)
-    scene = Scene(replay.kind, replay.n_joints, marker_radius_m=0.045 * radius_m, renderer=renderer)
+    scene = Scene(robot, marker_radius_m=0.045 * radius_m, renderer=renderer)
     font = _font(max(10, min(height // 26, pw // 24)))
     try:
         trails: list[list[np.ndarray]] = [[] for _ in range(n_panels)]
@@ -500,10 +524,19 @@ def render_run(run_dir: Path, out: Path | None = None, controller: str = "snn",
         finally:
             close()
 
-    if out.suffix.lower() == ".gif":
-        written = _write_gif(frames(), out, fps)
-    else:
-        written = _write_mp4(frames(), out, fps, dims)
+    from .io import OutputDir
+
+    owner = OutputDir.attach(out.parent)  # a run's dir: the file is listed before it is written
+    try:
+        if owner is not None:
+            owner.path(out.name)
+        if out.suffix.lower() == ".gif":
+            written = _write_gif(frames(), out, fps)
+        else:
+            written = _write_mp4(frames(), out, fps, dims)
+    finally:
+        if owner is not None:
+            owner.release()
     return RenderResult(out, written, render_s, time.perf_counter() - start)
 
 

@@ -21,18 +21,24 @@ STEP_COLUMNS = [
     "controller", "seed", "phase", "reward", "goal", "target_id", "step", "joint", "angle_deg",
     "target_deg", "dist_deg", "dopamine", "s_up", "s_down", "w_mean_up", "w_mean_down",
 ]
-FLOAT_FORMAT = "%.6f"
+# The mean weight of each sensory -> action pathway after the step (paper Fig. 9); zeros for a
+# controller without networks (the IK baseline).
 PATHWAY_COLUMNS = ["w_smaller_up", "w_smaller_down", "w_greater_up", "w_greater_down"]
+STEPS_CSV_COLUMNS = STEP_COLUMNS + PATHWAY_COLUMNS  # what steps.csv holds
+FLOAT_FORMAT = "%.6f"
 
 
 class StepLog:
-    """Per-step, per-joint rows, stored as column chunks (one chunk per step) until written."""
+    """The step recorder the runner attaches: per-step, per-joint rows and per-target rows.
 
-    columns = STEP_COLUMNS  # a subclass that adds per-joint columns lists them here
+    Step rows are stored as column chunks (one chunk per step) until :meth:`frame` or
+    :meth:`take` turns them into a table; target rows as dicts.
+    """
 
     def __init__(self, enabled: bool = True) -> None:
         self.enabled = enabled
         self._chunks: list[dict[str, np.ndarray]] = []
+        self.targets: list[dict] = []
 
     def add(self, meta: dict[str, np.ndarray], per_joint: dict[str, np.ndarray]) -> None:
         """Add one step for R runs: ``meta`` columns have shape (R,), ``per_joint`` (R, J)."""
@@ -47,13 +53,24 @@ class StepLog:
             chunk[k] = np.asarray(v).reshape(-1)
         self._chunks.append(chunk)
 
+    def add_target(self, row: dict) -> None:
+        """Add one finished target (a targets.csv row)."""
+        self.targets.append(row)
+
     def frame(self) -> pd.DataFrame:
-        """All rows as a DataFrame in ``columns`` order."""
+        """All step rows as a DataFrame in STEPS_CSV_COLUMNS order."""
         if not self._chunks:
-            return pd.DataFrame({c: [] for c in self.columns})
-        names = list(self.columns) + ["_seq"]
+            return pd.DataFrame({c: [] for c in STEPS_CSV_COLUMNS})
+        names = STEPS_CSV_COLUMNS + ["_seq"]
         cols = {c: np.concatenate([ch[c] for ch in self._chunks]) for c in names}
         return sort_steps(pd.DataFrame(cols)[names])
+
+    def take(self) -> tuple[pd.DataFrame, pd.DataFrame]:
+        """(target rows, step rows) recorded since the last take, and forget them."""
+        targets = pd.DataFrame(self.targets, columns=TARGET_COLUMNS)
+        steps = self.frame()
+        self._chunks, self.targets = [], []
+        return targets, steps
 
 
 # ---------------------------------------------------------------- what a replay (dreach render) needs
@@ -65,55 +82,25 @@ def pathway_means(weights: np.ndarray) -> np.ndarray:
     return w.mean(axis=(3, 5)).reshape(b, j, 4)
 
 
-class PathwayStepLog(StepLog):
-    """Step rows plus the four pathway mean weights (paper Fig. 9) after each step; zeros for a
-    controller without networks (the IK baseline)."""
-
-    columns = STEP_COLUMNS + PATHWAY_COLUMNS
-
-    def __init__(self, enabled: bool, networks, seeds: list[int]) -> None:
-        super().__init__(enabled)
-        self.networks = networks
-        self._run_of_seed: dict[int, int] = {}
-        for b, seed in enumerate(seeds):  # equal seeds are equal runs: either row will do
-            self._run_of_seed.setdefault(int(seed), b)
-
-    def add(self, meta: dict[str, np.ndarray], per_joint: dict[str, np.ndarray]) -> None:
-        """As :meth:`StepLog.add`, reading the pathway means of the logged runs."""
-        if not self.enabled:
-            return
-        shape = next(iter(per_joint.values())).shape
-        if self.networks is None:
-            means = np.zeros(shape + (4,))
-        else:
-            rows = [self._run_of_seed[int(s)] for s in meta["seed"]]
-            means = pathway_means(np.asarray(self.networks.weights()))[rows]
-        super().add(meta, {**per_joint, **{c: means[..., k] for k, c in enumerate(PATHWAY_COLUMNS)}})
-
-
 def pose_columns(n_joints: int) -> list[str]:
     """Columns of ``target_poses.csv``."""
     return (["phase", "target_id", "x_m", "y_m", "z_m", "quat_x", "quat_y", "quat_z", "quat_w"]
             + [f"q{i + 1}_deg" for i in range(n_joints)])
 
 
-def write_target_poses(path: Path, steps: pd.DataFrame, phase_targets: dict[str, TargetSet],
-                       n_joints: int) -> None:
-    """One row per (phase, target) the steps visited: the target's pose and the IK angle of every
-    joint (the driven joints aim at it, the others are held at it), so a replay needs no dataset."""
-    rows = []
-    if not steps.empty:
-        visited = steps[["phase", "target_id"]].drop_duplicates()
-        for phase, ids in visited.groupby("phase", sort=False)["target_id"]:
-            targets = phase_targets.get(phase)
-            if targets is None:
-                continue
-            index = {int(t): k for k, t in enumerate(targets.ids)}
-            for tid in sorted({int(t) for t in ids}):
-                k = index[tid]
-                rows.append([phase, tid, *targets.pos_m[k], *targets.quat_xyzw[k],
-                             *targets.q_deg[k]])
-    write_csv(pd.DataFrame(rows, columns=pose_columns(n_joints)), path)
+def target_pose_rows(steps: pd.DataFrame, targets: TargetSet) -> pd.DataFrame:
+    """One ``target_poses.csv`` row per (phase, target) the step rows visit, in order of first
+    visit: the target's pose and the IK angle of every joint (the driven joints aim at it, the
+    others are held at it), so a replay needs no dataset."""
+    n_joints = targets.q_deg.shape[1]
+    if steps.empty:
+        return pd.DataFrame(columns=pose_columns(n_joints))
+    visited = steps[["phase", "target_id"]].drop_duplicates()
+    index = {int(t): k for k, t in enumerate(targets.ids)}
+    rows = [[phase, int(tid), *targets.pos_m[k], *targets.quat_xyzw[k], *targets.q_deg[k]]
+            for phase, tid in zip(visited["phase"], visited["target_id"])
+            for k in [index[int(tid)]]]
+    return pd.DataFrame(rows, columns=pose_columns(n_joints))
 
 
 def sort_steps(frame: pd.DataFrame) -> pd.DataFrame:
@@ -124,6 +111,19 @@ def sort_steps(frame: pd.DataFrame) -> pd.DataFrame:
     keys = ["controller", "seed", "_seq", "step", "joint"]
     frame = frame.sort_values(keys, kind="stable").drop(columns="_seq")
     return frame.reset_index(drop=True)
+
+
+def csv_header(columns: list[str]) -> str:
+    """The header line pandas writes for ``columns``."""
+    return ",".join(columns) + "\n"
+
+
+def csv_rows(frame: pd.DataFrame) -> str:
+    """``frame``'s rows as CSV text without header, formatted exactly as :func:`write_csv` does."""
+    if frame.empty:
+        return ""
+    return frame.to_csv(None, index=False, header=False, float_format=FLOAT_FORMAT,
+                        lineterminator="\n")
 
 
 def write_csv(frame: pd.DataFrame, path: Path) -> None:

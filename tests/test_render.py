@@ -189,6 +189,48 @@ def test_pathway_means_match_a_plain_loop_and_the_up_down_means(run_dir):
                                snn["w_mean_down"], atol=2e-6)
 
 
+def test_a_render_into_the_run_dir_is_in_its_manifest_and_goes_with_overwrite(run_dir, tmp_path):
+    import json
+
+    from dreach.io import OutputDir
+
+    run = tmp_path / "run"
+    shutil.copytree(run_dir, run)
+    res = render.render_run(run, targets="0", phase="test", every=10, size="160x120",
+                            show_progress=False)
+    assert res.out == run / "replay_snn.gif" and res.out.is_file()
+    listed = json.loads((run / "manifest.json").read_text())["files"]
+    assert "replay_snn.gif" in listed and "target_poses.csv" in listed
+    OutputDir.claim(run, "run", "another", overwrite=True).release()  # what run --overwrite does
+    assert not (run / "replay_snn.gif").exists() and not (run / "target_poses.csv").exists()
+
+
+def test_a_urdf_arm_replays_with_its_own_fk(tmp_path):
+    """The Panda (kind urdf): the sphere where the camera projects each target and, at each visit's
+    last step, the render's end-effector error equal to the run's (targets.csv)."""
+    out = tmp_path / "panda"
+    data = _spec_data(out, robot={"kind": "urdf", "name": "panda", "dof": 2},
+                      dataset={"train": {"n": 10, "seed": 1, "path": str(ROOT / "data/panda_train.csv")},
+                               "test": {"n": 25, "seed": 2, "path": str(ROOT / "data/panda_test.csv")}},
+                      schedule=[{"reward": "towards", "steps": 10}],
+                      evaluation={"targets": 2, "baseline": True})
+    experiment.run(ExperimentSpec.model_validate(data), out, show_progress=False)
+    replay = render.load_replay(out, "both")
+    seen = hits = 0
+    last: dict = {}
+    for _, infos, masks in render.iter_frames(replay, (320, 160), every=1, with_masks=True):
+        for info, (mask, _) in zip(infos, masks):
+            x, y = (int(v) for v in info.target_px)
+            seen += 1
+            hits += mask[y, x] == 1  # bodies: 0 the arm, 1 the sphere, 2-4 its axes
+            last[(info.controller, info.target_id)] = info.ee_err_mm
+    assert hits > 0.5 * seen
+    test = pd.read_csv(out / "targets.csv").query("phase == 'test'")
+    assert len(test) == 4
+    for row in test.itertuples():
+        assert last[(row.controller, row.target_id)] == pytest.approx(row.ee_pos_err_mm, abs=0.05)
+
+
 def test_egl_draws_what_tinyrenderer_draws():
     from dreach.exceptions import DreachError
 

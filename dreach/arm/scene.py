@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..robots import Robot, _tmp_dir, builtin_robot, chain_robot
 from .chain import CHAIN_LINK_M, chain_axes, chain_urdf_text
 
 TARGET_RGBA = (0.90, 0.08, 0.08, 1.0)
@@ -84,7 +85,7 @@ def stl_to_obj(src: Path, dst: Path) -> None:
 def ur5_render_urdf_path() -> Path:
     """The UR5 URDF with its collision meshes (about 5k triangles, as OBJ with normals) as visuals:
     TinyRenderer draws it about 4x faster than the detailed visual meshes (6.5 MB of COLLADA)."""
-    from .env import _tmp_dir, ur5_urdf_path
+    from .env import ur5_urdf_path
 
     text = ur5_urdf_path().read_text()
     for stl in sorted(set(re.findall(r'filename="([^"]+/collision/\w+\.stl)"', text))):
@@ -163,6 +164,41 @@ def target_radius_m(reach_m: float) -> float:
     return 0.032 * reach_m / UR5_REACH_M
 
 
+def view_reach_m(robot: Robot) -> float:
+    """How far (m) the robot reaches from its base: what views and markers are sized to (the UR5:
+    shoulder height plus reach; a chain: its length; other arms: their sampled reach from the
+    shoulder plus the shoulder's height)."""
+    if robot.is_chain:
+        return CHAIN_LINK_M * robot.n_joints
+    if robot.name == "ur5":
+        return UR5_REACH_M
+    return float(robot.reach()["reach_m"] + np.linalg.norm(robot.origins[0][:3, 3]))
+
+
+def gui_camera(robot: Robot) -> tuple[float, float, float, list[float]]:
+    """The GUI's camera (distance m, yaw deg, pitch deg, look-at point) that shows the whole arm."""
+    reach = min(view_reach_m(robot), 4.0)
+    look_z = 0.1 if robot.name == "ur5" and not robot.is_chain else 0.4 * reach
+    return 1.7 * reach, 50.0, -22.0, [0.0, 0.0, look_z]
+
+
+def joint_positions_m(robot: Robot, q_deg: np.ndarray) -> np.ndarray:
+    """Positions (n + 1, 3) of the robot's joints and its tool frame, base to tip (m)."""
+    from ..geometry import axis_angle_matrix
+
+    q = np.deg2rad(np.asarray(q_deg, dtype=float))
+    t = np.eye(4)
+    out = []
+    for i in range(robot.n_joints):
+        t = t @ robot.origins[i]
+        out.append(t[:3, 3].copy())
+        rot = np.eye(4)
+        rot[:3, :3] = axis_angle_matrix(robot.axes[i], float(q[i]))
+        t = t @ rot
+    out.append((t @ robot.tool_origin)[:3, 3])
+    return np.array(out)
+
+
 # ----------------------------------------------------------------------------------- camera
 @dataclass(frozen=True)
 class Camera:
@@ -208,20 +244,24 @@ class Scene:
     """A robot, the target marker and a camera in a headless pybullet client.
 
     Args:
-        kind: ``ur5`` or ``chain``.
-        n_joints: joints of the arm (all of them, driven and held).
+        robot: a robot description (:func:`dreach.robots.describe`), or ``ur5`` / ``chain``.
+        n_joints: joints of the arm (all of them, driven and held; the chain's length).
         marker_radius_m: the target sphere's radius (default: scaled to the robot's reach).
         renderer: ``tiny`` (pybullet's TinyRenderer, on the CPU) or ``egl`` (OpenGL through
             pybullet's EGL plugin: a GPU where the driver offers one).
     """
 
-    def __init__(self, kind: str, n_joints: int, marker_radius_m: float | None = None,
-                 renderer: str = "tiny") -> None:
+    def __init__(self, robot: Robot | str, n_joints: int | None = None,
+                 marker_radius_m: float | None = None, renderer: str = "tiny") -> None:
         from ..exceptions import DreachError
-        from .chain import chain_joint_names
-        from .env import UR5_JOINT_NAMES, _quiet_fds, chain_visual_urdf_path
+        from .env import _quiet_fds, chain_visual_urdf_path
 
-        self.kind, self.n_joints = kind, n_joints
+        if isinstance(robot, str):
+            robot = chain_robot(int(n_joints)) if robot == "chain" else builtin_robot(robot)
+        self.robot = robot
+        ur5 = robot.name == "ur5" and not robot.is_chain
+        self.kind = "chain" if robot.is_chain else ("ur5" if ur5 else robot.name)
+        self.n_joints = robot.n_joints
         with _quiet_fds():
             import pkgutil
 
@@ -240,23 +280,23 @@ class Scene:
                 self._renderer = p.ER_BULLET_HARDWARE_OPENGL
             elif renderer != "tiny":
                 raise DreachError(f"render: --renderer: got {renderer!r}; allowed: tiny, egl")
-            urdf = ur5_render_urdf_path() if kind == "ur5" else chain_visual_urdf_path(n_joints)
+            urdf = (ur5_render_urdf_path() if ur5 else chain_visual_urdf_path(self.n_joints)
+                    if robot.is_chain else robot.urdf_path)
             self.body = self.client.loadURDF(str(urdf), useFixedBase=True)
-        names = UR5_JOINT_NAMES if kind == "ur5" else chain_joint_names(n_joints)
         index, self._tool_link = {}, -1
         for j in range(self.client.getNumJoints(self.body)):
             info = self.client.getJointInfo(self.body, j)
             index[info[1].decode()] = j
-            if info[12].decode() == "tool0":
+            if info[12].decode() == robot.tool_link:
                 self._tool_link = j
-        self._joints = [index[n] for n in names]
-        if kind == "ur5":  # the STL meshes carry no colour
+        self._joints = [index[n] for n in robot.joint_names]
+        if ur5:  # the STL meshes carry no colour
             for link in range(-1, self.client.getNumJoints(self.body)):
                 self.client.changeVisualShape(self.body, link, rgbaColor=UR5_LINK_RGBA[link % 2])
-        self.reach_m = UR5_REACH_M if kind == "ur5" else CHAIN_LINK_M * n_joints
+        self.reach_m = view_reach_m(robot)
         radius = target_radius_m(min(self.reach_m, 2.0)) if marker_radius_m is None else marker_radius_m
         self.marker = add_target_marker(self.client, radius)
-        self._q_deg = np.zeros(n_joints)
+        self._q_deg = np.zeros(self.n_joints)
 
     def set_angles_deg(self, q_deg: np.ndarray) -> None:
         """Place every joint (n_joints,) in degrees."""
@@ -266,8 +306,8 @@ class Scene:
                                              [[0.0]] * self.n_joints)
 
     def tool_position_m(self) -> np.ndarray:
-        """Position (3,) of ``tool0`` for the angles last set (numpy FK for the chain)."""
-        if self.kind == "chain":
+        """Position (3,) of the tool frame for the angles last set (numpy FK for the chain)."""
+        if self.robot.is_chain:
             return chain_link_positions(self._q_deg)[-1]
         state = self.client.getLinkState(self.body, self._tool_link, computeForwardKinematics=True)
         return np.array(state[4])
