@@ -563,16 +563,24 @@ def _vt_step(tab, b_inc, inv_tau_n, dring, g, lane, j, slot, a_vt, nt, dsum):
 def _post_arrivals(wf, ctf, hlf, kplus, pring, pcount, g, slot, n_pre, n_a, a0, a1, fac, learn,
                    w_min, w_max):
     """Phase 5 for network g: post spikes emitted d earlier reach their synapses: integrate each
-    row to T_j, then facilitation c += A_plus K_plus(T_j). ``wf, ctf, hlf``: flat (Gp n_syn)."""
+    row to T_j, then facilitation c += A_plus K_plus(T_j), in one SIMD pass per row.
+    ``wf, ctf, hlf``: flat (Gp n_syn)."""
     base = g * 2 * n_a * n_pre
     for m in range(pcount[g, slot]):
         q = pring[g, slot, m]
-        if learn:
-            _integrate_flat(wf, ctf, hlf, base + q * n_pre, n_pre, a0 if q < n_a else a1,
-                            w_min, w_max)
         q0 = np.uint64(base + q * n_pre)
-        for p in range(np.uint64(n_pre)):
-            ctf[q0 + p] += fac * kplus[g, p]
+        if learn:
+            a_now = a0 if q < n_a else a1
+            for p in range(np.uint64(n_pre)):
+                i = q0 + p
+                c = ctf[i]
+                x = wf[i] + c * (a_now - hlf[i])
+                wf[i] = min(max(x, w_min), w_max)
+                hlf[i] = a_now
+                ctf[i] = c + fac * kplus[g, p]
+        else:
+            for p in range(np.uint64(n_pre)):
+                ctf[q0 + p] += fac * kplus[g, p]
 
 
 @njit(inline="always", **NJIT_FLAGS)
