@@ -2,18 +2,31 @@
 
 Every Poisson source of the numba engine becomes one ``spike_generator`` per target neuron whose
 spike times and multiplicities are drawn by :func:`dreach.snn.rng.draw_source_counts` (the very
-draws the engine makes in-kernel), set between ``nest.Run`` calls. The subtract block is 9
-``iaf_psc_delta`` neurons with E_L = 0, V_reset = 0, V_th = V_t, C_m = 1, t_ref = 0 and a tau_m
-so large that NEST's propagator exp(-h/tau_m) is exactly 1.0: V-synapses without any leak.
-``nest.Prepare()`` once, ``nest.Run(step_ms)`` per cycle.
+draws the engine makes in-kernel), set between cycles. The subtract block is 9 ``iaf_psc_delta``
+neurons with E_L = 0, V_reset = 0, V_th = V_t, C_m = 1, t_ref = 0 and a tau_m so large that
+NEST's propagator exp(-h/tau_m) is exactly 1.0: V-synapses without any leak.
+
+One cycle is ``nest.Prepare(); nest.Run(step_ms); nest.Cleanup()`` (NEST's own ``Simulate`` in
+three calls), so that the spike recorder can be emptied after each cycle: the cost of a cycle does
+not grow with the cycles already run.
+
+Frozen cycles (``plastic = False``), exactly as the engine freezes them: the run's synapse models
+are pointed at a volume transmitter that receives no spikes, with their synapses' dopamine trace
+``n`` set to 0 and the baseline ``b`` to 0. NEST's weight change over an interval is
+``-c0 (n0 tau_s expm1(-dt/tau_s) - b tau_c expm1(-dt/tau_c))``, exactly 0 with n0 = b = 0, while
+the eligibility ``c`` and ``K_plus`` evolve as in a plastic cycle. The true ``n`` of each volume
+transmitter is carried on meanwhile by :func:`nest_dopamine_trace` (NEST's own sequence of
+operations) and written back into the synapses when learning resumes.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 
 import numpy as np
+from numba import njit
 
 from ..exceptions import DreachError
 from ..spec import NetworkSpec, NeuronSpec
@@ -22,6 +35,7 @@ from .network import JointNetworks, StepResult, decode
 
 NEST_MAX_NETWORKS = 200  # each VT needs its own stdp_dopamine_synapse copy (NEST: 511 models)
 STICK_NEST_TAU_M_MS = 1.0e300  # exp(-0.1 / 1e300) == 1.0 in double precision: no leak at all
+OUT_PLUS, OUT_MINUS = 6, 7  # subtract-block neurons whose first spike gives the sign
 
 
 def _iaf_params(nrn: NeuronSpec) -> dict:
@@ -32,8 +46,75 @@ def _iaf_params(nrn: NeuronSpec) -> dict:
     }
 
 
+@njit(cache=True, nogil=True)
+def _vt_step_means(n0, arr, decay, inv_tau_n, n_steps):
+    """Each VT's n after every step of the cycle (decay, then arrivals / tau_n); (n_end, mean)."""
+    n_end = np.empty_like(n0)
+    mean = np.empty_like(n0)
+    for g in range(n0.shape[0]):
+        for v in range(2):
+            x = n0[g, v]
+            acc = 0.0
+            for j in range(n_steps):
+                x = x * decay + arr[g, v, j] * inv_tau_n
+                acc += x
+            n_end[g, v] = x
+            mean[g, v] = acc / n_steps
+    return n_end, mean
+
+
+def nest_dopamine_trace(n0: np.ndarray, arrivals: np.ndarray, first_step: int, trig_steps: int,
+                        tau_n_ms: float, tics_per_step: int, ms_per_tic: float) -> np.ndarray:
+    """The n of NEST's stdp_dopamine_synapse at the end of a cycle, from n0 at its start.
+
+    ``arrivals[..., j]`` is the dopamine multiplicity reaching the VT at the end of step j of the
+    cycle (global step ``first_step + j + 1``); the VT triggers its synapses every ``trig_steps``.
+    NEST's sequence, with times in ms as NEST computes them (tics * ms_per_tic): per spike at s
+    after the previous spike or trigger p, ``n <- n exp((p - s)/tau_n) + m/tau_n``; per trigger
+    at T, ``n <- n exp((p - T)/tau_n)``. Every synapse of a VT holds this same n.
+    """
+    n = np.array(n0, dtype=np.float64, copy=True)
+    flat_n = n.reshape(-1)
+    flat_a = arrivals.reshape(flat_n.size, arrivals.shape[-1])
+    n_steps = arrivals.shape[-1]
+    if n_steps % trig_steps:
+        raise DreachError(f"NEST backend: {n_steps} steps per cycle are not a whole number of "
+                          f"volume-transmitter intervals ({trig_steps} steps)")
+    n_int = n_steps // trig_steps
+    hits = flat_a.reshape(flat_n.size, n_int, trig_steps) != 0
+
+    def ms(step: int) -> float:
+        return float(step * tics_per_step) * ms_per_tic
+
+    any_hit = hits.any(axis=(0, 2))
+    for k in range(n_int):
+        lo = k * trig_steps
+        t_prev, t_trig = ms(first_step + lo), ms(first_step + lo + trig_steps)
+        quiet = math.exp((t_prev - t_trig) / tau_n_ms)
+        if not any_hit[k]:
+            flat_n *= quiet
+            continue
+        rows = hits[:, k].any(axis=1)
+        flat_n[~rows] *= quiet
+        for r in np.flatnonzero(rows):
+            x, p = float(flat_n[r]), t_prev
+            for j in np.flatnonzero(hits[r, k]):
+                s = ms(first_step + lo + int(j) + 1)
+                x = x * math.exp((p - s) / tau_n_ms) + float(flat_a[r, lo + j]) / tau_n_ms
+                p = s
+            flat_n[r] = x * math.exp((p - t_trig) / tau_n_ms)
+    return n
+
+
 class NestJointNetworks:
-    """NEST twin of :class:`~dreach.snn.network.JointNetworks` (same constructor, step, weights)."""
+    """NEST twin of :class:`~dreach.snn.network.JointNetworks` (same constructor, step, weights).
+
+    Only one instance can live in a process (building one resets the NEST kernel).
+    """
+
+    # The runner's step log takes the weight means every this many cycles on this backend:
+    # reading NEST's weights costs ~3 us per synapse, a fifth of a cycle's simulation.
+    weights_every = 10
 
     def __init__(self, net: NetworkSpec, n_batch: int, n_joints: int, seeds: Sequence[int],
                  threads: int = 1):
@@ -49,12 +130,17 @@ class NestJointNetworks:
         # the numba engine object only supplies parameters, encodings and source rates here
         self.aux = JointNetworks(net, n_batch, n_joints, seeds)
         self.n_batch, self.n_joints = self.aux.n_batch, self.aux.n_joints
+        self.seeds = self.aux.seeds
         self.G = self.n_batch * self.n_joints
         self.cycle = 0
         self.started = False
         self.sign_latched = np.zeros(self.G, dtype=np.int64)
         self.n_vt = np.zeros((self.G, 2))
         self.pending_dopa = np.zeros((self.G, 2, self.aux.d_steps + 1))
+        self.frozen = np.zeros(self.G, dtype=bool)  # synapses on the silent VT
+        self.n_frozen = np.zeros((self.G, 2))  # NEST's n of each VT, carried while frozen
+        self.last_run_s = math.nan  # wall seconds of the last nest.Run alone
+        self.last_counts = np.zeros((self.G, self.aux.n_iaf + 9), dtype=np.int64)
         self._build(threads)
 
     # ------------------------------------------------------------------ build
@@ -73,8 +159,8 @@ class NestJointNetworks:
         stick_params = {"E_L": 0.0, "V_th": s.v_t_mv, "V_reset": 0.0, "V_m": 0.0, "C_m": 1.0,
                         "tau_m": STICK_NEST_TAU_M_MS, "t_ref": 0.0, "I_e": 0.0}
         pop_w = np.repeat(a.pop_w, a.pop_sizes)
-        self.iaf, self.stick, self.gens, self.in_gens, self.vts = [], [], [], [], []
-        self.syn_models = []
+        self.iaf, self.stick, self.vts, self.syn_models = [], [], [], []
+        gen_ids, in_gen_ids = [], []
         for g in range(self.G):
             sens = nest.Create("iaf_psc_exp", a.n_pre, params=_iaf_params(net.sensory_neuron))
             act = nest.Create("iaf_psc_exp", a.n_post, params=act_params)
@@ -111,9 +197,13 @@ class NestJointNetworks:
             nest.Connect(down, up, "all_to_all", {"weight": net.wta_weight_pa, "delay": d})
             self.iaf.append(iaf)
             self.stick.append(stick)
-            self.gens.append(gens)
-            self.in_gens.append(in_gens)
             self.vts.append(vts)
+            gen_ids.append(np.array(gens.tolist()))
+            in_gen_ids.append(np.array(in_gens.tolist()))
+        # a volume transmitter that never receives a spike: frozen runs' synapses point at it
+        self.vt_silent = nest.Create("volume_transmitter")
+        self.gen_ids = np.stack(gen_ids)  # (G, n_iaf)
+        self.in_gen_ids = np.stack(in_gen_ids)  # (G, 2)
         all_iaf = self.iaf[0]
         all_stick = self.stick[0]
         for g in range(1, self.G):
@@ -122,34 +212,44 @@ class NestJointNetworks:
         self.rec = nest.Create("spike_recorder")
         nest.Connect(all_iaf, self.rec)
         nest.Connect(all_stick, self.rec)
-        # node id -> (g, local index); iaf locals 0..n_iaf-1, stick locals n_iaf..n_iaf+8
+        # node id -> flat (g, local index); iaf locals 0..n_iaf-1, stick locals n_iaf..n_iaf+8
+        n_loc = a.n_iaf + 9
         ids = np.array(all_iaf.tolist() + all_stick.tolist())
         self.id_min = int(ids.min())
-        lut_g = np.full(int(ids.max()) - self.id_min + 1, -1, dtype=np.int64)
-        lut_i = np.full_like(lut_g, -1)
+        lut = np.full(int(ids.max()) - self.id_min + 1, -1, dtype=np.int64)
         for g in range(self.G):
-            lut_g[np.array(self.iaf[g].tolist()) - self.id_min] = g
-            lut_i[np.array(self.iaf[g].tolist()) - self.id_min] = np.arange(a.n_iaf)
-            lut_g[np.array(self.stick[g].tolist()) - self.id_min] = g
-            lut_i[np.array(self.stick[g].tolist()) - self.id_min] = a.n_iaf + np.arange(9)
-        self.lut_g, self.lut_i = lut_g, lut_i
+            lut[np.array(self.iaf[g].tolist()) - self.id_min] = g * n_loc + np.arange(a.n_iaf)
+            lut[np.array(self.stick[g].tolist()) - self.id_min] = g * n_loc + a.n_iaf + np.arange(9)
+        self.lut = lut
         # volume transmitters update all their synapses every 1 ms, as in the paper's setup
         min_delay = nest.GetKernelStatus("min_delay")
+        min_delay_steps = int(round(min_delay / a.h))
         self.deliver_interval = max(1, int(round(1.0 / min_delay)))
+        self.trig_steps = self.deliver_interval * min_delay_steps
+        if a.n_steps % self.trig_steps:
+            raise DreachError(f"NEST backend: step_ms ({net.step_ms}) is not a whole number of "
+                              f"volume-transmitter intervals ({self.trig_steps * a.h:g} ms)")
         for vts in self.vts:
             vts.set({"deliver_interval": self.deliver_interval})
-        self.conns = []
+        self.vt_silent.set({"deliver_interval": self.deliver_interval})
+        ks = nest.GetKernelStatus()
+        self.tics_per_step = int(ks["tics_per_step"])
+        self.ms_per_tic = 1.0 / float(ks["tics_per_ms"])
+        # the plastic synapses: per network all of them (weights), per VT (n, switching)
+        self.syn, self.syn_vt = [], []
         for g in range(self.G):
             sens_ids = np.array(self.iaf[g].tolist()[: a.n_pre])
             act_ids = np.array(self.iaf[g].tolist()[a.n_pre : a.n_pre + a.n_post])
-            per = []
-            for v in range(2):
-                c = nest.GetConnections(synapse_model=self.syn_models[2 * g + v])
-                src = np.array(c.get("source"))
-                tgt = np.array(c.get("target"))
-                per.append((c, np.searchsorted(sens_ids, src), np.searchsorted(act_ids, tgt)))
-            self.conns.append(per)
-        nest.Prepare()
+            c = nest.GetConnections(source=nest.NodeCollection(sens_ids.tolist()),
+                                    target=nest.NodeCollection(act_ids.tolist()))
+            src = np.asarray(c.get("source"))
+            tgt = np.asarray(c.get("target"))
+            self.syn.append((c, np.searchsorted(act_ids, tgt), np.searchsorted(sens_ids, src)))
+            self.syn_vt.append([nest.GetConnections(synapse_model=self.syn_models[2 * g + v])
+                                for v in range(2)])
+        # weights as NEST holds them, re-read only for networks that learned since the last read
+        self._w = np.ascontiguousarray(w0.transpose(0, 2, 1))  # (G, n_post, n_pre), as set
+        self._w_stale = np.zeros(self.G, dtype=bool)
 
     # ------------------------------------------------------------------ step
     def step(self, angle_deg, target_deg, reward_up, reward_down, plastic) -> StepResult:
@@ -157,7 +257,6 @@ class NestJointNetworks:
         nest, a = self.nest, self.aux
         ang, tgt, r_up, r_dn, pl = a._check_inputs(angle_deg, target_deg, reward_up, reward_down,
                                                    plastic)
-        h, S, d = a.h, a.n_steps, a.d_steps
         in_steps = a.input_steps(ang, tgt)
         if not self.started:
             self.sign_latched[:] = np.where(in_steps[:, 0, 1] >= in_steps[:, 1, 1], 1, -1)
@@ -165,99 +264,131 @@ class NestJointNetworks:
         a.sign_latched[:] = self.sign_latched
         a.cycle = self.cycle
         lam = a.source_lambdas(r_up, r_dn)
-        counts = rng.draw_source_counts(a.seeds, a.n_joints, self.cycle, S, lam, a.pop_sizes)
-        g0 = self.cycle * S
-        for g in range(self.G):
-            stat = []
-            for i in range(a.n_iaf):
-                js = np.nonzero(counts[g, i])[0]
-                js = np.repeat(js, counts[g, i, js])  # a count of k is k spikes at one time
-                stat.append({"spike_times": np.round((g0 + js + 1) * h, 9).tolist()})
-            self.gens[g].set(stat)
-            self.in_gens[g].set([
-                {"spike_times": np.round((g0 + in_steps[g, k] - d + 1) * h, 9).tolist()}
-                for k in range(2)])
-        frozen = [g for g in range(self.G) if not pl[g // a.n_joints]]
-        saved = {g: [c.get("weight") for c, _, _ in self.conns[g]] for g in frozen}
+        counts = rng.draw_source_counts(a.seeds, a.n_joints, self.cycle, a.n_steps, lam,
+                                        a.pop_sizes)
+        self._set_generators(counts, in_steps)
+        self._set_frozen(~np.repeat(pl, self.n_joints))
+        nest.Prepare()
+        t0 = time.perf_counter()
         nest.Run(self.net.step_ms)
-        for g, ws in saved.items():
-            for (c, _, _), wv in zip(self.conns[g], ws):
-                c.set({"weight": wv})
-        # n_events cannot be reset inside Prepare/Run, and with several threads the events come in
-        # one block per thread, not in time order: select this cycle's spikes by their time.
+        self.last_run_s = time.perf_counter() - t0
+        nest.Cleanup()
+        # only this cycle's events are held (the recorder is emptied below); with several
+        # threads they come in one block per thread, not in time order
         ev = self.rec.get("events")
-        t_end = (self.cycle + 1) * self.net.step_ms
-        all_times = np.asarray(ev["times"], dtype=float)
-        new = (all_times > t_end - self.net.step_ms + 1e-9) & (all_times <= t_end + 1e-9)
-        senders = np.asarray(ev["senders"], dtype=np.int64)[new]
-        times = all_times[new]
-        gg = self.lut_g[senders - self.id_min]
-        ii = self.lut_i[senders - self.id_min]
-        self.last_spikes = (gg, ii, times)
-        self.last_counts = np.zeros((self.G, a.n_iaf + 9), dtype=np.int64)
-        np.add.at(self.last_counts, (gg, ii), 1)
-        s_up = np.zeros(self.G, dtype=np.int64)
-        s_dn = np.zeros(self.G, dtype=np.int64)
-        up0 = a.n_pre
-        m_up = (ii >= up0) & (ii < up0 + a.n_a)
-        m_dn = (ii >= up0 + a.n_a) & (ii < up0 + a.n_post)
-        np.add.at(s_up, gg[m_up], 1)
-        np.add.at(s_dn, gg[m_dn], 1)
-        sign = np.zeros(self.G, dtype=np.int64)
-        first = np.full(self.G, np.inf)
-        for loc, sg in ((a.n_iaf + 6, 1), (a.n_iaf + 7, -1)):
+        senders = np.asarray(ev["senders"], dtype=np.int64)
+        times = np.asarray(ev["times"], dtype=np.float64)
+        self.rec.n_events = 0
+        self._w_stale |= ~self.frozen
+        return self._read_cycle(senders, times)
+
+    def _set_generators(self, counts: np.ndarray, in_steps: np.ndarray) -> None:
+        """One SetStatus for every generator that fires this cycle (the others' times are past)."""
+        a = self.aux
+        h, d = a.h, a.d_steps
+        g0 = self.cycle * a.n_steps
+        gi, ni, js = np.nonzero(counts)
+        reps = counts[gi, ni, js]
+        flat = np.repeat(gi * a.n_iaf + ni, reps)  # a count of k is k spikes at one time
+        t_ms = np.round((g0 + np.repeat(js, reps) + 1) * h, 9)
+        gens, starts = np.unique(flat, return_index=True)
+        ids = list(self.gen_ids.reshape(-1)[gens])
+        chunks = np.split(t_ms, starts[1:]) if gens.size else []
+        params = [{"spike_times": c.tolist()} for c in chunks]
+        in_t = np.round((g0 + in_steps - d + 1) * h, 9)  # (G, 2 inputs, 2 spikes)
+        ids += list(self.in_gen_ids.reshape(-1))
+        params += [{"spike_times": in_t[g, k].tolist()} for g in range(self.G) for k in range(2)]
+        order = np.argsort(ids, kind="stable")
+        nodes = self.nest.NodeCollection([int(ids[i]) for i in order])
+        nodes.set([params[i] for i in order])
+
+    def _set_frozen(self, frozen: np.ndarray) -> None:
+        """Move the networks whose plastic flag changed onto / off the silent VT (see module doc)."""
+        nest = self.nest
+        for g in np.flatnonzero(frozen & ~self.frozen):
+            for v in range(2):
+                conns = self.syn_vt[g][v]
+                self.n_frozen[g, v] = float(conns[0].get("n"))
+                nest.SetDefaults(self.syn_models[2 * g + v],
+                                 {"volume_transmitter": self.vt_silent, "b": 0.0})
+                conns.set({"n": 0.0})
+        for g in np.flatnonzero(~frozen & self.frozen):
+            for v in range(2):
+                nest.SetDefaults(self.syn_models[2 * g + v],
+                                 {"volume_transmitter": self.vts[g][v], "b": self.net.synapse.b})
+                self.syn_vt[g][v].set({"n": float(self.n_frozen[g, v])})
+        self.frozen[:] = frozen
+
+    def _read_cycle(self, senders: np.ndarray, times: np.ndarray) -> StepResult:
+        a = self.aux
+        n_loc = a.n_iaf + 9
+        flat = self.lut[senders - self.id_min]
+        counts = np.bincount(flat, minlength=self.G * n_loc).reshape(self.G, n_loc)
+        self.last_counts = counts
+        s_up = counts[:, a.n_pre : a.n_pre + a.n_a].sum(axis=1)
+        s_dn = counts[:, a.n_pre + a.n_a : a.n_pre + a.n_post].sum(axis=1)
+        gg, ii = flat // n_loc, flat % n_loc
+        first = np.full((2, self.G), np.inf)
+        for k, loc in enumerate((a.n_iaf + OUT_PLUS, a.n_iaf + OUT_MINUS)):
             m = ii == loc
-            for g, t in zip(gg[m], times[m]):
-                if t < first[g]:
-                    first[g], sign[g] = t, sg
+            np.minimum.at(first[k], gg[m], times[m])
+        # the first output spike gives the sign; output+ wins a tie (the engine's order)
+        sign = np.where(np.isfinite(first[0]) & (first[0] <= first[1]), 1,
+                        np.where(np.isfinite(first[1]) & (first[1] < first[0]), -1, 0))
         self.sign_latched[sign != 0] = sign[sign != 0]
-        dopa = self._dopamine_mean(gg, ii, times)
+        dopa = self._dopamine(gg, ii, times)
         self.cycle += 1
         return decode(self.net, self.n_batch, self.n_joints, s_up, s_dn, sign, dopa)
 
-    def _dopamine_mean(self, gg, ii, times) -> np.ndarray:
-        """Mean over the cycle's step ends of each VT's n, computed from the reward spikes."""
+    def _dopamine(self, gg, ii, times) -> np.ndarray:
+        """Mean over the cycle's step ends of each VT's n, computed from the reward spikes.
+
+        Also carries NEST's exact n of the frozen networks' VTs (:func:`nest_dopamine_trace`).
+        """
         a = self.aux
         S, d, h = a.n_steps, a.d_steps, a.h
         t0 = self.cycle * self.net.step_ms
         arr = np.zeros((self.G, 2, S + d + 1))
         arr[:, :, : d + 1] += self.pending_dopa
         rw0 = a.n_pre + a.n_post
-        m = ii >= rw0
-        m &= ii < rw0 + 2 * a.n_r
+        m = (ii >= rw0) & (ii < rw0 + 2 * a.n_r)
         stamp_step = np.rint((times[m] - t0) / h).astype(np.int64)  # 1..S
         vt = (ii[m] - rw0) // a.n_r
         np.add.at(arr, (gg[m], vt, stamp_step + d - 1), 1.0)  # arrives at stamp + d = end of step
-        decay = math.exp(-h / self.net.synapse.tau_n_ms)
-        inv = 1.0 / self.net.synapse.tau_n_ms
-        n = self.n_vt.copy()
-        acc = np.zeros((self.G, 2))
-        for j in range(S):
-            n = n * decay + arr[:, :, j] * inv
-            acc += n
-        self.n_vt = n
-        self.pending_dopa = np.zeros_like(self.pending_dopa)
-        self.pending_dopa[:, :, : d + 1] = arr[:, :, S : S + d + 1]
-        return acc / S
+        tau_n = self.net.synapse.tau_n_ms
+        self.n_vt, mean = _vt_step_means(self.n_vt, arr, math.exp(-h / tau_n), 1.0 / tau_n, S)
+        if self.frozen.any():
+            f = np.flatnonzero(self.frozen)
+            self.n_frozen[f] = nest_dopamine_trace(
+                self.n_frozen[f], arr[f, :, :S], self.cycle * S, self.trig_steps, tau_n,
+                self.tics_per_step, self.ms_per_tic)
+        self.pending_dopa = np.ascontiguousarray(arr[:, :, S : S + d + 1])
+        return mean
 
     def population_counts(self) -> np.ndarray:
         """(n_batch, n_joints, 8) spikes per population in the last cycle (engine's order)."""
         return self.aux.population_counts(self.last_counts)
 
     # ------------------------------------------------------------------ weights
+    def _weights_post_major(self) -> np.ndarray:
+        """(G, n_post, n_pre) weights, reading NEST only for the networks that learned since."""
+        for g in np.flatnonzero(self._w_stale):
+            c, q, p = self.syn[g]
+            self._w[g, q, p] = np.asarray(c.get("weight"), dtype=np.float64)
+        self._w_stale[:] = False
+        return self._w
+
     def weights(self) -> np.ndarray:
-        """(n_batch, n_joints, 2 N_s, 2 N_a) weights as NEST holds them after the last trigger."""
+        """(n_batch, n_joints, 2 N_s, 2 N_a) weights as NEST holds them after the last cycle."""
         a = self.aux
-        out = np.zeros((self.G, a.n_pre, a.n_post))
-        for g in range(self.G):
-            for c, p, q in self.conns[g]:
-                out[g, p, q] = np.asarray(c.get("weight"))
-        return out.reshape(self.n_batch, self.n_joints, a.n_pre, a.n_post)
+        w = self._weights_post_major().reshape(self.n_batch, self.n_joints, a.n_post, a.n_pre)
+        return np.ascontiguousarray(w.transpose(0, 1, 3, 2))
 
     def weight_means(self) -> tuple[np.ndarray, np.ndarray]:
         """Mean weight onto up and onto down, each (n_batch, n_joints)."""
-        w = self.weights()
-        return w[..., : self.aux.n_a].mean(axis=(2, 3)), w[..., self.aux.n_a :].mean(axis=(2, 3))
+        a = self.aux
+        w = self._weights_post_major().reshape(self.n_batch, self.n_joints, a.n_post, a.n_pre)
+        return w[:, :, : a.n_a].mean(axis=(2, 3)), w[:, :, a.n_a :].mean(axis=(2, 3))
 
     # ------------------------------------------------------------------ checkpoints (weights)
     def state_dict(self) -> dict[str, np.ndarray]:
@@ -268,10 +399,9 @@ class NestJointNetworks:
         """
         from .network import spec_fingerprint
 
-        a = self.aux
-        w = self.weights().reshape(self.G, a.n_pre, a.n_post).transpose(0, 2, 1)
-        return {"w": np.ascontiguousarray(w), "shape": np.array([self.n_batch, self.n_joints]),
-                "seeds": a.seeds.copy(), "cycle": np.array(self.cycle),
+        return {"w": self._weights_post_major().copy(),
+                "shape": np.array([self.n_batch, self.n_joints]),
+                "seeds": self.seeds.copy(), "cycle": np.array(self.cycle),
                 "spec": np.array(spec_fingerprint(self.net)), "backend": np.array("nest")}
 
     def load_state_dict(self, d) -> None:
@@ -281,13 +411,15 @@ class NestJointNetworks:
 
         a = self.aux
         check_checkpoint(d, ("w",), self.n_batch, self.n_joints, self.net)
-        w = np.asarray(d["w"], dtype=float)
+        w = np.asarray(d["w"], dtype=np.float64)
         if w.shape != (self.G, a.n_post, a.n_pre):
             raise WeightsError(f"checkpoint: w has shape {w.shape}, expected "
                                f"{(self.G, a.n_post, a.n_pre)}")
         for g in range(self.G):
-            for c, p, q in self.conns[g]:
-                c.set({"weight": w[g][q, p].tolist()})
+            c, q, p = self.syn[g]
+            c.set({"weight": w[g][q, p].tolist()})
+        self._w = np.ascontiguousarray(w.copy())
+        self._w_stale[:] = False
 
     def save(self, path) -> None:
         """Write :meth:`state_dict` to an .npz (atomically)."""
@@ -299,8 +431,4 @@ class NestJointNetworks:
             np.savez(fh, **self.state_dict())
 
     def close(self) -> None:
-        """End the prepared NEST simulation."""
-        try:
-            self.nest.Cleanup()
-        except Exception as exc:  # noqa: BLE001 - NEST raises its own types
-            raise DreachError(f"NEST Cleanup failed: {exc}") from None
+        """Nothing to end: every cycle closes its own Prepare/Run/Cleanup."""
