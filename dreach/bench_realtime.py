@@ -36,7 +36,12 @@ ROW_FIELDS = [
     "neurons", "plastic_synapses",
     "spikes_per_cycle", "sensory_spikes", "action_spikes", "reward_spikes",
     "neuron_updates_per_s", "synapse_events_per_s", "peak_rss_mb", "rss_added_mb", "load_1min",
+    "run_sec_per_cycle", "start_sec_per_cycle", "end_sec_per_cycle",
 ]
+# start_/end_sec_per_cycle: median over the first / last EDGE_SHARE of the timed cycles (a flat
+# cost per cycle gives equal figures); run_sec_per_cycle: the engine's own simulation call alone
+# (nest.Run on the NEST backend, which reports it as ``last_run_s``), median per cycle.
+EDGE_SHARE = 0.1
 
 
 class BackendMissing(Exception):
@@ -237,6 +242,7 @@ class _Samples:
         self.warmup, self.bound_s = warmup, bound_s
         self.secs: list[float] = []
         self.snn_s: list[float] = []
+        self.run_s: list[float] = []
         self.counts: list[np.ndarray] = []
 
     def over(self) -> bool:
@@ -266,6 +272,7 @@ class _TimedController:
         out = self.inner.step(*args)
         t1 = time.perf_counter()
         self.samples.snn_s.append(t1 - t0)
+        self.samples.run_s.append(getattr(self.inner.networks, "last_run_s", math.nan))
         self.samples.counts.append(_pop_counts(self.inner.networks, out))
         self.untimed_s = time.perf_counter() - t1
         return out
@@ -293,6 +300,7 @@ def _time_snn(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) ->
         dt = time.perf_counter() - t0
         samples.secs.append(dt)
         samples.snn_s.append(dt)
+        samples.run_s.append(getattr(networks, "last_run_s", math.nan))
         samples.counts.append(_pop_counts(networks, res))
         if samples.over():
             return
@@ -372,7 +380,8 @@ def bench_one(engine: type, backend: str, dof: int, threads: int, loop: str,
                      f"{config.max_cycle_s:g} s")
     else:
         kept = slice(config.warmup, n)
-    _fill_times(row, net, samples.secs[kept], samples.snn_s[kept], samples.counts[kept])
+    _fill_times(row, net, samples.secs[kept], samples.snn_s[kept], samples.counts[kept],
+                samples.run_s[kept])
     row["status"] = "over_bound" if over else "ok"
     row["note"] = "; ".join(notes)
     del networks
@@ -386,9 +395,15 @@ def _empty_row(dof: int, backend: str, threads: int, loop: str) -> dict:
     return row
 
 
-def _fill_times(row: dict, net: NetworkSpec, secs, snn_s, counts) -> None:
+def _fill_times(row: dict, net: NetworkSpec, secs, snn_s, counts, run_s=()) -> None:
     secs = np.asarray(secs, dtype=float)
     sec = float(np.median(secs))
+    edge = max(1, int(round(EDGE_SHARE * len(secs))))
+    run_s = np.asarray(run_s, dtype=float)
+    row.update(start_sec_per_cycle=float(np.median(secs[:edge])),
+               end_sec_per_cycle=float(np.median(secs[-edge:])),
+               run_sec_per_cycle=float(np.median(run_s)) if run_s.size and np.isfinite(run_s).all()
+               else math.nan)
     mean_counts = np.mean(np.asarray(counts, dtype=float), axis=0)
     row.update(
         n_cycles=len(secs), sec_per_cycle=sec, p10_s=float(np.percentile(secs, 10)),
@@ -734,6 +749,10 @@ def format_row(row: dict) -> str:
             f"rtf {_fmt(row['rtf'], '9.3g')}  {_fmt(row['neuron_updates_per_s'], '.3g')} nu/s  "
             f"{_fmt(row['synapse_events_per_s'], '.3g')} se/s  "
             f"{_fmt(row['peak_rss_mb'], '.0f')} MiB  load {_fmt(row['load_1min'], '.1f')}"
+            + (f"  first/last {EDGE_SHARE:.0%} {_fmt(row['start_sec_per_cycle'], '.3e')}/"
+               f"{_fmt(row['end_sec_per_cycle'], '.3e')} s" if row["n_cycles"] else "")
+            + (f"  simulator call alone {_fmt(row['run_sec_per_cycle'], '.3e')} s"
+               if _clean(row["run_sec_per_cycle"]) is not None else "")
             + (f"  ({row['note']})" if row["note"] else ""))
 
 

@@ -78,8 +78,12 @@ def make_networks(spec: ExperimentSpec, seeds: list[int]):
     return Engine(spec.network, len(seeds), spec.robot.dof, list(seeds))
 
 
-def load_weights(networks, path: Path) -> None:
-    """Restore a checkpoint into ``networks``; WeightsError naming the file when it does not fit."""
+def load_weights(networks, path: Path, weights_only: bool = False) -> None:
+    """Restore a checkpoint into ``networks``; WeightsError naming the file when it does not fit.
+
+    ``weights_only``: take the checkpoint's weights and leave every other state as built (cycle 0,
+    no traces, nothing in flight), which both backends can do exactly.
+    """
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as npz:
@@ -94,6 +98,11 @@ def load_weights(networks, path: Path) -> None:
             f"{[int(x) for x in networks.seeds]}; give the same seeds"
         )
     try:
+        if weights_only:
+            from .snn.network import check_checkpoint
+
+            check_checkpoint(state, ("w",), networks.n_batch, networks.n_joints, networks.net)
+            state = {**networks.state_dict(), "w": state["w"]}
         networks.load_state_dict(state)
     except WeightsError as exc:
         raise WeightsError(f"{path}: {str(exc).removeprefix('checkpoint: ')}") from None
@@ -189,7 +198,8 @@ def train(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True) -> Ex
 
 def evaluate(spec: ExperimentSpec, weights: Path, out_dir: Path, learning: str | None = None,
              show_progress: bool = True) -> ExperimentResult:
-    """Score the test targets with learning frozen (default) or online, from a checkpoint."""
+    """Score the test targets with learning frozen (default) or online, from a checkpoint's
+    weights (every other state fresh, so that either backend can evaluate either's checkpoint)."""
     return _execute(spec, out_dir, do_train=False, do_eval=True, weights=weights,
                     learning=learning, show_progress=show_progress)
 
@@ -216,7 +226,7 @@ def _execute(spec: ExperimentSpec, out_dir: Path, do_train: bool, do_eval: bool,
     test_targets = load_targets(spec, "test", spec.evaluation.targets) if do_eval else None
     networks = make_networks(spec, seeds)
     if weights is not None:
-        load_weights(networks, weights)
+        load_weights(networks, weights, weights_only=True)
     arms = make_arms(spec, len(seeds))
     results: list[LoopResult] = []
     logs: list[StepLog] = []

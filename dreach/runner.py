@@ -85,13 +85,21 @@ class SNNController:
 
     name = "snn"
 
-    def __init__(self, networks) -> None:
+    def __init__(self, networks, weights_every: int | None = None) -> None:
         self.networks = networks
+        # weight means for the step log every this many cycles (NaN between): 1 on the numba
+        # engine, where they are free; the NEST backend asks for fewer (``weights_every``)
+        self.weights_every = weights_every or getattr(networks, "weights_every", 1)
+        self._cycles = 0
 
     def step(self, angle_deg, target_deg, reward_up, reward_down, plastic) -> StepOut:
         """One cycle of every run's networks; dtheta = gain * (S_up - S_down)."""
         res = self.networks.step(angle_deg, target_deg, reward_up, reward_down, plastic)
-        w_up, w_down = self.networks.weight_means()
+        if self._cycles % self.weights_every == 0:
+            w_up, w_down = self.networks.weight_means()
+        else:
+            w_up = w_down = np.full(res.delta_deg.shape, np.nan)
+        self._cycles += 1
         return StepOut(
             res.delta_deg, res.s_up, res.s_down, res.dopamine.sum(axis=-1), w_up, w_down
         )

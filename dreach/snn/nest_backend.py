@@ -46,6 +46,22 @@ def _iaf_params(nrn: NeuronSpec) -> dict:
     }
 
 
+def _syn_values(conns, key: str) -> np.ndarray:
+    """``conns.get(key)`` as an array. SynapseCollection.get and .set first query the whole
+    kernel status, whose cost grows with the simulated time (~0.1 s after 300 cycles here);
+    the low-level call they wrap does not."""
+    from nest import nestkernel_api
+
+    return np.array([st[key] for st in nestkernel_api.llapi_get_connection_status(conns._datum)])
+
+
+def _syn_set(conns, params) -> None:
+    """``conns.set(params)`` (one dict for all, or one per connection) without that query."""
+    from nest import nestkernel_api
+
+    nestkernel_api.llapi_set_connection_status(conns._datum, params)
+
+
 @njit(cache=True, nogil=True)
 def _vt_step_means(n0, arr, decay, inv_tau_n, n_steps):
     """Each VT's n after every step of the cycle (decay, then arrivals / tau_n); (n_end, mean)."""
@@ -308,15 +324,15 @@ class NestJointNetworks:
         for g in np.flatnonzero(frozen & ~self.frozen):
             for v in range(2):
                 conns = self.syn_vt[g][v]
-                self.n_frozen[g, v] = float(conns[0].get("n"))
+                self.n_frozen[g, v] = float(_syn_values(conns[0], "n")[0])
                 nest.SetDefaults(self.syn_models[2 * g + v],
                                  {"volume_transmitter": self.vt_silent, "b": 0.0})
-                conns.set({"n": 0.0})
+                _syn_set(conns, {"n": 0.0})
         for g in np.flatnonzero(~frozen & self.frozen):
             for v in range(2):
                 nest.SetDefaults(self.syn_models[2 * g + v],
                                  {"volume_transmitter": self.vts[g][v], "b": self.net.synapse.b})
-                self.syn_vt[g][v].set({"n": float(self.n_frozen[g, v])})
+                _syn_set(self.syn_vt[g][v], {"n": float(self.n_frozen[g, v])})
         self.frozen[:] = frozen
 
     def _read_cycle(self, senders: np.ndarray, times: np.ndarray) -> StepResult:
@@ -374,7 +390,7 @@ class NestJointNetworks:
         """(G, n_post, n_pre) weights, reading NEST only for the networks that learned since."""
         for g in np.flatnonzero(self._w_stale):
             c, q, p = self.syn[g]
-            self._w[g, q, p] = np.asarray(c.get("weight"), dtype=np.float64)
+            self._w[g, q, p] = _syn_values(c, "weight").astype(np.float64)
         self._w_stale[:] = False
         return self._w
 
@@ -417,7 +433,7 @@ class NestJointNetworks:
                                f"{(self.G, a.n_post, a.n_pre)}")
         for g in range(self.G):
             c, q, p = self.syn[g]
-            c.set({"weight": w[g][q, p].tolist()})
+            _syn_set(c, [{"weight": x} for x in w[g][q, p].tolist()])
         self._w = np.ascontiguousarray(w.copy())
         self._w_stale[:] = False
 
