@@ -13,10 +13,11 @@ not grow with the cycles already run.
 Frozen cycles (``plastic = False``), exactly as the engine freezes them: the run's synapse models
 are pointed at a volume transmitter that receives no spikes, with their synapses' dopamine trace
 ``n`` set to 0 and the baseline ``b`` to 0. NEST's weight change over an interval is
-``-c0 (n0 tau_s expm1(-dt/tau_s) - b tau_c expm1(-dt/tau_c))``, exactly 0 with n0 = b = 0, while
-the eligibility ``c`` and ``K_plus`` evolve as in a plastic cycle. The true ``n`` of each volume
-transmitter is carried on meanwhile by :func:`nest_dopamine_trace` (NEST's own sequence of
-operations) and written back into the synapses when learning resumes.
+``-c0 (n0 / kappa expm1(-kappa dt) - b tau_c expm1(-dt/tau_c))`` (kappa = 1/tau_c + 1/tau_n),
+exactly 0 with n0 = b = 0, while the eligibility ``c`` and ``K_plus`` evolve as in a plastic
+cycle. The true ``n`` of each volume transmitter is carried on meanwhile by
+:func:`nest_dopamine_trace` (NEST's own sequence of operations) and written back into the
+synapses when learning resumes.
 """
 
 from __future__ import annotations

@@ -67,6 +67,15 @@ def test_four_phases_and_frozen_test_give_the_same_rows(four_phase):
     assert a.targets["reached"].sum() >= 4
     with np.load(da / "weights.npz") as wa, np.load(db / "weights.npz") as wb:
         np.testing.assert_allclose(wa["w"], wb["w"], rtol=0, atol=W_ATOL_PA)
+    # steps.csv: the same moves; NEST's weight means every 10th cycle (blank between), equal to
+    # the engine's there (to the CSV's 6 decimals)
+    sa, sb = pd.read_csv(da / "steps.csv"), pd.read_csv(db / "steps.csv")
+    np.testing.assert_array_equal(sa["angle_deg"].to_numpy(), sb["angle_deg"].to_numpy())
+    logged = np.flatnonzero(sb["w_mean_up"].notna().to_numpy())
+    np.testing.assert_array_equal(logged, np.arange(0, len(sb), 10))
+    for col in ("w_mean_up", "w_mean_down"):
+        np.testing.assert_allclose(sb[col].to_numpy()[logged], sa[col].to_numpy()[logged],
+                                   rtol=0, atol=2e-6)
 
 
 @pytest.mark.parametrize("trained_on", ["numba", "nest"])

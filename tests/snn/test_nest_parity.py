@@ -89,15 +89,20 @@ def test_nest_takes_the_engine_checkpoint_weights(tmp_path):
 
 
 def test_nest_two_threads_gives_the_same_counts_as_numba():
-    """NEST with 2 threads delivers its spike-recorder events per thread, not in time order."""
+    """NEST with 2 threads delivers its spike-recorder events per thread, not in time order; a
+    frozen block in the middle (cycles 6-11) keeps its weights exactly on 2 threads too."""
     nest_net = NestJointNetworks(NetworkSpec(), 1, 2, [5], threads=2)
     numba_net = JointNetworks(NetworkSpec(), 1, 2, [5])
     angle, target = np.zeros((1, 2)), np.array([[40.0, -30.0]])
-    zero, plastic = np.zeros((1, 2)), np.ones(1, dtype=bool)
-    for cycle in range(8):
+    zero = np.zeros((1, 2))
+    for cycle in range(16):
+        plastic = np.array([not 6 <= cycle < 12])
+        w_before = nest_net.weights()
         reward = zero + (cycle % 2)
         a = nest_net.step(angle, target, reward, zero, plastic)
         b = numba_net.step(angle, target, reward, zero, plastic)
         assert np.array_equal(a.s_up, b.s_up) and np.array_equal(a.s_down, b.s_down), cycle
         assert np.array_equal(a.sign, b.sign)
+        if not plastic[0]:
+            assert np.array_equal(nest_net.weights(), w_before), cycle
     np.testing.assert_allclose(nest_net.weights(), numba_net.weights(), rtol=0, atol=1e-7)
