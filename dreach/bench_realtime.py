@@ -36,11 +36,14 @@ ROW_FIELDS = [
     "neurons", "plastic_synapses",
     "spikes_per_cycle", "sensory_spikes", "action_spikes", "reward_spikes",
     "neuron_updates_per_s", "synapse_events_per_s", "peak_rss_mb", "rss_added_mb", "load_1min",
-    "run_sec_per_cycle", "start_sec_per_cycle", "end_sec_per_cycle",
+    "run_sec_per_cycle", "start_sec_per_cycle", "end_sec_per_cycle", "start_over_run",
+    "end_over_run",
 ]
 # start_/end_sec_per_cycle: median over the first / last EDGE_SHARE of the timed cycles (a flat
 # cost per cycle gives equal figures); run_sec_per_cycle: the engine's own simulation call alone
-# (nest.Run on the NEST backend, which reports it as ``last_run_s``), median per cycle.
+# (nest.Run on the NEST backend, which reports it as ``last_run_s``), median per cycle;
+# start_/end_over_run: median of (cycle / that call) over the same first / last cycles, a figure
+# that other load on the machine moves much less than the seconds.
 EDGE_SHARE = 0.1
 
 
@@ -401,9 +404,12 @@ def _fill_times(row: dict, net: NetworkSpec, secs, snn_s, counts, run_s=()) -> N
     edge = max(1, int(round(EDGE_SHARE * len(secs))))
     run_s = np.asarray(run_s, dtype=float)
     row.update(start_sec_per_cycle=float(np.median(secs[:edge])),
-               end_sec_per_cycle=float(np.median(secs[-edge:])),
-               run_sec_per_cycle=float(np.median(run_s)) if run_s.size and np.isfinite(run_s).all()
-               else math.nan)
+               end_sec_per_cycle=float(np.median(secs[-edge:])))
+    if run_s.size == secs.size and np.isfinite(run_s).all():
+        over = secs / run_s
+        row.update(run_sec_per_cycle=float(np.median(run_s)),
+                   start_over_run=float(np.median(over[:edge])),
+                   end_over_run=float(np.median(over[-edge:])))
     mean_counts = np.mean(np.asarray(counts, dtype=float), axis=0)
     row.update(
         n_cycles=len(secs), sec_per_cycle=sec, p10_s=float(np.percentile(secs, 10)),
@@ -751,7 +757,8 @@ def format_row(row: dict) -> str:
             f"{_fmt(row['peak_rss_mb'], '.0f')} MiB  load {_fmt(row['load_1min'], '.1f')}"
             + (f"  first/last {EDGE_SHARE:.0%} {_fmt(row['start_sec_per_cycle'], '.3e')}/"
                f"{_fmt(row['end_sec_per_cycle'], '.3e')} s" if row["n_cycles"] else "")
-            + (f"  simulator call alone {_fmt(row['run_sec_per_cycle'], '.3e')} s"
+            + (f"  simulator call alone {_fmt(row['run_sec_per_cycle'], '.3e')} s, cycle / call "
+               f"first/last {_fmt(row['start_over_run'], '.3f')}/{_fmt(row['end_over_run'], '.3f')}"
                if _clean(row["run_sec_per_cycle"]) is not None else "")
             + (f"  ({row['note']})" if row["note"] else ""))
 

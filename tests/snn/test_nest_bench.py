@@ -25,3 +25,5 @@ def test_full_loop_cycle_costs_little_more_than_nest_run():
     assert math.isfinite(run_s) and 0 < run_s <= cycle_s
     assert cycle_s / run_s <= MAX_CYCLE_OVER_RUN, (cycle_s, run_s)
     assert math.isfinite(row["start_sec_per_cycle"]) and math.isfinite(row["end_sec_per_cycle"])
+    for key in ("start_over_run", "end_over_run"):
+        assert 1.0 <= row[key] <= MAX_CYCLE_OVER_RUN, (key, row[key])
