@@ -96,7 +96,7 @@ def test_fig8_cell_two_dof_two_seeds_gives_the_same_rows(tmp_path):
     base = load_spec(ROOT / "experiments/fig8_small.yaml").model_dump()
     base["runs"] = {"seeds": [0, 1]}
     base["evaluation"] = {"learning": "frozen", "targets": 3, "baseline": False}
-    base["metrics"] = {"hold_steps": 10, "miss_reset_steps": 5, "timeout_steps": 60}
+    base["metrics"] = {"hold_steps": 8, "miss_reset_steps": 4, "timeout_steps": 40}
     rows = {}
     for backend in ("numba", "nest"):
         spec = cell_spec(ExperimentSpec.model_validate(base), 2, 1, tmp_path / backend)

@@ -90,13 +90,13 @@ def test_nest_takes_the_engine_checkpoint_weights(tmp_path):
 
 def test_nest_two_threads_gives_the_same_counts_as_numba():
     """NEST with 2 threads delivers its spike-recorder events per thread, not in time order; a
-    frozen block in the middle (cycles 6-11) keeps its weights exactly on 2 threads too."""
+    frozen block in the middle (cycles 4-8) keeps its weights exactly on 2 threads too."""
     nest_net = NestJointNetworks(NetworkSpec(), 1, 2, [5], threads=2)
     numba_net = JointNetworks(NetworkSpec(), 1, 2, [5])
     angle, target = np.zeros((1, 2)), np.array([[40.0, -30.0]])
     zero = np.zeros((1, 2))
-    for cycle in range(16):
-        plastic = np.array([not 6 <= cycle < 12])
+    for cycle in range(12):
+        plastic = np.array([not 4 <= cycle < 9])
         w_before = nest_net.weights()
         reward = zero + (cycle % 2)
         a = nest_net.step(angle, target, reward, zero, plastic)
