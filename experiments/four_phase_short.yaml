@@ -1,4 +1,4 @@
-# A short copy of four_phase.yaml (paper Fig. 9) that runs in about a minute on NEST: the same four
+# A short copy of four_phase.yaml (paper Fig. 9) that runs in under a minute on NEST: the same four
 # phases (learn towards, execute without dopamine, learn away, learn towards again) and a frozen
 # test, on 1 DoF with 2 targets per phase and short reach rules. The backend parity test runs it on
 # the numba engine and on NEST and demands the same rows.
