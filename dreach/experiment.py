@@ -166,13 +166,22 @@ def check_state(state: dict, path: Path, networks) -> None:
                            f"[{syn.w_min}, {syn.w_max}]")
 
 
-def load_weights(networks, path: Path) -> None:
+def load_weights(networks, path: Path, weights_only: bool = False) -> None:
     """Restore a checkpoint into ``networks`` (read only); WeightsError naming the file if it does
-    not fit."""
+    not fit.
+
+    ``weights_only``: take the checkpoint's weights and leave every other state as built (cycle 0,
+    no traces, nothing in flight), which both backends can do exactly.
+    """
     path = Path(path)
     state = read_npz(path, "weights checkpoint")
     check_state(state, path, networks)
     try:
+        if weights_only:
+            from .snn.network import check_checkpoint
+
+            check_checkpoint(state, ("w",), networks.n_batch, networks.n_joints, networks.net)
+            state = {**networks.state_dict(), "w": state["w"]}
         networks.load_state_dict(state)
     except WeightsError as exc:
         raise WeightsError(f"{path}: {str(exc).removeprefix('checkpoint: ')}") from None
@@ -319,7 +328,8 @@ def train(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, **opt
 
 def evaluate(spec: ExperimentSpec, weights: Path, out_dir: Path, learning: str | None = None,
              show_progress: bool = True, **opts) -> ExperimentResult:
-    """Score the test targets with learning frozen (default) or online, from a checkpoint."""
+    """Score the test targets with learning frozen (default) or online, from a checkpoint's
+    weights (every other state fresh, so that either backend can evaluate either's checkpoint)."""
     return _execute(spec, out_dir, "evaluate", weights=weights, learning=learning,
                     show_progress=show_progress, **opts)
 
@@ -357,7 +367,7 @@ def _execute(spec: ExperimentSpec, out_dir: Path, command: str, weights: Path | 
         split_targets["test"] = load_targets(spec, "test", spec.evaluation.targets, make_datasets)
     networks = make_networks(spec, seeds)
     if weights is not None:
-        load_weights(networks, weights)
+        load_weights(networks, weights, weights_only=True)
     inputs = (weights, spec.dataset.train.path, spec.dataset.test.path)
     out = OutputDir.claim(out_dir, command, sha, resume=resume, overwrite=overwrite,
                           planned=(*OUTPUT_FILES, RESUME_DIR), inputs=inputs, resume_hint=resume_hint)

@@ -103,8 +103,12 @@ class SNNController:
 
     name = "snn"
 
-    def __init__(self, networks) -> None:
+    def __init__(self, networks, weights_every: int | None = None) -> None:
         self.networks = networks
+        # weight means for the step log every this many cycles (NaN between): 1 on the numba
+        # engine, where they are free; the NEST backend asks for fewer (``weights_every``)
+        self.weights_every = weights_every or getattr(networks, "weights_every", 1)
+        self._cycles = 0
 
     def step(self, active, angle_deg, target_deg, reward_up, reward_down, plastic) -> StepOut:
         """One cycle of the runs' networks; dtheta = gain * (S_up - S_down)."""
@@ -112,7 +116,11 @@ class SNNController:
             res = self.networks.step(angle_deg, target_deg, reward_up, reward_down, plastic, active)
         else:
             res = self.networks.step(angle_deg, target_deg, reward_up, reward_down, plastic & active)
-        w_up, w_down = self.networks.weight_means()
+        if self._cycles % self.weights_every == 0:
+            w_up, w_down = self.networks.weight_means()
+        else:
+            w_up = w_down = np.full(res.delta_deg.shape, np.nan)
+        self._cycles += 1
         return StepOut(res.delta_deg, res.s_up, res.s_down, res.dopamine.sum(axis=-1), w_up, w_down)
 
     def pathway_means(self, active: np.ndarray) -> np.ndarray:
