@@ -112,11 +112,14 @@ class SNNController:
 
     def step(self, active, angle_deg, target_deg, reward_up, reward_down, plastic) -> StepOut:
         """One cycle of the runs' networks; dtheta = gain * (S_up - S_down)."""
+        # (counted on the networks' own cycle counter where they have one: it goes on across
+        # stages and is checkpointed)
+        log_weights = getattr(self.networks, "cycle", self._cycles) % self.weights_every == 0
         if isinstance(self.networks, RunNetworks):
             res = self.networks.step(angle_deg, target_deg, reward_up, reward_down, plastic, active)
         else:
             res = self.networks.step(angle_deg, target_deg, reward_up, reward_down, plastic & active)
-        if self._cycles % self.weights_every == 0:
+        if log_weights:
             w_up, w_down = self.networks.weight_means()
         else:
             w_up = w_down = np.full(res.delta_deg.shape, np.nan)
