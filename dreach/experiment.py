@@ -166,6 +166,18 @@ def check_state(state: dict, path: Path, networks) -> None:
                            f"[{syn.w_min}, {syn.w_max}]")
 
 
+def fresh_with_weights(spec: ExperimentSpec, seeds: list[int], networks):
+    """New networks, every state as built (cycle 0, no traces, nothing in flight), holding the
+    weights of ``networks``: evaluation starts so after training, as ``evaluate`` starts from a
+    checkpoint's weights, on either backend (so that ``run`` equals ``train`` then ``evaluate``)."""
+    w = np.asarray(networks.state_dict()["w"]).copy()
+    if hasattr(networks, "close"):
+        networks.close()
+    fresh = make_networks(spec, seeds)
+    fresh.load_state_dict({**fresh.state_dict(), "w": w})
+    return fresh
+
+
 def load_weights(networks, path: Path, weights_only: bool = False) -> None:
     """Restore a checkpoint into ``networks`` (read only); WeightsError naming the file if it does
     not fit.
@@ -421,6 +433,8 @@ def _execute_in(out: OutputDir, spec: ExperimentSpec, command: str, networks, sp
                     break
                 if stage.name == weights_stage:
                     save_weights(networks, out.path("weights.npz"))
+                    if do_train and i + 1 < len(stages):
+                        networks = fresh_with_weights(spec, seeds, networks)
                 if checkpoints:
                     _checkpoint(out, journal, networks, sha, i + 1, None)
     finally:

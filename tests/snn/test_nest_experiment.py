@@ -72,7 +72,11 @@ def test_four_phases_and_frozen_test_give_the_same_rows(four_phase):
     sa, sb = pd.read_csv(da / "steps.csv"), pd.read_csv(db / "steps.csv")
     np.testing.assert_array_equal(sa["angle_deg"].to_numpy(), sb["angle_deg"].to_numpy())
     logged = np.flatnonzero(sb["w_mean_up"].notna().to_numpy())
-    np.testing.assert_array_equal(logged, np.arange(0, len(sb), 10))
+    # every 10th cycle of the networks' own counter, which starts again at 0 for the evaluation
+    # (it starts from fresh networks holding the trained weights)
+    n_train = int((sb["phase"] != "test").sum())
+    want = np.concatenate([np.arange(0, n_train, 10), np.arange(n_train, len(sb), 10)])
+    np.testing.assert_array_equal(logged, want)
     for col in ("w_mean_up", "w_mean_down"):
         np.testing.assert_allclose(sb[col].to_numpy()[logged], sa[col].to_numpy()[logged],
                                    rtol=0, atol=2e-6)
