@@ -11,10 +11,11 @@ that of one network alone (no cross-lane operation), so a network's result never
 block, its lane or its batch-mates. Synapses, traces, the STICK block and the volume transmitters
 are per network (``[g, ...]``).
 
-One step of a block runs the phases of ``docs/engine.md`` in order: :func:`iaf_step` (neurons),
-:func:`_collect_spikes`, :func:`_stick_step` (subtract block), :func:`_vt_step` (volume
-transmitters), :func:`_post_arrivals`, :func:`_pre_spikes`, :func:`_traces`,
-:func:`_wta_reward`, :func:`_sources`.
+One step of a block runs the phases of ``docs/engine.md`` in order, numbered in
+:func:`_block_cycle`: 1 :func:`_neurons` (:func:`iaf_step`), 2 :func:`_collect_spikes`, 3
+:func:`_stick_step` (subtract block), 4 :func:`_vt_step` (volume transmitters), 5
+:func:`_post_arrivals`, 6 :func:`_pre_spike`, 7 traces, 8 winner-take-all and reward,
+9 :func:`_source_pop` (Poisson sources).
 
 Equations (h = resolution, all times relative to the cycle start T0, T_j = (j + 1) h):
 
