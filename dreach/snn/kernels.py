@@ -209,10 +209,10 @@ def uniform(key, counter):
 
 
 @njit(inline="always", **NJIT_FLAGS)
-def hi_uniform(z):
-    """The high 32 bits of the hash z as a uniform in [0, 1)."""
+def half_uniform(z, odd):
+    """The low (odd step) or high (even step) 32 bits of the hash z as a uniform in [0, 1)."""
     # (a signed conversion: the half is < 2^32, and uint64 -> float is slow on x86)
-    return float(np.int64(z >> _S32)) * _INV32
+    return float(np.int64(z & _LO32 if odd else z >> _S32)) * _INV32
 
 
 @njit(**NJIT_FLAGS)
@@ -243,7 +243,7 @@ def poisson_count(key, key_big, counter, lam, p0):
     if lam <= 0.0:
         return 0
     z = mix64(np.uint64(key) + np.uint64(counter >> 1) * _GAMMA)
-    u = float(np.int64(z & _LO32 if (counter & 1) != 0 else z >> _S32)) * _INV32
+    u = half_uniform(z, (counter & 1) != 0)
     return poisson_from_u(u, key_big, counter, lam, p0)
 
 
@@ -290,7 +290,7 @@ def _source_pop(zc, key, thr, w_k, ring_row, lo, hi, gs, hash_now):
     n_big = 0
     for k in range(np.uint64(lo), np.uint64(hi)):
         z = zc[k]
-        u = float(np.int64(z & _LO32 if odd else z >> _S32)) * _INV32
+        u = half_uniform(z, odd)
         c = (np.int64(u > thr[0, k]) + np.int64(u > thr[1, k]) + np.int64(u > thr[2, k])
              + np.int64(u > thr[3, k]))
         ring_row[k] += c * w_k[k]
@@ -304,7 +304,7 @@ def _source_fix(zc, key_big, thr, w_k, lam_k, ring_row, lo, hi, gs):
     odd = (gs & 1) != 0
     for k in range(lo, hi):
         z = zc[k]
-        u = float(np.int64(z & _LO32 if odd else z >> _S32)) * _INV32
+        u = half_uniform(z, odd)
         if u > thr[N_THRESH - 1, k]:
             la = lam_k[k]
             c = poisson_from_u(u, key_big[k], gs, la, math.exp(-la))
@@ -325,7 +325,7 @@ def _source_record(zc, key, key_big, lam_k, w_k, ring_row, rec, lo, hi, gs, j, h
         if la <= 0.0:
             continue
         z = zc[k]
-        u = float(np.int64(z & _LO32 if odd else z >> _S32)) * _INV32
+        u = half_uniform(z, odd)
         c = poisson_from_u(u, key_big[k], gs, la, math.exp(-la))
         if c > 0:
             ring_row[k] += c * w_k[k]

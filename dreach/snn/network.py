@@ -184,12 +184,11 @@ class JointNetworks:
     # ------------------------------------------------------------------ build
     def _build_params(self) -> None:
         net, h = self.net, self.h
-        rows, refs, taus = [], [], []
+        rows, taus = [], []
         sizes = (self.n_pre, self.n_post, 2 * self.n_r)
         for nrn in (net.sensory_neuron, net.action_neuron, net.reward_neuron):
             row, nref = iaf_propagators(nrn, h)
             rows.append(np.append(row, float(nref)))  # NREF: refractory steps (exact as float)
-            refs.append(nref)
             taus += [nrn.tau_m_ms, nrn.tau_syn_ex_ms, nrn.tau_syn_in_ms]
         self.nprm = np.ascontiguousarray(np.array(rows))  # (3 types, 9 columns P22 .. NREF)
         type_hi = np.cumsum(sizes)
