@@ -1,6 +1,6 @@
-"""B independent runs, one engine per run, behind the batched engine's interface.
+"""B independent runs behind the batched engine's interface, each with its own cycle counter.
 
-A run's random numbers are keyed by (seed, joint, cycle) and its cycle counter is its engine's, so
+A run's random numbers are keyed by (seed, joint, cycle) and its cycle counter is its own, so
 a run that waits (it finished its phases before its batch-mates) is simply not stepped: its rows,
 its state and its checkpoint are then a function of (spec, seed) alone, whatever runs beside it.
 
@@ -27,6 +27,8 @@ def combine_states(states: Sequence[dict], n_joints: int) -> dict[str, np.ndarra
     """One checkpoint dict from per-run engine state dicts (see the module docstring)."""
     out: dict[str, np.ndarray] = {}
     for key in states[0]:
+        if key == "run_cycles":
+            continue  # rebuilt below from each run's cycle
         arrays = [np.asarray(s[key]) for s in states]
         if key == "seeds":
             out[key] = np.concatenate(arrays)
@@ -78,15 +80,19 @@ def split_state(d: dict, n_runs: int, n_joints: int) -> list[dict[str, np.ndarra
         part["seeds"] = seeds[b:b + 1]
         part["shape"] = np.array([1, n_joints], dtype=np.int64)
         part["cycle"] = np.array(int(cycles[b]), dtype=np.int64)
+        part["run_cycles"] = cycles[b:b + 1].copy()
         out.append(part)
     return out
 
 
 class RunNetworks:
-    """Every run's per-joint networks, one numba engine per run (same interface as the batched one).
+    """Every run's per-joint networks behind one interface: ``step(..., active=mask)`` advances only
+    the runs in ``active``; the others keep their state and cycle counter untouched.
 
-    ``step(..., active=mask)`` advances only the runs in ``active``; the others keep their state
-    and cycle counter untouched.
+    The runs share one engine (their networks fill the kernel's SIMD lanes) whenever the network
+    allows runs at different cycles in one engine (:attr:`JointNetworks.steps_apart_ok`, every
+    preset); otherwise each run gets an engine of its own. A run's rows, state and checkpoint are
+    the same either way, and the same as when it runs alone.
     """
 
     def __init__(self, net, n_batch: int, n_joints: int, seeds: Sequence[int]) -> None:
@@ -94,20 +100,28 @@ class RunNetworks:
         self.n_batch, self.n_joints = int(n_batch), int(n_joints)
         if len(seeds) != n_batch:
             raise ValueError(f"need one seed per run ({n_batch}), got {len(seeds)}")
-        self.engines = [JointNetworks(net, 1, n_joints, [s]) for s in seeds]
-        self.seeds = np.concatenate([e.seeds for e in self.engines])
-        self._last = [None] * n_batch
+        shared = JointNetworks(net, n_batch, n_joints, list(seeds))
+        if shared.steps_apart_ok:
+            self.shared, self.engines = shared, None
+            self.seeds = shared.seeds
+        else:
+            self.shared = None
+            self.engines = [JointNetworks(net, 1, n_joints, [s]) for s in seeds]
+            self.seeds = np.concatenate([e.seeds for e in self.engines])
 
     def step(self, angle_deg, target_deg, reward_up, reward_down, plastic, active=None) -> StepResult:
-        """One cycle of every active run's engine; inactive runs return zero counts."""
+        """One cycle of every active run; inactive runs return zero counts."""
         b_, j_ = self.n_batch, self.n_joints
         active = np.ones(b_, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+        plastic = np.asarray(plastic, dtype=bool)
+        if self.shared is not None:
+            return self.shared.step(angle_deg, target_deg, reward_up, reward_down, plastic & active,
+                                    active)
         s_up = np.zeros((b_, j_), dtype=np.int64)
         s_down = np.zeros((b_, j_), dtype=np.int64)
         delta = np.zeros((b_, j_))
         sign = np.zeros((b_, j_), dtype=np.int8)
         dopa = np.zeros((b_, j_, 2))
-        plastic = np.asarray(plastic, dtype=bool)
         for b in np.flatnonzero(active):
             sl = slice(b, b + 1)
             res = self.engines[b].step(np.asarray(angle_deg)[sl], np.asarray(target_deg)[sl],
@@ -120,35 +134,49 @@ class RunNetworks:
 
     def weights(self) -> np.ndarray:
         """(n_batch, n_joints, 2 N_s, 2 N_a) weights."""
+        if self.shared is not None:
+            return self.shared.weights()
         return np.concatenate([e.weights() for e in self.engines], axis=0)
 
     def weight_means(self) -> tuple[np.ndarray, np.ndarray]:
         """Mean weight onto up and onto down, each (n_batch, n_joints)."""
+        if self.shared is not None:
+            return self.shared.weight_means()
         means = [e.weight_means() for e in self.engines]
         return np.concatenate([m[0] for m in means]), np.concatenate([m[1] for m in means])
 
     def pathway_means(self, active=None) -> np.ndarray:
         """(n_batch, n_joints, 4) mean weight of each sensory -> action pathway
-        (:func:`dreach.results.pathway_means`), read from the engines of the ``active`` runs only
-        (the others: zeros)."""
+        (:func:`dreach.results.pathway_means`) of the ``active`` runs (the others: zeros)."""
+        rows = np.ones(self.n_batch, dtype=bool) if active is None else np.asarray(active, dtype=bool)
         out = np.zeros((self.n_batch, self.n_joints, 4))
-        rows = range(self.n_batch) if active is None else np.flatnonzero(np.asarray(active, dtype=bool))
-        for b in rows:
+        if self.shared is not None:
+            out[rows] = pathway_means(self.shared.weights()[rows])
+            return out
+        for b in np.flatnonzero(rows):
             out[b] = pathway_means(self.engines[b].weights())[0]
         return out
 
     def population_counts(self) -> np.ndarray:
         """(n_batch, n_joints, 8) spikes per population in each run's last cycle."""
+        if self.shared is not None:
+            return self.shared.population_counts()
         return np.concatenate([e.population_counts() for e in self.engines], axis=0)
 
     def state_dict(self) -> dict[str, np.ndarray]:
-        """The runs' states as one checkpoint dict (:func:`combine_states`)."""
+        """The runs' states as one checkpoint dict (the layout of :func:`combine_states`)."""
+        if self.shared is not None:
+            return self.shared.state_dict()
         return combine_states([e.state_dict() for e in self.engines], self.n_joints)
 
     def load_state_dict(self, d) -> None:
         """Restore every run from a checkpoint of this many runs (bit-exact)."""
-        for engine, part in zip(self.engines, split_state(d, self.n_batch, self.n_joints),
-                                strict=True):
+        parts = split_state(d, self.n_batch, self.n_joints)  # checks the header
+        if self.shared is not None:
+            engines, parts = [self.shared], [d]
+        else:
+            engines = self.engines
+        for engine, part in zip(engines, parts, strict=True):
             try:
                 engine.load_state_dict(part)
             except WeightsError:

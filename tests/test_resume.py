@@ -233,14 +233,17 @@ def test_sigterm_during_start_up_or_final_writes(reference, tmp_path, where):
 def test_combined_checkpoints_split_back_bit_for_bit():
     """Per-run engine states -> one checkpoint -> per-run states: every array equal, including
     values that differ between runs without a network axis (each run's cycle counter)."""
-    from dreach.batch import RunNetworks, combine_states, split_state
+    from dreach.batch import combine_states, split_state
+    from dreach.snn.network import JointNetworks
 
     spec = ExperimentSpec.model_validate(tiny_spec([3, 4, 9], robot={"kind": "ur5", "dof": 2}))
-    nets = RunNetworks(spec.network, 3, 2, [3, 4, 9])
-    z = np.zeros((3, 2))
+    engines = [JointNetworks(spec.network, 1, 2, [s]) for s in (3, 4, 9)]
+    z = np.zeros((1, 2))
     for active in ([1, 1, 1], [1, 0, 1], [0, 0, 1]):  # the runs end up at cycles 2, 1 and 3
-        nets.step(z, z + 10.0, z, z, np.ones(3, dtype=bool), np.array(active, dtype=bool))
-    states = [e.state_dict() for e in nets.engines]
+        for eng, on in zip(engines, active, strict=True):
+            if on:
+                eng.step(z, z + 10.0, z, z, np.ones(1, dtype=bool))
+    states = [e.state_dict() for e in engines]
     combined = combine_states(states, 2)
     assert combined["run_cycles"].tolist() == [2, 1, 3] and combined["w"].shape[0] == 6
     for orig, back in zip(states, split_state(combined, 3, 2), strict=True):

@@ -163,7 +163,8 @@ class State(NamedTuple):
 class CycleIn(NamedTuple):
     """The inputs of one cycle, per network."""
 
-    cycle: int  # RNG counter base = cycle * n_steps
+    cycles: np.ndarray  # (Gp,) int64 each network's own cycle (RNG counter base cycle * n_steps)
+    block_on: np.ndarray  # (B,) bool: advance this block (False: its networks are left untouched)
     seeds: np.ndarray  # (Gp,) uint64 run seed of each network
     joints: np.ndarray  # (Gp,) joint index of each network
     plastic: np.ndarray  # (Gp,) bool: integrate the weights
@@ -279,8 +280,10 @@ def source_thresholds(lam, out):
 def _source_pop(zc, key, thr, w_k, ring_row, lo, hi, gs, hash_now):
     """Phase 9 for the sources of one population in a block (k in [lo, hi)): SIMD loops.
 
-    Counts below N_THRESH come from the thresholds; returns whether some source needs its exact
-    count (>= N_THRESH, rare), which :func:`_source_fix` then adds.
+    ``key`` holds each source's stream key advanced to its network's cycle start and ``gs`` the
+    step relative to it (see :func:`_block_cycle`). Counts below N_THRESH come from the
+    thresholds; returns whether some source needs its exact count (>= N_THRESH, rare), which
+    :func:`_source_fix` then adds.
     """
     if hash_now:
         c2 = np.uint64(gs >> 1) * _GAMMA
@@ -299,21 +302,22 @@ def _source_pop(zc, key, thr, w_k, ring_row, lo, hi, gs, hash_now):
 
 
 @njit(**NJIT_FLAGS)
-def _source_fix(zc, key_big, thr, w_k, lam_k, ring_row, lo, hi, gs):
-    """The exact count of every source of [lo, hi) whose uniform lies above its last threshold."""
+def _source_fix(zc, key_big, thr, w_k, lam_k, ring_row, lo, hi, gs, step0_k, j):
+    """The exact count of every source of [lo, hi) whose uniform lies above its last threshold
+    (``step0_k``: the grid step at which each source's network began this cycle)."""
     odd = (gs & 1) != 0
     for k in range(lo, hi):
         z = zc[k]
         u = half_uniform(z, odd)
         if u > thr[N_THRESH - 1, k]:
             la = lam_k[k]
-            c = poisson_from_u(u, key_big[k], gs, la, math.exp(-la))
+            c = poisson_from_u(u, key_big[k], step0_k[k] + j, la, math.exp(-la))
             ring_row[k] += (c - N_THRESH) * w_k[k]
 
 
 @njit(**NJIT_FLAGS)
 def _source_record(zc, key, key_big, lam_k, w_k, ring_row, rec, lo, hi, gs, j, hash_now, g_lo,
-                   lane_of, neuron_of):
+                   lane_of, neuron_of, step0_k):
     """:func:`_source_pop` with every count drawn exactly and recorded (tests, NEST parity)."""
     if hash_now:
         c2 = np.uint64(gs >> 1) * _GAMMA
@@ -326,7 +330,7 @@ def _source_record(zc, key, key_big, lam_k, w_k, ring_row, rec, lo, hi, gs, j, h
             continue
         z = zc[k]
         u = half_uniform(z, odd)
-        c = poisson_from_u(u, key_big[k], gs, la, math.exp(-la))
+        c = poisson_from_u(u, key_big[k], step0_k[k] + j, la, math.exp(-la))
         if c > 0:
             ring_row[k] += c * w_k[k]
             rec[g_lo + lane_of[k], neuron_of[k], j] = c
@@ -615,6 +619,12 @@ def _block_cycle(blk, P, St, In, Out):
 
     Every array is taken out of the NamedTuples once here: taking one out inside the step loop
     costs reference-count atomics at every step.
+
+    Each network keeps its own cycle (a run that waits is not stepped), so its grid steps are
+    ``cycles[g] n_steps + j``. The block's networks must agree on that base modulo 2 and modulo
+    ``d_steps`` (always true when ``n_steps`` is even and a multiple of ``d_steps``, which the
+    caller checks): the synaptic ring slot and the parity of the source hash are shared by the
+    block, everything else (source streams, the subtract block's ring) is per network.
     """
     L = P.lanes
     n_s, n_a, n_r = P.n_s, P.n_a, P.n_r
@@ -652,7 +662,6 @@ def _block_cycle(blk, P, St, In, Out):
     nspk, rec, rec_spk = Out.nspk, Out.rec, Out.rec_spk
     r_stick = sring.shape[1]
     do_rec = rec.shape[1] > 0
-    g0 = In.cycle * n_steps
     g_lo = blk * L
     n_syn = n_post * n_pre
     n_vt_syn = n_a * n_pre
@@ -677,9 +686,24 @@ def _block_cycle(blk, P, St, In, Out):
         for i in range(n_iaf + N_STICK):
             nspk[g, i] = 0
 
+    # grid step of each lane's cycle start, the subtract ring's slot per lane, and each source's
+    # stream key advanced to its cycle start: hash(key + (step >> 1) _GAMMA) with
+    # step >> 1 = (step0 >> 1) + ((j + (step0 & 1)) >> 1)
+    step0 = np.empty(L, dtype=np.int64)
+    sslot_l = np.empty(L, dtype=np.int64)
+    for lane in range(L):
+        step0[lane] = In.cycles[g_lo + lane] * n_steps
+        sslot_l[lane] = step0[lane] % r_stick
+    par0 = step0[0] & 1
+    key_k, key_big_k = np.empty(n_k, dtype=np.uint64), St.src_key_big[blk]
+    step0_k = np.empty(n_k, dtype=np.int64)
+    key_blk = St.src_key[blk]
+    for k in range(n_k):
+        s0 = step0[lane_of[k]]
+        step0_k[k] = s0
+        key_k[k] = key_blk[k] + np.uint64(s0 >> 1) * _GAMMA
     # sources of the cycle: per flat index k its weight, mean and thresholds (lanes whose
     # population is off this cycle get thresholds above every uniform)
-    key_k, key_big_k = St.src_key[blk], St.src_key_big[blk]
     zc = np.empty(n_k, dtype=np.uint64)
     thr = np.empty((N_THRESH, n_k))
     w_k = np.zeros(n_k)
@@ -710,20 +734,19 @@ def _block_cycle(blk, P, St, In, Out):
     tcount = 0
     fcount = 0
     slot = 0
-    sslot = 0
     for j in range(n_steps):
-        gs = g0 + j
+        gs = j + par0  # the step relative to the (advanced) source keys
         # ring slots kept incrementally (a 64-bit division per step costs ~40-90 cycles)
         if j == 0:
-            slot = gs % d
-            sslot = gs % r_stick
+            slot = step0[0] % d
         else:
             slot += 1
             if slot == d:
                 slot = 0
-            sslot += 1
-            if sslot == r_stick:
-                sslot = 0
+            for lane in range(L):
+                sslot_l[lane] += 1
+                if sslot_l[lane] == r_stick:
+                    sslot_l[lane] = 0
         # ---- 1. neurons
         _neurons(nprm, type_lo, type_hi, L, two_ch, S, ring, slot, spk)
         fcount += 1
@@ -751,6 +774,7 @@ def _block_cycle(blk, P, St, In, Out):
             # ---- 3. STICK subtract block
             # (the test for pending input stays here: a call that can allocate costs ~80 cycles
             # even when it returns at once)
+            sslot = sslot_l[lane]
             if (conductances or scount[g, sslot] != 0 or in_steps[g, 0, 0] == j
                     or in_steps[g, 0, 1] == j or in_steps[g, 1, 0] == j or in_steps[g, 1, 1] == j):
                 sg = _stick_step(sv, sring, scount, in_steps, stick_prm, stick_conn, stick_w,
@@ -826,9 +850,9 @@ def _block_cycle(blk, P, St, In, Out):
             row = ring[slot, pop_ch[pop]]
             if do_rec:
                 _source_record(zc, key_k, key_big_k, lam_k, w_k, row, rec, lo, hi, gs, j, hash_now,
-                               g_lo, lane_of, neuron_of)
+                               g_lo, lane_of, neuron_of, step0_k)
             elif _source_pop(zc, key_k, thr, w_k, row, lo, hi, gs, hash_now):
-                _source_fix(zc, key_big_k, thr, w_k, lam_k, row, lo, hi, gs)
+                _source_fix(zc, key_big_k, thr, w_k, lam_k, row, lo, hi, gs, step0_k, j)
 
     # ---- end of cycle: flush every synapse, move the reference time to the next cycle
     _flush_tiny(S, two_ch)
@@ -862,11 +886,13 @@ def _block_cycle(blk, P, St, In, Out):
 def run_cycle(P, St, In, Out):
     """Every block's cycle, blocks spread over the numba threads (``prange``)."""
     for blk in prange(St.S.shape[0]):
-        _block_cycle(blk, P, St, In, Out)
+        if In.block_on[blk]:
+            _block_cycle(blk, P, St, In, Out)
 
 
 @njit(**NJIT_FLAGS)
 def run_cycle_serial(P, St, In, Out):
     """:func:`run_cycle` on the calling thread (few blocks: no wait for other threads)."""
     for blk in range(St.S.shape[0]):
-        _block_cycle(blk, P, St, In, Out)
+        if In.block_on[blk]:
+            _block_cycle(blk, P, St, In, Out)

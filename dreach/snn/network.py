@@ -173,13 +173,40 @@ class JointNetworks:
         self.h = net.resolution_ms
         self.n_steps = net.substeps_per_step
         self.d_steps = int(round(net.synapse.delay_ms / self.h))
+        # each run's own cycle counter and whether it has latched its first sign: a run that waits
+        # (``step(..., active=...)``) is not stepped, so runs can be at different cycles
+        self.run_cycles = np.zeros(self.n_batch, dtype=np.int64)
+        self.run_started = np.zeros(self.n_batch, dtype=bool)
         self._build_params()
         self._alloc()
-        self.cycle = 0
-        self.started = False
         self.last_inputs: dict | None = None
         # spikes of every neuron in the last cycle: (G, n_iaf + 9), iaf first, then the STICK block
         self.last_counts = np.zeros((n_batch * n_joints, self.n_iaf + K.N_STICK), dtype=np.int64)
+
+    @property
+    def cycle(self) -> int:
+        """The cycle counter (the largest run's when runs were stepped apart)."""
+        return int(self.run_cycles.max())
+
+    @cycle.setter
+    def cycle(self, value: int) -> None:
+        self.run_cycles[:] = int(value)
+
+    @property
+    def started(self) -> bool:
+        """Whether every run has done its first cycle (and latched the sign of its angles)."""
+        return bool(self.run_started.all())
+
+    @started.setter
+    def started(self, value: bool) -> None:
+        self.run_started[:] = bool(value)
+
+    @property
+    def steps_apart_ok(self) -> bool:
+        """Whether runs may be at different cycles (``step(..., active=...)``): the kernel shares
+        a block's synaptic ring slot and source-hash parity, which agree for every cycle when
+        ``n_steps`` is even and a multiple of the delay in steps (every preset)."""
+        return self.n_steps % 2 == 0 and self.n_steps % self.d_steps == 0
 
     # ------------------------------------------------------------------ build
     def _build_params(self) -> None:
@@ -348,33 +375,56 @@ class JointNetworks:
         state = net.state_drive.rate_hz * hs
         lam[:, 0] = np.where(self.sign_latched < 0, state, 0.0)
         lam[:, 1] = np.where(self.sign_latched > 0, state, 0.0)
-        u = rng.exploration_uniforms(self.seeds, self.n_joints, self.cycle).reshape(g, 2)
+        u = np.empty((self.n_batch, self.n_joints, 2))
+        for c in np.unique(self.run_cycles):  # each run's uniforms of its own cycle
+            rows = self.run_cycles == c
+            u[rows] = rng.exploration_uniforms(self.seeds[rows], self.n_joints, int(c))
+        u = u.reshape(g, 2)
         lam[:, 2:4] = u * net.exploration.rate_hz * hs
         lam[:, 4] = reward_up.reshape(g) * net.reward_drive.rate_hz * hs
         lam[:, 5] = reward_down.reshape(g) * net.reward_drive.rate_hz * hs
         return lam
 
     # ------------------------------------------------------------------ step
-    def step(self, angle_deg, target_deg, reward_up, reward_down, plastic, *,
+    def step(self, angle_deg, target_deg, reward_up, reward_down, plastic, active=None, *,
              record_inputs: bool = False) -> StepResult:
-        """Advance every network by one cycle; see the module docstring for the order.
+        """Advance every (active) network by one cycle; see the module docstring for the order.
 
         Args:
             angle_deg, target_deg, reward_up, reward_down: float (n_batch, n_joints); rewards
                 in [0, 1].
             plastic: bool (n_batch,); False freezes that run's weights exactly (traces evolve).
+            active: bool (n_batch,) or None (all): only these runs advance; the others keep their
+                state and cycle counter untouched and return zero counts.
             record_inputs: keep the drawn source counts and subtract-block kicks in ``last_inputs``.
         """
         ang, tgt, r_up, r_dn, pl = self._check_inputs(angle_deg, target_deg, reward_up, reward_down,
                                                       plastic)
-        g = self.n_batch * self.n_joints
+        B, J = self.n_batch, self.n_joints
+        g = B * J
+        act = np.ones(B, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+        if act.shape != (B,):
+            raise DreachError(f"JointNetworks.step: active must have shape ({B},), got {act.shape}")
+        cyc = self.run_cycles[act]
+        if cyc.size and cyc.min() != cyc.max() and not self.steps_apart_ok:
+            raise DreachError(
+                f"JointNetworks.step: runs at different cycles need n_steps ({self.n_steps}) even "
+                f"and a multiple of the delay ({self.d_steps} steps); use one engine per run")
         in_steps = self.input_steps(ang, tgt)
-        if not self.started:
-            self.sign_latched[:] = np.where(in_steps[:, 0, 1] >= in_steps[:, 1, 1], 1, -1)
-            self.started = True
+        first = np.repeat(act & ~self.run_started, J)
+        self.sign_latched[first] = np.where(in_steps[first, 0, 1] >= in_steps[first, 1, 1], 1, -1)
+        self.run_started |= act
         latched_before = self.sign_latched.copy()
         lam = self.source_lambdas(r_up, r_dn)
-        gp = self.n_blocks * self.lanes
+        gp, L = self.n_blocks * self.lanes, self.lanes
+        net_on = _pad(np.repeat(act, J), gp, False)
+        block_on = np.ascontiguousarray(net_on.reshape(self.n_blocks, L).any(axis=1))
+        # waiting networks that share a block with active ones are computed, then put back
+        idle = np.flatnonzero(~net_on[:g] & block_on[np.arange(g) // L])
+        saved = self._save_networks(idle)
+        cycles_g = _pad(np.repeat(self.run_cycles, J), gp, 0)
+        if cyc.size:
+            cycles_g[~net_on] = cyc[0]  # (the shared slot and parity are those of active runs)
         rec = (np.zeros((gp, self.n_iaf, self.n_steps), dtype=np.int32) if record_inputs
                else np.zeros((gp, 0, 0), dtype=np.int32))
         rec_spk = (np.zeros((gp, self.n_iaf + K.N_STICK, self.n_steps), dtype=np.bool_)
@@ -383,21 +433,49 @@ class JointNetworks:
             s_up=np.zeros(gp, dtype=np.int64), s_down=np.zeros(gp, dtype=np.int64),
             sign=np.zeros(gp, dtype=np.int64), dopa=np.zeros((gp, 2)),
             nspk=np.zeros((gp, self.n_iaf + K.N_STICK), dtype=np.int64), rec=rec, rec_spk=rec_spk)
-        cin = K.CycleIn(cycle=int(self.cycle), seeds=self._seeds_g, joints=self._joints_g,
-                        plastic=_pad(np.repeat(pl, self.n_joints), gp, False),
+        cin = K.CycleIn(cycles=cycles_g, block_on=block_on, seeds=self._seeds_g,
+                        joints=self._joints_g,
+                        plastic=_pad(np.repeat(pl, J), gp, False),
                         lam=_pad(lam, gp, 0.0), in_steps=_pad(in_steps, gp, -1))
         # threads only pay off with several networks per thread; a parallel region also waits for
         # every thread, which costs scheduler time slices on a loaded machine
-        kernel = K.run_cycle if g >= PARALLEL_MIN_NETWORKS and numba.get_num_threads() > 1 \
-            else K.run_cycle_serial
+        kernel = K.run_cycle if int(net_on.sum()) >= PARALLEL_MIN_NETWORKS \
+            and numba.get_num_threads() > 1 else K.run_cycle_serial
         kernel(self.params, self.state, cin, out)
+        self._restore_networks(idle, saved)
+        for a in (out.s_up, out.s_down, out.sign, out.dopa, out.nspk):
+            a[~net_on] = 0
         if record_inputs:
             self.last_inputs = {"counts": rec[:g], "spikes": rec_spk[:g], "in_steps": in_steps.copy(),
-                                "lam": lam.copy(), "sign_latched": latched_before, "cycle": self.cycle}
-        self.last_counts = out.nspk[:g]
-        self.cycle += 1
-        return decode(self.net, self.n_batch, self.n_joints, out.s_up[:g], out.s_down[:g],
-                      out.sign[:g], out.dopa[:g])
+                                "lam": lam.copy(), "sign_latched": latched_before,
+                                "cycle": self.cycle}
+        on = net_on[:g]
+        self.last_counts[on] = out.nspk[:g][on]
+        self.run_cycles[act] += 1
+        return decode(self.net, B, J, out.s_up[:g], out.s_down[:g], out.sign[:g], out.dopa[:g])
+
+    def _save_networks(self, idx: np.ndarray) -> list:
+        """Copies of networks ``idx``'s whole state (for :meth:`_restore_networks`)."""
+        if idx.size == 0:
+            return []
+        L = self.lanes
+        saved = [getattr(self.state, k)[idx].copy() for k in NETWORK_ARRAYS]
+        for g in idx:
+            blk, lane = divmod(int(g), L)
+            saved.append((self.state.S[blk, :, lane::L].copy(),
+                          self.state.ring[blk, :, :, lane::L].copy()))
+        return saved
+
+    def _restore_networks(self, idx: np.ndarray, saved: list) -> None:
+        if idx.size == 0:
+            return
+        L, n = self.lanes, len(NETWORK_ARRAYS)
+        for k, arr in zip(NETWORK_ARRAYS, saved[:n], strict=True):
+            getattr(self.state, k)[idx] = arr
+        for g, (s_lanes, ring_lanes) in zip(idx, saved[n:], strict=True):
+            blk, lane = divmod(int(g), L)
+            self.state.S[blk, :, lane::L] = s_lanes
+            self.state.ring[blk, :, :, lane::L] = ring_lanes
 
     @property
     def v(self) -> np.ndarray:
@@ -444,7 +522,10 @@ class JointNetworks:
         d["st"] = self._blocked_to_networks(self.state.S)
         d["ring"] = self._blocked_to_networks(self.state.ring)
         d["cycle"] = np.array(self.cycle, dtype=np.int64)
-        d["started"] = np.array(self.started)
+        d["run_cycles"] = self.run_cycles.copy()
+        d["started"] = np.array(bool(self.run_started[0]))
+        if not np.all(self.run_started == self.run_started[0]):
+            d["per_run/started"] = self.run_started.copy()
         d["seeds"] = self.seeds.copy()
         d["shape"] = np.array([self.n_batch, self.n_joints], dtype=np.int64)
         d["spec"] = np.array(spec_fingerprint(self.net))
@@ -469,8 +550,16 @@ class JointNetworks:
             getattr(self, k)[...] = np.asarray(d[k])
         self._networks_to_blocked(np.asarray(d["st"]), self.state.S)
         self._networks_to_blocked(np.asarray(d["ring"]), self.state.ring)
-        self.cycle = int(np.asarray(d["cycle"]))
-        self.started = bool(np.asarray(d.get("started", True)))
+        cycles = np.asarray(d.get("run_cycles", np.full(self.n_batch, int(np.asarray(d["cycle"])))),
+                            dtype=np.int64).reshape(-1)
+        started = np.asarray(d.get("per_run/started",
+                                   np.full(self.n_batch, bool(np.asarray(d.get("started", True))))),
+                             dtype=bool).reshape(-1)
+        if cycles.shape != (self.n_batch,) or started.shape != (self.n_batch,) or cycles.min() < 0:
+            raise WeightsError(f"checkpoint: run_cycles/started must hold {self.n_batch} values "
+                               f"(cycles >= 0)")
+        self.run_cycles[:] = cycles
+        self.run_started[:] = started
         self.seeds = np.ascontiguousarray(np.asarray(d["seeds"], dtype=np.uint64))
         self._seeds_g[:G] = np.repeat(self.seeds, self.n_joints)
         self._source_keys()
