@@ -135,7 +135,8 @@ def make_arms(spec: ExperimentSpec, n_runs: int) -> list:
 
 
 def make_networks(spec: ExperimentSpec, seeds: list[int]):
-    """The per-joint networks of every run: one numba engine per run, or one batched NEST one."""
+    """The per-joint networks of every run: the numba engine (each run stepped on its own cycle),
+    or one batched NEST one."""
     if spec.network.backend == "nest":
         from .snn.nest_backend import NestJointNetworks
 

@@ -97,7 +97,7 @@ class Controller(Protocol):
 class SNNController:
     """The paper's controller: the per-joint dopamine-STDP networks (numba or NEST engine).
 
-    With :class:`~dreach.batch.RunNetworks` (one engine per run) only active runs are stepped;
+    With :class:`~dreach.batch.RunNetworks` (a cycle counter per run) only active runs are stepped;
     a single batched engine (NEST) steps every run, waiting ones with learning off.
     """
 
