@@ -277,7 +277,7 @@ def source_thresholds(lam, out):
 
 
 @njit(**NJIT_FLAGS)
-def _source_pop(zc, key, thr, w_k, ring_row, lo, hi, gs, hash_now):
+def _source_pop(zc, key, thr, wk, ring_row, lo, hi, gs, hash_now):
     """Phase 9 for the sources of one population in a block (k in [lo, hi)): SIMD loops.
 
     ``key`` holds each source's stream key advanced to its network's cycle start and ``gs`` the
@@ -289,27 +289,36 @@ def _source_pop(zc, key, thr, w_k, ring_row, lo, hi, gs, hash_now):
         c2 = np.uint64(gs >> 1) * _GAMMA
         for k in range(np.uint64(lo), np.uint64(hi)):
             zc[k] = mix64(key[k] + c2)
-    odd = (gs & 1) != 0
+    # u > t  <=>  z32 > floor(t 2^32) for the 32-bit half z32 of the hash (u = z32 2^-32 and
+    # t 2^32 are exact), so the compares stay in integers: x86 has no SIMD int64 -> float
+    # (the thresholds are uint32, the population's weight one scalar: the loop streams 40 bytes
+    # per source and step, not 64; w + w + w exactly equals 3 w, so the sum of the selected
+    # weights is count * w)
     n_big = 0
-    for k in range(np.uint64(lo), np.uint64(hi)):
-        z = zc[k]
-        u = half_uniform(z, odd)
-        c = (np.int64(u > thr[0, k]) + np.int64(u > thr[1, k]) + np.int64(u > thr[2, k])
-             + np.int64(u > thr[3, k]))
-        ring_row[k] += c * w_k[k]
-        n_big += c == N_THRESH
+    if (gs & 1) != 0:
+        for k in range(np.uint64(lo), np.uint64(hi)):
+            h = np.uint32(zc[k] & _LO32)
+            ring_row[k] += ((wk if h > thr[0, k] else 0.0) + (wk if h > thr[1, k] else 0.0)
+                            + (wk if h > thr[2, k] else 0.0) + (wk if h > thr[3, k] else 0.0))
+            n_big += h > thr[3, k]
+    else:
+        for k in range(np.uint64(lo), np.uint64(hi)):
+            h = np.uint32(zc[k] >> _S32)
+            ring_row[k] += ((wk if h > thr[0, k] else 0.0) + (wk if h > thr[1, k] else 0.0)
+                            + (wk if h > thr[2, k] else 0.0) + (wk if h > thr[3, k] else 0.0))
+            n_big += h > thr[3, k]
     return n_big > 0
 
 
 @njit(**NJIT_FLAGS)
-def _source_fix(zc, key_big, thr, w_k, lam_k, ring_row, lo, hi, gs, step0_k, j):
+def _source_fix(zc, key_big, thr_f, w_k, lam_k, ring_row, lo, hi, gs, step0_k, j):
     """The exact count of every source of [lo, hi) whose uniform lies above its last threshold
     (``step0_k``: the grid step at which each source's network began this cycle)."""
     odd = (gs & 1) != 0
     for k in range(lo, hi):
         z = zc[k]
         u = half_uniform(z, odd)
-        if u > thr[N_THRESH - 1, k]:
+        if u > thr_f[N_THRESH - 1, k]:
             la = lam_k[k]
             c = poisson_from_u(u, key_big[k], step0_k[k] + j, la, math.exp(-la))
             ring_row[k] += (c - N_THRESH) * w_k[k]
@@ -705,7 +714,8 @@ def _block_cycle(blk, P, St, In, Out):
     # sources of the cycle: per flat index k its weight, mean and thresholds (lanes whose
     # population is off this cycle get thresholds above every uniform)
     zc = np.empty(n_k, dtype=np.uint64)
-    thr = np.empty((N_THRESH, n_k))
+    thr_f = np.empty((N_THRESH, n_k))
+    thr = np.empty((N_THRESH, n_k), dtype=np.uint32)  # the same, as 32-bit hash halves
     w_k = np.zeros(n_k)
     lam_k = np.zeros(n_k)
     pop_on = np.zeros(N_POPS, dtype=np.bool_)
@@ -722,7 +732,8 @@ def _block_cycle(blk, P, St, In, Out):
                 lam_k[k] = la
                 w_k[k] = pop_w[pop]
                 for x in range(N_THRESH):
-                    thr[x, k] = t4[x]
+                    thr_f[x, k] = t4[x]
+                    thr[x, k] = np.uint32(min(math.floor(t4[x] * 4294967296.0), 4294967295.0))
     pop_ch = np.zeros(N_POPS, dtype=np.int64)
     for pop in range(N_POPS):
         pop_ch[pop] = 0 if (pop_w[pop] >= 0.0 or not two_ch) else 1
@@ -851,8 +862,8 @@ def _block_cycle(blk, P, St, In, Out):
             if do_rec:
                 _source_record(zc, key_k, key_big_k, lam_k, w_k, row, rec, lo, hi, gs, j, hash_now,
                                g_lo, lane_of, neuron_of, step0_k)
-            elif _source_pop(zc, key_k, thr, w_k, row, lo, hi, gs, hash_now):
-                _source_fix(zc, key_big_k, thr, w_k, lam_k, row, lo, hi, gs, step0_k, j)
+            elif _source_pop(zc, key_k, thr, pop_w[pop], row, lo, hi, gs, hash_now):
+                _source_fix(zc, key_big_k, thr_f, w_k, lam_k, row, lo, hi, gs, step0_k, j)
 
     # ---- end of cycle: flush every synapse, move the reference time to the next cycle
     _flush_tiny(S, two_ch)
