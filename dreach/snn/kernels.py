@@ -311,6 +311,41 @@ def _source_pop(zc, key, thr, wk, ring_row, lo, hi, gs, hash_now):
 
 
 @njit(**NJIT_FLAGS)
+def _source_pop_split(zc, key, thr, wk, ring_row, ma, mb, off, n, gs, hash_now):
+    """:func:`_source_pop` for the driven sensory neurons only: entry k (< n) is neuron i of the
+    population a network drives, whose counts go to ``ring_row[k]`` (``ma[k] = 1``, smaller) or
+    to ``ring_row[k + off]`` (``mb[k] = 1``, greater); the undriven population is not drawn."""
+    if hash_now:
+        c2 = np.uint64(gs >> 1) * _GAMMA
+        for k in range(np.uint64(n)):
+            zc[k] = mix64(key[k] + c2)
+    n_big = 0
+    for k in range(np.uint64(n)):
+        z = zc[k]
+        h = np.uint32(z & _LO32) if (gs & 1) != 0 else np.uint32(z >> _S32)
+        cw = ((wk if h > thr[0, k] else 0.0) + (wk if h > thr[1, k] else 0.0)
+              + (wk if h > thr[2, k] else 0.0) + (wk if h > thr[3, k] else 0.0))
+        ring_row[k] += cw * ma[k]
+        ring_row[k + np.uint64(off)] += cw * mb[k]
+        n_big += h > thr[3, k]
+    return n_big > 0
+
+
+@njit(**NJIT_FLAGS)
+def _source_fix_split(zc, key_big, thr_f, wk, lam_k, ring_row, ma, mb, off, n, gs, step0_k, j):
+    """:func:`_source_fix` for :func:`_source_pop_split`'s sources."""
+    odd = (gs & 1) != 0
+    for k in range(n):
+        u = half_uniform(zc[k], odd)
+        if u > thr_f[N_THRESH - 1, k]:
+            la = lam_k[k]
+            c = poisson_from_u(u, key_big[k], step0_k[k] + j, la, math.exp(-la))
+            x = (c - N_THRESH) * wk
+            ring_row[k] += x * ma[k]
+            ring_row[k + off] += x * mb[k]
+
+
+@njit(**NJIT_FLAGS)
 def _source_fix(zc, key_big, thr_f, w_k, lam_k, ring_row, lo, hi, gs, step0_k, j):
     """The exact count of every source of [lo, hi) whose uniform lies above its last threshold
     (``step0_k``: the grid step at which each source's network began this cycle)."""
@@ -737,6 +772,40 @@ def _block_cycle(blk, P, St, In, Out):
     pop_ch = np.zeros(N_POPS, dtype=np.int64)
     for pop in range(N_POPS):
         pop_ch[pop] = 0 if (pop_w[pop] >= 0.0 or not two_ch) else 1
+    # each network drives at most one sensory population (its latched sign): draw only that one's
+    # sources, entry i L + lane standing for neuron i of the driven population
+    n_sk = n_s * L
+    split = not do_rec and pop_lo[0] == 0 and pop_w[0] == pop_w[1] and pop_n[0] == pop_n[1]
+    for lane in range(L):
+        if lam[g_lo + lane, 0] > 0.0 and lam[g_lo + lane, 1] > 0.0:
+            split = False
+    zcv = np.empty(n_sk if split else 0, dtype=np.uint64)
+    keyv = np.empty(n_sk if split else 0, dtype=np.uint64)
+    keybv = np.empty(n_sk if split else 0, dtype=np.uint64)
+    thrv = np.empty((N_THRESH, n_sk if split else 0), dtype=np.uint32)
+    thrfv = np.empty((N_THRESH, n_sk if split else 0))
+    lamv = np.empty(n_sk if split else 0)
+    ma = np.empty(n_sk if split else 0)
+    mb = np.empty(n_sk if split else 0)
+    split_on = False
+    if split:
+        for lane in range(L):
+            dp = 1 if lam[g_lo + lane, 1] > 0.0 else 0
+            for i in range(n_s):
+                k = i * L + lane
+                src = (pop_lo[dp] + i) * L + lane
+                keyv[k] = key_k[src]
+                keybv[k] = key_big_k[src]
+                lamv[k] = lam_k[src]
+                for x in range(N_THRESH):
+                    thrv[x, k] = thr[x, src]
+                    thrfv[x, k] = thr_f[x, src]
+                ma[k] = 1.0 - dp
+                mb[k] = float(dp)
+        split_on = pop_on[0] or pop_on[1]
+        pop_on[0] = False
+        pop_on[1] = False
+    split_off = (pop_lo[1] - pop_lo[0]) * L
 
     n_words = (n_k + 7) // 8
     spk = np.zeros(8 * n_words, dtype=np.bool_)  # padding flags stay False
@@ -853,6 +922,12 @@ def _block_cycle(blk, P, St, In, Out):
                     ring[slot, ch_wta, lo + q * L] += x
         # ---- 9. Poisson sources emitted this step (arrive d later)
         hash_now = (gs & 1) == 0 or j == 0
+        if split_on:
+            row = ring[slot, pop_ch[0]]
+            if _source_pop_split(zcv, keyv, thrv, pop_w[0], row, ma, mb, split_off, n_sk, gs,
+                                 hash_now):
+                _source_fix_split(zcv, keybv, thrfv, pop_w[0], lamv, row, ma, mb, split_off, n_sk,
+                                  gs, step0_k, j)
         for pop in range(N_POPS):
             if not pop_on[pop]:
                 continue
