@@ -160,21 +160,24 @@ def bench_realtime(
     max_cycle_s: float = typer.Option(2.0, help="stop a row whose cycle takes longer (over_bound)"),
     max_build_s: float = typer.Option(120.0, help="do not build a DoF predicted to take longer"),
     seed: int = typer.Option(0, help="network and target seed"),
-    preset: str = typer.Option("paper", help="network parameter preset: paper or dreach"),
+    preset: str = typer.Option("paper", help="comma list of network presets: paper, dreach"),
+    breakdown: bool = typer.Option(False, help="also split each numba snn row's cycle into "
+                                   "phases (neurons, sources, delivery, plasticity)"),
     out: Path = typer.Option(Path("results/bench_realtime"), help="output directory"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object as the last line"),
     overwrite: bool = typer.Option(False, help="replace the outputs of an earlier bench in --out"),
 ) -> None:
-    """Real-time factor against DoF, numba and NEST side by side (paper Fig. 10)."""
+    """Real-time factor against DoF, numba and NEST side by side (paper Fig. 10), with the
+    machine's limit beside each figure."""
     import json
 
-    from . import bench_realtime as br
+    from . import bench as br
 
     config = br.BenchConfig(
         dofs=br.parse_list(dof, "--dof", int), backends=br.parse_list(backend, "--backend"),
         threads=br.parse_list(threads, "--threads", int), loops=br.parse_list(loop, "--loop"),
         cycles=cycles, warmup=warmup, max_cycle_s=max_cycle_s, max_build_s=max_build_s, seed=seed,
-        preset=preset,
+        presets=br.parse_list(preset, "--preset"), breakdown=breakdown,
     ).check()
     owned = br.claim_out_dir(out, config, overwrite=overwrite)
     result = br.run_bench(config, on_row=lambda row: typer.echo(br.format_row(row)))
@@ -341,46 +344,12 @@ def render(
                f"{res.render_fps:.1f} frames/s ({res.wall_s:.1f} s with encoding)")
 
 
-@app.command("bench-engine")
-def bench_engine_cmd(
-    dofs: str = typer.Option("1,6,13,1000", help="comma list of joint counts"),
-    backends: str = typer.Option("numba,nest", help="comma list: numba, nest"),
-    cycles: int = typer.Option(20, help="timed cycles per numba row"),
-    nest_cycles: int = typer.Option(5, help="timed cycles per NEST row"),
-    nest_max_dof: int = typer.Option(32, help="larger NEST sizes are extrapolated, not run"),
-    threads: int | None = typer.Option(None, help="numba threads (default: all cores)"),
-    out: Path | None = typer.Option(None, help="write the rows as CSV here"),
-) -> None:
-    """Engine speed: seconds per 150 ms cycle, real-time factor, numba vs NEST, time breakdown."""
-    from .snn.bench import bench_engine, format_table, write_csv
-
-    try:
-        dof_list = [int(x) for x in dofs.split(",") if x.strip()]
-    except ValueError:
-        raise DreachError(f"bench-engine: --dofs: expected a comma list of integers, got {dofs!r}") from None
-    be = [b.strip() for b in backends.split(",") if b.strip()]
-    bad = [b for b in be if b not in ("numba", "nest")]
-    if bad or not be:
-        raise DreachError(f"bench-engine: --backends: unknown {bad or be}; allowed: numba, nest")
-    if not dof_list or min(dof_list) < 1 or max(dof_list) > 4096:
-        raise DreachError(f"bench-engine: --dofs: joint counts must be 1-4096, got {dofs!r}")
-    if not 1 <= cycles <= 100_000 or not 1 <= nest_cycles <= 100_000:
-        raise DreachError(f"bench-engine: --cycles and --nest-cycles: allowed 1-100000, got "
-                          f"{cycles} and {nest_cycles}")
-    if nest_max_dof < 1:
-        raise DreachError(f"bench-engine: --nest-max-dof: must be >= 1, got {nest_max_dof}")
-    if threads is not None:
-        import numba
-
-        if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
-            raise DreachError(f"bench-engine: --threads: allowed 1-{numba.config.NUMBA_NUM_THREADS}")
-        numba.set_num_threads(threads)
-    rows = bench_engine(dofs=dof_list, backends=be, cycles=cycles, nest_cycles=nest_cycles,
-                        nest_max_dof=nest_max_dof)
-    typer.echo(format_table(rows))
-    if out is not None:
-        write_csv(rows, out)
-        typer.echo(f"wrote {out}")
+@app.command("bench-engine", hidden=True, context_settings={"allow_extra_args": True,
+                                                             "ignore_unknown_options": True})
+def bench_engine_cmd() -> None:
+    """Folded into bench-realtime: says which option to use instead."""
+    raise DreachError("bench-engine: folded into bench-realtime; use `dreach bench-realtime "
+                      "--backend numba --breakdown` (options: docs/benchmarks.md)")
 
 
 def main() -> None:
