@@ -163,6 +163,8 @@ def bench_realtime(
     preset: str = typer.Option("paper", help="comma list of network presets: paper, dreach"),
     breakdown: bool = typer.Option(False, help="also split each numba snn row's cycle into "
                                    "phases (neurons, sources, delivery, plasticity)"),
+    replot: Path | None = typer.Option(None, help="measure nothing: write the outputs again from "
+                                       "this earlier bench.json (options above ignored)"),
     out: Path = typer.Option(Path("results/bench_realtime"), help="output directory"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object as the last line"),
     overwrite: bool = typer.Option(False, help="replace the outputs of an earlier bench in --out"),
@@ -173,6 +175,13 @@ def bench_realtime(
 
     from . import bench as br
 
+    if replot is not None:
+        result = br.load_result(replot)
+        paths = br.write_outputs(result, out, br.claim_out_dir(out, f"replot {replot.resolve()}",
+                                                               overwrite=overwrite))
+        typer.echo(br.format_summary(result["summary"]))
+        typer.echo("wrote " + ", ".join(str(p) for p in paths))
+        return
     config = br.BenchConfig(
         dofs=br.parse_list(dof, "--dof", int), backends=br.parse_list(backend, "--backend"),
         threads=br.parse_list(threads, "--threads", int), loops=br.parse_list(loop, "--loop"),

@@ -168,7 +168,7 @@ def test_bad_spec_files_are_one_line(tmp_path, capsys, text, match):
 
 @pytest.mark.parametrize("args,match", [
     (("gen-dataset", "--seed", "-1", "--out", "x.csv"), "--seed"),
-    (("bench-engine", "--cycles", "0"), "--cycles"),
+    (("bench-engine", "--cycles", "0"), "bench-realtime --backend numba --breakdown"),
     (("bench-ik", "--timeout-ms", "-1"), "--timeout-ms"),
     (("bench-realtime", "--threads", "99"), "--threads"),
 ])

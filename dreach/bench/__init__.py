@@ -13,6 +13,7 @@ from .report import (
     format_row,
     format_summary,
     jsonable,
+    load_result,
     markdown_table,
     write_outputs,
 )
@@ -22,6 +23,6 @@ from .summary import fit_line, series_name, summarize
 __all__ = [
     "BACKENDS", "LOOPS", "OUTPUT_FILES", "ROW_FIELDS", "BackendMissing", "BenchConfig", "bench_one",
     "claim_out_dir", "empty_row", "fit_line", "format_row", "format_summary", "jsonable",
-    "load_engine", "markdown_table", "parse_list", "plan", "predicted_over", "run_bench",
+    "load_engine", "load_result", "markdown_table", "parse_list", "plan", "predicted_over", "run_bench",
     "series_name", "summarize", "variant_spec", "write_outputs",
 ]

@@ -8,20 +8,20 @@ import shutil
 import subprocess
 
 
-def cpu_clock() -> dict:
+def cpu_clock(cpuinfo: str = "/proc/cpuinfo", lscpu: str = "lscpu") -> dict:
     """The CPU clock in MHz and where it was read: ``{"mhz": float | None, "source": str}``.
 
     /proc/cpuinfo's ``cpu MHz`` (the fastest core's current clock), else lscpu's ``CPU max MHz``
     or ``CPU MHz``; ``mhz`` is None (and ``source`` says so) where neither gives one.
     """
     try:
-        with open("/proc/cpuinfo") as handle:
+        with open(cpuinfo) as handle:
             mhz = [float(m) for m in re.findall(r"^cpu MHz\s*:\s*([0-9.]+)", handle.read(), re.M)]
     except OSError:
         mhz = []
     if mhz and max(mhz) > 0:
-        return {"mhz": max(mhz), "source": "/proc/cpuinfo 'cpu MHz' (fastest core, current clock)"}
-    lscpu = shutil.which("lscpu")
+        return {"mhz": max(mhz), "source": f"{cpuinfo} 'cpu MHz' (fastest core, current clock)"}
+    lscpu = shutil.which(lscpu)
     if lscpu:
         try:
             text = subprocess.run([lscpu], capture_output=True, text=True, timeout=10).stdout
@@ -31,7 +31,7 @@ def cpu_clock() -> dict:
             m = re.search(rf"^{field}:\s*([0-9.]+)", text, re.M)
             if m and float(m.group(1)) > 0:
                 return {"mhz": float(m.group(1)), "source": f"lscpu '{field}'"}
-    return {"mhz": None, "source": "unknown (no 'cpu MHz' in /proc/cpuinfo, no MHz from lscpu)"}
+    return {"mhz": None, "source": f"no 'cpu MHz' in {cpuinfo}, no MHz from lscpu"}
 
 
 def rss_hwm_reset() -> None:

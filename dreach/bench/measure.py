@@ -229,9 +229,11 @@ def breakdown(engine: type, net: NetworkSpec, dof: int, seed: int, inputs: list[
     (:func:`variant_spec`): one fresh build each, all stepped through the row's own inputs
     (angles, targets, rewards), interleaved cycle by cycle so that other load on the machine
     falls on every variant alike; the first ``warmup`` cycles untimed."""
-    built = {v: engine(variant_spec(net, v), 1, dof, [seed], **kwargs) for v in BREAKDOWN_VARIANTS}
+    built: dict = {}
     best = dict.fromkeys(BREAKDOWN_VARIANTS, math.inf)
     try:
+        for variant in BREAKDOWN_VARIANTS:
+            built[variant] = engine(variant_spec(net, variant), 1, dof, [seed], **kwargs)
         for i, (angle, target, r_up, r_down) in enumerate(inputs):
             for variant, networks in built.items():
                 learn = np.full(1, variant != "frozen")
@@ -294,9 +296,13 @@ def bench_one(engine: type, backend: str, dof: int, threads: int, loop: str,
     row["status"] = "over_bound" if over else "ok"
     if config.breakdown and not over:
         if backend == "numba" and loop == "snn":
-            best = breakdown(engine, net, dof, config.seed, samples.inputs, config.warmup,
-                             kwargs)
-            fill_breakdown(row, best)
+            try:  # a failing breakdown must not lose the row's own measurement
+                best = breakdown(engine, net, dof, config.seed, samples.inputs, config.warmup,
+                                 kwargs)
+            except Exception as exc:
+                notes.append(f"breakdown failed: {type(exc).__name__}: {exc}"[:300])
+            else:
+                fill_breakdown(row, best)
         elif backend != "numba":
             notes.append("breakdown: numba only")
         else:

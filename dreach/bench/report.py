@@ -66,7 +66,7 @@ def write_outputs(result: dict, out_dir: Path, owned=None) -> list[Path]:
         writer.writeheader()
         for row in result["rows"]:
             writer.writerow({k: _csv_cell(row.get(k, math.nan)) for k in ROW_FIELDS})
-    meta = jsonable(result)
+    meta = jsonable(result)  # a replotted file keeps the versions it was measured with
     meta.setdefault("versions", package_versions("numpy", "numba", "nest-simulator", "pybullet"))
     write_json_atomic(json_path, meta)
     plot_rtf(result["rows"], png_path)
@@ -332,3 +332,58 @@ def claim_out_dir(out_dir: Path, config, overwrite: bool = False):
     sha = hashlib.sha256(repr(config).encode()).hexdigest()
     return OutputDir.claim(out_dir, "bench-realtime", sha, overwrite=overwrite, planned=OUTPUT_FILES,
                            resumable=False)
+
+
+def load_result(path: Path) -> dict:
+    """An earlier run's ``bench.json`` as ``{rows, summary}`` in today's row schema, the summary
+    recomputed from its rows (for ``--replot``). Columns an older file lacks are derived from its
+    rows where they can be (sizes, work per joint-cycle); the CPU cycles only where the file
+    recorded the clock. Raises DreachError naming the file on anything else."""
+    import json
+
+    from ..exceptions import DreachError
+    from ..spec import NetworkSpec
+    from .rows import empty_row, fill_limits, fill_sizes
+    from .summary import summarize
+
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+        old_rows, old_summary = data["rows"], data["summary"]
+        if not isinstance(old_rows, list) or not old_rows or not isinstance(old_summary, dict):
+            raise TypeError
+    except FileNotFoundError:
+        raise DreachError(f"{path}: --replot: file not found") from None
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
+        raise DreachError(f"{path}: --replot: not a bench-realtime bench.json (needs 'rows', a "
+                          "non-empty list, and 'summary')") from None
+    config = old_summary.get("config") or {}
+    clock = old_summary.get("cpu_clock") or {
+        "mhz": None, "source": "not recorded in the replotted file"}
+    default_preset = config.get("preset", "paper")
+    rows = []
+    for i, old in enumerate(old_rows):
+        try:
+            row = empty_row(int(old["dof"]), str(old["backend"]), int(old["threads"]),
+                            str(old["loop"]), str(old.get("preset") or default_preset))
+            row.update({k: (math.nan if v is None else v) for k, v in old.items() if k in row})
+            row["status"], row["note"] = str(row["status"]), str(row["note"] or "")
+            if row["status"] in ("ok", "over_bound") and row["n_cycles"]:
+                net = NetworkSpec(preset=row["preset"])
+                if _clean(row["poisson_sources"]) is None:
+                    fill_sizes(row, net)
+                if _clean(row["cpu_mhz"]) is None and clock.get("mhz"):
+                    row["cpu_mhz"] = clock["mhz"]
+                fill_limits(row, net)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DreachError(f"{path}: --replot: row {i}: {type(exc).__name__}: {exc}") from None
+        rows.append(row)
+    summary = summarize(rows, clock)
+    for key in ("jit_warmup_s", "interrupted", "load_avg_1min", "config"):
+        if key in old_summary:
+            summary[key] = old_summary[key]
+    summary["replotted_from"] = str(path)
+    out = {"rows": rows, "summary": summary}
+    if "versions" in data:
+        out["versions"] = data["versions"]
+    return out

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from dreach import bench_realtime as br
+from dreach import bench as br
 
 pytestmark = pytest.mark.nest
 
