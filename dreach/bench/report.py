@@ -189,8 +189,8 @@ def _clock_line(summary: dict) -> str:
     return f"CPU clock: {clock['mhz']:.0f} MHz, from {clock['source']}"
 
 
-def _limits_line(name: str, lim: dict) -> str:
-    text = (f"{name:<15} {lim['s_per_joint_cycle'] * 1e3:.3g} ms per joint-cycle ({lim['from']}) "
+def _limits_line(name: str, lim: dict, pad: int = 15) -> str:
+    text = (f"{name:<{pad}} {lim['s_per_joint_cycle'] * 1e3:.3g} ms per joint-cycle ({lim['from']}) "
             f"for {_fmt(lim['neuron_updates_per_joint_cycle'], '.0f')} neuron updates, "
             f"{_fmt(lim['random_draws_per_joint_cycle'], '.0f')} random draws, "
             f"{_fmt(lim['synapse_events_per_joint_cycle'], '.0f')} synapse events")
@@ -310,7 +310,7 @@ def markdown_table(result: dict) -> str:
                      f"{_fmt(fit.get('intercept_s', math.nan), '.3g')} | "
                      f"{_fmt(fit.get('r2', math.nan), '.4f')} |")
     lines += ["", _clock_line(summary) + "."]
-    lines += [f"- {_limits_line(name, s['limits'])}" for name, s in summary["series"].items()
+    lines += [f"- {_limits_line(name, s['limits'], pad=0)}" for name, s in summary["series"].items()
               if s.get("limits")]
     budget = _budget_line(summary)
     if budget:
