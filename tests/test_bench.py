@@ -47,7 +47,8 @@ class FakeClock:
 def clock(monkeypatch):
     """A deterministic clock for the measurement and a known CPU clock of MHZ."""
     fake = FakeClock()
-    monkeypatch.setattr(measure, "time", SimpleNamespace(perf_counter=fake.perf_counter))
+    monkeypatch.setattr(measure, "time", SimpleNamespace(perf_counter=fake.perf_counter,
+                                                         process_time=fake.perf_counter))
     monkeypatch.setattr(machine, "cpu_clock", lambda: {"mhz": MHZ, "source": "test"})
     FakeNetworks.clock = fake
     yield fake
@@ -65,6 +66,7 @@ class FakeNetworks:
 
     built: list = []
     specs: list = []
+    seen: set = set()  # (variant, learning on) of every step
     clock: FakeClock | None = None
 
     def __init__(self, net, n_batch, n_joints, seeds):
@@ -83,6 +85,7 @@ class FakeNetworks:
     def step(self, angle_deg, target_deg, reward_up, reward_down, plastic):
         assert np.shape(angle_deg) == self.shape and np.shape(plastic) == (self.shape[0],)
         self.calls += 1
+        FakeNetworks.seen.add((self.variant(plastic), bool(np.all(plastic))))
         if self.clock is not None:
             self.clock.t += COST_S[self.variant(plastic)] * self.shape[1]
         up, down = np.full(self.shape, 60), np.full(self.shape, 40)
@@ -166,7 +169,7 @@ def test_breakdown_phases_from_switched_off_variants(clock):
     """--breakdown: the variants are built with sources silent / undriven and stepped frozen;
     on the fake clock the shares are exactly the costs' differences, and the phase cycles per
     item follow. NEST rows and --loop full rows say why they have none."""
-    FakeNetworks.specs = []
+    FakeNetworks.specs, FakeNetworks.seen = [], set()
     config = br.BenchConfig(dofs=(2,), backends=("numba", "nest"), threads=(1,),
                             loops=("snn", "full"), cycles=4, warmup=1, breakdown=True)
     rows = br.run_bench(config, loader=lambda b: FakeNetworks)["rows"]
@@ -184,6 +187,9 @@ def test_breakdown_phases_from_switched_off_variants(clock):
     drives = [(s.state_drive, s.reward_drive, s.exploration) for s in FakeNetworks.specs]
     assert any(all(d.rate_hz == 0.0 for d in ds) for ds in drives)  # silent
     assert any(all(d.weight_pa == 0.0 and d.rate_hz > 0 for d in ds) for ds in drives)  # undriven
+    # every variant but full steps with learning off (warm-up and the row itself: "full", on)
+    assert FakeNetworks.seen == {("full", True), ("frozen", False), ("undriven", False),
+                                 ("silent", False)}
     assert rows[1]["backend"] == "nest" and rows[1]["note"] == "breakdown: numba only"
     assert rows[2]["loop"] == "full" and rows[2]["note"] == "breakdown: --loop snn rows only"
     assert all(math.isnan(r["t_neurons_frac"]) for r in rows[1:])
@@ -194,9 +200,12 @@ def test_breakdown_phases_from_switched_off_variants(clock):
 
 
 def test_breakdown_shares_sum_to_one():
-    row = {"core_cycles_per_joint_cycle": 1e6, "synapse_events_per_joint_cycle": 0.0,
-           "neuron_updates_per_joint_cycle": 1.0, "random_draws_per_joint_cycle": 1.0}
+    row = {"dof": 2, "cpu_mhz": 1000.0, "synapse_events_per_joint_cycle": 0.0,
+           "neuron_updates_per_joint_cycle": 1e6, "random_draws_per_joint_cycle": 1.0}
     fill_breakdown(row, {"full": 3.0, "frozen": 2.9, "undriven": 1.0, "silent": 1.2})
+    # 3 CPU seconds for 2 joints at 1000 MHz: 1.5e9 cycles per joint-cycle, 0.4 of it neurons
+    assert row["neuron_phase_cycles_per_update"] == pytest.approx(0.4 * 1.5e9 / 1e6, rel=1e-12)
+    assert row["breakdown_cpu_s"] == 3.0
     shares = [row[k] for k in ("t_neurons_frac", "t_sources_frac", "t_delivery_frac",
                                "t_plasticity_frac")]
     assert sum(shares) == pytest.approx(1.0, abs=1e-12)

@@ -210,7 +210,7 @@ def _time_full(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) -
 def variant_spec(net: NetworkSpec, variant: str) -> NetworkSpec:
     """The network with one part switched off: ``silent`` (every Poisson source at rate 0, so
     none is drawn), ``undriven`` (every source drawn, all with weight 0 pA) or ``full``/``frozen``
-    (unchanged; ``frozen`` steps with learning off)."""
+    (unchanged; :func:`breakdown` steps all but ``full`` with learning off)."""
     if variant in ("full", "frozen"):
         return net
     d = net.model_dump()
@@ -225,10 +225,12 @@ BREAKDOWN_VARIANTS = ("full", "frozen", "undriven", "silent")
 
 def breakdown(engine: type, net: NetworkSpec, dof: int, seed: int, inputs: list[tuple],
               warmup: int, kwargs: dict) -> dict[str, float]:
-    """Fastest cycle (wall seconds) of each variant of :data:`BREAKDOWN_VARIANTS`
+    """Fastest cycle (CPU seconds of the process, all threads) of each variant of :data:`BREAKDOWN_VARIANTS`
     (:func:`variant_spec`): one fresh build each, all stepped through the row's own inputs
     (angles, targets, rewards), interleaved cycle by cycle so that other load on the machine
-    falls on every variant alike; the first ``warmup`` cycles untimed."""
+    falls on every variant alike; the first ``warmup`` cycles untimed. All but ``full`` step
+    with learning off, so each variant's work contains the next one's (with b != 0 a learning
+    network flushes its synapses every 1 ms even without a spike)."""
     built: dict = {}
     best = dict.fromkeys(BREAKDOWN_VARIANTS, math.inf)
     try:
@@ -236,10 +238,10 @@ def breakdown(engine: type, net: NetworkSpec, dof: int, seed: int, inputs: list[
             built[variant] = engine(variant_spec(net, variant), 1, dof, [seed], **kwargs)
         for i, (angle, target, r_up, r_down) in enumerate(inputs):
             for variant, networks in built.items():
-                learn = np.full(1, variant != "frozen")
-                t0 = time.perf_counter()
+                learn = np.full(1, variant == "full")
+                t0 = time.process_time()
                 networks.step(angle, target, r_up, r_down, learn)
-                dt = time.perf_counter() - t0
+                dt = time.process_time() - t0
                 if i >= warmup:
                     best[variant] = min(best[variant], dt)
     finally:

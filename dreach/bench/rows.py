@@ -24,7 +24,7 @@ ROW_FIELDS = [
     "synapse_events_per_joint_cycle", "random_draws_per_joint_cycle", "core_cycles_per_joint_cycle",
     "cycles_per_neuron_update", "cycles_per_random_draw", "cycles_per_synapse_event",
     # --breakdown (numba, --loop snn): shares of the cycle and CPU cycles per item of each phase
-    "t_neurons_frac", "t_sources_frac", "t_delivery_frac", "t_plasticity_frac",
+    "breakdown_cpu_s", "t_neurons_frac", "t_sources_frac", "t_delivery_frac", "t_plasticity_frac",
     "neuron_phase_cycles_per_update", "source_phase_cycles_per_draw",
     "synapse_phase_cycles_per_event",
 ]
@@ -115,21 +115,24 @@ def fill_limits(row: dict, net: NetworkSpec) -> None:
 
 
 def fill_breakdown(row: dict, best_s: dict[str, float]) -> None:
-    """Phase shares of the row's cycle from the fastest cycle of each switched-off variant.
+    """Phase shares of the row's cycle from the fastest cycle (CPU seconds of the process) of each
+    switched-off variant, and the CPU cycles per item of each phase at the row's clock.
 
-    ``best_s``: ``full`` (everything on), ``frozen`` (learning off: no weight integration),
-    ``undriven`` (every source drawn, all with weight 0: no input spikes, hence almost no synapse
-    work) and ``silent`` (every source rate 0: nothing drawn). Shares of ``full``: neurons and
-    fixed work = silent; sources = undriven - silent; delivery (spikes, traces, winner-take-all,
-    reward) = frozen - undriven; plasticity = full - frozen. Not clipped: a share within noise of
-    0 may come out slightly negative.
+    ``best_s``: ``full`` (everything on), ``frozen`` (learning off: no weight integration), and
+    with learning off too ``undriven`` (every source drawn, all with weight 0: no input spikes,
+    hence almost no synapse work) and ``silent`` (every source rate 0: nothing drawn). Shares of
+    ``full``: neurons and fixed work = silent; sources = undriven - silent; delivery (spikes,
+    traces, winner-take-all, reward) = frozen - undriven; plasticity = full - frozen. Not
+    clipped: a share within noise of 0 may come out slightly negative. CPU seconds, unlike wall
+    seconds, do not grow when other work on the machine takes the core.
     """
     full = best_s["full"]
-    row.update(t_neurons_frac=best_s["silent"] / full,
+    row.update(breakdown_cpu_s=full, t_neurons_frac=best_s["silent"] / full,
                t_sources_frac=(best_s["undriven"] - best_s["silent"]) / full,
                t_delivery_frac=(best_s["frozen"] - best_s["undriven"]) / full,
                t_plasticity_frac=(full - best_s["frozen"]) / full)
-    cycles = row["core_cycles_per_joint_cycle"]
+    mhz = row["cpu_mhz"]
+    cycles = full * mhz * 1e6 / row["dof"] if _finite(mhz) else math.nan  # per joint-cycle
     events = row["synapse_events_per_joint_cycle"]
     row.update(
         neuron_phase_cycles_per_update=row["t_neurons_frac"] * cycles
