@@ -152,6 +152,9 @@ def test_interleaved_order_schema_and_missing_backend(clock):
         assert r["cycles_per_neuron_update"] == pytest.approx(cycles / 163500, rel=1e-12)
         assert r["cycles_per_random_draw"] == pytest.approx(cycles / 150000, rel=1e-12)
         assert r["cycles_per_synapse_event"] == pytest.approx(cycles / 5200, rel=1e-12)
+        # the fake clock is also the CPU clock: the network step's CPU seconds are its cost
+        assert r["cpu_sec_per_cycle"] == pytest.approx(COST_S["full"] * dof, rel=1e-9)
+        assert r["cpu_cycles_per_joint_cycle"] == pytest.approx(COST_S["full"] * MHZ * 1e6)
         assert all(math.isnan(r[k]) for k in br.ROW_FIELDS if k.startswith("t_"))  # no --breakdown
     series = result["summary"]["series"]
     assert series["nest/1t/snn"]["largest_realtime_dof"] is None
@@ -246,6 +249,7 @@ def test_unknown_clock_is_said_not_guessed(monkeypatch):
     result = br.run_bench(config, loader=lambda b: FakeNetworks)
     row = result["rows"][0]
     assert math.isnan(row["cpu_mhz"]) and math.isnan(row["cycles_per_neuron_update"])
+    assert row["cpu_sec_per_cycle"] >= 0 and math.isnan(row["cpu_cycles_per_joint_cycle"])
     assert row["neuron_updates_per_joint_cycle"] == 163500  # the work is still counted
     assert "CPU clock unknown" in br.format_row(row)
     text = br.format_summary(result["summary"])

@@ -106,6 +106,7 @@ class _Samples:
         self.secs: list[float] = []
         self.snn_s: list[float] = []
         self.run_s: list[float] = []
+        self.cpu_s: list[float] = []  # process CPU seconds of the network step (all threads)
         self.counts: list[np.ndarray] = []
         self.inputs: list[tuple] = []  # (angle, target, reward_up, reward_down) of each step
 
@@ -133,9 +134,12 @@ class _TimedController:
         t0 = time.perf_counter()
         if self.t_first is None:
             self.t_first = t0
+        c0 = time.process_time()
         out = self.inner.step(*args)
+        c1 = time.process_time()
         t1 = time.perf_counter()
         self.samples.snn_s.append(t1 - t0)
+        self.samples.cpu_s.append(c1 - c0)
         self.samples.run_s.append(getattr(self.inner.networks, "last_run_s", math.nan))
         self.samples.counts.append(_pop_counts(self.inner.networks, out))
         self.untimed_s = time.perf_counter() - t1
@@ -162,8 +166,11 @@ def _time_snn(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) ->
         angle = q[None, :dof].copy()
         samples.inputs.append((angle, target, r_up, r_down))
         t0 = time.perf_counter()
+        c0 = time.process_time()
         res = networks.step(angle, target, r_up, r_down, plastic)
+        c1 = time.process_time()
         dt = time.perf_counter() - t0
+        samples.cpu_s.append(c1 - c0)
         samples.secs.append(dt)
         samples.snn_s.append(dt)
         samples.run_s.append(getattr(networks, "last_run_s", math.nan))
@@ -294,7 +301,7 @@ def bench_one(engine: type, backend: str, dof: int, threads: int, loop: str,
     else:
         kept = slice(config.warmup, n)
     fill_times(row, net, samples.secs[kept], samples.snn_s[kept], samples.counts[kept],
-               samples.run_s[kept])
+               samples.run_s[kept], samples.cpu_s[kept])
     row["status"] = "over_bound" if over else "ok"
     if config.breakdown and not over:
         if backend == "numba" and loop == "snn":

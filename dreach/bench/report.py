@@ -170,7 +170,9 @@ def format_row(row: dict) -> str:
                  + (f"{_fmt(row['cycles_per_neuron_update'], '.3g')} CPU cycles/nu, "
                     f"{_fmt(row['cycles_per_random_draw'], '.3g')}/draw, "
                     f"{_fmt(row['cycles_per_synapse_event'], '.3g')}/se "
-                    f"at {_fmt(row['cpu_mhz'], '.0f')} MHz x {row['engine_threads']} thread(s)"
+                    f"at {_fmt(row['cpu_mhz'], '.0f')} MHz x {row['engine_threads']} thread(s); "
+                    f"by CPU time {_fmt(row['cpu_cycles_per_joint_cycle'], '.3g')} cycles per "
+                    "joint-cycle"
                     if _clean(row["cpu_mhz"]) is not None else "CPU clock unknown"))
     if _clean(row.get("t_neurons_frac")) is not None:
         line += (f"  breakdown: neurons {_pct(row['t_neurons_frac'])} "
@@ -199,6 +201,11 @@ def _limits_line(name: str, lim: dict, pad: int = 15) -> str:
                  f"{lim['engine_threads']} thread(s): {_fmt(lim['cycles_per_neuron_update'], '.3g')}"
                  f" per neuron update, {_fmt(lim['cycles_per_random_draw'], '.3g')} per draw, "
                  f"{_fmt(lim['cycles_per_synapse_event'], '.3g')} per synapse event")
+    c = lim.get("cpu_time")
+    if c:
+        text += (f"; by CPU time at {c['dof']} DoF {c['cycles_per_joint_cycle']:.3g} cycles per "
+                 f"joint-cycle, {c['cycles_per_neuron_update']:.3g} per neuron update, "
+                 f"{c['cycles_per_random_draw']:.3g} per draw")
     b = lim.get("breakdown")
     if b:
         text += (f"; at {b['dof']} DoF neurons {_pct(b['t_neurons_frac'])} "
@@ -271,8 +278,9 @@ def markdown_table(result: dict) -> str:
     has_bd = any(_clean(r.get("t_neurons_frac")) is not None for r in rows)
     head = ("| DoF | backend | threads | loop | preset | status | build s | s/cycle (median) "
             "| p10-p90 s | RTF | neuron upd/s | syn events/s | peak RSS MiB | load "
-            "| ms/joint-cycle | CPU cycles per neuron upd / draw / syn event |")
-    rule = "|---:|---|---:|---|---|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---|"
+            "| ms/joint-cycle | CPU cycles per neuron upd / draw / syn event "
+            "| CPU-time cycles per joint-cycle |")
+    rule = "|---:|---|---:|---|---|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---|---:|"
     if has_bd:
         head += " neurons / sources / delivery / plasticity |"
         rule += "---|"
@@ -294,7 +302,8 @@ def markdown_table(result: dict) -> str:
                 f"{_fmt(r['rtf'], '.3g')} | {_fmt(r['neuron_updates_per_s'], '.3g')} | "
                 f"{_fmt(r['synapse_events_per_s'], '.3g')} | {_fmt(r['peak_rss_mb'], '.0f')} | "
                 f"{_fmt(r['load_1min'], '.1f')} | "
-                f"{'-' if per_jc is None else format(1e3 * per_jc, '.3g')} | {cyc} |")
+                f"{'-' if per_jc is None else format(1e3 * per_jc, '.3g')} | {cyc} | "
+                f"{_fmt(r.get('cpu_cycles_per_joint_cycle'), '.3g')} |")
         if has_bd:
             line += (" " + " / ".join(_pct(r.get(k)) for k in (
                 "t_neurons_frac", "t_sources_frac", "t_delivery_frac", "t_plasticity_frac")) + " |")

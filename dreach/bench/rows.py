@@ -23,6 +23,7 @@ ROW_FIELDS = [
     "engine_threads", "cpu_mhz", "sec_per_joint_cycle", "neuron_updates_per_joint_cycle",
     "synapse_events_per_joint_cycle", "random_draws_per_joint_cycle", "core_cycles_per_joint_cycle",
     "cycles_per_neuron_update", "cycles_per_random_draw", "cycles_per_synapse_event",
+    "cpu_sec_per_cycle", "cpu_cycles_per_joint_cycle",
     # --breakdown (numba, --loop snn): shares of the cycle and CPU cycles per item of each phase
     "breakdown_cpu_s", "t_neurons_frac", "t_sources_frac", "t_delivery_frac", "t_plasticity_frac",
     "neuron_phase_cycles_per_update", "source_phase_cycles_per_draw",
@@ -65,9 +66,13 @@ def fill_sizes(row: dict, net: NetworkSpec) -> None:
                poisson_sources=poisson_sources(net) * dof)
 
 
-def fill_times(row: dict, net: NetworkSpec, secs, snn_s, counts, run_s=()) -> None:
-    """The time and event columns from the kept cycles' wall seconds and spike counts."""
+def fill_times(row: dict, net: NetworkSpec, secs, snn_s, counts, run_s=(), cpu_s=()) -> None:
+    """The time and event columns from the kept cycles' wall seconds, spike counts, simulator
+    call seconds (``run_s``) and the network step's process CPU seconds (``cpu_s``)."""
     secs = np.asarray(secs, dtype=float)
+    cpu_s = np.asarray(cpu_s, dtype=float)
+    if cpu_s.size == secs.size and np.isfinite(cpu_s).all():
+        row["cpu_sec_per_cycle"] = float(np.median(cpu_s))
     sec = float(np.median(secs))
     edge = max(1, int(round(EDGE_SHARE * len(secs))))
     run_s = np.asarray(run_s, dtype=float)
@@ -100,6 +105,8 @@ def fill_limits(row: dict, net: NetworkSpec) -> None:
     every Poisson source at every step (sources x steps). Synapse events: as
     :func:`synapse_events`. Core cycles: median wall seconds x clock x the threads the engine ran,
     per joint; ``cycles_per_*`` divide all of them by one kind of item (an all-in figure).
+    ``cpu_cycles_per_joint_cycle``: the same from the network step's process CPU seconds (all
+    threads), which other work on the machine inflates less than wall seconds.
     """
     dof, steps, sec = row["dof"], net.substeps_per_step, row["sec_per_cycle"]
     nu = row["neurons"] * steps / dof
@@ -112,6 +119,9 @@ def fill_limits(row: dict, net: NetworkSpec) -> None:
     row.update(core_cycles_per_joint_cycle=cycles, cycles_per_neuron_update=cycles / nu,
                cycles_per_random_draw=cycles / draws,
                cycles_per_synapse_event=cycles / events if events > 0 else math.nan)
+    cpu_s = row["cpu_sec_per_cycle"]
+    row["cpu_cycles_per_joint_cycle"] = (cpu_s * mhz * 1e6 / dof if _finite(mhz) and _finite(cpu_s)
+                                         else math.nan)
 
 
 def fill_breakdown(row: dict, best_s: dict[str, float]) -> None:

@@ -61,6 +61,11 @@ def series_limits(mine: list[dict], fit: dict | None, mhz: float | None) -> dict
     threads = top.get("engine_threads")
     cycles = sec * mhz * 1e6 * threads if mhz and _finite(threads) else None
     out["core_cycles_per_joint_cycle"] = cycles
+    cpu = top.get("cpu_cycles_per_joint_cycle")  # the largest row, by process CPU time
+    out["cpu_time"] = None if not _finite(cpu) else {
+        "dof": top["dof"], "cycles_per_joint_cycle": cpu,
+        "cycles_per_neuron_update": cpu / out["neuron_updates_per_joint_cycle"],
+        "cycles_per_random_draw": cpu / out["random_draws_per_joint_cycle"]}
     for key, count in (("cycles_per_neuron_update", "neuron_updates_per_joint_cycle"),
                        ("cycles_per_random_draw", "random_draws_per_joint_cycle"),
                        ("cycles_per_synapse_event", "synapse_events_per_joint_cycle")):
