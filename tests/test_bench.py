@@ -302,11 +302,18 @@ def test_one_slow_cycle_does_not_stop_a_row(clock, slow, status, where):
 def test_predictions_skip_a_build():
     """Linear scaling of the series' last row: build time, one cycle, memory."""
     config = br.BenchConfig(max_cycle_s=2.0, max_build_s=100.0)
-    last = {"dof": 10, "build_s": 1.0, "sec_per_cycle": 1.0, "rss_added_mb": 1.0}
+    last = {"dof": 10, "build_s": 1.0, "sec_per_cycle": 1.0, "rss_added_mb": 1.0,
+            "backend": "numba", "loop": "snn"}
     assert br.predicted_over(last, 100, config) is None  # 10 s build, 10 s cycle
     assert "predicted build 200 s" in br.predicted_over({**last, "build_s": 20.0}, 100, config)
     assert "predicted cycle 30 s" in br.predicted_over(last, 300, config)
     assert "predicted memory" in br.predicted_over({**last, "rss_added_mb": 1e8}, 20, config)
+    avail = machine.available_mb()
+    if avail is not None:  # --breakdown holds five builds at once
+        fits = {**last, "rss_added_mb": 0.1 * avail}  # 0.2 x available at 2 x the DoF, x 5: 1.0
+        assert br.predicted_over(fits, 20, config) is None
+        assert "predicted memory" in br.predicted_over(
+            fits, 20, br.BenchConfig(max_cycle_s=2.0, max_build_s=100.0, breakdown=True))
 
 
 def test_build_bound_predicts_and_skips():

@@ -232,8 +232,8 @@ BREAKDOWN_VARIANTS = ("full", "frozen", "undriven", "silent")
 
 def breakdown(engine: type, net: NetworkSpec, dof: int, seed: int, inputs: list[tuple],
               warmup: int, kwargs: dict) -> dict[str, float]:
-    """Fastest cycle (CPU seconds of the process, all threads) of each variant of :data:`BREAKDOWN_VARIANTS`
-    (:func:`variant_spec`): one fresh build each, all stepped through the row's own inputs
+    """Fastest cycle (CPU seconds of the process, all threads) of each variant of
+    :data:`BREAKDOWN_VARIANTS` (:func:`variant_spec`): one fresh build each, all stepped through the row's own inputs
     (angles, targets, rewards), interleaved cycle by cycle so that other load on the machine
     falls on every variant alike; the first ``warmup`` cycles untimed. All but ``full`` step
     with learning off, so each variant's work contains the next one's (with b != 0 a learning
@@ -394,7 +394,8 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
 def predicted_over(last: dict | None, dof: int, config: BenchConfig) -> str | None:
     """Why ``dof`` should not be built, scaling the series' last row linearly in DoF (a lower
     bound for NEST, whose cost per joint grows): build time over ``max_build_s``, one cycle over
-    10 x ``max_cycle_s``, or memory over 80 % of what the machine has available."""
+    10 x ``max_cycle_s``, or memory (5 x with ``--breakdown``) over 80 % of what the machine has
+    available."""
     if last is None:
         return None
     scale = dof / last["dof"]
@@ -404,7 +405,9 @@ def predicted_over(last: dict | None, dof: int, config: BenchConfig) -> str | No
     if cycle_s > 10.0 * config.max_cycle_s:
         return f"predicted cycle {cycle_s:.0f} s > 10 x {config.max_cycle_s:g} s"
     avail_mb = machine.available_mb()
-    mem_mb = max(last["rss_added_mb"], 0.0) * scale
+    # a breakdown holds its four variants' networks at once, besides the row's own
+    builds = 5 if config.breakdown and (last["backend"], last["loop"]) == ("numba", "snn") else 1
+    mem_mb = max(last["rss_added_mb"], 0.0) * scale * builds
     if avail_mb is not None and mem_mb > 0.8 * avail_mb:
         return f"predicted memory {mem_mb:.0f} MiB > 80 % of {avail_mb:.0f} MiB available"
     return None
