@@ -176,11 +176,16 @@ def bench_realtime(
     from . import bench as br
 
     if replot is not None:
+        if out.resolve() == replot.resolve().parent:
+            raise DreachError(f"bench-realtime: --out {out}: holds the replotted file {replot}; "
+                              "give another directory")
         result = br.load_result(replot)
         paths = br.write_outputs(result, out, br.claim_out_dir(out, f"replot {replot.resolve()}",
                                                                overwrite=overwrite))
         typer.echo(br.format_summary(result["summary"]))
         typer.echo("wrote " + ", ".join(str(p) for p in paths))
+        if json_out:
+            typer.echo(json.dumps(br.jsonable(result), sort_keys=True))
         return
     config = br.BenchConfig(
         dofs=br.parse_list(dof, "--dof", int), backends=br.parse_list(backend, "--backend"),

@@ -540,6 +540,18 @@ def test_cli_bad_option_is_one_line(tmp_path, args, line):
     assert proc.stderr.strip().splitlines() == [f"error: {line}"]
 
 
+def test_replot_refuses_to_write_over_its_source(tmp_path):
+    src = tmp_path / "run" / "bench.json"
+    src.parent.mkdir()
+    src.write_text("{}")
+    proc = _cli("bench-realtime", "--replot", str(src), "--out", str(src.parent))
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        f"error: bench-realtime: --out {src.parent}: holds the replotted file {src}; give another "
+        "directory"]
+    assert src.read_text() == "{}"
+
+
 def test_bench_engine_names_its_replacement():
     proc = _cli("bench-engine", "--dofs", "1,6")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
