@@ -150,7 +150,7 @@ class State(NamedTuple):
     kminus: np.ndarray  # (Gp, n_post) K_minus, scaled by e^{T/tau_minus}
     w: np.ndarray  # (Gp, n_post, n_pre) weights (pA), post-major
     ct: np.ndarray  # (Gp, n_post, n_pre) eligibility, scaled by e^{T/tau_c}
-    hl: np.ndarray  # (Gp, n_post, n_pre) A of the synapse's VT at its last update
+    hl: np.ndarray  # (Gp, n_post, n_pre) zeros (kept for the checkpoint layout; see _integrate_flat)
     pring: np.ndarray  # (Gp, d, n_post) action neurons that spiked per slot (arrive d later)
     pcount: np.ndarray  # (Gp, d) how many
     dring: np.ndarray  # (Gp, d, 2) reward spikes per slot and VT
@@ -570,18 +570,21 @@ def _stick_step(sv, sring, scount, in_steps, stick_prm, stick_conn, stick_w, con
 
 # ------------------------------------------------------------------------------- plasticity
 @njit(**NJIT_FLAGS)
-def _integrate_flat(w, ct, hl, k0, n, a_now, w_min, w_max):
-    """Flat synapses k0..k0+n-1 up to now: w += C (A - A_last), clipped.
+def _integrate_flat(w, ct, k0, n, d_a, w_min, w_max):
+    """Flat synapses k0..k0+n-1 up to now: w += C (A - A_f), clipped (``d_a = A - A_f``).
 
-    Branch-free, unsigned indices (SIMD; no slices, whose reference counting costs atomics);
-    min/max equal the two-sided clip exactly (w_min <= w_max, values finite).
+    Within a cycle a plastic synapse's stored w is its weight at the VT's last flush (A_f):
+    its weight at a time with A is w + C (A - A_f). A synapse updated at a spike (A_s) stores
+    w_s - C (A_s - A_f), which makes the same formula hold for it, so no per-synapse time of the
+    last update is kept and a flush reads two arrays, not three. Branch-free, unsigned indices
+    (SIMD; no slices, whose reference counting costs atomics); min/max equal the two-sided clip
+    exactly (w_min <= w_max, values finite).
     """
     lo = np.uint64(k0)
     for k in range(np.uint64(n)):
         i = lo + k
-        x = w[i] + ct[i] * (a_now - hl[i])
+        x = w[i] + ct[i] * d_a
         w[i] = min(max(x, w_min), w_max)
-        hl[i] = a_now
 
 
 @njit(inline="always", **NJIT_FLAGS)
@@ -609,46 +612,50 @@ def _vt_step(tab, b_inc, inv_tau_n, dring, g, lane, j, slot, a_vt, nt, dsum):
 
 
 @njit(inline="always", **NJIT_FLAGS)
-def _post_arrivals(wf, ctf, hlf, kplus, pring, pcount, g, slot, n_pre, n_a, a0, a1, fac, learn,
+def _post_arrivals(wf, ctf, kplus, pring, pcount, g, slot, n_pre, n_a, d0, d1, fac, learn,
                    w_min, w_max):
     """Phase 5 for network g: post spikes emitted d earlier reach their synapses: integrate each
-    row to T_j, then facilitation c += A_plus K_plus(T_j), in one SIMD pass per row.
-    ``wf, ctf, hlf``: flat (Gp n_syn)."""
+    row to T_j, then facilitation c += A_plus K_plus(T_j), in one SIMD pass per row
+    (``d0, d1``: A(T_j) - A_f of each VT, see :func:`_integrate_flat`).
+    ``wf, ctf``: flat (Gp n_syn)."""
     base = g * 2 * n_a * n_pre
     for m in range(pcount[g, slot]):
         q = pring[g, slot, m]
         q0 = np.uint64(base + q * n_pre)
         if learn:
-            a_now = a0 if q < n_a else a1
+            d_a = d0 if q < n_a else d1
             for p in range(np.uint64(n_pre)):
                 i = q0 + p
                 c = ctf[i]
-                x = wf[i] + c * (a_now - hlf[i])
-                wf[i] = min(max(x, w_min), w_max)
-                hlf[i] = a_now
-                ctf[i] = c + fac * kplus[g, p]
+                x = min(max(wf[i] + c * d_a, w_min), w_max)
+                c_new = c + fac * kplus[g, p]
+                ctf[i] = c_new
+                wf[i] = x - c_new * d_a
         else:
             for p in range(np.uint64(n_pre)):
                 ctf[q0 + p] += fac * kplus[g, p]
 
 
 @njit(inline="always", **NJIT_FLAGS)
-def _pre_spike(w, ct, hl, kminus, ring, slot, g, p, lane, L, up0, n_a, a0, a1, dep, learn,
+def _pre_spike(w, ct, kminus, ring, slot, g, p, lane, L, up0, n_a, d0, d1, dep, learn,
                w_min, w_max, two_ch):
     """Phase 6 for one pre spike of neuron p in network g: integrate its column, depression
-    c -= A_minus K_minus, then transmission with the weight after it (NEST's ``send()`` order)."""
+    c -= A_minus K_minus, then transmission with the weight after it (NEST's ``send()`` order;
+    ``d0, d1``: A(T_j) - A_f of each VT, see :func:`_integrate_flat`)."""
     for q in range(2 * n_a):
         if learn:
-            a_now = a0 if q < n_a else a1
-            ww = w[g, q, p] + ct[g, q, p] * (a_now - hl[g, q, p])
+            d_a = d0 if q < n_a else d1
+            ww = w[g, q, p] + ct[g, q, p] * d_a
             if ww < w_min:
                 ww = w_min
             elif ww > w_max:
                 ww = w_max
-            w[g, q, p] = ww
-            hl[g, q, p] = a_now
-        ct[g, q, p] -= dep * kminus[g, q]
-        ww = w[g, q, p]
+            c_new = ct[g, q, p] - dep * kminus[g, q]
+            ct[g, q, p] = c_new
+            w[g, q, p] = ww - c_new * d_a
+        else:
+            ct[g, q, p] -= dep * kminus[g, q]
+            ww = w[g, q, p]
         k = (up0 + q) * L + lane
         if ww >= 0.0 or not two_ch:
             ring[slot, 0, k] += ww
@@ -700,7 +707,7 @@ def _block_cycle(blk, P, St, In, Out):
     ring = St.ring[blk]
     sv, sring, scount = St.sv, St.sring, St.scount
     kplus, kminus = St.kplus, St.kminus
-    w, ct, hl = St.w, St.ct, St.hl
+    w, ct = St.w, St.ct
     pring, pcount, dring = St.pring, St.pcount, St.dring
     lam, in_steps = In.lam, In.in_steps
     nspk, rec, rec_spk = Out.nspk, Out.rec, Out.rec_spk
@@ -712,10 +719,10 @@ def _block_cycle(blk, P, St, In, Out):
     # flat views of every network's synapses, made once
     wf = w.reshape(w.size)
     ctf = ct.reshape(ct.size)
-    hlf = hl.reshape(hl.size)
 
     # per-lane scalars of the cycle
     a_vt = np.zeros((L, 2))
+    a_f = np.zeros((L, 2))  # each VT's A at its last flush (b != 0), see _integrate_flat
     nt = np.empty((L, 2))
     dsum = np.zeros((L, 2))
     cnt = np.zeros((L, 2), dtype=np.int64)  # spikes of up, down in the cycle
@@ -867,15 +874,18 @@ def _block_cycle(blk, P, St, In, Out):
             if flush_each and learn[lane]:
                 base = g * n_syn
                 if trig or got0:
-                    _integrate_flat(wf, ctf, hlf, base, n_vt_syn, a_vt[lane, 0], w_min, w_max)
+                    _integrate_flat(wf, ctf, base, n_vt_syn, a_vt[lane, 0] - a_f[lane, 0], w_min,
+                                    w_max)
+                    a_f[lane, 0] = a_vt[lane, 0]
                 if trig or got1:
-                    _integrate_flat(wf, ctf, hlf, base + n_vt_syn, n_vt_syn, a_vt[lane, 1],
-                                    w_min, w_max)
+                    _integrate_flat(wf, ctf, base + n_vt_syn, n_vt_syn,
+                                    a_vt[lane, 1] - a_f[lane, 1], w_min, w_max)
+                    a_f[lane, 1] = a_vt[lane, 1]
             # ---- 5. post spikes arriving at the synapses (emitted d earlier)
             if pcount[g, slot] > 0:
-                _post_arrivals(wf, ctf, hlf, kplus, pring, pcount, g, slot, n_pre, n_a,
-                               a_vt[lane, 0], a_vt[lane, 1], tab[j, FAC], learn[lane], w_min,
-                               w_max)
+                _post_arrivals(wf, ctf, kplus, pring, pcount, g, slot, n_pre, n_a,
+                               a_vt[lane, 0] - a_f[lane, 0], a_vt[lane, 1] - a_f[lane, 1],
+                               tab[j, FAC], learn[lane], w_min, w_max)
         # ---- 6. pre spikes at T_j; action and reward spike counts
         for m in range(n_fired):
             k = fired[m]
@@ -883,8 +893,9 @@ def _block_cycle(blk, P, St, In, Out):
             lane = lane_of[k]
             g = g_lo + lane
             if i < n_pre:
-                _pre_spike(w, ct, hl, kminus, ring, slot, g, i, lane, L, up0, n_a, a_vt[lane, 0],
-                           a_vt[lane, 1], tab[j, DEP], learn[lane], w_min, w_max, two_ch)
+                _pre_spike(w, ct, kminus, ring, slot, g, i, lane, L, up0, n_a,
+                           a_vt[lane, 0] - a_f[lane, 0], a_vt[lane, 1] - a_f[lane, 1],
+                           tab[j, DEP], learn[lane], w_min, w_max, two_ch)
             elif i < rw0:
                 step_cnt[lane, 0 if i < up0 + n_a else 1] += 1
             elif i < rw0 + n_r:
@@ -948,11 +959,11 @@ def _block_cycle(blk, P, St, In, Out):
         g = g_lo + lane
         base = g * n_syn
         if learn[lane]:
-            _integrate_flat(wf, ctf, hlf, base, n_vt_syn, a_vt[lane, 0], w_min, w_max)
-            _integrate_flat(wf, ctf, hlf, base + n_vt_syn, n_vt_syn, a_vt[lane, 1], w_min, w_max)
+            _integrate_flat(wf, ctf, base, n_vt_syn, a_vt[lane, 0] - a_f[lane, 0], w_min, w_max)
+            _integrate_flat(wf, ctf, base + n_vt_syn, n_vt_syn, a_vt[lane, 1] - a_f[lane, 1],
+                            w_min, w_max)
         for x in range(base, base + n_syn):
             ctf[x] *= ec_end
-            hlf[x] = 0.0
         for q in range(n_post):
             kminus[g, q] /= tab[last, EXP_P_MINUS]
         for p in range(n_pre):
