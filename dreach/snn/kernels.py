@@ -36,11 +36,14 @@ Equations (h = resolution, all times relative to the cycle start T0, T_j = (j + 
   event of the synapse (pre spike, post spike arriving after the dendritic delay, end of cycle).
   For b = 0 and n >= 0 the weight moves monotonically between events, so this equals NEST's
   piecewise-clipped result; for b != 0 every synapse is also flushed at each dopamine arrival and
-  each volume-transmitter trigger, as NEST clips there.
+  each volume-transmitter trigger, as NEST clips there. Within a cycle a plastic synapse's stored
+  weight is taken relative to its VT's last flush (:func:`_integrate_flat`), so no per-synapse
+  time of the last update is kept.
 * Poisson sources: one per iaf neuron, emitting iid Poisson(lam) counts per step, by inversion
   of a 32-bit uniform (one splitmix64 hash serves two steps: high half even, low half odd). The
-  counts below 4 come from branch-free compares with P(X <= 0..3), one SIMD loop per population
-  of a block; the rare larger counts (and lam > 30, a normal approximation) are drawn exactly by
+  counts below 4 come from branch-free compares of the hash's 32-bit half with floor(2^32 P(X <=
+  0..3)), one SIMD loop per population of a block (of the two sensory populations, only the one
+  each network drives is drawn); the rare larger counts (and lam > 30, a normal approximation) are drawn exactly by
   :func:`poisson_from_u`. ``draw_counts`` gives the NEST backend the very same counts.
 * Random numbers: ``z = mix64(key + counter * GAMMA)`` (splitmix64) with a key per
   (seed, joint, index, stream); the sources use the global grid step // 2 as counter. Nothing
@@ -64,8 +67,9 @@ NJIT_PARALLEL_FLAGS = {**NJIT_FLAGS, "parallel": True}
 TINY = 1e-300
 FLUSH_BELOW = 1e-200
 
-# Most networks per block (one SIMD lane each).
-MAX_LANES = 8
+# Most networks per block (one SIMD lane each): 16 measured ~8 % faster per network than 8 and as
+# fast as 32 (more SIMD iterations per step share the per-step work of a block).
+MAX_LANES = 16
 
 # iaf state rows S[row, k] and parameter columns nprm[type, col].
 V, I_EX, I_IN, REFR = range(4)
