@@ -26,6 +26,7 @@ import functools
 import hashlib
 import os
 import shutil
+import stat
 import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -169,8 +170,42 @@ def _rodrigues(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------------------------- files
 @functools.lru_cache(maxsize=1)
 def _tmp_dir() -> Path:
-    path = Path(tempfile.mkdtemp(prefix="dreach-urdf-"))
-    atexit.register(shutil.rmtree, path, True)
+    """Where generated robot files (URDFs, meshes) go: one folder per user under the system's
+    temporary directory, reused by every dreach process, so that processes which end without
+    running exit handlers (SIGKILL, pool workers) leave nothing behind. Files there are written
+    with :func:`write_generated` (compared, then replaced atomically). A folder that is not ours
+    (another owner, a symlink) is never used: a private one, removed at exit, replaces it."""
+    path = Path(tempfile.gettempdir()) / f"dreach-generated-{os.getuid()}"
+    try:
+        path.mkdir(mode=0o700, exist_ok=True)
+        st = path.lstat()
+        if stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid() and not stat.S_IMODE(st.st_mode) & 0o022:
+            return path
+    except OSError:
+        pass
+    private = Path(tempfile.mkdtemp(prefix="dreach-generated-"))
+    atexit.register(shutil.rmtree, private, True)
+    return private
+
+
+def write_generated(path: Path, text: str) -> Path:
+    """Write a generated file into :func:`_tmp_dir` unless it already holds exactly ``text``
+    (a temporary file, then a rename: processes writing the same file at once never see half of
+    it)."""
+    path = Path(path)
+    try:
+        if path.read_text() == text:
+            return path
+    except (OSError, UnicodeDecodeError):
+        pass
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
     return path
 
 
@@ -426,8 +461,7 @@ def _write_resolved(path: Path, root: ET.Element, continuous: set[str], limits_d
             lim.set("upper", repr(float(np.deg2rad(hi))))
     text = ET.tostring(root, encoding="unicode")
     out = _tmp_dir() / f"{path.stem}-{_key(str(path.resolve()), text)}.urdf"
-    out.write_text('<?xml version="1.0"?>\n' + text)
-    return out
+    return write_generated(out, '<?xml version="1.0"?>\n' + text)
 
 
 # ------------------------------------------------------------------------------------- chain
@@ -487,9 +521,7 @@ def chain_urdf_text(n: int) -> str:
 
 def write_chain_urdf(n: int, directory: Path) -> Path:
     """Write the chain's URDF into ``directory`` and return its path."""
-    path = Path(directory) / f"chain{n}.urdf"
-    path.write_text(chain_urdf_text(n))
-    return path
+    return write_generated(Path(directory) / f"chain{n}.urdf", chain_urdf_text(n))
 
 
 @functools.lru_cache(maxsize=8)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..exceptions import RobotError
-from ..robots import Robot, _tmp_dir, builtin_robot, chain_robot, describe
+from ..robots import Robot, _tmp_dir, builtin_robot, chain_robot, describe, write_generated
 from ..spec import RobotSpec
 from .chain import chain_fk
 
@@ -61,9 +61,7 @@ def chain_visual_urdf_path(n: int) -> Path:
     from .scene import chain_visual_urdf_text
 
     chain_urdf_path(n)  # the same range check
-    path = _tmp_dir() / f"chain{n}_visual.urdf"
-    path.write_text(chain_visual_urdf_text(n))
-    return path
+    return write_generated(_tmp_dir() / f"chain{n}_visual.urdf", chain_visual_urdf_text(n))
 
 
 def robot_limits_deg(kind: str, n_joints: int) -> tuple[np.ndarray, np.ndarray]:

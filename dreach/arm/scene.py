@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..robots import Robot, _tmp_dir, builtin_robot, chain_robot
+from ..robots import Robot, _tmp_dir, builtin_robot, chain_robot, write_generated
 from .chain import CHAIN_LINK_M, chain_axes, chain_urdf_text
 
 TARGET_RGBA = (0.90, 0.08, 0.08, 1.0)
@@ -78,7 +78,7 @@ def stl_to_obj(src: Path, dst: Path) -> None:
     lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in verts]
     lines += [f"vn {x:.5f} {y:.5f} {z:.5f}" for x, y, z in normals]
     lines += [f"f {a}//{a} {b}//{b} {c}//{c}" for a, b, c in (faces + 1)]
-    Path(dst).write_text("\n".join(lines) + "\n")
+    write_generated(Path(dst), "\n".join(lines) + "\n")
 
 
 @functools.lru_cache(maxsize=1)
@@ -92,9 +92,7 @@ def ur5_render_urdf_path() -> Path:
         obj = _tmp_dir() / f"ur5_{Path(stl).stem}.obj"
         stl_to_obj(Path(stl), obj)
         text = text.replace(stl.replace("/collision/", "/visual/").replace(".stl", ".dae"), str(obj))
-    out = _tmp_dir() / "ur5_robot_render.urdf"
-    out.write_text(text)
-    return out
+    return write_generated(_tmp_dir() / "ur5_robot_render.urdf", text)
 
 
 def chain_link_positions(q_deg: np.ndarray) -> np.ndarray:
