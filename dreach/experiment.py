@@ -450,6 +450,47 @@ def _execute_in(out: OutputDir, spec: ExperimentSpec, command: str, networks, sp
     return _result(out, start, pacer, signum)
 
 
+def run_in_memory(spec: ExperimentSpec, split_targets: dict, seeds: list[int], names: tuple[str, ...],
+                  keep_state: bool = False, stop=None) -> tuple[dict[tuple[str, int], str], dict[int, dict]]:
+    """The stages of ``run`` named in ``names`` (train, test, ik) for ``seeds``, from targets already
+    loaded, nothing read or written: what a sweep task does on a worker.
+
+    Returns ``{(stage, seed): targets.csv rows as CSV text}`` (the bytes the journals of ``run``
+    hold) and, with ``keep_state``, ``{seed: that run's engine state after training}``. A truthy
+    ``stop`` (a deadline) ends the loop after the current cycle and raises TimeoutError.
+    """
+    stages = [s for s in command_stages(spec, "run", len(split_targets["test"]), None) if s.name in names]
+    networks = make_networks(spec, seeds) if any(s.controller == "snn" for s in stages) else None
+    arms = make_arms(spec, len(seeds))
+    rows: dict[tuple[str, int], str] = {}
+    states: dict[int, dict] = {}
+    try:
+        for stage in stages:
+            controller = SNNController(networks) if stage.controller == "snn" else \
+                IKController(arms[0].max_step_deg)
+            recorder = StepLog(enabled=False)
+            res = closed_loop(controller, arms, spec.robot.dof, split_targets[stage.split], stage.phases,
+                              spec.metrics, list(seeds), recorder, stop=stop)
+            if res.interrupted:
+                raise TimeoutError(f"stopped during stage {stage.name}")
+            targets, _ = recorder.take()
+            for seed in seeds:
+                rows[(stage.name, int(seed))] = csv_rows(targets[targets["seed"] == seed])
+            if stage.name == "train":
+                if keep_state:
+                    from .batch import split_state
+
+                    parts = split_state(networks.state_dict(), len(seeds), spec.robot.dof)
+                    states = {int(s): part for s, part in zip(seeds, parts, strict=True)}
+                networks = fresh_with_weights(spec, list(seeds), networks)
+    finally:
+        for arm in arms:
+            arm.close()
+        if hasattr(networks, "close"):
+            networks.close()
+    return rows, states
+
+
 def _write_outputs(out: OutputDir, spec: ExperimentSpec, journal: Journal, n_stages: int,
                    complete: bool, info: dict) -> None:
     """targets.csv, steps.csv and target_poses.csv from the journals, the resolved spec, plots

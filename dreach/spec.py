@@ -10,6 +10,7 @@ the field's path in the YAML, the value given and what is allowed.
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -422,9 +423,20 @@ class SweepSpec(_Model):
 
     dof: list[Annotated[int, Field(ge=1, le=CHAIN_MAX_DOF)]] = Field(..., min_length=1, max_length=4096)
     train_targets: list[TargetCount] = Field(..., min_length=1, max_length=1000)
-    workers: int = Field(0, ge=0, le=1024, description="local processes (0: one per core)")
-    executor: Literal["local", "dask"] = Field("local", description="where cells run")
+    workers: int = Field(0, ge=0, le=1024, description="local processes, or the workers of a local "
+                         "Dask cluster (0: one per core)")
+    executor: Literal["local", "dask"] = Field("local", description="where tasks run")
     dask_address: str | None = Field(None, description="dask scheduler (default: a local cluster)")
+    seeds_per_task: int = Field(1, ge=1, le=MAX_RUNS, description="seeds of one cell run together "
+                                "in one task (the grain; the results are the same for any value)")
+    retries: int = Field(2, ge=0, le=100, description="reruns of a task whose worker was lost "
+                         "(killed, out of memory) before it is reported failed")
+    task_timeout_s: float | None = Field(None, gt=0.0, le=7 * 86400.0, description="a task running "
+                                         "longer fails (default: no limit)")
+    connect_timeout_s: float = Field(10.0, gt=0.0, le=3600.0, description="wait this long for the "
+                                     "dask scheduler")
+    keep_weights: bool = Field(False, description="write each cell's trained weights "
+                               "(weights/dof{d}_k{k}.npz, all seeds)")
 
 
 class OutputSpec(_Model):
@@ -561,7 +573,32 @@ def load_spec(path: str | Path) -> ExperimentSpec:
     data = parse_yaml(text, str(p))
     if data is None:
         raise SpecError(f"{p}: the spec is empty; give at least one key (see experiments/)")
-    return spec_from_dict(data, str(p))
+    return spec_from_dict(resolve_input_paths(data, p.parent), str(p))
+
+
+def resolve_input_paths(data: Any, base: Path) -> Any:
+    """The mapping with its relative input paths (``dataset.train.path``, ``dataset.test.path``,
+    ``robot.path``) made absolute from ``base``, the spec file's directory, once: the spec means the
+    same files from any working directory (``output.dir`` stays relative to it, as ``--out``)."""
+    if not isinstance(data, dict):
+        return data
+    out = dict(data)
+
+    def fix(section: dict, key: str) -> dict:
+        value = section.get(key)
+        if isinstance(value, str) and value and not Path(value).is_absolute():
+            return {**section, key: os.path.normpath(os.path.join(os.path.abspath(base), value))}
+        return section
+
+    if isinstance(out.get("robot"), dict):
+        out["robot"] = fix(out["robot"], "path")
+    if isinstance(out.get("dataset"), dict):
+        ds = dict(out["dataset"])
+        for split in ("train", "test"):
+            if isinstance(ds.get(split), dict):
+                ds[split] = fix(ds[split], "path")
+        out["dataset"] = ds
+    return out
 
 
 def resolved_yaml(spec: ExperimentSpec) -> str:

@@ -2,8 +2,8 @@
 name: fig8
 robot: {kind: ur5, dof: 6}
 dataset:
-  train: {n: 100, seed: 1, path: data/ur5_train.csv}
-  test: {n: 100, seed: 2, path: data/ur5_test.csv}
+  train: {n: 100, seed: 1, path: ../data/ur5_train.csv}
+  test: {n: 100, seed: 2, path: ../data/ur5_test.csv}
 network: {preset: dreach}
 sweep:
   dof: [1, 2, 3, 4, 5, 6]

@@ -5,8 +5,8 @@
 name: four_phase_short
 robot: {kind: ur5, dof: 1}
 dataset:
-  train: {n: 100, seed: 1, path: data/ur5_train.csv}
-  test: {n: 100, seed: 2, path: data/ur5_test.csv}
+  train: {n: 100, seed: 1, path: ../data/ur5_train.csv}
+  test: {n: 100, seed: 2, path: ../data/ur5_test.csv}
 network: {preset: dreach}
 schedule:
   - {name: "1-learn-towards", reward: towards, targets: 2}

@@ -8,8 +8,8 @@ robot:
   kind: urdf
   name: panda
 dataset:
-  train: {n: 10, seed: 1, path: data/panda_train.csv}
-  test: {n: 25, seed: 2, path: data/panda_test.csv}
+  train: {n: 10, seed: 1, path: ../data/panda_train.csv}
+  test: {n: 25, seed: 2, path: ../data/panda_test.csv}
 network:
   preset: dreach
 schedule:

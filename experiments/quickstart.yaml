@@ -7,8 +7,8 @@ robot:
   kind: ur5
   dof: 6
 dataset:
-  train: {n: 100, seed: 1, path: data/ur5_train.csv}
-  test: {n: 100, seed: 2, path: data/ur5_test.csv}
+  train: {n: 100, seed: 1, path: ../data/ur5_train.csv}
+  test: {n: 100, seed: 2, path: ../data/ur5_test.csv}
 network:
   preset: dreach
 schedule:

@@ -9,8 +9,8 @@ robot:
   kind: urdf
   name: so100
 dataset:
-  train: {n: 10, seed: 1, path: data/so100_train.csv}
-  test: {n: 25, seed: 2, path: data/so100_test.csv}
+  train: {n: 10, seed: 1, path: ../data/so100_train.csv}
+  test: {n: 25, seed: 2, path: ../data/so100_test.csv}
 network:
   preset: dreach
 schedule:

@@ -93,6 +93,11 @@ def test_so3_orientation_and_chain(tmp_path) -> None:
 def test_committed_sets_reproduce_byte_for_byte(tmp_path, monkeypatch) -> None:
     """`gen-dataset --spec experiments/quickstart.yaml` rewrites data/ exactly as committed."""
     spec = load_spec(REPO / "experiments" / "quickstart.yaml")
+    # the spec's paths resolve to the repository's data/; write the sets under tmp_path instead
+    dataset = spec.dataset.model_copy(update={
+        split: getattr(spec.dataset, split).model_copy(update={"path": f"data/ur5_{split}.csv"})
+        for split in ("train", "test")})
+    spec = spec.model_copy(update={"dataset": dataset})
     monkeypatch.chdir(tmp_path)
     metas = generate_spec_datasets(spec)
     for meta, name in zip(metas, ("ur5_train", "ur5_test"), strict=True):
