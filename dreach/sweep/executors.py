@@ -137,6 +137,17 @@ def _short(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text[:200]}" if text else type(exc).__name__
 
 
+def _silence(prefix: str) -> dict[str, int]:
+    """Mute the loggers under ``prefix`` (each may carry its own level); returns their old levels."""
+    import distributed  # noqa: F401 - creates its loggers
+
+    names = [prefix] + [n for n in logging.root.manager.loggerDict if n.startswith(prefix + ".")]
+    old = {n: logging.getLogger(n).level for n in names}
+    for n in names:
+        logging.getLogger(n).setLevel(logging.CRITICAL + 1)
+    return old
+
+
 class SchedulerLost(DreachError):
     """The Dask scheduler went away during the sweep."""
 
@@ -158,8 +169,7 @@ class DaskExecutor:
 
     def __enter__(self) -> DaskExecutor:
         # the driver reports every fault itself, in one line; distributed's own log would add dozens
-        self._log_level = logging.getLogger("distributed").level
-        logging.getLogger("distributed").setLevel(logging.CRITICAL + 1)
+        self._log_levels = _silence("distributed")
         try:
             import dask
             from dask.distributed import Client, LocalCluster
@@ -183,8 +193,9 @@ class DaskExecutor:
                               "8786) and the firewall") from None
         self.address = self.address or self.client.scheduler.address
         try:
-            self.dashboard = self.client.dashboard_link
-        except Exception:  # noqa: BLE001 - no dashboard (bokeh missing): nothing to show
+            services = self.client.scheduler_info().get("services", {})
+            self.dashboard = self.client.dashboard_link if "dashboard" in services else None
+        except Exception:  # noqa: BLE001 - no dashboard (bokeh missing, disabled): nothing to show
             self.dashboard = None
         self._check_workers()
         return self
@@ -215,7 +226,8 @@ class DaskExecutor:
                 with contextlib.suppress(Exception):
                     thing.close(timeout=5) if thing is self.client else thing.close()
         self.client = self.cluster = None
-        logging.getLogger("distributed").setLevel(getattr(self, "_log_level", logging.NOTSET))
+        for name, level in getattr(self, "_log_levels", {}).items():
+            logging.getLogger(name).setLevel(level)
 
     def info(self) -> dict:
         """Manifest fields."""
@@ -223,7 +235,7 @@ class DaskExecutor:
                 "n_workers": len(self.seen)}
 
     def _lost(self, exc: BaseException | None) -> SchedulerLost:
-        why = f" ({_short(exc)})" if exc is not None else ""
+        why = f" ({type(exc).__name__})" if exc is not None else ""
         return SchedulerLost(f"{self._where()}: lost the dask scheduler {self.address}{why}; check "
                              "that it still runs and is reachable; finished tasks are kept: rerun "
                              "with --resume")
