@@ -259,10 +259,8 @@ def test_a_sweep_owns_its_dir_and_resumes(tmp_path):
     first = (tmp_path / "s/targets.csv").read_bytes()
     with pytest.raises(OutputError, match="--resume"):
         run_sweep(spec, tmp_path / "s", show_progress=False)
-    # a cell lost (as if killed before it started): resume reruns it and nothing else changes
-    cell = tmp_path / "s/cells/dof1_k2"
-    for p in cell.iterdir():
-        p.unlink()
+    # a task's result lost (as if killed before it finished): resume reruns it, nothing else changes
+    (tmp_path / "s/.tasks/dof1_k2_seed5.json").unlink()
     run_sweep(spec, tmp_path / "s", show_progress=False, resume=True)
     assert (tmp_path / "s/targets.csv").read_bytes() == first
     run_sweep(spec, tmp_path / "s", show_progress=False, overwrite=True)
