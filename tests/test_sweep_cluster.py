@@ -243,6 +243,43 @@ def test_dask_worker_with_other_versions_is_refused_in_one_line(tmp_path):
     assert len(lines) == 1 and "refused, it has numba 0.0.1 (driver " in lines[0], res.stderr
 
 
+def test_dask_task_whose_workers_die_is_resubmitted_then_reported_in_one_line(tmp_path):
+    """The scheduler gives up on a task after its worker died (allowed-failures 0: KilledWorker);
+    the driver resubmits it sweep.retries times (0 here), then names the task and the worker."""
+    import dask
+    from dask.distributed import Client, LocalCluster
+
+    def deadly():  # in each worker: the baseline task of DoF 1 kills its worker process
+        import os
+        import signal
+
+        from dreach import experiment
+
+        orig = experiment.run_in_memory
+
+        def die(spec, targets, seeds, names, **k):
+            if spec.robot.dof == 1 and "ik" in names:
+                os.kill(os.getpid(), signal.SIGKILL)
+            return orig(spec, targets, seeds, names, **k)
+
+        experiment.run_in_memory = die
+
+    spec = _spec_dir(tmp_path)
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
+            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                         silence_logs=50) as cluster, Client(cluster) as client:
+        client.run(deadly)
+        res = _driver(spec, tmp_path / "out", executor="dask", dask_address=cluster.scheduler_address,
+                      retries=0)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert "Traceback" not in res.stderr and len(lines) == 3, res.stderr
+    assert lines[1].startswith("task ik_dof1 seeds 5,6 failed on tcp://127.0.0.1:")
+    assert "lost 1 time (the scheduler gave up on it" in lines[1]
+    assert lines[2].startswith("error: 1 of 6 sweep tasks failed (ik_dof1 seeds 5,6)")
+    assert _stored(tmp_path / "out") == 6
+
+
 def test_dask_scheduler_unreachable_is_one_line_exit_2(tmp_path):
     import socket
 

@@ -140,7 +140,7 @@ def _sweep_in(owned, store: TaskStore, spec: ExperimentSpec, split_targets: dict
             with _Progress(len(tasks), len(tasks) - len(pending), show_progress) as progress:
                 for task, res in executor.run(payload, pending):
                     rec = {"worker": res["worker"], "wall_s": round(float(res["wall_s"]), 3),
-                           "cost": task.cost}
+                           "cpu_s": round(float(res.get("cpu_s", 0.0)), 3), "cost": task.cost}
                     if res.get("error"):
                         line = f"task {task.name} failed on {res['worker']}: {res['error']}"
                         progress.say(line)
@@ -152,7 +152,7 @@ def _sweep_in(owned, store: TaskStore, spec: ExperimentSpec, split_targets: dict
                             rows = {stage: text for (stage, s), text in res["rows"].items() if s == seed}
                             state = res["states"].get(seed) if keep else None
                             store.save(*unit, rows, {"worker": rec["worker"], "wall_s": rec["wall_s"],
-                                                     "task": task.name}, state)
+                                                     "cpu_s": rec["cpu_s"], "task": task.name}, state)
                             done[unit] = {"rows": rows, "state": state, "worker": rec["worker"]}
                         records[task.name] = rec
                     progress.advance()
@@ -213,7 +213,7 @@ def _record(owned, spec: ExperimentSpec, info: dict, executor, tasks: list[Task]
         elif all(u in done for u in _units(task)):
             first = done[_units(task)[0]]
             per_task[task.name] = {"worker": first.get("worker"), "wall_s": first.get("wall_s"),
-                                   "cost": task.cost, "resumed": True}
+                                   "cpu_s": first.get("cpu_s"), "cost": task.cost, "resumed": True}
     owned.update(**{
         "status": status, "experiment": spec.name, "seeds": list(spec.runs.seeds),
         "cells": len(set(spec.sweep.dof)) * len(set(spec.sweep.train_targets)),

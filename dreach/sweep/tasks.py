@@ -149,7 +149,7 @@ def run_task(payload: dict, task: Task) -> dict:
     Never raises for a failure of the task itself, so that the driver learns the worker and the
     reason; a lost worker (killed, out of memory) is the executor's to see.
     """
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.thread_time()
     out = {"worker": where(), "versions": None, "error": None}
     try:
         import numba
@@ -180,4 +180,5 @@ def run_task(payload: dict, task: Task) -> dict:
         text = " ".join(str(exc).split()) or "(no message)"
         out["error"] = f"{type(exc).__name__}: {text[:300]}"
     out["wall_s"] = time.perf_counter() - start
+    out["cpu_s"] = time.thread_time() - cpu  # this thread's CPU (numba runs in it: one thread)
     return out
