@@ -45,3 +45,30 @@ def test_sweep_runs_every_cell_and_aggregates(tmp_path):
     for name in ("fig8a_distance.png", "fig8b_time.png"):
         assert (tmp_path / name).stat().st_size > 1000
     assert len(res.summary) == 8
+
+
+def test_fig8_is_606_tasks_most_expensive_first_and_the_longest_is_under_1_300_of_the_work():
+    from dreach.spec import load_spec
+    from dreach.sweep.tasks import make_tasks
+
+    spec = load_spec(ROOT / "experiments/fig8.yaml")
+    tasks = make_tasks(spec, 100)
+    assert len(tasks) == 6 * 10 * 10 + 6  # (cell, seed) tasks and the baseline once per DoF
+    assert [t.cost for t in tasks] == sorted((t.cost for t in tasks), reverse=True)
+    assert (tasks[0].cell, tasks[0].cost) == ("dof6_k10", 6 * (10 + 100))
+    assert {t.cell for t in tasks if t.kind == "ik"} == {f"ik_dof{d}" for d in range(1, 7)}
+    assert sum(t.cost for t in tasks) / tasks[0].cost >= 300
+    grouped = make_tasks(spec.model_copy(update={"sweep": spec.sweep.model_copy(
+        update={"seeds_per_task": 4})}), 100)
+    assert len(grouped) == 60 * 3 + 6 and {len(t.seeds) for t in grouped if t.kind == "snn"} == {4, 2}
+
+
+def test_projection_schedules_longest_first_on_the_first_free_worker():
+    from dreach.sweep.projection import fit, makespan
+
+    assert makespan([2, 3, 2, 3, 2], 2) == 7  # 3 | 3, then 2 -> 5 | 5, then 2 -> 7
+    assert makespan([5, 1, 1], 600) == 5 and makespan([1, 2, 3], 1) == 6
+    rate = fit({"dof1_k1 seed 0": {"cost": 10.0, "cpu_s": 20.0},
+                "dof2_k1 seed 0": {"cost": 20.0, "cpu_s": 40.0},
+                "ik_dof1 seed 0": {"cost": 1.0, "cpu_s": 0.5}})
+    assert rate == {"snn": 2.0, "ik": 0.5}
