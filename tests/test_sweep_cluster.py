@@ -91,6 +91,14 @@ def _stored(out: Path) -> int:
     return len(list(d.glob("*.json"))) if d.is_dir() else 0
 
 
+def _gone(pid: int) -> bool:
+    """The process ended (a zombie not yet reaped by its new parent counts as ended)."""
+    try:
+        return Path(f"/proc/{pid}/status").read_text().split("State:")[1].split()[0] in ("Z", "X")
+    except (FileNotFoundError, IndexError):
+        return True
+
+
 # ----------------------------------------------------------------------------- local processes
 def test_local_processes_two_grains_give_the_one_process_bytes(reference, tmp_path):
     spec = _spec_dir(tmp_path)
@@ -123,13 +131,7 @@ def test_driver_sigkill_kills_local_workers_and_resume_runs_only_the_missing(ref
     children = [int(p) for p in pids.read_text().split()]
     assert len(children) == 2
 
-    def gone(pid: int) -> bool:
-        try:
-            return Path(f"/proc/{pid}/status").read_text().split("State:")[1].split()[0] in ("Z", "X")
-        except (FileNotFoundError, IndexError):
-            return True
-
-    _wait_for(lambda: all(gone(p) for p in children), 10, "the workers to die with the driver")
+    _wait_for(lambda: all(_gone(p) for p in children), 10, "the workers to die with the driver")
     assert _stored(out) == 2
     resumed = _driver(spec, out, "--resume", workers=2)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
@@ -137,6 +139,28 @@ def test_driver_sigkill_kills_local_workers_and_resume_runs_only_the_missing(ref
     assert _outputs(out) == reference
     tasks = _manifest(out)["tasks"]
     assert sum(bool(t.get("resumed")) for t in tasks.values()) == 2 and len(tasks) == 6
+
+
+def test_sigterm_stops_the_driver_and_its_workers_in_one_line(tmp_path):
+    spec = _spec_dir(tmp_path)
+    out, pids = tmp_path / "out", tmp_path / "pids.txt"
+    prelude = ("import os\nfrom dreach.sweep import executors\norig_child = executors._child_main\n"
+               f"def child(*a):\n    open({str(pids)!r}, 'a').write(f'{{os.getpid()}}\\n')\n"
+               "    return orig_child(*a)\nexecutors._child_main = child\n")
+    driver = _driver(spec, out, wait=False, prelude=prelude, workers=2)
+    try:
+        _wait_for(lambda: _stored(out) >= 1 or driver.poll() is not None, 120, "a first result")
+        driver.send_signal(signal.SIGTERM)
+        _, err = driver.communicate(timeout=60)
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+    assert driver.returncode == 143, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("interrupted by SIGTERM") and "--resume" in lines[0]
+    children = [int(p) for p in pids.read_text().split()]
+    _wait_for(lambda: all(_gone(p) for p in children), 10, "the workers to end with the driver")
+    assert _manifest(out)["status"] == "interrupted" and not list(out.rglob("*.tmp"))
 
 
 def test_a_result_of_another_version_is_rerun_not_aggregated(reference, tmp_path):
