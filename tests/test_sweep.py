@@ -72,3 +72,20 @@ def test_projection_schedules_longest_first_on_the_first_free_worker():
                 "dof2_k1 seed 0": {"cost": 20.0, "cpu_s": 40.0},
                 "ik_dof1 seed 0": {"cost": 1.0, "cpu_s": 0.5}})
     assert rate == {"snn": 2.0, "ik": 0.5}
+
+
+def test_kept_weights_and_rows_are_those_of_the_cell_run_alone(tmp_path):
+    """sweep.keep_weights: each cell's weights.npz (every seed) has the bytes `dreach run` of that
+    cell writes, and so do its rows, though each seed ran in its own task."""
+    from tiny import tiny_spec
+
+    from dreach import experiment
+
+    data = tiny_spec([5, 6], sweep={"dof": [2], "train_targets": [2], "workers": 1, "keep_weights": True},
+                     evaluation={"targets": 2})
+    spec = ExperimentSpec.model_validate(data)
+    run_sweep(spec, tmp_path / "s", show_progress=False)
+    alone = experiment.run(cell_spec(spec, 2, 2, tmp_path / "c"), tmp_path / "c", show_progress=False)
+    assert (tmp_path / "s/weights/dof2_k2.npz").read_bytes() == (tmp_path / "c/weights.npz").read_bytes()
+    rows = pd.read_csv(tmp_path / "s/targets.csv").drop(columns="train_targets")
+    pd.testing.assert_frame_equal(rows, alone.targets)
