@@ -287,6 +287,11 @@ def test_committed_robot_sets_reproduce_byte_for_byte(experiment: str, tmp_path:
 
     repo = Path(__file__).resolve().parents[1]
     spec = load_spec(repo / "experiments" / f"{experiment}.yaml")
+    # the spec's paths resolve to the repository's data/; write the sets under tmp_path instead
+    dataset = spec.dataset.model_copy(update={
+        split: getattr(spec.dataset, split).model_copy(update={"path": f"data/{experiment}_{split}.csv"})
+        for split in ("train", "test")})
+    spec = spec.model_copy(update={"dataset": dataset})
     monkeypatch.chdir(tmp_path)
     generate_spec_datasets(spec)
     for split in ("train", "test"):
