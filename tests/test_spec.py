@@ -94,3 +94,18 @@ def test_missing_file(tmp_path):
 def test_controlled_joints_is_an_alias_of_dof():
     spec = ExperimentSpec.model_validate({"robot": {"kind": "ur5", "controlled_joints": 3}})
     assert spec.robot.dof == 3
+
+
+def test_relative_input_paths_are_taken_from_the_spec_files_directory(tmp_path, monkeypatch):
+    sub = tmp_path / "specs"
+    sub.mkdir()
+    path = sub / "s.yaml"
+    path.write_text("dataset:\n  train: {path: data/tr.csv}\n  test: {path: /abs/te.csv}\n"
+                    "output: {dir: results/x}\n")
+    monkeypatch.chdir(tmp_path)
+    spec = load_spec(Path("specs/s.yaml"))
+    assert spec.dataset.train.path == str(sub / "data/tr.csv")
+    assert spec.dataset.test.path == "/abs/te.csv"
+    assert spec.output.dir == "results/x"  # like --out: relative to the working directory
+    again = _write(tmp_path, resolved_yaml(spec))  # a resolved spec means the same files anywhere
+    assert load_spec(again).dataset.train.path == str(sub / "data/tr.csv")
