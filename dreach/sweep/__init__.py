@@ -157,6 +157,9 @@ def _sweep_in(owned, store: TaskStore, spec: ExperimentSpec, split_targets: dict
                         records[task.name] = rec
                     progress.advance()
             status = "failed" if failed else "aggregating"
+    except DreachError:  # the scheduler unreachable or lost, a worker refused
+        status = "failed"
+        raise
     finally:
         _record(owned, spec, info, executor, tasks, done, records, status, start)
     if failed:
