@@ -115,7 +115,7 @@ def test_local_processes_two_grains_give_the_one_process_bytes(reference, tmp_pa
     assert not (tmp_path / "cwd_g1").exists() or not any((tmp_path / "cwd_g1").iterdir())
 
 
-def test_driver_sigkill_kills_local_workers_and_resume_runs_only_the_missing(reference, tmp_path):
+def test_driver_sigkill_kills_local_workers_resume_runs_only_the_missing_never_another_version(reference, tmp_path):
     spec = _spec_dir(tmp_path)
     out, pids = tmp_path / "out", tmp_path / "pids.txt"
     prelude = ("import os, signal\nfrom dreach.sweep import executors, store\n"
@@ -132,13 +132,20 @@ def test_driver_sigkill_kills_local_workers_and_resume_runs_only_the_missing(ref
     assert len(children) == 2
 
     _wait_for(lambda: all(_gone(p) for p in children), 10, "the workers to die with the driver")
-    assert _stored(out) == 2
+    stored = sorted((out / ".tasks").glob("*.json"))
+    assert len(stored) == 2
+    # one of the two as if written by an older dreach, with rows that must never reach targets.csv
+    data = json.loads(stored[0].read_text())
+    data["key"]["dreach"] = "0.0.1+older"
+    data["rows"] = {"train": "", "test": ""}
+    stored[0].write_text(json.dumps(data))
     resumed = _driver(spec, out, "--resume", workers=2)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
-    assert "resuming: 2 of 6 tasks already done" in resumed.stderr
+    assert "resuming: 1 of 6 tasks already done" in resumed.stderr
     assert _outputs(out) == reference
     tasks = _manifest(out)["tasks"]
-    assert sum(bool(t.get("resumed")) for t in tasks.values()) == 2 and len(tasks) == 6
+    assert sum(bool(t.get("resumed")) for t in tasks.values()) == 1 and len(tasks) == 6
+    assert json.loads(stored[0].read_text())["key"]["dreach"] != "0.0.1+older"
 
 
 def test_sigterm_stops_the_driver_and_its_workers_in_one_line(tmp_path):
@@ -161,22 +168,6 @@ def test_sigterm_stops_the_driver_and_its_workers_in_one_line(tmp_path):
     children = [int(p) for p in pids.read_text().split()]
     _wait_for(lambda: all(_gone(p) for p in children), 10, "the workers to end with the driver")
     assert _manifest(out)["status"] == "interrupted" and not list(out.rglob("*.tmp"))
-
-
-def test_a_result_of_another_version_is_rerun_not_aggregated(reference, tmp_path):
-    spec = _spec_dir(tmp_path, workers=1)
-    out = tmp_path / "out"
-    assert _driver(spec, out).returncode == 0
-    stored = sorted((out / ".tasks").glob("dof2_k2_seed6.json"))[0]
-    data = json.loads(stored.read_text())
-    data["key"]["dreach"] = "0.0.1+older"
-    data["rows"] = {"train": "", "test": ""}  # rows that must never reach targets.csv
-    stored.write_text(json.dumps(data))
-    res = _driver(spec, out, "--resume")
-    assert res.returncode == 0, res.stderr[-3000:]
-    assert "resuming: 5 of 6 tasks already done" in res.stderr
-    assert _outputs(out) == reference
-    assert json.loads(stored.read_text())["key"]["dreach"] != "0.0.1+older"
 
 
 def test_a_task_that_raises_is_one_line_the_others_finish_and_resume_completes(reference, tmp_path):

@@ -2,9 +2,9 @@
 
 ``python -m dreach.sweep.projection SAMPLE_DIR --spec experiments/fig8.yaml`` fits the cost model
 (CPU seconds = a x cost, through the origin, network and baseline tasks apart) to the sample's
-tasks, predicts every task of the spec, and schedules them as the executors do (most expensive
-first, each to the next free worker) on 1, 2, 10, 100 and 600 workers. What it prints is
-docs/sweeps.md's table.
+tasks, predicts every task of the spec (once by the model alone, once with the sampled tasks at
+their measured time), and schedules them as the executors do (most expensive first, each to the
+next free worker) on 1, 2, 10, 100 and 600 workers. What it prints is docs/sweeps.md's table.
 """
 
 from __future__ import annotations
@@ -52,14 +52,24 @@ def main(argv: list[str]) -> int:
     spec = load_spec(argv[2])
     n_test = len(load_targets(spec, "test", spec.evaluation.targets))
     tasks = make_tasks(spec, n_test)
-    times = [rate["ik" if t.kind == "ik" else "snn"] * t.cost for t in tasks]
-    total = sum(times)
-    print(f"{argv[2]}: {len(tasks)} tasks, {total / 3600:.2f} CPU h, longest {max(times):.0f} s "
-          f"(1/{total / max(times):.0f} of the work)")
-    one = makespan(times, 1)
-    for n in (1, 2, 10, 100, 600):
-        wall = makespan(times, n)
-        print(f"  {n:4d} workers: {wall / 60:8.1f} min, {one / wall:6.1f}x")
+    model = [rate["ik" if t.kind == "ik" else "snn"] * t.cost for t in tasks]
+    # the sample's tasks are tasks of the spec (same cell, same seed): their measured time replaces
+    # the model's (a baseline task of the sample holds fewer seeds: scaled by its cost)
+    measured = manifest["tasks"]
+    mixed = []
+    for t, m in zip(tasks, model):
+        hit = measured.get(t.name)
+        if hit is None and t.kind == "ik":
+            hit = next((v for k, v in measured.items() if k.split(" ")[0] == t.cell), None)
+        mixed.append(m if hit is None else hit["cpu_s"] * t.cost / hit["cost"])
+    for label, times in (("cost model", model), ("cost model, sampled tasks as measured", mixed)):
+        total = sum(times)
+        print(f"{argv[2]} ({label}): {len(tasks)} tasks, {total / 3600:.2f} CPU h, longest "
+              f"{max(times):.0f} s (1/{total / max(times):.0f} of the work)")
+        one = makespan(times, 1)
+        for n in (1, 2, 10, 100, 600):
+            wall = makespan(times, n)
+            print(f"  {n:4d} workers: {wall / 60:8.1f} min, {one / wall:6.1f}x")
     return 0
 
 
