@@ -14,6 +14,7 @@ executor, the number of workers or the grain.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import sys
@@ -137,8 +138,9 @@ def _sweep_in(owned, store: TaskStore, spec: ExperimentSpec, split_targets: dict
             if owned.resumed and done:
                 _say(f"resuming: {len(tasks) - len(pending)} of {len(tasks)} tasks already done")
             payload = make_payload(spec, split_targets, datasets, keep, sweep.task_timeout_s)
-            with _Progress(len(tasks), len(tasks) - len(pending), show_progress) as progress:
-                for task, res in executor.run(payload, pending):
+            with _Progress(len(tasks), len(tasks) - len(pending), show_progress) as progress, \
+                    contextlib.closing(executor.run(payload, pending)) as results:  # workers end here
+                for task, res in results:
                     rec = {"worker": res["worker"], "wall_s": round(float(res["wall_s"]), 3),
                            "cpu_s": round(float(res.get("cpu_s", 0.0)), 3), "cost": task.cost}
                     if res.get("error"):
