@@ -95,10 +95,15 @@ class LocalExecutor:
                     proc.start()
                     there.close()
                     slots.append({"proc": proc, "conn": here, "task": None})
-                for s in slots:
+                for s in list(slots):
                     if s["task"] is None and queue:
+                        try:
+                            s["conn"].send((payload, queue[0]))
+                        except OSError:  # it died while idle: replaced, the task not charged
+                            slots.remove(s)
+                            s["proc"].join(timeout=5)
+                            continue
                         s["task"] = queue.popleft()
-                        s["conn"].send((payload, s["task"]))
                 busy = [s for s in slots if s["task"] is not None]
                 wait([s["conn"] for s in busy] + [s["proc"].sentinel for s in busy])
                 for s in busy:
