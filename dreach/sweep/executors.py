@@ -105,7 +105,8 @@ class LocalExecutor:
                             continue
                         s["task"] = queue.popleft()
                 busy = [s for s in slots if s["task"] is not None]
-                wait([s["conn"] for s in busy] + [s["proc"].sentinel for s in busy])
+                if busy:
+                    wait([s["conn"] for s in busy] + [s["proc"].sentinel for s in busy])
                 for s in busy:
                     task = s["task"]
                     res = None
