@@ -36,11 +36,14 @@ Equations (h = resolution, all times relative to the cycle start T0, T_j = (j + 
   event of the synapse (pre spike, post spike arriving after the dendritic delay, end of cycle).
   For b = 0 and n >= 0 the weight moves monotonically between events, so this equals NEST's
   piecewise-clipped result; for b != 0 every synapse is also flushed at each dopamine arrival and
-  each volume-transmitter trigger, as NEST clips there.
+  each volume-transmitter trigger, as NEST clips there. Within a cycle a plastic synapse's stored
+  weight is taken relative to its VT's last flush (:func:`_integrate_flat`), so no per-synapse
+  time of the last update is kept.
 * Poisson sources: one per iaf neuron, emitting iid Poisson(lam) counts per step, by inversion
   of a 32-bit uniform (one splitmix64 hash serves two steps: high half even, low half odd). The
-  counts below 4 come from branch-free compares with P(X <= 0..3), one SIMD loop per population
-  of a block; the rare larger counts (and lam > 30, a normal approximation) are drawn exactly by
+  counts below 4 come from branch-free compares of the hash's 32-bit half with floor(2^32 P(X <=
+  0..3)), one SIMD loop per population of a block (of the two sensory populations, only the one
+  each network drives is drawn); the rare larger counts (and lam > 30, a normal approximation) are drawn exactly by
   :func:`poisson_from_u`. ``draw_counts`` gives the NEST backend the very same counts.
 * Random numbers: ``z = mix64(key + counter * GAMMA)`` (splitmix64) with a key per
   (seed, joint, index, stream); the sources use the global grid step // 2 as counter. Nothing
@@ -64,8 +67,9 @@ NJIT_PARALLEL_FLAGS = {**NJIT_FLAGS, "parallel": True}
 TINY = 1e-300
 FLUSH_BELOW = 1e-200
 
-# Most networks per block (one SIMD lane each).
-MAX_LANES = 8
+# Most networks per block (one SIMD lane each): 16 measured ~8 % faster per network than 8 and as
+# fast as 32 (more SIMD iterations per step share the per-step work of a block).
+MAX_LANES = 16
 
 # iaf state rows S[row, k] and parameter columns nprm[type, col].
 V, I_EX, I_IN, REFR = range(4)
@@ -150,7 +154,7 @@ class State(NamedTuple):
     kminus: np.ndarray  # (Gp, n_post) K_minus, scaled by e^{T/tau_minus}
     w: np.ndarray  # (Gp, n_post, n_pre) weights (pA), post-major
     ct: np.ndarray  # (Gp, n_post, n_pre) eligibility, scaled by e^{T/tau_c}
-    hl: np.ndarray  # (Gp, n_post, n_pre) A of the synapse's VT at its last update
+    hl: np.ndarray  # (Gp, n_post, n_pre) zeros (kept for the checkpoint layout; see _integrate_flat)
     pring: np.ndarray  # (Gp, d, n_post) action neurons that spiked per slot (arrive d later)
     pcount: np.ndarray  # (Gp, d) how many
     dring: np.ndarray  # (Gp, d, 2) reward spikes per slot and VT
@@ -163,7 +167,8 @@ class State(NamedTuple):
 class CycleIn(NamedTuple):
     """The inputs of one cycle, per network."""
 
-    cycle: int  # RNG counter base = cycle * n_steps
+    cycles: np.ndarray  # (Gp,) int64 each network's own cycle (RNG counter base cycle * n_steps)
+    block_on: np.ndarray  # (B,) bool: advance this block (False: its networks are left untouched)
     seeds: np.ndarray  # (Gp,) uint64 run seed of each network
     joints: np.ndarray  # (Gp,) joint index of each network
     plastic: np.ndarray  # (Gp,) bool: integrate the weights
@@ -276,44 +281,91 @@ def source_thresholds(lam, out):
 
 
 @njit(**NJIT_FLAGS)
-def _source_pop(zc, key, thr, w_k, ring_row, lo, hi, gs, hash_now):
+def _source_pop(zc, key, thr, wk, ring_row, lo, hi, gs, hash_now):
     """Phase 9 for the sources of one population in a block (k in [lo, hi)): SIMD loops.
 
-    Counts below N_THRESH come from the thresholds; returns whether some source needs its exact
-    count (>= N_THRESH, rare), which :func:`_source_fix` then adds.
+    ``key`` holds each source's stream key advanced to its network's cycle start and ``gs`` the
+    step relative to it (see :func:`_block_cycle`). Counts below N_THRESH come from the
+    thresholds; returns whether some source needs its exact count (>= N_THRESH, rare), which
+    :func:`_source_fix` then adds.
     """
     if hash_now:
         c2 = np.uint64(gs >> 1) * _GAMMA
         for k in range(np.uint64(lo), np.uint64(hi)):
             zc[k] = mix64(key[k] + c2)
-    odd = (gs & 1) != 0
+    # u > t  <=>  z32 > floor(t 2^32) for the 32-bit half z32 of the hash (u = z32 2^-32 and
+    # t 2^32 are exact), so the compares stay in integers: x86 has no SIMD int64 -> float
+    # (the thresholds are uint32, the population's weight one scalar: the loop streams 40 bytes
+    # per source and step, not 64; w + w + w exactly equals 3 w, so the sum of the selected
+    # weights is count * w)
     n_big = 0
-    for k in range(np.uint64(lo), np.uint64(hi)):
-        z = zc[k]
-        u = half_uniform(z, odd)
-        c = (np.int64(u > thr[0, k]) + np.int64(u > thr[1, k]) + np.int64(u > thr[2, k])
-             + np.int64(u > thr[3, k]))
-        ring_row[k] += c * w_k[k]
-        n_big += c == N_THRESH
+    if (gs & 1) != 0:
+        for k in range(np.uint64(lo), np.uint64(hi)):
+            h = np.uint32(zc[k] & _LO32)
+            ring_row[k] += ((wk if h > thr[0, k] else 0.0) + (wk if h > thr[1, k] else 0.0)
+                            + (wk if h > thr[2, k] else 0.0) + (wk if h > thr[3, k] else 0.0))
+            n_big += h > thr[3, k]
+    else:
+        for k in range(np.uint64(lo), np.uint64(hi)):
+            h = np.uint32(zc[k] >> _S32)
+            ring_row[k] += ((wk if h > thr[0, k] else 0.0) + (wk if h > thr[1, k] else 0.0)
+                            + (wk if h > thr[2, k] else 0.0) + (wk if h > thr[3, k] else 0.0))
+            n_big += h > thr[3, k]
     return n_big > 0
 
 
 @njit(**NJIT_FLAGS)
-def _source_fix(zc, key_big, thr, w_k, lam_k, ring_row, lo, hi, gs):
-    """The exact count of every source of [lo, hi) whose uniform lies above its last threshold."""
+def _source_pop_split(zc, key, thr, wk, ring_row, ma, mb, off, n, gs, hash_now):
+    """:func:`_source_pop` for the driven sensory neurons only: entry k (< n) is neuron i of the
+    population a network drives, whose counts go to ``ring_row[k]`` (``ma[k] = 1``, smaller) or
+    to ``ring_row[k + off]`` (``mb[k] = 1``, greater); the undriven population is not drawn."""
+    if hash_now:
+        c2 = np.uint64(gs >> 1) * _GAMMA
+        for k in range(np.uint64(n)):
+            zc[k] = mix64(key[k] + c2)
+    n_big = 0
+    for k in range(np.uint64(n)):
+        z = zc[k]
+        h = np.uint32(z & _LO32) if (gs & 1) != 0 else np.uint32(z >> _S32)
+        cw = ((wk if h > thr[0, k] else 0.0) + (wk if h > thr[1, k] else 0.0)
+              + (wk if h > thr[2, k] else 0.0) + (wk if h > thr[3, k] else 0.0))
+        ring_row[k] += cw * ma[k]
+        ring_row[k + np.uint64(off)] += cw * mb[k]
+        n_big += h > thr[3, k]
+    return n_big > 0
+
+
+@njit(**NJIT_FLAGS)
+def _source_fix_split(zc, key_big, thr_f, wk, lam_k, ring_row, ma, mb, off, n, gs, step0_k, j):
+    """:func:`_source_fix` for :func:`_source_pop_split`'s sources."""
+    odd = (gs & 1) != 0
+    for k in range(n):
+        u = half_uniform(zc[k], odd)
+        if u > thr_f[N_THRESH - 1, k]:
+            la = lam_k[k]
+            c = poisson_from_u(u, key_big[k], step0_k[k] + j, la, math.exp(-la))
+            x = (c - N_THRESH) * wk
+            ring_row[k] += x * ma[k]
+            ring_row[k + off] += x * mb[k]
+
+
+@njit(**NJIT_FLAGS)
+def _source_fix(zc, key_big, thr_f, w_k, lam_k, ring_row, lo, hi, gs, step0_k, j):
+    """The exact count of every source of [lo, hi) whose uniform lies above its last threshold
+    (``step0_k``: the grid step at which each source's network began this cycle)."""
     odd = (gs & 1) != 0
     for k in range(lo, hi):
         z = zc[k]
         u = half_uniform(z, odd)
-        if u > thr[N_THRESH - 1, k]:
+        if u > thr_f[N_THRESH - 1, k]:
             la = lam_k[k]
-            c = poisson_from_u(u, key_big[k], gs, la, math.exp(-la))
+            c = poisson_from_u(u, key_big[k], step0_k[k] + j, la, math.exp(-la))
             ring_row[k] += (c - N_THRESH) * w_k[k]
 
 
 @njit(**NJIT_FLAGS)
 def _source_record(zc, key, key_big, lam_k, w_k, ring_row, rec, lo, hi, gs, j, hash_now, g_lo,
-                   lane_of, neuron_of):
+                   lane_of, neuron_of, step0_k):
     """:func:`_source_pop` with every count drawn exactly and recorded (tests, NEST parity)."""
     if hash_now:
         c2 = np.uint64(gs >> 1) * _GAMMA
@@ -326,7 +378,7 @@ def _source_record(zc, key, key_big, lam_k, w_k, ring_row, rec, lo, hi, gs, j, h
             continue
         z = zc[k]
         u = half_uniform(z, odd)
-        c = poisson_from_u(u, key_big[k], gs, la, math.exp(-la))
+        c = poisson_from_u(u, key_big[k], step0_k[k] + j, la, math.exp(-la))
         if c > 0:
             ring_row[k] += c * w_k[k]
             rec[g_lo + lane_of[k], neuron_of[k], j] = c
@@ -522,18 +574,21 @@ def _stick_step(sv, sring, scount, in_steps, stick_prm, stick_conn, stick_w, con
 
 # ------------------------------------------------------------------------------- plasticity
 @njit(**NJIT_FLAGS)
-def _integrate_flat(w, ct, hl, k0, n, a_now, w_min, w_max):
-    """Flat synapses k0..k0+n-1 up to now: w += C (A - A_last), clipped.
+def _integrate_flat(w, ct, k0, n, d_a, w_min, w_max):
+    """Flat synapses k0..k0+n-1 up to now: w += C (A - A_f), clipped (``d_a = A - A_f``).
 
-    Branch-free, unsigned indices (SIMD; no slices, whose reference counting costs atomics);
-    min/max equal the two-sided clip exactly (w_min <= w_max, values finite).
+    Within a cycle a plastic synapse's stored w is its weight at the VT's last flush (A_f):
+    its weight at a time with A is w + C (A - A_f). A synapse updated at a spike (A_s) stores
+    w_s - C (A_s - A_f), which makes the same formula hold for it, so no per-synapse time of the
+    last update is kept and a flush reads two arrays, not three. Branch-free, unsigned indices
+    (SIMD; no slices, whose reference counting costs atomics); min/max equal the two-sided clip
+    exactly (w_min <= w_max, values finite).
     """
     lo = np.uint64(k0)
     for k in range(np.uint64(n)):
         i = lo + k
-        x = w[i] + ct[i] * (a_now - hl[i])
+        x = w[i] + ct[i] * d_a
         w[i] = min(max(x, w_min), w_max)
-        hl[i] = a_now
 
 
 @njit(inline="always", **NJIT_FLAGS)
@@ -561,46 +616,50 @@ def _vt_step(tab, b_inc, inv_tau_n, dring, g, lane, j, slot, a_vt, nt, dsum):
 
 
 @njit(inline="always", **NJIT_FLAGS)
-def _post_arrivals(wf, ctf, hlf, kplus, pring, pcount, g, slot, n_pre, n_a, a0, a1, fac, learn,
+def _post_arrivals(wf, ctf, kplus, pring, pcount, g, slot, n_pre, n_a, d0, d1, fac, learn,
                    w_min, w_max):
     """Phase 5 for network g: post spikes emitted d earlier reach their synapses: integrate each
-    row to T_j, then facilitation c += A_plus K_plus(T_j), in one SIMD pass per row.
-    ``wf, ctf, hlf``: flat (Gp n_syn)."""
+    row to T_j, then facilitation c += A_plus K_plus(T_j), in one SIMD pass per row
+    (``d0, d1``: A(T_j) - A_f of each VT, see :func:`_integrate_flat`).
+    ``wf, ctf``: flat (Gp n_syn)."""
     base = g * 2 * n_a * n_pre
     for m in range(pcount[g, slot]):
         q = pring[g, slot, m]
         q0 = np.uint64(base + q * n_pre)
         if learn:
-            a_now = a0 if q < n_a else a1
+            d_a = d0 if q < n_a else d1
             for p in range(np.uint64(n_pre)):
                 i = q0 + p
                 c = ctf[i]
-                x = wf[i] + c * (a_now - hlf[i])
-                wf[i] = min(max(x, w_min), w_max)
-                hlf[i] = a_now
-                ctf[i] = c + fac * kplus[g, p]
+                x = min(max(wf[i] + c * d_a, w_min), w_max)
+                c_new = c + fac * kplus[g, p]
+                ctf[i] = c_new
+                wf[i] = x - c_new * d_a
         else:
             for p in range(np.uint64(n_pre)):
                 ctf[q0 + p] += fac * kplus[g, p]
 
 
 @njit(inline="always", **NJIT_FLAGS)
-def _pre_spike(w, ct, hl, kminus, ring, slot, g, p, lane, L, up0, n_a, a0, a1, dep, learn,
+def _pre_spike(w, ct, kminus, ring, slot, g, p, lane, L, up0, n_a, d0, d1, dep, learn,
                w_min, w_max, two_ch):
     """Phase 6 for one pre spike of neuron p in network g: integrate its column, depression
-    c -= A_minus K_minus, then transmission with the weight after it (NEST's ``send()`` order)."""
+    c -= A_minus K_minus, then transmission with the weight after it (NEST's ``send()`` order;
+    ``d0, d1``: A(T_j) - A_f of each VT, see :func:`_integrate_flat`)."""
     for q in range(2 * n_a):
         if learn:
-            a_now = a0 if q < n_a else a1
-            ww = w[g, q, p] + ct[g, q, p] * (a_now - hl[g, q, p])
+            d_a = d0 if q < n_a else d1
+            ww = w[g, q, p] + ct[g, q, p] * d_a
             if ww < w_min:
                 ww = w_min
             elif ww > w_max:
                 ww = w_max
-            w[g, q, p] = ww
-            hl[g, q, p] = a_now
-        ct[g, q, p] -= dep * kminus[g, q]
-        ww = w[g, q, p]
+            c_new = ct[g, q, p] - dep * kminus[g, q]
+            ct[g, q, p] = c_new
+            w[g, q, p] = ww - c_new * d_a
+        else:
+            ct[g, q, p] -= dep * kminus[g, q]
+            ww = w[g, q, p]
         k = (up0 + q) * L + lane
         if ww >= 0.0 or not two_ch:
             ring[slot, 0, k] += ww
@@ -615,6 +674,12 @@ def _block_cycle(blk, P, St, In, Out):
 
     Every array is taken out of the NamedTuples once here: taking one out inside the step loop
     costs reference-count atomics at every step.
+
+    Each network keeps its own cycle (a run that waits is not stepped), so its grid steps are
+    ``cycles[g] n_steps + j``. The block's networks must agree on that base modulo 2 and modulo
+    ``d_steps`` (always true when ``n_steps`` is even and a multiple of ``d_steps``, which the
+    caller checks): the synaptic ring slot and the parity of the source hash are shared by the
+    block, everything else (source streams, the subtract block's ring) is per network.
     """
     L = P.lanes
     n_s, n_a, n_r = P.n_s, P.n_a, P.n_r
@@ -646,23 +711,22 @@ def _block_cycle(blk, P, St, In, Out):
     ring = St.ring[blk]
     sv, sring, scount = St.sv, St.sring, St.scount
     kplus, kminus = St.kplus, St.kminus
-    w, ct, hl = St.w, St.ct, St.hl
+    w, ct = St.w, St.ct
     pring, pcount, dring = St.pring, St.pcount, St.dring
     lam, in_steps = In.lam, In.in_steps
     nspk, rec, rec_spk = Out.nspk, Out.rec, Out.rec_spk
     r_stick = sring.shape[1]
     do_rec = rec.shape[1] > 0
-    g0 = In.cycle * n_steps
     g_lo = blk * L
     n_syn = n_post * n_pre
     n_vt_syn = n_a * n_pre
     # flat views of every network's synapses, made once
     wf = w.reshape(w.size)
     ctf = ct.reshape(ct.size)
-    hlf = hl.reshape(hl.size)
 
     # per-lane scalars of the cycle
     a_vt = np.zeros((L, 2))
+    a_f = np.zeros((L, 2))  # each VT's A at its last flush (b != 0), see _integrate_flat
     nt = np.empty((L, 2))
     dsum = np.zeros((L, 2))
     cnt = np.zeros((L, 2), dtype=np.int64)  # spikes of up, down in the cycle
@@ -677,11 +741,27 @@ def _block_cycle(blk, P, St, In, Out):
         for i in range(n_iaf + N_STICK):
             nspk[g, i] = 0
 
+    # grid step of each lane's cycle start, the subtract ring's slot per lane, and each source's
+    # stream key advanced to its cycle start: hash(key + (step >> 1) _GAMMA) with
+    # step >> 1 = (step0 >> 1) + ((j + (step0 & 1)) >> 1)
+    step0 = np.empty(L, dtype=np.int64)
+    sslot_l = np.empty(L, dtype=np.int64)
+    for lane in range(L):
+        step0[lane] = In.cycles[g_lo + lane] * n_steps
+        sslot_l[lane] = step0[lane] % r_stick
+    par0 = step0[0] & 1
+    key_k, key_big_k = np.empty(n_k, dtype=np.uint64), St.src_key_big[blk]
+    step0_k = np.empty(n_k, dtype=np.int64)
+    key_blk = St.src_key[blk]
+    for k in range(n_k):
+        s0 = step0[lane_of[k]]
+        step0_k[k] = s0
+        key_k[k] = key_blk[k] + np.uint64(s0 >> 1) * _GAMMA
     # sources of the cycle: per flat index k its weight, mean and thresholds (lanes whose
     # population is off this cycle get thresholds above every uniform)
-    key_k, key_big_k = St.src_key[blk], St.src_key_big[blk]
     zc = np.empty(n_k, dtype=np.uint64)
-    thr = np.empty((N_THRESH, n_k))
+    thr_f = np.empty((N_THRESH, n_k))
+    thr = np.empty((N_THRESH, n_k), dtype=np.uint32)  # the same, as 32-bit hash halves
     w_k = np.zeros(n_k)
     lam_k = np.zeros(n_k)
     pop_on = np.zeros(N_POPS, dtype=np.bool_)
@@ -698,10 +778,45 @@ def _block_cycle(blk, P, St, In, Out):
                 lam_k[k] = la
                 w_k[k] = pop_w[pop]
                 for x in range(N_THRESH):
-                    thr[x, k] = t4[x]
+                    thr_f[x, k] = t4[x]
+                    thr[x, k] = np.uint32(min(math.floor(t4[x] * 4294967296.0), 4294967295.0))
     pop_ch = np.zeros(N_POPS, dtype=np.int64)
     for pop in range(N_POPS):
         pop_ch[pop] = 0 if (pop_w[pop] >= 0.0 or not two_ch) else 1
+    # each network drives at most one sensory population (its latched sign): draw only that one's
+    # sources, entry i L + lane standing for neuron i of the driven population
+    n_sk = n_s * L
+    split = not do_rec and pop_lo[0] == 0 and pop_w[0] == pop_w[1] and pop_n[0] == pop_n[1]
+    for lane in range(L):
+        if lam[g_lo + lane, 0] > 0.0 and lam[g_lo + lane, 1] > 0.0:
+            split = False
+    zcv = np.empty(n_sk if split else 0, dtype=np.uint64)
+    keyv = np.empty(n_sk if split else 0, dtype=np.uint64)
+    keybv = np.empty(n_sk if split else 0, dtype=np.uint64)
+    thrv = np.empty((N_THRESH, n_sk if split else 0), dtype=np.uint32)
+    thrfv = np.empty((N_THRESH, n_sk if split else 0))
+    lamv = np.empty(n_sk if split else 0)
+    ma = np.empty(n_sk if split else 0)
+    mb = np.empty(n_sk if split else 0)
+    split_on = False
+    if split:
+        for lane in range(L):
+            dp = 1 if lam[g_lo + lane, 1] > 0.0 else 0
+            for i in range(n_s):
+                k = i * L + lane
+                src = (pop_lo[dp] + i) * L + lane
+                keyv[k] = key_k[src]
+                keybv[k] = key_big_k[src]
+                lamv[k] = lam_k[src]
+                for x in range(N_THRESH):
+                    thrv[x, k] = thr[x, src]
+                    thrfv[x, k] = thr_f[x, src]
+                ma[k] = 1.0 - dp
+                mb[k] = float(dp)
+        split_on = pop_on[0] or pop_on[1]
+        pop_on[0] = False
+        pop_on[1] = False
+    split_off = (pop_lo[1] - pop_lo[0]) * L
 
     n_words = (n_k + 7) // 8
     spk = np.zeros(8 * n_words, dtype=np.bool_)  # padding flags stay False
@@ -710,20 +825,19 @@ def _block_cycle(blk, P, St, In, Out):
     tcount = 0
     fcount = 0
     slot = 0
-    sslot = 0
     for j in range(n_steps):
-        gs = g0 + j
+        gs = j + par0  # the step relative to the (advanced) source keys
         # ring slots kept incrementally (a 64-bit division per step costs ~40-90 cycles)
         if j == 0:
-            slot = gs % d
-            sslot = gs % r_stick
+            slot = step0[0] % d
         else:
             slot += 1
             if slot == d:
                 slot = 0
-            sslot += 1
-            if sslot == r_stick:
-                sslot = 0
+            for lane in range(L):
+                sslot_l[lane] += 1
+                if sslot_l[lane] == r_stick:
+                    sslot_l[lane] = 0
         # ---- 1. neurons
         _neurons(nprm, type_lo, type_hi, L, two_ch, S, ring, slot, spk)
         fcount += 1
@@ -751,6 +865,7 @@ def _block_cycle(blk, P, St, In, Out):
             # ---- 3. STICK subtract block
             # (the test for pending input stays here: a call that can allocate costs ~80 cycles
             # even when it returns at once)
+            sslot = sslot_l[lane]
             if (conductances or scount[g, sslot] != 0 or in_steps[g, 0, 0] == j
                     or in_steps[g, 0, 1] == j or in_steps[g, 1, 0] == j or in_steps[g, 1, 1] == j):
                 sg = _stick_step(sv, sring, scount, in_steps, stick_prm, stick_conn, stick_w,
@@ -763,15 +878,18 @@ def _block_cycle(blk, P, St, In, Out):
             if flush_each and learn[lane]:
                 base = g * n_syn
                 if trig or got0:
-                    _integrate_flat(wf, ctf, hlf, base, n_vt_syn, a_vt[lane, 0], w_min, w_max)
+                    _integrate_flat(wf, ctf, base, n_vt_syn, a_vt[lane, 0] - a_f[lane, 0], w_min,
+                                    w_max)
+                    a_f[lane, 0] = a_vt[lane, 0]
                 if trig or got1:
-                    _integrate_flat(wf, ctf, hlf, base + n_vt_syn, n_vt_syn, a_vt[lane, 1],
-                                    w_min, w_max)
+                    _integrate_flat(wf, ctf, base + n_vt_syn, n_vt_syn,
+                                    a_vt[lane, 1] - a_f[lane, 1], w_min, w_max)
+                    a_f[lane, 1] = a_vt[lane, 1]
             # ---- 5. post spikes arriving at the synapses (emitted d earlier)
             if pcount[g, slot] > 0:
-                _post_arrivals(wf, ctf, hlf, kplus, pring, pcount, g, slot, n_pre, n_a,
-                               a_vt[lane, 0], a_vt[lane, 1], tab[j, FAC], learn[lane], w_min,
-                               w_max)
+                _post_arrivals(wf, ctf, kplus, pring, pcount, g, slot, n_pre, n_a,
+                               a_vt[lane, 0] - a_f[lane, 0], a_vt[lane, 1] - a_f[lane, 1],
+                               tab[j, FAC], learn[lane], w_min, w_max)
         # ---- 6. pre spikes at T_j; action and reward spike counts
         for m in range(n_fired):
             k = fired[m]
@@ -779,8 +897,9 @@ def _block_cycle(blk, P, St, In, Out):
             lane = lane_of[k]
             g = g_lo + lane
             if i < n_pre:
-                _pre_spike(w, ct, hl, kminus, ring, slot, g, i, lane, L, up0, n_a, a_vt[lane, 0],
-                           a_vt[lane, 1], tab[j, DEP], learn[lane], w_min, w_max, two_ch)
+                _pre_spike(w, ct, kminus, ring, slot, g, i, lane, L, up0, n_a,
+                           a_vt[lane, 0] - a_f[lane, 0], a_vt[lane, 1] - a_f[lane, 1],
+                           tab[j, DEP], learn[lane], w_min, w_max, two_ch)
             elif i < rw0:
                 step_cnt[lane, 0 if i < up0 + n_a else 1] += 1
             elif i < rw0 + n_r:
@@ -818,6 +937,12 @@ def _block_cycle(blk, P, St, In, Out):
                     ring[slot, ch_wta, lo + q * L] += x
         # ---- 9. Poisson sources emitted this step (arrive d later)
         hash_now = (gs & 1) == 0 or j == 0
+        if split_on:
+            row = ring[slot, pop_ch[0]]
+            if _source_pop_split(zcv, keyv, thrv, pop_w[0], row, ma, mb, split_off, n_sk, gs,
+                                 hash_now):
+                _source_fix_split(zcv, keybv, thrfv, pop_w[0], lamv, row, ma, mb, split_off, n_sk,
+                                  gs, step0_k, j)
         for pop in range(N_POPS):
             if not pop_on[pop]:
                 continue
@@ -826,9 +951,9 @@ def _block_cycle(blk, P, St, In, Out):
             row = ring[slot, pop_ch[pop]]
             if do_rec:
                 _source_record(zc, key_k, key_big_k, lam_k, w_k, row, rec, lo, hi, gs, j, hash_now,
-                               g_lo, lane_of, neuron_of)
-            elif _source_pop(zc, key_k, thr, w_k, row, lo, hi, gs, hash_now):
-                _source_fix(zc, key_big_k, thr, w_k, lam_k, row, lo, hi, gs)
+                               g_lo, lane_of, neuron_of, step0_k)
+            elif _source_pop(zc, key_k, thr, pop_w[pop], row, lo, hi, gs, hash_now):
+                _source_fix(zc, key_big_k, thr_f, w_k, lam_k, row, lo, hi, gs, step0_k, j)
 
     # ---- end of cycle: flush every synapse, move the reference time to the next cycle
     _flush_tiny(S, two_ch)
@@ -838,11 +963,11 @@ def _block_cycle(blk, P, St, In, Out):
         g = g_lo + lane
         base = g * n_syn
         if learn[lane]:
-            _integrate_flat(wf, ctf, hlf, base, n_vt_syn, a_vt[lane, 0], w_min, w_max)
-            _integrate_flat(wf, ctf, hlf, base + n_vt_syn, n_vt_syn, a_vt[lane, 1], w_min, w_max)
+            _integrate_flat(wf, ctf, base, n_vt_syn, a_vt[lane, 0] - a_f[lane, 0], w_min, w_max)
+            _integrate_flat(wf, ctf, base + n_vt_syn, n_vt_syn, a_vt[lane, 1] - a_f[lane, 1],
+                            w_min, w_max)
         for x in range(base, base + n_syn):
             ctf[x] *= ec_end
-            hlf[x] = 0.0
         for q in range(n_post):
             kminus[g, q] /= tab[last, EXP_P_MINUS]
         for p in range(n_pre):
@@ -862,11 +987,13 @@ def _block_cycle(blk, P, St, In, Out):
 def run_cycle(P, St, In, Out):
     """Every block's cycle, blocks spread over the numba threads (``prange``)."""
     for blk in prange(St.S.shape[0]):
-        _block_cycle(blk, P, St, In, Out)
+        if In.block_on[blk]:
+            _block_cycle(blk, P, St, In, Out)
 
 
 @njit(**NJIT_FLAGS)
 def run_cycle_serial(P, St, In, Out):
     """:func:`run_cycle` on the calling thread (few blocks: no wait for other threads)."""
     for blk in range(St.S.shape[0]):
-        _block_cycle(blk, P, St, In, Out)
+        if In.block_on[blk]:
+            _block_cycle(blk, P, St, In, Out)
