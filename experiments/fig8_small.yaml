@@ -10,6 +10,7 @@ sweep:
   dof: [1, 2, 3, 4, 5, 6]
   train_targets: [1, 3, 5, 10]
   workers: 0
+  seeds_per_task: 3  # the 3 seeds of a cell in one engine: fewer idle SIMD lanes on 2 cores
 evaluation: {learning: frozen, baseline: true, targets: 20}
 runs: {seeds: [0, 1, 2]}
 output: {dir: results/fig8_small, steps_csv: false}
