@@ -514,7 +514,8 @@ def _run_stage(spec, stage: Stage, index: int, networks, arms, targets: TargetSe
     try:
         res = closed_loop(controller, arms, dof, targets, stage.phases, spec.metrics,
                           list(spec.runs.seeds), recorder, state=state, on_step=on_step,
-                          pacer=pacer, stop=stop, on_boundary=on_boundary)
+                          pacer=pacer, stop=stop, on_boundary=on_boundary,
+                          reward_scale_deg=spec.network.reward_scale_deg)
     finally:
         close()
         journal.append(index, recorder)

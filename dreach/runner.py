@@ -353,7 +353,7 @@ def target_row(controller: str, seed: int, phase: Phase, target_id: int, dof: in
 def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: list[Phase],
                 metrics: MetricsSpec, seeds: list[int], recorder: StepLog, *,
                 state: LoopState | None = None, on_step=None, pacer: Pacer | None = None,
-                stop=None, on_boundary=None) -> LoopResult:
+                stop=None, on_boundary=None, reward_scale_deg: float | None = None) -> LoopResult:
     """Run ``phases`` for every run (one arm and seed each) and score every target.
 
     Per cycle: the controller steps the active runs, the arms move (driven joints only), the
@@ -369,6 +369,8 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
         on_step: ``(n_done, step)`` after every cycle (progress). pacer: holds cycles to the clock.
         stop: truthy when the loop should end after the current cycle (a signal arrived).
         on_boundary: ``(state)`` after every cycle in which a run ended a target (checkpoints).
+        reward_scale_deg: graded reward (``network.reward_scale_deg``): a rewarded move's level
+            is min(1, |distance change| / this); None: binary.
     """
     st = state if state is not None else LoopState.start(arms, dof, targets, phases, metrics)
     sched, tracker, q = st.schedule, st.tracker, st.q
@@ -397,7 +399,8 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
             for kind in set(kinds[active].tolist()):
                 rows = active & (kinds == kind)
                 r = compute_reward(kind, st.prev_dist[rows], dist[rows], out.s_up[rows],
-                                   out.s_down[rows])
+                                   out.s_down[rows], graded=reward_scale_deg is not None,
+                                   graded_scale_deg=reward_scale_deg or 1.0)
                 st.reward_up[rows], st.reward_down[rows] = r.reward_up, r.reward_down
             st.prev_dist[:] = dist
             done = tracker.update(mean_over_joints(dist), sigma_over_joints(dist))

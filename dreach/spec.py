@@ -276,7 +276,10 @@ NETWORK_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     # b > 0: co-active synapses that go unrewarded are depressed (dw = c (n - b)); with b = 0
     # every co-active pathway only grows, all four saturate at Wmax and the arm stalls.
-    "dreach": {"synapse": {"b": 0.1}},
+    # reward_scale_deg: the dopamine of a move grows with the distance it gained (full at 3 deg);
+    # binary reward lets the ~100 cycles of oscillation at a reached target (small gains, where
+    # the eligibility of both sensory states overlaps) scramble the learned pathways.
+    "dreach": {"synapse": {"b": 0.1}, "reward_scale_deg": 3.0},
 }
 
 
@@ -317,6 +320,11 @@ class NetworkSpec(_Model):
     wta_weight_pa: float = Field(-30.0, le=0.0, description="up<->down all-to-all inhibition")
     state_drive: PoissonDrive = PoissonDrive(rate_hz=2000.0, weight_pa=50.0)
     reward_drive: PoissonDrive = PoissonDrive(rate_hz=300.0, weight_pa=100.0)
+    reward_scale_deg: float | None = Field(
+        None, gt=0.0,
+        description="graded reward: a rewarded move's dopamine level is min(1, |change of the "
+        "joint's distance| / this); None: every rewarded move the full level (binary)",
+    )
     exploration: PoissonDrive = Field(
         PoissonDrive(rate_hz=2000.0, weight_pa=30.0),
         description="motor babbling: per action population a rate redrawn uniformly in "
