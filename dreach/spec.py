@@ -276,10 +276,11 @@ NETWORK_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     # b > 0: co-active synapses that go unrewarded are depressed (dw = c (n - b)); with b = 0
     # every co-active pathway only grows, all four saturate at Wmax and the arm stalls.
-    # reward_scale_deg: the dopamine of a move grows with the distance it gained (full at 3 deg);
-    # binary reward lets the ~100 cycles of oscillation at a reached target (small gains, where
-    # the eligibility of both sensory states overlaps) scramble the learned pathways.
-    "dreach": {"synapse": {"b": 0.1}, "reward_scale_deg": 3.0},
+    # reward_scale_deg 3 and a gentler reward drive (60 pA, with b halved to keep its share of
+    # the dopamine): the ~100 cycles of oscillation at a reached target earn small, frequent
+    # rewards that otherwise leave the pathways a random snapshot (docs/fig8_analysis.md).
+    "dreach": {"synapse": {"b": 0.05}, "reward_drive": {"rate_hz": 300.0, "weight_pa": 60.0},
+               "reward_scale_deg": 3.0},
 }
 
 
