@@ -4,7 +4,7 @@ With one training target each UR5 joint is only ever asked to move one way from 
 other direction is learned from the overshoots while the arm holds the target. Under the binary
 reward of b = 0.1, 100 pA (the preset before the graded reward) seed 0's joint 4 ended training
 with greater->up 583 and greater->down 664 pA and moved down at 0.16 deg per cycle in the frozen
-test: too slow to reach a test target 100-280 deg away within 1000 cycles (docs/fig8_analysis.md).
+test: too slow for its test targets 139-276 deg away within 1000 cycles (docs/fig8_analysis.md).
 """
 
 from __future__ import annotations
@@ -12,10 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dreach.experiment import fresh_with_weights, load_targets, make_arms, make_networks
+from dreach.policy_probe import probe
 from dreach.reward import compute_reward
-from dreach.results import StepLog
-from dreach.runner import SNNController, closed_loop, train_phases
 from dreach.spec import spec_from_dict
 from tests.tiny import ROOT
 
@@ -23,48 +21,24 @@ from tests.tiny import ROOT
 # k = 10): the slowest joint-direction moved 1.53 deg per cycle; 1.0 leaves room for the probe's
 # 10-cycle average. The old binary preset had 20 of 120 joint policies below 1.0 (seeds 0-19).
 MIN_SPEED_DEG_PER_CYCLE = 1.0
-PROBE_CYCLES = 12
 
 
 def _spec(seeds, over=None):
-    network = {"preset": "dreach", **(over or {})}
     return spec_from_dict({
         "robot": {"kind": "ur5", "dof": 6},
         "dataset": {"train": {"n": 100, "seed": 1, "path": str(ROOT / "data/ur5_train.csv")},
                     "test": {"n": 100, "seed": 2, "path": str(ROOT / "data/ur5_test.csv")}},
-        "network": network,
+        "network": {"preset": "dreach", **(over or {})},
         "schedule": [{"reward": "towards", "targets": 1}],
         "runs": {"seeds": list(seeds)},
         "output": {"steps_csv": False, "plots": False},
     })
 
 
-def _frozen_speeds(spec, seeds):
-    """Train one target, then per run and joint the frozen network's mean move (deg per cycle)
-    from the start pose toward a target 200 deg above (up) and 200 deg below (down)."""
-    dof = spec.robot.dof
-    arms = make_arms(spec, len(seeds))
-    nets = make_networks(spec, list(seeds))
-    res = closed_loop(SNNController(nets), arms, dof, load_targets(spec, "train"), train_phases(spec),
-                      spec.metrics, list(seeds), StepLog(False),
-                      reward_scale_deg=spec.network.reward_scale_deg)
-    assert all(r["reached"] for r in res.target_rows)
-    speeds = []
-    for sign in (+1.0, -1.0):
-        frozen = fresh_with_weights(spec, list(seeds), nets)
-        angle = np.zeros((len(seeds), dof))
-        target = np.full_like(angle, 200.0 * sign)
-        zero = np.zeros_like(angle)
-        moves = [frozen.step(angle, target, zero, zero, np.zeros(len(seeds), dtype=bool)).delta_deg
-                 for _ in range(PROBE_CYCLES)]
-        speeds.append(sign * np.mean(moves[2:], axis=0))  # skip the start-up cycles
-    return np.minimum(*speeds)  # (runs, joints): the slower direction
-
-
 def test_dreach_preset_after_one_target_moves_every_joint_both_ways():
-    seeds = (0, 1, 2)
-    slowest = _frozen_speeds(_spec(seeds), seeds)
-    assert slowest.min() >= MIN_SPEED_DEG_PER_CYCLE, slowest.round(2)
+    p = probe(_spec((0, 1, 2)))
+    assert p.train_reached
+    assert p.slowest_deg.min() >= MIN_SPEED_DEG_PER_CYCLE, p.slowest_deg.round(2)
 
 
 @pytest.mark.parametrize("change_deg, level", [(-0.3, 0.1), (-1.5, 0.5), (-6.0, 1.0), (0.5, 0.0)])
