@@ -1,7 +1,8 @@
 # Quickstart (what `make run` runs): the UR5 with all six joints driven by the network. It learns
 # towards 3 training targets, then is scored on the first 25 targets of the committed test set with
 # learning frozen, beside the classical IK controller. Preset dreach: the paper's values except the
-# dopamine baseline b = 0.1 (with the paper's b = 0 nothing is unlearned: docs/presets.md).
+# dopamine baseline b = 0.05 (with the paper's b = 0 nothing is unlearned) and a graded, gentler
+# reward (docs/presets.md, docs/fig8_analysis.md).
 name: quickstart
 robot:
   kind: ur5
