@@ -471,7 +471,8 @@ def run_in_memory(spec: ExperimentSpec, split_targets: dict, seeds: list[int], n
                 IKController(arms[0].max_step_deg)
             recorder = StepLog(enabled=False)
             res = closed_loop(controller, arms, spec.robot.dof, split_targets[stage.split], stage.phases,
-                              spec.metrics, list(seeds), recorder, stop=stop)
+                              spec.metrics, list(seeds), recorder, stop=stop,
+                              reward_scale_deg=spec.network.reward_scale_deg)
             if res.interrupted:
                 raise TimeoutError(f"stopped during stage {stage.name}")
             targets, _ = recorder.take()
