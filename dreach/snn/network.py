@@ -546,18 +546,21 @@ class JointNetworks:
             if new.shape != shape or new.dtype != dtype:
                 raise WeightsError(f"checkpoint: array {k} has shape {new.shape} {new.dtype}, "
                                    f"expected {shape} {np.dtype(dtype)}")
+        try:  # every check before anything is written: a bad checkpoint leaves the engine as it was
+            cycles = np.asarray(d.get("run_cycles", np.full(self.n_batch, int(np.asarray(d["cycle"])))),
+                                dtype=np.int64).reshape(-1)
+            started = np.asarray(d.get("per_run/started",
+                                       np.full(self.n_batch, bool(np.asarray(d.get("started", True))))),
+                                 dtype=bool).reshape(-1)
+        except (TypeError, ValueError):
+            cycles = started = np.zeros(0)
+        if cycles.shape != (self.n_batch,) or started.shape != (self.n_batch,) or cycles.min() < 0:
+            raise WeightsError(f"checkpoint: run_cycles/started must hold {self.n_batch} values "
+                               f"(cycles integers >= 0)")
         for k in NETWORK_ARRAYS:
             getattr(self, k)[...] = np.asarray(d[k])
         self._networks_to_blocked(np.asarray(d["st"]), self.state.S)
         self._networks_to_blocked(np.asarray(d["ring"]), self.state.ring)
-        cycles = np.asarray(d.get("run_cycles", np.full(self.n_batch, int(np.asarray(d["cycle"])))),
-                            dtype=np.int64).reshape(-1)
-        started = np.asarray(d.get("per_run/started",
-                                   np.full(self.n_batch, bool(np.asarray(d.get("started", True))))),
-                             dtype=bool).reshape(-1)
-        if cycles.shape != (self.n_batch,) or started.shape != (self.n_batch,) or cycles.min() < 0:
-            raise WeightsError(f"checkpoint: run_cycles/started must hold {self.n_batch} values "
-                               f"(cycles >= 0)")
         self.run_cycles[:] = cycles
         self.run_started[:] = started
         self.seeds = np.ascontiguousarray(np.asarray(d["seeds"], dtype=np.uint64))

@@ -96,3 +96,20 @@ def test_odd_steps_per_cycle_fall_back_to_one_engine_per_run():
     eng.step(z, z + 5, z, z, np.ones(2, bool), np.array([True, False]))
     with pytest.raises(Exception, match="different cycles"):
         eng.step(z, z + 5, z, z, np.ones(2, bool))
+
+
+@pytest.mark.parametrize("bad", [np.array([1, 2]), np.array([1, -1, 2]), np.array(["a", "b", "c"])])
+def test_a_checkpoint_with_bad_run_cycles_is_refused_and_changes_nothing(bad):
+    from dreach.exceptions import WeightsError
+
+    net = _net("paper")
+    src = JointNetworks(net, len(SEEDS), N_JOINTS, SEEDS)
+    rs = np.random.default_rng(3)
+    src.step(*_inputs(rs, 0))
+    dst = JointNetworks(net, len(SEEDS), N_JOINTS, [1, 2, 3])
+    before = dst.state_dict()
+    with pytest.raises(WeightsError, match="run_cycles"):
+        dst.load_state_dict({**src.state_dict(), "seeds": dst.seeds, "run_cycles": bad})
+    after = dst.state_dict()
+    for key in before:
+        assert np.array_equal(np.asarray(before[key]), np.asarray(after[key])), key
