@@ -280,6 +280,14 @@ def source_thresholds(lam, out):
         out[k] = s if lam <= 30.0 else out[0]
 
 
+@njit(inline="always", **NJIT_FLAGS)
+def _count_times_w(h, thr, k, wk):
+    """count * wk for the 32-bit hash half h of source k: h > floor(2^32 t) exactly when the
+    uniform h 2^-32 > t, and the selected weights sum to count * wk exactly (w + w + w = 3 w)."""
+    return ((wk if h > thr[0, k] else 0.0) + (wk if h > thr[1, k] else 0.0)
+            + (wk if h > thr[2, k] else 0.0) + (wk if h > thr[3, k] else 0.0))
+
+
 @njit(**NJIT_FLAGS)
 def _source_pop(zc, key, thr, wk, ring_row, lo, hi, gs, hash_now):
     """Phase 9 for the sources of one population in a block (k in [lo, hi)): SIMD loops.
@@ -293,23 +301,19 @@ def _source_pop(zc, key, thr, wk, ring_row, lo, hi, gs, hash_now):
         c2 = np.uint64(gs >> 1) * _GAMMA
         for k in range(np.uint64(lo), np.uint64(hi)):
             zc[k] = mix64(key[k] + c2)
-    # u > t  <=>  z32 > floor(t 2^32) for the 32-bit half z32 of the hash (u = z32 2^-32 and
-    # t 2^32 are exact), so the compares stay in integers: x86 has no SIMD int64 -> float
-    # (the thresholds are uint32, the population's weight one scalar: the loop streams 40 bytes
-    # per source and step, not 64; w + w + w exactly equals 3 w, so the sum of the selected
-    # weights is count * w)
+    # the compares stay in integers (x86 has no SIMD int64 -> float), the thresholds are uint32
+    # and the population's weight one scalar: the loop streams 40 bytes per source and step, not
+    # 64 (one loop per parity keeps the branch out of it)
     n_big = 0
     if (gs & 1) != 0:
         for k in range(np.uint64(lo), np.uint64(hi)):
             h = np.uint32(zc[k] & _LO32)
-            ring_row[k] += ((wk if h > thr[0, k] else 0.0) + (wk if h > thr[1, k] else 0.0)
-                            + (wk if h > thr[2, k] else 0.0) + (wk if h > thr[3, k] else 0.0))
+            ring_row[k] += _count_times_w(h, thr, k, wk)
             n_big += h > thr[3, k]
     else:
         for k in range(np.uint64(lo), np.uint64(hi)):
             h = np.uint32(zc[k] >> _S32)
-            ring_row[k] += ((wk if h > thr[0, k] else 0.0) + (wk if h > thr[1, k] else 0.0)
-                            + (wk if h > thr[2, k] else 0.0) + (wk if h > thr[3, k] else 0.0))
+            ring_row[k] += _count_times_w(h, thr, k, wk)
             n_big += h > thr[3, k]
     return n_big > 0
 
@@ -327,8 +331,7 @@ def _source_pop_split(zc, key, thr, wk, ring_row, ma, mb, off, n, gs, hash_now):
     for k in range(np.uint64(n)):
         z = zc[k]
         h = np.uint32(z & _LO32) if (gs & 1) != 0 else np.uint32(z >> _S32)
-        cw = ((wk if h > thr[0, k] else 0.0) + (wk if h > thr[1, k] else 0.0)
-              + (wk if h > thr[2, k] else 0.0) + (wk if h > thr[3, k] else 0.0))
+        cw = _count_times_w(h, thr, k, wk)
         ring_row[k] += cw * ma[k]
         ring_row[k + np.uint64(off)] += cw * mb[k]
         n_big += h > thr[3, k]

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from dreach.batch import RunNetworks, split_state
+from dreach.exceptions import DreachError
 from dreach.snn.network import JointNetworks
 from dreach.spec import NetworkSpec
 
@@ -82,8 +83,7 @@ def test_a_checkpoint_of_runs_apart_resumes_bit_exactly():
 
 
 def test_odd_steps_per_cycle_fall_back_to_one_engine_per_run():
-    net = _net("paper", **{})
-    d = net.model_dump()
+    d = _net("paper").model_dump()
     d["step_ms"] = 150.1  # 1501 grid steps: runs apart would not share the source-hash parity
     try:
         odd = NetworkSpec.model_validate(d)
@@ -94,7 +94,7 @@ def test_odd_steps_per_cycle_fall_back_to_one_engine_per_run():
     eng = JointNetworks(odd, 2, 1, [0, 1])
     z = np.zeros((2, 1))
     eng.step(z, z + 5, z, z, np.ones(2, bool), np.array([True, False]))
-    with pytest.raises(Exception, match="different cycles"):
+    with pytest.raises(DreachError, match="different cycles"):
         eng.step(z, z + 5, z, z, np.ones(2, bool))
 
 
