@@ -8,6 +8,8 @@ network: {preset: dreach}
 sweep:
   dof: [1, 2, 3, 4, 5, 6]
   train_targets: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
+  workers: 0
+  seeds_per_task: 10  # the 10 seeds of a cell in one engine: fewer idle SIMD lanes on 2 cores
 evaluation: {learning: frozen, baseline: true}
 runs: {seeds: [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]}
 output: {dir: results/fig8, steps_csv: false}
