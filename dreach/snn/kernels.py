@@ -25,6 +25,10 @@ Equations (h = resolution, all times relative to the cycle start T0, T_j = (j + 
   When tau_syn_ex == tau_syn_in (every preset) the two currents obey the same equation and are
   kept as one sum ``I = I_ex + I_in`` (``Params.two_ch`` False): the same law, differing from
   NEST's two-current sum in the last bits only.
+* A neuron type whose only input is its own sources (sensory, reward) is not updated in a cycle
+  in which those sources are off in every lane of the block and its state and pending inputs
+  are all exactly 0 (:func:`_types_on`): its update would be the identity. This holds for the
+  reward neurons through a frozen evaluation (reward ``none``) once their potentials are flushed.
 * Potentials and currents below ``FLUSH_BELOW`` in magnitude are set to 0 every
   ``Params.flush_every`` steps and at the cycle end (never reaching subnormal numbers, on which
   every operation costs ~100 cycles); the VTs' n below ``TINY``.
@@ -463,9 +467,12 @@ def iaf_step_2ch(S, ring, slot, spk, lo, hi, p22, p21ex, p21in, p11ex, p11in, p2
 
 
 @njit(inline="always", **NJIT_FLAGS)
-def _neurons(nprm, type_lo, type_hi, L, two_ch, S, ring, slot, spk):
-    """Phase 1: every iaf neuron of the block, one flat SIMD loop per neuron type."""
+def _neurons(nprm, type_lo, type_hi, L, two_ch, S, ring, slot, spk, type_on):
+    """Phase 1: every iaf neuron of the block, one flat SIMD loop per neuron type (a type whose
+    ``type_on`` is False is at rest with no input: its update is the identity, skipped)."""
     for t in range(N_TYPES):
+        if not type_on[t]:
+            continue
         lo = type_lo[t] * L
         hi = type_hi[t] * L
         if two_ch:
@@ -475,6 +482,36 @@ def _neurons(nprm, type_lo, type_hi, L, two_ch, S, ring, slot, spk):
         else:
             iaf_step(S, ring, slot, spk, lo, hi, nprm[t, P22], nprm[t, P21EX], nprm[t, P11EX],
                      nprm[t, P20IE], nprm[t, THETA], nprm[t, V_RESET], nprm[t, NREF])
+
+
+@njit(**NJIT_FLAGS)
+def _types_on(nprm, type_lo, type_hi, L, S, ring, pop_on, pop_lo):
+    """Which neuron types must be updated this cycle. The sensory and reward neurons' only input
+    is their own Poisson sources, so a type whose sources are all off for the block (rate 0 in
+    every lane) and whose state and pending inputs are all exactly 0, with no constant current
+    and a positive threshold, stays exactly at rest for the whole cycle: skipping its update
+    changes no bit. The action neurons receive synapses and are always updated."""
+    on = np.ones(N_TYPES, dtype=np.bool_)
+    for t in (0, 2):
+        if nprm[t, P20IE] != 0.0 or not nprm[t, THETA] > 0.0:
+            continue
+        quiet = True
+        for pop in range(N_POPS):
+            if pop_on[pop] and type_lo[t] <= pop_lo[pop] < type_hi[t]:
+                quiet = False
+        lo = np.uint64(type_lo[t] * L)
+        hi = np.uint64(type_hi[t] * L)
+        for row in range(S.shape[0]):
+            for k in range(lo, hi):
+                if S[row, k] != 0.0:
+                    quiet = False
+        for a in range(ring.shape[0]):
+            for c in range(ring.shape[1]):
+                for k in range(lo, hi):
+                    if ring[a, c, k] != 0.0:
+                        quiet = False
+        on[t] = not quiet
+    return on
 
 
 @njit(**NJIT_FLAGS)
@@ -783,6 +820,7 @@ def _block_cycle(blk, P, St, In, Out):
                 for x in range(N_THRESH):
                     thr_f[x, k] = t4[x]
                     thr[x, k] = np.uint32(min(math.floor(t4[x] * 4294967296.0), 4294967295.0))
+    pop_on_all = pop_on.copy()  # (pop_on is narrowed below for the split sensory draw)
     pop_ch = np.zeros(N_POPS, dtype=np.int64)
     for pop in range(N_POPS):
         pop_ch[pop] = 0 if (pop_w[pop] >= 0.0 or not two_ch) else 1
@@ -820,6 +858,7 @@ def _block_cycle(blk, P, St, In, Out):
         pop_on[0] = False
         pop_on[1] = False
     split_off = (pop_lo[1] - pop_lo[0]) * L
+    type_on = _types_on(nprm, type_lo, type_hi, L, S, ring, pop_on_all, pop_lo)
 
     n_words = (n_k + 7) // 8
     spk = np.zeros(8 * n_words, dtype=np.bool_)  # padding flags stay False
@@ -842,7 +881,7 @@ def _block_cycle(blk, P, St, In, Out):
                 if sslot_l[lane] == r_stick:
                     sslot_l[lane] = 0
         # ---- 1. neurons
-        _neurons(nprm, type_lo, type_hi, L, two_ch, S, ring, slot, spk)
+        _neurons(nprm, type_lo, type_hi, L, two_ch, S, ring, slot, spk, type_on)
         fcount += 1
         if fcount == flush_every:
             fcount = 0

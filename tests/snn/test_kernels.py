@@ -148,3 +148,51 @@ def test_initial_weights_seeded_and_in_range():
     np.testing.assert_array_equal(a[0], b[0])
     assert not np.array_equal(a[0], a[1])
     assert a.min() >= 10.0 and a.max() <= 40.0
+
+
+def test_update_of_a_neuron_at_rest_without_input_is_the_identity():
+    """What lets the engine skip a quiet type: at V = I = 0, not refractory, no input, every
+    type's update leaves the state exactly 0 and fires nothing."""
+    nets = JointNetworks(NetworkSpec(preset="dreach"), 1, 1, [0])
+    P = nets.params
+    for t in range(K.N_TYPES):
+        S = np.zeros((4, 16))
+        ring = np.zeros((1, 2, 16))
+        spk = np.zeros(16, dtype=np.bool_)
+        p = P.nprm[t]
+        for _ in range(50):
+            K.iaf_step(S, ring, 0, spk, 0, 16, p[K.P22], p[K.P21EX], p[K.P11EX], p[K.P20IE],
+                       p[K.THETA], p[K.V_RESET], p[K.NREF])
+        assert not S.any() and not spk.any()
+
+
+def test_quiet_types_are_those_at_rest_with_every_source_off():
+    """Sensory and reward neurons (whose only input is their sources) are skipped exactly when
+    their sources are off in every lane and their state and pending inputs are all 0."""
+    nets = JointNetworks(NetworkSpec(preset="dreach"), 3, 1, [0, 1, 2])
+    P, St = nets.params, nets.state
+    S, ring = St.S[0].copy(), St.ring[0].copy()
+    L = P.lanes
+    off = np.zeros(K.N_POPS, dtype=np.bool_)
+
+    def on(S, ring, pop_on):
+        return list(K._types_on(P.nprm, P.type_lo, P.type_hi, L, S, ring, pop_on, P.pop_lo))
+
+    assert not S.any() and not ring.any()
+    assert on(S, ring, off) == [False, True, False]  # action neurons always updated
+    for pop, want in ((K.SMALLER, [True, True, False]), (K.REWARD_DOWN, [False, True, True])):
+        pop_on = off.copy()
+        pop_on[pop] = True
+        assert on(S, ring, pop_on) == want
+    k = P.type_lo[2] * L + L - 1  # last lane of the first reward neuron
+    for row in (K.V, K.I_EX, K.REFR):
+        S2 = S.copy()
+        S2[row, k] = 1e-250 if row != K.REFR else 1.0
+        assert on(S2, ring, off) == [False, True, True]
+    ring2 = ring.copy()
+    ring2[ring.shape[0] - 1, 0, k] = 50.0  # a source spike still on its way
+    assert on(S, ring2, off) == [False, True, True]
+    nprm = P.nprm.copy()
+    nprm[2, K.P20IE] = 1e-3  # a constant current moves a neuron at rest
+    assert list(K._types_on(nprm, P.type_lo, P.type_hi, L, S, ring, off, P.pop_lo)) == \
+        [False, True, True]
