@@ -444,6 +444,9 @@ class SweepSpec(_Model):
                                          "longer fails (default: no limit)")
     connect_timeout_s: float = Field(10.0, gt=0.0, le=3600.0, description="wait this long for the "
                                      "dask scheduler")
+    no_worker_timeout_s: float = Field(600.0, gt=0.0, le=7 * 86400.0, description="dask: stop (finished "
+                                       "tasks kept for --resume) once the scheduler has had no worker "
+                                       "for this long")
     keep_weights: bool = Field(False, description="write each cell's trained weights "
                                "(weights/dof{d}_k{k}.npz, all seeds)")
 

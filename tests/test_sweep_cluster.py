@@ -428,3 +428,36 @@ def test_real_cluster_scheduler_killed_is_one_line_exit_2(cluster, tmp_path):
     assert len(lines) == 2 and lines[0].startswith("dask scheduler "), err  # the start line
     assert lines[1].startswith("error: sweep.dask_address tcp://") and "lost the dask scheduler" in lines[1]
     assert "--resume" in lines[1] and _stored(out) >= 1
+
+
+def test_every_worker_gone_while_the_scheduler_runs_is_one_line_exit_2(tmp_path):
+    """The only worker SIGKILLed after a first result: the driver stops after
+    sweep.no_worker_timeout_s without a worker, in one line, and keeps what finished."""
+    (tmp_path / "own").mkdir()
+    c = Cluster(tmp_path / "own")
+    try:
+        worker = c.add_worker()
+        c.wait_workers(1)
+        spec = _spec_dir(tmp_path)
+        out = tmp_path / "out"
+        driver = _driver(spec, out, wait=False, executor="dask", dask_address=c.address,
+                         no_worker_timeout_s=3)
+        try:
+            _wait_for(lambda: _stored(out) >= 1 or driver.poll() is not None, 120, "a first result")
+            worker.send_signal(signal.SIGKILL)
+            worker.wait(timeout=10)
+            t_kill = time.monotonic()
+            _, err = driver.communicate(timeout=120)
+            waited = time.monotonic() - t_kill
+        finally:
+            if driver.poll() is None:
+                driver.kill()
+    finally:
+        c.close()
+    assert driver.returncode == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 2 and lines[0].startswith("dask scheduler "), err  # the start line
+    assert "has had no worker for 3 s" in lines[1] and "--resume" in lines[1], lines[1]
+    assert 3 <= waited < 60, waited
+    assert 1 <= _stored(out) < 8
+    assert _manifest(out)["status"] != "complete"

@@ -34,7 +34,7 @@ __all__ = ["run_sweep", "cell_spec", "fig8_table"]
 
 # sweep fields that say where and how tasks run, not what they compute (ignored by the result key)
 EXECUTION_FIELDS = ("workers", "executor", "dask_address", "seeds_per_task", "retries",
-                    "task_timeout_s", "connect_timeout_s")
+                    "task_timeout_s", "connect_timeout_s", "no_worker_timeout_s")
 
 
 class SweepFailed(DreachError):
@@ -102,7 +102,8 @@ def _executor(sweep: SweepSpec):
     from .executors import DaskExecutor, LocalExecutor
 
     if sweep.executor == "dask":
-        return DaskExecutor(sweep.dask_address, sweep.workers, sweep.retries, sweep.connect_timeout_s)
+        return DaskExecutor(sweep.dask_address, sweep.workers, sweep.retries, sweep.connect_timeout_s,
+                            sweep.no_worker_timeout_s)
     import os
 
     return LocalExecutor(sweep.workers or os.cpu_count() or 1, sweep.retries)

@@ -158,14 +158,22 @@ class SchedulerLost(DreachError):
     """The Dask scheduler went away during the sweep."""
 
 
+class NoWorkers(DreachError):
+    """The Dask scheduler stayed up but had no worker for ``sweep.no_worker_timeout_s``."""
+
+
 class DaskExecutor:
     """A Dask cluster: the scheduler at ``address``, or a local cluster of ``workers`` processes."""
 
     name = "dask"
 
-    def __init__(self, address: str | None, workers: int, retries: int, connect_timeout_s: float) -> None:
+    # how long the driver waits for a result before it asks the scheduler for its workers
+    poll_s = 1.0
+
+    def __init__(self, address: str | None, workers: int, retries: int, connect_timeout_s: float,
+                 no_worker_timeout_s: float = 600.0) -> None:
         self.address, self.workers, self.retries = address, workers, retries
-        self.connect_timeout_s = connect_timeout_s
+        self.connect_timeout_s, self.no_worker_timeout_s = connect_timeout_s, no_worker_timeout_s
         self.client = self.cluster = None
         self.dashboard: str | None = None
         self.seen: dict[str, dict] = {}
@@ -246,6 +254,34 @@ class DaskExecutor:
                              "that it still runs and is reachable; finished tasks are kept: rerun "
                              "with --resume")
 
+    def _no_workers(self) -> NoWorkers:
+        return NoWorkers(f"{self._where()}: the dask scheduler {self.address} has had no worker for "
+                         f"{self.no_worker_timeout_s:g} s (sweep.no_worker_timeout_s); start `dask "
+                         "worker ADDRESS` on the nodes; finished tasks are kept: rerun with --resume")
+
+    def _done_or_idle(self, ac, idle_since: list) -> list:
+        """The futures of ``ac`` (``as_completed``) finished by now, waiting up to ``poll_s`` for
+        one; while none finishes, raise :class:`NoWorkers` once the scheduler has had no worker
+        for ``no_worker_timeout_s`` (``idle_since[0]``: since when, or None)."""
+        import time
+
+        end = time.monotonic() + self.poll_s
+        batch = ac.next_batch(block=False)
+        while not batch and time.monotonic() < end:
+            time.sleep(0.02)
+            batch = ac.next_batch(block=False)
+        if batch:
+            idle_since[0] = None
+            return batch
+        if self.client.scheduler_info().get("workers"):
+            idle_since[0] = None
+        else:
+            now = time.monotonic()
+            idle_since[0] = now if idle_since[0] is None else idle_since[0]
+            if now - idle_since[0] >= self.no_worker_timeout_s:
+                raise self._no_workers()
+        return []
+
     def run(self, payload: dict, tasks: list[Task]) -> Iterator[tuple[Task, dict]]:
         """Submit every task (priority: the given order) and yield results as they arrive."""
         import uuid
@@ -267,32 +303,34 @@ class DaskExecutor:
         try:
             ac = as_completed([submit(t, len(tasks) - i) for i, t in enumerate(tasks)],
                               loop=self.client.loop, raise_errors=False)
-            for fut in ac:
-                task, rank = futures.pop(fut)
-                if fut.status == "finished":
-                    res = fut.result()
-                    if res.get("versions") is not None:
-                        self.seen.setdefault(res["worker"], res["versions"])
-                    yield task, res
-                    continue
-                if fut.status == "cancelled":
-                    raise self._lost(None)
-                exc = fut.exception()
-                if isinstance(exc, (FutureCancelledError, OSError)):
-                    raise self._lost(exc)
-                if isinstance(exc, KilledWorker):
-                    attempts[task] += 1
-                    last = getattr(exc, "last_worker", None)
-                    worker = getattr(last, "address", None) or "a dask worker"
-                    if attempts[task] > self.retries:
-                        yield task, lost_result(task, worker, attempts[task],
-                                                "the scheduler gave up on it after its workers died: "
-                                                "killed, or out of memory?")
-                    else:
-                        ac.add(submit(task, rank))
-                    continue
-                yield task, {"worker": "a dask worker", "versions": None, "wall_s": 0.0,
-                             "error": _short(exc)}
+            idle_since: list = [None]
+            while not ac.is_empty():
+                for fut in self._done_or_idle(ac, idle_since):
+                    task, rank = futures.pop(fut)
+                    if fut.status == "finished":
+                        res = fut.result()
+                        if res.get("versions") is not None:
+                            self.seen.setdefault(res["worker"], res["versions"])
+                        yield task, res
+                        continue
+                    if fut.status == "cancelled":
+                        raise self._lost(None)
+                    exc = fut.exception()
+                    if isinstance(exc, (FutureCancelledError, OSError)):
+                        raise self._lost(exc)
+                    if isinstance(exc, KilledWorker):
+                        attempts[task] += 1
+                        last = getattr(exc, "last_worker", None)
+                        worker = getattr(last, "address", None) or "a dask worker"
+                        if attempts[task] > self.retries:
+                            yield task, lost_result(task, worker, attempts[task],
+                                                    "the scheduler gave up on it after its workers died: "
+                                                    "killed, or out of memory?")
+                        else:
+                            ac.add(submit(task, rank))
+                        continue
+                    yield task, {"worker": "a dask worker", "versions": None, "wall_s": 0.0,
+                                 "error": _short(exc)}
         except (OSError, TimeoutError) as exc:
             raise self._lost(exc) from None
         finally:
