@@ -1,0 +1,105 @@
+"""The paper's four claims about Fig. 8, checked on a sweep's ``fig8.csv`` (SNN rows).
+
+``python -m dreach.sweep.claims RESULTS_DIR`` prints one line per claim: the numbers it rests on
+and whether it holds here. The criteria (the paper states none):
+
+* distance grows with DoF: the mean distance per DoF (averaged over the learned-target counts k)
+  has a Spearman rank correlation with DoF of at least 0.8;
+* distance and σ stay about flat over k: for every DoF, the least-squares line over k changes by
+  at most 15 % of that DoF's mean between the smallest and the largest k (a trend, not the
+  cell-to-cell noise);
+* the SD of the time to reach grows with DoF: as the first claim, on ``steps_sd``;
+* the mean time to reach is smallest around 3-5 learned targets: for a DoF, the smallest mean is
+  at k in 3..5 and lies more than two standard errors (``steps_sd`` / sqrt(targets reached))
+  below the means at the smallest and the largest k.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+FLAT_TREND = 0.15
+RANK_CORR_MIN = 0.8
+MIN_AT = (3, 4, 5)
+
+
+def _spearman(x: np.ndarray, y: np.ndarray) -> float:
+    rx, ry = pd.Series(x).rank().to_numpy(), pd.Series(y).rank().to_numpy()
+    if rx.std() == 0 or ry.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+def check(fig8: pd.DataFrame) -> list[tuple[str, bool, str]]:
+    """(claim, holds, the numbers) for each claim, from the rows of ``fig8.csv``."""
+    snn = fig8[fig8["controller"] == "snn"].sort_values(["dof", "train_targets"])
+    by_dof = snn.groupby("dof")
+    dofs = np.array(sorted(snn["dof"].unique()))
+    out = []
+
+    dist = by_dof["mean_dist_deg"].mean()
+    rho = _spearman(dofs, dist.loc[dofs].to_numpy())
+    slope = float(np.polyfit(dofs, dist.loc[dofs].to_numpy(), 1)[0]) if len(dofs) > 1 else float("nan")
+    out.append(("distance grows with DoF", bool(rho >= RANK_CORR_MIN),
+                f"mean distance per DoF {', '.join(f'{d}: {v:.2f}°' for d, v in dist.items())}; "
+                f"Spearman {rho:.2f}, slope {slope:+.3f}° per DoF"))
+
+    trends = []
+    for col, label in (("mean_dist_deg", "distance"), ("sigma_deg", "σ")):
+        rel = {}
+        for d, cells in by_dof:
+            k, y = cells["train_targets"].to_numpy(float), cells[col].to_numpy(float)
+            mean = y.mean()
+            rel[d] = 0.0 if mean <= 0 or len(k) < 2 else \
+                float(np.polyfit(k, y, 1)[0] * (k.max() - k.min()) / mean)
+        trends.append((label, rel))
+    worst = max(abs(v) for _, rel in trends for v in rel.values())
+    out.append(("distance and σ about flat over the learned targets", bool(worst <= FLAT_TREND),
+                "; ".join(f"{label}: linear trend over the k range per DoF "
+                          f"{', '.join(f'{d}: {100 * v:+.0f} %' for d, v in rel.items())}"
+                          for label, rel in trends)))
+
+    sd = by_dof["steps_sd"].mean()
+    rho_sd = _spearman(dofs, sd.loc[dofs].to_numpy())
+    out.append(("SD of the time to reach grows with DoF", bool(rho_sd >= RANK_CORR_MIN),
+                f"mean SD per DoF {', '.join(f'{d}: {v:.1f}' for d, v in sd.items())} steps; "
+                f"Spearman {rho_sd:.2f}"))
+
+    parts, hold = [], []
+    for d, cells in by_dof:
+        cells = cells.set_index("train_targets")
+        steps = cells["steps_to_reach"]
+        n_reached = (cells["targets"] * cells["reached_pct"] / 100.0).clip(lower=1.0)
+        se = cells["steps_sd"] / np.sqrt(n_reached)
+        k_min = int(steps.idxmin())
+        ends = [k for k in (steps.index.min(), steps.index.max()) if k != k_min]
+        deep = all(steps[k] - steps[k_min] > 2.0 * np.hypot(se[k], se[k_min]) for k in ends)
+        ok = k_min in MIN_AT and deep
+        hold.append(ok)
+        parts.append(f"{d} DoF: min {steps[k_min]:.1f} at k = {k_min} ({'clear' if deep else 'within 2 SE of the ends'}), "
+                     f"range {steps.min():.1f}-{steps.max():.1f}")
+    out.append(("mean time to reach smallest around 3-5 learned targets", bool(hold) and all(hold),
+                f"holds at {sum(hold)} of {len(hold)} DoF; " + "; ".join(parts)))
+    return out
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) != 1:
+        print("usage: python -m dreach.sweep.claims RESULTS_DIR (a sweep's output, with fig8.csv)",
+              file=sys.stderr)
+        return 2
+    path = Path(argv[0]) / "fig8.csv"
+    if not path.is_file():
+        print(f"error: {path}: not found (run the sweep first)", file=sys.stderr)
+        return 2
+    for claim, holds, numbers in check(pd.read_csv(path)):
+        print(f"{'holds' if holds else 'does not hold'}: {claim}: {numbers}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

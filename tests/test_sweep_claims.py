@@ -1,0 +1,43 @@
+"""The paper's Fig. 8 claims, checked on made-up grids where each one holds or fails."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from dreach.sweep.claims import check, main
+
+
+def _grid(dist, sigma, steps, sd, dofs=(1, 2, 3, 4), ks=(1, 3, 5, 10)):
+    rows = [{"controller": c, "dof": d, "train_targets": k, "targets": 1000, "reached_pct": 100.0,
+             "mean_dist_deg": dist(d, k), "sigma_deg": sigma(d, k), "steps_to_reach": steps(d, k),
+             "steps_sd": sd(d, k)} for c in ("snn", "ik") for d in dofs for k in ks]
+    df = pd.DataFrame(rows)
+    df.loc[df["controller"] == "ik", ["mean_dist_deg", "steps_to_reach"]] = 0.0  # ignored
+    return {claim: holds for claim, holds, _ in check(df)}
+
+
+def test_the_paper_s_picture_holds_on_every_claim():
+    got = _grid(dist=lambda d, k: 2.0 + 0.3 * d, sigma=lambda d, k: 1.0 + 0.1 * d,
+                steps=lambda d, k: 150 + 10 * d + (0 if k in (3, 5) else 20),
+                sd=lambda d, k: 20 + 5 * d)
+    assert all(got.values()), got
+
+
+def test_each_claim_fails_where_the_numbers_say_otherwise():
+    got = _grid(dist=lambda d, k: 3.0 - 0.2 * d,  # shrinks with DoF
+                sigma=lambda d, k: 1.0 + 0.1 * k,  # grows with k: not flat
+                steps=lambda d, k: 150 + k,  # smallest at k = 1
+                sd=lambda d, k: 30 - d)  # SD shrinks with DoF
+    assert not any(got.values()), got
+
+
+def test_a_minimum_within_the_noise_is_not_a_minimum():
+    """A dip of 1 step at k = 3 when the standard error is ~1.6 steps (sd 50, 1000 targets)."""
+    got = _grid(dist=lambda d, k: 2.0 + 0.3 * d, sigma=lambda d, k: 1.0,
+                steps=lambda d, k: 160 - (1 if k == 3 else 0), sd=lambda d, k: 50.0)
+    assert not got["mean time to reach smallest around 3-5 learned targets"]
+
+
+def test_cli_needs_a_results_dir_with_fig8_csv(tmp_path, capsys):
+    assert main([str(tmp_path)]) == 2
+    assert "fig8.csv: not found" in capsys.readouterr().err
