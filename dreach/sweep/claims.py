@@ -80,7 +80,8 @@ def check(fig8: pd.DataFrame) -> list[tuple[str, bool, str]]:
         deep = all(steps[k] - steps[k_min] > 2.0 * np.hypot(se[k], se[k_min]) for k in ends)
         ok = k_min in MIN_AT and deep
         hold.append(ok)
-        parts.append(f"{d} DoF: min {steps[k_min]:.1f} at k = {k_min} ({'clear' if deep else 'within 2 SE of the ends'}), "
+        how = "clear" if deep else "within 2 SE of the ends"
+        parts.append(f"{d} DoF: min {steps[k_min]:.1f} at k = {k_min} ({how}), "
                      f"range {steps.min():.1f}-{steps.max():.1f}")
     out.append(("mean time to reach smallest around 3-5 learned targets", bool(hold) and all(hold),
                 f"holds at {sum(hold)} of {len(hold)} DoF; " + "; ".join(parts)))
