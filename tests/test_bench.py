@@ -430,7 +430,11 @@ def test_goals_pass_fail_and_not_measured():
     assert goals["full/snn seconds per cycle at 6 DoF"]["passed"] is False
     assert goals["cost linear in DoF: R^2 of the fit"]["passed"] is not None
     only_small = br.summarize([_row(6, "numba", 1, "snn", 0.002)])["goals"]
-    assert [g["passed"] for g in only_small] == [None] * len(only_small) and len(only_small) == 8
+    assert [g["passed"] for g in only_small] == [None] * len(only_small) and len(only_small) == 9
+    nest_full = _row(1, "nest", 1, "full", 0.06)
+    nest_full.update(start_over_run=1.12, end_over_run=1.4)
+    loop = _goals([nest_full])["NEST closed-loop cycle over nest.Run alone"]
+    assert loop["measured"] == pytest.approx(1.4) and loop["passed"] is False
 
 
 @pytest.mark.parametrize(("rows", "measured", "passed"), [

@@ -175,6 +175,13 @@ def goals(rows: list[dict], series: dict, ratios: list[dict]) -> list[dict]:
     fr = [f["sec_per_cycle"] / s["sec_per_cycle"] for f, s in pairs if f and s]
     out.append(("full/snn seconds per cycle at 6 DoF (max over threads)",
                 max(fr) if fr else None, "<=", 2.0))
+    # NEST's closed loop (generators, Run, spikes, decode, arm, reward) over nest.Run alone
+    nf = [r for r in ok if (r["backend"], r["loop"]) == ("nest", "full")
+          and math.isfinite(r.get("start_over_run", math.nan))
+          and math.isfinite(r.get("end_over_run", math.nan))]
+    out.append(("NEST closed-loop cycle over nest.Run alone (max of the first and last cycles, "
+                "max over rows)", max((max(r["start_over_run"], r["end_over_run"]) for r in nf),
+                                      default=None), "<=", 1.3))
     r2 = [s["fit"]["r2"] for n, s in series.items() if n.startswith("numba/") and s["fit"]]
     out.append(("cost linear in DoF: R^2 of the fit (min over numba series)",
                 min(r2) if r2 else None, ">=", 0.98))
