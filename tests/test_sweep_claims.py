@@ -7,8 +7,8 @@ import pandas as pd
 from dreach.sweep.claims import check, main
 
 
-def _grid(dist, sigma, steps, sd, dofs=(1, 2, 3, 4), ks=(1, 3, 5, 10)):
-    rows = [{"controller": c, "dof": d, "train_targets": k, "targets": 1000, "reached_pct": 100.0,
+def _grid(dist, sigma, steps, sd, dofs=(1, 2, 3, 4), ks=(1, 3, 5, 10), reached=lambda d, k: 100.0):
+    rows = [{"controller": c, "dof": d, "train_targets": k, "targets": 1000, "reached_pct": reached(d, k),
              "mean_dist_deg": dist(d, k), "sigma_deg": sigma(d, k), "steps_to_reach": steps(d, k),
              "steps_sd": sd(d, k)} for c in ("snn", "ik") for d in dofs for k in ks]
     df = pd.DataFrame(rows)
@@ -41,3 +41,29 @@ def test_a_minimum_within_the_noise_is_not_a_minimum():
 def test_cli_needs_a_results_dir_with_fig8_csv(tmp_path, capsys):
     assert main([str(tmp_path)]) == 2
     assert "fig8.csv: not found" in capsys.readouterr().err
+
+
+def test_a_minimum_at_an_end_of_the_range_is_no_dip():
+    """Times rising from the smallest k swept (3): the minimum is at k = 3 but it is no dip."""
+    got = _grid(dist=lambda d, k: 2.0, sigma=lambda d, k: 1.0, steps=lambda d, k: 150 + 10 * k,
+                sd=lambda d, k: 20.0, ks=(3, 5, 10))
+    assert got["mean time to reach smallest around 3-5 learned targets"] is False
+
+
+def test_grids_too_small_or_unreached_are_not_testable():
+    one_k = _grid(dist=lambda d, k: 2.0 + d, sigma=lambda d, k: 1.0, steps=lambda d, k: 150.0,
+                  sd=lambda d, k: 20.0 + d, ks=(3,))
+    assert one_k["distance grows with DoF"] is True
+    assert one_k["distance and σ about flat over the learned targets"] is None
+    assert one_k["mean time to reach smallest around 3-5 learned targets"] is None
+    one_dof = _grid(dist=lambda d, k: 2.0, sigma=lambda d, k: 1.0, steps=lambda d, k: 150.0,
+                    sd=lambda d, k: 20.0, dofs=(6,))
+    assert one_dof["distance grows with DoF"] is None
+    assert one_dof["SD of the time to reach grows with DoF"] is None
+    nan = float("nan")
+    unreached = _grid(dist=lambda d, k: 2.0, sigma=lambda d, k: 1.0,
+                      steps=lambda d, k: nan if d == 2 else 150 + abs(k - 4),
+                      sd=lambda d, k: nan if d == 2 else 1.0,
+                      reached=lambda d, k: 0.0 if d == 2 else 100.0)
+    assert unreached["mean time to reach smallest around 3-5 learned targets"] is True  # 3 DoF left
+    assert unreached["SD of the time to reach grows with DoF"] is None

@@ -34,57 +34,75 @@ def _spearman(x: np.ndarray, y: np.ndarray) -> float:
     return float(np.corrcoef(rx, ry)[0, 1])
 
 
-def check(fig8: pd.DataFrame) -> list[tuple[str, bool, str]]:
-    """(claim, holds, the numbers) for each claim, from the rows of ``fig8.csv``."""
+def check(fig8: pd.DataFrame) -> list[tuple[str, bool | None, str]]:
+    """(claim, holds, the numbers) for each claim, from the rows of ``fig8.csv``; ``holds`` is None
+    where the grid cannot test it (fewer than 3 DoF or 3 learned-target counts, nothing
+    reached)."""
     snn = fig8[fig8["controller"] == "snn"].sort_values(["dof", "train_targets"])
     by_dof = snn.groupby("dof")
     dofs = np.array(sorted(snn["dof"].unique()))
-    out = []
+    n_k = snn["train_targets"].nunique()
+    out: list[tuple[str, bool | None, str]] = []
 
-    dist = by_dof["mean_dist_deg"].mean()
-    rho = _spearman(dofs, dist.loc[dofs].to_numpy())
-    slope = float(np.polyfit(dofs, dist.loc[dofs].to_numpy(), 1)[0]) if len(dofs) > 1 else float("nan")
-    out.append(("distance grows with DoF", bool(rho >= RANK_CORR_MIN),
-                f"mean distance per DoF {', '.join(f'{d}: {v:.2f}°' for d, v in dist.items())}; "
-                f"Spearman {rho:.2f}, slope {slope:+.3f}° per DoF"))
+    def grows(col: str, claim: str, what: str, unit: str, digits: int) -> None:
+        per = by_dof[col].mean()
+        if len(dofs) < 3 or per.isna().any():
+            out.append((claim, None, f"needs 3 or more DoF with values (got {len(dofs)})"))
+            return
+        y = per.loc[dofs].to_numpy()
+        rho = _spearman(dofs, y)
+        slope = float(np.polyfit(dofs, y, 1)[0])
+        out.append((claim, bool(rho >= RANK_CORR_MIN),
+                    f"{what} per DoF {', '.join(f'{d}: {v:.{digits}f}{unit}' for d, v in per.items())}; "
+                    f"Spearman {rho:.2f}, slope {slope:+.3f}{unit} per DoF"))
 
-    trends = []
-    for col, label in (("mean_dist_deg", "distance"), ("sigma_deg", "σ")):
-        rel = {}
-        for d, cells in by_dof:
-            k, y = cells["train_targets"].to_numpy(float), cells[col].to_numpy(float)
-            mean = y.mean()
-            rel[d] = 0.0 if mean <= 0 or len(k) < 2 else \
-                float(np.polyfit(k, y, 1)[0] * (k.max() - k.min()) / mean)
-        trends.append((label, rel))
-    worst = max(abs(v) for _, rel in trends for v in rel.values())
-    out.append(("distance and σ about flat over the learned targets", bool(worst <= FLAT_TREND),
-                "; ".join(f"{label}: linear trend over the k range per DoF "
-                          f"{', '.join(f'{d}: {100 * v:+.0f} %' for d, v in rel.items())}"
-                          for label, rel in trends)))
+    grows("mean_dist_deg", "distance grows with DoF", "mean distance", "°", 2)
 
-    sd = by_dof["steps_sd"].mean()
-    rho_sd = _spearman(dofs, sd.loc[dofs].to_numpy())
-    out.append(("SD of the time to reach grows with DoF", bool(rho_sd >= RANK_CORR_MIN),
-                f"mean SD per DoF {', '.join(f'{d}: {v:.1f}' for d, v in sd.items())} steps; "
-                f"Spearman {rho_sd:.2f}"))
+    claim = "distance and σ about flat over the learned targets"
+    if n_k < 3 or snn.empty:
+        out.append((claim, None, f"needs 3 or more learned-target counts (got {n_k})"))
+    else:
+        trends = []
+        for col, label in (("mean_dist_deg", "distance"), ("sigma_deg", "σ")):
+            rel = {}
+            for d, cells in by_dof:
+                cells = cells.dropna(subset=[col])
+                k, y = cells["train_targets"].to_numpy(float), cells[col].to_numpy(float)
+                mean = y.mean() if len(y) else 0.0
+                rel[d] = 0.0 if mean <= 0 or len(k) < 2 else \
+                    float(np.polyfit(k, y, 1)[0] * (k.max() - k.min()) / mean)
+            trends.append((label, rel))
+        worst = max(abs(v) for _, rel in trends for v in rel.values())
+        out.append((claim, bool(worst <= FLAT_TREND),
+                    "; ".join(f"{label}: linear trend over the k range per DoF "
+                              f"{', '.join(f'{d}: {100 * v:+.0f} %' for d, v in rel.items())}"
+                              for label, rel in trends)))
 
+    grows("steps_sd", "SD of the time to reach grows with DoF", "mean SD", " steps", 1)
+
+    claim = "mean time to reach smallest around 3-5 learned targets"
     parts, hold = [], []
     for d, cells in by_dof:
         cells = cells.set_index("train_targets")
-        steps = cells["steps_to_reach"]
+        steps = cells["steps_to_reach"].dropna()
+        if len(steps) < 3:
+            parts.append(f"{d} DoF: untestable ({len(steps)} learned-target counts with a target reached)")
+            continue
         n_reached = (cells["targets"] * cells["reached_pct"] / 100.0).clip(lower=1.0)
-        se = cells["steps_sd"] / np.sqrt(n_reached)
+        se = (cells["steps_sd"] / np.sqrt(n_reached)).reindex(steps.index)
         k_min = int(steps.idxmin())
-        ends = [k for k in (steps.index.min(), steps.index.max()) if k != k_min]
-        deep = all(steps[k] - steps[k_min] > 2.0 * np.hypot(se[k], se[k_min]) for k in ends)
-        ok = k_min in MIN_AT and deep
-        hold.append(ok)
-        how = "clear" if deep else "within 2 SE of the ends"
+        k_lo, k_hi = int(steps.index.min()), int(steps.index.max())
+        # a dip: lower than both ends by more than 2 standard errors (an end with no SD: unknown)
+        inside = k_lo < k_min < k_hi
+        deep = inside and all(np.isfinite(se[k]) and np.isfinite(se[k_min])
+                              and steps[k] - steps[k_min] > 2.0 * np.hypot(se[k], se[k_min])
+                              for k in (k_lo, k_hi))
+        hold.append(bool(k_min in MIN_AT and deep))
+        how = "a dip" if deep else ("at an end of the range" if not inside else "within 2 SE of the ends")
         parts.append(f"{d} DoF: min {steps[k_min]:.1f} at k = {k_min} ({how}), "
                      f"range {steps.min():.1f}-{steps.max():.1f}")
-    out.append(("mean time to reach smallest around 3-5 learned targets", bool(hold) and all(hold),
-                f"holds at {sum(hold)} of {len(hold)} DoF; " + "; ".join(parts)))
+    out.append((claim, (all(hold) if hold else None),
+                f"holds at {sum(hold)} of {len(hold)} testable DoF; " + "; ".join(parts)))
     return out
 
 
@@ -98,7 +116,8 @@ def main(argv: list[str]) -> int:
         print(f"error: {path}: not found (run the sweep first)", file=sys.stderr)
         return 2
     for claim, holds, numbers in check(pd.read_csv(path)):
-        print(f"{'holds' if holds else 'does not hold'}: {claim}: {numbers}")
+        verdict = {True: "holds", False: "does not hold", None: "not testable"}[holds]
+        print(f"{verdict}: {claim}: {numbers}")
     return 0
 
 

@@ -272,8 +272,13 @@ class DaskExecutor:
             batch = ac.next_batch(block=False)
         if batch:
             idle_since[0] = None
-            return batch
-        if self.client.scheduler_info().get("workers"):
+            # finished results first: a cancelled future later in the batch raises SchedulerLost
+            return sorted(batch, key=lambda f: f.status != "finished")
+        # a direct call (scheduler_info() would answer from a cache when the scheduler is gone):
+        # unreachable -> OSError, no answer -> TimeoutError, both reported as the scheduler lost
+        info = self.client.sync(self.client.scheduler.identity, n_workers=0,
+                                callback_timeout=max(self.connect_timeout_s, 10.0))
+        if info.get("n_workers", len(info.get("workers", {}))):
             idle_since[0] = None
         else:
             now = time.monotonic()
