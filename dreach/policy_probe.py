@@ -4,7 +4,7 @@ Trains a spec's schedule (closed loop, nothing written), then gives every joint'
 fresh state holding the trained weights, a target 200 deg above and then 200 deg below its start,
 learning frozen, and averages its move per cycle. A joint whose slower direction moves it less than
 ~0.5 deg per cycle cannot cover the 100-400 deg of the farthest UR5 test targets within the 1000-cycle timeout
-(docs/fig8_analysis.md). Run: ``python -m dreach.policy_probe SPEC [--per-joint]``.
+(docs/fig8_analysis.md). Run: ``python -m dreach.policy_probe SPEC [--per-joint] [--trace JOINT]``.
 """
 
 from __future__ import annotations
@@ -43,13 +43,34 @@ class Probe(NamedTuple):
         return np.minimum(self.up_deg, self.down_deg)
 
 
-def probe(spec: ExperimentSpec) -> Probe:
-    """Train ``spec``'s schedule for its seeds, then measure every joint's frozen policy."""
+class _Tracing(SNNController):
+    """The controller, keeping per cycle every joint's error (angle - target), the dopamine levels
+    it was given and its four pathway means after the cycle."""
+
+    def __init__(self, networks) -> None:
+        super().__init__(networks)
+        self.trace: list[np.ndarray] = []
+
+    def step(self, active, angle_deg, target_deg, reward_up, reward_down, plastic):
+        out = super().step(active, angle_deg, target_deg, reward_up, reward_down, plastic)
+        pm = pathway_means(np.asarray(self.networks.weights()))
+        self.trace.append(np.concatenate([(angle_deg - target_deg)[..., None], reward_up[..., None],
+                                          reward_down[..., None], pm], axis=-1))
+        return out
+
+
+def probe(spec: ExperimentSpec, trace: list | None = None) -> Probe:
+    """Train ``spec``'s schedule for its seeds, then measure every joint's frozen policy; with
+    ``trace`` (a list), append per training cycle a (runs, joints, 7) array: error [deg], reward
+    up, reward down, the four pathway means [pA]."""
     seeds, dof = list(spec.runs.seeds), spec.robot.dof
     nets = make_networks(spec, seeds)
-    res = closed_loop(SNNController(nets), make_arms(spec, len(seeds)), dof, load_targets(spec, "train"),
+    ctrl = _Tracing(nets) if trace is not None else SNNController(nets)
+    res = closed_loop(ctrl, make_arms(spec, len(seeds)), dof, load_targets(spec, "train"),
                       train_phases(spec), spec.metrics, seeds, StepLog(False),
                       reward_scale_deg=spec.network.reward_scale_deg)
+    if trace is not None:
+        trace.extend(ctrl.trace)
     speeds = []
     for sign in (1.0, -1.0):
         frozen = fresh_with_weights(spec, seeds, nets)
@@ -75,13 +96,27 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m dreach.policy_probe", description=__doc__.splitlines()[0])
     ap.add_argument("spec", help="experiment spec (its robot, network, schedule and runs.seeds)")
     ap.add_argument("--per-joint", action="store_true", help="print every run's joints too")
+    ap.add_argument("--trace", metavar="JOINT", type=int, default=None,
+                    help="print the last --cycles training cycles of joint JOINT (1-based) of the "
+                    "first seed: error, dopamine given, pathway means")
+    ap.add_argument("--cycles", type=int, default=50, help="cycles of --trace (default 50)")
     args = ap.parse_args(argv)
+    trace: list | None = [] if args.trace is not None else None
     try:
         spec = load_spec(args.spec)
-        p = probe(spec)
+        if args.trace is not None and not 1 <= args.trace <= spec.robot.dof:
+            raise DreachError(f"--trace: joint {args.trace} not in 1..{spec.robot.dof}")
+        p = probe(spec, trace)
     except DreachError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if trace:
+        print(f"seed {spec.runs.seeds[0]}, joint {args.trace}, training cycles {len(trace)}: "
+              "cycle, error (deg), dopamine up/down, then smaller->up, smaller->down, greater->up, "
+              "greater->down (pA)")
+        for c in range(max(0, len(trace) - args.cycles), len(trace)):
+            e, ru, rd, *pw = trace[c][0, args.trace - 1]
+            print(f"{c:6d} {e:+8.2f} {ru:4.2f} {rd:4.2f}  " + " ".join(f"{w:5.0f}" for w in pw))
     if args.per_joint:
         for b, seed in enumerate(spec.runs.seeds):
             cells = [f"j{j + 1} {' '.join(f'{w:.0f}' for w in p.pathways_pa[b, j])} | "
