@@ -51,7 +51,10 @@ def test_fig8_is_606_tasks_most_expensive_first_and_the_longest_is_under_1_300_o
     from dreach.spec import load_spec
     from dreach.sweep.tasks import make_tasks
 
-    spec = load_spec(ROOT / "experiments/fig8.yaml")
+    shipped = load_spec(ROOT / "experiments/fig8.yaml")
+    # the shipped grain (10 seeds per task, for 2 cores) and the cluster grain (1 seed per task)
+    assert len(make_tasks(shipped, 100)) == 6 * 10 + 6
+    spec = shipped.model_copy(update={"sweep": shipped.sweep.model_copy(update={"seeds_per_task": 1})})
     tasks = make_tasks(spec, 100)
     assert len(tasks) == 6 * 10 * 10 + 6  # (cell, seed) tasks and the baseline once per DoF
     assert [t.cost for t in tasks] == sorted((t.cost for t in tasks), reverse=True)

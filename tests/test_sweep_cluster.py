@@ -280,7 +280,9 @@ def test_dask_task_whose_workers_die_is_resubmitted_then_reported_in_one_line(tm
         experiment.run_in_memory = die
 
     spec = _spec_dir(tmp_path)
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), \
+    # worker-saturation 1: a worker holds only the task it runs, so its death loses that one alone
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0,
+                          "distributed.scheduler.worker-saturation": 1.0}), \
             LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                          silence_logs=50) as cluster, Client(cluster) as client:
         client.run(deadly)
