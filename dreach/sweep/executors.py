@@ -158,6 +158,10 @@ class SchedulerLost(DreachError):
     """The Dask scheduler went away during the sweep."""
 
 
+# reruns of a task whose finished result was lost with its worker before it was fetched
+MAX_REFETCH = 5
+
+
 class NoWorkers(DreachError):
     """The Dask scheduler stayed up but had no worker for ``sweep.no_worker_timeout_s``."""
 
@@ -298,9 +302,11 @@ class DaskExecutor:
         run_id = uuid.uuid4().hex[:8]
         futures: dict = {}
         attempts: Counter = Counter()
+        refetch: Counter = Counter()  # results lost with their worker before they were fetched
 
         def submit(task: Task, rank: int):
-            key = f"dreach-{task.cell}-s{'_'.join(map(str, task.seeds))}-{run_id}-{attempts[task]}"
+            key = (f"dreach-{task.cell}-s{'_'.join(map(str, task.seeds))}-{run_id}-{attempts[task]}"
+                   f"-{refetch[task]}")
             fut = self.client.submit(run_task, payload, task, key=key, pure=False, priority=rank)
             futures[fut] = (task, rank)
             return fut
@@ -320,6 +326,12 @@ class DaskExecutor:
                         continue
                     if fut.status == "cancelled":
                         raise self._lost(None)
+                    if fut.status != "error" and refetch[task] < MAX_REFETCH:
+                        # "lost": it finished, but its result died with its worker before the
+                        # driver fetched it; the task did not fail, so run it again
+                        refetch[task] += 1
+                        ac.add(submit(task, rank))
+                        continue
                     exc = fut.exception()
                     if isinstance(exc, (FutureCancelledError, OSError)):
                         raise self._lost(exc)
