@@ -79,6 +79,7 @@ MAX_LANES = 16
 V, I_EX, I_IN, REFR = range(4)
 P22, P21EX, P21IN, P11EX, P11IN, P20IE, THETA, V_RESET, NREF = range(9)
 N_TYPES = 3  # sensory, action, reward (one parameter row each)
+T_SENSORY, T_ACTION, T_REWARD = range(N_TYPES)
 # Populations: [smaller, greater, up, down, reward_up, reward_down].
 SMALLER, GREATER, UP, DOWN, REWARD_UP, REWARD_DOWN = range(6)
 N_POPS = 6
@@ -492,7 +493,7 @@ def _types_on(nprm, type_lo, type_hi, L, S, ring, pop_on, pop_lo):
     and a positive threshold, stays exactly at rest for the whole cycle: skipping its update
     changes no bit. The action neurons receive synapses and are always updated."""
     on = np.ones(N_TYPES, dtype=np.bool_)
-    for t in (0, 2):
+    for t in (T_SENSORY, T_REWARD):
         if nprm[t, P20IE] != 0.0 or not nprm[t, THETA] > 0.0:
             continue
         quiet = True

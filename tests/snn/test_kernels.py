@@ -184,7 +184,7 @@ def test_quiet_types_are_those_at_rest_with_every_source_off():
         pop_on = off.copy()
         pop_on[pop] = True
         assert on(S, ring, pop_on) == want
-    k = P.type_lo[2] * L + L - 1  # last lane of the first reward neuron
+    k = P.type_lo[K.T_REWARD] * L + L - 1  # last lane of the first reward neuron
     for row in (K.V, K.I_EX, K.REFR):
         S2 = S.copy()
         S2[row, k] = 1e-250 if row != K.REFR else 1.0
@@ -193,6 +193,6 @@ def test_quiet_types_are_those_at_rest_with_every_source_off():
     ring2[ring.shape[0] - 1, 0, k] = 50.0  # a source spike still on its way
     assert on(S, ring2, off) == [False, True, True]
     nprm = P.nprm.copy()
-    nprm[2, K.P20IE] = 1e-3  # a constant current moves a neuron at rest
+    nprm[K.T_REWARD, K.P20IE] = 1e-3  # a constant current moves a neuron at rest
     assert list(K._types_on(nprm, P.type_lo, P.type_hi, L, S, ring, off, P.pop_lo)) == \
         [False, True, True]
