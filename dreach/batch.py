@@ -113,9 +113,10 @@ class RunNetworks:
         """One cycle of every active run; inactive runs return zero counts."""
         b_, j_ = self.n_batch, self.n_joints
         active = np.ones(b_, dtype=bool) if active is None else np.asarray(active, dtype=bool)
-        plastic = np.asarray(plastic, dtype=bool)
+        plastic = np.asarray(plastic, dtype=bool)  # (B,) or per joint (B, J)
         if self.shared is not None:
-            return self.shared.step(angle_deg, target_deg, reward_up, reward_down, plastic & active,
+            on = active if plastic.ndim == 1 else active[:, None]
+            return self.shared.step(angle_deg, target_deg, reward_up, reward_down, plastic & on,
                                     active)
         s_up = np.zeros((b_, j_), dtype=np.int64)
         s_down = np.zeros((b_, j_), dtype=np.int64)

@@ -91,7 +91,8 @@ class Controller(Protocol):
 
     def step(self, active: np.ndarray, angle_deg: np.ndarray, target_deg: np.ndarray,
              reward_up: np.ndarray, reward_down: np.ndarray, plastic: np.ndarray) -> StepOut:
-        """Args: active, plastic: (B,) bool; the others (B, dof) in [deg] or dopamine levels."""
+        """Args: active: (B,) bool; plastic: (B,) or per joint (B, dof) bool; the others
+        (B, dof) in [deg] or dopamine levels."""
 
 
 class SNNController:
@@ -118,7 +119,9 @@ class SNNController:
         if isinstance(self.networks, RunNetworks):
             res = self.networks.step(angle_deg, target_deg, reward_up, reward_down, plastic, active)
         else:
-            res = self.networks.step(angle_deg, target_deg, reward_up, reward_down, plastic & active)
+            act = np.asarray(active, dtype=bool)
+            res = self.networks.step(angle_deg, target_deg, reward_up, reward_down,
+                                     plastic & (act if np.ndim(plastic) == 1 else act[:, None]))
         if log_weights:
             w_up, w_down = self.networks.weight_means()
         else:
@@ -259,6 +262,7 @@ class LoopState:
     prev_dist: np.ndarray  # (B, dof) distance before the last move [deg]
     reward_up: np.ndarray  # (B, dof) dopamine for the next cycle
     reward_down: np.ndarray
+    joint_tracker: ReachTracker  # the reach rules on each joint's own distance, (B * dof) runs
     step: int = 0
     ARRAYS = ("q", "target_full", "target_ix", "prev_dist", "reward_up", "reward_down")
 
@@ -269,7 +273,7 @@ class LoopState:
         n, n_full = len(arms), arms[0].n_joints
         st = cls(Schedule(phases, n), ReachTracker(n, metrics), np.array([a.reset() for a in arms]),
                  np.zeros((n, n_full)), np.zeros(n, dtype=np.int64), np.zeros((n, dof)),
-                 np.zeros((n, dof)), np.zeros((n, dof)))
+                 np.zeros((n, dof)), np.zeros((n, dof)), ReachTracker(n * dof, metrics))
         for b in range(n):
             st.set_target(b, arms, targets)
         return st
@@ -286,7 +290,12 @@ class LoopState:
         self.prev_dist[b] = np.abs(self.q[b, :dof] - self.target_full[b, :dof])
         self.reward_up[b] = self.reward_down[b] = 0.0
         self.schedule.step_in_target[b] = 0
-        self.tracker.restart(self._only(b), self.schedule.phase(b).goal)
+        self.restart_trackers(b, self.schedule.phase(b).goal)
+
+    def restart_trackers(self, b: int, goal: str) -> None:
+        """Run ``b``'s arm tracker and its joints' trackers start counting a target afresh."""
+        self.tracker.restart(self._only(b), goal)
+        self.joint_tracker.restart(np.repeat(self._only(b), self.prev_dist.shape[1]), goal)
 
     def end_phase(self, b: int) -> bool:
         """Run ``b`` leaves its phase (a reward earned under it is not delivered); False if done."""
@@ -302,6 +311,7 @@ class LoopState:
         d["loop/step"] = np.array(self.step, dtype=np.int64)
         d.update({f"schedule/{k}": v for k, v in self.schedule.state_dict().items()})
         d.update({f"tracker/{k}": v for k, v in self.tracker.state_dict().items()})
+        d.update({f"joint_tracker/{k}": v for k, v in self.joint_tracker.state_dict().items()})
         return d
 
     @classmethod
@@ -313,8 +323,9 @@ class LoopState:
             getattr(st, k)[...] = np.asarray(d[f"loop/{k}"])
         st.step = int(np.asarray(d["loop/step"]))
         st.schedule.load_state_dict({k: d[f"schedule/{k}"] for k in Schedule.ARRAYS})
-        st.tracker.load_state_dict({k.removeprefix("tracker/"): v for k, v in d.items()
-                                    if k.startswith("tracker/")})
+        for name in ("tracker", "joint_tracker"):
+            getattr(st, name).load_state_dict({k.removeprefix(f"{name}/"): v for k, v in d.items()
+                                               if k.startswith(f"{name}/")})
         for b, arm in enumerate(arms):
             arm.set_joint_angles_deg(st.q[b])
             arm.show_target(targets.pos_m[st.target_ix[b]], targets.quat_xyzw[st.target_ix[b]])
@@ -353,7 +364,8 @@ def target_row(controller: str, seed: int, phase: Phase, target_id: int, dof: in
 def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: list[Phase],
                 metrics: MetricsSpec, seeds: list[int], recorder: StepLog, *,
                 state: LoopState | None = None, on_step=None, pacer: Pacer | None = None,
-                stop=None, on_boundary=None, reward_scale_deg: float | None = None) -> LoopResult:
+                stop=None, on_boundary=None, reward_scale_deg: float | None = None,
+                rest_after_hold: bool = False) -> LoopResult:
     """Run ``phases`` for every run (one arm and seed each) and score every target.
 
     Per cycle: the controller steps the active runs, the arms move (driven joints only), the
@@ -371,6 +383,9 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
         on_boundary: ``(state)`` after every cycle in which a run ended a target (checkpoints).
         reward_scale_deg: graded reward (``network.reward_scale_deg``): a rewarded move's level
             is min(1, |distance change| / this); None: binary.
+        rest_after_hold: a joint whose own distance has met the reach criterion (held
+            ``metrics.hold_steps``, counted as for the arm) learns no more until its run's next
+            target (``network.rest_after_hold``); the joint trackers are counted either way.
     """
     st = state if state is not None else LoopState.start(arms, dof, targets, phases, metrics)
     sched, tracker, q = st.schedule, st.tracker, st.q
@@ -380,8 +395,10 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
             active = ~sched.finished
             kinds = sched.rewards()
             target = st.target_full[:, :dof]
-            out = controller.step(active, q[:, :dof], target, st.reward_up, st.reward_down,
-                                  active & (kinds != "none"))
+            plastic = active & (kinds != "none")
+            if rest_after_hold:  # per joint: a joint that has held its target keeps its weights
+                plastic = plastic[:, None] & ~st.joint_tracker.reached.reshape(len(q), dof)
+            out = controller.step(active, q[:, :dof], target, st.reward_up, st.reward_down, plastic)
             for b in np.flatnonzero(active):
                 cmd = q[b].copy()
                 cmd[:dof] += out.delta_deg[b]
@@ -404,6 +421,7 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
                 st.reward_up[rows], st.reward_down[rows] = r.reward_up, r.reward_down
             st.prev_dist[:] = dist
             done = tracker.update(mean_over_joints(dist), sigma_over_joints(dist))
+            st.joint_tracker.update(dist.reshape(-1))
             boundary = False
             for b in np.flatnonzero(active):
                 target_done = bool(done[b])
@@ -424,7 +442,7 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
                 if target_done:
                     st.set_target(b, arms, targets)
                 elif phase_over:  # the cut target carries on into the next phase
-                    tracker.restart(st._only(b), sched.phase(b).goal)
+                    st.restart_trackers(b, sched.phase(b).goal)
                     sched.step_in_target[b] = 0
             st.step += 1
             result.steps += 1

@@ -107,3 +107,55 @@ def test_pacer_holds_cycles_to_the_wall_clock_and_counts_overruns():
     stats = pacer.stats()
     assert stats["cycles"] == 4 and stats["overruns"] == 1
     assert abs(stats["max_late_ms"] - 50.0) < 1e-6
+
+
+class Recording(Frozen):
+    """A frozen arm that keeps the plastic flags the loop passed in every cycle."""
+
+    def __init__(self):
+        self.plastic = []
+
+    def step(self, active, angle, target, r_up, r_down, plastic):
+        self.plastic.append(np.array(plastic, copy=True))
+        return super().step(active, angle, target, r_up, r_down, plastic)
+
+
+def _rest_flags(phases, q_targets, rest_after_hold=True, metrics=None):
+    """The plastic flags of a 2-joint arm that never moves, its targets given from its start."""
+    arms = _arms(1, dof=2)
+    start = arms[0].reset()
+    targets = _targets([[start[0] + a, start[1] + b] for a, b in q_targets])
+    ctrl = Recording()
+    res = closed_loop(ctrl, arms, 2, targets, phases, metrics or MetricsSpec(), [0],
+                      StepLog(enabled=False), rest_after_hold=rest_after_hold)
+    return np.array(ctrl.plastic)[:, 0], res
+
+
+def test_rest_after_hold_freezes_a_joint_once_it_held_its_own_target():
+    """Joint 1 sits 4.9 deg from its target (at goal, below reach_deg 5), joint 2 30 deg away (the
+    arm's mean 17.45 is off target): joint 1 learns for its 100 held steps, then rests until the
+    next target; joint 2 learns throughout. Without the rule nothing rests."""
+    metrics = MetricsSpec(timeout_steps=150)
+    flags, res = _rest_flags([Phase("p", "towards", "towards", targets=2)], [(4.9, 30.0), (40, 30)],
+                             metrics=metrics)
+    assert flags.shape == (300, 2) and [r["reached"] for r in res.target_rows] == [0, 0]
+    # cycle k is stepped with the trackers of k steps: joint 1's 100th held step is step 100
+    assert flags[:100, 0].all() and not flags[100:150, 0].any()
+    assert flags[150:, 0].all()  # the next target: 40 deg away, learning again
+    assert flags[:, 1].all()
+    flags, _ = _rest_flags([Phase("p", "towards", "towards", targets=2)], [(4.9, 30.0), (40, 30)],
+                           rest_after_hold=False, metrics=metrics)
+    assert flags.shape == (300,) and flags.all()
+
+
+def test_rest_after_hold_under_away_and_none():
+    """Goal away: a joint beyond away_deg (120) holds its goal and rests after 100 steps; exactly
+    5.0 deg is not at a towards goal (strict, as the metric); reward none learns nothing."""
+    metrics = MetricsSpec(timeout_steps=150)
+    flags, _ = _rest_flags([Phase("p", "away", "away", steps=150)], [(150.0, 3.0)], metrics=metrics)
+    assert flags[:100, 0].all() and not flags[100:, 0].any() and flags[:, 1].all()
+    flags, _ = _rest_flags([Phase("p", "towards", "towards", steps=150)], [(5.0, -30.0)],
+                           metrics=metrics)
+    assert flags.all()
+    flags, _ = _rest_flags([Phase("p", "none", "towards", steps=20)], [(1.0, 1.0)])
+    assert not flags.any()

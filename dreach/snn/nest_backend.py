@@ -284,7 +284,7 @@ class NestJointNetworks:
         counts = rng.draw_source_counts(a.seeds, a.n_joints, self.cycle, a.n_steps, lam,
                                         a.pop_sizes)
         self._set_generators(counts, in_steps)
-        self._set_frozen(~np.repeat(pl, self.n_joints))
+        self._set_frozen(~pl)  # (G,): per joint network
         nest.Prepare()
         t0 = time.perf_counter()
         nest.Run(self.net.step_ms)

@@ -350,10 +350,12 @@ class JointNetworks:
                 raise DreachError(f"JointNetworks.step: {name} must lie in [0, 1]")
             out.append(arr)
         pl = np.asarray(plastic)
-        if pl.shape != (self.n_batch,):
-            raise DreachError(
-                f"JointNetworks.step: plastic must have shape ({self.n_batch},), got {pl.shape}")
-        out.append(np.ascontiguousarray(pl.astype(np.bool_)))
+        if pl.shape == (self.n_batch,):
+            pl = np.repeat(pl[:, None], self.n_joints, axis=1)
+        if pl.shape != shape:
+            raise DreachError(f"JointNetworks.step: plastic must have shape ({self.n_batch},) or "
+                              f"{shape}, got {pl.shape}")
+        out.append(np.ascontiguousarray(pl.astype(np.bool_).reshape(-1)))
         return out
 
     def input_steps(self, angle_deg: np.ndarray, target_deg: np.ndarray) -> np.ndarray:
@@ -393,7 +395,8 @@ class JointNetworks:
         Args:
             angle_deg, target_deg, reward_up, reward_down: float (n_batch, n_joints); rewards
                 in [0, 1].
-            plastic: bool (n_batch,); False freezes that run's weights exactly (traces evolve).
+            plastic: bool (n_batch,) per run or (n_batch, n_joints) per joint network; False
+                freezes that network's weights exactly (traces evolve).
             active: bool (n_batch,) or None (all): only these runs advance; the others keep their
                 state and cycle counter untouched and return zero counts.
             record_inputs: keep the drawn source counts and subtract-block kicks in ``last_inputs``.
@@ -435,7 +438,7 @@ class JointNetworks:
             nspk=np.zeros((gp, self.n_iaf + K.N_STICK), dtype=np.int64), rec=rec, rec_spk=rec_spk)
         cin = K.CycleIn(cycles=cycles_g, block_on=block_on, seeds=self._seeds_g,
                         joints=self._joints_g,
-                        plastic=_pad(np.repeat(pl, J), gp, False),
+                        plastic=_pad(pl, gp, False),
                         lam=_pad(lam, gp, 0.0), in_steps=_pad(in_steps, gp, -1))
         # threads only pay off with several networks per thread; a parallel region also waits for
         # every thread, which costs scheduler time slices on a loaded machine

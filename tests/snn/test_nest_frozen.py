@@ -52,6 +52,38 @@ def test_frozen_cycles_hold_nest_weights_bit_for_bit_and_match_the_engine(preset
     assert np.abs(nst.weights() - nb.NestJointNetworks(net, 2, 1, [3, 8]).weights()).max() > 1.0
 
 
+def test_frozen_per_joint_matches_the_engine():
+    """1 run x 2 joints, 48 cycles, each joint learning and freezing on its own (the flags of
+    ``network.rest_after_hold``): the frozen joint's NEST weights stay exactly still, and every
+    weight agrees with the engine's."""
+    net = NetworkSpec(preset="dreach")
+    eng = JointNetworks(net, 1, 2, [6])
+    nst = nb.NestJointNetworks(net, 1, 2, [6])
+    rs = np.random.default_rng(9)
+    shape = (1, 2)
+    ang_e, ang_n = np.zeros(shape), np.zeros(shape)
+    target = np.array([[35.0, -20.0]])
+    w_prev = nst.weights()
+    frozen_joint_cycles = 0
+    for c in range(48):
+        pl = np.array([[c % 16 < 8, (c + 5) % 16 < 8]])
+        r_up = (rs.random(shape) < 0.5).astype(float)
+        r_dn = (rs.random(shape) < 0.3).astype(float)
+        a = eng.step(ang_e, target, r_up, r_dn, pl)
+        b = nst.step(ang_n, target, r_up, r_dn, pl)
+        np.testing.assert_array_equal(eng.population_counts(), nst.population_counts(),
+                                      err_msg=f"cycle {c}")
+        w = nst.weights()
+        for joint in np.flatnonzero(~pl[0]):
+            frozen_joint_cycles += 1
+            np.testing.assert_array_equal(w[0, joint], w_prev[0, joint], err_msg=f"cycle {c}")
+        np.testing.assert_allclose(w, eng.weights(), rtol=0, atol=W_ATOL_PA, err_msg=f"cycle {c}")
+        w_prev = w
+        ang_e, ang_n = ang_e + a.delta_deg, ang_n + b.delta_deg
+    assert frozen_joint_cycles == 48
+    assert np.abs(nst.weights() - nb.NestJointNetworks(net, 1, 2, [6]).weights()).max() > 1.0
+
+
 def test_carried_dopamine_trace_is_nest_own_n():
     """nest_dopamine_trace, fed the reward arrivals, gives the synapses' n bit for bit, also after
     a frozen block (where the backend writes it back into the synapses)."""

@@ -25,7 +25,7 @@ def _drive(eng: JointNetworks, n_cycles: int, reward: float = 1.0, plastic=True,
         target = np.full(shape, 40.0 if (c // 10) % 2 == 0 else -40.0)
         r_up = reward * (rs.random(shape) < 0.5)
         r_dn = reward * (rs.random(shape) < 0.5)
-        pl = np.full(eng.n_batch, plastic, dtype=bool)
+        pl = np.full(eng.n_batch, plastic, dtype=bool) if np.ndim(plastic) == 0 else plastic
         res = eng.step(angle, target, r_up, r_dn, pl)
         angle = angle + res.delta_deg
         out.append(res)
@@ -65,6 +65,28 @@ def test_plastic_false_freezes_weights_bit_for_bit():
     _drive(learning, 20, plastic=True)
     np.testing.assert_array_equal(frozen.weights(), w0)
     assert np.abs(learning.weights() - w0).max() > 10.0
+
+
+def test_plastic_per_joint_freezes_only_that_joint():
+    """plastic (n_batch, n_joints): each joint network behaves bit for bit as in a twin where
+    every joint has its flag (the networks of one run share nothing)."""
+    mixed = JointNetworks(NetworkSpec(preset="dreach"), 2, 2, [3, 4])
+    frozen = JointNetworks(NetworkSpec(preset="dreach"), 2, 2, [3, 4])
+    learning = JointNetworks(NetworkSpec(preset="dreach"), 2, 2, [3, 4])
+    w0 = mixed.weights()
+    flags = np.array([[False, True], [True, False]])
+    a = _drive(mixed, 20, plastic=flags)
+    b = _drive(frozen, 20, plastic=False)
+    c = _drive(learning, 20, plastic=True)
+    w = mixed.weights()
+    for run, joint in zip(*np.nonzero(~flags), strict=True):
+        np.testing.assert_array_equal(w[run, joint], w0[run, joint])
+        np.testing.assert_array_equal(w[run, joint], frozen.weights()[run, joint])
+        assert [r.s_up[run, joint] for r in a] == [r.s_up[run, joint] for r in b]
+    for run, joint in zip(*np.nonzero(flags), strict=True):
+        np.testing.assert_array_equal(w[run, joint], learning.weights()[run, joint])
+        assert [r.s_down[run, joint] for r in a] == [r.s_down[run, joint] for r in c]
+        assert np.abs(w[run, joint] - w0[run, joint]).max() > 10.0
 
 
 def test_extreme_inputs_stay_finite_and_bounded():
