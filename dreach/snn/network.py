@@ -132,11 +132,16 @@ def encode_steps(net: NetworkSpec, angle_deg: np.ndarray) -> np.ndarray:
     return np.rint((s.t_min_ms + x * s.t_cod_ms) / net.resolution_ms).astype(np.int64)
 
 
+# Fields of the closed loop's learning rules, not of the network: weights trained under one
+# setting are the same network's weights under another.
+LOOP_RULE_FIELDS = ("backend", "preset", "reward_scale_deg", "rest_after_hold")
+
+
 def spec_fingerprint(net: NetworkSpec) -> str:
-    """The spec fields the engine's state depends on (all but backend/preset), as JSON."""
+    """The spec fields the engine's state depends on (all but LOOP_RULE_FIELDS), as JSON."""
     d = net.model_dump(mode="json")
-    d.pop("backend", None)
-    d.pop("preset", None)
+    for key in LOOP_RULE_FIELDS:
+        d.pop(key, None)
     return json.dumps(d, sort_keys=True)
 
 
