@@ -4,16 +4,20 @@ from __future__ import annotations
 
 import pandas as pd
 
-from dreach.sweep.claims import check, main
+from dreach.sweep.claims import check, main, markdown_tables
 
 
-def _grid(dist, sigma, steps, sd, dofs=(1, 2, 3, 4), ks=(1, 3, 5, 10), reached=lambda d, k: 100.0):
+def _frame(dist, sigma, steps, sd, dofs=(1, 2, 3, 4), ks=(1, 3, 5, 10), reached=lambda d, k: 100.0):
     rows = [{"controller": c, "dof": d, "train_targets": k, "targets": 1000, "reached_pct": reached(d, k),
              "mean_dist_deg": dist(d, k), "sigma_deg": sigma(d, k), "steps_to_reach": steps(d, k),
              "steps_sd": sd(d, k)} for c in ("snn", "ik") for d in dofs for k in ks]
     df = pd.DataFrame(rows)
     df.loc[df["controller"] == "ik", ["mean_dist_deg", "steps_to_reach"]] = 0.0  # ignored
-    return {claim: holds for claim, holds, _ in check(df)}
+    return df
+
+
+def _grid(*args, **kw):
+    return {claim: holds for claim, holds, _ in check(_frame(*args, **kw))}
 
 
 def test_the_paper_s_picture_holds_on_every_claim():
@@ -67,3 +71,23 @@ def test_grids_too_small_or_unreached_are_not_testable():
                       reached=lambda d, k: 0.0 if d == 2 else 100.0)
     assert unreached["mean time to reach smallest around 3-5 learned targets"] is True  # 3 DoF left
     assert unreached["SD of the time to reach grows with DoF"] is None
+
+
+def test_markdown_tables_of_the_grid(tmp_path, capsys):
+    """Three tables, DoF down and k across; a cell below 95 % in bold; IK per DoF beside; the CLI
+    prints them before the claims with --tables."""
+    df = _frame(dist=lambda d, k: 2.0 + 0.25 * d, sigma=lambda d, k: 1.5, steps=lambda d, k: 150.0 + d,
+                sd=lambda d, k: 28.4, dofs=(1, 2), ks=(1, 10),
+                reached=lambda d, k: 90.0 if (d, k) == (2, 10) else 100.0)
+    df.loc[df["controller"] == "ik", "steps_to_reach"] = 104.6
+    text = markdown_tables(df)
+    lines = text.splitlines()
+    assert "| DoF | k = 1 | 10 | IK |" in lines
+    assert "| 2 | 100 | **90** | 100 |" in lines
+    assert "| 1 | 2.25 ± 1.50 | 2.25 ± 1.50 |" in lines
+    assert "| 2 | 152 ± 28 | 152 ± 28 | 105 |" in lines
+    df.to_csv(tmp_path / "fig8.csv", index=False)
+    assert main([str(tmp_path), "--tables"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("Reached (%):")
+    assert out.index("Steps to reach") < out.index(": distance grows with DoF:")

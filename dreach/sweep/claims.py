@@ -1,7 +1,9 @@
 """The paper's four claims about Fig. 8, checked on a sweep's ``fig8.csv`` (SNN rows).
 
 ``python -m dreach.sweep.claims RESULTS_DIR`` prints one line per claim: the numbers it rests on
-and whether it holds here. The criteria (the paper states none):
+and whether it holds here; with ``--tables`` first the grid as three Markdown tables (reached,
+distance ± σ, steps to reach ± SD, the IK baseline beside them), as the README shows them.
+The criteria (the paper states none):
 
 * distance grows with DoF: the mean distance per DoF (averaged over the learned-target counts k)
   has a Spearman rank correlation with DoF of at least 0.8;
@@ -106,15 +108,53 @@ def check(fig8: pd.DataFrame) -> list[tuple[str, bool | None, str]]:
     return out
 
 
+def markdown_tables(fig8: pd.DataFrame, goal_pct: float = 95.0) -> str:
+    """The grid of ``fig8.csv`` as three Markdown tables, DoF down and learned targets k across:
+    reached (%, cells below ``goal_pct`` in bold; IK per DoF beside), mean distance ± σ (deg),
+    mean steps to reach ± SD (IK beside)."""
+    snn = fig8[fig8["controller"] == "snn"].set_index(["dof", "train_targets"]).sort_index()
+    ik = fig8[fig8["controller"] == "ik"].groupby("dof").first()
+    dofs = sorted(snn.index.get_level_values(0).unique())
+    ks = sorted(snn.index.get_level_values(1).unique())
+
+    def table(title: str, cell, ik_cell=None) -> list[str]:
+        head = ["DoF", *[f"k = {k}" if i == 0 else str(k) for i, k in enumerate(ks)]]
+        head += ["IK"] if ik_cell else []
+        lines = [title, "", "| " + " | ".join(head) + " |",
+                 "|" + "|".join("---:" for _ in head) + "|"]
+        for d in dofs:
+            row = [str(d), *[cell(snn.loc[(d, k)]) if (d, k) in snn.index else "–" for k in ks]]
+            row += [ik_cell(ik.loc[d]) if d in ik.index else "–"] if ik_cell else []
+            lines.append("| " + " | ".join(row) + " |")
+        return [*lines, ""]
+
+    def pct(r) -> str:
+        v = float(r["reached_pct"])
+        text = f"{v:.0f}" if v == round(v) else f"{v:.1f}"
+        return f"**{text}**" if v < goal_pct else text
+
+    out = table("Reached (%):", pct, pct)
+    out += table("Mean distance ± σ over the joints (deg, at each target's last step):",
+                 lambda r: f"{r['mean_dist_deg']:.2f} ± {r['sigma_deg']:.2f}")
+    out += table("Steps to reach ± SD (150 ms each):",
+                 lambda r: f"{r['steps_to_reach']:.0f} ± {r['steps_sd']:.0f}",
+                 lambda r: f"{r['steps_to_reach']:.0f}")
+    return "\n".join(out)
+
+
 def main(argv: list[str]) -> int:
+    tables = "--tables" in argv
+    argv = [a for a in argv if a != "--tables"]
     if len(argv) != 1:
-        print("usage: python -m dreach.sweep.claims RESULTS_DIR (a sweep's output, with fig8.csv)",
-              file=sys.stderr)
+        print("usage: python -m dreach.sweep.claims RESULTS_DIR [--tables] (a sweep's output, "
+              "with fig8.csv)", file=sys.stderr)
         return 2
     path = Path(argv[0]) / "fig8.csv"
     if not path.is_file():
         print(f"error: {path}: not found (run the sweep first)", file=sys.stderr)
         return 2
+    if tables:
+        print(markdown_tables(pd.read_csv(path)))
     for claim, holds, numbers in check(pd.read_csv(path)):
         verdict = {True: "holds", False: "does not hold", None: "not testable"}[holds]
         print(f"{verdict}: {claim}: {numbers}")
