@@ -115,7 +115,7 @@ class RunNetworks:
         active = np.ones(b_, dtype=bool) if active is None else np.asarray(active, dtype=bool)
         plastic = np.asarray(plastic, dtype=bool)  # (B,) or per joint (B, J)
         if self.shared is not None:
-            on = active if plastic.ndim == 1 else active[:, None]
+            on = active[:, None] if plastic.ndim == 2 else active
             return self.shared.step(angle_deg, target_deg, reward_up, reward_down, plastic & on,
                                     active)
         s_up = np.zeros((b_, j_), dtype=np.int64)

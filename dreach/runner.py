@@ -121,7 +121,7 @@ class SNNController:
         else:
             act = np.asarray(active, dtype=bool)
             res = self.networks.step(angle_deg, target_deg, reward_up, reward_down,
-                                     plastic & (act if np.ndim(plastic) == 1 else act[:, None]))
+                                     plastic & (act[:, None] if np.ndim(plastic) == 2 else act))
         if log_weights:
             w_up, w_down = self.networks.weight_means()
         else:
@@ -385,7 +385,8 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
             is min(1, |distance change| / this); None: binary.
         rest_after_hold: a joint whose own distance has met the reach criterion (held
             ``metrics.hold_steps``, counted as for the arm) learns no more until its run's next
-            target (``network.rest_after_hold``); the joint trackers are counted either way.
+            target or phase, even if it leaves its target meanwhile (``network.rest_after_hold``);
+            the joint trackers restart wherever the arm's does and are counted either way.
     """
     st = state if state is not None else LoopState.start(arms, dof, targets, phases, metrics)
     sched, tracker, q = st.schedule, st.tracker, st.q

@@ -334,7 +334,7 @@ class NetworkSpec(_Model):
         False,
         description="a joint whose own distance has met the reach criterion (held "
         "metrics.hold_steps at its goal, misses counted as for the arm) stops learning until "
-        "its run's next target",
+        "its run's next target or phase, even if it leaves its target meanwhile",
     )
     exploration: PoissonDrive = Field(
         PoissonDrive(rate_hz=2000.0, weight_pa=30.0),

@@ -86,6 +86,9 @@ def test_markdown_tables_of_the_grid(tmp_path, capsys):
     assert "| 2 | 100 | **90** | 100 |" in lines
     assert "| 1 | 2.25 ± 1.50 | 2.25 ± 1.50 |" in lines
     assert "| 2 | 152 ± 28 | 152 ± 28 | 105 |" in lines
+    nothing = df.index[(df["controller"] == "snn") & (df["dof"] == 1) & (df["train_targets"] == 1)]
+    df.loc[nothing, ["reached_pct", "steps_to_reach", "steps_sd"]] = [0.0, float("nan"), float("nan")]
+    assert "| 1 | – | 151 ± 28 | 105 |" in markdown_tables(df).splitlines()
     df.to_csv(tmp_path / "fig8.csv", index=False)
     assert main([str(tmp_path), "--tables"]) == 0
     out = capsys.readouterr().out

@@ -208,7 +208,10 @@ def _time_full(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) -
     metrics = MetricsSpec(timeout_steps=n_cycles + 2, hold_steps=n_cycles + 2)
     try:
         phases = [Phase("bench", "towards", "towards", steps=n_cycles)]
-        closed_loop(ctrl, [arm], dof, targets, phases, metrics, [0], StepLog(), on_step=on_step)
+        net = getattr(networks, "net", None)  # the loop's rules as a run of this spec has them
+        closed_loop(ctrl, [arm], dof, targets, phases, metrics, [0], StepLog(), on_step=on_step,
+                    reward_scale_deg=getattr(net, "reward_scale_deg", None),
+                    rest_after_hold=bool(getattr(net, "rest_after_hold", False)))
     except _OverBound:
         pass
 

@@ -145,6 +145,18 @@ def spec_fingerprint(net: NetworkSpec) -> str:
     return json.dumps(d, sort_keys=True)
 
 
+def _network_fields(fingerprint: str) -> dict | None:
+    """A stored fingerprint's fields without LOOP_RULE_FIELDS (checkpoints written before they
+    were left out still hold some of them); None if it is no JSON object."""
+    try:
+        d = json.loads(fingerprint)
+    except ValueError:
+        return None
+    if not isinstance(d, dict):
+        return None
+    return {k: v for k, v in d.items() if k not in LOOP_RULE_FIELDS}
+
+
 def check_checkpoint(d, arrays, n_batch: int, n_joints: int, net: NetworkSpec) -> None:
     """WeightsError unless checkpoint ``d`` has ``arrays`` and fits this shape and spec."""
     missing = [k for k in (*arrays, "shape", "spec") if k not in d]
@@ -154,7 +166,7 @@ def check_checkpoint(d, arrays, n_batch: int, n_joints: int, net: NetworkSpec) -
     if shape != (n_batch, n_joints):
         raise WeightsError(f"checkpoint: shape (n_batch, n_joints) {shape} does not match "
                            f"{(n_batch, n_joints)}")
-    if str(np.asarray(d["spec"])) != spec_fingerprint(net):
+    if _network_fields(str(np.asarray(d["spec"]))) != json.loads(spec_fingerprint(net)):
         raise WeightsError("checkpoint: its network spec differs from this network's spec")
 
 

@@ -134,11 +134,16 @@ def markdown_tables(fig8: pd.DataFrame, goal_pct: float = 95.0) -> str:
         return f"**{text}**" if v < goal_pct else text
 
     out = table("Reached (%):", pct, pct)
+    def pm(r, mean: str, spread: str, digits: int) -> str:
+        if not np.isfinite(r[mean]):
+            return "–"  # nothing reached: no steps to reach
+        return f"{r[mean]:.{digits}f} ± {r[spread]:.{digits}f}"
+
     out += table("Mean distance ± σ over the joints (deg, at each target's last step):",
-                 lambda r: f"{r['mean_dist_deg']:.2f} ± {r['sigma_deg']:.2f}")
+                 lambda r: pm(r, "mean_dist_deg", "sigma_deg", 2))
     out += table("Steps to reach ± SD (150 ms each):",
-                 lambda r: f"{r['steps_to_reach']:.0f} ± {r['steps_sd']:.0f}",
-                 lambda r: f"{r['steps_to_reach']:.0f}")
+                 lambda r: pm(r, "steps_to_reach", "steps_sd", 0),
+                 lambda r: f"{r['steps_to_reach']:.0f}" if np.isfinite(r["steps_to_reach"]) else "–")
     return "\n".join(out)
 
 

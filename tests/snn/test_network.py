@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numba
 import numpy as np
 import pytest
@@ -152,6 +154,14 @@ def test_checkpoint_ignores_the_loops_learning_rules(tmp_path):
                                   JointNetworks(_net(synapse={"b": 0.05}), 1, 2, [0]).weights())
     with pytest.raises(WeightsError, match="spec"):
         JointNetworks.load(path, _net(synapse={"b": 0.1}))
+    # a checkpoint written while the fingerprint still held reward_scale_deg loads too
+    d = dict(np.load(path))
+    old_fields = json.loads(str(d["spec"]))
+    d["spec"] = np.array(json.dumps({**old_fields, "reward_scale_deg": 3.0}, sort_keys=True))
+    JointNetworks(other_rules, 1, 2, [0]).load_state_dict(d)
+    d["spec"] = np.array("not json")
+    with pytest.raises(WeightsError, match="spec"):
+        JointNetworks(other_rules, 1, 2, [0]).load_state_dict(d)
 
 
 def test_one_and_two_threads_give_identical_runs():
