@@ -69,7 +69,7 @@ def probe(spec: ExperimentSpec, trace: list | None = None) -> Probe:
     res = closed_loop(ctrl, make_arms(spec, len(seeds)), dof, load_targets(spec, "train"),
                       train_phases(spec), spec.metrics, seeds, StepLog(False),
                       reward_scale_deg=spec.network.reward_scale_deg,
-                      rest_after_hold=spec.network.rest_after_hold)
+                      rest_after_hold_steps=spec.network.rest_after_hold_steps)
     if trace is not None:
         trace.extend(ctrl.trace)
     speeds = []

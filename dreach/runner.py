@@ -263,8 +263,9 @@ class LoopState:
     reward_up: np.ndarray  # (B, dof) dopamine for the next cycle
     reward_down: np.ndarray
     joint_tracker: ReachTracker  # the reach rules on each joint's own distance, (B * dof) runs
+    rested: np.ndarray  # (B, dof) bool: the joint has held its target long enough to stop learning
     step: int = 0
-    ARRAYS = ("q", "target_full", "target_ix", "prev_dist", "reward_up", "reward_down")
+    ARRAYS = ("q", "target_full", "target_ix", "prev_dist", "reward_up", "reward_down", "rested")
 
     @classmethod
     def start(cls, arms: list, dof: int, targets: TargetSet, phases: list[Phase],
@@ -273,7 +274,8 @@ class LoopState:
         n, n_full = len(arms), arms[0].n_joints
         st = cls(Schedule(phases, n), ReachTracker(n, metrics), np.array([a.reset() for a in arms]),
                  np.zeros((n, n_full)), np.zeros(n, dtype=np.int64), np.zeros((n, dof)),
-                 np.zeros((n, dof)), np.zeros((n, dof)), ReachTracker(n * dof, metrics))
+                 np.zeros((n, dof)), np.zeros((n, dof)), ReachTracker(n * dof, metrics),
+                 np.zeros((n, dof), dtype=bool))
         for b in range(n):
             st.set_target(b, arms, targets)
         return st
@@ -296,6 +298,7 @@ class LoopState:
         """Run ``b``'s arm tracker and its joints' trackers start counting a target afresh."""
         self.tracker.restart(self._only(b), goal)
         self.joint_tracker.restart(np.repeat(self._only(b), self.prev_dist.shape[1]), goal)
+        self.rested[b] = False
 
     def end_phase(self, b: int) -> bool:
         """Run ``b`` leaves its phase (a reward earned under it is not delivered); False if done."""
@@ -365,7 +368,7 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
                 metrics: MetricsSpec, seeds: list[int], recorder: StepLog, *,
                 state: LoopState | None = None, on_step=None, pacer: Pacer | None = None,
                 stop=None, on_boundary=None, reward_scale_deg: float | None = None,
-                rest_after_hold: bool = False) -> LoopResult:
+                rest_after_hold_steps: int | None = None) -> LoopResult:
     """Run ``phases`` for every run (one arm and seed each) and score every target.
 
     Per cycle: the controller steps the active runs, the arms move (driven joints only), the
@@ -383,10 +386,11 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
         on_boundary: ``(state)`` after every cycle in which a run ended a target (checkpoints).
         reward_scale_deg: graded reward (``network.reward_scale_deg``): a rewarded move's level
             is min(1, |distance change| / this); None: binary.
-        rest_after_hold: a joint whose own distance has met the reach criterion (held
-            ``metrics.hold_steps``, counted as for the arm) learns no more until its run's next
-            target or phase, even if it leaves its target meanwhile (``network.rest_after_hold``);
-            the joint trackers restart wherever the arm's does and are counted either way.
+        rest_after_hold_steps: a joint whose own hold count (the arm's reach rules on the
+            joint's own distance) has reached this many steps, or whose tracker has reached,
+            learns no more until its run's next target or phase, even if it leaves its target
+            meanwhile (``network.rest_after_hold_steps``; None: never). The joint trackers
+            restart wherever the arm's does and are counted either way.
     """
     st = state if state is not None else LoopState.start(arms, dof, targets, phases, metrics)
     sched, tracker, q = st.schedule, st.tracker, st.q
@@ -397,8 +401,8 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
             kinds = sched.rewards()
             target = st.target_full[:, :dof]
             plastic = active & (kinds != "none")
-            if rest_after_hold:  # per joint: a joint that has held its target keeps its weights
-                plastic = plastic[:, None] & ~st.joint_tracker.reached.reshape(len(q), dof)
+            if rest_after_hold_steps is not None:  # per joint: a rested joint keeps its weights
+                plastic = plastic[:, None] & ~st.rested
             out = controller.step(active, q[:, :dof], target, st.reward_up, st.reward_down, plastic)
             for b in np.flatnonzero(active):
                 cmd = q[b].copy()
@@ -422,7 +426,10 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
                 st.reward_up[rows], st.reward_down[rows] = r.reward_up, r.reward_down
             st.prev_dist[:] = dist
             done = tracker.update(mean_over_joints(dist), sigma_over_joints(dist))
-            st.joint_tracker.update(dist.reshape(-1))
+            jt = st.joint_tracker
+            jt.update(dist.reshape(-1))
+            if rest_after_hold_steps is not None:
+                st.rested |= (jt.reached | (jt.hold >= rest_after_hold_steps)).reshape(st.rested.shape)
             boundary = False
             for b in np.flatnonzero(active):
                 target_done = bool(done[b])

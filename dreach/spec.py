@@ -280,11 +280,11 @@ NETWORK_PRESETS: dict[str, dict[str, Any]] = {
     # reward_scale_deg 3 and a gentler reward drive (60 pA, with b halved to keep its share of
     # the dopamine): the ~100 cycles of oscillation at a reached target earn small, frequent
     # rewards that otherwise leave the pathways a random snapshot (docs/fig8_analysis.md).
-    # rest_after_hold: a joint that has held its own target while the others still settle
+    # rest_after_hold_steps: a joint that has held its own target while the others still settle
     # otherwise keeps learning from tiny moves against the depression b and can unlearn a
     # direction (docs/fig8_analysis.md).
     "dreach": {"synapse": {"b": 0.05}, "reward_drive": {"rate_hz": 300.0, "weight_pa": 60.0},
-               "reward_scale_deg": 3.0, "rest_after_hold": True},
+               "reward_scale_deg": 3.0, "rest_after_hold_steps": 100},
 }
 
 
@@ -330,11 +330,12 @@ class NetworkSpec(_Model):
         description="graded reward: a rewarded move's dopamine level is min(1, |change of the "
         "joint's distance| / this); None: every rewarded move the full level (binary)",
     )
-    rest_after_hold: bool = Field(
-        False,
-        description="a joint whose own distance has met the reach criterion (held "
-        "metrics.hold_steps at its goal, misses counted as for the arm) stops learning until "
-        "its run's next target or phase, even if it leaves its target meanwhile",
+    rest_after_hold_steps: StepCount | None = Field(
+        None, strict=True,
+        description="a joint whose own hold count (the reach rules of metrics applied to that "
+        "joint's distance alone) reaches this many steps, or whose own reach completes, stops "
+        "learning until its run's next target or phase, even if it leaves its target "
+        "meanwhile; None: every joint learns throughout",
     )
     exploration: PoissonDrive = Field(
         PoissonDrive(rate_hz=2000.0, weight_pa=30.0),

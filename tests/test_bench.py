@@ -83,7 +83,7 @@ class FakeNetworks:
         return "full" if np.all(plastic) else "frozen"
 
     def step(self, angle_deg, target_deg, reward_up, reward_down, plastic):
-        # plastic per run, or per joint (rest_after_hold, preset dreach)
+        # plastic per run, or per joint (rest_after_hold_steps, preset dreach)
         assert np.shape(angle_deg) == self.shape and np.shape(plastic) in ((self.shape[0],), self.shape)
         self.calls += 1
         FakeNetworks.seen.add((self.variant(plastic), bool(np.all(plastic))))

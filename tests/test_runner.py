@@ -120,18 +120,18 @@ class Recording(Frozen):
         return super().step(active, angle, target, r_up, r_down, plastic)
 
 
-def _rest_flags(phases, q_targets, rest_after_hold=True, metrics=None):
+def _rest_flags(phases, q_targets, rest_after_hold_steps=100, metrics=None):
     """The plastic flags of a 2-joint arm that never moves, its targets given from its start."""
     arms = _arms(1, dof=2)
     start = arms[0].reset()
     targets = _targets([[start[0] + a, start[1] + b] for a, b in q_targets])
     ctrl = Recording()
     res = closed_loop(ctrl, arms, 2, targets, phases, metrics or MetricsSpec(), [0],
-                      StepLog(enabled=False), rest_after_hold=rest_after_hold)
+                      StepLog(enabled=False), rest_after_hold_steps=rest_after_hold_steps)
     return np.array(ctrl.plastic)[:, 0], res
 
 
-def test_rest_after_hold_freezes_a_joint_once_it_held_its_own_target():
+def test_rest_after_hold_steps_freezes_a_joint_once_it_held_its_own_target():
     """Joint 1 sits 4.9 deg from its target (at goal, below reach_deg 5), joint 2 30 deg away (the
     arm's mean 17.45 is off target): joint 1 learns for its 100 held steps, then rests until the
     next target; joint 2 learns throughout. Without the rule nothing rests."""
@@ -144,11 +144,11 @@ def test_rest_after_hold_freezes_a_joint_once_it_held_its_own_target():
     assert flags[150:, 0].all()  # the next target: 40 deg away, learning again
     assert flags[:, 1].all()
     flags, _ = _rest_flags([Phase("p", "towards", "towards", targets=2)], [(4.9, 30.0), (40, 30)],
-                           rest_after_hold=False, metrics=metrics)
+                           rest_after_hold_steps=None, metrics=metrics)
     assert flags.shape == (300,) and flags.all()
 
 
-def test_rest_after_hold_under_away_and_none():
+def test_rest_after_hold_steps_under_away_and_none():
     """Goal away: a joint beyond away_deg (120) holds its goal and rests after 100 steps; exactly
     5.0 deg is not at a towards goal (strict, as the metric); reward none learns nothing."""
     metrics = MetricsSpec(timeout_steps=150)
@@ -159,3 +159,20 @@ def test_rest_after_hold_under_away_and_none():
     assert flags.all()
     flags, _ = _rest_flags([Phase("p", "none", "towards", steps=20)], [(1.0, 1.0)])
     assert not flags.any()
+
+
+def test_rest_after_fewer_held_steps_than_the_reach_and_through_misses():
+    """With 30 steps a joint rests after its 30th held step; the rest holds when it later leaves
+    its target (a joint 4.9 deg off for 40 steps, then 30 deg off: the arm never moves)."""
+    arms = _arms(1, dof=2)
+    start = arms[0].reset()
+    targets = _targets([[start[0] + 4.9, start[1] + 30.0], [start[0] + 40, start[1] + 4.0]])
+    ctrl = Recording()
+    closed_loop(ctrl, arms, 2, targets, [Phase("p", "towards", "towards", targets=2)],
+                MetricsSpec(timeout_steps=60), [0], StepLog(enabled=False),
+                rest_after_hold_steps=30)
+    flags = np.array(ctrl.plastic)[:, 0]
+    assert flags[:30, 0].all() and not flags[30:60, 0].any()  # first target: joint 1 rests
+    assert flags[:60, 1].all()
+    assert flags[60:90, 1].all() and not flags[90:, 1].any()  # second target: joint 2 rests
+    assert flags[60:, 0].all()

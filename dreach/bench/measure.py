@@ -211,7 +211,7 @@ def _time_full(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) -
         net = getattr(networks, "net", None)  # the loop's rules as a run of this spec has them
         closed_loop(ctrl, [arm], dof, targets, phases, metrics, [0], StepLog(), on_step=on_step,
                     reward_scale_deg=getattr(net, "reward_scale_deg", None),
-                    rest_after_hold=bool(getattr(net, "rest_after_hold", False)))
+                    rest_after_hold_steps=getattr(net, "rest_after_hold_steps", None))
     except _OverBound:
         pass
 
