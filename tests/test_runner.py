@@ -176,3 +176,20 @@ def test_rest_after_fewer_held_steps_than_the_reach_and_through_misses():
     assert flags[:60, 1].all()
     assert flags[60:90, 1].all() and not flags[90:, 1].any()  # second target: joint 2 rests
     assert flags[60:, 0].all()
+
+
+def test_loop_state_round_trip_keeps_the_joint_trackers_and_rest_flags():
+    """A checkpoint of the loop carries every joint's tracker and rest flag (resume is exact)."""
+    from dreach.runner import LoopState
+
+    arms = _arms(2, dof=2)
+    targets = _targets([[10.0, 20.0], [30.0, 40.0]])
+    phases = [Phase("p", "towards", "towards", targets=2)]
+    st = LoopState.start(arms, 2, targets, phases, MetricsSpec())
+    st.joint_tracker.update(np.array([1.0, 9.0, 2.0, 3.0]))
+    st.rested[1, 0] = True
+    back = LoopState.from_state(st.state_dict(), _arms(2, dof=2), 2, targets, phases, MetricsSpec())
+    np.testing.assert_array_equal(back.rested, [[False, False], [True, False]])
+    for key, value in st.joint_tracker.state_dict().items():
+        np.testing.assert_array_equal(getattr(back.joint_tracker, key), value, err_msg=key)
+    assert back.joint_tracker.hold.tolist() == [1, 0, 1, 1]
