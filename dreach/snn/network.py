@@ -134,8 +134,7 @@ def encode_steps(net: NetworkSpec, angle_deg: np.ndarray) -> np.ndarray:
 
 # Fields of the closed loop's learning rules, not of the network: weights trained under one
 # setting are the same network's weights under another.
-LOOP_RULE_FIELDS = ("backend", "preset", "reward_scale_deg", "rest_after_hold",
-                    "rest_after_hold_steps")
+LOOP_RULE_FIELDS = ("backend", "preset", "reward_scale_deg", "rest_after_hold_steps")
 
 
 def spec_fingerprint(net: NetworkSpec) -> str:

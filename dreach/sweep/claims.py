@@ -133,12 +133,12 @@ def markdown_tables(fig8: pd.DataFrame, goal_pct: float = 95.0) -> str:
         text = f"{v:.0f}" if v == round(v) else f"{v:.1f}"
         return f"**{text}**" if v < goal_pct else text
 
-    out = table("Reached (%):", pct, pct)
     def pm(r, mean: str, spread: str, digits: int) -> str:
         if not np.isfinite(r[mean]):
             return "–"  # nothing reached: no steps to reach
         return f"{r[mean]:.{digits}f} ± {r[spread]:.{digits}f}"
 
+    out = table("Reached (%):", pct, pct)
     out += table("Mean distance ± σ over the joints (deg, at each target's last step):",
                  lambda r: pm(r, "mean_dist_deg", "sigma_deg", 2))
     out += table("Steps to reach ± SD (150 ms each):",

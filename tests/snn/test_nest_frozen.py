@@ -19,69 +19,63 @@ def _plastic(c: int, n_batch: int) -> np.ndarray:
     return np.array([(c + 7 * b) % 24 < 12 for b in range(n_batch)])
 
 
+def _side_by_side(net, n_batch, n_joints, seeds, target, plastic_of, n_cycles, rng_seed):
+    """Step the engine and NEST together with the same rewards and plastic flags; every cycle
+    assert equal population counts and weights within W_ATOL_PA, then yield (cycle, flags, engine
+    result, NEST result, NEST weights after, NEST weights before)."""
+    eng = JointNetworks(net, n_batch, n_joints, seeds)
+    nst = nb.NestJointNetworks(net, n_batch, n_joints, seeds)
+    rs = np.random.default_rng(rng_seed)
+    shape = (n_batch, n_joints)
+    ang_e, ang_n = np.zeros(shape), np.zeros(shape)
+    w_prev = nst.weights()
+    for c in range(n_cycles):
+        pl = plastic_of(c)
+        r_up = (rs.random(shape) < 0.5).astype(float)
+        r_dn = (rs.random(shape) < 0.3).astype(float)
+        a = eng.step(ang_e, target, r_up, r_dn, pl)
+        b = nst.step(ang_n, target, r_up, r_dn, pl)
+        np.testing.assert_array_equal(eng.population_counts(), nst.population_counts(),
+                                      err_msg=f"cycle {c}")
+        w = nst.weights()
+        np.testing.assert_allclose(w, eng.weights(), rtol=0, atol=W_ATOL_PA, err_msg=f"cycle {c}")
+        yield c, pl, a, b, w, w_prev
+        w_prev = w
+        ang_e, ang_n = ang_e + a.delta_deg, ang_n + b.delta_deg
+
+
 @pytest.mark.parametrize("preset", ["dreach", "paper"])  # b = 0.1 and b = 0
 def test_frozen_cycles_hold_nest_weights_bit_for_bit_and_match_the_engine(preset):
     """2 runs x 1 joint, 72 cycles: learn 12 / freeze 12, reward given in frozen cycles too."""
     net = NetworkSpec(preset=preset)
-    eng = JointNetworks(net, 2, 1, [3, 8])
-    nst = nb.NestJointNetworks(net, 2, 1, [3, 8])
-    rs = np.random.default_rng(5)
-    shape = (2, 1)
-    ang_e, ang_n = np.zeros(shape), np.zeros(shape)
-    target = np.array([[25.0], [-30.0]])
-    w_prev = nst.weights()
     frozen_cycles = moved_frozen = 0
-    for c in range(72):
-        pl = _plastic(c, 2)
-        r_up = (rs.random(shape) < 0.5).astype(float)
-        r_dn = (rs.random(shape) < 0.3).astype(float)
-        a = eng.step(ang_e, target, r_up, r_dn, pl)
-        b = nst.step(ang_n, target, r_up, r_dn, pl)
-        np.testing.assert_array_equal(eng.population_counts(), nst.population_counts(),
-                                      err_msg=f"cycle {c}")
+    w = None
+    for _c, pl, a, b, w, w_prev in _side_by_side(net, 2, 1, [3, 8], np.array([[25.0], [-30.0]]),
+                                                 lambda c: _plastic(c, 2), 72, 5):
         np.testing.assert_array_equal(a.sign, b.sign)
-        w = nst.weights()
         for run in np.flatnonzero(~pl):
             frozen_cycles += 1
             moved_frozen += int(not np.array_equal(w[run], w_prev[run]))
-        np.testing.assert_allclose(w, eng.weights(), rtol=0, atol=W_ATOL_PA, err_msg=f"cycle {c}")
-        w_prev = w
-        ang_e, ang_n = ang_e + a.delta_deg, ang_n + b.delta_deg
     assert frozen_cycles == 72 and moved_frozen == 0
     # learning did move the weights in the plastic blocks
-    assert np.abs(nst.weights() - nb.NestJointNetworks(net, 2, 1, [3, 8]).weights()).max() > 1.0
+    assert np.abs(w - nb.NestJointNetworks(net, 2, 1, [3, 8]).weights()).max() > 1.0
 
 
 def test_frozen_per_joint_matches_the_engine():
     """1 run x 2 joints, 48 cycles, each joint learning and freezing on its own (the flags of
-    ``network.rest_after_hold_steps``): the frozen joint's NEST weights stay exactly still, and every
-    weight agrees with the engine's."""
+    ``network.rest_after_hold_steps``): the frozen joint's NEST weights stay exactly still, and
+    every weight agrees with the engine's."""
     net = NetworkSpec(preset="dreach")
-    eng = JointNetworks(net, 1, 2, [6])
-    nst = nb.NestJointNetworks(net, 1, 2, [6])
-    rs = np.random.default_rng(9)
-    shape = (1, 2)
-    ang_e, ang_n = np.zeros(shape), np.zeros(shape)
-    target = np.array([[35.0, -20.0]])
-    w_prev = nst.weights()
     frozen_joint_cycles = 0
-    for c in range(48):
-        pl = np.array([[c % 16 < 8, (c + 5) % 16 < 8]])
-        r_up = (rs.random(shape) < 0.5).astype(float)
-        r_dn = (rs.random(shape) < 0.3).astype(float)
-        a = eng.step(ang_e, target, r_up, r_dn, pl)
-        b = nst.step(ang_n, target, r_up, r_dn, pl)
-        np.testing.assert_array_equal(eng.population_counts(), nst.population_counts(),
-                                      err_msg=f"cycle {c}")
-        w = nst.weights()
+    w = None
+    for c, pl, _a, _b, w, w_prev in _side_by_side(
+            net, 1, 2, [6], np.array([[35.0, -20.0]]),
+            lambda c: np.array([[c % 16 < 8, (c + 5) % 16 < 8]]), 48, 9):
         for joint in np.flatnonzero(~pl[0]):
             frozen_joint_cycles += 1
             np.testing.assert_array_equal(w[0, joint], w_prev[0, joint], err_msg=f"cycle {c}")
-        np.testing.assert_allclose(w, eng.weights(), rtol=0, atol=W_ATOL_PA, err_msg=f"cycle {c}")
-        w_prev = w
-        ang_e, ang_n = ang_e + a.delta_deg, ang_n + b.delta_deg
     assert frozen_joint_cycles == 48
-    assert np.abs(nst.weights() - nb.NestJointNetworks(net, 1, 2, [6]).weights()).max() > 1.0
+    assert np.abs(w - nb.NestJointNetworks(net, 1, 2, [6]).weights()).max() > 1.0
 
 
 def test_carried_dopamine_trace_is_nest_own_n():
