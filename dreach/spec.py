@@ -284,7 +284,7 @@ NETWORK_PRESETS: dict[str, dict[str, Any]] = {
     # otherwise keeps learning from tiny moves against the depression b and can unlearn a
     # direction (docs/fig8_analysis.md).
     "dreach": {"synapse": {"b": 0.05}, "reward_drive": {"rate_hz": 300.0, "weight_pa": 60.0},
-               "reward_scale_deg": 3.0, "rest_after_hold_steps": 100},
+               "reward_scale_deg": 3.0, "rest_after_hold_steps": 50},
 }
 
 

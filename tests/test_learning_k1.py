@@ -20,6 +20,7 @@ from tests.tiny import ROOT
 # Measured with preset dreach over seeds 0-39 x 6 joints at k = 1 (and 0-19 at k = 3, 0-9 at
 # k = 10): the slowest joint-direction moved 1.53 deg per cycle; 1.0 leaves room for the probe's
 # 10-cycle average. The old binary preset had 20 of 120 joint policies below 1.0 (seeds 0-19).
+# With the rest after 50 held steps: 1.70 over 3 and 6 DoF x k = 1, 3, 10 x seeds 0-9.
 MIN_SPEED_DEG_PER_CYCLE = 1.0
 
 
