@@ -467,8 +467,8 @@ def run_in_memory(spec: ExperimentSpec, split_targets: dict, seeds: list[int], n
     states: dict[int, dict] = {}
     try:
         for stage in stages:
-            controller = SNNController(networks) if stage.controller == "snn" else \
-                IKController(arms[0].max_step_deg)
+            controller = SNNController(networks, log_weights=False) if stage.controller == "snn" \
+                else IKController(arms[0].max_step_deg)
             recorder = StepLog(enabled=False)
             res = closed_loop(controller, arms, spec.robot.dof, split_targets[stage.split], stage.phases,
                               spec.metrics, list(seeds), recorder, stop=stop,
@@ -535,9 +535,9 @@ def _run_stage(spec, stage: Stage, index: int, networks, arms, targets: TargetSe
                pacer: Pacer | None, checkpoints: bool):
     """One closed loop, its rows journaled and checkpointed at target boundaries."""
     dof = spec.robot.dof
-    controller = SNNController(networks) if stage.controller == "snn" else \
-        IKController(arms[0].max_step_deg)
     recorder = StepLog(enabled=spec.output.steps_csv)
+    controller = SNNController(networks, log_weights=recorder.enabled) \
+        if stage.controller == "snn" else IKController(arms[0].max_step_deg)
     state = None
     if state_d is not None:
         try:

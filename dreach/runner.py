@@ -13,6 +13,7 @@ from typing import Protocol
 
 import numpy as np
 
+from .arm.env import command_arms
 from .baseline import IKBaselineController
 from .batch import RunNetworks
 from .io import Interrupted
@@ -104,18 +105,21 @@ class SNNController:
 
     name = "snn"
 
-    def __init__(self, networks, weights_every: int | None = None) -> None:
+    def __init__(self, networks, weights_every: int | None = None, log_weights: bool = True) -> None:
         self.networks = networks
         # weight means for the step log every this many cycles (NaN between): 1 on the numba
-        # engine, where they are free; the NEST backend asks for fewer (``weights_every``)
+        # engine, where they are cheap; the NEST backend asks for fewer (``weights_every``)
         self.weights_every = weights_every or getattr(networks, "weights_every", 1)
+        # False: no step log reads them, so they are never computed (NaN)
+        self.log_weights = log_weights
         self._cycles = 0
 
     def step(self, active, angle_deg, target_deg, reward_up, reward_down, plastic) -> StepOut:
         """One cycle of the runs' networks; dtheta = gain * (S_up - S_down)."""
         # (counted on the networks' own cycle counter where they have one: it goes on across
         # stages and is checkpointed)
-        log_weights = getattr(self.networks, "cycle", self._cycles) % self.weights_every == 0
+        log_weights = self.log_weights and \
+            getattr(self.networks, "cycle", self._cycles) % self.weights_every == 0
         if isinstance(self.networks, RunNetworks):
             res = self.networks.step(angle_deg, target_deg, reward_up, reward_down, plastic, active)
         else:
@@ -207,6 +211,9 @@ class Schedule:
         self._name = np.array([p.name for p in phases], dtype=object)
         self._reward = np.array([p.reward for p in phases], dtype=object)
         self._goal = np.array([p.goal for p in phases], dtype=object)
+        # each phase's length in targets or in steps (-1: not measured that way)
+        self._targets = np.array([-1 if p.targets is None else p.targets for p in phases], dtype=np.int64)
+        self._steps = np.array([-1 if p.steps is None else p.steps for p in phases], dtype=np.int64)
 
     def phase(self, b: int) -> Phase:
         """Run ``b``'s current phase (its last one once finished)."""
@@ -220,6 +227,19 @@ class Schedule:
     def rewards(self) -> np.ndarray:
         """(B,) reward function of every run's current phase."""
         return self._reward[np.minimum(self.phase_ix, len(self.phases) - 1)]
+
+    def count_steps(self, rows: np.ndarray, target_done: np.ndarray) -> np.ndarray:
+        """:meth:`count_step` for every run in ``rows`` at once ((B,) bools); returns (B,) bools:
+        the runs whose phase is used up."""
+        done = rows & target_done
+        self.step_in_target[rows] += 1
+        self.steps_in_phase[rows] += 1
+        self.done_in_phase[done] += 1
+        self.ptr[done] += 1
+        live = np.minimum(self.phase_ix, len(self.phases) - 1)
+        n_targets, n_steps = self._targets[live], self._steps[live]
+        return rows & (((n_targets >= 0) & (self.done_in_phase >= n_targets))
+                       | ((n_steps >= 0) & (self.steps_in_phase >= n_steps)))
 
     def count_step(self, b: int, target_done: bool) -> bool:
         """Count one step of run ``b`` (and its target if done); True when its phase is used up."""
@@ -404,10 +424,10 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
             if rest_after_hold_steps is not None:  # per joint: a rested joint keeps its weights
                 plastic = plastic[:, None] & ~st.rested
             out = controller.step(active, q[:, :dof], target, st.reward_up, st.reward_down, plastic)
-            for b in np.flatnonzero(active):
-                cmd = q[b].copy()
-                cmd[:dof] += out.delta_deg[b]
-                q[b] = arms[b].command(cmd)
+            rows = np.flatnonzero(active)
+            cmd = q[rows]
+            cmd[:, :dof] += out.delta_deg[rows]
+            q[rows] = command_arms([arms[b] for b in rows], cmd)
             dist = dist_deg(q[:, :dof], target)
             if recorder.enabled:
                 pathways = _pathway_means(controller, active, dof)
@@ -431,9 +451,9 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
             if rest_after_hold_steps is not None:
                 st.rested |= (jt.reached | (jt.hold >= rest_after_hold_steps)).reshape(st.rested.shape)
             boundary = False
-            for b in np.flatnonzero(active):
-                target_done = bool(done[b])
-                phase_over = sched.count_step(b, target_done)
+            over = sched.count_steps(active, done)
+            for b in np.flatnonzero(active & (done | over)):
+                target_done, phase_over = bool(done[b]), bool(over[b])
                 if target_done or phase_over:  # reached or timed out, or cut by its phase
                     reached = target_done and bool(tracker.reached[b])
                     row = target_row(controller.name, int(seeds[b]), sched.phase(b),

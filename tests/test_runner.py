@@ -4,7 +4,7 @@ import numpy as np
 
 from dreach.arm.env import Arm
 from dreach.results import StepLog
-from dreach.runner import IKController, Phase, StepOut, TargetSet, closed_loop
+from dreach.runner import IKController, Phase, Schedule, StepOut, TargetSet, closed_loop
 from dreach.spec import MetricsSpec, RobotSpec
 
 
@@ -47,6 +47,28 @@ def test_ik_baseline_reaches_at_the_hand_computed_step():
     first = steps[(steps.seed == 0) & (steps.target_id == 10)]
     assert first["step"].tolist() == list(range(101))
     np.testing.assert_allclose(first["angle_deg"].to_numpy()[:3], [27.0, 54.0, 54.0])
+
+
+def test_schedule_count_steps_is_count_step_for_every_run():
+    """The loop's one-pass count over the runs gives count_step's counters and phase ends."""
+    rng = np.random.default_rng(4)
+    phases = [Phase("a", "towards", "towards", targets=2), Phase("b", "none", "away", steps=7),
+              Phase("c", "away", "away", targets=1)]
+    together, alone = Schedule(phases, 5), Schedule(phases, 5)
+    for _ in range(40):
+        rows = ~together.finished & (rng.random(5) < 0.8)
+        done = rng.random(5) < 0.3
+        over = together.count_steps(rows, done)
+        expect = np.zeros(5, dtype=bool)
+        for b in np.flatnonzero(rows):
+            expect[b] = alone.count_step(b, bool(done[b]))
+        np.testing.assert_array_equal(over, expect)
+        for b in np.flatnonzero(over):
+            together.next_phase(b)
+            alone.next_phase(b)
+        for k, v in alone.state_dict().items():
+            np.testing.assert_array_equal(together.state_dict()[k], v, err_msg=k)
+    assert together.finished.any() and together.phase_ix.max() >= 2
 
 
 def test_timeout_and_phase_cut_by_steps():

@@ -123,6 +123,9 @@ class Arm:
         # per joint: the spec's speed limit, or the URDF's where that is lower
         self.speed_deg_s = np.minimum(robot.max_speed_deg_s, d.speed_limit_deg_s)
         self.joint_step_deg = self.speed_deg_s * self.step_ms / 1000.0
+        # arms whose step is the same kinematic arithmetic are stepped together (command_arms)
+        self._batch_key = None if robot.gui or robot.stepping != "kinematic" else (
+            self.lower_deg.tobytes(), self.upper_deg.tobytes(), self.joint_step_deg.tobytes())
         self._q_deg = self.home_deg.copy()
         self._client = None
         self._body = -1
@@ -307,3 +310,24 @@ class Arm:
             self.close()
         except Exception:
             pass
+
+
+def command_arms(arms: list, q_cmd_deg: np.ndarray) -> np.ndarray:
+    """One control cycle of several arms: (R, n_joints) commands -> the (R, n_joints) angles
+    reached, the numbers of ``arm.command`` on each. Headless kinematic arms with the same
+    limits are stepped in one numpy pass; any other arm on its own."""
+    q_cmd_deg = np.asarray(q_cmd_deg, dtype=float)
+    key = getattr(arms[0], "_batch_key", None) if arms else None
+    if (key is None or q_cmd_deg.shape != (len(arms), arms[0].n_joints)
+            or any(getattr(a, "_batch_key", None) != key for a in arms)):
+        return np.array([a.command(c) for a, c in zip(arms, q_cmd_deg, strict=True)],
+                        dtype=float).reshape(q_cmd_deg.shape)
+    a0 = arms[0]
+    q_cmd = np.clip(q_cmd_deg, a0.lower_deg, a0.upper_deg)
+    q_now = np.array([a._q_deg for a in arms])
+    move = np.clip(q_cmd - q_now, -a0.joint_step_deg, a0.joint_step_deg)
+    q_new = np.clip(q_now + move, a0.lower_deg, a0.upper_deg)
+    for a, row in zip(arms, q_new, strict=True):
+        a._q_deg = row.copy()
+        a._synced = False
+    return q_new

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from reference import rot_axis, ur5_dh_fk
 
-from dreach.arm import Arm
+from dreach.arm import Arm, command_arms
 from dreach.arm.chain import (
     CHAIN_LINK_M,
     chain_axes,
@@ -87,6 +87,38 @@ def test_two_arms_same_commands_identical() -> None:
         for c in cmds:
             np.testing.assert_array_equal(a.command(c), b.command(c))
         np.testing.assert_array_equal(a.tool_pose()[0], b.tool_pose()[0])
+
+
+def test_command_arms_gives_each_arm_its_own_command_result() -> None:
+    """Arms stepped together reach bit for bit what ``command`` gives each alone, also at the
+    limits and the speed bound; a dynamic arm among them is stepped on its own."""
+    rng = np.random.default_rng(3)
+    spec = RobotSpec(max_speed_deg_s=100.0)
+    together = [Arm(spec) for _ in range(4)]
+    alone = [Arm(spec) for _ in range(4)]
+    try:
+        for a, b, q0 in zip(together, alone, rng.uniform(-360, 360, (4, 6)), strict=True):
+            a.reset(q0)
+            b.reset(q0)
+        for _ in range(60):
+            cmds = np.array([a.joint_angles_deg() for a in alone]) + rng.uniform(-60, 60, (4, 6))
+            got = command_arms(together, cmds)
+            expect = np.array([b.command(c) for b, c in zip(alone, cmds, strict=True)])
+            np.testing.assert_array_equal(got, expect)
+            for a, row in zip(together, got, strict=True):
+                np.testing.assert_array_equal(a.joint_angles_deg(), row)
+        np.testing.assert_array_equal(together[1].tool_pose()[0], alone[1].tool_pose()[0])
+        with Arm(RobotSpec(kind="chain", dof=6, stepping="dynamic")) as dyn, \
+                Arm(RobotSpec(kind="chain", dof=6, stepping="dynamic")) as dyn_alone, \
+                Arm(RobotSpec(kind="chain", dof=6)) as kin:
+            cmds = np.full((2, 6), 5.0)
+            got = command_arms([dyn, kin], cmds)
+            np.testing.assert_array_equal(got[0], dyn_alone.command(cmds[0]))
+            assert np.all(np.abs(got[0] - 5.0) < 1.0)  # it moved under position control
+            np.testing.assert_array_equal(got[1], kin.joint_angles_deg())
+    finally:
+        for a in together + alone:
+            a.close()
 
 
 def test_wrong_joint_count_is_robot_error(ur5: Arm) -> None:
