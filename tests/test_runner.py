@@ -71,6 +71,41 @@ def test_schedule_count_steps_is_count_step_for_every_run():
     assert together.finished.any() and together.phase_ix.max() >= 2
 
 
+def test_runs_side_by_side_score_as_each_run_alone():
+    """Runs that end their targets and phases at different cycles (a phase cut by its step
+    count, timeouts, the last phase ending early for some) give the rows each gives alone."""
+    targets = _targets([[54.0], [-27.0], [130.0], [5.0], [-80.0]])
+    phases = [Phase("a", "none", "towards", targets=2), Phase("b", "none", "away", steps=150),
+              Phase("c", "none", "towards", targets=2)]
+    metrics = MetricsSpec(timeout_steps=120)
+    speed_deg = [27.0, 3.0, 1.0]  # per seed: each run reaches (or times out) at its own pace
+
+    class Stepper:
+        name = "stepper"
+
+        def __init__(self, seeds):
+            self.speed = np.array([speed_deg[s] for s in seeds])[:, None]
+
+        def step(self, active, angle, target, r_up, r_down, plastic):
+            d = np.clip(target - angle, -self.speed, self.speed)
+            z = np.zeros_like(angle)
+            return StepOut(d, z.astype(np.int64), z.astype(np.int64), z, z, z)
+
+    def loop(rows):
+        res = closed_loop(Stepper(rows), _arms(len(rows)), 1, targets, phases, metrics, list(rows),
+                          StepLog(enabled=False))
+        # (NaN, a cut target's steps, compared as a string)
+        return [{k: "nan" if isinstance(v, float) and np.isnan(v) else v for k, v in r.items()}
+                for r in res.target_rows]
+
+    together = loop([0, 1, 2])
+    alone = [loop([b]) for b in range(3)]
+    for b in range(3):
+        assert [r for r in together if r["seed"] == b] == alone[b]
+    # the three runs took different paths: other steps to reach, other targets cut or timed out
+    assert len({str([(r["target_id"], r["steps_to_reach"]) for r in rows]) for rows in alone}) == 3
+
+
 def test_timeout_and_phase_cut_by_steps():
     arms = _arms(1)
     targets = _targets([[90.0], [10.0]])

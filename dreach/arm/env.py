@@ -314,8 +314,8 @@ class Arm:
 
 def command_arms(arms: list, q_cmd_deg: np.ndarray) -> np.ndarray:
     """One control cycle of several arms: (R, n_joints) commands -> the (R, n_joints) angles
-    reached, the numbers of ``arm.command`` on each. Headless kinematic arms with the same
-    limits are stepped in one numpy pass; any other arm on its own."""
+    reached, the numbers of ``arm.command`` on each. When every arm is headless and kinematic
+    with the same limits and speeds they are stepped in one numpy pass, otherwise one by one."""
     q_cmd_deg = np.asarray(q_cmd_deg, dtype=float)
     key = getattr(arms[0], "_batch_key", None) if arms else None
     if (key is None or q_cmd_deg.shape != (len(arms), arms[0].n_joints)

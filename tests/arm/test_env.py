@@ -108,14 +108,21 @@ def test_command_arms_gives_each_arm_its_own_command_result() -> None:
             for a, row in zip(together, got, strict=True):
                 np.testing.assert_array_equal(a.joint_angles_deg(), row)
         np.testing.assert_array_equal(together[1].tool_pose()[0], alone[1].tool_pose()[0])
-        with Arm(RobotSpec(kind="chain", dof=6, stepping="dynamic")) as dyn, \
-                Arm(RobotSpec(kind="chain", dof=6, stepping="dynamic")) as dyn_alone, \
-                Arm(RobotSpec(kind="chain", dof=6)) as kin:
-            cmds = np.full((2, 6), 5.0)
-            got = command_arms([dyn, kin], cmds)
-            np.testing.assert_array_equal(got[0], dyn_alone.command(cmds[0]))
-            assert np.all(np.abs(got[0] - 5.0) < 1.0)  # it moved under position control
-            np.testing.assert_array_equal(got[1], kin.joint_angles_deg())
+        chain = RobotSpec(kind="chain", dof=6)
+        dynamic = chain.model_copy(update={"stepping": "dynamic"})
+        slow = chain.model_copy(update={"max_speed_deg_s": 20.0})
+        cmds = np.full((2, 6), 5.0)
+        for specs in ((dynamic, chain), (chain, dynamic), (chain, slow), (slow, chain)):
+            arms = [Arm(s) for s in specs]
+            refs = [Arm(s) for s in specs]
+            try:
+                got = command_arms(arms, cmds)
+                for row, ref, c in zip(got, refs, cmds, strict=True):
+                    np.testing.assert_array_equal(row, ref.command(c))
+                assert np.all(got != 0.0)  # each moved, the slow one by its own 3 deg
+            finally:
+                for a in arms + refs:
+                    a.close()
     finally:
         for a in together + alone:
             a.close()
