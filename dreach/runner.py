@@ -229,8 +229,8 @@ class Schedule:
         return self._reward[np.minimum(self.phase_ix, len(self.phases) - 1)]
 
     def count_steps(self, rows: np.ndarray, target_done: np.ndarray) -> np.ndarray:
-        """:meth:`count_step` for every run in ``rows`` at once ((B,) bools); returns (B,) bools:
-        the runs whose phase is used up."""
+        """Count one step of every run in ``rows`` (and its target where ``target_done``), both
+        (B,) bools; returns (B,) bools: the runs whose phase is used up."""
         done = rows & target_done
         self.step_in_target[rows] += 1
         self.steps_in_phase[rows] += 1
@@ -240,17 +240,6 @@ class Schedule:
         n_targets, n_steps = self._targets[live], self._steps[live]
         return rows & (((n_targets >= 0) & (self.done_in_phase >= n_targets))
                        | ((n_steps >= 0) & (self.steps_in_phase >= n_steps)))
-
-    def count_step(self, b: int, target_done: bool) -> bool:
-        """Count one step of run ``b`` (and its target if done); True when its phase is used up."""
-        self.step_in_target[b] += 1
-        self.steps_in_phase[b] += 1
-        if target_done:
-            self.done_in_phase[b] += 1
-            self.ptr[b] += 1
-        p = self.phase(b)
-        return bool((p.targets is not None and self.done_in_phase[b] >= p.targets)
-                    or (p.steps is not None and self.steps_in_phase[b] >= p.steps))
 
     def next_phase(self, b: int) -> bool:
         """Move run ``b`` to its next phase; False (and finished) when there is none."""
@@ -450,21 +439,19 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
             jt.update(dist.reshape(-1))
             if rest_after_hold_steps is not None:
                 st.rested |= (jt.reached | (jt.hold >= rest_after_hold_steps)).reshape(st.rested.shape)
-            boundary = False
             over = sched.count_steps(active, done)
-            for b in np.flatnonzero(active & (done | over)):
+            ended = np.flatnonzero(active & (done | over))  # reached or timed out, or cut by its phase
+            boundary = ended.size > 0
+            for b in ended:
                 target_done, phase_over = bool(done[b]), bool(over[b])
-                if target_done or phase_over:  # reached or timed out, or cut by its phase
-                    reached = target_done and bool(tracker.reached[b])
-                    row = target_row(controller.name, int(seeds[b]), sched.phase(b),
-                                     int(targets.ids[st.target_ix[b]]), dof, reached,
-                                     float(tracker.steps_to_reach[b]) if target_done else float("nan"),
-                                     q[b], st.target_full[b], arms[b].fk_deg(q[b]),
-                                     (targets.pos_m[st.target_ix[b]], targets.quat_xyzw[st.target_ix[b]]))
-                    recorder.add_target(row)
-                    result.target_rows.append(row)
-                    sched.seq[b] += 1
-                    boundary = True
+                row = target_row(controller.name, int(seeds[b]), sched.phase(b),
+                                 int(targets.ids[st.target_ix[b]]), dof, target_done and bool(tracker.reached[b]),
+                                 float(tracker.steps_to_reach[b]) if target_done else float("nan"),
+                                 q[b], st.target_full[b], arms[b].fk_deg(q[b]),
+                                 (targets.pos_m[st.target_ix[b]], targets.quat_xyzw[st.target_ix[b]]))
+                recorder.add_target(row)
+                result.target_rows.append(row)
+                sched.seq[b] += 1
                 if phase_over and not st.end_phase(b):
                     continue
                 if target_done:

@@ -49,26 +49,31 @@ def test_ik_baseline_reaches_at_the_hand_computed_step():
     np.testing.assert_allclose(first["angle_deg"].to_numpy()[:3], [27.0, 54.0, 54.0])
 
 
-def test_schedule_count_steps_is_count_step_for_every_run():
-    """The loop's one-pass count over the runs gives count_step's counters and phase ends."""
+def test_schedule_count_steps_against_a_per_run_count():
+    """The loop's one-pass count over the runs: each counted run's step and target counters move
+    by one, the others stay, and a phase ends when its targets or steps are used up."""
     rng = np.random.default_rng(4)
     phases = [Phase("a", "towards", "towards", targets=2), Phase("b", "none", "away", steps=7),
               Phase("c", "away", "away", targets=1)]
-    together, alone = Schedule(phases, 5), Schedule(phases, 5)
+    sched = Schedule(phases, 5)
     for _ in range(40):
-        rows = ~together.finished & (rng.random(5) < 0.8)
+        rows = ~sched.finished & (rng.random(5) < 0.8)
         done = rng.random(5) < 0.3
-        over = together.count_steps(rows, done)
-        expect = np.zeros(5, dtype=bool)
-        for b in np.flatnonzero(rows):
-            expect[b] = alone.count_step(b, bool(done[b]))
-        np.testing.assert_array_equal(over, expect)
+        before = sched.state_dict()
+        over = sched.count_steps(rows, done)
+        for b in range(5):  # the reference: one run at a time, from the phase's own fields
+            step, hit = int(rows[b]), int(rows[b] and done[b])
+            assert sched.step_in_target[b] == before["step_in_target"][b] + step
+            assert sched.steps_in_phase[b] == before["steps_in_phase"][b] + step
+            assert sched.done_in_phase[b] == before["done_in_phase"][b] + hit
+            assert sched.ptr[b] == before["ptr"][b] + hit
+            p = sched.phase(b)
+            used_up = ((p.targets is not None and sched.done_in_phase[b] >= p.targets)
+                       or (p.steps is not None and sched.steps_in_phase[b] >= p.steps))
+            assert bool(over[b]) == (bool(rows[b]) and used_up), b
         for b in np.flatnonzero(over):
-            together.next_phase(b)
-            alone.next_phase(b)
-        for k, v in alone.state_dict().items():
-            np.testing.assert_array_equal(together.state_dict()[k], v, err_msg=k)
-    assert together.finished.any() and together.phase_ix.max() >= 2
+            sched.next_phase(b)
+    assert sched.finished.any() and sched.phase_ix.max() >= 2
 
 
 def test_runs_side_by_side_score_as_each_run_alone():
