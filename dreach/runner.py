@@ -413,10 +413,9 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
             if rest_after_hold_steps is not None:  # per joint: a rested joint keeps its weights
                 plastic = plastic[:, None] & ~st.rested
             out = controller.step(active, q[:, :dof], target, st.reward_up, st.reward_down, plastic)
-            rows = np.flatnonzero(active)
-            cmd = q[rows]
-            cmd[:, :dof] += out.delta_deg[rows]
-            q[rows] = command_arms([arms[b] for b in rows], cmd)
+            cmd = q[active]
+            cmd[:, :dof] += out.delta_deg[active]
+            q[active] = command_arms([arms[b] for b in np.flatnonzero(active)], cmd)
             dist = dist_deg(q[:, :dof], target)
             if recorder.enabled:
                 pathways = _pathway_means(controller, active, dof)
