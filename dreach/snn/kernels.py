@@ -12,10 +12,19 @@ block, its lane or its batch-mates. Synapses, traces, the STICK block and the vo
 are per network (``[g, ...]``).
 
 One step of a block runs the phases of ``docs/engine.md`` in order, numbered in
-:func:`_block_cycle`: 1 :func:`_neurons` (:func:`iaf_step`), 2 :func:`_collect_spikes`, 3
+:func:`_block_cycle`: 1 :func:`iaf_step` per neuron type, 2 :func:`_collect_spikes`, 3
 :func:`_stick_step` (subtract block), 4 :func:`_vt_step` (volume transmitters), 5
 :func:`_post_arrivals`, 6 :func:`_pre_spike`, 7 traces, 8 winner-take-all and reward,
-9 :func:`_source_pop` (Poisson sources).
+9 :func:`_source_hash` and :func:`_source_pop` (Poisson sources).
+
+Reference counts: numba increments and decrements an array's reference count with an atomic
+instruction wherever its pruning pass cannot prove the pair redundant: in
+a function that takes arrays and has a branch around a loop or a call, or in an
+``inline="always"`` function that takes arrays. Such atomics at every step once cost ~13 % of a
+frozen 6-DoF cycle. So the functions called inside the step loop are leaves with one loop nest
+and no branch around it (the branches stay in :func:`_block_cycle`, whose own atomics run once
+per cycle), inlined helpers take scalars only, and no array view is made inside the loop; only
+:func:`_stick_step`, called at the few steps with subtract-block input, keeps some.
 
 Equations (h = resolution, all times relative to the cycle start T0, T_j = (j + 1) h):
 
@@ -114,6 +123,7 @@ _S31 = np.uint64(31)
 _S11 = np.uint64(11)
 _INV53 = 1.0 / 9007199254740992.0
 _S32 = np.uint64(32)
+_S0 = np.uint64(0)
 _LO32 = np.uint64(0xFFFFFFFF)
 _INV32 = 1.0 / 4294967296.0
 
@@ -286,65 +296,66 @@ def source_thresholds(lam, out):
 
 
 @njit(inline="always", **NJIT_FLAGS)
-def _count_times_w(h, thr, k, wk):
-    """count * wk for the 32-bit hash half h of source k: h > floor(2^32 t) exactly when the
-    uniform h 2^-32 > t, and the selected weights sum to count * wk exactly (w + w + w = 3 w)."""
-    return ((wk if h > thr[0, k] else 0.0) + (wk if h > thr[1, k] else 0.0)
-            + (wk if h > thr[2, k] else 0.0) + (wk if h > thr[3, k] else 0.0))
+def _count_times_w(h, t0, t1, t2, t3, wk):
+    """count * wk for the 32-bit hash half h of a source with thresholds t0..t3: h > floor(2^32 t)
+    exactly when the uniform h 2^-32 > t, and the selected weights sum to count * wk exactly
+    (w + w + w = 3 w). Scalars only: an array passed to an inlined function costs a
+    reference-count atomic per call."""
+    return ((wk if h > t0 else 0.0) + (wk if h > t1 else 0.0)
+            + (wk if h > t2 else 0.0) + (wk if h > t3 else 0.0))
 
 
 @njit(**NJIT_FLAGS)
-def _source_pop(zc, key, thr, wk, ring_row, lo, hi, gs, hash_now):
-    """Phase 9 for the sources of one population in a block (k in [lo, hi)): SIMD loops.
+def _source_hash(zc, key, lo, hi, gs):
+    """Phase 9, first half: the hash of every source k in [lo, hi) for the pair of steps that
+    contains ``gs`` (one 64-bit hash serves two steps, its high half the even one).
 
     ``key`` holds each source's stream key advanced to its network's cycle start and ``gs`` the
-    step relative to it (see :func:`_block_cycle`). Counts below N_THRESH come from the
-    thresholds; returns whether some source needs its exact count (>= N_THRESH, rare), which
-    :func:`_source_fix` then adds.
+    step relative to it (see :func:`_block_cycle`). Each phase-9 function is one loop with no
+    branch around it: a branch around a loop in a function that takes arrays keeps numba's
+    reference-count pruning from removing the atomic increments on its arrays at every call.
     """
-    if hash_now:
-        c2 = np.uint64(gs >> 1) * _GAMMA
-        for k in range(np.uint64(lo), np.uint64(hi)):
-            zc[k] = mix64(key[k] + c2)
-    # the compares stay in integers (x86 has no SIMD int64 -> float), the thresholds are uint32
-    # and the population's weight one scalar: the loop streams 40 bytes per source and step, not
-    # 64 (one loop per parity keeps the branch out of it)
-    n_big = 0
-    if (gs & 1) != 0:
-        for k in range(np.uint64(lo), np.uint64(hi)):
-            h = np.uint32(zc[k] & _LO32)
-            ring_row[k] += _count_times_w(h, thr, k, wk)
-            n_big += h > thr[3, k]
-    else:
-        for k in range(np.uint64(lo), np.uint64(hi)):
-            h = np.uint32(zc[k] >> _S32)
-            ring_row[k] += _count_times_w(h, thr, k, wk)
-            n_big += h > thr[3, k]
-    return n_big > 0
+    c2 = np.uint64(gs >> 1) * _GAMMA
+    for k in range(np.uint64(lo), np.uint64(hi)):
+        zc[k] = mix64(key[k] + c2)
 
 
 @njit(**NJIT_FLAGS)
-def _source_pop_split(zc, key, thr, wk, ring_row, ma, mb, off, n, gs, hash_now):
-    """:func:`_source_pop` for the driven sensory neurons only: entry k (< n) is neuron i of the
-    population a network drives, whose counts go to ``ring_row[k]`` (``ma[k] = 1``, smaller) or
-    to ``ring_row[k + off]`` (``mb[k] = 1``, greater); the undriven population is not drawn."""
-    if hash_now:
-        c2 = np.uint64(gs >> 1) * _GAMMA
-        for k in range(np.uint64(n)):
-            zc[k] = mix64(key[k] + c2)
+def _source_pop(zc, thr, wk, ring, slot, ch, lo, hi, shift):
+    """Phase 9 for the sources of one population in a block (k in [lo, hi)), one SIMD loop.
+
+    ``shift`` (32 on even steps, 0 on odd ones) selects the hash half of the step. Counts below
+    N_THRESH come from the thresholds; returns whether some source needs its exact count
+    (>= N_THRESH, rare), which :func:`_source_fix` then adds.
+    """
+    # the compares stay in integers (x86 has no SIMD int64 -> float), the thresholds are uint32
+    # and the population's weight one scalar: the loop streams 40 bytes per source and step, not 64
     n_big = 0
-    for k in range(np.uint64(n)):
-        z = zc[k]
-        h = np.uint32(z & _LO32) if (gs & 1) != 0 else np.uint32(z >> _S32)
-        cw = _count_times_w(h, thr, k, wk)
-        ring_row[k] += cw * ma[k]
-        ring_row[k + np.uint64(off)] += cw * mb[k]
+    for k in range(np.uint64(lo), np.uint64(hi)):
+        h = np.uint32((zc[k] >> shift) & _LO32)
+        ring[slot, ch, k] += _count_times_w(h, thr[0, k], thr[1, k], thr[2, k], thr[3, k], wk)
         n_big += h > thr[3, k]
     return n_big > 0
 
 
 @njit(**NJIT_FLAGS)
-def _source_fix_split(zc, key_big, thr_f, wk, lam_k, ring_row, ma, mb, off, n, gs, step0_k, j):
+def _source_pop_split(zc, thr, wk, ring, slot, ch, ma, mb, off, n, shift):
+    """:func:`_source_pop` for the driven sensory neurons only: entry k (< n) is neuron i of the
+    population a network drives, whose counts go to ``ring[slot, ch, k]`` (``ma[k] = 1``,
+    smaller) or to ``ring[slot, ch, k + off]`` (``mb[k] = 1``, greater); the undriven population
+    is not drawn."""
+    n_big = 0
+    for k in range(np.uint64(n)):
+        h = np.uint32((zc[k] >> shift) & _LO32)
+        cw = _count_times_w(h, thr[0, k], thr[1, k], thr[2, k], thr[3, k], wk)
+        ring[slot, ch, k] += cw * ma[k]
+        ring[slot, ch, k + np.uint64(off)] += cw * mb[k]
+        n_big += h > thr[3, k]
+    return n_big > 0
+
+
+@njit(**NJIT_FLAGS)
+def _source_fix_split(zc, key_big, thr_f, wk, lam_k, ring, slot, ch, ma, mb, off, n, gs, step0_k, j):
     """:func:`_source_fix` for :func:`_source_pop_split`'s sources."""
     odd = (gs & 1) != 0
     for k in range(n):
@@ -353,12 +364,12 @@ def _source_fix_split(zc, key_big, thr_f, wk, lam_k, ring_row, ma, mb, off, n, g
             la = lam_k[k]
             c = poisson_from_u(u, key_big[k], step0_k[k] + j, la, math.exp(-la))
             x = (c - N_THRESH) * wk
-            ring_row[k] += x * ma[k]
-            ring_row[k + off] += x * mb[k]
+            ring[slot, ch, k] += x * ma[k]
+            ring[slot, ch, k + off] += x * mb[k]
 
 
 @njit(**NJIT_FLAGS)
-def _source_fix(zc, key_big, thr_f, w_k, lam_k, ring_row, lo, hi, gs, step0_k, j):
+def _source_fix(zc, key_big, thr_f, w_k, lam_k, ring, slot, ch, lo, hi, gs, step0_k, j):
     """The exact count of every source of [lo, hi) whose uniform lies above its last threshold
     (``step0_k``: the grid step at which each source's network began this cycle)."""
     odd = (gs & 1) != 0
@@ -368,11 +379,11 @@ def _source_fix(zc, key_big, thr_f, w_k, lam_k, ring_row, lo, hi, gs, step0_k, j
         if u > thr_f[N_THRESH - 1, k]:
             la = lam_k[k]
             c = poisson_from_u(u, key_big[k], step0_k[k] + j, la, math.exp(-la))
-            ring_row[k] += (c - N_THRESH) * w_k[k]
+            ring[slot, ch, k] += (c - N_THRESH) * w_k[k]
 
 
 @njit(**NJIT_FLAGS)
-def _source_record(zc, key, key_big, lam_k, w_k, ring_row, rec, lo, hi, gs, j, hash_now, g_lo,
+def _source_record(zc, key, key_big, lam_k, w_k, ring, slot, ch, rec, lo, hi, gs, j, hash_now, g_lo,
                    lane_of, neuron_of, step0_k):
     """:func:`_source_pop` with every count drawn exactly and recorded (tests, NEST parity)."""
     if hash_now:
@@ -388,7 +399,7 @@ def _source_record(zc, key, key_big, lam_k, w_k, ring_row, rec, lo, hi, gs, j, h
         u = half_uniform(z, odd)
         c = poisson_from_u(u, key_big[k], step0_k[k] + j, la, math.exp(-la))
         if c > 0:
-            ring_row[k] += c * w_k[k]
+            ring[slot, ch, k] += c * w_k[k]
             rec[g_lo + lane_of[k], neuron_of[k], j] = c
 
 
@@ -467,24 +478,6 @@ def iaf_step_2ch(S, ring, slot, spk, lo, hi, p22, p21ex, p21in, p11ex, p11in, p2
         spk[k] = f
 
 
-@njit(inline="always", **NJIT_FLAGS)
-def _neurons(nprm, type_lo, type_hi, L, two_ch, S, ring, slot, spk, type_on):
-    """Phase 1: every iaf neuron of the block, one flat SIMD loop per neuron type (a type whose
-    ``type_on`` is False is at rest with no input: its update is the identity, skipped)."""
-    for t in range(N_TYPES):
-        if not type_on[t]:
-            continue
-        lo = type_lo[t] * L
-        hi = type_hi[t] * L
-        if two_ch:
-            iaf_step_2ch(S, ring, slot, spk, lo, hi, nprm[t, P22], nprm[t, P21EX], nprm[t, P21IN],
-                         nprm[t, P11EX], nprm[t, P11IN], nprm[t, P20IE], nprm[t, THETA],
-                         nprm[t, V_RESET], nprm[t, NREF])
-        else:
-            iaf_step(S, ring, slot, spk, lo, hi, nprm[t, P22], nprm[t, P21EX], nprm[t, P11EX],
-                     nprm[t, P20IE], nprm[t, THETA], nprm[t, V_RESET], nprm[t, NREF])
-
-
 @njit(**NJIT_FLAGS)
 def _types_on(nprm, type_lo, type_hi, L, S, ring, pop_on, pop_lo):
     """Which neuron types must be updated this cycle. The sensory and reward neurons' only input
@@ -525,11 +518,10 @@ def _flush_tiny(S, two_ch):
             S[row, k] = x if abs(x) >= FLUSH_BELOW else 0.0
 
 
-@njit(inline="always", **NJIT_FLAGS)
-def _collect_spikes(spk, fired):
+@njit(**NJIT_FLAGS)
+def _collect_spikes(spk, spk_w, fired):
     """Phase 2: the flat indices k that spiked, ascending; about one per network and step, so
-    the flags are read eight at a time."""
-    spk_w = spk.view(np.uint64)
+    the flags are read eight at a time (``spk_w``: ``spk`` viewed as uint64 words)."""
     n = 0
     for wd in range(spk_w.shape[0]):
         if spk_w[wd] != 0:
@@ -632,7 +624,7 @@ def _integrate_flat(w, ct, k0, n, d_a, w_min, w_max):
         w[i] = min(max(x, w_min), w_max)
 
 
-@njit(inline="always", **NJIT_FLAGS)
+@njit(**NJIT_FLAGS)
 def _vt_step(tab, b_inc, inv_tau_n, dring, g, lane, j, slot, a_vt, nt, dsum):
     """Phase 4 for network g: A(T_j) of both VTs, then the dopamine arriving at T_j; returns
     whether dopamine arrived at VT_up / VT_down."""
@@ -656,7 +648,7 @@ def _vt_step(tab, b_inc, inv_tau_n, dring, g, lane, j, slot, a_vt, nt, dsum):
     return arrived0, arrived1
 
 
-@njit(inline="always", **NJIT_FLAGS)
+@njit(**NJIT_FLAGS)
 def _post_arrivals(wf, ctf, kplus, pring, pcount, g, slot, n_pre, n_a, d0, d1, fac, learn,
                    w_min, w_max):
     """Phase 5 for network g: post spikes emitted d earlier reach their synapses: integrate each
@@ -681,7 +673,7 @@ def _post_arrivals(wf, ctf, kplus, pring, pcount, g, slot, n_pre, n_a, d0, d1, f
                 ctf[q0 + p] += fac * kplus[g, p]
 
 
-@njit(inline="always", **NJIT_FLAGS)
+@njit(**NJIT_FLAGS)
 def _pre_spike(w, ct, kminus, ring, slot, g, p, lane, L, up0, n_a, d0, d1, dep, learn,
                w_min, w_max, two_ch):
     """Phase 6 for one pre spike of neuron p in network g: integrate its column, depression
@@ -863,6 +855,7 @@ def _block_cycle(blk, P, St, In, Out):
 
     n_words = (n_k + 7) // 8
     spk = np.zeros(8 * n_words, dtype=np.bool_)  # padding flags stay False
+    spk_w = spk.view(np.uint64)
     fired = np.empty(8 * n_words + 1, dtype=np.int64)
     sspk = np.zeros(N_STICK, dtype=np.bool_)
     tcount = 0
@@ -882,13 +875,26 @@ def _block_cycle(blk, P, St, In, Out):
                 if sslot_l[lane] == r_stick:
                     sslot_l[lane] = 0
         # ---- 1. neurons
-        _neurons(nprm, type_lo, type_hi, L, two_ch, S, ring, slot, spk, type_on)
+        # one flat SIMD loop per neuron type (a type whose ``type_on`` is False is at rest with no
+        # input: its update is the identity, skipped)
+        for t in range(N_TYPES):
+            if not type_on[t]:
+                continue
+            lo = type_lo[t] * L
+            hi = type_hi[t] * L
+            if two_ch:
+                iaf_step_2ch(S, ring, slot, spk, lo, hi, nprm[t, P22], nprm[t, P21EX],
+                             nprm[t, P21IN], nprm[t, P11EX], nprm[t, P11IN], nprm[t, P20IE],
+                             nprm[t, THETA], nprm[t, V_RESET], nprm[t, NREF])
+            else:
+                iaf_step(S, ring, slot, spk, lo, hi, nprm[t, P22], nprm[t, P21EX], nprm[t, P11EX],
+                         nprm[t, P20IE], nprm[t, THETA], nprm[t, V_RESET], nprm[t, NREF])
         fcount += 1
         if fcount == flush_every:
             fcount = 0
             _flush_tiny(S, two_ch)
         # ---- 2. spikes of the step (ascending k = i L + lane: per lane, ascending neuron)
-        n_fired = _collect_spikes(spk, fired)
+        n_fired = _collect_spikes(spk, spk_w, fired)
         for m in range(n_fired):
             k = fired[m]
             g = g_lo + lane_of[k]
@@ -980,23 +986,30 @@ def _block_cycle(blk, P, St, In, Out):
                     ring[slot, ch_wta, lo + q * L] += x
         # ---- 9. Poisson sources emitted this step (arrive d later)
         hash_now = (gs & 1) == 0 or j == 0
+        shift = _S32 if (gs & 1) == 0 else _S0
         if split_on:
-            row = ring[slot, pop_ch[0]]
-            if _source_pop_split(zcv, keyv, thrv, pop_w[0], row, ma, mb, split_off, n_sk, gs,
-                                 hash_now):
-                _source_fix_split(zcv, keybv, thrfv, pop_w[0], lamv, row, ma, mb, split_off, n_sk,
-                                  gs, step0_k, j)
+            ch = pop_ch[0]
+            if hash_now:
+                _source_hash(zcv, keyv, 0, n_sk, gs)
+            if _source_pop_split(zcv, thrv, pop_w[0], ring, slot, ch, ma, mb, split_off, n_sk,
+                                 shift):
+                _source_fix_split(zcv, keybv, thrfv, pop_w[0], lamv, ring, slot, ch, ma, mb,
+                                  split_off, n_sk, gs, step0_k, j)
         for pop in range(N_POPS):
             if not pop_on[pop]:
                 continue
             lo = pop_lo[pop] * L
             hi = (pop_lo[pop] + pop_n[pop]) * L
-            row = ring[slot, pop_ch[pop]]
+            ch = pop_ch[pop]
             if do_rec:
-                _source_record(zc, key_k, key_big_k, lam_k, w_k, row, rec, lo, hi, gs, j, hash_now,
-                               g_lo, lane_of, neuron_of, step0_k)
-            elif _source_pop(zc, key_k, thr, pop_w[pop], row, lo, hi, gs, hash_now):
-                _source_fix(zc, key_big_k, thr_f, w_k, lam_k, row, lo, hi, gs, step0_k, j)
+                _source_record(zc, key_k, key_big_k, lam_k, w_k, ring, slot, ch, rec, lo, hi, gs, j,
+                               hash_now, g_lo, lane_of, neuron_of, step0_k)
+                continue
+            if hash_now:
+                _source_hash(zc, key_k, lo, hi, gs)
+            if _source_pop(zc, thr, pop_w[pop], ring, slot, ch, lo, hi, shift):
+                _source_fix(zc, key_big_k, thr_f, w_k, lam_k, ring, slot, ch, lo, hi, gs, step0_k,
+                            j)
 
     # ---- end of cycle: flush every synapse, move the reference time to the next cycle
     _flush_tiny(S, two_ch)
