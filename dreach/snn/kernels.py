@@ -625,27 +625,29 @@ def _integrate_flat(w, ct, k0, n, d_a, w_min, w_max):
 
 
 @njit(**NJIT_FLAGS)
-def _vt_step(tab, b_inc, inv_tau_n, dring, g, lane, j, slot, a_vt, nt, dsum):
-    """Phase 4 for network g: A(T_j) of both VTs, then the dopamine arriving at T_j; returns
-    whether dopamine arrived at VT_up / VT_down."""
+def _vt_step(tab, b_inc, inv_tau_n, dring, g_lo, L, j, slot, a_vt, nt, dsum, got):
+    """Phase 4 for the block's networks g_lo + lane: A(T_j) of both VTs, then the dopamine
+    arriving at T_j (``got[v, lane]``: whether some arrived at VT v). Per-lane scalars are stored
+    (VT, lane), one loop over the lanes per VT."""
     ec_prev = tab[j - 1, EXP_M_C] if j > 0 else 1.0
-    arrived0 = False
-    arrived1 = False
+    b_term = b_inc * ec_prev
+    gain = tab[j, N_GAIN]
+    decay = tab[j, N_DECAY]
+    e_m = tab[j, EXP_M_C]
+    e_p = tab[j, EXP_P_C]
     for v in range(2):
-        n = nt[lane, v]
-        a_vt[lane, v] += n * tab[j, N_GAIN] - b_inc * ec_prev
-        n = n * tab[j, N_DECAY] if n >= TINY else 0.0
-        c = dring[g, slot, v]
-        if c > 0.0:
-            n += c * inv_tau_n * tab[j, EXP_M_C]
-            dring[g, slot, v] = 0.0
-            if v == 0:
-                arrived0 = True
-            else:
-                arrived1 = True
-        nt[lane, v] = n
-        dsum[lane, v] += n * tab[j, EXP_P_C]
-    return arrived0, arrived1
+        for lane in range(L):
+            n = nt[v, lane]
+            a_vt[v, lane] += n * gain - b_term
+            n = n * decay if n >= TINY else 0.0
+            c = dring[g_lo + lane, slot, v]
+            arrived = c > 0.0
+            if arrived:
+                n += c * inv_tau_n * e_m
+                dring[g_lo + lane, slot, v] = 0.0
+            got[v, lane] = arrived
+            nt[v, lane] = n
+            dsum[v, lane] += n * e_p
 
 
 @njit(**NJIT_FLAGS)
@@ -758,18 +760,21 @@ def _block_cycle(blk, P, St, In, Out):
     ctf = ct.reshape(ct.size)
 
     # per-lane scalars of the cycle
-    a_vt = np.zeros((L, 2))
-    a_f = np.zeros((L, 2))  # each VT's A at its last flush (b != 0), see _integrate_flat
-    nt = np.empty((L, 2))
-    dsum = np.zeros((L, 2))
+    a_vt = np.zeros((2, L))  # (VT, lane)
+    a_f = np.zeros((2, L))  # each VT's A at its last flush (b != 0), see _integrate_flat
+    nt = np.empty((2, L))
+    dsum = np.zeros((2, L))
+    got = np.zeros((2, L), dtype=np.bool_)
     cnt = np.zeros((L, 2), dtype=np.int64)  # spikes of up, down in the cycle
     step_cnt = np.zeros((L, 2), dtype=np.int64)  # ... in this step
+    wta_list = np.empty(2 * L, dtype=np.int64)  # 2 lane + side of the nonzero step_cnt
+    arr_lanes = np.empty(L, dtype=np.int64)  # lanes with post spikes arriving in this step
     first_sign = np.zeros(L, dtype=np.int64)
     learn = np.empty(L, dtype=np.bool_)
     for lane in range(L):
         g = g_lo + lane
-        nt[lane, 0] = St.n_vt[g, 0]
-        nt[lane, 1] = St.n_vt[g, 1]
+        nt[0, lane] = St.n_vt[g, 0]
+        nt[1, lane] = St.n_vt[g, 1]
         learn[lane] = In.plastic[g]
         for i in range(n_iaf + N_STICK):
             nspk[g, i] = 0
@@ -909,6 +914,9 @@ def _block_cycle(blk, P, St, In, Out):
             trig = tcount == trig_steps
             if trig:
                 tcount = 0
+        # ---- 4. volume transmitters, every lane (before phase 3: they do not interact)
+        _vt_step(tab, b_inc, inv_tau_n, dring, g_lo, L, j, slot, a_vt, nt, dsum, got)
+        n_arr = 0
         for lane in range(L):
             g = g_lo + lane
             # ---- 3. STICK subtract block
@@ -921,25 +929,26 @@ def _block_cycle(blk, P, St, In, Out):
                                  conductances, g, j, sslot, sspk, nspk, n_iaf, do_rec, rec_spk)
                 if sg != 0 and first_sign[lane] == 0:
                     first_sign[lane] = sg
-            # ---- 4. volume transmitters (b != 0: NEST clips every synapse at each trigger and
-            # dopamine arrival)
-            got0, got1 = _vt_step(tab, b_inc, inv_tau_n, dring, g, lane, j, slot, a_vt, nt, dsum)
+            # ---- 4b. b != 0: NEST clips every synapse at each trigger and dopamine arrival
             if flush_each and learn[lane]:
                 base = g * n_syn
-                if trig or got0:
-                    _integrate_flat(wf, ctf, base, n_vt_syn, a_vt[lane, 0] - a_f[lane, 0], w_min,
+                if trig or got[0, lane]:
+                    _integrate_flat(wf, ctf, base, n_vt_syn, a_vt[0, lane] - a_f[0, lane], w_min,
                                     w_max)
-                    a_f[lane, 0] = a_vt[lane, 0]
-                if trig or got1:
+                    a_f[0, lane] = a_vt[0, lane]
+                if trig or got[1, lane]:
                     _integrate_flat(wf, ctf, base + n_vt_syn, n_vt_syn,
-                                    a_vt[lane, 1] - a_f[lane, 1], w_min, w_max)
-                    a_f[lane, 1] = a_vt[lane, 1]
+                                    a_vt[1, lane] - a_f[1, lane], w_min, w_max)
+                    a_f[1, lane] = a_vt[1, lane]
             # ---- 5. post spikes arriving at the synapses (emitted d earlier)
             if pcount[g, slot] > 0:
+                arr_lanes[n_arr] = lane
+                n_arr += 1
                 _post_arrivals(wf, ctf, kplus, pring, pcount, g, slot, n_pre, n_a,
-                               a_vt[lane, 0] - a_f[lane, 0], a_vt[lane, 1] - a_f[lane, 1],
+                               a_vt[0, lane] - a_f[0, lane], a_vt[1, lane] - a_f[1, lane],
                                tab[j, FAC], learn[lane], w_min, w_max)
         # ---- 6. pre spikes at T_j; action and reward spike counts
+        n_wta = 0
         for m in range(n_fired):
             k = fired[m]
             i = neuron_of[k]
@@ -947,18 +956,22 @@ def _block_cycle(blk, P, St, In, Out):
             g = g_lo + lane
             if i < n_pre:
                 _pre_spike(w, ct, kminus, ring, slot, g, i, lane, L, up0, n_a,
-                           a_vt[lane, 0] - a_f[lane, 0], a_vt[lane, 1] - a_f[lane, 1],
+                           a_vt[0, lane] - a_f[0, lane], a_vt[1, lane] - a_f[1, lane],
                            tab[j, DEP], learn[lane], w_min, w_max, two_ch)
             elif i < rw0:
-                step_cnt[lane, 0 if i < up0 + n_a else 1] += 1
+                side = 0 if i < up0 + n_a else 1
+                if step_cnt[lane, side] == 0:
+                    wta_list[n_wta] = 2 * lane + side
+                    n_wta += 1
+                step_cnt[lane, side] += 1
             elif i < rw0 + n_r:
                 dring[g, slot, 0] += 1.0
             else:
                 dring[g, slot, 1] += 1.0
         # ---- 7. traces after use: K_minus for the post arrivals, K_plus for the pre spikes; the
         # new post spikes take the arrivals' slot (they arrive d later)
-        for lane in range(L):
-            g = g_lo + lane
+        for a in range(n_arr):
+            g = g_lo + arr_lanes[a]
             for m in range(pcount[g, slot]):
                 kminus[g, pring[g, slot, m]] += tab[j, EXP_P_MINUS]
             pcount[g, slot] = 0
@@ -973,17 +986,16 @@ def _block_cycle(blk, P, St, In, Out):
                 pcount[g, slot] += 1
         # ---- 8. winner-take-all: each action spike inhibits the other population (d later)
         ch_wta = 0 if (x_wta >= 0.0 or not two_ch) else 1
-        for lane in range(L):
-            for side in range(2):
-                c = step_cnt[lane, side]
-                if c == 0:
-                    continue
-                cnt[lane, side] += c
-                step_cnt[lane, side] = 0
-                x = c * x_wta
-                lo = (up0 + n_a if side == 0 else up0) * L + lane
-                for q in range(n_a):
-                    ring[slot, ch_wta, lo + q * L] += x
+        for a in range(n_wta):  # the (lane, side) pairs that spiked in this step
+            lane = wta_list[a] >> 1
+            side = wta_list[a] & 1
+            c = step_cnt[lane, side]
+            cnt[lane, side] += c
+            step_cnt[lane, side] = 0
+            x = c * x_wta
+            lo = (up0 + n_a if side == 0 else up0) * L + lane
+            for q in range(n_a):
+                ring[slot, ch_wta, lo + q * L] += x
         # ---- 9. Poisson sources emitted this step (arrive d later)
         hash_now = (gs & 1) == 0 or j == 0
         shift = _S32 if (gs & 1) == 0 else _S0
@@ -1019,8 +1031,8 @@ def _block_cycle(blk, P, St, In, Out):
         g = g_lo + lane
         base = g * n_syn
         if learn[lane]:
-            _integrate_flat(wf, ctf, base, n_vt_syn, a_vt[lane, 0] - a_f[lane, 0], w_min, w_max)
-            _integrate_flat(wf, ctf, base + n_vt_syn, n_vt_syn, a_vt[lane, 1] - a_f[lane, 1],
+            _integrate_flat(wf, ctf, base, n_vt_syn, a_vt[0, lane] - a_f[0, lane], w_min, w_max)
+            _integrate_flat(wf, ctf, base + n_vt_syn, n_vt_syn, a_vt[1, lane] - a_f[1, lane],
                             w_min, w_max)
         for x in range(base, base + n_syn):
             ctf[x] *= ec_end
@@ -1028,15 +1040,15 @@ def _block_cycle(blk, P, St, In, Out):
             kminus[g, q] /= tab[last, EXP_P_MINUS]
         for p in range(n_pre):
             kplus[g, p] /= tab[last, EXP_P_PLUS]
-        St.n_vt[g, 0] = nt[lane, 0] * tab[last, EXP_P_C]
-        St.n_vt[g, 1] = nt[lane, 1] * tab[last, EXP_P_C]
+        St.n_vt[g, 0] = nt[0, lane] * tab[last, EXP_P_C]
+        St.n_vt[g, 1] = nt[1, lane] * tab[last, EXP_P_C]
         Out.s_up[g] = cnt[lane, 0]
         Out.s_down[g] = cnt[lane, 1]
         Out.sign[g] = first_sign[lane]
         if first_sign[lane] != 0:
             St.sign_latched[g] = first_sign[lane]
-        Out.dopa[g, 0] = dsum[lane, 0] / n_steps
-        Out.dopa[g, 1] = dsum[lane, 1] / n_steps
+        Out.dopa[g, 0] = dsum[0, lane] / n_steps
+        Out.dopa[g, 1] = dsum[1, lane] / n_steps
 
 
 @njit(**NJIT_PARALLEL_FLAGS)
