@@ -519,11 +519,12 @@ def _flush_tiny(S, two_ch):
 
 
 @njit(**NJIT_FLAGS)
-def _collect_spikes(spk, spk_w, fired):
+def _collect_spikes(spk, spk_w, w_lo, w_hi, fired):
     """Phase 2: the flat indices k that spiked, ascending; about one per network and step, so
-    the flags are read eight at a time (``spk_w``: ``spk`` viewed as uint64 words)."""
+    the flags are read eight at a time (``spk_w``: ``spk`` viewed as uint64 words; only words
+    [w_lo, w_hi) can hold a spike: the flags of the neuron types not updated stay False)."""
     n = 0
-    for wd in range(spk_w.shape[0]):
+    for wd in range(w_lo, w_hi):
         if spk_w[wd] != 0:
             for k in range(wd * 8, wd * 8 + 8):
                 fired[n] = k
@@ -861,6 +862,14 @@ def _block_cycle(blk, P, St, In, Out):
     n_words = (n_k + 7) // 8
     spk = np.zeros(8 * n_words, dtype=np.bool_)  # padding flags stay False
     spk_w = spk.view(np.uint64)
+    k_lo = n_k  # the flat indices of the neuron types updated in this cycle
+    k_hi = 0
+    for t in range(N_TYPES):
+        if type_on[t]:
+            k_lo = min(k_lo, type_lo[t] * L)
+            k_hi = max(k_hi, type_hi[t] * L)
+    w_lo = k_lo // 8
+    w_hi = (k_hi + 7) // 8 if k_hi > k_lo else w_lo
     fired = np.empty(8 * n_words + 1, dtype=np.int64)
     sspk = np.zeros(N_STICK, dtype=np.bool_)
     tcount = 0
@@ -899,14 +908,7 @@ def _block_cycle(blk, P, St, In, Out):
             fcount = 0
             _flush_tiny(S, two_ch)
         # ---- 2. spikes of the step (ascending k = i L + lane: per lane, ascending neuron)
-        n_fired = _collect_spikes(spk, spk_w, fired)
-        for m in range(n_fired):
-            k = fired[m]
-            g = g_lo + lane_of[k]
-            i = neuron_of[k]
-            nspk[g, i] += 1
-            if do_rec:
-                rec_spk[g, i, j] = True
+        n_fired = _collect_spikes(spk, spk_w, w_lo, w_hi, fired)
         trig = False
         if flush_each:
             # (a counter, not (j + 1) % trig_steps: a 64-bit division costs ~40-90 cycles)
@@ -954,6 +956,9 @@ def _block_cycle(blk, P, St, In, Out):
             i = neuron_of[k]
             lane = lane_of[k]
             g = g_lo + lane
+            nspk[g, i] += 1
+            if do_rec:
+                rec_spk[g, i, j] = True
             if i < n_pre:
                 _pre_spike(w, ct, kminus, ring, slot, g, i, lane, L, up0, n_a,
                            a_vt[0, lane] - a_f[0, lane], a_vt[1, lane] - a_f[1, lane],
