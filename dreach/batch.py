@@ -109,15 +109,17 @@ class RunNetworks:
             self.engines = [JointNetworks(net, 1, n_joints, [s]) for s in seeds]
             self.seeds = np.concatenate([e.seeds for e in self.engines])
 
-    def step(self, angle_deg, target_deg, reward_up, reward_down, plastic, active=None) -> StepResult:
-        """One cycle of every active run; inactive runs return zero counts."""
+    def step(self, angle_deg, target_deg, reward_up, reward_down, plastic, active=None, *,
+             keep_traces=None) -> StepResult:
+        """One cycle of every active run; inactive runs return zero counts
+        (``keep_traces``: see :meth:`JointNetworks.step`)."""
         b_, j_ = self.n_batch, self.n_joints
         active = np.ones(b_, dtype=bool) if active is None else np.asarray(active, dtype=bool)
         plastic = np.asarray(plastic, dtype=bool)  # (B,) or per joint (B, J)
         if self.shared is not None:
             on = active[:, None] if plastic.ndim == 2 else active
             return self.shared.step(angle_deg, target_deg, reward_up, reward_down, plastic & on,
-                                    active)
+                                    active, keep_traces=keep_traces)
         s_up = np.zeros((b_, j_), dtype=np.int64)
         s_down = np.zeros((b_, j_), dtype=np.int64)
         delta = np.zeros((b_, j_))
@@ -127,7 +129,9 @@ class RunNetworks:
             sl = slice(b, b + 1)
             res = self.engines[b].step(np.asarray(angle_deg)[sl], np.asarray(target_deg)[sl],
                                        np.asarray(reward_up)[sl], np.asarray(reward_down)[sl],
-                                       plastic[sl])
+                                       plastic[sl],
+                                       keep_traces=None if keep_traces is None else
+                                       np.asarray(keep_traces, dtype=bool)[sl])
             s_up[b], s_down[b], delta[b], sign[b], dopa[b] = (res.s_up[0], res.s_down[0],
                                                               res.delta_deg[0], res.sign[0],
                                                               res.dopamine[0])

@@ -473,7 +473,8 @@ def run_in_memory(spec: ExperimentSpec, split_targets: dict, seeds: list[int], n
             res = closed_loop(controller, arms, spec.robot.dof, split_targets[stage.split], stage.phases,
                               spec.metrics, list(seeds), recorder, stop=stop,
                               reward_scale_deg=spec.network.reward_scale_deg,
-                              rest_after_hold_steps=spec.network.rest_after_hold_steps)
+                              rest_after_hold_steps=spec.network.rest_after_hold_steps,
+                              learns_after=stage.name != "test")
             if res.interrupted:
                 raise TimeoutError(f"stopped during stage {stage.name}")
             targets, _ = recorder.take()
@@ -560,7 +561,8 @@ def _run_stage(spec, stage: Stage, index: int, networks, arms, targets: TargetSe
                           list(spec.runs.seeds), recorder, state=state, on_step=on_step,
                           pacer=pacer, stop=stop, on_boundary=on_boundary,
                           reward_scale_deg=spec.network.reward_scale_deg,
-                          rest_after_hold_steps=spec.network.rest_after_hold_steps)
+                          rest_after_hold_steps=spec.network.rest_after_hold_steps,
+                          learns_after=stage.name != "test")
     finally:
         close()
         journal.append(index, recorder)

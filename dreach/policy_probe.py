@@ -51,8 +51,10 @@ class _Tracing(SNNController):
         super().__init__(networks)
         self.trace: list[np.ndarray] = []
 
-    def step(self, active, angle_deg, target_deg, reward_up, reward_down, plastic):
-        out = super().step(active, angle_deg, target_deg, reward_up, reward_down, plastic)
+    def step(self, active, angle_deg, target_deg, reward_up, reward_down, plastic,
+             keep_traces=None):
+        out = super().step(active, angle_deg, target_deg, reward_up, reward_down, plastic,
+                           keep_traces)
         pm = pathway_means(np.asarray(self.networks.weights()))
         self.trace.append(np.concatenate([(angle_deg - target_deg)[..., None], reward_up[..., None],
                                           reward_down[..., None], pm], axis=-1))

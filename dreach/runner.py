@@ -91,9 +91,11 @@ class Controller(Protocol):
     name: str
 
     def step(self, active: np.ndarray, angle_deg: np.ndarray, target_deg: np.ndarray,
-             reward_up: np.ndarray, reward_down: np.ndarray, plastic: np.ndarray) -> StepOut:
+             reward_up: np.ndarray, reward_down: np.ndarray, plastic: np.ndarray,
+             keep_traces: np.ndarray | None = None) -> StepOut:
         """Args: active: (B,) bool; plastic: (B,) or per joint (B, dof) bool; the others
-        (B, dof) in [deg] or dopamine levels."""
+        (B, dof) in [deg] or dopamine levels; keep_traces: (B,) bool, False for a run that never
+        learns again (its networks may skip their eligibility traces; None: all keep them)."""
 
 
 class SNNController:
@@ -114,14 +116,17 @@ class SNNController:
         self.log_weights = log_weights
         self._cycles = 0
 
-    def step(self, active, angle_deg, target_deg, reward_up, reward_down, plastic) -> StepOut:
-        """One cycle of the runs' networks; dtheta = gain * (S_up - S_down)."""
+    def step(self, active, angle_deg, target_deg, reward_up, reward_down, plastic,
+             keep_traces=None) -> StepOut:
+        """One cycle of the runs' networks; dtheta = gain * (S_up - S_down). ``keep_traces``
+        reaches the numba engine only (NEST keeps its traces; the results are the same)."""
         # (counted on the networks' own cycle counter where they have one: it goes on across
         # stages and is checkpointed)
         log_weights = self.log_weights and \
             getattr(self.networks, "cycle", self._cycles) % self.weights_every == 0
         if isinstance(self.networks, RunNetworks):
-            res = self.networks.step(angle_deg, target_deg, reward_up, reward_down, plastic, active)
+            res = self.networks.step(angle_deg, target_deg, reward_up, reward_down, plastic, active,
+                                     keep_traces=keep_traces)
         else:
             act = np.asarray(active, dtype=bool)
             res = self.networks.step(angle_deg, target_deg, reward_up, reward_down,
@@ -151,7 +156,8 @@ class IKController:
     def __init__(self, max_step_deg: float) -> None:
         self.baseline = IKBaselineController(max_step_deg)
 
-    def step(self, active, angle_deg, target_deg, reward_up, reward_down, plastic) -> StepOut:
+    def step(self, active, angle_deg, target_deg, reward_up, reward_down, plastic,
+             keep_traces=None) -> StepOut:
         """One speed-limited step toward the IK solution (no network, no learning)."""
         delta = self.baseline.act(angle_deg, target_deg) - angle_deg
         zeros = np.zeros_like(delta)
@@ -227,6 +233,11 @@ class Schedule:
     def rewards(self) -> np.ndarray:
         """(B,) reward function of every run's current phase."""
         return self._reward[np.minimum(self.phase_ix, len(self.phases) - 1)]
+
+    def learns_from_now(self) -> np.ndarray:
+        """(B,) whether the run's current phase or a later one has a reward other than none."""
+        later = np.logical_or.accumulate((self._reward != "none")[::-1])[::-1]
+        return later[np.minimum(self.phase_ix, len(self.phases) - 1)]
 
     def count_steps(self, rows: np.ndarray, target_done: np.ndarray) -> np.ndarray:
         """Count one step of every run in ``rows`` (and its target where ``target_done``), both
@@ -377,7 +388,7 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
                 metrics: MetricsSpec, seeds: list[int], recorder: StepLog, *,
                 state: LoopState | None = None, on_step=None, pacer: Pacer | None = None,
                 stop=None, on_boundary=None, reward_scale_deg: float | None = None,
-                rest_after_hold_steps: int | None = None) -> LoopResult:
+                rest_after_hold_steps: int | None = None, learns_after: bool = True) -> LoopResult:
     """Run ``phases`` for every run (one arm and seed each) and score every target.
 
     Per cycle: the controller steps the active runs, the arms move (driven joints only), the
@@ -400,6 +411,9 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
             learns no more until its run's next target or phase, even if it leaves its target
             meanwhile (``network.rest_after_hold_steps``; None: never). The joint trackers
             restart wherever the arm's does and are counted either way.
+        learns_after: the networks learn again after this loop. False lets a run's networks
+            drop their eligibility traces once none of its remaining phases learns (a frozen
+            evaluation): the same spikes, weights and rows, less work per spike.
     """
     st = state if state is not None else LoopState.start(arms, dof, targets, phases, metrics)
     sched, tracker, q = st.schedule, st.tracker, st.q
@@ -412,7 +426,9 @@ def closed_loop(controller, arms: list, dof: int, targets: TargetSet, phases: li
             plastic = active & (kinds != "none")
             if rest_after_hold_steps is not None:  # per joint: a rested joint keeps its weights
                 plastic = plastic[:, None] & ~st.rested
-            out = controller.step(active, q[:, :dof], target, st.reward_up, st.reward_down, plastic)
+            keep = None if learns_after else sched.learns_from_now()
+            out = controller.step(active, q[:, :dof], target, st.reward_up, st.reward_down, plastic,
+                                  keep_traces=keep)
             cmd = q[active]
             cmd[:, :dof] += out.delta_deg[active]
             q[active] = command_arms([arms[b] for b in np.flatnonzero(active)], cmd)

@@ -21,7 +21,7 @@ class Frozen:
 
     name = "frozen"
 
-    def step(self, active, angle, target, r_up, r_down, plastic):
+    def step(self, active, angle, target, r_up, r_down, plastic, keep_traces=None):
         z = np.zeros_like(angle)
         return StepOut(z, z.astype(np.int64), z.astype(np.int64), z, z, z)
 
@@ -91,7 +91,7 @@ def test_runs_side_by_side_score_as_each_run_alone():
         def __init__(self, seeds):
             self.speed = np.array([speed_deg[s] for s in seeds])[:, None]
 
-        def step(self, active, angle, target, r_up, r_down, plastic):
+        def step(self, active, angle, target, r_up, r_down, plastic, keep_traces=None):
             d = np.clip(target - angle, -self.speed, self.speed)
             z = np.zeros_like(angle)
             return StepOut(d, z.astype(np.int64), z.astype(np.int64), z, z, z)
@@ -177,7 +177,7 @@ class Recording(Frozen):
     def __init__(self):
         self.plastic = []
 
-    def step(self, active, angle, target, r_up, r_down, plastic):
+    def step(self, active, angle, target, r_up, r_down, plastic, keep_traces=None):
         self.plastic.append(np.array(plastic, copy=True))
         return super().step(active, angle, target, r_up, r_down, plastic)
 
@@ -255,3 +255,56 @@ def test_loop_state_round_trip_keeps_the_joint_trackers_and_rest_flags():
     for key, value in st.joint_tracker.state_dict().items():
         np.testing.assert_array_equal(getattr(back.joint_tracker, key), value, err_msg=key)
     assert back.joint_tracker.hold.tolist() == [1, 0, 1, 1]
+
+
+class KeepRecording(Frozen):
+    """:class:`Frozen`, keeping the ``keep_traces`` it is given per cycle."""
+
+    def __init__(self):
+        self.keep = []
+
+    def step(self, active, angle, target, r_up, r_down, plastic, keep_traces=None):
+        self.keep.append(None if keep_traces is None else np.array(keep_traces, copy=True))
+        return super().step(active, angle, target, r_up, r_down, plastic)
+
+
+def test_traces_are_dropped_only_once_no_remaining_phase_learns():
+    """Phases towards (5 steps), none (5), away (5), none (5) with ``learns_after`` False: the
+    traces are kept through the third phase (a later one learns), dropped in the last; with
+    ``learns_after`` True (the default) they are never dropped."""
+    phases = [Phase("a", "towards", "towards", steps=5), Phase("b", "none", "towards", steps=5),
+              Phase("c", "away", "towards", steps=5), Phase("d", "none", "towards", steps=5)]
+    sched = Schedule(phases, 2)
+    sched.phase_ix[:] = [1, 3]
+    np.testing.assert_array_equal(sched.learns_from_now(), [True, False])
+    for learns_after, expect in ((False, [True] * 15 + [False] * 5), (True, [None] * 20)):
+        ctrl = KeepRecording()
+        closed_loop(ctrl, _arms(1), 1, _targets([[10.0]]), phases, MetricsSpec(), [0],
+                    StepLog(enabled=False), learns_after=learns_after)
+        assert [None if k is None else bool(k[0]) for k in ctrl.keep] == expect
+
+
+def test_frozen_evaluation_without_traces_scores_the_same_rows():
+    """The SNN controller on 3 runs (one engine), trained 30 cycles, then a frozen evaluation of
+    3 targets: the same target rows whether the traces are dropped (``learns_after`` False) or
+    kept, and only then are they marked stale."""
+    from dreach.batch import RunNetworks
+    from dreach.runner import SNNController
+    from dreach.spec import NetworkSpec
+
+    metrics = MetricsSpec(reach_deg=20.0, hold_steps=3, miss_reset_steps=2, timeout_steps=40)
+    rows = {}
+    for learns_after in (True, False):
+        nets = RunNetworks(NetworkSpec(preset="dreach"), 3, 1, [5, 6, 7])
+        arms = _arms(3)
+        start = arms[0].reset()[0]
+        targets = _targets([[start + 30.0], [start - 30.0], [start + 10.0]])
+        closed_loop(SNNController(nets), arms, 1, targets, [Phase("t", "towards", "towards", steps=30)],
+                    metrics, [5, 6, 7], StepLog(enabled=False))
+        res = closed_loop(SNNController(nets), arms, 1, targets,
+                          [Phase("e", "none", "towards", targets=3)], metrics, [5, 6, 7],
+                          StepLog(enabled=False), learns_after=learns_after)
+        rows[learns_after] = [{k: "nan" if isinstance(v, float) and np.isnan(v) else v
+                               for k, v in r.items()} for r in res.target_rows]
+        assert nets.state_dict()["traces_kept"].all() == learns_after
+    assert len(rows[False]) == 9 and rows[False] == rows[True]

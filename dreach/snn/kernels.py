@@ -187,6 +187,7 @@ class CycleIn(NamedTuple):
     seeds: np.ndarray  # (Gp,) uint64 run seed of each network
     joints: np.ndarray  # (Gp,) joint index of each network
     plastic: np.ndarray  # (Gp,) bool: integrate the weights
+    traces: np.ndarray  # (Gp,) bool: keep the eligibility traces (False only if never plastic again)
     lam: np.ndarray  # (Gp, 6) Poisson mean per neuron and step of each population's source
     in_steps: np.ndarray  # (Gp, 2, 2) arrival steps of the V_t kicks onto input1/input2 (-1: none)
 
@@ -703,6 +704,17 @@ def _pre_spike(w, ct, kminus, ring, slot, g, p, lane, L, up0, n_a, d0, d1, dep, 
             ring[slot, 1, k] += ww
 
 
+@njit(**NJIT_FLAGS)
+def _transmit(w, ring, slot, g, p, lane, L, up0, n_post, two_ch):
+    """Phase 6 for one pre spike of neuron p in network g whose traces are not kept (frozen for
+    good): transmission only. Its weights cannot change (it is not plastic), and c and K_minus
+    are read by nothing, so the spikes and weights are those of :func:`_pre_spike`."""
+    for q in range(n_post):
+        ww = w[g, q, p]
+        ch = 1 if (ww < 0.0 and two_ch) else 0
+        ring[slot, ch, (up0 + q) * L + lane] += ww
+
+
 # -------------------------------------------------------------------------------- block cycle
 @njit(**NJIT_FLAGS)
 def _block_cycle(blk, P, St, In, Out):
@@ -772,11 +784,13 @@ def _block_cycle(blk, P, St, In, Out):
     arr_lanes = np.empty(L, dtype=np.int64)  # lanes with post spikes arriving in this step
     first_sign = np.zeros(L, dtype=np.int64)
     learn = np.empty(L, dtype=np.bool_)
+    keep = np.empty(L, dtype=np.bool_)  # keep the traces: c, K_plus, K_minus (always when learning)
     for lane in range(L):
         g = g_lo + lane
         nt[0, lane] = St.n_vt[g, 0]
         nt[1, lane] = St.n_vt[g, 1]
         learn[lane] = In.plastic[g]
+        keep[lane] = In.traces[g] or In.plastic[g]
         for i in range(n_iaf + N_STICK):
             nspk[g, i] = 0
 
@@ -960,9 +974,12 @@ def _block_cycle(blk, P, St, In, Out):
             if do_rec:
                 rec_spk[g, i, j] = True
             if i < n_pre:
-                _pre_spike(w, ct, kminus, ring, slot, g, i, lane, L, up0, n_a,
-                           a_vt[0, lane] - a_f[0, lane], a_vt[1, lane] - a_f[1, lane],
-                           tab[j, DEP], learn[lane], w_min, w_max, two_ch)
+                if keep[lane]:
+                    _pre_spike(w, ct, kminus, ring, slot, g, i, lane, L, up0, n_a,
+                               a_vt[0, lane] - a_f[0, lane], a_vt[1, lane] - a_f[1, lane],
+                               tab[j, DEP], learn[lane], w_min, w_max, two_ch)
+                else:
+                    _transmit(w, ring, slot, g, i, lane, L, up0, n_post, two_ch)
             elif i < rw0:
                 side = 0 if i < up0 + n_a else 1
                 if step_cnt[lane, side] == 0:
@@ -974,7 +991,8 @@ def _block_cycle(blk, P, St, In, Out):
             else:
                 dring[g, slot, 1] += 1.0
         # ---- 7. traces after use: K_minus for the post arrivals, K_plus for the pre spikes; the
-        # new post spikes take the arrivals' slot (they arrive d later)
+        # new post spikes take the arrivals' slot (they arrive d later); none where the traces
+        # are not kept (then no post spike is queued for phase 5 either)
         for a in range(n_arr):
             g = g_lo + arr_lanes[a]
             for m in range(pcount[g, slot]):
@@ -983,7 +1001,10 @@ def _block_cycle(blk, P, St, In, Out):
         for m in range(n_fired):
             k = fired[m]
             i = neuron_of[k]
-            g = g_lo + lane_of[k]
+            lane = lane_of[k]
+            g = g_lo + lane
+            if not keep[lane]:
+                continue
             if i < n_pre:
                 kplus[g, i] += tab[j, EXP_P_PLUS]
             elif i < rw0:
@@ -1039,12 +1060,13 @@ def _block_cycle(blk, P, St, In, Out):
             _integrate_flat(wf, ctf, base, n_vt_syn, a_vt[0, lane] - a_f[0, lane], w_min, w_max)
             _integrate_flat(wf, ctf, base + n_vt_syn, n_vt_syn, a_vt[1, lane] - a_f[1, lane],
                             w_min, w_max)
-        for x in range(base, base + n_syn):
-            ctf[x] *= ec_end
-        for q in range(n_post):
-            kminus[g, q] /= tab[last, EXP_P_MINUS]
-        for p in range(n_pre):
-            kplus[g, p] /= tab[last, EXP_P_PLUS]
+        if keep[lane]:
+            for x in range(base, base + n_syn):
+                ctf[x] *= ec_end
+            for q in range(n_post):
+                kminus[g, q] /= tab[last, EXP_P_MINUS]
+            for p in range(n_pre):
+                kplus[g, p] /= tab[last, EXP_P_PLUS]
         St.n_vt[g, 0] = nt[0, lane] * tab[last, EXP_P_C]
         St.n_vt[g, 1] = nt[1, lane] * tab[last, EXP_P_C]
         Out.s_up[g] = cnt[lane, 0]

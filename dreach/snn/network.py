@@ -194,6 +194,9 @@ class JointNetworks:
         # (``step(..., active=...)``) is not stepped, so runs can be at different cycles
         self.run_cycles = np.zeros(self.n_batch, dtype=np.int64)
         self.run_started = np.zeros(self.n_batch, dtype=bool)
+        # per network: whether its eligibility traces are NEST's (False once stepped with
+        # ``keep_traces`` off: then it may not learn again)
+        self.traces_kept = np.ones(self.n_batch * self.n_joints, dtype=bool)
         self._build_params()
         self._alloc()
         self.last_inputs: dict | None = None
@@ -406,7 +409,7 @@ class JointNetworks:
 
     # ------------------------------------------------------------------ step
     def step(self, angle_deg, target_deg, reward_up, reward_down, plastic, active=None, *,
-             record_inputs: bool = False) -> StepResult:
+             keep_traces=None, record_inputs: bool = False) -> StepResult:
         """Advance every (active) network by one cycle; see the module docstring for the order.
 
         Args:
@@ -416,6 +419,11 @@ class JointNetworks:
                 freezes that network's weights exactly (traces evolve).
             active: bool (n_batch,) or None (all): only these runs advance; the others keep their
                 state and cycle counter untouched and return zero counts.
+            keep_traces: bool (n_batch,) or None (all): False for a run that will never learn
+                again (a frozen evaluation): its networks' eligibility traces c, K_plus, K_minus
+                are then not updated, which changes none of its spikes or weights (nothing reads
+                the traces while the weights are frozen) and saves the per-spike trace work. Such
+                a network may not be stepped plastic afterwards (DreachError).
             record_inputs: keep the drawn source counts and subtract-block kicks in ``last_inputs``.
         """
         ang, tgt, r_up, r_dn, pl = self._check_inputs(angle_deg, target_deg, reward_up, reward_down,
@@ -425,6 +433,16 @@ class JointNetworks:
         act = np.ones(B, dtype=bool) if active is None else np.asarray(active, dtype=bool)
         if act.shape != (B,):
             raise DreachError(f"JointNetworks.step: active must have shape ({B},), got {act.shape}")
+        keep = np.ones(B, dtype=bool) if keep_traces is None else np.asarray(keep_traces, dtype=bool)
+        if keep.shape != (B,):
+            raise DreachError(f"JointNetworks.step: keep_traces must have shape ({B},), got {keep.shape}")
+        keep_g = np.repeat(keep | ~act, J)
+        stale = np.flatnonzero(pl & np.repeat(act, J) & ~(self.traces_kept & keep_g))
+        if stale.size:
+            b, j = divmod(int(stale[0]), J)
+            raise DreachError(f"JointNetworks.step: run {b} joint {j} is plastic, but its "
+                              "eligibility traces are not kept (keep_traces False now or in an "
+                              "earlier cycle); a network frozen for good cannot learn again")
         cyc = self.run_cycles[act]
         if cyc.size and cyc.min() != cyc.max() and not self.steps_apart_ok:
             raise DreachError(
@@ -455,7 +473,7 @@ class JointNetworks:
             nspk=np.zeros((gp, self.n_iaf + K.N_STICK), dtype=np.int64), rec=rec, rec_spk=rec_spk)
         cin = K.CycleIn(cycles=cycles_g, block_on=block_on, seeds=self._seeds_g,
                         joints=self._joints_g,
-                        plastic=_pad(pl, gp, False),
+                        plastic=_pad(pl, gp, False), traces=_pad(keep_g, gp, True),
                         lam=_pad(lam, gp, 0.0), in_steps=_pad(in_steps, gp, -1))
         # threads only pay off with several networks per thread; a parallel region also waits for
         # every thread, which costs scheduler time slices on a loaded machine
@@ -472,6 +490,7 @@ class JointNetworks:
         on = net_on[:g]
         self.last_counts[on] = out.nspk[:g][on]
         self.run_cycles[act] += 1
+        self.traces_kept &= keep_g
         return decode(self.net, B, J, out.s_up[:g], out.s_down[:g], out.sign[:g], out.dopa[:g])
 
     def _save_networks(self, idx: np.ndarray) -> list:
@@ -546,6 +565,7 @@ class JointNetworks:
         d["started"] = np.array(bool(self.run_started[0]))
         if not np.all(self.run_started == self.run_started[0]):
             d["per_run/started"] = self.run_started.copy()
+        d["traces_kept"] = self.traces_kept.copy()
         d["seeds"] = self.seeds.copy()
         d["shape"] = np.array([self.n_batch, self.n_joints], dtype=np.int64)
         d["spec"] = np.array(spec_fingerprint(self.net))
@@ -572,17 +592,22 @@ class JointNetworks:
             started = np.asarray(d.get("per_run/started",
                                        np.full(self.n_batch, bool(np.asarray(d.get("started", True))))),
                                  dtype=bool).reshape(-1)
+            kept = np.asarray(d.get("traces_kept", np.ones(G, dtype=bool)))
         except (TypeError, ValueError):
-            cycles = started = np.zeros(0)
+            cycles = started = kept = np.zeros(0)
         if cycles.shape != (self.n_batch,) or started.shape != (self.n_batch,) or cycles.min() < 0:
             raise WeightsError(f"checkpoint: run_cycles/started must hold {self.n_batch} values "
                                f"(cycles integers >= 0)")
+        if kept.shape != (G,) or kept.dtype != np.bool_:
+            raise WeightsError(f"checkpoint: traces_kept must be {G} booleans, got {kept.shape} "
+                               f"{kept.dtype}")
         for k in NETWORK_ARRAYS:
             getattr(self, k)[...] = np.asarray(d[k])
         self._networks_to_blocked(np.asarray(d["st"]), self.state.S)
         self._networks_to_blocked(np.asarray(d["ring"]), self.state.ring)
         self.run_cycles[:] = cycles
         self.run_started[:] = started
+        self.traces_kept[:] = kept
         self.seeds = np.ascontiguousarray(np.asarray(d["seeds"], dtype=np.uint64))
         self._seeds_g[:G] = np.repeat(self.seeds, self.n_joints)
         self._source_keys()

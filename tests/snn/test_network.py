@@ -112,6 +112,77 @@ def test_extreme_inputs_stay_finite_and_bounded():
     assert np.all(np.isfinite(wb)) and wb.min() >= 10.0 and wb.max() <= 1000.0
 
 
+def _trained_pair(preset: str, net_kw: dict | None = None):
+    """Two identical engines (3 runs x 2 joints), trained for 40 cycles so that the action
+    neurons fire at a high rate (many post spikes per step, the case the trace skip saves)."""
+    net = NetworkSpec.model_validate({"preset": preset, **(net_kw or {})})
+    engines = [JointNetworks(net, 3, 2, [4, 5, 6]) for _ in range(2)]
+    for eng in engines:
+        _drive(eng, 40, reward=1.0, plastic=True)
+    return engines
+
+
+@pytest.mark.parametrize("preset,net_kw", [("paper", None), ("dreach", None),
+                                           ("paper", {"action_neuron": {"c_m_pf": 50.0, "tau_m_ms": 50.0,
+                                                                      "tau_syn_in_ms": 3.0}})])
+def test_frozen_without_traces_gives_the_same_spikes_and_weights(preset, net_kw):
+    """keep_traces False for runs 0 and 2 (run 1 keeps them, sharing their block): every output
+    of 30 frozen cycles, the weights and every non-trace state array equal the twin's that keeps
+    its traces, bit for bit; the skipped traces stop moving after the first cycle (which drains
+    the post spikes still in flight)."""
+    kept, skipped = _trained_pair(preset, net_kw)
+    keep = np.array([False, True, False])
+    assert kept.last_counts[:, kept.n_pre:kept.n_pre + kept.n_post].sum() > 100 * 6
+    res_k = _drive(kept, 30, reward=1.0, plastic=False, seed=3)
+    res_s = []
+    rs = np.random.default_rng(3)
+    shape = (3, 2)
+    angle = np.zeros(shape)
+    ct_after_first = None
+    for c in range(30):
+        target = np.full(shape, 40.0 if (c // 10) % 2 == 0 else -40.0)
+        r_up = 1.0 * (rs.random(shape) < 0.5)
+        r_dn = 1.0 * (rs.random(shape) < 0.5)
+        res = skipped.step(angle, target, r_up, r_dn, np.zeros(3, bool), keep_traces=keep)
+        angle = angle + res.delta_deg
+        res_s.append(res)
+        if c == 0:
+            ct_after_first = skipped.ct.copy()
+    for a, b in zip(res_k, res_s, strict=True):
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(kept.weights(), skipped.weights())
+    sd_k, sd_s = kept.state_dict(), skipped.state_dict()
+    for k in sd_k:
+        if k not in ("ct", "kplus", "kminus", "pring", "pcount", "traces_kept"):
+            np.testing.assert_array_equal(sd_k[k], sd_s[k], err_msg=k)
+    g_skip = np.repeat(~keep, 2)
+    for k in ("ct", "kplus", "kminus"):  # the run that keeps its traces has NEST's
+        np.testing.assert_array_equal(sd_k[k][~g_skip], sd_s[k][~g_skip], err_msg=k)
+    np.testing.assert_array_equal(skipped.ct[g_skip], ct_after_first[g_skip])
+    assert not np.array_equal(kept.ct[g_skip], skipped.ct[g_skip])
+    np.testing.assert_array_equal(skipped.traces_kept, ~g_skip)
+
+
+def test_a_network_without_traces_cannot_learn_again(tmp_path):
+    """After a cycle with keep_traces False, a plastic step raises (also after a checkpoint
+    round trip); its batch-mates that kept their traces still learn."""
+    eng = JointNetworks(NetworkSpec(), 2, 1, [0, 1])
+    z = np.zeros((2, 1))
+    eng.step(z, z + 30.0, z, z, np.zeros(2, bool), keep_traces=np.array([False, True]))
+    with pytest.raises(DreachError, match="run 0 joint 0 is plastic"):
+        eng.step(z, z + 30.0, z, z, np.array([True, False]))
+    eng.step(z, z + 30.0, z, z, np.array([False, True]))  # run 1 kept its traces
+    path = tmp_path / "ck.npz"
+    eng.save(path)
+    back = JointNetworks.load(path, NetworkSpec())
+    np.testing.assert_array_equal(back.traces_kept, [False, True])
+    with pytest.raises(DreachError, match="eligibility traces are not kept"):
+        back.step(z, z + 30.0, z, z, np.array([True, True]))
+    with pytest.raises(DreachError, match="keep_traces must have shape"):
+        back.step(z, z, z, z, np.zeros(2, bool), keep_traces=np.ones(3, bool))
+
+
 def test_checkpoint_restore_then_continue_is_bit_identical(tmp_path):
     """save after 6 cycles, load, run 6 more == 12 uninterrupted cycles, bit for bit."""
     net = NetworkSpec()
