@@ -130,12 +130,12 @@ class _TimedController:
         self.t_first: float | None = None
         self.untimed_s = 0.0
 
-    def step(self, *args):
+    def step(self, *args, **kwargs):
         t0 = time.perf_counter()
         if self.t_first is None:
             self.t_first = t0
         c0 = time.process_time()
-        out = self.inner.step(*args)
+        out = self.inner.step(*args, **kwargs)
         c1 = time.process_time()
         t1 = time.perf_counter()
         self.samples.snn_s.append(t1 - t0)

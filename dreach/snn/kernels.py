@@ -519,17 +519,45 @@ def _flush_tiny(S, two_ch):
             S[row, k] = x if abs(x) >= FLUSH_BELOW else 0.0
 
 
+def _byte_mask_tables() -> tuple[np.ndarray, np.ndarray]:
+    """For every 8-bit mask m: the positions of its set bits, ascending (padded with 0), and
+    their count."""
+    pos = np.zeros((256, 8), dtype=np.int64)
+    cnt = np.zeros(256, dtype=np.int64)
+    for m in range(256):
+        bits = [b for b in range(8) if m >> b & 1]
+        pos[m, : len(bits)] = bits
+        cnt[m] = len(bits)
+    return pos, cnt
+
+
+_BIT_POS, _BIT_CNT = _byte_mask_tables()
+# multiplying a word of eight 0/1 bytes by this moves byte i to bit 56 + i (no two partial
+# products meet, so nothing carries): ``(x * _GATHER) >> 56`` is the 8-bit mask of the bytes
+_GATHER = np.uint64(0x0102040810204080)
+_S56 = np.uint64(56)
+
+
 @njit(**NJIT_FLAGS)
-def _collect_spikes(spk, spk_w, w_lo, w_hi, fired):
-    """Phase 2: the flat indices k that spiked, ascending; about one per network and step, so
-    the flags are read eight at a time (``spk_w``: ``spk`` viewed as uint64 words; only words
-    [w_lo, w_hi) can hold a spike: the flags of the neuron types not updated stay False)."""
-    n = 0
+def _collect_spikes(spk_w, w_lo, w_hi, nz, fired):
+    """Phase 2: the flat indices k that spiked, ascending (``spk_w``: the spike flags viewed as
+    uint64 words; only words [w_lo, w_hi) can hold a spike: the flags of the neuron types not
+    updated stay False). About one neuron per network and step spikes, at places no branch
+    predictor can guess, so nothing here branches on a flag: the nonzero words are listed first
+    (``nz``), then each one's 0/1 bytes become an 8-bit mask whose set positions come from a
+    table, eight entries written at once and the count advanced by the mask's popcount."""
+    n_nz = 0
     for wd in range(w_lo, w_hi):
-        if spk_w[wd] != 0:
-            for k in range(wd * 8, wd * 8 + 8):
-                fired[n] = k
-                n += spk[k]
+        nz[n_nz] = wd
+        n_nz += spk_w[wd] != 0
+    n = 0
+    for a in range(n_nz):
+        wd = nz[a]
+        m = (spk_w[wd] * _GATHER) >> _S56
+        base = wd * 8
+        for b in range(8):
+            fired[n + b] = base + _BIT_POS[m, b]
+        n += _BIT_CNT[m]
     return n
 
 
@@ -884,7 +912,8 @@ def _block_cycle(blk, P, St, In, Out):
             k_hi = max(k_hi, type_hi[t] * L)
     w_lo = k_lo // 8
     w_hi = (k_hi + 7) // 8 if k_hi > k_lo else w_lo
-    fired = np.empty(8 * n_words + 1, dtype=np.int64)
+    fired = np.empty(8 * n_words + 8, dtype=np.int64)  # (+8: a word's eight entries at once)
+    nz = np.empty(n_words + 1, dtype=np.int64)  # the nonzero spike words of a step
     sspk = np.zeros(N_STICK, dtype=np.bool_)
     tcount = 0
     fcount = 0
@@ -922,7 +951,7 @@ def _block_cycle(blk, P, St, In, Out):
             fcount = 0
             _flush_tiny(S, two_ch)
         # ---- 2. spikes of the step (ascending k = i L + lane: per lane, ascending neuron)
-        n_fired = _collect_spikes(spk, spk_w, w_lo, w_hi, fired)
+        n_fired = _collect_spikes(spk_w, w_lo, w_hi, nz, fired)
         trig = False
         if flush_each:
             # (a counter, not (j + 1) % trig_steps: a 64-bit division costs ~40-90 cycles)
