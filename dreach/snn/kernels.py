@@ -51,7 +51,11 @@ Equations (h = resolution, all times relative to the cycle start T0, T_j = (j + 
   piecewise-clipped result; for b != 0 every synapse is also flushed at each dopamine arrival and
   each volume-transmitter trigger, as NEST clips there. Within a cycle a plastic synapse's stored
   weight is taken relative to its VT's last flush (:func:`_integrate_flat`), so no per-synapse
-  time of the last update is kept.
+  time of the last update is kept. A network whose traces are not kept (``CycleIn.traces``
+  False: it is frozen and will never learn again) transmits its pre spikes only
+  (:func:`_transmit`) and queues no post spike for its synapses: c, K_plus and K_minus stop
+  moving, and since nothing reads them while the weights are frozen, every spike and weight is
+  the same.
 * Poisson sources: one per iaf neuron, emitting iid Poisson(lam) counts per step, by inversion
   of a 32-bit uniform (one splitmix64 hash serves two steps: high half even, low half odd). The
   counts below 4 come from branch-free compares of the hash's 32-bit half with floor(2^32 P(X <=
