@@ -220,6 +220,8 @@ class Schedule:
         # each phase's length in targets or in steps (-1: not measured that way)
         self._targets = np.array([-1 if p.targets is None else p.targets for p in phases], dtype=np.int64)
         self._steps = np.array([-1 if p.steps is None else p.steps for p in phases], dtype=np.int64)
+        # per phase: whether it or a later phase learns (a reward other than none)
+        self._learns_later = np.logical_or.accumulate((self._reward != "none")[::-1])[::-1]
 
     def phase(self, b: int) -> Phase:
         """Run ``b``'s current phase (its last one once finished)."""
@@ -236,8 +238,7 @@ class Schedule:
 
     def learns_from_now(self) -> np.ndarray:
         """(B,) whether the run's current phase or a later one has a reward other than none."""
-        later = np.logical_or.accumulate((self._reward != "none")[::-1])[::-1]
-        return later[np.minimum(self.phase_ix, len(self.phases) - 1)]
+        return self._learns_later[np.minimum(self.phase_ix, len(self.phases) - 1)]
 
     def count_steps(self, rows: np.ndarray, target_done: np.ndarray) -> np.ndarray:
         """Count one step of every run in ``rows`` (and its target where ``target_done``), both

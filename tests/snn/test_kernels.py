@@ -196,3 +196,20 @@ def test_quiet_types_are_those_at_rest_with_every_source_off():
     nprm[K.T_REWARD, K.P20IE] = 1e-3  # a constant current moves a neuron at rest
     assert list(K._types_on(nprm, P.type_lo, P.type_hi, L, S, ring, off, P.pop_lo)) == \
         [False, True, True]
+
+
+@pytest.mark.parametrize("density", [0.0, 0.02, 0.3, 1.0])
+def test_collect_spikes_lists_every_set_flag_in_order(density):
+    """The mask-and-table spike list equals np.flatnonzero of the flags inside the scanned words
+    (sparse, dense, all set; every 8-bit mask occurs in the dense cases), and nothing outside."""
+    rs = np.random.default_rng(int(density * 100))
+    n_words = 300
+    spk = rs.random(8 * n_words) < density
+    spk[8 * 40: 8 * 40 + 8 * 256] |= np.unpackbits(np.arange(256, dtype=np.uint8),
+                                                   bitorder="little").astype(bool) & (density > 0)
+    w_lo, w_hi = 3, n_words - 5
+    nz = np.empty(n_words + 1, dtype=np.int64)
+    fired = np.empty(8 * n_words + 8, dtype=np.int64)
+    n = K._collect_spikes(spk.view(np.uint64), w_lo, w_hi, nz, fired)
+    expect = np.flatnonzero(spk[8 * w_lo: 8 * w_hi]) + 8 * w_lo
+    np.testing.assert_array_equal(fired[:n], expect)

@@ -17,8 +17,10 @@ def _net(**kw) -> NetworkSpec:
     return NetworkSpec.model_validate(kw)
 
 
-def _drive(eng: JointNetworks, n_cycles: int, reward: float = 1.0, plastic=True, seed=0):
-    """Run n_cycles with moving targets and rewards; return the stacked StepResults."""
+def _drive(eng: JointNetworks, n_cycles: int, reward: float = 1.0, plastic=True, seed=0,
+           keep_traces=None, after_first=None):
+    """Run n_cycles with moving targets and rewards; return the stacked StepResults
+    (``after_first``: called with the engine after the first cycle)."""
     rs = np.random.default_rng(seed)
     shape = (eng.n_batch, eng.n_joints)
     angle = np.zeros(shape)
@@ -28,9 +30,11 @@ def _drive(eng: JointNetworks, n_cycles: int, reward: float = 1.0, plastic=True,
         r_up = reward * (rs.random(shape) < 0.5)
         r_dn = reward * (rs.random(shape) < 0.5)
         pl = np.full(eng.n_batch, plastic, dtype=bool) if np.ndim(plastic) == 0 else plastic
-        res = eng.step(angle, target, r_up, r_dn, pl)
+        res = eng.step(angle, target, r_up, r_dn, pl, keep_traces=keep_traces)
         angle = angle + res.delta_deg
         out.append(res)
+        if c == 0 and after_first is not None:
+            after_first(eng)
     return out
 
 
@@ -134,20 +138,10 @@ def test_frozen_without_traces_gives_the_same_spikes_and_weights(preset, net_kw)
     keep = np.array([False, True, False])
     assert kept.last_counts[:, kept.n_pre:kept.n_pre + kept.n_post].sum() > 100 * 6
     res_k = _drive(kept, 30, reward=1.0, plastic=False, seed=3)
-    res_s = []
-    rs = np.random.default_rng(3)
-    shape = (3, 2)
-    angle = np.zeros(shape)
-    ct_after_first = None
-    for c in range(30):
-        target = np.full(shape, 40.0 if (c // 10) % 2 == 0 else -40.0)
-        r_up = 1.0 * (rs.random(shape) < 0.5)
-        r_dn = 1.0 * (rs.random(shape) < 0.5)
-        res = skipped.step(angle, target, r_up, r_dn, np.zeros(3, bool), keep_traces=keep)
-        angle = angle + res.delta_deg
-        res_s.append(res)
-        if c == 0:
-            ct_after_first = skipped.ct.copy()
+    first = []
+    res_s = _drive(skipped, 30, reward=1.0, plastic=False, seed=3, keep_traces=keep,
+                   after_first=lambda eng: first.append(eng.ct.copy()))
+    ct_after_first = first[0]
     for a, b in zip(res_k, res_s, strict=True):
         for x, y in zip(a, b, strict=True):
             np.testing.assert_array_equal(x, y)
