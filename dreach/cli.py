@@ -163,6 +163,8 @@ def bench_realtime(
     preset: str = typer.Option("paper", help="comma list of network presets: paper, dreach"),
     breakdown: bool = typer.Option(False, help="also split each numba snn row's cycle into "
                                    "phases (neurons, sources, delivery, plasticity)"),
+    floor: bool = typer.Option(True, help="also time the kernel's neuron update and Poisson draw "
+                               "alone: the floor under a joint-cycle"),
     replot: Path | None = typer.Option(None, help="measure nothing: write the outputs again from "
                                        "this earlier bench.json (options above ignored)"),
     out: Path = typer.Option(Path("results/bench_realtime"), help="output directory"),
@@ -191,7 +193,7 @@ def bench_realtime(
         dofs=br.parse_list(dof, "--dof", int), backends=br.parse_list(backend, "--backend"),
         threads=br.parse_list(threads, "--threads", int), loops=br.parse_list(loop, "--loop"),
         cycles=cycles, warmup=warmup, max_cycle_s=max_cycle_s, max_build_s=max_build_s, seed=seed,
-        presets=br.parse_list(preset, "--preset"), breakdown=breakdown,
+        presets=br.parse_list(preset, "--preset"), breakdown=breakdown, floor=floor,
     ).check()
     owned = br.claim_out_dir(out, config, overwrite=overwrite)
     result = br.run_bench(config, on_row=lambda row: typer.echo(br.format_row(row)))

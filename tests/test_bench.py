@@ -17,6 +17,7 @@ import pytest
 
 import dreach.bench as br
 from dreach.bench import machine, measure, report
+from dreach.bench.floor import floor_per_joint_cycle
 from dreach.bench.rows import fill_breakdown
 from dreach.exceptions import DreachError
 from dreach.spec import NetworkSpec
@@ -531,6 +532,43 @@ def test_numba_breakdown_and_presets_cli_smoke(tmp_path):
                                  "t_plasticity_frac")]
         assert sum(shares) == pytest.approx(1.0, abs=1e-9) and 0 < shares[0] < 2
     assert "breakdown: neurons" in proc.stdout
+    floor = json.loads(proc.stdout.strip().splitlines()[-1])["summary"]["floor"]
+    for k in ("neuron_update", "source_draw", "source_hash", "source_compare"):
+        assert 0 < floor[f"s_per_{k}"] < 1e-6  # a few cycles at most, never zero
+    assert "floor: the kernel's neuron update alone" in proc.stdout
+
+
+def test_floor_arithmetic_and_line():
+    """The floor per joint-cycle is the iaf updates and the drawn sources (every population but
+    the undriven sensory one) of a cycle at the measured rates; the line says it beside the goal."""
+    f = {"lanes": 16, "neurons_per_lane": 100, "sources_per_lane": 100, "drawn_sources_per_lane": 80,
+         "s_per_neuron_update": 2e-10, "cycles_per_neuron_update": 0.5,
+         "s_per_source_draw": 3e-10, "cycles_per_source_draw": 0.75,
+         "s_per_source_hash": 4e-11, "cycles_per_source_hash": 0.1,
+         "s_per_source_compare": 2.6e-10, "cycles_per_source_compare": 0.65}
+    j = floor_per_joint_cycle(f)
+    assert j["neuron_updates"] == 150_000 and j["source_draws"] == 120_000
+    assert j["s"] == pytest.approx(150_000 * 2e-10 + 120_000 * 3e-10, rel=1e-12)
+    assert j["cycles"] == pytest.approx(150_000 * 0.5 + 120_000 * 0.75, rel=1e-12)
+    line = report._floor_line({"floor": f, "floor_per_joint_cycle": j,
+                               "goal_budget": {"ms_per_joint_cycle": 0.07}})
+    assert "0.5 cycles per update" in line and "0.066 ms" in line and "0.07 ms" in line
+    assert report._floor_line({"floor": None}) is None
+    assert "not measured (X: y)" in report._floor_line({"floor": {"error": "X: y"}})
+    assert floor_per_joint_cycle(None) is None
+
+
+def test_floor_is_measured_on_the_real_kernels_and_can_be_switched_off(clock):
+    """A run with numba measures the floor (the real kernels, whatever engine the rows use);
+    --no-floor and a run without numba do not."""
+    cfg = br.BenchConfig(dofs=(1,), backends=("numba",), threads=(1,), cycles=1, warmup=0)
+    f = br.run_bench(cfg, loader=lambda b: FakeNetworks)["summary"]["floor"]
+    assert f["lanes"] == 16 and f["neurons_per_lane"] == 100 and f["cycles_per_neuron_update"] > 0
+    off = br.BenchConfig(dofs=(1,), backends=("numba",), threads=(1,), cycles=1, warmup=0,
+                         floor=False)
+    assert br.run_bench(off, loader=lambda b: FakeNetworks)["summary"]["floor"] is None
+    nest = br.BenchConfig(dofs=(1,), backends=("nest",), threads=(1,), cycles=1, warmup=0)
+    assert br.run_bench(nest, loader=lambda b: FakeNetworks)["summary"]["floor"] is None
 
 
 @pytest.mark.parametrize(("args", "line"), [

@@ -18,6 +18,7 @@ from ..reward import compute_reward
 from ..spec import MetricsSpec, NetworkSpec
 from . import machine
 from .plan import BenchConfig, plan, robot_for
+from .floor import measure_floor
 from .rows import empty_row, fill_breakdown, fill_sizes, fill_times
 from .summary import summarize
 
@@ -347,6 +348,12 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
         except BackendMissing as exc:
             engines[backend] = str(exc)
     jit_s = _warm_engines(engines, config)  # a backend that fails here gets 'error' rows
+    floor = None
+    if config.floor and isinstance(engines.get("numba"), type):
+        try:  # what the neuron update and the source draw cost alone (before the rows)
+            floor = measure_floor(clock["mhz"])
+        except Exception as exc:  # a failing floor must not lose the rows
+            floor = {"error": f"{type(exc).__name__}: {exc}"[:300]}
     stopped: dict[tuple, tuple[str, str]] = {}  # series -> (status, why its larger DoF do not run)
     last_row: dict[tuple, dict] = {}  # series -> its last measured row (for the predictions)
     rows: list[dict] = []
@@ -385,7 +392,7 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
         if on_row is not None:
             on_row(row)
     _restore_numba_threads()
-    summary = summarize(rows, clock)
+    summary = summarize(rows, clock, floor)
     summary["jit_warmup_s"] = jit_s
     summary["interrupted"] = interrupted
     # other work on the machine skews the figures: keep the 1-minute load average around the run

@@ -227,6 +227,30 @@ def _budget_line(summary: dict) -> str | None:
             f"{g['synapse_events']:.0f} synapse events: {g['cycles_per_item']:.2f} cycles per item")
 
 
+def _floor_line(summary: dict) -> str | None:
+    f, j = summary.get("floor"), summary.get("floor_per_joint_cycle")
+    if not f:
+        return None
+    if "error" in f:
+        return f"floor: not measured ({f['error']})"
+    c = {k: f.get(f"cycles_per_{k}") for k in ("neuron_update", "source_draw", "source_hash",
+                                               "source_compare")}
+    unit, scale = ("cycles", c) if all(c.values()) else (
+        "ns", {k: 1e9 * f[f"s_per_{k}"] for k in c})
+    text = (f"floor: the kernel's neuron update alone {scale['neuron_update']:.3g} {unit} per "
+            f"update, its source draw alone {scale['source_draw']:.3g} (hash "
+            f"{scale['source_hash']:.3g}, compares {scale['source_compare']:.3g}), "
+            f"{f['lanes']} lanes in cache")
+    if j:
+        text += (f": the {j['neuron_updates']} iaf updates and {j['source_draws']} draws of a "
+                 f"joint-cycle take {1e3 * j['s']:.3g} ms before any spike, synapse or "
+                 f"plasticity work")
+        g = summary.get("goal_budget")
+        if g:
+            text += f" (the goal: {g['ms_per_joint_cycle']:g} ms for all of it)"
+    return text
+
+
 def format_summary(summary: dict) -> str:
     """Largest real-time DoF per series, slopes, limits, ratios, goals, and the paper's figure."""
     lines = ["series          real-time up to DoF (median / best cycle)   s per joint-cycle (R^2)"]
@@ -242,6 +266,9 @@ def format_summary(summary: dict) -> str:
     budget = _budget_line(summary)
     if budget:
         lines.append(budget)
+    floor = _floor_line(summary)
+    if floor:
+        lines.append(floor)
     if summary["speed_ratio"]:
         lines.append("NEST / numba seconds per cycle: " + ", ".join(
             f"{x['dof']} DoF {x['threads']}t {x['loop']}"
@@ -324,6 +351,9 @@ def markdown_table(result: dict) -> str:
     budget = _budget_line(summary)
     if budget:
         lines.append(f"- {budget}")
+    floor = _floor_line(summary)
+    if floor:
+        lines.append(f"- {floor}")
     lines += ["", "| goal | need | measured | result |", "|---|---|---:|---|"]
     for g in summary["goals"]:
         mark = {True: "pass", False: "FAIL", None: "not measured"}[g["passed"]]

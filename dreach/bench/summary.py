@@ -8,6 +8,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .floor import floor_per_joint_cycle
+
 PAPER_REALTIME_DOF = 13  # paper section IV-C / Fig. 10: NEST 2 on a 2014 desktop (docs/benchmarks.md)
 GOAL_MS_PER_JOINT_CYCLE = 0.07  # the engine's cost goal (paper preset, 13 DoF, 1 thread)
 
@@ -96,10 +98,11 @@ def goal_budget(mhz: float | None, rows: list[dict]) -> dict | None:
             "cycles_per_item": cycles / (nu + draws + events)}
 
 
-def summarize(rows: list[dict], clock: dict | None = None) -> dict:
+def summarize(rows: list[dict], clock: dict | None = None, floor: dict | None = None) -> dict:
     """Largest real-time DoF, cost slope and limits per series, numba/NEST ratio per DoF, goals.
 
-    ``clock``: :func:`dreach.bench.machine.cpu_clock` of the run (None: unknown)."""
+    ``clock``: :func:`dreach.bench.machine.cpu_clock` of the run (None: unknown). ``floor``:
+    :func:`dreach.bench.floor.measure_floor` of the run (None: not measured)."""
     clock = clock or {"mhz": None, "source": "unknown"}
     ok = [r for r in rows if r["status"] == "ok"]
     series: dict[str, dict] = {}
@@ -126,7 +129,9 @@ def summarize(rows: list[dict], clock: dict | None = None) -> dict:
             ratios.append({"dof": dof, "threads": threads, "loop": loop, "preset": preset,
                            "nest_over_numba": other["sec_per_cycle"] / r["sec_per_cycle"]})
     return {"series": series, "speed_ratio": ratios, "goals": goals(rows, series, ratios),
-            "cpu_clock": clock, "goal_budget": goal_budget(clock["mhz"], rows),
+            "cpu_clock": clock, "goal_budget": goal_budget(clock["mhz"], rows), "floor": floor,
+            "floor_per_joint_cycle": floor_per_joint_cycle(floor if floor and "error" not in floor
+                                                           else None),
             "paper_realtime_dof": PAPER_REALTIME_DOF}
 
 

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from dreach.exceptions import DreachError, WeightsError
-from dreach.snn.network import PARALLEL_MIN_NETWORKS, JointNetworks
+from dreach.snn import network as network_module
+from dreach.snn.network import PARALLEL_MIN_NETWORKS, JointNetworks, aligned_zeros, lane_layout
 from dreach.spec import NetworkSpec
 
 
@@ -257,6 +258,36 @@ def test_same_seed_same_run_whatever_the_batch_position():
         np.testing.assert_array_equal(x.s_up[0], y.s_up[1])
         np.testing.assert_array_equal(x.s_down[1], y.s_down[0])
     np.testing.assert_array_equal(a.weights()[0], b.weights()[1])
+
+
+def test_lane_layout_pads_rows_to_whole_cache_lines():
+    """Lanes rounded up so that a block's row (neurons x lanes float64) is whole 64-byte lines,
+    where that adds at most a quarter more lanes; the state arrays start on a line."""
+    assert lane_layout(60, 100) == (4, 16)  # 15 lanes -> 16
+    assert lane_layout(13, 100) == (1, 14)
+    assert lane_layout(6, 100) == (1, 6)  # 600 float64 = 75 lines already
+    assert lane_layout(1, 100) == (1, 1) and lane_layout(3, 100) == (1, 3)  # 4 lanes: too many
+    assert lane_layout(2048, 100) == (128, 16)
+    assert lane_layout(15, 101) == (1, 16) and lane_layout(6, 101) == (1, 6)
+    eng = JointNetworks(NetworkSpec(), 10, 6, list(range(10)))
+    assert eng.lanes == 16
+    for x in (eng.state.S, eng.state.ring, eng.state.src_key, eng.state.src_key_big):
+        assert x.ctypes.data % 64 == 0 and (x.shape[-1] * x.itemsize) % 64 == 0
+    z = aligned_zeros((3, 5), np.uint32)
+    assert z.ctypes.data % 64 == 0 and z.shape == (3, 5) and not z.any()
+
+
+def test_padding_lanes_change_no_spike(monkeypatch):
+    """15 networks in 16 lanes (one padding lane) against the same 15 in 15 lanes: every output
+    and weight equal, learning on."""
+    padded = JointNetworks(NetworkSpec(preset="dreach"), 1, 15, [4])
+    monkeypatch.setattr(network_module, "lane_layout", lambda n, n_iaf=8: (1, n))
+    tight = JointNetworks(NetworkSpec(preset="dreach"), 1, 15, [4])
+    assert (padded.lanes, tight.lanes) == (16, 15)
+    for x, y in zip(_drive(padded, 6), _drive(tight, 6)):
+        for a, b in zip(x, y):
+            np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(padded.weights(), tight.weights())
 
 
 def test_decoder_and_first_cycle_sign():
