@@ -17,8 +17,8 @@ from ..exceptions import DreachError
 from ..reward import compute_reward
 from ..spec import MetricsSpec, NetworkSpec
 from . import machine
-from .plan import BenchConfig, plan, robot_for
 from .floor import measure_floor
+from .plan import BenchConfig, plan, robot_for
 from .rows import empty_row, fill_breakdown, fill_sizes, fill_times
 from .summary import summarize
 
