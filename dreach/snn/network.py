@@ -48,7 +48,7 @@ NETWORK_ARRAYS = STATE_ARRAYS[2:]
 _FLUSH_EFOLDS = 230.0
 
 
-def lane_layout(n_networks: int, n_iaf: int = 8) -> tuple[int, int]:
+def lane_layout(n_networks: int, n_iaf: int) -> tuple[int, int]:
     """(blocks, lanes): the fewest blocks of at most ``MAX_LANES`` lanes, lanes as even as can be,
     rounded up (with padding lanes) so that a block's row of ``n_iaf`` neurons x lanes is a whole
     number of 64-byte lines where that costs at most a quarter more lanes."""
@@ -62,8 +62,9 @@ def lane_layout(n_networks: int, n_iaf: int = 8) -> tuple[int, int]:
 
 
 def aligned_zeros(shape: tuple, dtype=np.float64, align: int = 64) -> np.ndarray:
-    """np.zeros(shape, dtype) whose first byte is on an ``align``-byte boundary (SIMD loads and
-    stores that do not straddle cache lines: the neuron update runs ~1.6x faster)."""
+    """np.zeros(shape, dtype) whose first byte is on an ``align``-byte boundary, so that SIMD loads
+    and stores do not straddle cache lines (timed alone, the neuron update runs ~1.6x faster on
+    aligned rows; inside the whole kernel the gain is within the noise, docs/engine.md)."""
     n = int(np.prod(shape)) * np.dtype(dtype).itemsize
     buf = np.zeros(n + align, dtype=np.uint8)
     start = (-buf.ctypes.data) % align

@@ -281,7 +281,7 @@ def test_padding_lanes_change_no_spike(monkeypatch):
     """15 networks in 16 lanes (one padding lane) against the same 15 in 15 lanes: every output
     and weight equal, learning on."""
     padded = JointNetworks(NetworkSpec(preset="dreach"), 1, 15, [4])
-    monkeypatch.setattr(network_module, "lane_layout", lambda n, n_iaf=8: (1, n))
+    monkeypatch.setattr(network_module, "lane_layout", lambda n, n_iaf: (1, n))
     tight = JointNetworks(NetworkSpec(preset="dreach"), 1, 15, [4])
     assert (padded.lanes, tight.lanes) == (16, 15)
     for x, y in zip(_drive(padded, 6), _drive(tight, 6)):
