@@ -558,6 +558,31 @@ def test_floor_arithmetic_and_line():
     assert floor_per_joint_cycle(None) is None
 
 
+def test_floor_loops_do_the_real_work():
+    """The timed loops are the kernel's: the draws add Poisson(0.2) counts x 50 pA per source and
+    step (mean within 5 standard errors), and the neuron update decays the potentials."""
+    from dreach.bench import floor as fl
+    from dreach.snn import kernels as K
+    n_i, lanes = 10, 16
+    n_s = n_i * lanes
+    t4 = np.empty(K.N_THRESH)
+    K.source_thresholds(fl.LAMBDA_PER_STEP, t4)
+    thr = np.empty((K.N_THRESH, n_s), dtype=np.uint32)
+    for x in range(K.N_THRESH):
+        thr[x] = np.uint32(min(np.floor(t4[x] * 2.0**32), 2.0**32 - 1))
+    ring = np.zeros((fl.RING_SLOTS, 2, n_s))
+    key = np.random.default_rng(3).integers(0, 2**63, n_s).astype(np.uint64)  # unrelated streams
+    fl._draws(np.zeros(n_s, dtype=np.uint64), key, thr, ring, n_s)
+    counts = ring[:, 0].sum() / 50.0  # the ring is never emptied here: every step's counts
+    n = n_s * fl.STEPS
+    assert abs(counts / n - 0.2) < 5 * np.sqrt(0.2 / n)
+    S = np.zeros((4, 64))
+    S[K.V] = 5.0
+    fl._neurons(S, np.zeros((fl.RING_SLOTS, 2, 64)), np.zeros(72, dtype=np.bool_), 64,
+                np.exp(-0.01), 0.0, 0.9)
+    assert np.allclose(S[K.V], 5.0 * np.exp(-0.01) ** fl.STEPS, rtol=1e-9)
+
+
 def test_floor_is_measured_on_the_real_kernels_and_can_be_switched_off(clock):
     """A run with numba measures the floor (the real kernels, whatever engine the rows use);
     --no-floor and a run without numba do not."""
