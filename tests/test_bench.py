@@ -555,7 +555,7 @@ def test_floor_arithmetic_and_line():
     assert "0.5 cycles per update" in line and "0.066 ms" in line and "0.07 ms" in line
     assert report._floor_line({"floor": None}) is None
     assert "not measured (X: y)" in report._floor_line({"floor": {"error": "X: y"}})
-    assert floor_per_joint_cycle(None) is None
+    assert floor_per_joint_cycle(None) is None and floor_per_joint_cycle({"error": "X: y"}) is None
 
 
 def test_floor_loops_do_the_real_work():
@@ -565,11 +565,7 @@ def test_floor_loops_do_the_real_work():
     from dreach.snn import kernels as K
     n_i, lanes = 10, 16
     n_s = n_i * lanes
-    t4 = np.empty(K.N_THRESH)
-    K.source_thresholds(fl.LAMBDA_PER_STEP, t4)
-    thr = np.empty((K.N_THRESH, n_s), dtype=np.uint32)
-    for x in range(K.N_THRESH):
-        thr[x] = np.uint32(min(np.floor(t4[x] * 2.0**32), 2.0**32 - 1))
+    thr = np.repeat(fl.thresholds_u32(fl.LAMBDA_PER_STEP)[:, None], n_s, axis=1)
     ring = np.zeros((fl.RING_SLOTS, 2, n_s))
     key = np.random.default_rng(3).integers(0, 2**63, n_s).astype(np.uint64)  # unrelated streams
     fl._draws(np.zeros(n_s, dtype=np.uint64), key, thr, ring, n_s)

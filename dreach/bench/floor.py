@@ -56,6 +56,13 @@ def _draws(zc, key, thr, ring, n_s):
     return n_big
 
 
+def thresholds_u32(lam: float) -> np.ndarray:
+    """The kernel's N_THRESH uint32 thresholds of a source with mean ``lam`` per step."""
+    t4 = np.empty(K.N_THRESH)
+    K.source_thresholds(lam, t4)
+    return np.array([K.threshold_u32(t) for t in t4], dtype=np.uint32)
+
+
 def _best_s(fn, reps: int) -> float:
     """Least thread CPU time of ``reps`` calls after one untimed call (compile, caches)."""
     fn()
@@ -83,11 +90,8 @@ def measure_floor(mhz: float | None, reps: int = 15, lanes: int = K.MAX_LANES,
     zc = aligned_zeros((n_s,), np.uint64)
     key = aligned_zeros((n_s,), np.uint64)
     key[:] = rng.integers(0, 2**63, n_s).astype(np.uint64)
-    t4 = np.empty(K.N_THRESH)
-    K.source_thresholds(LAMBDA_PER_STEP, t4)
     thr = aligned_zeros((K.N_THRESH, n_s), np.uint32)
-    for x in range(K.N_THRESH):
-        thr[x] = np.uint32(min(np.floor(t4[x] * 2.0**32), 2.0**32 - 1))
+    thr[:] = thresholds_u32(LAMBDA_PER_STEP)[:, None]
     p22, p21, p11 = np.exp(-0.1 / 10.0), 0.0049, np.exp(-0.1 / 2.0)
     per = {
         "neuron_update": _best_s(lambda: _neurons(S, ring, spk, n_k, p22, p21, p11), reps)
@@ -108,8 +112,9 @@ def measure_floor(mhz: float | None, reps: int = 15, lanes: int = K.MAX_LANES,
 def floor_per_joint_cycle(floor: dict | None) -> dict | None:
     """What the neuron updates and source draws of one joint-cycle cost at the floor's rates,
     before any spike or synapse work: every iaf neuron updated at every step, and every source
-    drawn but the undriven sensory population's (which the engine does not draw)."""
-    if not floor:
+    drawn but the undriven sensory population's (which the engine does not draw). None where the
+    floor was not measured or failed."""
+    if not floor or "error" in floor:
         return None
     updates = floor["neurons_per_lane"] * STEPS
     draws = floor["drawn_sources_per_lane"] * STEPS

@@ -130,8 +130,7 @@ def summarize(rows: list[dict], clock: dict | None = None, floor: dict | None = 
                            "nest_over_numba": other["sec_per_cycle"] / r["sec_per_cycle"]})
     return {"series": series, "speed_ratio": ratios, "goals": goals(rows, series, ratios),
             "cpu_clock": clock, "goal_budget": goal_budget(clock["mhz"], rows), "floor": floor,
-            "floor_per_joint_cycle": floor_per_joint_cycle(floor if floor and "error" not in floor
-                                                           else None),
+            "floor_per_joint_cycle": floor_per_joint_cycle(floor),
             "paper_realtime_dof": PAPER_REALTIME_DOF}
 
 

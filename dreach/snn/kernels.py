@@ -282,6 +282,13 @@ def uniform_block(seeds, n_joints, n_index, stream, counter, out):
 
 
 # ------------------------------------------------------------------------------------ sources
+@njit(inline="always", **NJIT_FLAGS)
+def threshold_u32(t):
+    """A threshold t in [0, 1] as the 32-bit integer the hash halves are compared with: a half h
+    has h 2^-32 > t exactly when h > floor(2^32 t) (capped at 2^32 - 1)."""
+    return np.uint32(min(math.floor(t * 4294967296.0), 4294967295.0))
+
+
 @njit(**NJIT_FLAGS)
 def source_thresholds(lam, out):
     """out[0..3] = P(X <= 0..3) for X ~ Poisson(lam), accumulated as :func:`poisson_from_u`
@@ -864,7 +871,7 @@ def _block_cycle(blk, P, St, In, Out):
                 w_k[k] = pop_w[pop]
                 for x in range(N_THRESH):
                     thr_f[x, k] = t4[x]
-                    thr[x, k] = np.uint32(min(math.floor(t4[x] * 4294967296.0), 4294967295.0))
+                    thr[x, k] = threshold_u32(t4[x])
     pop_on_all = pop_on.copy()  # (pop_on is narrowed below for the split sensory draw)
     pop_ch = np.zeros(N_POPS, dtype=np.int64)
     for pop in range(N_POPS):
