@@ -16,8 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .exceptions import WeightsError
-from .results import pathway_means
-from .snn.network import JointNetworks, StepResult
+from .snn.network import JointNetworks, StepResult, pathway_means
 
 HEADER_KEYS = ("seeds", "shape", "cycle", "run_cycles")
 PER_RUN = "per_run/"  # prefix of engine values that differ between runs and have no network axis
@@ -137,6 +136,13 @@ class RunNetworks:
                                                               res.dopamine[0])
         return StepResult(s_up, s_down, delta, sign, dopa)
 
+    @property
+    def cycle(self) -> int:
+        """The most cycles any run has done."""
+        if self.shared is not None:
+            return self.shared.cycle
+        return max(e.cycle for e in self.engines)
+
     def weights(self) -> np.ndarray:
         """(n_batch, n_joints, 2 N_s, 2 N_a) weights."""
         if self.shared is not None:
@@ -152,7 +158,7 @@ class RunNetworks:
 
     def pathway_means(self, active=None) -> np.ndarray:
         """(n_batch, n_joints, 4) mean weight of each sensory -> action pathway
-        (:func:`dreach.results.pathway_means`) of the ``active`` runs (the others: zeros)."""
+        (:func:`dreach.snn.network.pathway_means`) of the ``active`` runs (the others: zeros)."""
         rows = np.ones(self.n_batch, dtype=bool) if active is None else np.asarray(active, dtype=bool)
         out = np.zeros((self.n_batch, self.n_joints, 4))
         if self.shared is not None:

@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from .exceptions import DatasetError, OutputError, SpecError, WeightsError
+from .ik.targets import TargetSet
 from .io import (
     OutputDir,
     StopFlag,
@@ -37,6 +38,18 @@ from .io import (
     write_npz_atomic,
     write_text_atomic,
 )
+from .loop import (
+    IKController,
+    LoopState,
+    Pacer,
+    Phase,
+    ReachLoop,
+    SNNController,
+    closed_loop,
+    eval_phase,
+    planned_targets,
+    train_phases,
+)
 from .results import (
     STEPS_CSV_COLUMNS,
     TARGET_COLUMNS,
@@ -46,18 +59,6 @@ from .results import (
     pose_columns,
     summarize_targets,
     target_pose_rows,
-)
-from .runner import (
-    IKController,
-    LoopState,
-    Pacer,
-    Phase,
-    SNNController,
-    TargetSet,
-    closed_loop,
-    eval_phase,
-    planned_targets,
-    train_phases,
 )
 from .spec import ExperimentSpec, resolved_yaml
 
@@ -104,6 +105,18 @@ def command_stages(spec: ExperimentSpec, command: str, n_test: int, learning: st
 
 
 # ------------------------------------------------------------------------------------ building
+def input_files(spec: ExperimentSpec) -> tuple[str, ...]:
+    """Every file a run of ``spec`` reads: the datasets, their sidecars and a user's URDF (what
+    no output of the run may land on)."""
+    from .ik.dataset import sidecar_path
+
+    paths = [spec.dataset.train.path, spec.dataset.test.path]
+    paths += [str(sidecar_path(p)) for p in list(paths)]
+    if spec.robot.path:
+        paths.append(spec.robot.path)
+    return tuple(paths)
+
+
 def load_targets(spec: ExperimentSpec, split: str, limit: int | None = None,
                  make_datasets: bool = False) -> TargetSet:
     """The train or test targets of a spec; a missing CSV is an error unless ``make_datasets``."""
@@ -251,6 +264,7 @@ class Journal:
                     fh.write(text)
                     fh.flush()
                     os.fsync(fh.fileno())
+                self.out.record(self.name(stage, int(seed), kind))  # its bytes are dreach's
 
     def sizes(self) -> dict[str, int]:
         """Byte size of every journal file (what a checkpoint records)."""
@@ -264,6 +278,8 @@ class Journal:
             if path.exists():
                 with open(path, "r+b") as fh:
                     fh.truncate(int(sizes.get(name, 0)))
+                self.out.forget(name)
+                self.out.record(name)
 
     def write_table(self, path: Path, kind: str, n_stages: int) -> None:
         """The stages' journals of ``kind`` as one CSV (stages in order, runs by seed)."""
@@ -381,7 +397,7 @@ def _execute(spec: ExperimentSpec, out_dir: Path, command: str, weights: Path | 
     networks = make_networks(spec, seeds)
     if weights is not None:
         load_weights(networks, weights, weights_only=True)
-    inputs = (weights, spec.dataset.train.path, spec.dataset.test.path)
+    inputs = (weights, *input_files(spec))
     out = OutputDir.claim(out_dir, command, sha, resume=resume, overwrite=overwrite,
                           planned=(*OUTPUT_FILES, RESUME_DIR), inputs=inputs, resume_hint=resume_hint)
     try:
@@ -417,27 +433,15 @@ def _execute_in(out: OutputDir, spec: ExperimentSpec, command: str, networks, sp
                           "pass --overwrite to start over")
     checkpoints = spec.network.backend == "numba" and spec.robot.stepping == "kinematic"
     pacer = Pacer(spec.network.step_ms / 1000.0) if realtime else None
-    weights_stage = "train" if do_train else "test"
     arms = make_arms(spec, len(seeds))
-    signum = None
+    sink = FileSink(out, journal, sha, spec.output.checkpoint_s if checkpoints else None,
+                    save_weights_after="train" if do_train else "test")
     try:
         with StopFlag() as stop:
-            for i in range(first, len(stages)):
-                stage = stages[i]
-                res = _run_stage(spec, stage, i, networks, arms, split_targets[stage.split], journal,
-                                 out, sha, state if i == first else None, stop, show_progress,
-                                 pacer if stage.controller == "snn" else None, checkpoints)
-                if res.interrupted:
-                    signum = stop.signum or res.signum or 2
-                    if res.clean and checkpoints:
-                        _checkpoint(out, journal, networks, sha, i, res.state)
-                    break
-                if stage.name == weights_stage:
-                    save_weights(networks, out.path("weights.npz"))
-                    if do_train and i + 1 < len(stages):
-                        networks = fresh_with_weights(spec, seeds, networks)
-                if checkpoints:
-                    _checkpoint(out, journal, networks, sha, i + 1, None)
+            networks, res = run_stages(spec, stages, networks, arms, split_targets, seeds, sink,
+                                       first=first, state=state, stop=stop, pacer=pacer,
+                                       show_progress=show_progress, log_steps=spec.output.steps_csv)
+        signum = (stop.signum or res.signum or 2) if res is not None else None
     finally:
         for arm in arms:
             arm.close()
@@ -461,38 +465,154 @@ def run_in_memory(spec: ExperimentSpec, split_targets: dict, seeds: list[int], n
     ``stop`` (a deadline) ends the loop after the current cycle and raises TimeoutError.
     """
     stages = [s for s in command_stages(spec, "run", len(split_targets["test"]), None) if s.name in names]
-    networks = make_networks(spec, seeds) if any(s.controller == "snn" for s in stages) else None
-    arms = make_arms(spec, len(seeds))
-    rows: dict[tuple[str, int], str] = {}
-    states: dict[int, dict] = {}
-    try:
-        for stage in stages:
-            controller = SNNController(networks, log_weights=False) if stage.controller == "snn" \
-                else IKController(arms[0].max_step_deg)
-            recorder = StepLog(enabled=False)
-            res = closed_loop(controller, arms, spec.robot.dof, split_targets[stage.split], stage.phases,
-                              spec.metrics, list(seeds), recorder, stop=stop,
-                              reward_scale_deg=spec.network.reward_scale_deg,
-                              rest_after_hold_steps=spec.network.rest_after_hold_steps,
-                              learns_after=stage.name != "test")
-            if res.interrupted:
-                raise TimeoutError(f"stopped during stage {stage.name}")
-            targets, _ = recorder.take()
-            for seed in seeds:
-                rows[(stage.name, int(seed))] = csv_rows(targets[targets["seed"] == seed])
-            if stage.name == "train":
-                if keep_state:
-                    from .batch import split_state
+    sink = MemorySink(keep_state=keep_state, seeds=seeds, dof=spec.robot.dof)
+    networks, _ = _in_memory(spec, stages, split_targets, seeds, sink, stop, log_steps=False)
+    if hasattr(networks, "close"):
+        networks.close()
+    if sink.interrupted_in is not None:
+        raise TimeoutError(f"stopped during stage {sink.interrupted_in}")
+    rows = {(stage, int(seed)): csv_rows(frame[frame["seed"] == seed])
+            for stage, frame in sink.targets.items() for seed in seeds}
+    return rows, sink.states
 
-                    parts = split_state(networks.state_dict(), len(seeds), spec.robot.dof)
-                    states = {int(s): part for s, part in zip(seeds, parts, strict=True)}
-                networks = fresh_with_weights(spec, list(seeds), networks)
+
+def _in_memory(spec: ExperimentSpec, stages: list[Stage], split_targets: dict, seeds: list[int],
+               sink: MemorySink, stop=None, log_steps: bool = False, networks=None):
+    """Run ``stages`` into ``sink`` with fresh arms (and fresh networks unless given)."""
+    if networks is None and any(s.controller == "snn" for s in stages):
+        networks = make_networks(spec, seeds)
+    arms = make_arms(spec, len(seeds))
+    try:
+        return run_stages(spec, stages, networks, arms, split_targets, seeds, sink, stop=stop,
+                          log_steps=log_steps)
     finally:
         for arm in arms:
             arm.close()
-        if hasattr(networks, "close"):
-            networks.close()
-    return rows, states
+
+
+# ------------------------------------------------------------------------------------- stages
+class FileSink:
+    """Where the stages of a command in an output dir go: rows to the journals, checkpoints at
+    target boundaries (every ``checkpoint_s``; None: never) and stage ends, the weights file."""
+
+    def __init__(self, out: OutputDir, journal: Journal, sha: str, checkpoint_s: float | None,
+                 save_weights_after: str) -> None:
+        self.out, self.journal, self.sha, self.checkpoint_s = out, journal, sha, checkpoint_s
+        self.save_weights_after = save_weights_after
+        self._last = time.monotonic()
+
+    def on_boundary(self, index: int, networks, recorder: StepLog):
+        """The closed loop's boundary callback of stage ``index``."""
+        def on_boundary(st: LoopState) -> None:
+            if self.checkpoint_s is not None and time.monotonic() - self._last >= self.checkpoint_s:
+                _checkpoint(self.out, self.journal, networks, self.sha, index, st, recorder)
+                self._last = time.monotonic()
+        return on_boundary
+
+    def stage_rows(self, index: int, stage: Stage, recorder: StepLog) -> None:
+        """Journal what the stage's recorder still holds."""
+        self.journal.append(index, recorder)
+
+    def interrupted(self, index: int, stage: Stage, networks, res) -> None:
+        """A stage stopped: checkpoint where it stopped, if it stopped between two cycles."""
+        if res.clean and self.checkpoint_s is not None:
+            _checkpoint(self.out, self.journal, networks, self.sha, index, res.state)
+
+    def stage_done(self, index: int, stage: Stage, networks) -> None:
+        """After stage ``index`` (before fresh networks replace trained ones): the weights file."""
+        if stage.name == self.save_weights_after:
+            save_weights(networks, self.out.path("weights.npz"))
+
+    def next_stage(self, index: int, networks) -> None:
+        """Stage ``index`` is next: checkpoint before it."""
+        if self.checkpoint_s is not None:
+            _checkpoint(self.out, self.journal, networks, self.sha, index, None)
+        self._last = time.monotonic()
+
+
+class MemorySink:
+    """Where the stages go when nothing is written: rows as DataFrames per stage, the trained
+    networks' state, and the stage a stop interrupted."""
+
+    def __init__(self, keep_state: bool = False, seeds: list[int] | None = None, dof: int = 0) -> None:
+        self.keep_state, self.seeds, self.dof = keep_state, list(seeds or []), dof
+        self.targets: dict[str, pd.DataFrame] = {}
+        self.steps: dict[str, pd.DataFrame] = {}
+        self.states: dict[int, dict] = {}
+        self.weights: dict[str, dict] = {}
+        self.interrupted_in: str | None = None
+
+    def on_boundary(self, index: int, networks, recorder: StepLog):
+        return None
+
+    def stage_rows(self, index: int, stage: Stage, recorder: StepLog) -> None:
+        self.targets[stage.name], self.steps[stage.name] = recorder.take()
+
+    def interrupted(self, index: int, stage: Stage, networks, res) -> None:
+        self.interrupted_in = stage.name
+
+    def stage_done(self, index: int, stage: Stage, networks) -> None:
+        if stage.controller != "snn":
+            return
+        self.weights[stage.name] = networks.state_dict()
+        if stage.name == "train" and self.keep_state:
+            from .batch import split_state
+
+            parts = split_state(networks.state_dict(), len(self.seeds), self.dof)
+            self.states = {int(s): part for s, part in zip(self.seeds, parts, strict=True)}
+
+    def next_stage(self, index: int, networks) -> None:
+        pass
+
+
+def run_stages(spec: ExperimentSpec, stages: list[Stage], networks, arms: list, split_targets: dict,
+               seeds: list[int], sink, *, first: int = 0, state: dict | None = None, stop=None,
+               pacer: Pacer | None = None, show_progress: bool = False, log_steps: bool = True):
+    """The one stage loop of every command: each stage's closed loop from ``first`` on (the first
+    continued from ``state``), its rows to ``sink``; trained networks are replaced by fresh ones
+    holding their weights before a later stage (``fresh_with_weights``).
+
+    Returns ``(networks, res)``: ``res`` the interrupted stage's LoopResult, or None if all ran.
+    """
+    for i in range(first, len(stages)):
+        stage = stages[i]
+        recorder = StepLog(enabled=log_steps)
+        controller = SNNController(networks, log_weights=recorder.enabled) \
+            if stage.controller == "snn" else IKController(arms[0].max_step_deg)
+        loop = ReachLoop(controller, arms, spec.robot.dof, split_targets[stage.split], stage.phases,
+                         spec.metrics, list(seeds), recorder, spec.loop,
+                         learns_after=stage.name != "test")
+        _reset(loop, state if i == first else None, sink)
+        on_step, close = (_progress(planned_targets(stage.phases, len(arms)), stage.name)
+                          if show_progress else (None, lambda: None))
+        try:
+            res = closed_loop(loop, on_step=on_step, stop=stop,
+                              pacer=pacer if stage.controller == "snn" else None,
+                              on_boundary=sink.on_boundary(i, networks, recorder))
+        finally:
+            close()
+            sink.stage_rows(i, stage, recorder)
+        if res.interrupted:
+            sink.interrupted(i, stage, networks, res)
+            return networks, res
+        sink.stage_done(i, stage, networks)
+        if stage.name == "train" and i + 1 < len(stages):
+            networks = fresh_with_weights(spec, list(seeds), networks)
+        sink.next_stage(i + 1, networks)
+    return networks, None
+
+
+def _reset(loop: ReachLoop, state_d: dict | None, sink) -> None:
+    """Start ``loop`` afresh or from a checkpoint's loop state (OutputError if it does not fit)."""
+    if state_d is None:
+        loop.reset()
+        return
+    try:
+        loop.reset(state=state_d)
+    except (KeyError, ValueError, TypeError, IndexError):
+        where = sink.out.root / CHECKPOINT if isinstance(sink, FileSink) else "checkpoint"
+        raise OutputError(f"{where}: the loop state does not fit this spec; pass --overwrite to "
+                          "start over") from None
 
 
 def _write_outputs(out: OutputDir, spec: ExperimentSpec, journal: Journal, n_stages: int,
@@ -529,44 +649,6 @@ def _drop_journal(out: OutputDir) -> None:
     out.update(files=[n for n in out.manifest["files"] if not n.startswith(f"{RESUME_DIR}/")])
     if (out.root / RESUME_DIR).is_dir() and not any((out.root / RESUME_DIR).iterdir()):
         (out.root / RESUME_DIR).rmdir()
-
-
-def _run_stage(spec, stage: Stage, index: int, networks, arms, targets: TargetSet, journal: Journal,
-               out: OutputDir, sha: str, state_d: dict | None, stop, show_progress: bool,
-               pacer: Pacer | None, checkpoints: bool):
-    """One closed loop, its rows journaled and checkpointed at target boundaries."""
-    dof = spec.robot.dof
-    recorder = StepLog(enabled=spec.output.steps_csv)
-    controller = SNNController(networks, log_weights=recorder.enabled) \
-        if stage.controller == "snn" else IKController(arms[0].max_step_deg)
-    state = None
-    if state_d is not None:
-        try:
-            state = LoopState.from_state(state_d, arms, dof, targets, stage.phases, spec.metrics)
-        except (KeyError, ValueError, TypeError, IndexError):
-            raise OutputError(f"{out.root / CHECKPOINT}: the loop state does not fit this spec; "
-                              "pass --overwrite to start over") from None
-    every_s = spec.output.checkpoint_s
-    last = [time.monotonic()]
-
-    def on_boundary(st: LoopState) -> None:
-        if checkpoints and time.monotonic() - last[0] >= every_s:
-            _checkpoint(out, journal, networks, sha, index, st, recorder)
-            last[0] = time.monotonic()
-
-    on_step, close = (_progress(planned_targets(stage.phases, len(arms)), stage.name)
-                      if show_progress else (None, lambda: None))
-    try:
-        res = closed_loop(controller, arms, dof, targets, stage.phases, spec.metrics,
-                          list(spec.runs.seeds), recorder, state=state, on_step=on_step,
-                          pacer=pacer, stop=stop, on_boundary=on_boundary,
-                          reward_scale_deg=spec.network.reward_scale_deg,
-                          rest_after_hold_steps=spec.network.rest_after_hold_steps,
-                          learns_after=stage.name != "test")
-    finally:
-        close()
-        journal.append(index, recorder)
-    return res
 
 
 def _checkpoint(out: OutputDir, journal: Journal, networks, sha: str, stage: int,

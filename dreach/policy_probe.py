@@ -17,8 +17,9 @@ import numpy as np
 
 from .exceptions import DreachError
 from .experiment import fresh_with_weights, load_targets, make_arms, make_networks
-from .results import StepLog, pathway_means
-from .runner import SNNController, closed_loop, train_phases
+from .loop import ReachLoop, SNNController, closed_loop, train_phases
+from .results import StepLog
+from .snn.network import pathway_means
 from .spec import ExperimentSpec, load_spec
 
 PROBE_OFFSET_DEG = 200.0
@@ -68,10 +69,10 @@ def probe(spec: ExperimentSpec, trace: list | None = None) -> Probe:
     seeds, dof = list(spec.runs.seeds), spec.robot.dof
     nets = make_networks(spec, seeds)
     ctrl = _Tracing(nets) if trace is not None else SNNController(nets)
-    res = closed_loop(ctrl, make_arms(spec, len(seeds)), dof, load_targets(spec, "train"),
-                      train_phases(spec), spec.metrics, seeds, StepLog(False),
-                      reward_scale_deg=spec.network.reward_scale_deg,
-                      rest_after_hold_steps=spec.network.rest_after_hold_steps)
+    loop = ReachLoop(ctrl, make_arms(spec, len(seeds)), dof, load_targets(spec, "train"),
+                     train_phases(spec), spec.metrics, seeds, StepLog(False), spec.loop)
+    loop.reset()
+    res = closed_loop(loop)
     if trace is not None:
         trace.extend(ctrl.trace)
     speeds = []

@@ -11,7 +11,7 @@ import pandas as pd
 from .io import atomic_open
 
 if TYPE_CHECKING:
-    from .runner import TargetSet
+    from .ik.targets import TargetSet
 
 TARGET_COLUMNS = [
     "controller", "seed", "phase", "reward", "goal", "target_id", "dof", "reached",
@@ -74,14 +74,6 @@ class StepLog:
 
 
 # ---------------------------------------------------------------- what a replay (dreach render) needs
-def pathway_means(weights: np.ndarray) -> np.ndarray:
-    """Mean weight of each sensory->action pathway, (B, J, 4) in ``PATHWAY_COLUMNS`` order, from
-    ``weights`` (B, J, 2 N_s, 2 N_a) [pre: smaller, greater; post: up, down]."""
-    b, j, n_pre, n_post = weights.shape
-    w = weights.reshape(b, j, 2, n_pre // 2, 2, n_post // 2)
-    return w.mean(axis=(3, 5)).reshape(b, j, 4)
-
-
 def pose_columns(n_joints: int) -> list[str]:
     """Columns of ``target_poses.csv``."""
     return (["phase", "target_id", "x_m", "y_m", "z_m", "quat_x", "quat_y", "quat_z", "quat_w"]

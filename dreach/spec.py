@@ -283,9 +283,15 @@ NETWORK_PRESETS: dict[str, dict[str, Any]] = {
     # rest_after_hold_steps: a joint that has held its own target while the others still settle
     # otherwise keeps learning from tiny moves against the depression b and can unlearn a
     # direction (docs/fig8_analysis.md).
-    "dreach": {"synapse": {"b": 0.05}, "reward_drive": {"rate_hz": 300.0, "weight_pa": 60.0},
-               "reward_scale_deg": 3.0, "rest_after_hold_steps": 50},
+    "dreach": {"synapse": {"b": 0.05}, "reward_drive": {"rate_hz": 300.0, "weight_pa": 60.0}},
 }
+# The same presets' rules of the closed loop (the ``loop`` section; see the comment above).
+LOOP_PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "dreach": {"reward_scale_deg": 3.0, "rest_after_hold_steps": 50},
+}
+# Keys that sat in ``network`` before the ``loop`` section existed: still read there, and moved.
+LOOP_KEYS_ONCE_IN_NETWORK = ("reward_scale_deg", "rest_after_hold_steps")
 
 
 def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -325,18 +331,6 @@ class NetworkSpec(_Model):
     wta_weight_pa: float = Field(-30.0, le=0.0, description="up<->down all-to-all inhibition")
     state_drive: PoissonDrive = PoissonDrive(rate_hz=2000.0, weight_pa=50.0)
     reward_drive: PoissonDrive = PoissonDrive(rate_hz=300.0, weight_pa=100.0)
-    reward_scale_deg: float | None = Field(
-        None, gt=0.0,
-        description="graded reward: a rewarded move's dopamine level is min(1, |change of the "
-        "joint's distance| / this); None: every rewarded move the full level (binary)",
-    )
-    rest_after_hold_steps: StepCount | None = Field(
-        None, strict=True,
-        description="a joint whose own hold count (the reach rules of metrics applied to that "
-        "joint's distance alone) reaches this many steps, or whose own reach completes, stops "
-        "learning until its run's next target or phase, even if it leaves its target "
-        "meanwhile; None: every joint learns throughout",
-    )
     exploration: PoissonDrive = Field(
         PoissonDrive(rate_hz=2000.0, weight_pa=30.0),
         description="motor babbling: per action population a rate redrawn uniformly in "
@@ -371,6 +365,48 @@ class NetworkSpec(_Model):
     def substeps_per_step(self) -> int:
         """Integration steps per control cycle."""
         return int(round(self.step_ms / self.resolution_ms))
+
+
+# ---------------------------------------------------------------------------------------- loop
+class LoopSpec(_Model):
+    """Rules of the closed loop that are not the network's: how a reward is graded and when a
+    joint stops learning. Weights trained under one setting are the same network's weights under
+    another. Defaults come from ``network.preset`` (``LOOP_PRESETS``)."""
+
+    reward_scale_deg: float | None = Field(
+        None, gt=0.0,
+        description="graded reward: a rewarded move's dopamine level is min(1, |change of the "
+        "joint's distance| / this); None: every rewarded move the full level (binary)",
+    )
+    rest_after_hold_steps: StepCount | None = Field(
+        None, strict=True,
+        description="a joint whose own hold count (the reach rules of metrics applied to that "
+        "joint's distance alone) reaches this many steps, or whose own reach completes, stops "
+        "learning until its run's next target or phase, even if it leaves its target "
+        "meanwhile; None: every joint learns throughout",
+    )
+
+
+def _move_loop_keys(data: Any) -> Any:
+    """A spec mapping with ``network``'s old loop keys moved to ``loop`` and the preset's loop
+    defaults filled in (a value written in the spec wins); a key given in both places is an error
+    naming both."""
+    if not isinstance(data, dict):
+        return data
+    net, loop = data.get("network"), data.get("loop")
+    if not isinstance(net, dict) or not (loop is None or isinstance(loop, dict)):
+        return data
+    loop, net = dict(loop or {}), dict(net)
+    for key in LOOP_KEYS_ONCE_IN_NETWORK:
+        if key in net:
+            if key in loop:
+                raise ValueError(f"network.{key} and loop.{key} both given; {key} is a loop rule "
+                                 f"now: give it once, as loop.{key}")
+            loop[key] = net.pop(key)
+    preset = net.get("preset", "paper")
+    if isinstance(preset, str) and preset in LOOP_PRESETS:
+        loop = _deep_merge(LOOP_PRESETS[preset], loop)
+    return {**data, "network": net, "loop": loop}
 
 
 # ------------------------------------------------------------------------------------ schedule
@@ -480,6 +516,7 @@ class ExperimentSpec(_Model):
     robot: RobotSpec = RobotSpec()
     dataset: DatasetSpec = DatasetSpec()
     network: NetworkSpec = NetworkSpec()
+    loop: LoopSpec = LoopSpec()
     schedule: list[PhaseSpec] = Field(
         default_factory=lambda: [PhaseSpec(reward="towards", targets=5)], min_length=1
     )
@@ -488,6 +525,13 @@ class ExperimentSpec(_Model):
     sweep: SweepSpec | None = None
     runs: RunsSpec = RunsSpec()
     output: OutputSpec = OutputSpec()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _loop_rules(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "network" not in data:
+            data = {**data, "network": {}}
+        return _move_loop_keys(data)
 
     @model_validator(mode="after")
     def _sweep_fits_robot(self) -> ExperimentSpec:
@@ -574,17 +618,10 @@ MAX_SPEC_BYTES = 1_000_000
 
 def load_spec(path: str | Path) -> ExperimentSpec:
     """Read and validate a YAML spec file (UTF-8 text, not empty, no key given twice)."""
+    from .io import read_input
+
     p = Path(path)
-    try:
-        if p.is_dir():
-            raise SpecError(f"{p}: is a directory, expected a spec file (YAML)")
-        if p.stat().st_size > MAX_SPEC_BYTES:
-            raise SpecError(f"{p}: {p.stat().st_size} bytes; a spec holds at most {MAX_SPEC_BYTES}")
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise SpecError(f"{p}: spec file not found") from None
-    except OSError as exc:
-        raise SpecError(f"{p}: cannot read spec ({exc.strerror})") from None
+    raw = read_input(p, "spec", MAX_SPEC_BYTES, SpecError)  # a regular file, bounded
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:

@@ -152,18 +152,23 @@ def test_evaluate_with_other_seeds_is_refused(tmp_path):
 
 
 def test_none_after_learning_keeps_every_weight_bit_for_bit(tmp_path):
+    from dreach.loop import Phase, ReachLoop, SNNController, closed_loop
     from dreach.results import StepLog
-    from dreach.runner import Phase, SNNController, closed_loop
+
+    def closed_loop_of(*parts):
+        loop = ReachLoop(*parts)
+        loop.reset()
+        return closed_loop(loop)
 
     spec = _spec(tmp_path, network={"preset": "dreach"})  # b > 0: weights move even without reward
     targets = experiment.load_targets(spec, "train")
     net = experiment.make_networks(spec, [3, 4])
     arms = experiment.make_arms(spec, 2)
     ctrl = SNNController(net)
-    closed_loop(ctrl, arms, 1, targets, [Phase("a", "towards", "towards", steps=30)],
-                spec.metrics, [3, 4], StepLog(False))
+    closed_loop_of(ctrl, arms, 1, targets, [Phase("a", "towards", "towards", steps=30)],
+                   spec.metrics, [3, 4], StepLog(False))
     learned = net.weights().copy()
     assert not np.array_equal(learned, JointNetworks(spec.network, 2, 1, [3, 4]).weights())
-    closed_loop(ctrl, arms, 1, targets, [Phase("b", "none", "towards", steps=40)],
-                spec.metrics, [3, 4], StepLog(False))
+    closed_loop_of(ctrl, arms, 1, targets, [Phase("b", "none", "towards", steps=40)],
+                   spec.metrics, [3, 4], StepLog(False))
     assert np.array_equal(net.weights(), learned)

@@ -44,7 +44,7 @@ def test_dreach_preset_after_one_target_moves_every_joint_both_ways():
 
 @pytest.mark.parametrize("change_deg, level", [(-0.3, 0.1), (-1.5, 0.5), (-6.0, 1.0), (0.5, 0.0)])
 def test_graded_reward_levels_follow_the_distance_gained(change_deg, level):
-    scale = _spec([0]).network.reward_scale_deg
+    scale = _spec([0]).loop.reward_scale_deg
     r = compute_reward("towards", np.array([[10.0]]), np.array([[10.0 + change_deg]]),
                        np.array([[900]]), np.array([[300]]), graded=True, graded_scale_deg=scale)
     assert r.reward_up[0, 0] == pytest.approx(level, abs=1e-12)

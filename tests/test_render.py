@@ -18,7 +18,7 @@ from PIL import Image
 from dreach import experiment, render
 from dreach.arm.chain import chain_fk
 from dreach.arm.scene import Camera, Scene, chain_link_positions
-from dreach.results import pathway_means
+from dreach.snn.network import pathway_means
 from dreach.spec import ExperimentSpec
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -188,8 +188,10 @@ def _time_snn(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) ->
 
 def _time_full(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) -> None:
     """Time whole cycles of the runner's closed loop (encode, network, decode, arm, reward, log)."""
+    from ..ik.targets import TargetSet
+    from ..loop import Phase, ReachLoop, SNNController, closed_loop
     from ..results import StepLog
-    from ..runner import Phase, SNNController, TargetSet, closed_loop
+    from ..spec import LOOP_PRESETS, LoopSpec
 
     q_t = _targets_deg(rng, arm.n_joints)
     pos, quat = arm.fk_deg(q_t)
@@ -209,10 +211,11 @@ def _time_full(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) -
     metrics = MetricsSpec(timeout_steps=n_cycles + 2, hold_steps=n_cycles + 2)
     try:
         phases = [Phase("bench", "towards", "towards", steps=n_cycles)]
-        net = getattr(networks, "net", None)  # the loop's rules as a run of this spec has them
-        closed_loop(ctrl, [arm], dof, targets, phases, metrics, [0], StepLog(), on_step=on_step,
-                    reward_scale_deg=getattr(net, "reward_scale_deg", None),
-                    rest_after_hold_steps=getattr(net, "rest_after_hold_steps", None))
+        net = getattr(networks, "net", None)  # the loop's rules as a run of this preset has them
+        rules = LoopSpec(**LOOP_PRESETS.get(getattr(net, "preset", "paper"), {}))
+        loop = ReachLoop(ctrl, [arm], dof, targets, phases, metrics, [0], StepLog(), rules)
+        loop.reset()
+        closed_loop(loop, on_step=on_step)
     except _OverBound:
         pass
 

@@ -32,7 +32,7 @@ from numba import njit
 from ..exceptions import DreachError
 from ..spec import NetworkSpec, NeuronSpec
 from . import rng
-from .network import JointNetworks, StepResult, decode
+from .network import JointNetworks, StepResult, decode, pathway_means
 
 NEST_MAX_NETWORKS = 200  # each VT needs its own stdp_dopamine_synapse copy (NEST: 511 models)
 STICK_NEST_TAU_M_MS = 1.0e300  # exp(-0.1 / 1e300) == 1.0 in double precision: no leak at all
@@ -269,9 +269,16 @@ class NestJointNetworks:
         self._w_stale = np.zeros(self.G, dtype=bool)
 
     # ------------------------------------------------------------------ step
-    def step(self, angle_deg, target_deg, reward_up, reward_down, plastic) -> StepResult:
-        """One cycle in NEST with the engine's input trains; same result layout as the engine."""
+    def step(self, angle_deg, target_deg, reward_up, reward_down, plastic, active=None, *,
+             keep_traces=None) -> StepResult:
+        """One cycle in NEST with the engine's input trains; the engine's signature and result
+        layout. NEST steps every run: an inactive one (``active`` False) has its learning off.
+        ``keep_traces`` is accepted and ignored (NEST keeps its traces; the rows are the same)."""
         nest, a = self.nest, self.aux
+        if active is not None:
+            act = np.asarray(active, dtype=bool)
+            plastic = np.asarray(plastic, dtype=bool)
+            plastic = plastic & (act[:, None] if plastic.ndim == 2 else act)
         ang, tgt, r_up, r_dn, pl = a._check_inputs(angle_deg, target_deg, reward_up, reward_down,
                                                    plastic)
         in_steps = a.input_steps(ang, tgt)
@@ -406,6 +413,12 @@ class NestJointNetworks:
         a = self.aux
         w = self._weights_post_major().reshape(self.n_batch, self.n_joints, a.n_post, a.n_pre)
         return w[:, :, : a.n_a].mean(axis=(2, 3)), w[:, :, a.n_a :].mean(axis=(2, 3))
+
+    def pathway_means(self, active=None) -> np.ndarray:
+        """(n_batch, n_joints, 4) mean weight of each sensory -> action pathway of the ``active``
+        runs (the others: zeros), as :meth:`dreach.batch.RunNetworks.pathway_means`."""
+        rows = np.ones(self.n_batch, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+        return np.where(rows[:, None, None], pathway_means(np.asarray(self.weights())), 0.0)
 
     # ------------------------------------------------------------------ checkpoints (weights)
     def state_dict(self) -> dict[str, np.ndarray]:

@@ -162,7 +162,7 @@ def run_task(payload: dict, task: Task) -> dict:
         if targets_digest(payload["targets"]) != payload["digest"]:
             raise RuntimeError("the target arrays arrived damaged (digest differs)")
         from ..experiment import run_in_memory
-        from ..runner import TargetSet
+        from ..ik.targets import TargetSet
         from ..spec import ExperimentSpec
         from . import cell_spec
 

@@ -63,7 +63,7 @@ def test_frozen_cycles_hold_nest_weights_bit_for_bit_and_match_the_engine(preset
 
 def test_frozen_per_joint_matches_the_engine():
     """1 run x 2 joints, 48 cycles, each joint learning and freezing on its own (the flags of
-    ``network.rest_after_hold_steps``): the frozen joint's NEST weights stay exactly still, and
+    ``loop.rest_after_hold_steps``): the frozen joint's NEST weights stay exactly still, and
     every weight agrees with the engine's."""
     net = NetworkSpec(preset="dreach")
     frozen_joint_cycles = 0

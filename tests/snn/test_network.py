@@ -211,11 +211,14 @@ def test_checkpoint_of_other_network_is_rejected(tmp_path):
 
 
 def test_checkpoint_ignores_the_loops_learning_rules(tmp_path):
-    """The graded reward and rest_after_hold_steps are rules of the loop: weights trained under one
-    setting load under another; the dopamine baseline b belongs to the network and does not."""
+    """The graded reward and rest_after_hold_steps are rules of the loop (``loop`` in a spec, no
+    field of the network): weights trained under one setting load under another, and checkpoints
+    written while the network held them still load; the dopamine baseline b belongs to the
+    network and does not."""
     path = tmp_path / "ck.npz"
     JointNetworks(_net(synapse={"b": 0.05}), 1, 2, [0]).save(path)
-    other_rules = _net(synapse={"b": 0.05}, reward_scale_deg=3.0, rest_after_hold_steps=100)
+    assert "reward_scale_deg" not in NetworkSpec.model_fields
+    other_rules = _net(synapse={"b": 0.05})
     np.testing.assert_array_equal(JointNetworks.load(path, other_rules).weights(),
                                   JointNetworks(_net(synapse={"b": 0.05}), 1, 2, [0]).weights())
     with pytest.raises(WeightsError, match="spec"):

@@ -3,9 +3,20 @@
 import numpy as np
 
 from dreach.arm.env import Arm
+from dreach.ik.targets import TargetSet
+from dreach.loop import IKController, Phase, ReachLoop, Schedule, StepOut, closed_loop
 from dreach.results import StepLog
-from dreach.runner import IKController, Phase, Schedule, StepOut, TargetSet, closed_loop
-from dreach.spec import MetricsSpec, RobotSpec
+from dreach.spec import LoopSpec, MetricsSpec, RobotSpec
+
+
+def _run(controller, arms, dof, targets, phases, metrics, seeds, recorder, *, state=None,
+         rest_after_hold_steps=None, reward_scale_deg=None, learns_after=True, **driver):
+    """A ReachLoop of these parts, reset (or from ``state``) and driven to its end."""
+    rules = LoopSpec(rest_after_hold_steps=rest_after_hold_steps, reward_scale_deg=reward_scale_deg)
+    loop = ReachLoop(controller, arms, dof, targets, phases, metrics, seeds, recorder, rules,
+                     learns_after=learns_after)
+    loop.reset(state=state)
+    return closed_loop(loop, **driver)
 
 
 def _targets(q_rows):
@@ -36,7 +47,7 @@ def test_ik_baseline_reaches_at_the_hand_computed_step():
     assert max_step == 27.0
     targets = _targets([[54.0], [-27.0]])
     log = StepLog()
-    res = closed_loop(IKController(max_step), arms, 1, targets, [Phase("p", "none", "towards", 2)],
+    res = _run(IKController(max_step), arms, 1, targets, [Phase("p", "none", "towards", 2)],
                       MetricsSpec(), [0, 1], log)
     rows = res.target_rows
     assert len(rows) == 4  # 2 runs x 2 targets
@@ -97,7 +108,7 @@ def test_runs_side_by_side_score_as_each_run_alone():
             return StepOut(d, z.astype(np.int64), z.astype(np.int64), z, z, z)
 
     def loop(rows):
-        res = closed_loop(Stepper(rows), _arms(len(rows)), 1, targets, phases, metrics, list(rows),
+        res = _run(Stepper(rows), _arms(len(rows)), 1, targets, phases, metrics, list(rows),
                           StepLog(enabled=False))
         # (NaN, a cut target's steps, compared as a string)
         return [{k: "nan" if isinstance(v, float) and np.isnan(v) else v for k, v in r.items()}
@@ -116,7 +127,7 @@ def test_timeout_and_phase_cut_by_steps():
     targets = _targets([[90.0], [10.0]])
     metrics = MetricsSpec(timeout_steps=30)
     phases = [Phase("a", "none", "towards", steps=45), Phase("b", "none", "away", targets=1)]
-    res = closed_loop(Frozen(), arms, 1, targets, phases, metrics, [0], StepLog(enabled=False))
+    res = _run(Frozen(), arms, 1, targets, phases, metrics, [0], StepLog(enabled=False))
     rows = res.target_rows
     # target 10 times out at 30 steps; target 11 is cut after 15 more steps when phase a ends;
     # in phase b (goal away, > 120 deg) the same target 11 times out again.
@@ -129,7 +140,7 @@ def test_timeout_and_phase_cut_by_steps():
 def test_away_goal_reached_by_staying_far():
     arms = _arms(1)
     targets = _targets([[150.0]])
-    res = closed_loop(Frozen(), arms, 1, targets, [Phase("x", "none", "away", 1)], MetricsSpec(),
+    res = _run(Frozen(), arms, 1, targets, [Phase("x", "none", "away", 1)], MetricsSpec(),
                       [3], StepLog(enabled=False))
     assert res.target_rows[0]["reached"] == 1 and res.target_rows[0]["steps_to_reach"] == 100
     assert res.target_rows[0]["seed"] == 3
@@ -143,14 +154,14 @@ def test_interrupt_keeps_every_finished_target():
         if step == 150:  # the first target is done (step 100), the second is under way
             raise KeyboardInterrupt
 
-    res = closed_loop(IKController(27.0), arms, 1, targets, [Phase("p", "none", "towards", 3)],
+    res = _run(IKController(27.0), arms, 1, targets, [Phase("p", "none", "towards", 3)],
                       MetricsSpec(), [0], StepLog(), on_step=stop_after)
     assert res.interrupted and res.steps == 150
     assert [r["target_id"] for r in res.target_rows] == [10]
 
 
 def test_pacer_holds_cycles_to_the_wall_clock_and_counts_overruns():
-    from dreach.runner import Pacer
+    from dreach.loop import Pacer
 
     now = [100.0]
     slept = []
@@ -188,7 +199,7 @@ def _rest_flags(phases, q_targets, rest_after_hold_steps=100, metrics=None):
     start = arms[0].reset()
     targets = _targets([[start[0] + a, start[1] + b] for a, b in q_targets])
     ctrl = Recording()
-    res = closed_loop(ctrl, arms, 2, targets, phases, metrics or MetricsSpec(), [0],
+    res = _run(ctrl, arms, 2, targets, phases, metrics or MetricsSpec(), [0],
                       StepLog(enabled=False), rest_after_hold_steps=rest_after_hold_steps)
     return np.array(ctrl.plastic)[:, 0], res
 
@@ -230,7 +241,7 @@ def test_rest_after_fewer_held_steps_than_the_reach_and_through_misses():
     start = arms[0].reset()
     targets = _targets([[start[0] + 4.9, start[1] + 30.0], [start[0] + 40, start[1] + 4.0]])
     ctrl = Recording()
-    closed_loop(ctrl, arms, 2, targets, [Phase("p", "towards", "towards", targets=2)],
+    _run(ctrl, arms, 2, targets, [Phase("p", "towards", "towards", targets=2)],
                 MetricsSpec(timeout_steps=60), [0], StepLog(enabled=False),
                 rest_after_hold_steps=30)
     flags = np.array(ctrl.plastic)[:, 0]
@@ -242,7 +253,7 @@ def test_rest_after_fewer_held_steps_than_the_reach_and_through_misses():
 
 def test_loop_state_round_trip_keeps_the_joint_trackers_and_rest_flags():
     """A checkpoint of the loop carries every joint's tracker and rest flag (resume is exact)."""
-    from dreach.runner import LoopState
+    from dreach.loop import LoopState
 
     arms = _arms(2, dof=2)
     targets = _targets([[10.0, 20.0], [30.0, 40.0]])
@@ -279,7 +290,7 @@ def test_traces_are_dropped_only_once_no_remaining_phase_learns():
     np.testing.assert_array_equal(sched.learns_from_now(), [True, False])
     for learns_after, expect in ((False, [True] * 15 + [False] * 5), (True, [None] * 20)):
         ctrl = KeepRecording()
-        closed_loop(ctrl, _arms(1), 1, _targets([[10.0]]), phases, MetricsSpec(), [0],
+        _run(ctrl, _arms(1), 1, _targets([[10.0]]), phases, MetricsSpec(), [0],
                     StepLog(enabled=False), learns_after=learns_after)
         assert [None if k is None else bool(k[0]) for k in ctrl.keep] == expect
 
@@ -289,7 +300,7 @@ def test_frozen_evaluation_without_traces_scores_the_same_rows():
     3 targets: the same target rows whether the traces are dropped (``learns_after`` False) or
     kept, and only then are they marked stale."""
     from dreach.batch import RunNetworks
-    from dreach.runner import SNNController
+    from dreach.loop import SNNController
     from dreach.spec import NetworkSpec
 
     metrics = MetricsSpec(reach_deg=20.0, hold_steps=3, miss_reset_steps=2, timeout_steps=40)
@@ -299,9 +310,9 @@ def test_frozen_evaluation_without_traces_scores_the_same_rows():
         arms = _arms(3)
         start = arms[0].reset()[0]
         targets = _targets([[start + 30.0], [start - 30.0], [start + 10.0]])
-        closed_loop(SNNController(nets), arms, 1, targets, [Phase("t", "towards", "towards", steps=30)],
+        _run(SNNController(nets), arms, 1, targets, [Phase("t", "towards", "towards", steps=30)],
                     metrics, [5, 6, 7], StepLog(enabled=False))
-        res = closed_loop(SNNController(nets), arms, 1, targets,
+        res = _run(SNNController(nets), arms, 1, targets,
                           [Phase("e", "none", "towards", targets=3)], metrics, [5, 6, 7],
                           StepLog(enabled=False), learns_after=learns_after)
         rows[learns_after] = [{k: "nan" if isinstance(v, float) and np.isnan(v) else v

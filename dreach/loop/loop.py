@@ -1,0 +1,231 @@
+"""The closed loop of paper Fig. 6 as an object that steps: encode, simulate, decode, command the
+arm, reward, score.
+
+B independent runs (one arm and seed each) step together, each through its own phases and
+targets at its own pace (:class:`~dreach.loop.schedule.Schedule`); a run that has finished waits
+without being stepped, so its rows do not depend on its batch-mates. :class:`ReachLoop` does one
+cycle per :meth:`ReachLoop.step`; :func:`closed_loop` drives it to the end (progress, checkpoints,
+pacing, signals), which is what ``train``, ``evaluate``, ``run``, sweeps and the benchmarks run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..arm.env import command_arms
+from ..ik.targets import TargetSet
+from ..io import Interrupted
+from ..metrics import dist_deg, ee_errors, mean_over_joints, sigma_over_joints
+from ..results import PATHWAY_COLUMNS, StepLog
+from ..reward import compute_reward
+from ..spec import LoopSpec, MetricsSpec
+from .pacing import Pacer
+from .schedule import LoopState, Phase, Schedule
+
+
+def target_row(controller: str, seed: int, phase: Phase, target_id: int, dof: int, reached: bool,
+               steps_to_reach: float, q_deg: np.ndarray, target_deg: np.ndarray,
+               pose: tuple[np.ndarray, np.ndarray], target_pose: tuple[np.ndarray, np.ndarray]) -> dict:
+    """One targets.csv row: how the target ended and the joint and end-effector errors left."""
+    dist = dist_deg(q_deg[:dof], target_deg[:dof])
+    pos_err_mm, rot_err_deg = ee_errors(*pose, *target_pose)
+    return {"controller": controller, "seed": seed, "phase": phase.name, "reward": phase.reward,
+            "goal": phase.goal, "target_id": target_id, "dof": dof, "reached": int(reached),
+            "steps_to_reach": steps_to_reach, "mean_dist_deg": float(mean_over_joints(dist)),
+            "sigma_deg": float(sigma_over_joints(dist)), "ee_pos_err_mm": pos_err_mm,
+            "ee_rot_err_deg": rot_err_deg}
+
+
+class ReachLoop:
+    """B runs of the closed loop, one cycle per :meth:`step`, Gymnasium-style.
+
+    Per cycle: the controller steps the active runs, the arms move (driven joints only), the
+    recorder gets one row per run and joint, each run's reward for the next cycle is computed
+    from its phase's function, the trackers count the step, and the schedule moves each run to
+    its next target or phase (a phase cut by its step count scores the target it cuts).
+
+    Args:
+        controller: a :class:`~dreach.loop.controllers.Controller`. arms: one Arm per run.
+        dof: joints driven (the first ``dof`` of the arm). targets: taken in order (and
+            cyclically) across the phases. phases: every run's schedule. metrics: the reach rules.
+        seeds: one per run (row labels). recorder: gets step rows and target rows (None: none
+            kept). rules: the loop's learning rules (``spec.loop``).
+        learns_after: the networks learn again after this loop. False lets a run's networks
+            drop their eligibility traces once none of its remaining phases learns (a frozen
+            evaluation): the same spikes, weights and rows, less work per spike.
+    """
+
+    def __init__(self, controller, arms: list, dof: int, targets: TargetSet, phases: list[Phase],
+                 metrics: MetricsSpec, seeds: list[int], recorder: StepLog | None = None,
+                 rules: LoopSpec | None = None, learns_after: bool = True) -> None:
+        self.controller, self.arms, self.dof, self.targets = controller, arms, dof, targets
+        self.phases, self.metrics, self.seeds = phases, metrics, list(seeds)
+        self.recorder = recorder if recorder is not None else StepLog(enabled=False)
+        self.rules = rules or LoopSpec()
+        self.learns_after = learns_after
+        self.state: LoopState | None = None
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, seed: int | None = None, state: dict | LoopState | None = None
+              ) -> tuple[dict, dict]:
+        """Arms at their start pose and every run on its first target, or the loop as a
+        checkpoint's ``state`` (:meth:`LoopState.state_dict`) left it. ``seed`` is accepted for
+        Gymnasium's signature: the runs' random numbers are keyed by their own seeds."""
+        if isinstance(state, LoopState):
+            self.state = state
+        elif state is not None:
+            self.state = LoopState.from_state(state, self.arms, self.dof, self.targets, self.phases,
+                                              self.metrics)
+        else:
+            self.state = LoopState.start(self.arms, self.dof, self.targets, self.phases,
+                                         self.metrics)
+        return self.observation(), {"target_rows": []}
+
+    @property
+    def finished(self) -> bool:
+        """Whether every run has finished its phases."""
+        return bool(self.state.schedule.finished.all())
+
+    def observation(self) -> dict:
+        """Every run's joint angles and target angles of the driven joints [deg], (B, dof) each."""
+        st = self.state
+        return {"angle_deg": st.q[:, :self.dof].copy(), "target_deg": st.target_full[:, :self.dof].copy()}
+
+    # ------------------------------------------------------------------ step
+    def step(self) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """One cycle of every active run.
+
+        Returns ``(obs, reward, terminated, truncated, info)``: reward (B,) the mean over joints
+        of the dopamine level earned by this move (delivered during the next cycle); terminated
+        (B,) a run's target was reached by the reach rules; truncated (B,) it ended otherwise
+        (timeout, or a phase that ended mid-target); info: ``target_rows`` (the targets.csv rows
+        of the targets that ended), ``active`` (B,) the runs stepped, ``dist_deg`` (B, dof).
+        """
+        st, dof, arms = self.state, self.dof, self.arms
+        sched, tracker, q = st.schedule, st.tracker, st.q
+        active = ~sched.finished
+        kinds = sched.rewards()
+        target = st.target_full[:, :dof]
+        plastic = active & (kinds != "none")
+        if self.rules.rest_after_hold_steps is not None:  # per joint: a rested joint keeps its weights
+            plastic = plastic[:, None] & ~st.rested
+        keep = None if self.learns_after else sched.learns_from_now()
+        out = self.controller.step(active, q[:, :dof], target, st.reward_up, st.reward_down, plastic,
+                                   keep_traces=keep)
+        cmd = q[active]
+        cmd[:, :dof] += out.delta_deg[active]
+        q[active] = command_arms([arms[b] for b in np.flatnonzero(active)], cmd)
+        dist = dist_deg(q[:, :dof], target)
+        if self.recorder.enabled:
+            self._record(out, active, target, dist)
+        self._rewards(kinds, active, dist, out)
+        st.prev_dist[:] = dist
+        done = tracker.update(mean_over_joints(dist), sigma_over_joints(dist))
+        jt = st.joint_tracker
+        jt.update(dist.reshape(-1))
+        if self.rules.rest_after_hold_steps is not None:
+            st.rested |= (jt.reached | (jt.hold >= self.rules.rest_after_hold_steps)).reshape(st.rested.shape)
+        over = sched.count_steps(active, done)
+        reached = active & done & tracker.reached
+        ended = active & (done | over)  # reached or timed out, or cut by its phase
+        rows = [self._end_target(b, bool(done[b]), bool(over[b])) for b in np.flatnonzero(ended)]
+        st.step += 1
+        reward = np.where(active, (st.reward_up + st.reward_down).mean(axis=1), 0.0)
+        info = {"target_rows": rows, "active": active, "dist_deg": dist}
+        return self.observation(), reward, reached, ended & ~reached, info
+
+    def _record(self, out, active: np.ndarray, target: np.ndarray, dist: np.ndarray) -> None:
+        st, dof = self.state, self.dof
+        read = getattr(self.controller, "pathway_means", None)
+        pathways = read(active) if read is not None else np.zeros((len(active), dof, 4))
+        self.recorder.add(
+            _step_meta(self.controller.name, self.seeds, st.schedule,
+                       self.targets.ids[st.target_ix], active),
+            {"angle_deg": st.q[active, :dof], "target_deg": target[active], "dist_deg": dist[active],
+             "dopamine": out.dopamine[active], "s_up": out.s_up[active], "s_down": out.s_down[active],
+             "w_mean_up": out.w_mean_up[active], "w_mean_down": out.w_mean_down[active],
+             **{c: pathways[active, :, k] for k, c in enumerate(PATHWAY_COLUMNS)}})
+
+    def _rewards(self, kinds: np.ndarray, active: np.ndarray, dist: np.ndarray, out) -> None:
+        """Each run's dopamine for the next cycle, from its phase's reward function."""
+        st, scale = self.state, self.rules.reward_scale_deg
+        st.reward_up[:] = st.reward_down[:] = 0.0  # delivered during the next cycle
+        for kind in set(kinds[active].tolist()):
+            rows = active & (kinds == kind)
+            r = compute_reward(kind, st.prev_dist[rows], dist[rows], out.s_up[rows], out.s_down[rows],
+                               graded=scale is not None, graded_scale_deg=scale or 1.0)
+            st.reward_up[rows], st.reward_down[rows] = r.reward_up, r.reward_down
+
+    def _end_target(self, b: int, target_done: bool, phase_over: bool) -> dict:
+        """Score run ``b``'s target, then move it on (next target, next phase, or finished)."""
+        st, sched, tracker, q, targets = self.state, self.state.schedule, self.state.tracker, \
+            self.state.q, self.targets
+        tix = st.target_ix[b]
+        row = target_row(self.controller.name, int(self.seeds[b]), sched.phase(b),
+                         int(targets.ids[tix]), self.dof, target_done and bool(tracker.reached[b]),
+                         float(tracker.steps_to_reach[b]) if target_done else float("nan"),
+                         q[b], st.target_full[b], self.arms[b].fk_deg(q[b]),
+                         (targets.pos_m[tix], targets.quat_xyzw[tix]))
+        self.recorder.add_target(row)
+        sched.seq[b] += 1
+        if phase_over and not st.end_phase(b):
+            return row
+        if target_done:
+            st.set_target(b, self.arms, targets)
+        elif phase_over:  # the cut target carries on into the next phase
+            st.restart_trackers(b, sched.phase(b).goal)
+            sched.step_in_target[b] = 0
+        return row
+
+
+def _step_meta(name: str, seeds, sched: Schedule, target_ids: np.ndarray, active: np.ndarray) -> dict:
+    """The per-run columns of one cycle's step rows (active runs only)."""
+    phase, reward, goal = sched.labels(active)
+    return {"controller": np.full(int(active.sum()), name, dtype=object),
+            "seed": np.asarray(seeds, dtype=np.int64)[active], "phase": phase, "reward": reward,
+            "goal": goal, "target_id": target_ids[active], "step": sched.step_in_target[active].copy(),
+            "_seq": sched.seq[active].copy()}
+
+
+@dataclass
+class LoopResult:
+    """Rows of every target finished in this call, and whether (and how) the loop was stopped.
+
+    ``interrupted`` with ``clean`` True: stopped between two cycles (the state is consistent
+    and can be checkpointed); False: an exception cut a cycle short.
+    """
+
+    target_rows: list[dict] = field(default_factory=list)
+    interrupted: bool = False
+    clean: bool = True
+    steps: int = 0
+    state: LoopState | None = None
+    signum: int | None = None
+
+
+def closed_loop(loop: ReachLoop, *, on_step=None, pacer: Pacer | None = None, stop=None,
+                on_boundary=None) -> LoopResult:
+    """Step ``loop`` (reset or restored) until every run has finished or ``stop`` is truthy.
+
+    on_step: ``(n_done, step)`` after every cycle (progress). pacer: holds cycles to the clock.
+    on_boundary: ``(state)`` after every cycle in which a run ended a target (checkpoints).
+    """
+    result = LoopResult(state=loop.state)
+    try:
+        while not loop.finished and not stop:
+            rows = loop.step()[4]["target_rows"]
+            result.target_rows += rows
+            result.steps += 1
+            if on_step is not None:
+                on_step(len(result.target_rows), loop.state.step)
+            if rows and on_boundary is not None:
+                on_boundary(loop.state)
+            if pacer is not None:
+                pacer.tick()
+        result.interrupted = not loop.finished
+    except (KeyboardInterrupt, Interrupted) as exc:
+        result.interrupted, result.clean = True, False
+        result.signum = getattr(exc, "signum", 2)
+    return result
