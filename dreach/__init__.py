@@ -1,3 +1,71 @@
-"""dreach: spiking networks that learn, by dopamine-modulated STDP, to drive a robot arm to its targets."""
+"""dreach: spiking networks that learn, by dopamine-modulated STDP, to drive a robot arm to its targets.
+
+The public API, flat (``import dreach; dreach.run(...)``); the names load on first use, so the
+command line starts fast:
+
+- specs: :func:`load_spec` (a file, YAML text, a dict), :class:`ExperimentSpec`
+- commands: :func:`train`, :func:`evaluate`, :func:`run` (an output dir optional)
+- a trained network: :func:`load_weights`, :class:`SNNPolicy`
+- the loop: :class:`ReachLoop`, :func:`closed_loop`, :class:`TargetSet`, :func:`robots`
+- Gymnasium: ``import dreach.envs`` registers ``dreach/Reach-v0`` (:class:`ReachEnv`,
+  :class:`ReachVectorEnv`)
+- errors: :class:`DreachError` and its subclasses
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from typing import TYPE_CHECKING
+
+from .exceptions import (
+    DatasetError,
+    DreachError,
+    IKDidNotConverge,
+    OutputError,
+    RobotError,
+    SpecError,
+    WeightsError,
+)
 
 __version__ = "0.1.0"
+
+_LAZY = {
+    "load_spec": "api", "train": "api", "evaluate": "api", "run": "api", "robots": "api",
+    "ExperimentSpec": "spec", "load_weights": "policy", "SNNPolicy": "policy", "Weights": "policy",
+    "ReachLoop": "loop", "closed_loop": "loop", "TargetSet": "ik.targets",
+    "ReachEnv": "envs", "ReachVectorEnv": "envs", "ExperimentResult": "experiment",
+}
+
+__all__ = [
+    "DatasetError", "DreachError", "ExperimentResult", "ExperimentSpec", "IKDidNotConverge",
+    "OutputError", "ReachEnv", "ReachLoop", "ReachVectorEnv", "RobotError", "SNNPolicy",
+    "SpecError", "TargetSet", "Weights", "WeightsError", "__version__", "closed_loop", "evaluate",
+    "load_spec", "load_weights", "robots", "run", "train",
+]
+
+if TYPE_CHECKING:
+    from .api import evaluate, load_spec, robots, run, train
+    from .envs import ReachEnv, ReachVectorEnv
+    from .experiment import ExperimentResult
+    from .ik.targets import TargetSet
+    from .loop import ReachLoop, closed_loop
+    from .policy import SNNPolicy, Weights, load_weights
+    from .spec import ExperimentSpec
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'dreach' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
+
+if "gymnasium" in sys.modules:  # Gymnasium already loaded: dreach/Reach-v0 costs nothing more
+    importlib.import_module(".envs", __name__).register()

@@ -70,15 +70,20 @@ OUTPUT_FILES = ("targets.csv", "steps.csv", "target_poses.csv", "weights.npz", "
 
 @dataclass
 class ExperimentResult:
-    """What a command produced; ``signum`` is the signal that stopped it (None: not stopped)."""
+    """What a command produced: its rows (``targets``: targets.csv as read back; ``steps``:
+    steps.csv, when the run kept it in memory), the summary table and the trained networks'
+    checkpoint (``weights``: the arrays of weights.npz, in memory) or the dir they were written to.
+    ``signum`` is the signal that stopped it (None: not stopped)."""
 
-    out_dir: Path
+    out_dir: Path | None
     targets: pd.DataFrame
     summary: pd.DataFrame
     interrupted: bool
     wall_s: float
     realtime: dict | None = None
     signum: int | None = None
+    steps: pd.DataFrame | None = None
+    weights: dict[str, np.ndarray] | None = None
 
 
 @dataclass(frozen=True)
@@ -213,6 +218,20 @@ def load_weights(networks, path: Path, weights_only: bool = False) -> None:
         raise WeightsError(f"{path}: {str(exc).removeprefix('checkpoint: ')}") from None
     except (TypeError, ValueError, KeyError) as exc:
         raise WeightsError(f"{path}: arrays do not fit this network ({exc})") from None
+
+
+def load_weight_arrays(networks, state: dict, source: str = "weights") -> None:
+    """Give ``networks`` the weights ``w`` of a checkpoint held in memory (every other state as
+    built); WeightsError naming ``source`` if they do not fit."""
+    from .snn.network import check_checkpoint
+
+    try:
+        check_checkpoint(state, ("w",), networks.n_batch, networks.n_joints, networks.net)
+        networks.load_state_dict({**networks.state_dict(), "w": np.asarray(state["w"])})
+    except WeightsError as exc:
+        raise WeightsError(f"{source}: {str(exc).removeprefix('checkpoint: ')}") from None
+    except (TypeError, ValueError, KeyError) as exc:
+        raise WeightsError(f"{source}: arrays do not fit this network ({exc})") from None
 
 
 def save_weights(networks, path: Path) -> None:
@@ -350,12 +369,15 @@ def spec_sha256(spec: ExperimentSpec) -> str:
 
 
 # ------------------------------------------------------------------------------------ commands
-def train(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, **opts) -> ExperimentResult:
-    """Learn on the training targets with the spec's schedule; write weights and results."""
+def train(spec: ExperimentSpec, out_dir: Path | None = None, show_progress: bool = True,
+          **opts) -> ExperimentResult:
+    """Learn on the training targets with the spec's schedule; write weights and results into
+    ``out_dir`` (None: nothing written, rows and weights in the result)."""
     return _execute(spec, out_dir, "train", show_progress=show_progress, **opts)
 
 
-def evaluate(spec: ExperimentSpec, weights: Path, out_dir: Path, learning: str | None = None,
+def evaluate(spec: ExperimentSpec, weights: Path | dict, out_dir: Path | None = None,
+             learning: str | None = None,
              show_progress: bool = True, **opts) -> ExperimentResult:
     """Score the test targets with learning frozen (default) or online, from a checkpoint's
     weights (every other state fresh, so that either backend can evaluate either's checkpoint)."""
@@ -363,7 +385,7 @@ def evaluate(spec: ExperimentSpec, weights: Path, out_dir: Path, learning: str |
                     show_progress=show_progress, **opts)
 
 
-def run(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, realtime: bool = False,
+def run(spec: ExperimentSpec, out_dir: Path | None = None, show_progress: bool = True, realtime: bool = False,
         **opts) -> ExperimentResult:
     """Train then evaluate every run seed, with the IK baseline beside it.
 
@@ -373,7 +395,7 @@ def run(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, realtim
     return _execute(spec, out_dir, "run", show_progress=show_progress, realtime=realtime, **opts)
 
 
-def _execute(spec: ExperimentSpec, out_dir: Path, command: str, weights: Path | None = None,
+def _execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: Path | dict | None = None,
              learning: str | None = None, show_progress: bool = True, realtime: bool = False,
              resume: bool = False, overwrite: bool = False, make_datasets: bool = False,
              resume_hint: str = "") -> ExperimentResult:
@@ -395,8 +417,13 @@ def _execute(spec: ExperimentSpec, out_dir: Path, command: str, weights: Path | 
     if do_eval:
         split_targets["test"] = load_targets(spec, "test", spec.evaluation.targets, make_datasets)
     networks = make_networks(spec, seeds)
-    if weights is not None:
+    if isinstance(weights, dict):
+        load_weight_arrays(networks, weights)
+        weights = None
+    elif weights is not None:
         load_weights(networks, weights, weights_only=True)
+    if out_dir is None:
+        return _execute_in_memory(spec, command, networks, split_targets, learning, start)
     inputs = (weights, *input_files(spec))
     out = OutputDir.claim(out_dir, command, sha, resume=resume, overwrite=overwrite,
                           planned=(*OUTPUT_FILES, RESUME_DIR), inputs=inputs, resume_hint=resume_hint)
@@ -474,6 +501,36 @@ def run_in_memory(spec: ExperimentSpec, split_targets: dict, seeds: list[int], n
     rows = {(stage, int(seed)): csv_rows(frame[frame["seed"] == seed])
             for stage, frame in sink.targets.items() for seed in seeds}
     return rows, sink.states
+
+
+def _execute_in_memory(spec: ExperimentSpec, command: str, networks, split_targets: dict,
+                       learning: str | None, start: float) -> ExperimentResult:
+    """The stages of ``command`` with nothing written: rows and weights come back in the result,
+    the same values as the files of a run into an output dir."""
+    import io
+
+    seeds = list(spec.runs.seeds)
+    stages = command_stages(spec, command, len(split_targets.get("test", ())), learning)
+    sink = MemorySink(seeds=seeds, dof=spec.robot.dof)
+    with StopFlag() as stop:
+        networks, res = _in_memory(spec, stages, split_targets, seeds, sink, stop,
+                                   log_steps=spec.output.steps_csv, networks=networks)
+    if hasattr(networks, "close"):
+        networks.close()
+
+    def table(frames: dict[str, pd.DataFrame], columns: list[str]) -> pd.DataFrame:
+        # stages in order, runs by seed: the row order of the files
+        text = csv_header(columns) + "".join(
+            csv_rows(frames[st.name][frames[st.name]["seed"] == seed])
+            for st in stages if st.name in frames for seed in sorted(seeds))
+        return pd.read_csv(io.StringIO(text))
+
+    targets = table(sink.targets, TARGET_COLUMNS)
+    steps = table(sink.steps, STEPS_CSV_COLUMNS) if spec.output.steps_csv else None
+    weights = sink.weights.get("train" if command in ("train", "run") else "test")
+    signum = (stop.signum or res.signum or 2) if res is not None else None
+    return ExperimentResult(None, targets, summarize_targets(targets), signum is not None,
+                            time.perf_counter() - start, None, signum, steps, weights)
 
 
 def _in_memory(spec: ExperimentSpec, stages: list[Stage], split_targets: dict, seeds: list[int],

@@ -153,6 +153,18 @@ class LoopState:
         self.schedule.step_in_target[b] = 0
         self.restart_trackers(b, self.schedule.phase(b).goal)
 
+    def restart_run(self, b: int, arms: list, targets: TargetSet, target_ix: int,
+                    keep_pose: bool = False) -> None:
+        """Run ``b`` starts its phases again on target row ``target_ix`` (an episode), its arm
+        back at the start pose unless ``keep_pose``."""
+        sched = self.schedule
+        sched.phase_ix[b] = sched.done_in_phase[b] = sched.steps_in_phase[b] = 0
+        sched.finished[b] = False
+        sched.ptr[b] = int(target_ix)
+        if not keep_pose:
+            self.q[b] = arms[b].reset()
+        self.set_target(b, arms, targets)
+
     def restart_trackers(self, b: int, goal: str) -> None:
         """Run ``b``'s arm tracker and its joints' trackers start counting a target afresh."""
         self.tracker.restart(self._only(b), goal)
