@@ -17,6 +17,10 @@ class RobotError(DreachError):
     """An unknown robot, joint or an out-of-range degree of freedom."""
 
 
+class GoalError(DreachError):
+    """An IK goal, base or tool frame that is not a finite pose or position of an allowed shape."""
+
+
 class IKDidNotConverge(DreachError):
     """Inverse kinematics found no solution within the tolerances."""
 

@@ -1,5 +1,5 @@
 """Inverse kinematics (placo / pinocchio) and the IK-checked target datasets."""
 
-from .solver import IKResult, RobotModel, load_robot_model, solve_ik
+from .solver import IKResult, RobotModel, fk_world, load_robot_model, solve_ik, solve_position
 
-__all__ = ["IKResult", "RobotModel", "load_robot_model", "solve_ik"]
+__all__ = ["IKResult", "RobotModel", "fk_world", "load_robot_model", "solve_ik", "solve_position"]

@@ -1,4 +1,10 @@
-"""6-D pose inverse kinematics: placo's robot model, a numba damped-least-squares Newton kernel.
+"""Inverse kinematics of a pose or a position: placo's robot model, a numba damped-least-squares
+Newton kernel.
+
+A goal is a full pose, a pose with an orientation weight (0 = free, 1 = full), or a position
+(orientation free); it may be given in the caller's world frame (``base``: the robot base's pose
+there) for a tool point offset from the robot's tool link (``tool``); see :func:`solve_ik` and
+:func:`solve_position`.
 
 The robot is loaded with ``placo.RobotWrapper`` (pinocchio underneath). Two methods share the
 restart loop and the final check:
@@ -26,7 +32,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ..exceptions import RobotError
+from ..exceptions import GoalError, RobotError
 from ..geometry import log3, pose_errors, pose_to_matrix
 from ..robots import Robot, builtin_robot, chain_robot
 
@@ -135,12 +141,14 @@ def _solve_spd6(a, b, out) -> None:
 @njit(**NUMBA_FLAGS)
 def _dls_solve(
     q_starts, place_r, place_p, axes, tool_r, tool_p, target_r, target_p,
-    lo, hi, wrap, pos_tol, rot_tol, max_iters, limit_aware, q_out, stats,
+    lo, hi, wrap, pos_tol, rot_tol, rot_w, max_iters, limit_aware, q_out, stats,
 ):  # fmt: skip
     """Newton/DLS from each row of ``q_starts`` (k, n) until one start meets both tolerances.
 
     Writes the best angles (rad) to ``q_out`` (n,) and ``stats`` = [converged, iterations,
-    starts used, pos_err_m, rot_err_rad]. Error: e = [p_t - p, log3(R_t R^T)] (world frame);
+    starts used, pos_err_m, rot_err_rad]. Error: e = [p_t - p, w log3(R_t R^T)] (world frame,
+    w = ``rot_w`` in [0, 1]: 0 leaves the orientation free, 1 is the full pose; the orientation
+    rows of J are scaled by w too, and the orientation test is w |log3| < rot_tol);
     step dq = J^T (J J^T + lam I)^-1 e with lam = 1e-3 |e|^2 + 1e-12, clamped to 0.5 rad.
     With ``limit_aware``, a joint sitting on a limit that the step pushes further out is taken
     out of J and the step recomputed, so the other joints make up for it (measured on the Panda:
@@ -169,6 +177,10 @@ def _dls_solve(
         for _ in range(max_iters):
             _fk_jac(q, place_r, place_p, axes, tool_r, tool_p, rot, pos, jac, scratch)
             total += 1
+            if rot_w != 1.0:
+                for i in range(3, 6):
+                    for c in range(n):
+                        jac[i, c] *= rot_w
             for i in range(3):
                 err[i] = target_p[i] - pos[i]
             pe = np.sqrt(err[0] ** 2 + err[1] ** 2 + err[2] ** 2)
@@ -179,17 +191,18 @@ def _dls_solve(
                         + target_r[i, 1] * rot[j, 1]
                         + target_r[i, 2] * rot[j, 2]
                     )
-            re = _log3(rel, w)
-            err[3], err[4], err[5] = w[0], w[1], w[2]
+            re_raw = _log3(rel, w)
+            re = rot_w * re_raw
+            err[3], err[4], err[5] = rot_w * w[0], rot_w * w[1], rot_w * w[2]
             score = pe + re
             if pe < pos_tol and re < rot_tol:
                 q_out[:] = q
-                stats[0], stats[1], stats[2], stats[3], stats[4] = 1.0, total, k + 1, pe, re
+                stats[0], stats[1], stats[2], stats[3], stats[4] = 1.0, total, k + 1, pe, re_raw
                 return
             if score < best:
                 best = score
                 q_out[:] = q
-                stats[3], stats[4] = pe, re
+                stats[3], stats[4] = pe, re_raw
             if score < 0.9 * start_best:
                 start_best, since = score, 0
             else:
@@ -387,10 +400,83 @@ def load_robot_model(robot: Robot | str = "ur5", n_joints: int | None = None) ->
     return _MODELS[robot.key]
 
 
+# ------------------------------------------------------------------------------------ frames
+ROT_ORTHO_TOL = 1e-6  # a 4x4 goal's rotation must be orthonormal to this
+QUAT_MIN_NORM = 1e-9  # a quaternion shorter than this has no direction (normalised otherwise)
+_FRAME_FORMS = "a position (3,) in m, (pos_m (3,), quat_xyzw (4,)) or a 4x4 transform"
+
+
+def _finite(value, name: str, what: str) -> np.ndarray:
+    """``value`` as a float array; GoalError naming ``name`` if it is not numbers or not finite."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise GoalError(f"{name}: {what} must be numbers, got {type(value).__name__}") from None
+    if not np.all(np.isfinite(a)):
+        raise GoalError(f"{name}: {what} holds NaN or inf; allowed: finite numbers")
+    return a
+
+
+def _quat_matrix(quat, name: str) -> np.ndarray:
+    q = _finite(quat, name, "quat_xyzw")
+    if q.shape != (4,):
+        raise GoalError(f"{name}: quat_xyzw has shape {q.shape}; allowed: 4 numbers (x, y, z, w)")
+    if not np.linalg.norm(q) > QUAT_MIN_NORM:
+        raise GoalError(f"{name}: quat_xyzw is zero; allowed: a nonzero quaternion (normalised here)")
+    return pose_to_matrix(np.zeros(3), q)[:3, :3]
+
+
+def parse_frame(value, name: str) -> tuple[np.ndarray, bool]:
+    """(4x4 transform, has_rotation) of ``value``: a position (3,) m (rotation: identity, and
+    ``has_rotation`` False), a (pos_m, quat_xyzw) pair or a 4x4 transform.
+
+    GoalError (one line naming ``name``) for a wrong shape, NaN/inf, a zero quaternion or a
+    4x4 whose rotation is not orthonormal (1e-6) or whose last row is not (0, 0, 0, 1).
+    """
+    if isinstance(value, tuple | list) and len(value) == 2 and np.ndim(value[0]) >= 1:
+        pos = _finite(value[0], name, "pos_m")
+        if pos.shape != (3,):
+            raise GoalError(f"{name}: pos_m has shape {pos.shape}; allowed: 3 numbers (x, y, z) in m")
+        out = np.eye(4)
+        out[:3, :3], out[:3, 3] = _quat_matrix(value[1], name), pos
+        return out, True
+    a = _finite(value, name, "the frame")
+    if a.shape == (3,):
+        out = np.eye(4)
+        out[:3, 3] = a
+        return out, False
+    if a.shape == (4, 4):
+        r = a[:3, :3]
+        if not np.allclose(a[3], [0.0, 0.0, 0.0, 1.0], atol=0.0) or \
+                np.abs(r @ r.T - np.eye(3)).max() > ROT_ORTHO_TOL or np.linalg.det(r) < 0.0:
+            raise GoalError(f"{name}: the 4x4 is not a rigid transform (rotation orthonormal to "
+                            f"{ROT_ORTHO_TOL}, last row 0 0 0 1)")
+        return a.copy(), True
+    raise GoalError(f"{name}: shape {a.shape}; allowed: {_FRAME_FORMS}")
+
+
+def _rigid_inverse(t: np.ndarray) -> np.ndarray:
+    out = np.eye(4)
+    out[:3, :3] = t[:3, :3].T
+    out[:3, 3] = -t[:3, :3].T @ t[:3, 3]
+    return out
+
+
+def fk_world(robot_model: RobotModel, q_deg: np.ndarray, base=None, tool=None) -> np.ndarray:
+    """Pose (4, 4) of the tool point in the caller's world frame: ``base`` @ FK(q) @ ``tool``
+    (placo FK of the tool link; ``base``, ``tool`` as in :func:`solve_ik`, default identity)."""
+    t = robot_model.fk(q_deg)
+    if base is not None:
+        t = parse_frame(base, "base")[0] @ t
+    if tool is not None:
+        t = t @ parse_frame(tool, "tool")[0]
+    return t
+
+
 # ------------------------------------------------------------------------------------- solve
 def solve_ik(
     robot_model: RobotModel,
-    target: np.ndarray | tuple[np.ndarray, np.ndarray],
+    target,
     q_seed_deg: np.ndarray | None = None,
     pos_tol_m: float = 1e-5,
     rot_tol_rad: float = 1e-5,
@@ -402,12 +488,26 @@ def solve_ik(
     placo_steps: int = 5,
     nearest_home: bool = False,
     clock=time.perf_counter,
+    rot_weight: float | None = None,
+    base=None,
+    tool=None,
 ) -> IKResult:
-    """Joint angles that put the tool frame at ``target`` (4x4, or (pos_m, quat_xyzw)).
+    """Joint angles that put the tool point at ``target``.
+
+    ``target``: a 4x4 pose, (pos_m, quat_xyzw), or a position (3,) in m (a position goal: the
+    orientation is free and ``rot_err_rad`` is NaN). ``rot_weight`` in [0, 1] (default 1 for a
+    pose, 0 for a position): the orientation error and its Jacobian rows are scaled by it, so 0
+    leaves the orientation free and 1 is the full pose; a pose converges when the position
+    error < ``pos_tol_m`` and rot_weight * orientation error < ``rot_tol_rad`` (for a reachable
+    pose any weight > 0 ends on it; the reported ``rot_err_rad`` is unweighted).
+    ``base``: the robot base's pose in the caller's world frame, in which ``target`` is then
+    given; ``tool``: the fixed transform from the robot's tool link to the caller's tool point
+    (both: a position (3,) m, (pos_m, quat_xyzw) or 4x4; default identity). Bad input raises
+    :class:`~dreach.exceptions.GoalError` naming the argument.
 
     Starts from ``q_seed_deg`` (default mid-limits), then up to ``restarts`` random
     configurations uniform within the limits (drawn from ``rng``; default a fixed seed 0).
-    Stops at the first start meeting both tolerances, or when ``timeout_ms`` is spent
+    Stops at the first start meeting the tolerances, or when ``timeout_ms`` is spent
     (checked between batches of 4 starts). ``converged`` is judged on placo's FK.
     ``nearest_home``: once solved, move the solution toward the home pose without leaving the
     target (:func:`toward_home`). ``clock`` measures ``time_ms`` and the budget (default wall
@@ -415,10 +515,29 @@ def solve_ik(
     """
     t0 = clock()
     m = robot_model
-    if isinstance(target, tuple):
-        target = pose_to_matrix(*target)
-    target = np.asarray(target, dtype=float)
-    t_r, t_p = np.ascontiguousarray(target[:3, :3]), np.ascontiguousarray(target[:3, 3])
+    goal, has_rot = parse_frame(target, "target")
+    if rot_weight is None:
+        w = 1.0 if has_rot else 0.0
+    else:
+        w = float(_finite(rot_weight, "rot_weight", "the weight"))
+        if not 0.0 <= w <= 1.0:
+            raise GoalError(f"rot_weight: {rot_weight}; allowed: 0 (orientation free) to 1 (full pose)")
+        if w > 0.0 and not has_rot:
+            raise GoalError(f"rot_weight: {rot_weight} for a position goal (no orientation); allowed: 0")
+    if method not in ("dls", "placo"):
+        raise ValueError(f"method must be 'dls' or 'placo', got {method!r}")
+    if method == "placo" and w != 1.0:
+        raise GoalError("method: 'placo' solves full poses only (rot_weight 1); use 'dls'")
+    if base is not None:
+        goal = _rigid_inverse(parse_frame(base, "base")[0]) @ goal
+    tool_t = None if tool is None else parse_frame(tool, "tool")[0]
+    if tool_t is None:
+        k_tool_r, k_tool_p = m.tool_r, m.tool_p
+    else:  # the kernel's tool frame becomes the tool point
+        k_tool_r = np.ascontiguousarray(m.tool_r @ tool_t[:3, :3])
+        k_tool_p = np.ascontiguousarray(m.tool_p + m.tool_r @ tool_t[:3, 3])
+    t_r, t_p = np.ascontiguousarray(goal[:3, :3]), np.ascontiguousarray(goal[:3, 3])
+    link_goal = goal if tool_t is None else goal @ _rigid_inverse(tool_t)  # placo's QP target
     rng = np.random.default_rng(0) if rng is None else rng
     seed = 0.5 * (m.lo_rad + m.hi_rad) if q_seed_deg is None else np.deg2rad(q_seed_deg)
     n_starts = 1 + int(restarts)
@@ -434,26 +553,41 @@ def solve_ik(
             starts[0] = seed
         if method == "placo":
             for i in range(k):
-                starts[i] = m.placo_steps(target, starts[i], placo_steps)
-        elif method != "dls":
-            raise ValueError(f"method must be 'dls' or 'placo', got {method!r}")
+                starts[i] = m.placo_steps(link_goal, starts[i], placo_steps)
         q_out = np.empty(m.n_joints)
         _dls_solve(
-            starts, m.place_r, m.place_p, m.axes, m.tool_r, m.tool_p, t_r, t_p,
-            m.lo_rad, m.hi_rad, m.wrap, pos_tol_m, rot_tol_rad, int(max_iters), m.limit_aware, q_out, stats,
+            starts, m.place_r, m.place_p, m.axes, k_tool_r, k_tool_p, t_r, t_p,
+            m.lo_rad, m.hi_rad, m.wrap, pos_tol_m, rot_tol_rad, w, int(max_iters), m.limit_aware, q_out, stats,
         )  # fmt: skip
         iterations += int(stats[1])
         starts_used += int(stats[2])
         converged = bool(stats[0])
-        if converged or stats[3] + stats[4] < best_score:
-            best_score, q_best = stats[3] + stats[4], q_out.copy()
+        score = stats[3] + w * stats[4]
+        if converged or score < best_score:
+            best_score, q_best = score, q_out.copy()
         if timeout_ms is not None and (clock() - t0) * 1e3 >= timeout_ms:
             break
     q_deg = np.rad2deg(q_best)
-    pos_err, rot_err = pose_errors(target, m.fk(q_deg))
-    converged = pos_err < pos_tol_m and rot_err < rot_tol_rad
+    full_pose = w == 1.0 and tool_t is None  # the solve as it always was (committed datasets)
+
+    def errors(q: np.ndarray) -> tuple[float, float, bool]:
+        if full_pose:
+            pe, re = pose_errors(goal, m.fk(q))
+            return pe, re, pe < pos_tol_m and re < rot_tol_rad
+        point = m.fk(q) if tool_t is None else m.fk(q) @ tool_t
+        pe, re = pose_errors(goal, point)
+        ok = pe < pos_tol_m and w * re < rot_tol_rad
+        return pe, (re if has_rot else float("nan")), ok
+
+    pos_err, rot_err, converged = errors(q_deg)
     if converged and nearest_home:
-        q_deg, pos_err, rot_err, extra = toward_home(m, target, q_deg, pos_tol_m, rot_tol_rad, max_iters)
+        if full_pose:
+            q_deg, pos_err, rot_err, extra = toward_home(m, goal, q_deg, pos_tol_m, rot_tol_rad, max_iters)
+        else:  # keep the tool link's pose of the solution, then check against the goal again
+            q_home, _, _, extra = toward_home(m, m.fk(q_deg), q_deg, pos_tol_m, rot_tol_rad, max_iters)
+            pe, re, ok = errors(q_home)
+            if ok:
+                q_deg, pos_err, rot_err = q_home, pe, re
         iterations += extra
     return IKResult(
         q_deg=q_deg,
@@ -464,6 +598,35 @@ def solve_ik(
         restarts_used=max(0, starts_used - 1),
         time_ms=(clock() - t0) * 1e3,
     )
+
+
+def solve_position(
+    robot: RobotModel | Robot | str,
+    pos_m,
+    base=None,
+    tool=None,
+    q_seed_deg: np.ndarray | None = None,
+    pos_tol_m: float = 1e-5,
+    restarts: int = 30,
+    rng: np.random.Generator | None = None,
+    nearest_home: bool = False,
+    **kwargs,
+) -> IKResult:
+    """Joint angles (deg) that put the tool point at ``pos_m`` (x, y, z in m), orientation free.
+
+    ``robot``: a built-in name (``"ur5"``, ``"panda"``, ... see ``dreach robots``), a
+    :class:`~dreach.robots.Robot` or a loaded :class:`RobotModel`. ``pos_m`` is in the caller's
+    world frame; ``base``: the robot base's pose in that frame, ``tool``: the tool point in the
+    robot's tool link (each a position (3,) m, (pos_m, quat_xyzw) or 4x4; default identity).
+    Seeded from the robot's home pose unless ``q_seed_deg``. Returns :class:`IKResult`
+    (``converged``, ``q_deg``, ``pos_err_m``; ``rot_err_rad`` is NaN). Other keywords go to
+    :func:`solve_ik`. An unreachable position gives ``converged=False``; bad input raises
+    :class:`~dreach.exceptions.GoalError`.
+    """
+    m = robot if isinstance(robot, RobotModel) else load_robot_model(robot)
+    seed = m.home_deg if q_seed_deg is None else q_seed_deg
+    return solve_ik(m, pos_m, seed, pos_tol_m=pos_tol_m, restarts=restarts, rng=rng,
+                    nearest_home=nearest_home, base=base, tool=tool, rot_weight=0.0, **kwargs)
 
 
 HOME_QP_STEPS = 20
@@ -511,7 +674,7 @@ def toward_home(m: RobotModel, target: np.ndarray, q_deg: np.ndarray, pos_tol_m:
         q_out, stats = np.empty(m.n_joints), np.zeros(5)
         _dls_solve(
             q0[None, :], m.place_r, m.place_p, m.axes, m.tool_r, m.tool_p, t_r, t_p,
-            m.lo_rad, m.hi_rad, m.wrap, pos_tol_m, rot_tol_rad, int(max_iters), m.limit_aware, q_out, stats,
+            m.lo_rad, m.hi_rad, m.wrap, pos_tol_m, rot_tol_rad, 1.0, int(max_iters), m.limit_aware, q_out, stats,
         )  # fmt: skip
         iterations = int(stats[1])
         cand = wrap_toward_home(m, np.rad2deg(q_out))
