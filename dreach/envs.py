@@ -14,7 +14,9 @@ when the target is reached (held ``metrics.hold_steps`` cycles) and is truncated
   −(mean joint distance [deg]) / 180.
 - ``info``: ``mean_dist_deg`` and ``sigma_deg`` (paper eqs. 4, 5), ``hold`` (cycles at target
   counted by the reach rules), ``steps``, ``ee_pos_err_mm`` and ``ee_rot_err_deg`` (the tool's
-  pose error), ``target_id``; when an episode ends also ``target_row`` (its targets.csv row).
+  pose error), ``target_id``, ``angle_deg`` and ``target_deg`` (the observation in degrees,
+  unrounded); when an episode ends also ``target_row`` (its targets.csv row) and ``steps`` is
+  the steps to reach (or the timeout).
 """
 
 from __future__ import annotations
@@ -128,10 +130,11 @@ class _ReachCore:
                                             self.targets.quat_xyzw[tix])
         out = {"mean_dist_deg": float(mean_over_joints(dist)),
                "sigma_deg": float(sigma_over_joints(dist)), "hold": int(st.tracker.hold[b]),
-               "steps": int(st.schedule.step_in_target[b]) if row is None else
-               int(st.schedule.step_in_target[b]) + 0,
+               "steps": int(st.schedule.step_in_target[b]),
                "ee_pos_err_mm": float(pos_err_mm), "ee_rot_err_deg": float(rot_err_deg),
-               "target_id": int(self.targets.ids[tix])}
+               "target_id": int(self.targets.ids[tix]),
+               # the observation's angles before scaling (what a policy in degrees reads exactly)
+               "angle_deg": st.q[b, :self.dof].copy(), "target_deg": st.target_full[b, :self.dof].copy()}
         if row is not None:
             out["target_row"] = row
             out["steps"] = int(row["steps_to_reach"]) if row["reached"] else \

@@ -91,8 +91,9 @@ class SNNPolicy:
                      learning: bool = False) -> SNNPolicy:
         """The networks of run ``run`` of a weights file; ``seed`` defaults to that run's own."""
         w = path if isinstance(path, Weights) else load_weights(path)
+        weights = w.run(run)  # checks the run index
         return cls(w.network, w.n_joints, seed=w.seeds[run] if seed is None else seed,
-                   weights=w.run(run), learning=learning)
+                   weights=weights, learning=learning)
 
     @classmethod
     def from_spec(cls, spec, *, seed: int = 0, learning: bool = True) -> SNNPolicy:

@@ -1,0 +1,167 @@
+"""dreach/Reach-v0: the Gymnasium checker, the vector forms, and the same rows as ``dreach
+evaluate`` for the IK controller and the trained network driven through the env."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+from gymnasium.utils.env_checker import check_env
+from tiny import tiny_spec
+
+import dreach
+import dreach.envs
+from dreach.envs import ReachEnv, ReachVectorEnv, split_observation
+from dreach.ik.targets import TargetSet
+
+
+def _fk_targets(robot: str, dof: int, n: int = 8) -> TargetSet:
+    """Targets at random joint angles within the limits, posed by the arm's own FK."""
+    from dreach.arm.env import Arm
+
+    spec = dreach.load_spec({"robot": {"kind": "chain", "dof": dof}})
+    arm = Arm(spec.robot)
+    rng = np.random.default_rng(0)
+    q = rng.uniform(np.maximum(arm.lower_deg, -90), np.minimum(arm.upper_deg, 90), (n, dof))
+    poses = [arm.fk_deg(x) for x in q]
+    arm.close()
+    return TargetSet(np.arange(n), q, np.array([p for p, _ in poses]), np.array([r for _, r in poses]))
+
+
+@pytest.mark.parametrize("robot", ["ur5", "panda"])
+def test_check_env_passes_for_built_in_arms(robot):
+    env = ReachEnv(robot=robot)
+    check_env(env, skip_render_check=True)
+    assert env.observation_space.shape == (2 * env.core.dof,)
+    env.close()
+
+
+def test_check_env_passes_for_a_13_joint_chain():
+    env = ReachEnv({"robot": {"kind": "chain", "dof": 13}}, targets=_fk_targets("chain", 13))
+    check_env(env, skip_render_check=True)
+    assert env.action_space.shape == (13,)
+    env.close()
+
+
+def test_registered_and_made_by_gymnasium_also_as_vector_envs():
+    env = gym.make("dreach/Reach-v0", spec=tiny_spec(seeds=[0]))
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (2,) and {"mean_dist_deg", "ee_pos_err_mm", "hold"} <= set(info)
+    env.close()
+    sync = gym.make_vec("dreach/Reach-v0", num_envs=2, vectorization_mode="sync", spec=tiny_spec(seeds=[0]))
+    assert sync.reset(seed=0)[0].shape == (2, 2)
+    sync.close()
+    vec = gym.make_vec("dreach/Reach-v0", num_envs=3, vectorization_mode="vector_entry_point",
+                       spec=tiny_spec(seeds=[0]))
+    assert isinstance(vec.unwrapped, ReachVectorEnv)
+    vec.close()
+
+
+def test_observation_action_and_reward_follow_their_documented_units():
+    env = ReachEnv(tiny_spec(seeds=[0]), reward="towards")
+    obs, info = env.reset(options={"target_index": 2})
+    angle, target = split_observation(obs)
+    np.testing.assert_allclose(angle, info["angle_deg"], atol=1e-12)
+    np.testing.assert_allclose(target, env.core.targets.q_deg[2, :1], atol=1e-12)
+    towards = np.sign(target - angle)
+    obs2, r, term, trunc, info2 = env.step(towards)  # a full-speed move towards the target
+    np.testing.assert_allclose(info2["angle_deg"] - info["angle_deg"], towards * env.max_step_deg)
+    assert r == 1.0 and not term and not trunc
+    _, r_away, *_ = env.step(-towards)
+    assert r_away == 0.0
+    dense = ReachEnv(tiny_spec(seeds=[0]), reward="dense")
+    dense.reset(options={"target_index": 2})
+    _, r_dense, *_, info3 = dense.step(np.zeros(1))
+    assert r_dense == pytest.approx(-info3["mean_dist_deg"] / 180.0)
+
+
+def _episodes(env, act, n_targets: int) -> list[dict]:
+    rows = []
+    for k in range(n_targets):
+        obs, info = env.reset(options={"target_index": k, "keep_pose": k > 0})
+        while True:
+            obs, _, term, trunc, info = env.step(act(info))
+            if term or trunc:
+                rows.append(info["target_row"])
+                break
+    return rows
+
+
+def test_ik_controller_through_the_env_gives_the_rows_of_dreach_evaluate():
+    spec = dreach.load_spec(tiny_spec(seeds=[5], robot={"kind": "ur5", "dof": 6}))
+    run = dreach.run(spec)
+    ik = run.targets[run.targets["controller"] == "ik"].reset_index(drop=True)
+    env = ReachEnv(spec, split="test")
+    limit = env.max_step_deg
+    rows = _episodes(env, lambda i: np.clip((i["target_deg"] - i["angle_deg"]) / limit, -1, 1), len(ik))
+    env.close()
+    got = pd.DataFrame(rows)
+    assert got["target_id"].tolist() == ik["target_id"].tolist()
+    assert got["reached"].tolist() == ik["reached"].tolist()
+    np.testing.assert_array_equal(got["steps_to_reach"], ik["steps_to_reach"])
+    np.testing.assert_allclose(got["mean_dist_deg"], ik["mean_dist_deg"], atol=1e-6)
+
+
+def test_trained_network_through_the_env_gives_the_rows_of_dreach_evaluate():
+    spec = dreach.load_spec(tiny_spec(seeds=[5, 6]))
+    run = dreach.run(spec)
+    weights = dreach.Weights(run.weights)
+    for k, seed in enumerate([5, 6]):
+        want = run.targets[(run.targets["controller"] == "snn") & (run.targets["phase"] == "test")
+                           & (run.targets["seed"] == seed)].reset_index(drop=True)
+        policy = dreach.SNNPolicy.from_weights(weights, run=k)
+        env = ReachEnv(spec, split="test")
+        limit = env.max_step_deg
+        rows = _episodes(env, lambda i, p=policy, m=limit: np.clip(p(i["angle_deg"], i["target_deg"]) / m, -1, 1),
+                         len(want))
+        env.close()
+        got = pd.DataFrame(rows)
+        assert got["reached"].tolist() == want["reached"].tolist(), seed
+        np.testing.assert_array_equal(got["steps_to_reach"], want["steps_to_reach"])
+        np.testing.assert_allclose(got["mean_dist_deg"], want["mean_dist_deg"], atol=1e-6)
+
+
+def test_vector_env_steps_many_arms_and_resets_each_on_the_next_step():
+    vec = ReachVectorEnv(4, tiny_spec(seeds=[0]))
+    obs, _ = vec.reset(seed=1)
+    assert obs.shape == (4, 2)
+    ended_seen = False
+    for _ in range(200):
+        angle, target = split_observation(obs)
+        obs, r, term, trunc, _ = vec.step(np.clip((target - angle) / vec.core.max_step_deg, -1, 1))
+        if (term | trunc).any():
+            ended_seen = True
+            ended = term | trunc
+            obs, r2, term2, trunc2, _ = vec.step(np.zeros((4, 1)))
+            assert np.all(r2[ended] == 0.0) and not (term2[ended] | trunc2[ended]).any()
+    assert ended_seen
+    vec.close()
+
+
+def test_bad_input_is_one_line_dreach_errors():
+    env = ReachEnv(tiny_spec(seeds=[0]))
+    with pytest.raises(dreach.DreachError, match="call reset"):
+        env.step(np.zeros(1))
+    env.reset(seed=0)
+    with pytest.raises(dreach.DreachError, match=r"action: shape \(2,\); allowed: \(1,\)"):
+        env.step(np.zeros(2))
+    with pytest.raises(dreach.DreachError, match="action: holds NaN"):
+        env.step(np.array([np.nan]))
+    with pytest.raises(dreach.DreachError, match=r"outside the action space; allowed: \[-1, 1\]"):
+        env.step(np.array([1.5]))
+    with pytest.raises(dreach.DreachError, match="options.target_index"):
+        env.reset(options={"target_index": 10**6})
+    with pytest.raises(dreach.DreachError, match="unknown key"):
+        env.reset(options={"target": 1})
+    with pytest.raises(dreach.DreachError, match="reward: 'x'; allowed: towards, dense"):
+        ReachEnv(tiny_spec(seeds=[0]), reward="x")
+    env.close()
+
+
+def test_render_rgb_array_shows_the_arm():
+    env = ReachEnv(tiny_spec(seeds=[0]), render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.shape == (240, 320, 3) and frame.std() > 5
+    env.close()
