@@ -285,11 +285,18 @@ NETWORK_PRESETS: dict[str, dict[str, Any]] = {
     # direction (docs/fig8_analysis.md).
     "dreach": {"synapse": {"b": 0.05}, "reward_drive": {"rate_hz": 300.0, "weight_pa": 60.0}},
 }
+# graded: dreach's values, and the state drive (and the exploration) follow the magnitude of the
+# subtract block's output instead of only its sign (docs/precision.md).
+NETWORK_PRESETS["graded"] = {**NETWORK_PRESETS["dreach"],
+                             "gain_deg_per_spike": 0.0075,
+                             "graded_state": {"full_deg": 30.0, "min_rate_hz": 950.0,
+                                              "exploration": True}}
 # The same presets' rules of the closed loop (the ``loop`` section; see the comment above).
 LOOP_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "dreach": {"reward_scale_deg": 3.0, "rest_after_hold_steps": 50},
 }
+LOOP_PRESETS["graded"] = dict(LOOP_PRESETS["dreach"])
 # Keys that sat in ``network`` before the ``loop`` section existed: still read there, and moved.
 LOOP_KEYS_ONCE_IN_NETWORK = ("reward_scale_deg", "rest_after_hold_steps")
 
@@ -304,14 +311,33 @@ def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+class GradedStateSpec(_Model):
+    """A state drive graded by the subtract block's output: its rate follows |angle - target|.
+
+    The block encodes the difference in the interval between its two output spikes (T_min +
+    |x1 - x2| T_cod); that magnitude |delta|, latched with the sign, sets the Poisson rate of the
+    state drive onto the driven sensory population: 0 at |delta| = 0, else min_rate_hz +
+    (state_drive.rate_hz - min_rate_hz) * min(1, |delta| / full_deg).
+    """
+
+    full_deg: float = Field(10.0, gt=0.0, description="|delta| from which the drive is at full rate")
+    min_rate_hz: float = Field(
+        1000.0, ge=0.0, description="rate at the smallest nonzero |delta| (about the sensory "
+        "neurons' threshold rate: below it they stay silent)")
+    exploration: bool = Field(
+        True, description="scale the exploration drive onto the action populations by the same "
+        "factor (babbling that fades as the joint nears its target)")
+
+
 class NetworkSpec(_Model):
     """The per-joint network (paper Fig. 2) and how it is simulated."""
 
     backend: Literal["numba", "nest"] = Field("numba", description="simulator")
-    preset: Literal["paper", "dreach"] = Field(
+    preset: Literal["paper", "dreach", "graded"] = Field(
         "paper",
-        description="parameter preset for every field not given: paper (section III as printed) "
-        "or dreach (our tuned departures, docs/presets.md)",
+        description="parameter preset for every field not given: paper (section III as printed), "
+        "dreach (our tuned departures) or graded (dreach with a state drive graded by the "
+        "subtract block's output magnitude), docs/presets.md",
     )
 
     @model_validator(mode="before")
@@ -330,6 +356,9 @@ class NetworkSpec(_Model):
     synapse: SynapseSpec = SynapseSpec()
     wta_weight_pa: float = Field(-30.0, le=0.0, description="up<->down all-to-all inhibition")
     state_drive: PoissonDrive = PoissonDrive(rate_hz=2000.0, weight_pa=50.0)
+    graded_state: GradedStateSpec | None = Field(
+        None, description="grade the state drive by the subtract block's output magnitude "
+        "(docs/precision.md); None: the paper's fixed rate, only the sign selects the population")
     reward_drive: PoissonDrive = PoissonDrive(rate_hz=300.0, weight_pa=100.0)
     exploration: PoissonDrive = Field(
         PoissonDrive(rate_hz=2000.0, weight_pa=30.0),

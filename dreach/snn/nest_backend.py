@@ -32,7 +32,7 @@ from numba import njit
 from ..exceptions import DreachError
 from ..spec import NetworkSpec, NeuronSpec
 from . import rng
-from .network import JointNetworks, StepResult, decode, pathway_means
+from .network import JointNetworks, StepResult, decode, output_magnitude, pathway_means
 
 NEST_MAX_NETWORKS = 200  # each VT needs its own stdp_dopamine_synapse copy (NEST: 511 models)
 STICK_NEST_TAU_M_MS = 1.0e300  # exp(-0.1 / 1e300) == 1.0 in double precision: no leak at all
@@ -152,6 +152,7 @@ class NestJointNetworks:
         self.cycle = 0
         self.started = False
         self.sign_latched = np.zeros(self.G, dtype=np.int64)
+        self.mag_latched = np.zeros(self.G, dtype=np.int64)  # output interval - T_min, in steps
         self.n_vt = np.zeros((self.G, 2))
         self.pending_dopa = np.zeros((self.G, 2, self.aux.d_steps + 1))
         self.frozen = np.zeros(self.G, dtype=bool)  # synapses on the silent VT
@@ -284,8 +285,10 @@ class NestJointNetworks:
         in_steps = a.input_steps(ang, tgt)
         if not self.started:
             self.sign_latched[:] = np.where(in_steps[:, 0, 1] >= in_steps[:, 1, 1], 1, -1)
+            self.mag_latched[:] = output_magnitude(in_steps)
             self.started = True
         a.sign_latched[:] = self.sign_latched
+        a.mag_latched[:] = self.mag_latched
         a.cycle = self.cycle
         lam = a.source_lambdas(r_up, r_dn)
         counts = rng.draw_source_counts(a.seeds, a.n_joints, self.cycle, a.n_steps, lam,
@@ -360,6 +363,14 @@ class NestJointNetworks:
         sign = np.where(np.isfinite(first[0]) & (first[0] <= first[1]), 1,
                         np.where(np.isfinite(first[1]) & (first[1] < first[0]), -1, 0))
         self.sign_latched[sign != 0] = sign[sign != 0]
+        # the magnitude: the interval between the answering output neuron's two spikes, - T_min
+        t_out = [[np.sort(times[(gg == g) & (ii == a.n_iaf + loc)]) for g in range(self.G)]
+                 for loc in (OUT_PLUS, OUT_MINUS)]
+        t_min_steps = int(round(self.net.subtract.t_min_ms / a.h))
+        for g in np.flatnonzero(sign != 0):
+            t = t_out[0 if sign[g] > 0 else 1][g]
+            if t.size >= 2:
+                self.mag_latched[g] = int(round((t[1] - t[0]) / a.h)) - t_min_steps
         dopa = self._dopamine(gg, ii, times)
         self.cycle += 1
         return decode(self.net, self.n_batch, self.n_joints, s_up, s_dn, sign, dopa)

@@ -142,6 +142,14 @@ def stick_wiring(net: NetworkSpec) -> tuple[np.ndarray, np.ndarray]:
     return conn, np.array([x[2] for x in table])
 
 
+def output_magnitude(in_steps: np.ndarray) -> np.ndarray:
+    """(G,) magnitude the subtract block outputs for these inputs, in grid steps: the interval
+    between its two output spikes is T_min + |n1 - n2| steps (exact on the grid,
+    ``docs/models.md``; the engine's recorded output spikes are checked against it in
+    tests/snn/test_graded.py)."""
+    return np.abs(in_steps[:, 0, 1] - in_steps[:, 1, 1]).astype(np.int64)
+
+
 def encode_steps(net: NetworkSpec, angle_deg: np.ndarray) -> np.ndarray:
     """Grid steps between the two interval-code spikes: round((T_min + x T_cod) / h)."""
     s = net.subtract
@@ -159,6 +167,8 @@ def spec_fingerprint(net: NetworkSpec) -> str:
     d = net.model_dump(mode="json")
     for key in LOOP_RULE_FIELDS:
         d.pop(key, None)
+    if d.get("graded_state") is None:  # (the fingerprint of checkpoints written before it)
+        d.pop("graded_state", None)
     return json.dumps(d, sort_keys=True)
 
 
@@ -171,7 +181,8 @@ def _network_fields(fingerprint: str) -> dict | None:
         return None
     if not isinstance(d, dict):
         return None
-    return {k: v for k, v in d.items() if k not in LOOP_RULE_FIELDS}
+    return {k: v for k, v in d.items()
+            if k not in LOOP_RULE_FIELDS and not (k == "graded_state" and v is None)}
 
 
 def check_checkpoint(d, arrays, n_batch: int, n_joints: int, net: NetworkSpec) -> None:
@@ -217,6 +228,11 @@ class JointNetworks:
         self._build_params()
         self._alloc()
         self.last_inputs: dict | None = None
+        # the magnitude of the subtract block's last output, latched with its sign: the interval
+        # between its two output spikes minus T_min, in grid steps (|angle - target| / deg_per_step)
+        self.mag_latched = np.zeros(n_batch * n_joints, dtype=np.int64)
+        s = net.subtract
+        self.deg_per_step = (s.angle_max_deg - s.angle_min_deg) * self.h / s.t_cod_ms
         # spikes of every neuron in the last cycle: (G, n_iaf + 9), iaf first, then the STICK block
         self.last_counts = np.zeros((n_batch * n_joints, self.n_iaf + K.N_STICK), dtype=np.int64)
 
@@ -406,12 +422,28 @@ class JointNetworks:
         st[:, 1, 1] = self.d_steps + n2
         return st
 
+    def graded_fraction(self) -> np.ndarray:
+        """(G,) min(1, |delta| / full_deg) of the latched subtract-block magnitude (needs
+        ``graded_state``)."""
+        return np.minimum(1.0, self.mag_latched * self.deg_per_step / self.net.graded_state.full_deg)
+
+    def state_rates_hz(self) -> np.ndarray:
+        """(G,) rate of the state drive onto the latched sensory population: the paper's fixed
+        ``state_drive.rate_hz``, or with ``graded_state`` 0 at |delta| = 0 and else
+        min_rate_hz + (rate_hz - min_rate_hz) * min(1, |delta| / full_deg)."""
+        net, gs = self.net, self.net.graded_state
+        full = net.state_drive.rate_hz
+        if gs is None:
+            return np.full(self.n_batch * self.n_joints, full)
+        lo = min(gs.min_rate_hz, full)
+        return np.where(self.mag_latched > 0, lo + (full - lo) * self.graded_fraction(), 0.0)
+
     def source_lambdas(self, reward_up: np.ndarray, reward_down: np.ndarray) -> np.ndarray:
         """(G, 6) Poisson mean per step of each population's source in this cycle."""
         net, g = self.net, self.n_batch * self.n_joints
         hs = self.h / 1000.0
         lam = np.zeros((g, 6))
-        state = net.state_drive.rate_hz * hs
+        state = self.state_rates_hz() * hs
         lam[:, 0] = np.where(self.sign_latched < 0, state, 0.0)
         lam[:, 1] = np.where(self.sign_latched > 0, state, 0.0)
         u = np.empty((self.n_batch, self.n_joints, 2))
@@ -420,6 +452,8 @@ class JointNetworks:
             u[rows] = rng.exploration_uniforms(self.seeds[rows], self.n_joints, int(c))
         u = u.reshape(g, 2)
         lam[:, 2:4] = u * net.exploration.rate_hz * hs
+        if net.graded_state is not None and net.graded_state.exploration:
+            lam[:, 2:4] *= self.graded_fraction()[:, None]
         lam[:, 4] = reward_up.reshape(g) * net.reward_drive.rate_hz * hs
         lam[:, 5] = reward_down.reshape(g) * net.reward_drive.rate_hz * hs
         return lam
@@ -468,8 +502,10 @@ class JointNetworks:
         in_steps = self.input_steps(ang, tgt)
         first = np.repeat(act & ~self.run_started, J)
         self.sign_latched[first] = np.where(in_steps[first, 0, 1] >= in_steps[first, 1, 1], 1, -1)
+        self.mag_latched[first] = output_magnitude(in_steps[first])
         self.run_started |= act
         latched_before = self.sign_latched.copy()
+        mag_before = self.mag_latched.copy()
         lam = self.source_lambdas(r_up, r_dn)
         gp, L = self.n_blocks * self.lanes, self.lanes
         net_on = _pad(np.repeat(act, J), gp, False)
@@ -503,8 +539,11 @@ class JointNetworks:
         if record_inputs:
             self.last_inputs = {"counts": rec[:g], "spikes": rec_spk[:g], "in_steps": in_steps.copy(),
                                 "lam": lam.copy(), "sign_latched": latched_before,
-                                "cycle": self.cycle}
+                                "mag_latched": mag_before, "cycle": self.cycle}
         on = net_on[:g]
+        # the block answered (an output spike): latch its magnitude beside the sign
+        new = on & (out.sign[:g] != 0)
+        self.mag_latched[new] = output_magnitude(in_steps[new])
         self.last_counts[on] = out.nspk[:g][on]
         self.run_cycles[act] += 1
         self.traces_kept &= keep_g
@@ -583,6 +622,7 @@ class JointNetworks:
         if not np.all(self.run_started == self.run_started[0]):
             d["per_run/started"] = self.run_started.copy()
         d["traces_kept"] = self.traces_kept.copy()
+        d["mag_latched"] = self.mag_latched.copy()
         d["seeds"] = self.seeds.copy()
         d["shape"] = np.array([self.n_batch, self.n_joints], dtype=np.int64)
         d["spec"] = np.array(spec_fingerprint(self.net))
@@ -610,11 +650,14 @@ class JointNetworks:
                                        np.full(self.n_batch, bool(np.asarray(d.get("started", True))))),
                                  dtype=bool).reshape(-1)
             kept = np.asarray(d.get("traces_kept", np.ones(G, dtype=bool)))
+            mag = np.asarray(d.get("mag_latched", np.zeros(G, dtype=np.int64)), dtype=np.int64)
         except (TypeError, ValueError):
-            cycles = started = kept = np.zeros(0)
+            cycles = started = kept = mag = np.zeros(0)
         if cycles.shape != (self.n_batch,) or started.shape != (self.n_batch,) or cycles.min() < 0:
             raise WeightsError(f"checkpoint: run_cycles/started must hold {self.n_batch} values "
                                f"(cycles integers >= 0)")
+        if mag.shape != (G,) or mag.min(initial=0) < 0:
+            raise WeightsError(f"checkpoint: mag_latched must be {G} integers >= 0")
         if kept.shape != (G,) or kept.dtype != np.bool_:
             raise WeightsError(f"checkpoint: traces_kept must be {G} booleans, got {kept.shape} "
                                f"{kept.dtype}")
@@ -625,6 +668,7 @@ class JointNetworks:
         self.run_cycles[:] = cycles
         self.run_started[:] = started
         self.traces_kept[:] = kept
+        self.mag_latched[:] = mag
         self.seeds = np.ascontiguousarray(np.asarray(d["seeds"], dtype=np.uint64))
         self._seeds_g[:G] = np.repeat(self.seeds, self.n_joints)
         self._source_keys()

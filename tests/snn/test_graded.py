@@ -1,0 +1,142 @@
+"""The graded state drive (``network.graded_state``, preset ``graded``): the magnitude of the
+subtract block's output sets the state drive's rate; both backends agree."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dreach.snn import kernels as K
+from dreach.snn.network import JointNetworks, spec_fingerprint
+from dreach.spec import NetworkSpec
+
+GRADED = NetworkSpec(preset="graded")
+
+
+def test_presets_paper_and_dreach_keep_the_fixed_drive():
+    for preset in ("paper", "dreach"):
+        net = NetworkSpec(preset=preset)
+        assert net.graded_state is None
+        # (the fingerprint of checkpoints written before the field existed)
+        assert "graded_state" not in json.loads(spec_fingerprint(net))
+    gs = GRADED.graded_state
+    assert (gs.full_deg, gs.min_rate_hz, gs.exploration) == (30.0, 950.0, True)
+    assert GRADED.gain_deg_per_spike == 0.0075
+    assert GRADED.synapse.b == NetworkSpec(preset="dreach").synapse.b
+    assert "graded_state" in json.loads(spec_fingerprint(GRADED))
+
+
+def test_latched_magnitude_is_the_blocks_output_interval():
+    """Every cycle: the interval between the answering output neuron's two spikes, minus T_min,
+    is the magnitude latched for the next cycle, and the next cycle's drive follows it."""
+    net = GRADED
+    eng = JointNetworks(net, 1, 3, [5])
+    rs = np.random.default_rng(3)
+    h = net.resolution_ms
+    t_min = int(round(net.subtract.t_min_ms / h))
+    angle = np.zeros((1, 3))
+    target = np.array([[-40.0, 0.3, 12.0]])
+    for c in range(12):
+        if c == 6:
+            target = rs.uniform(-20, 20, (1, 3))
+        res = eng.step(angle, target, np.zeros((1, 3)), np.zeros((1, 3)), np.ones(1, dtype=bool),
+                       record_inputs=True)
+        spikes = eng.last_inputs["spikes"]
+        for g in range(3):
+            k = K.OUT_PLUS if res.sign[0, g] > 0 else K.OUT_MINUS
+            t = np.flatnonzero(spikes[g, eng.n_iaf + k])
+            assert t.size == 2
+            assert eng.mag_latched[g] == t[1] - t[0] - t_min
+            # the block's magnitude is |angle - target| to the encoder's grid
+            assert eng.mag_latched[g] * eng.deg_per_step == pytest.approx(
+                abs(angle[0, g] - target[0, g]), abs=eng.deg_per_step)
+        # the drive of this cycle followed the magnitude latched by the one before
+        lam = eng.last_inputs["lam"]
+        frac = np.minimum(1.0, eng.last_inputs["mag_latched"] * eng.deg_per_step / 30.0)
+        rate = np.where(eng.last_inputs["mag_latched"] > 0, 950.0 + 1050.0 * frac, 0.0)
+        driven = np.where(eng.last_inputs["sign_latched"] < 0, 0, 1)
+        np.testing.assert_allclose(lam[np.arange(3), driven], rate * h / 1000.0)
+        np.testing.assert_array_equal(lam[np.arange(3), 1 - driven], 0.0)
+        assert np.all(lam[:, 2:4] <= frac[:, None] * 2000.0 * h / 1000.0 + 1e-15)
+        angle = angle + res.delta_deg
+
+
+def test_state_rates_zero_at_the_target_full_far_away():
+    eng = JointNetworks(GRADED, 1, 4, [0])
+    eng.mag_latched[:] = [0, 1, 20, 1000]  # steps of 0.72 deg
+    np.testing.assert_allclose(eng.state_rates_hz(),
+                               [0.0, 950.0 + 1050.0 * 0.72 / 30.0, 950.0 + 1050.0 * 14.4 / 30.0,
+                                2000.0])
+    lam = eng.source_lambdas(np.zeros((1, 4)), np.zeros((1, 4)))
+    np.testing.assert_array_equal(lam[0, 2:4], 0.0)  # no babbling at the target either
+    fixed = JointNetworks(NetworkSpec(preset="dreach"), 1, 4, [0])
+    fixed.mag_latched[:] = [0, 1, 20, 1000]
+    np.testing.assert_array_equal(fixed.state_rates_hz(), 2000.0)
+
+
+def test_checkpoint_keeps_the_latched_magnitude(tmp_path):
+    eng = JointNetworks(GRADED, 2, 2, [1, 2])
+    ang, tgt = np.zeros((2, 2)), np.array([[10.0, -3.0], [0.0, 50.0]])
+    for _ in range(3):
+        res = eng.step(ang, tgt, np.zeros((2, 2)), np.zeros((2, 2)), np.ones(2, dtype=bool))
+        ang = ang + res.delta_deg
+    eng.save(tmp_path / "c.npz")
+    back = JointNetworks.load(tmp_path / "c.npz", GRADED)
+    np.testing.assert_array_equal(back.mag_latched, eng.mag_latched)
+    a = eng.step(ang, tgt, np.zeros((2, 2)), np.zeros((2, 2)), np.ones(2, dtype=bool))
+    b = back.step(ang, tgt, np.zeros((2, 2)), np.zeros((2, 2)), np.ones(2, dtype=bool))
+    np.testing.assert_array_equal(a.s_up, b.s_up)
+    np.testing.assert_array_equal(a.s_down, b.s_down)
+
+
+@pytest.mark.nest
+def test_graded_drive_matches_nest():
+    """The graded preset on NEST (magnitude decoded from NEST's output spikes) and on the engine:
+    the same latched magnitudes, spike counts and weights, cycle by cycle."""
+    pytest.importorskip("nest", reason="NEST is not installed")
+    from dreach.snn.nest_backend import NestJointNetworks
+
+    eng = JointNetworks(GRADED, 2, 2, [4, 9])
+    nst = NestJointNetworks(GRADED, 2, 2, [4, 9])
+    rs = np.random.default_rng(1)
+    ang_e, ang_n = np.zeros((2, 2)), np.zeros((2, 2))
+    target = rs.uniform(-30, 30, (2, 2))
+    agree = total = 0
+    for c in range(40):
+        if c % 20 == 0:
+            target = rs.uniform(-30, 30, (2, 2))
+        r_up = (rs.random((2, 2)) < 0.4).astype(float)
+        r_dn = (rs.random((2, 2)) < 0.3).astype(float) * 0.5
+        a = eng.step(ang_e, target, r_up, r_dn, np.ones(2, dtype=bool))
+        b = nst.step(ang_n, target, r_up, r_dn, np.ones(2, dtype=bool))
+        np.testing.assert_array_equal(eng.mag_latched, nst.mag_latched)
+        np.testing.assert_array_equal(a.sign, b.sign)
+        pa, pb = eng.population_counts(), nst.population_counts()
+        agree += int(np.sum(pa == pb))
+        total += pa.size
+        ang_e, ang_n = ang_e + a.delta_deg, ang_n + b.delta_deg
+    assert agree / total >= 0.99
+    assert np.abs(eng.weights() - nst.weights()).max() <= 1e-7
+    assert nst.mag_latched.max() > 0 and np.abs(ang_e).max() > 1.0  # it did move
+
+
+@pytest.mark.nest
+def test_graded_four_phases_give_the_same_rows_on_nest(tmp_path):
+    """experiments/four_phase_short.yaml with preset graded on both backends: the same rows."""
+    pytest.importorskip("nest", reason="NEST is not installed")
+    from dreach import experiment
+    from dreach.spec import ExperimentSpec, load_spec
+
+    from .test_nest_experiment import ROOT, _on, assert_same_rows
+
+    base = load_spec(ROOT / "experiments/four_phase_short.yaml").model_dump()
+    base["network"] = {"preset": "graded"}
+    spec = ExperimentSpec.model_validate(base)
+    rows = {}
+    for backend in ("numba", "nest"):
+        d = tmp_path / backend
+        rows[backend] = experiment.run(_on(spec, backend, d), d, show_progress=False).targets
+    assert_same_rows(rows["numba"], rows["nest"])
+    assert rows["numba"]["reached"].sum() >= 4
