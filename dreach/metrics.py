@@ -274,3 +274,93 @@ def summarise_target(
 def steps_to_reach_field(value: float) -> str:
     """targets.csv text for steps_to_reach: the integer, or empty for a target not reached (NaN)."""
     return "" if not np.isfinite(value) else str(int(value))
+
+
+# ------------------------------------------------------------------------------ end-effector precision
+EE_THRESHOLDS_MM = (50.0, 10.0, 5.0)
+
+
+def ee_threshold_column(threshold_mm: float) -> str:
+    """targets.csv column of the first step from which the EE stays within ``threshold_mm``."""
+    return f"ee_within_{threshold_mm:g}mm_step"
+
+
+EE_THRESHOLD_COLUMNS = [ee_threshold_column(t) for t in EE_THRESHOLDS_MM]
+
+
+class EEThresholdTracker:
+    """For B runs at once, per end-effector position threshold: the first step of a target from
+    which the EE stays within the threshold to the target's last step.
+
+    :meth:`update` counts one control step (the first after the target is set is step 1) with
+    each run's EE position error in [mm]; an error <= threshold is within. ``settled_step`` (K, B)
+    is the step that started the current unbroken stretch within each threshold, NaN while the EE
+    is outside it: read at a target's end, it is the first step after which the EE stayed within
+    (NaN if it ended outside). Runs not in ``live`` are left as they are.
+    """
+
+    ARRAYS = ("steps", "settled_step", "last_err_mm")
+
+    def __init__(self, n_runs: int, thresholds_mm: Sequence[float] = EE_THRESHOLDS_MM) -> None:
+        if n_runs < 1:
+            raise ValueError(f"n_runs must be >= 1, got {n_runs}")
+        th = np.asarray(thresholds_mm, dtype=np.float64)
+        if th.ndim != 1 or th.size == 0 or not np.all(th > 0):
+            raise ValueError(f"thresholds_mm must be positive values, got {thresholds_mm}")
+        self.n_runs = int(n_runs)
+        self.thresholds_mm = th
+        self.steps = np.zeros(self.n_runs, dtype=np.int64)
+        self.settled_step = np.full((th.size, self.n_runs), np.nan)
+        self.last_err_mm = np.full(self.n_runs, np.nan)
+
+    def update(self, pos_err_mm: np.ndarray, live: np.ndarray | None = None) -> None:
+        """Count one step of the runs in ``live`` (B,) bool (None: all) with errors (B,) [mm]."""
+        err = np.asarray(pos_err_mm, dtype=np.float64)
+        if err.shape != (self.n_runs,):
+            raise ValueError(f"pos_err_mm must have shape ({self.n_runs},), got {err.shape}")
+        live = np.ones(self.n_runs, dtype=bool) if live is None else np.asarray(live, dtype=bool)
+        self.steps += live
+        within = err[None, :] <= self.thresholds_mm[:, None]  # NaN: never within
+        start = np.where(np.isnan(self.settled_step), self.steps[None, :], self.settled_step)
+        self.settled_step = np.where(live[None, :], np.where(within, start, np.nan),
+                                     self.settled_step)
+        self.last_err_mm = np.where(live, err, self.last_err_mm)
+
+    def restart(self, mask: np.ndarray) -> None:
+        """A new target for the runs in ``mask`` (B,) bool: they count from step 1 again."""
+        mask = np.asarray(mask, dtype=bool)
+        self.steps[mask] = 0
+        self.settled_step[:, mask] = np.nan
+        self.last_err_mm[mask] = np.nan
+
+    def columns(self, b: int) -> dict[str, float]:
+        """Run ``b``'s targets.csv fields: the settled step per threshold (NaN: not within)."""
+        return {ee_threshold_column(t): float(self.settled_step[k, b])
+                for k, t in enumerate(self.thresholds_mm)}
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """The per-run counters (copies), for a checkpoint."""
+        return {k: getattr(self, k).copy() for k in self.ARRAYS}
+
+    def load_state_dict(self, d: dict) -> None:
+        """Restore :meth:`state_dict` (shapes must match)."""
+        for k in self.ARRAYS:
+            cur, new = getattr(self, k), np.asarray(d[k])
+            if new.shape != cur.shape:
+                raise ValueError(f"EE tracker state {k}: shape {new.shape}, expected {cur.shape}")
+            cur[...] = new
+
+
+def share_within(pos_err_mm: np.ndarray, threshold_mm: float, last: int | None = None) -> float:
+    """Share (0-1) of the steps (the ``last`` ones, or all) whose EE error is <= threshold_mm."""
+    err = np.asarray(pos_err_mm, dtype=np.float64).reshape(-1)
+    if last is not None:
+        err = err[-int(last):]
+    if err.size == 0:
+        return float("nan")
+    return float(np.mean(err <= threshold_mm))
+
+
+def reach_rule_label(metrics: MetricsSpec) -> str:
+    """The reach rule a run was scored by, e.g. ``d<5deg hold 100`` (the paper's default)."""
+    return f"d<{metrics.reach_deg:g}deg hold {metrics.hold_steps}"

@@ -124,16 +124,25 @@ def write_csv(frame: pd.DataFrame, path: Path) -> None:
         frame.to_csv(handle, index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
 
 
+# End-effector position thresholds (mm) of the summary's "share within" columns.
+SUMMARY_WITHIN_MM = (50.0, 10.0, 5.0)
+
+
 def summarize_targets(frame: pd.DataFrame,
                       by: tuple[str, ...] = ("controller", "phase", "reward", "goal"),
-                      sort: bool = False) -> pd.DataFrame:
+                      sort: bool = False, rule: str | None = None) -> pd.DataFrame:
     """Per group: targets, share reached, mean distance, sigma, steps to reach (mean, sd), EE errors.
 
-    Means of steps_to_reach skip the targets not reached (blank in targets.csv).
+    Means of steps_to_reach skip the targets not reached (blank in targets.csv). Beside the
+    paper's columns, what a robotics user reads of the end-effector error at each target's last
+    step: median and p90 of the position error (mm), median orientation error (deg), and the share
+    of targets ending within 50, 10 and 5 mm; where targets.csv has the ``ee_within_*mm_step``
+    columns, their median (steps not counting targets that ended outside). ``rule`` (the reach
+    rule the rows were scored by, :func:`dreach.metrics.reach_rule_label`) becomes a first column.
     """
     if frame.empty:
         return frame
-    out = frame.groupby(list(by), sort=sort).agg(
+    aggs = dict(
         targets=("reached", "size"),
         reached_pct=("reached", lambda r: 100.0 * float(np.mean(r))),
         mean_dist_deg=("mean_dist_deg", "mean"),
@@ -143,4 +152,19 @@ def summarize_targets(frame: pd.DataFrame,
         ee_pos_err_mm=("ee_pos_err_mm", "mean"),
         ee_rot_err_deg=("ee_rot_err_deg", "mean"),
     )
-    return out.reset_index()
+    if "ee_pos_err_mm" in frame and "ee_rot_err_deg" in frame:
+        aggs.update(
+            ee_pos_median_mm=("ee_pos_err_mm", "median"),
+            ee_pos_p90_mm=("ee_pos_err_mm", lambda e: float(np.quantile(e, 0.9))),
+            ee_rot_median_deg=("ee_rot_err_deg", "median"),
+        )
+        for t in SUMMARY_WITHIN_MM:
+            aggs[f"within_{t:g}mm_pct"] = (
+                "ee_pos_err_mm", lambda e, t=t: 100.0 * float(np.mean(e.to_numpy() <= t)))
+    for col in frame.columns:
+        if col.startswith("ee_within_") and col.endswith("mm_step"):
+            aggs[f"{col}_median"] = (col, "median")
+    out = frame.groupby(list(by), sort=sort).agg(**aggs).reset_index()
+    if rule is not None:
+        out.insert(0, "rule", rule)
+    return out
