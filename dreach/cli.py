@@ -57,6 +57,8 @@ def gen_dataset(
     out: Path | None = typer.Option(None, help="output CSV (a .json sidecar goes beside it)"),
     spec: Path | None = typer.Option(None, help="make the train and test sets of this spec"),
     force: bool = typer.Option(False, help="replace existing dataset files (never done otherwise)"),
+    goal: str | None = typer.Option(None, help="pose (default) or position: solve the sampled "
+                                    "position only, orientation free (a spec: dataset.goal)"),
 ) -> None:
     """Sample target poses, keep those with a valid IK solution, write CSV + JSON."""
     from .ik.dataset import generate_dataset, generate_spec_datasets
@@ -66,6 +68,10 @@ def gen_dataset(
         raise DreachError(f"gen-dataset: --seed: must be an integer >= 0, got {seed}")
     if n > MAX_TARGETS:
         raise DreachError(f"gen-dataset: --n: at most {MAX_TARGETS}, got {n}")
+    if goal not in (None, "pose", "position"):
+        raise DreachError(f"gen-dataset: --goal: got {goal!r}; allowed: pose, position")
+    if spec is not None and goal is not None:
+        raise DreachError("gen-dataset: --goal: not with --spec (set dataset.goal in the spec)")
     if spec is not None:
         for meta in generate_spec_datasets(load_spec(spec), force=force):
             typer.echo(_dataset_summary(meta))
@@ -77,8 +83,8 @@ def gen_dataset(
         raise DreachError(f"gen-dataset: --n: must be a positive integer, got {n}")
     if robot == "chain" and dof is None:
         raise RobotError("gen-dataset: --dof: required for --robot chain; allowed: 1-4096")
-    meta = generate_dataset(robot=robot, dof=dof, n=n, seed=seed, out=out, dataset=DatasetSpec(),
-                            force=force)
+    meta = generate_dataset(robot=robot, dof=dof, n=n, seed=seed, out=out,
+                            dataset=DatasetSpec(goal=goal or "pose"), force=force)
     typer.echo(_dataset_summary(meta))
 
 

@@ -21,6 +21,7 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationError,
+    model_serializer,
     model_validator,
 )
 
@@ -174,6 +175,18 @@ class DatasetSpec(_Model):
     )
     orientation_range_rad: float = Field(0.6, gt=0.0, le=math.pi)
     ik: IKSpec = IKSpec()
+    goal: Literal["pose", "position"] = Field(
+        "pose", description="pose: each sampled pose solved in full; position: the sampled "
+        "position solved with the orientation free (the CSV then holds the orientation found)"
+    )
+
+    @model_serializer(mode="wrap")
+    def _drop_default_goal(self, handler):
+        # goal: pose is left out, so specs and sidecars from before the field dump the same
+        data = handler(self)
+        if isinstance(data, dict) and data.get("goal") == "pose":
+            data.pop("goal")
+        return data
 
     @model_validator(mode="after")
     def _box_ordered(self) -> DatasetSpec:

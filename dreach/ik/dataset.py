@@ -17,6 +17,11 @@ uniformly within the limits and its FK pose is solved by the same IK from home.
 Chain: 6-D box poses make little sense for a redundant chain, so joint configurations are
 drawn uniformly within the limits and their FK is recorded (IK errors are then 0).
 
+``goal: position`` (``gen-dataset --goal position``): the same draws, each solved for its
+position only (orientation free); the row keeps the goal position and the orientation the IK
+found (``ik_rot_err_rad`` 0), the sidecar says ``goal: position`` and train and test are disjoint
+in position. Pose datasets, their CSV and sidecar, are unchanged.
+
 Every kept row is cross-checked with pybullet's FK (:class:`~dreach.arm.env.Arm`, an
 implementation independent of pinocchio; chains above 126 joints: the numpy chain FK, as
 pybullet cannot read those links); rows off by more than 1e-4 m / 1e-4 rad are rejected and
@@ -203,6 +208,9 @@ def generate_dataset(
     centre = None if desc.paper_box else desc.home_tool_matrix()[:3, :3]
     # the UR5 keeps the solver call its committed datasets were made with
     seed_kw = {} if desc.paper_box else {"q_seed_deg": desc.home_deg, "nearest_home": True}
+    position_goal = dataset.goal == "position"  # solve the sampled position, orientation free
+    if position_goal:  # splits are then disjoint in position
+        exclude = {k[:3] for k in exclude}
     rows: list[str] = []
     tried = rejected = fk_rejected = duplicates = 0
     iters, restarts, solve_ms = [], [], []
@@ -230,8 +238,8 @@ def generate_dataset(
                 else:
                     target = _sample_pose(rng, dataset, box, centre)
                 res = solve_ik(
-                    model, target, pos_tol_m=ik.pos_tol_m, rot_tol_rad=ik.rot_tol_rad,
-                    restarts=ik.restarts, max_iters=ik.max_iters,
+                    model, target[:3, 3] if position_goal else target, pos_tol_m=ik.pos_tol_m,
+                    rot_tol_rad=ik.rot_tol_rad, restarts=ik.restarts, max_iters=ik.max_iters,
                     rng=np.random.default_rng([seed, i_try]), **seed_kw,
                 )  # fmt: skip
                 solve_ms.append(res.time_ms)
@@ -241,8 +249,13 @@ def generate_dataset(
                 iters.append(res.iterations)
                 restarts.append(res.restarts_used)
                 q_deg, pos_err, rot_err = res.q_deg, res.pos_err_m, res.rot_err_rad
+                if position_goal:  # the row: the goal position, the orientation the IK found
+                    target = target.copy()
+                    target[:3, :3] = model.fk(q_deg)[:3, :3]
+                    rot_err = pose_errors(target, model.fk(q_deg))[1]
             key = _pose_key(target)
-            if key in exclude or key in keys:
+            seen_key = key[:3] if position_goal else key
+            if seen_key in exclude or seen_key in keys:
                 duplicates += 1
                 rejected += 1
                 continue
@@ -254,7 +267,7 @@ def generate_dataset(
                 continue
             max_fk_pos, max_fk_rot = max(max_fk_pos, fp), max(max_fk_rot, fr)
             max_ik_pos, max_ik_rot = max(max_ik_pos, pos_err), max(max_ik_rot, rot_err)
-            keys.add(key)
+            keys.add(seen_key)
             fields = [str(len(rows)), *key, *(JOINT_FMT.format(v) for v in q_deg)]
             fields += [ERR_FMT.format(pos_err), ERR_FMT.format(rot_err)]
             rows.append(",".join(fields))
@@ -302,6 +315,13 @@ def generate_dataset(
     if not desc.paper_box:  # (the UR5's committed sidecars predate these keys)
         meta["robot_frames"] = {"source": desc.source, "base_link": desc.base_link,
                                 "tool_link": desc.tool_link, "joints": list(desc.joint_names)}
+    if position_goal:  # (pose datasets keep the sidecar they always had)
+        meta["goal"] = "position"
+        meta["goal_note"] = ("targets solved for the position only: the quaternion columns hold the "
+                             "orientation the IK found, so an orientation error against them is not "
+                             "meaningful (TargetSet.position_only)")
+        if not desc.is_chain:
+            meta["solver"]["method"] += ", position goal (orientation free)"
     write_json_atomic(sidecar_path(out), meta)
     return {
         **meta,
@@ -423,6 +443,10 @@ def load_dataset(path: str | Path, n_joints: int, robot: RobotSpec | str | None 
         row, j = (int(x[0]) for x in np.nonzero(out))
         raise DatasetError(f"{path}: q{j + 1}_deg = {q[row, j]} on line {row + 2} is outside the "
                            f"{desc.name} joint limits [{lower[j]}, {upper[j]}] deg")
+    goal = meta.get("goal", "pose") if isinstance(meta, dict) else "pose"
+    if goal not in ("pose", "position"):
+        raise DatasetError(f"{side}: goal {goal!r}; allowed: pose, position")
+    frame.attrs["goal"] = goal  # read by TargetSet.from_frame (position_only)
     return frame
 
 
