@@ -462,10 +462,15 @@ def _rigid_inverse(t: np.ndarray) -> np.ndarray:
     return out
 
 
-def fk_world(robot_model: RobotModel, q_deg: np.ndarray, base=None, tool=None) -> np.ndarray:
+def fk_world(robot: RobotModel | Robot | str, q_deg: np.ndarray, base=None, tool=None) -> np.ndarray:
     """Pose (4, 4) of the tool point in the caller's world frame: ``base`` @ FK(q) @ ``tool``
-    (placo FK of the tool link; ``base``, ``tool`` as in :func:`solve_ik`, default identity)."""
-    t = robot_model.fk(q_deg)
+    (placo FK of the tool link, angles in deg; ``robot`` as in :func:`solve_position`; ``base``,
+    ``tool`` as in :func:`solve_ik`, default identity)."""
+    m = robot if isinstance(robot, RobotModel) else load_robot_model(robot)
+    q = _finite(q_deg, "q_deg", "the joint angles")
+    if q.shape != (m.n_joints,):
+        raise GoalError(f"q_deg: shape {q.shape}; allowed: ({m.n_joints},) angles in deg for {m.kind}")
+    t = m.fk(q)
     if base is not None:
         t = parse_frame(base, "base")[0] @ t
     if tool is not None:

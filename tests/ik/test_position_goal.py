@@ -175,3 +175,14 @@ def test_solve_position_bad_robot() -> None:
 
     with pytest.raises(RobotError, match="unknown robot"):
         solve_position("ur11", [0.3, 0.2, 0.4])
+
+
+def test_fk_world_by_name_and_bad_angles() -> None:
+    """fk_world takes a robot name; wrong-length or NaN angles are a GoalError naming q_deg."""
+    q = np.array([10.0, -60.0, 90.0, -20.0, 45.0, 5.0])
+    with Arm(SPECS["ur5"]) as arm:
+        np.testing.assert_allclose(fk_world("ur5", q), _pybullet_matrix(arm, q), atol=1e-4)
+    for bad, words in ((np.zeros(5), "shape (5,)"), ([0, 0, 0, 0, 0, float("nan")], "NaN or inf")):
+        with pytest.raises(GoalError, match=r"^q_deg: ") as err:
+            fk_world("ur5", bad)
+        assert words in str(err.value)
