@@ -406,13 +406,38 @@ QUAT_MIN_NORM = 1e-9  # a quaternion shorter than this has no direction (normali
 _FRAME_FORMS = "a position (3,) in m, (pos_m (3,), quat_xyzw (4,)) or a 4x4 transform"
 
 
+@njit(**NUMBA_FLAGS)
+def _all_finite(flat) -> bool:
+    for v in flat:
+        if not np.isfinite(v):
+            return False
+    return True
+
+
+@njit(**NUMBA_FLAGS)
+def _is_rigid(t, tol) -> bool:
+    """A 4x4 with last row (0, 0, 0, 1) and a rotation orthonormal to ``tol`` with det > 0 (numba:
+    numpy's small-array calls took longer than the solve itself)."""
+    if t[3, 0] != 0.0 or t[3, 1] != 0.0 or t[3, 2] != 0.0 or t[3, 3] != 1.0:
+        return False
+    for i in range(3):
+        for j in range(3):
+            d = t[i, 0] * t[j, 0] + t[i, 1] * t[j, 1] + t[i, 2] * t[j, 2] - (1.0 if i == j else 0.0)
+            if abs(d) > tol:
+                return False
+    det = (t[0, 0] * (t[1, 1] * t[2, 2] - t[1, 2] * t[2, 1])
+           - t[0, 1] * (t[1, 0] * t[2, 2] - t[1, 2] * t[2, 0])
+           + t[0, 2] * (t[1, 0] * t[2, 1] - t[1, 1] * t[2, 0]))  # fmt: skip
+    return det > 0.0
+
+
 def _finite(value, name: str, what: str) -> np.ndarray:
     """``value`` as a float array; GoalError naming ``name`` if it is not numbers or not finite."""
     try:
-        a = np.asarray(value, dtype=float)
+        a = np.ascontiguousarray(value, dtype=float)
     except (TypeError, ValueError):
         raise GoalError(f"{name}: {what} must be numbers, got {type(value).__name__}") from None
-    if not np.all(np.isfinite(a)):
+    if not _all_finite(a.reshape(-1)):
         raise GoalError(f"{name}: {what} holds NaN or inf; allowed: finite numbers")
     return a
 
@@ -446,9 +471,7 @@ def parse_frame(value, name: str) -> tuple[np.ndarray, bool]:
         out[:3, 3] = a
         return out, False
     if a.shape == (4, 4):
-        r = a[:3, :3]
-        if not np.allclose(a[3], [0.0, 0.0, 0.0, 1.0], atol=0.0) or \
-                np.abs(r @ r.T - np.eye(3)).max() > ROT_ORTHO_TOL or np.linalg.det(r) < 0.0:
+        if not _is_rigid(a, ROT_ORTHO_TOL):
             raise GoalError(f"{name}: the 4x4 is not a rigid transform (rotation orthonormal to "
                             f"{ROT_ORTHO_TOL}, last row 0 0 0 1)")
         return a.copy(), True
