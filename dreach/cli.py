@@ -377,11 +377,12 @@ def bench_engine_cmd() -> None:
 def main() -> None:
     """Entry point: one line on stderr for every user error (exit 2) and every stop by a signal
     (exit 128 + its number: SIGINT 130, SIGTERM 143, SIGHUP 129)."""
-    from .io import Interrupted, install_signal_handlers
+    from .io import Interrupted, input_guard, install_signal_handlers
 
     install_signal_handlers()
     try:
-        app()
+        with input_guard():
+            app()
     except DreachError as exc:
         typer.echo("error: " + " ".join(str(exc).splitlines()), err=True)  # one line, always
         sys.exit(2)

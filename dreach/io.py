@@ -25,27 +25,33 @@ def ensure_writable_dir(path: Path) -> Path:
     return path
 
 
-@contextlib.contextmanager
-def atomic_open(path: str | os.PathLike[str], mode: str = "w") -> Iterator[IO[Any]]:
-    """Open a temporary file beside ``path``; on success rename it over ``path``.
+TEMP_MARK = ".dreach-"  # temporaries are ``.NAME.dreach-XXXX.tmp`` beside NAME (``.NAME.*.tmp``)
 
-    If the body raises (or the process is interrupted), ``path`` keeps its old content, if any.
+
+@contextlib.contextmanager
+def temp_beside(path: str | os.PathLike[str]) -> Iterator[tuple[int, Path]]:
+    """A new temporary file beside ``path`` (fd, path), flock'ed while it lives, renamed over
+    ``path`` by :func:`commit_temp` when the body returns; removed if the body raises.
+
+    The lock tells a live temporary from a killed run's: :func:`remove_stale_temporaries` removes
+    only the unlocked ones.
     """
+    import fcntl
+
     target = Path(path)
-    ensure_writable_dir(target.parent if str(target.parent) else Path("."))
+    parent = target.parent if str(target.parent) else Path(".")
+    ensure_writable_dir(parent)
     if target.is_dir():
         raise OutputError(f"{target}: is a directory, expected a file name free for dreach")
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}{TEMP_MARK}", suffix=".tmp", dir=parent)
     except OSError as exc:
         raise OutputError(f"{target}: cannot write ({exc.strerror or exc})") from None
     try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; give what open() would give
-        with os.fdopen(fd, mode, newline="" if "b" not in mode else None) as handle:
-            yield handle
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, target)
+        yield fd, Path(tmp)
+        commit_temp(Path(tmp), target)
     except OSError as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -54,6 +60,71 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "w") -> Iterator[IO[An
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+    finally:
+        with contextlib.suppress(OSError):
+            os.close(fd)
+
+
+def remove_stale_temporaries(path: str | os.PathLike[str]) -> None:
+    """Remove the temporaries of ``path`` that no live process holds (a killed writer's)."""
+    import fcntl
+
+    target = Path(path)
+    parent = target.parent if str(target.parent) else Path(".")
+    if not parent.is_dir():
+        return
+    for tmp in parent.glob(f".{glob_escape(target.name)}.*.tmp"):
+        try:
+            fd = os.open(tmp, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            import stat
+
+            if stat.S_ISREG(os.fstat(fd).st_mode):
+                tmp.unlink()
+        except OSError:
+            pass  # held by a live writer, or gone
+        finally:
+            os.close(fd)
+
+
+def glob_escape(name: str) -> str:
+    """``name`` with glob's special characters taken literally."""
+    import glob
+
+    return glob.escape(name)
+
+
+_OWNED: dict[str, tuple[OutputDir, str]] = {}  # absolute target path -> (owner, name)
+
+
+def commit_temp(tmp: Path, target: Path) -> None:
+    """Rename the finished ``tmp`` over ``target``. For a file of an owned output dir, its size
+    and sha256 go into the manifest first (and the file it replaces must still be dreach's)."""
+    check_inputs((), [target])
+    owned = _OWNED.get(os.path.abspath(target))
+    if owned is not None:
+        owner, name = owned
+        owner._will_replace(name, tmp)
+    os.replace(tmp, target)
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | os.PathLike[str], mode: str = "w") -> Iterator[IO[Any]]:
+    """Open a temporary file beside ``path``; on success rename it over ``path``.
+
+    If the body raises (or the process is interrupted), ``path`` keeps its old content, if any.
+    """
+    with temp_beside(path) as (fd, _tmp):
+        handle = os.fdopen(os.dup(fd), mode, newline="" if "b" not in mode else None)
+        try:
+            yield handle
+            handle.flush()
+            os.fsync(handle.fileno())
+        finally:
+            handle.close()
 
 
 def _umask() -> int:
@@ -114,6 +185,9 @@ def write_npz_atomic(path: str | os.PathLike[str], arrays: dict) -> None:
                 np.lib.format.write_array(member, np.asanyarray(arrays[key]), allow_pickle=False)
 
 
+MAX_NPZ_BYTES = 8 << 30  # a 4096-DoF network's checkpoint is well under 1 GiB
+
+
 def read_npz(path: str | os.PathLike[str], what: str = "checkpoint") -> dict:
     """Every array of an .npz (no pickles); WeightsError naming the file if it cannot be read."""
     import numpy as np
@@ -121,8 +195,7 @@ def read_npz(path: str | os.PathLike[str], what: str = "checkpoint") -> dict:
     from .exceptions import WeightsError
 
     p = Path(path)
-    if p.is_dir():
-        raise WeightsError(f"{p}: is a directory, expected a {what} (.npz)")
+    check_regular(p, f"{what} (.npz)", MAX_NPZ_BYTES, WeightsError)
     try:
         with np.load(p, allow_pickle=False) as npz:
             out = {k: npz[k] for k in npz.files}
@@ -137,23 +210,200 @@ def read_npz(path: str | os.PathLike[str], what: str = "checkpoint") -> dict:
     return out
 
 
+# --------------------------------------------------------------------------- bounded reads
+MAX_JSON_DEPTH = 32  # dreach's own JSON nests 4 deep at most
+EXCERPT_CHARS = 60
+
+
+def excerpt(value: Any, limit: int = EXCERPT_CHARS) -> str:
+    """``repr(value)`` cut to ``limit`` characters (escaped, one line): what a message may quote."""
+    text = repr(value) if not isinstance(value, str) else repr(value)
+    text = text if len(text) <= 4 * limit else text[: 4 * limit]
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _kind(mode: int) -> str:
+    import stat
+
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"),
+                       (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def check_regular(path: str | os.PathLike[str], what: str, limit: int,
+                  error: type[Exception] = OutputError, note: bool = True) -> os.stat_result:
+    """``path`` must be a regular file of at most ``limit`` bytes (so that reading it ends and
+    fits): ``error`` naming the file and what it is otherwise. Notes it as an input (unless
+    ``note`` is false: dreach's own manifest)."""
+    import stat
+
+    p = Path(path)
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise error(f"{p}: {what} file not found") from None
+    except OSError as exc:
+        raise error(f"{p}: cannot read {what} ({exc.strerror or exc})") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise error(f"{p}: is {_kind(st.st_mode)}, expected a {what} file (a regular file)")
+    if st.st_size > limit:
+        raise error(f"{p}: {st.st_size} bytes; a {what} file holds at most {limit} bytes")
+    if note:
+        note_input(p)
+    return st
+
+
+def read_input(path: str | os.PathLike[str], what: str, limit: int,
+               error: type[Exception] = OutputError, note: bool = True) -> bytes:
+    """The bytes of the regular file ``path``, at most ``limit`` of them (see
+    :func:`check_regular`); opened without blocking, so a FIFO is refused, not waited on."""
+    import stat
+
+    p = Path(path)
+    check_regular(p, what, limit, error, note)
+    try:
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as exc:
+        raise error(f"{p}: cannot read {what} ({exc.strerror or exc})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise error(f"{p}: is {_kind(st.st_mode)}, expected a {what} file (a regular file)")
+        with os.fdopen(os.dup(fd), "rb") as handle:
+            raw = handle.read(limit + 1)
+    except OSError as exc:
+        raise error(f"{p}: cannot read {what} ({exc.strerror or exc})") from None
+    finally:
+        os.close(fd)
+    if len(raw) > limit:
+        raise error(f"{p}: more than {limit} bytes; a {what} file holds at most {limit} bytes")
+    return raw
+
+
+def json_depth(text: str) -> int:
+    """How deep arrays and objects nest in JSON ``text`` (strings skipped), without parsing it."""
+    import re
+
+    import numpy as np
+
+    bare = re.sub(r'"(?:[^"\\]|\\.)*"', '""', text).encode("utf-8", "replace")
+    arr = np.frombuffer(bare, np.uint8)
+    step = (np.isin(arr, (ord("["), ord("{"))).astype(np.int64)
+            - np.isin(arr, (ord("]"), ord("}"))).astype(np.int64))
+    return int(np.cumsum(step).max(initial=0))
+
+
+def parse_json(raw: bytes, source: str, error: type[Exception] = OutputError,
+               max_depth: int = MAX_JSON_DEPTH) -> Any:
+    """UTF-8 JSON bytes -> objects; ``error`` (one line naming ``source``) if not JSON, nested
+    deeper than ``max_depth``, or holding a number too large or not finite."""
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise error(f"{source}: not UTF-8 JSON text") from None
+    if json_depth(text) > max_depth:
+        raise error(f"{source}: JSON nested deeper than {max_depth} levels; not a file dreach wrote")
+
+    def no_constant(name: str) -> Any:
+        raise ValueError(f"{name} is not a JSON number")
+
+    try:
+        return json.loads(text, parse_constant=no_constant)
+    except (ValueError, RecursionError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise error(f"{source}: damaged JSON ({excerpt(first, 80)})") from None
+
+
+def read_json(path: str | os.PathLike[str], what: str, limit: int,
+              error: type[Exception] = OutputError, note: bool = True) -> Any:
+    """A bounded JSON file (see :func:`read_input` and :func:`parse_json`)."""
+    return parse_json(read_input(path, what, limit, error, note), str(path), error)
+
+
+# ---------------------------------------------------------------------------- input guard
+_GUARD: list[dict[str, tuple[int, int] | None]] = []  # open guards: resolved path -> (dev, ino)
+_CLAIMED: set[str] = set()  # resolved roots of the output dirs this process holds
+
+
+@contextlib.contextmanager
+def input_guard() -> Iterator[None]:
+    """Inside: every input dreach reads (:func:`note_input`) is remembered, and no write of
+    dreach's (:func:`commit_temp`, an output dir's claim) may land on one."""
+    _GUARD.append({})
+    try:
+        yield
+    finally:
+        _GUARD.pop()
+
+
+def note_input(path: str | os.PathLike[str] | None) -> None:
+    """Remember ``path`` (through symlinks) as an input of the running command."""
+    if path is None or not _GUARD:
+        return
+    key = os.path.realpath(path)
+    if any(key.startswith(root + os.sep) for root in _CLAIMED):
+        return  # a claimed output dir's own file (a checkpoint read to resume)
+    try:
+        st = os.stat(key)
+        ident = (st.st_dev, st.st_ino)
+    except OSError:
+        ident = None
+    _GUARD[-1][key] = ident
+
+
+def check_inputs(inputs: tuple, outputs: list, where: Path | None = None) -> None:
+    """OutputError if a path of ``outputs`` is one of ``inputs`` or of the noted inputs (the same
+    path through symlinks, or the same file through a hard link)."""
+    known: dict[str, tuple[int, int] | None] = dict(_GUARD[-1]) if _GUARD else {}
+    for inp in inputs:
+        if inp is not None and str(inp):
+            key = os.path.realpath(inp)
+            try:
+                st = os.stat(key)
+                known[key] = (st.st_dev, st.st_ino)
+            except OSError:
+                known[key] = None
+    if not known:
+        return
+    idents = {v: k for k, v in known.items() if v is not None}
+    for out in outputs:
+        key = os.path.realpath(out)
+        hit = key if key in known else None
+        if hit is None:
+            try:
+                st = os.stat(key)
+                hit = idents.get((st.st_dev, st.st_ino))
+            except OSError:
+                pass
+        if hit is not None:
+            place = f" in {where}" if where is not None else ""
+            raise OutputError(f"{hit}: is an input of this command and a file dreach writes"
+                              f"{place} ({out}); give another output path (inputs are never "
+                              "modified)")
+
+
 # ------------------------------------------------------------------------ owned output dirs
 MANIFEST = "manifest.json"
 MANIFEST_FORMAT = "dreach-output-dir"
-# Files every dreach version before manifests listed their files wrote (removable by --overwrite).
-LEGACY_FILES = ("targets.csv", "steps.csv", "target_poses.csv", "weights.npz", "spec.resolved.yaml",
-                MANIFEST, "reached.png", "fig9_joint0.png", "fig8.csv", "fig8.png", "bench.csv",
-                "bench.json", "bench.png", "bench.md")
+MANIFEST_VERSION = 2  # 2: a run id and every file's size and sha256 (1: names only)
+MAX_MANIFEST_BYTES = 16_000_000
+DIGESTS_KEPT = 2  # a file's last digests: the one being renamed in and the one it replaces
 
 
 class OutputDir:
     """An output directory owned by one run: its manifest lists every file dreach wrote there.
 
-    :meth:`claim` refuses a directory that holds another run's outputs unless asked to resume it
-    (same command and spec sha256) or to overwrite it (which removes only the listed files).
-    Every file is registered (manifest rewritten) before it is written, so a kill at any moment
-    leaves nothing that a later ``--overwrite`` or ``--resume`` does not find, and temporary
-    files of registered names (``.NAME.*.tmp``) are removed on every claim.
+    A directory is dreach's only when its ``manifest.json`` proves it: ``format:
+    dreach-output-dir``, a ``run_id`` and, for every file, the size and sha256 dreach wrote (put
+    in the manifest just before the file is renamed into place). :meth:`claim` refuses a directory
+    that holds another run's outputs unless asked to resume it (same command and spec sha256) or
+    to overwrite it; ``--overwrite`` removes the listed files only if every one of them still
+    holds dreach's bytes, and otherwise removes nothing and names the first that does not. A
+    manifest without the tag is another program's: the directory is refused. Temporary files of
+    listed names (``.NAME.*.tmp``) that no live process holds are removed on every claim.
     """
 
     def __init__(self, path: Path, manifest: dict, resumed: bool, lock_fd: int | None = None) -> None:
@@ -161,6 +411,9 @@ class OutputDir:
         self.manifest = manifest
         self.resumed = resumed
         self._lock_fd = lock_fd
+        if lock_fd is not None:
+            _CLAIMED.add(os.path.realpath(path))
+        self._hashers: dict[str, tuple[Any, int]] = {}  # appended files: running sha256, bytes
 
     @staticmethod
     def _lock(root: Path) -> int:
@@ -178,7 +431,10 @@ class OutputDir:
 
     def release(self) -> None:
         """Let another process claim the directory (the OS also does so when this one dies)."""
+        for key in [k for k, (owner, _) in _OWNED.items() if owner is self]:
+            del _OWNED[key]
         if self._lock_fd is not None:
+            _CLAIMED.discard(os.path.realpath(self.root))
             os.close(self._lock_fd)
             self._lock_fd = None
 
@@ -190,6 +446,11 @@ class OutputDir:
               resumable: bool = True) -> OutputDir:
         """Take ``path`` for a run of ``command`` (see the class docstring); OutputError if not."""
         root = Path(path)
+        if not str(path).strip():
+            raise OutputError("--out: an empty path; give an output directory")
+        if resume and not root.is_dir():
+            raise OutputError(f"{root}: nothing to resume (no such directory); drop --resume to "
+                              "start")
         if root.exists() and not root.is_dir():
             raise OutputError(f"{root}: is a file, expected an output directory")
         ensure_writable_dir(root)
@@ -206,7 +467,7 @@ class OutputDir:
         """The existing output dir at ``path``, locked, to add a file derived from its run (what
         ``dreach render`` writes there); None if it holds no manifest (not an output dir)."""
         root = Path(path)
-        if not (root / MANIFEST).is_file():
+        if not (root / MANIFEST).exists():
             return None
         lock = cls._lock(root)
         try:
@@ -221,19 +482,12 @@ class OutputDir:
                       resumable: bool) -> OutputDir:
         old = cls._read_manifest(root)
         listed = set(old["files"]) if old else set()
-        touched = {(root / n).resolve() for n in (*planned, *listed, MANIFEST)}
-        for inp in inputs:
-            if inp is not None and Path(inp).resolve() in touched:
-                raise OutputError(f"{inp}: is an input of this command and a file dreach writes in "
-                                  f"{root}; give another --out (inputs are never modified)")
+        check_inputs((*inputs,), [root / n for n in (*planned, *listed, MANIFEST)], root)
         if old is None:
             if resume:
                 raise OutputError(f"{root}: nothing to resume (no {MANIFEST} of an earlier run); "
                                   "drop --resume to start")
-            taken = [n for n in planned if (root / n).exists()]
-            if taken:
-                raise OutputError(f"{root}: holds {taken[0]}, not written by dreach (no {MANIFEST}); "
-                                  "give another --out")
+            cls._refuse_taken(root, planned, set())
             return cls._fresh(root, command, spec_sha256, lock)
         if resume:
             if old.get("command") != command or old.get("spec_sha256") != spec_sha256:
@@ -245,56 +499,151 @@ class OutputDir:
             out.remove_temporaries()
             return out
         if overwrite:
-            cls(root, old, resumed=False).remove_files()
+            earlier = cls(root, old, resumed=False)
+            earlier.check_removable()
+            cls._refuse_taken(root, planned, listed)
+            earlier.remove_files()
             return cls._fresh(root, command, spec_sha256, lock)
         status = old.get("status", "complete")
         resume_txt = f"pass --resume to continue it{resume_hint}, " if resumable else "pass "
         raise OutputError(f"{root}: holds the outputs of another run ({old.get('command')}, {status}); "
                           f"{resume_txt}--overwrite to replace it (removes only the files dreach "
-                          "wrote there), or give another --out")
+                          "wrote there, if unchanged), or give another --out")
+
+    @staticmethod
+    def _refuse_taken(root: Path, planned: tuple[str, ...], listed: set[str]) -> None:
+        """A planned output name held by a file the manifest does not list is the user's."""
+        taken = [n for n in planned if n not in listed and (root / n).is_file()]
+        if taken:
+            raise OutputError(f"{root}: holds {taken[0]}, not written by dreach (not in a dreach "
+                              f"{MANIFEST}); give another --out")
 
     @classmethod
     def _fresh(cls, root: Path, command: str, spec_sha256: str, lock: int) -> OutputDir:
-        out = cls(root, {"format": MANIFEST_FORMAT, "command": command, "spec_sha256": spec_sha256,
-                         "status": "running", "files": [MANIFEST]}, resumed=False, lock_fd=lock)
+        import uuid
+
+        out = cls(root, {"format": MANIFEST_FORMAT, "format_version": MANIFEST_VERSION,
+                         "run_id": uuid.uuid4().hex, "command": command, "spec_sha256": spec_sha256,
+                         "status": "running", "files": [MANIFEST], "digests": {}},
+                  resumed=False, lock_fd=lock)
+        out.remove_temporaries()
         out.save_manifest()
         return out
 
     @staticmethod
     def _read_manifest(root: Path) -> dict | None:
         path = root / MANIFEST
-        if not path.exists():
+        if not path.exists() and not path.is_symlink():
             return None
-        try:
-            data = json.loads(path.read_bytes().decode("utf-8"))
-        except (OSError, ValueError, UnicodeDecodeError):
-            raise OutputError(f"{path}: damaged manifest; remove the directory's dreach files by "
-                              "hand or give another --out") from None
-        if not isinstance(data, dict):
-            raise OutputError(f"{path}: not a dreach manifest; give another --out")
+        data = read_json(path, "manifest", MAX_MANIFEST_BYTES, OutputError, note=False)
+        if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
+            raise OutputError(f"{path}: not a dreach manifest (no format: {MANIFEST_FORMAT}), "
+                              "another program's; dreach leaves this directory alone: give another "
+                              "--out")
         files = data.get("files")
-        if files is None:  # written before manifests listed their files
-            files = [n for n in LEGACY_FILES if (root / n).exists()] + [MANIFEST]
         if not isinstance(files, list) or not all(
                 isinstance(f, str) and f and "\x00" not in f and not Path(f).is_absolute()
                 and ".." not in Path(f).parts for f in files):
             raise OutputError(f"{path}: files: not a list of names inside the directory; give "
                               "another --out")
+        digests = data.get("digests", {})
+        if not isinstance(digests, dict) or not all(
+                isinstance(v, list) and all(_is_digest(d) for d in v) for v in digests.values()):
+            raise OutputError(f"{path}: digests: not sizes and sha256 of files; give another --out")
         data["files"] = sorted(set(files) | {MANIFEST})
+        data["digests"] = digests
         return data
 
     # ---------------------------------------------------------------------- files
-    def path(self, name: str) -> Path:
-        """The path of output ``name`` (relative), registered in the manifest before any write."""
+    def path(self, name: str, replace: bool = False) -> Path:
+        """The path of output ``name`` (relative), registered in the manifest before any write.
+
+        A file already there that the manifest does not list is the user's: OutputError, unless
+        ``replace`` (the user named that very file to be replaced).
+        """
         if Path(name).is_absolute() or ".." in Path(name).parts:
             raise OutputError(f"{name}: output names must stay inside {self.root}")
-        if name not in self.manifest["files"]:
-            self.manifest["files"] = sorted({*self.manifest["files"], name})
-            self.save_manifest()
         target = self.root / name
         if target.is_dir():
             raise OutputError(f"{target}: is a directory, expected a file name free for dreach")
+        if name not in self.manifest["files"]:
+            if (target.exists() or target.is_symlink()) and not replace:
+                raise OutputError(f"{target}: exists and was not written by dreach; move it or "
+                                  "give another --out")
+            self.manifest["files"] = sorted({*self.manifest["files"], name})
+            self.save_manifest()
+        if replace:
+            self.manifest["digests"].pop(name, None)
+        _OWNED[os.path.abspath(target)] = (self, name)
         return target
+
+    def _will_replace(self, name: str, tmp: Path) -> None:
+        """Before ``tmp`` is renamed over output ``name``: the file there must be dreach's, and the
+        new bytes' size and sha256 go into the manifest (the old ones kept: a kill between the
+        two leaves the old file, still provably dreach's)."""
+        target = self.root / name
+        known = self.manifest["digests"].get(name)
+        if known is not None and (target.exists() or target.is_symlink()) \
+                and not self._is_ours(name):
+            raise OutputError(f"{target}: changed since dreach wrote it; dreach does not replace "
+                              "it (move it away, or give another --out)")
+        entry = {"bytes": tmp.stat().st_size, "sha256": sha256_file(tmp)}
+        self.manifest["digests"][name] = ([entry] + [d for d in (known or []) if d != entry])[
+            :DIGESTS_KEPT]
+        self.save_manifest()
+
+    def record(self, name: str) -> None:
+        """Put the current size and sha256 of output ``name`` (a file dreach appended to in
+        place, such as a journal) into the manifest."""
+        p = self.root / name
+        size = p.stat().st_size
+        hasher, done = self._hashers.get(name, (None, 0))
+        if hasher is None or done > size:
+            hasher, done = hashlib.sha256(), 0
+        with open(p, "rb") as handle:
+            handle.seek(done)
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                hasher.update(block)
+        self._hashers[name] = (hasher, size)
+        self.manifest["digests"][name] = [{"bytes": size, "sha256": hasher.copy().hexdigest()}]
+        self.save_manifest()
+
+    def forget(self, name: str) -> None:
+        """Drop the running digest of an appended file (it was cut back or rewritten)."""
+        self._hashers.pop(name, None)
+
+    def _is_ours(self, name: str) -> bool:
+        """Whether output ``name`` is a regular file holding bytes dreach recorded writing."""
+        import stat
+
+        p = self.root / name
+        try:
+            st = os.lstat(p)
+        except FileNotFoundError:
+            return True  # nothing there: nothing of anyone's to lose
+        if not stat.S_ISREG(st.st_mode) or not p.parent.resolve().is_relative_to(self.root.resolve()):
+            return False
+        known = self.manifest["digests"].get(name) or []
+        sizes = {d["bytes"] for d in known}
+        return st.st_size in sizes and sha256_file(p) in {d["sha256"] for d in known
+                                                          if d["bytes"] == st.st_size}
+
+    def check_removable(self) -> None:
+        """OutputError naming the first listed file that is not as dreach wrote it (``--overwrite``
+        then removes nothing)."""
+        legacy = "format_version" not in self.manifest
+        for name in self.manifest["files"]:
+            if name == MANIFEST or self._is_ours(name):
+                continue
+            p = self.root / name
+            if legacy:
+                raise OutputError(f"{self.root}: written by an older dreach that recorded no file "
+                                  f"digests, so --overwrite cannot tell its files from yours "
+                                  f"(first: {name}); move what you keep and remove the directory, "
+                                  "or give another --out")
+            raise OutputError(f"{p}: --overwrite refused, nothing removed: this file is not as "
+                              "dreach wrote it (changed since, or replaced); move it out of "
+                              f"{self.root}, or give another --out")
 
     def update(self, **fields: Any) -> None:
         """Set manifest fields (status, wall_s, ...) and rewrite it atomically."""
@@ -303,16 +652,16 @@ class OutputDir:
 
     def save_manifest(self) -> None:
         """Rewrite manifest.json atomically."""
+        digests = self.manifest.get("digests")
+        if isinstance(digests, dict):
+            listed = set(self.manifest["files"])
+            self.manifest["digests"] = {k: v for k, v in digests.items() if k in listed}
         write_json_atomic(self.root / MANIFEST, self.manifest)
 
     def remove_temporaries(self) -> None:
-        """Remove leftover temporary files of every registered name (a killed run's)."""
-        for name in self.manifest["files"]:
-            p = self.root / name
-            if p.parent.is_dir():
-                for tmp in p.parent.glob(f".{p.name}.*.tmp"):
-                    with contextlib.suppress(OSError):
-                        tmp.unlink()
+        """Remove the temporaries a killed run left, of the manifest and every registered name."""
+        for name in {*self.manifest["files"], MANIFEST}:
+            remove_stale_temporaries(self.root / name)
 
     def remove_files(self) -> None:
         """Remove every file the manifest lists (and their temporaries, then empty subdirs)."""
@@ -331,6 +680,12 @@ class OutputDir:
             with contextlib.suppress(OSError):
                 d.rmdir()
         self.manifest["files"] = [MANIFEST]
+        self.manifest["digests"] = {}
+
+
+def _is_digest(d: Any) -> bool:
+    return (isinstance(d, dict) and isinstance(d.get("bytes"), int)
+            and not isinstance(d.get("bytes"), bool) and isinstance(d.get("sha256"), str))
 
 
 # ------------------------------------------------------------------------------------ signals

@@ -7,7 +7,6 @@ Every figure cited here comes from the run itself, except the paper's 13 real-ti
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -86,7 +85,6 @@ def _csv_cell(value):
 
 def plot_rtf(rows: list[dict], path: Path) -> None:
     """Real-time factor against DoF, log-log, one line per series; rtf = 1 and the paper marked."""
-    import tempfile
 
     import matplotlib
 
@@ -125,15 +123,13 @@ def plot_rtf(rows: list[dict], path: Path) -> None:
     ax.set_title("Real-time factor against DoF (cf. paper Fig. 10); x: stopped over the bound")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="best")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
-        os.replace(tmp, path)
+    from ..io import atomic_open
+
+    try:  # the encoder's error leaves the old file; the new one gets open()'s mode, not 0600
+        with atomic_open(path, "wb") as handle:
+            fig.savefig(handle, dpi=110, bbox_inches="tight", format="png")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def _fmt(value, spec: str) -> str:

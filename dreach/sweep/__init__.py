@@ -70,7 +70,7 @@ def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, r
               overwrite: bool = False, make_datasets: bool = False, resume_hint: str = ""):
     """Run every task of ``spec.sweep`` (only the missing ones with ``resume``) and aggregate;
     returns an ExperimentResult."""
-    from ..experiment import load_targets
+    from ..experiment import input_files, load_targets
     from ..io import OutputDir
 
     assert spec.sweep is not None
@@ -85,7 +85,7 @@ def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, r
     owned = OutputDir.claim(out_dir, "run (sweep)", sha, resume=resume, overwrite=overwrite,
                             planned=("targets.csv", "fig8.csv", "fig8a_distance.png", "fig8b_time.png",
                                      "spec.resolved.yaml", STORE_DIR, "weights"),
-                            inputs=paths, resume_hint=resume_hint)
+                            inputs=input_files(spec), resume_hint=resume_hint)
     try:
         store = TaskStore(owned, {"spec_sha256": sha, "datasets_sha256": datasets,
                                   "dreach": code_version()})
