@@ -105,8 +105,10 @@ class _ReachCore:
                               "share of the speed limit per cycle)")
         return np.clip(a.reshape(want), -1.0, 1.0) * self.max_step_deg
 
-    def advance(self, action) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
-        """One cycle of every run; (obs, reward, terminated, truncated, per-run info lists)."""
+    def advance(self, action, with_info: bool = True
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list]:
+        """One cycle of every run; (obs, reward, terminated, truncated, per-run infos; without
+        ``with_info`` only the ended runs' ``target_row``)."""
         st = self.loop.state
         prev = np.abs(st.q[:, :self.dof] - st.target_full[:, :self.dof])
         self.controller.set_action(self.deltas(action))
@@ -118,6 +120,8 @@ class _ReachCore:
         else:
             reward = -mean_over_joints(dist) / 180.0
         rows = {r["seed"]: r for r in info["target_rows"]}
+        if not with_info:
+            return self.obs(), reward, terminated, truncated, [rows.get(b) for b in range(self.n)]
         infos = [self.info(b, dist[b], int(target_ix[b]), rows.get(b)) for b in range(self.n)]
         return self.obs(), reward, terminated, truncated, infos
 
@@ -298,7 +302,7 @@ class ReachVectorEnv(VectorEnv):
         for b in ended:  # next-step autoreset
             self.core.start(int(b), int(self._rng.integers(len(self.core.targets))), False)
         actions[ended] = 0.0
-        obs, reward, terminated, truncated, _ = self.core.advance(actions)
+        obs, reward, terminated, truncated, _ = self.core.advance(actions, with_info=False)
         reward[ended] = 0.0
         terminated[ended] = truncated[ended] = False
         self._ended = terminated | truncated

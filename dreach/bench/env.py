@@ -1,0 +1,95 @@
+"""bench-env: what the Gymnasium interface costs against the loop, and what batching buys.
+
+Two measurements, each on one core, the same arm and targets:
+- ``env_vs_loop``: one 150 ms cycle of ``dreach/Reach-v0`` driven by an :class:`SNNPolicy`
+  (learning frozen), against the same cycle inside ``dreach run``'s loop (the frozen test stage:
+  SNN controller, step rows recorded), both per cycle of wall time;
+- ``vector``: steps per second of :class:`ReachVectorEnv` with ``n`` arms against one
+  :class:`ReachEnv`, both under the IK policy (full speed towards the IK angles).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..envs import ReachEnv, ReachVectorEnv, split_observation
+
+
+def _spec(dof: int):
+    from ..api import load_spec
+
+    return load_spec({"robot": {"kind": "ur5", "dof": dof}, "network": {"preset": "dreach"},
+                      "metrics": {"timeout_steps": 1_000_000, "hold_steps": 1_000_000}})
+
+
+def env_vs_loop(dof: int = 6, cycles: int = 200, repeats: int = 3) -> dict:
+    """Seconds per cycle: the env with the SNN policy, and the loop's own SNN cycle (best of
+    ``repeats``; targets never end within ``cycles``)."""
+    from ..experiment import load_targets, make_arms, make_networks
+    from ..loop import Phase, ReachLoop, SNNController, closed_loop
+    from ..policy import SNNPolicy
+    from ..results import StepLog
+
+    spec = _spec(dof)
+    env_s, loop_s = [], []
+    for _ in range(repeats):
+        policy = SNNPolicy.from_spec(spec, learning=False)
+        env = ReachEnv(spec, split="test")
+        _, info = env.reset(options={"target_index": 0})
+        limit = env.max_step_deg
+        policy(info["angle_deg"], info["target_deg"])  # compiled, warm
+        t0 = time.perf_counter()
+        for _ in range(cycles):
+            _, _, _, _, info = env.step(np.clip(policy(info["angle_deg"], info["target_deg"]) / limit,
+                                                -1, 1))
+        env_s.append((time.perf_counter() - t0) / cycles)
+        env.close()
+        nets = make_networks(spec, [0])
+        arms = make_arms(spec, 1)
+        loop = ReachLoop(SNNController(nets), arms, dof, load_targets(spec, "test"),
+                         [Phase("test", "none", "towards", steps=cycles)], spec.metrics, [0],
+                         StepLog(), spec.loop, learns_after=False)
+        loop.reset()
+        loop.step()  # warm
+        t0 = time.perf_counter()
+        closed_loop(loop)
+        loop_s.append((time.perf_counter() - t0) / (cycles - 1))
+        arms[0].close()
+    return {"dof": dof, "cycles": cycles, "env_s_per_cycle": min(env_s),
+            "loop_s_per_cycle": min(loop_s), "ratio": min(env_s) / min(loop_s)}
+
+
+def _ik_actions(obs: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    angle, target = split_observation(obs)
+    return np.clip((target - angle) / limit, -1.0, 1.0)
+
+
+def vector_speedup(n: int = 64, dof: int = 6, steps: int = 300, repeats: int = 3) -> dict:
+    """Env steps per second (one step of one arm = one env step): ``n`` arms in one vector env
+    against one env, IK policy, best of ``repeats``."""
+    from ..api import load_spec
+
+    # the paper's reach rules: episodes end (reached, held 100 cycles) and reset meanwhile
+    spec = load_spec({"robot": {"kind": "ur5", "dof": dof}})
+    one_rate, vec_rate = [], []
+    for _ in range(repeats):
+        env = ReachEnv(spec)
+        obs, _ = env.reset(seed=0)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            obs, _, term, trunc, _ = env.step(_ik_actions(obs, env.max_step_deg))
+            if term or trunc:
+                obs, _ = env.reset()
+        one_rate.append(steps / (time.perf_counter() - t0))
+        env.close()
+        vec = ReachVectorEnv(n, spec)
+        obs, _ = vec.reset(seed=0)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            obs, *_ = vec.step(_ik_actions(obs, vec.core.max_step_deg))
+        vec_rate.append(n * steps / (time.perf_counter() - t0))
+        vec.close()
+    return {"n": n, "dof": dof, "steps": steps, "one_env_steps_per_s": max(one_rate),
+            "vector_env_steps_per_s": max(vec_rate), "speedup": max(vec_rate) / max(one_rate)}
