@@ -366,6 +366,35 @@ def render(
                f"{res.render_fps:.1f} frames/s ({res.wall_s:.1f} s with encoding)")
 
 
+@app.command("bench-env")
+def bench_env(
+    n: int = typer.Option(64, help="arms of the vector env"),
+    dof: int = typer.Option(6, help="UR5 joints driven (1-6)"),
+    cycles: int = typer.Option(200, help="cycles timed per repeat"),
+    repeats: int = typer.Option(3, help="repeats (the best is kept)"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON object as the last line"),
+) -> None:
+    """The Gymnasium interface's cost: an env cycle with the SNN policy against the same cycle in
+    the loop, and the steps per second of N arms in one vector env against one env."""
+    import json
+
+    from .bench.env import env_vs_loop, vector_speedup
+
+    for name, value, lo, hi in (("--n", n, 1, 4096), ("--dof", dof, 1, 6),
+                                ("--cycles", cycles, 10, 100_000), ("--repeats", repeats, 1, 100)):
+        if isinstance(value, bool) or not lo <= value <= hi:
+            raise DreachError(f"bench-env: {name}: allowed {lo}-{hi}, got {value}")
+    cost = env_vs_loop(dof=dof, cycles=cycles, repeats=repeats)
+    typer.echo(f"bench-env: UR5 {dof} DoF, SNN policy (frozen): env {1000 * cost['env_s_per_cycle']:.3f} "
+               f"ms per cycle, loop {1000 * cost['loop_s_per_cycle']:.3f} ms: {cost['ratio']:.3f}x")
+    vec = vector_speedup(n=n, dof=dof, steps=cycles, repeats=repeats)
+    typer.echo(f"bench-env: IK policy: one env {vec['one_env_steps_per_s']:.0f} steps/s, {n} arms in "
+               f"one vector env {vec['vector_env_steps_per_s']:.0f} steps/s: {vec['speedup']:.1f}x "
+               "on one core")
+    if json_out:
+        typer.echo(json.dumps({"env_vs_loop": cost, "vector": vec}, sort_keys=True))
+
+
 @app.command("bench-engine", hidden=True, context_settings={"allow_extra_args": True,
                                                              "ignore_unknown_options": True})
 def bench_engine_cmd() -> None:
