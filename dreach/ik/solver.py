@@ -547,7 +547,12 @@ def solve_ik(
     if rot_weight is None:
         w = 1.0 if has_rot else 0.0
     else:
-        w = float(_finite(rot_weight, "rot_weight", "the weight"))
+        try:
+            w = float(rot_weight)
+        except (TypeError, ValueError):
+            raise GoalError(f"rot_weight: {rot_weight!r}; allowed: one number from 0 to 1") from None
+        if not np.isfinite(w):
+            raise GoalError(f"rot_weight: {w} is NaN or inf; allowed: 0 (orientation free) to 1")
         if not 0.0 <= w <= 1.0:
             raise GoalError(f"rot_weight: {rot_weight}; allowed: 0 (orientation free) to 1 (full pose)")
         if w > 0.0 and not has_rot:
