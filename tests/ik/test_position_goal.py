@@ -186,3 +186,24 @@ def test_fk_world_by_name_and_bad_angles() -> None:
         with pytest.raises(GoalError, match=r"^q_deg: ") as err:
             fk_world("ur5", bad)
         assert words in str(err.value)
+
+
+def test_placo_method_and_nearest_home_with_frames(robot) -> None:
+    """placo's QP start with base and tool set reaches the world pose (pybullet, 1e-4 m / rad);
+    nearest_home on a position goal with frames keeps the goal (1e-5 m) and is never farther
+    from home than without it."""
+    m, arm = robot
+    base, tool = _base_frame(), ([0.02, -0.03, 0.1], [0.2, 0.0, 0.0, 0.98])
+    t_wb, t_tool = pose_to_matrix(*base), pose_to_matrix(*tool)
+    rng = np.random.default_rng(7)
+    for i in range(8):
+        goal = t_wb @ m.fk(rng.uniform(m.lower_deg, m.upper_deg)) @ t_tool
+        res = solve_ik(m, goal, m.home_deg, base=base, tool=tool, method="placo",
+                       rng=np.random.default_rng(i))
+        fp, fr = pose_errors(goal, t_wb @ _pybullet_matrix(arm, res.q_deg) @ t_tool)
+        assert res.converged and fp < PYBULLET_TOL_M and fr < PYBULLET_TOL_M
+        plain = solve_position(m, goal[:3, 3], base=base, tool=tool, rng=np.random.default_rng(i))
+        near = solve_position(m, goal[:3, 3], base=base, tool=tool, rng=np.random.default_rng(i),
+                              nearest_home=True)
+        assert near.converged and near.pos_err_m < 1e-5
+        assert np.linalg.norm(near.q_deg - m.home_deg) <= np.linalg.norm(plain.q_deg - m.home_deg) + 1e-9
