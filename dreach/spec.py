@@ -21,11 +21,13 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationError,
+    field_validator,
     model_serializer,
     model_validator,
 )
 
 from .exceptions import DreachError, RobotError, SpecError
+from .io import excerpt
 
 UR5_DOF = 6
 CHAIN_MAX_DOF = 4096
@@ -43,9 +45,35 @@ TargetCount = Annotated[int, Field(gt=0, le=MAX_TARGETS)]
 StepCount = Annotated[int, Field(gt=0, le=MAX_STEPS)]
 
 
+def _allows_bool(annotation: Any) -> bool:
+    """Whether a field's type takes a boolean (bool itself, or Any, inside any wrapper)."""
+    import typing
+
+    if annotation is bool or annotation is Any:
+        return True
+    return any(_allows_bool(a) for a in typing.get_args(annotation))
+
+
+def _holds_bool(value: Any) -> bool:
+    if isinstance(value, bool):
+        return True
+    if isinstance(value, list | tuple):
+        return any(_holds_bool(v) for v in value)
+    return False
+
+
 class _Model(BaseModel):
     # floats are finite everywhere (no field documents NaN or inf)
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_bool_for_numbers(cls, value: Any, info: Any) -> Any:
+        """``dof: yes`` is not 1: a boolean is refused where the field does not take one."""
+        field = cls.model_fields.get(info.field_name) if info.field_name else None
+        if field is not None and _holds_bool(value) and not _allows_bool(field.annotation):
+            raise ValueError("a boolean is not allowed here; give a number or a name")
+        return value
 
 
 # --------------------------------------------------------------------------------------- robot
@@ -551,6 +579,27 @@ class OutputSpec(_Model):
         "passed since the last one (0: at every target boundary); always at each stage's end")
 
 
+RL_KINDS = ("sac", "ppo", "td3")
+HyperValue = float | int | str | bool | list[int]
+
+
+class ControllerSpec(_Model):
+    """Which controller learns: the paper's spiking networks (``snn``, the default) or a
+    stable-baselines3 agent on ``dreach/Reach-v0`` (``sac``, ``ppo``, ``td3``; the ``rl`` extra).
+    An agent learns for ``budget_steps`` environment steps on the training split and is scored
+    frozen on the test targets; defaults: :data:`dreach.rl.DEFAULTS` (docs/rl.md)."""
+
+    kind: Literal["snn", "sac", "ppo", "td3"] = "snn"
+    budget_steps: int = Field(20000, ge=1, le=10**9, description="environment steps to learn for")
+    seed: int = Field(0, ge=0, le=2**31 - 1, description="seeds the agent, its envs and torch")
+    n_envs: int | None = Field(None, ge=1, le=256, description="arms stepped together while "
+                               "learning (default per kind)")
+    reward: Literal["towards", "dense"] = Field("dense", description="the env's reward while "
+                                                "learning (scoring is by the reach rules)")
+    hyper: dict[str, HyperValue] = Field(default_factory=dict, description="the agent's "
+                                         "hyper-parameters over the kind's defaults")
+
+
 class ExperimentSpec(_Model):
     """A whole experiment."""
 
@@ -567,6 +616,20 @@ class ExperimentSpec(_Model):
     sweep: SweepSpec | None = None
     runs: RunsSpec = RunsSpec()
     output: OutputSpec = OutputSpec()
+    controller: ControllerSpec | None = Field(None, description="None: the spiking networks")
+
+    @model_serializer(mode="wrap")
+    def _drop_default_controller(self, handler):
+        # no controller section is left out, so specs from before the field dump the same
+        data = handler(self)
+        if isinstance(data, dict) and data.get("controller") is None:
+            data.pop("controller", None)
+        return data
+
+    @property
+    def learner(self) -> str:
+        """The learning controller's kind: snn or an RL agent's."""
+        return "snn" if self.controller is None else self.controller.kind
 
     @model_validator(mode="before")
     @classmethod
@@ -604,7 +667,8 @@ def format_validation_error(source: str, exc: ValidationError) -> str:
     if err.get("type") == "extra_forbidden":
         msg = "unknown key (misspelt?)"
     given = err.get("input")
-    given_txt = "" if isinstance(given, dict) or err.get("type") == "missing" else f" (got {given!r})"
+    given_txt = "" if isinstance(given, dict) or err.get("type") == "missing" else \
+        f" (got {excerpt(given)})"
     more = len(exc.errors()) - 1
     tail = f" [+{more} more]" if more > 0 else ""
     return " ".join(f"{source}: {path}: {msg}{given_txt}{tail}".splitlines())  # one line, always
@@ -622,8 +686,34 @@ def spec_from_dict(data: Any, source: str = "<spec>") -> ExperimentSpec:
         raise SpecError(format_validation_error(source, exc)) from None
 
 
+MAX_YAML_NODES = 100_000  # a spec has hundreds; an alias bomb of 1 KB expands to billions
+
+
 class _UniqueKeyLoader(yaml.SafeLoader):
-    """YAML SafeLoader that refuses a key given twice in one mapping (instead of the last winning)."""
+    """YAML SafeLoader that refuses a key given twice in one mapping (instead of the last winning)
+    and a document whose aliases expand to more than MAX_YAML_NODES nodes."""
+
+    def construct_document(self, node):
+        sizes: dict[int, int] = {}
+
+        def expanded(n) -> int:  # nodes once every alias is copied out (shared nodes counted once each use)
+            if id(n) in sizes:
+                return sizes[id(n)]
+            sizes[id(n)] = 1  # a node that contains itself counts once
+            if isinstance(n, yaml.SequenceNode):
+                total = 1 + sum(expanded(c) for c in n.value)
+            elif isinstance(n, yaml.MappingNode):
+                total = 1 + sum(expanded(k) + expanded(v) for k, v in n.value)
+            else:
+                total = 1
+            sizes[id(n)] = min(total, 10 * MAX_YAML_NODES)
+            return sizes[id(n)]
+
+        if expanded(node) > MAX_YAML_NODES:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"aliases expand to more than {MAX_YAML_NODES} values (an alias bomb?)",
+                node.start_mark)
+        return super().construct_document(node)
 
     def construct_mapping(self, node, deep=False):
         seen = {}

@@ -31,6 +31,7 @@ dict adds ``wall_s`` and solve times), so CSV and JSON both reproduce byte for b
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -55,10 +56,36 @@ JOINT_FMT = "{:.9f}"
 ERR_FMT = "{:.3e}"
 
 
+MAX_DATASET_BYTES = 2 << 30  # 1e6 targets of a 64-joint chain fit
+MAX_SIDECAR_BYTES = 1_000_000
+MAX_ID = 2**53
+MAX_POSITION_M = 1000.0
+MIN_QUAT_NORM, MAX_QUAT_NORM = 1e-6, 1e6
+
+
 def dataset_columns(n_joints: int) -> list[str]:
     """The CSV's columns, in order."""
     q = [f"q{i + 1}_deg" for i in range(n_joints)]
     return ["id", *POSE_COLUMNS, *q, "ik_pos_err_m", "ik_rot_err_rad"]
+
+
+def check_dataset_outputs(outs: dict[str, Path]) -> None:
+    """Before a dataset is written: each CSV and its sidecar are two files, no two outputs are one,
+    and none is an input of the command (the spec itself, say); OutputError naming the option."""
+    from ..io import check_inputs
+
+    seen: dict[str, str] = {}
+    for option, csv in outs.items():
+        side = sidecar_path(csv)
+        if os.path.realpath(side) == os.path.realpath(csv):
+            raise OutputError(f"{option}: {csv}: the CSV and its JSON sidecar would be one file; "
+                              "give a path ending in .csv")
+        for p in (csv, side):
+            key = os.path.realpath(p)
+            if key in seen:
+                raise OutputError(f"{option}: {p}: also written as {seen[key]}; give another path")
+            seen[key] = f"{option} {p}"
+        check_inputs((), [csv, side])
 
 
 def sidecar_path(csv_path: str | Path) -> Path:
@@ -192,6 +219,7 @@ def generate_dataset(
     out = Path(out)
     if out.is_dir():
         raise OutputError(f"{out}: is a directory, expected a CSV path")
+    check_dataset_outputs({"--out": out})
     if not force:
         for p in (out, sidecar_path(out)):
             if p.exists():
@@ -341,6 +369,7 @@ def generate_spec_datasets(spec: ExperimentSpec, force: bool = False,
     dof = robot.dof
     paths = {"train": Path(ds.train.path), "test": Path(ds.test.path)}
     todo = [s for s in paths if not (only_missing and paths[s].exists())]
+    check_dataset_outputs({f"dataset.{split}.path": paths[split] for split in todo})
     if not force:
         for split in todo:
             for p in (paths[split], sidecar_path(paths[split])):
@@ -369,18 +398,14 @@ def load_dataset(path: str | Path, n_joints: int, robot: RobotSpec | str | None 
     ``robot`` (a RobotSpec or kind; default: a UR5 for 6 joints, else a chain) and the sidecar's
     sha256. Raises DatasetError (one line naming the file and the problem).
     """
-    import json
+    import io as _bytes_io
 
+    from ..io import read_input, read_json
 
     path = Path(path)
-    if path.is_dir():
-        raise DatasetError(f"{path}: is a directory, expected a dataset CSV")
-    if not path.is_file():
-        raise DatasetError(f"{path}: dataset file not found")
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise DatasetError(f"{path}: cannot read ({exc.strerror})") from None
+    raw = read_input(path, "dataset CSV", MAX_DATASET_BYTES, DatasetError)  # regular, bounded
+    file_bytes = raw
+    raw = raw.removeprefix(b"\xef\xbb\xbf")  # a UTF-8 byte-order mark (spreadsheet exports)
     try:
         raw.decode("utf-8")
     except UnicodeDecodeError:
@@ -404,7 +429,7 @@ def load_dataset(path: str | Path, n_joints: int, robot: RobotSpec | str | None 
                 f"{path}: line {number} has {line.count(',') + 1} fields, expected {len(header)}"
             )
     try:
-        frame = pd.read_csv(path, dtype=np.float64)
+        frame = pd.read_csv(_bytes_io.BytesIO(raw), dtype=np.float64)
     except (ValueError, pd.errors.ParserError) as exc:
         raise DatasetError(f"{path}: unparsable rows ({str(exc).splitlines()[0]})") from None
     bad = frame.columns[frame.isna().any()].tolist()
@@ -416,6 +441,24 @@ def load_dataset(path: str | Path, n_joints: int, robot: RobotSpec | str | None 
     ids = frame["id"].to_numpy()
     if not np.array_equal(ids, np.round(ids)):
         raise DatasetError(f"{path}: column id holds non-integer values")
+    big = np.abs(ids) > MAX_ID
+    if big.any():
+        row = int(np.flatnonzero(big)[0])
+        raise DatasetError(f"{path}: id on line {row + 2} is beyond {MAX_ID} (2**53, the largest "
+                           "integer a CSV number keeps exactly)")
+    xyz = frame[POSE_COLUMNS[:3]].to_numpy()
+    far = np.abs(xyz) > MAX_POSITION_M
+    if far.any():
+        row, col = (int(x[0]) for x in np.nonzero(far))
+        raise DatasetError(f"{path}: {POSE_COLUMNS[col]} on line {row + 2} is beyond "
+                           f"{MAX_POSITION_M:g} m; allowed: -{MAX_POSITION_M:g} to {MAX_POSITION_M:g}")
+    norms = np.linalg.norm(frame[POSE_COLUMNS[3:]].to_numpy(), axis=1)
+    flat = ~(norms > MIN_QUAT_NORM) | (norms > MAX_QUAT_NORM)
+    if flat.any():
+        row = int(np.flatnonzero(flat)[0])
+        raise DatasetError(f"{path}: the quaternion (quat_x..quat_w) on line {row + 2} has norm "
+                           f"{norms[row]:.3g}; a rotation needs a norm from {MIN_QUAT_NORM} to "
+                           f"{MAX_QUAT_NORM:g} (normalised when read)")
     frame["id"] = ids.astype(np.int64)
     dup = frame["id"].duplicated().to_numpy()
     if dup.any():
@@ -423,14 +466,15 @@ def load_dataset(path: str | Path, n_joints: int, robot: RobotSpec | str | None 
         raise DatasetError(f"{path}: id {int(frame['id'].iloc[row])} appears twice (line {row + 2}); "
                            "ids must be unique")
     side = sidecar_path(path)
-    if not side.is_file():
+    if not side.exists():
         raise DatasetError(f"{path}: JSON sidecar {side.name} not found")
-    try:
-        meta = json.loads(side.read_bytes().decode("utf-8"))
-        want = meta["sha256"]
-    except (ValueError, KeyError, TypeError, UnicodeDecodeError, OSError):
-        raise DatasetError(f"{side}: damaged JSON sidecar (no sha256)") from None
-    if sha256_file(path) != want:
+    meta = read_json(side, "JSON sidecar", MAX_SIDECAR_BYTES, DatasetError)
+    want = meta.get("sha256") if isinstance(meta, dict) else None
+    if not isinstance(want, str):
+        raise DatasetError(f"{side}: damaged JSON sidecar (no sha256)")
+    import hashlib
+
+    if hashlib.sha256(file_bytes).hexdigest() != want:
         raise DatasetError(f"{path}: sha256 does not match its JSON sidecar {side.name}")
     if robot is None:  # the robot the sidecar names, else the UR5 (6 joints) or a chain
         named = meta.get("robot") if isinstance(meta, dict) else None
