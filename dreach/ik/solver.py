@@ -524,10 +524,13 @@ def solve_ik(
 
     ``target``: a 4x4 pose, (pos_m, quat_xyzw), or a position (3,) in m (a position goal: the
     orientation is free and ``rot_err_rad`` is NaN). ``rot_weight`` in [0, 1] (default 1 for a
-    pose, 0 for a position): the orientation error and its Jacobian rows are scaled by it, so 0
-    leaves the orientation free and 1 is the full pose; a pose converges when the position
-    error < ``pos_tol_m`` and rot_weight * orientation error < ``rot_tol_rad`` (for a reachable
-    pose any weight > 0 ends on it; the reported ``rot_err_rad`` is unweighted).
+    pose, 0 for a position) scales the orientation error and its Jacobian rows: 1 is the full
+    pose (converged: position error < ``pos_tol_m`` and orientation error < ``rot_tol_rad``);
+    0 leaves the orientation free (converged: the position); in between the orientation is a
+    preference: the starts aim at the pose (done if rot_weight * orientation error <
+    ``rot_tol_rad``), else the best weighted answer seeds a position solve (orientation free;
+    its restarts too), and converged means the position (``rot_err_rad``, unweighted, says how
+    far the orientation stayed; e.g. a 5-joint arm, which reaches few orientations).
     ``base``: the robot base's pose in the caller's world frame, in which ``target`` is then
     given; ``tool``: the fixed transform from the robot's tool link to the caller's tool point
     (both: a position (3,) m, (pos_m, quat_xyzw) or 4x4; default identity). Bad input raises
@@ -600,6 +603,12 @@ def solve_ik(
             best_score, q_best = score, q_out.copy()
         if timeout_ms is not None and (clock() - t0) * 1e3 >= timeout_ms:
             break
+    if not converged and 0.0 < w < 1.0:  # the position made exact, from the best weighted answer
+        exact = solve_ik(m, t_p, np.rad2deg(q_best), pos_tol_m, rot_tol_rad, restarts, max_iters,
+                         rng, tool=tool_t, clock=clock)
+        iterations += exact.iterations
+        if exact.converged:
+            q_best = np.deg2rad(exact.q_deg)
     q_deg = np.rad2deg(q_best)
     full_pose = w == 1.0 and tool_t is None  # the solve as it always was (committed datasets)
 
@@ -609,7 +618,7 @@ def solve_ik(
             return pe, re, pe < pos_tol_m and re < rot_tol_rad
         point = m.fk(q) if tool_t is None else m.fk(q) @ tool_t
         pe, re = pose_errors(goal, point)
-        ok = pe < pos_tol_m and w * re < rot_tol_rad
+        ok = pe < pos_tol_m and (w < 1.0 or re < rot_tol_rad)
         return pe, (re if has_rot else float("nan")), ok
 
     pos_err, rot_err, converged = errors(q_deg)

@@ -207,3 +207,26 @@ def test_placo_method_and_nearest_home_with_frames(robot) -> None:
                               nearest_home=True)
         assert near.converged and near.pos_err_m < 1e-5
         assert np.linalg.norm(near.q_deg - m.home_deg) <= np.linalg.norm(plain.q_deg - m.home_deg) + 1e-9
+
+
+def test_soft_orientation_on_a_five_joint_arm() -> None:
+    """The SO-100 (5 joints) reaches few orientations: poses whose orientation is turned 0.5 rad
+    off an FK pose. With rot_weight 0.1 every one converges in position (pybullet, 1e-4 m) and
+    the orientation stays near the goal: median error below the 0.5 rad turn (measured 0.35 rad
+    over 30), smaller than with the orientation free (median 1.9 rad) in at least 9 of 10."""
+    m = load_robot_model("so100")
+    rng = np.random.default_rng(8)
+    soft, free = [], []
+    with Arm(RobotSpec(kind="urdf", name="so100")) as arm:
+        for i in range(20):
+            goal = m.fk(rng.uniform(m.lower_deg, m.upper_deg))
+            goal[:3, :3] = axis_angle_matrix(rng.standard_normal(3), 0.5) @ goal[:3, :3]
+            res = solve_ik(m, goal, m.home_deg, rot_weight=0.1, rng=np.random.default_rng(i))
+            assert res.converged and res.pos_err_m < 1e-5, (i, res)
+            assert np.linalg.norm(arm.fk_deg(res.q_deg)[0] - goal[:3, 3]) < PYBULLET_TOL_M
+            _, fr = pose_errors(goal, _pybullet_matrix(arm, res.q_deg))
+            assert fr == pytest.approx(res.rot_err_rad, abs=1e-4)
+            soft.append(res.rot_err_rad)
+            free.append(solve_ik(m, goal, m.home_deg, rot_weight=0.0, rng=np.random.default_rng(i)).rot_err_rad)
+    soft, free = np.array(soft), np.array(free)
+    assert np.median(soft) < 0.5 and np.mean(soft < free) >= 0.9, (soft, free)
