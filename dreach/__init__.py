@@ -6,7 +6,9 @@ command line starts fast:
 - specs: :func:`load_spec` (a file, YAML text, a dict), :class:`ExperimentSpec`
 - commands: :func:`train`, :func:`evaluate`, :func:`run` (an output dir optional)
 - a trained network: :func:`load_weights`, :class:`SNNPolicy`
-- the loop: :class:`ReachLoop`, :func:`closed_loop`, :class:`TargetSet`, :func:`robots`
+- the loop: :class:`ReachLoop`, :func:`closed_loop`, :class:`TargetSet`
+- robots and IK: :func:`robots`, :func:`robot`, :func:`solve_position`, :func:`solve_ik`,
+  :func:`fk_world`
 - Gymnasium: ``import dreach.envs`` registers ``dreach/Reach-v0`` (:class:`ReachEnv`,
   :class:`ReachVectorEnv`)
 - errors: :class:`DreachError` and its subclasses
@@ -32,6 +34,7 @@ __version__ = "0.1.0"
 
 _LAZY = {
     "load_spec": "api", "train": "api", "evaluate": "api", "run": "api", "robots": "api",
+    "robot": "api", "solve_position": "ik", "solve_ik": "ik", "fk_world": "ik",
     "ExperimentSpec": "spec", "load_weights": "policy", "SNNPolicy": "policy", "Weights": "policy",
     "ReachLoop": "loop", "closed_loop": "loop", "TargetSet": "ik.targets",
     "ReachEnv": "envs", "ReachVectorEnv": "envs", "ExperimentResult": "experiment",
@@ -41,13 +44,15 @@ __all__ = [
     "DatasetError", "DreachError", "ExperimentResult", "ExperimentSpec", "IKDidNotConverge",
     "OutputError", "ReachEnv", "ReachLoop", "ReachVectorEnv", "RobotError", "SNNPolicy",
     "SpecError", "TargetSet", "Weights", "WeightsError", "__version__", "closed_loop", "evaluate",
-    "load_spec", "load_weights", "robots", "run", "train",
+    "fk_world", "load_spec", "load_weights", "robot", "robots", "run", "solve_ik", "solve_position",
+    "train",
 ]
 
 if TYPE_CHECKING:
-    from .api import evaluate, load_spec, robots, run, train
+    from .api import evaluate, load_spec, robot, robots, run, train
     from .envs import ReachEnv, ReachVectorEnv
     from .experiment import ExperimentResult
+    from .ik import fk_world, solve_ik, solve_position
     from .ik.targets import TargetSet
     from .loop import ReachLoop, closed_loop
     from .policy import SNNPolicy, Weights, load_weights

@@ -15,7 +15,7 @@ from .exceptions import SpecError
 from .spec import ExperimentSpec, parse_yaml, resolve_input_paths, spec_from_dict
 from .spec import load_spec as _load_spec_file
 
-__all__ = ["evaluate", "load_spec", "robots", "run", "train"]
+__all__ = ["evaluate", "load_spec", "robot", "robots", "run", "train"]
 
 
 def load_spec(source: str | Path | dict[str, Any] | ExperimentSpec, *,
@@ -81,6 +81,17 @@ def robots() -> list[str]:
     from .robots import BUILTIN
 
     return list(BUILTIN)
+
+
+def robot(name: str):
+    """A built-in arm's description (:class:`dreach.robots.Robot`): ``urdf_path`` (a loadable URDF,
+    meshes resolved), ``joint_names``, ``lower_deg`` / ``upper_deg``, ``speed_limit_deg_s``,
+    ``home_deg``, ``tool_link``; ``chainN`` for an N-joint generated chain."""
+    from .robots import builtin_robot, chain_robot
+
+    if isinstance(name, str) and name.startswith("chain") and name[5:].isdigit():
+        return chain_robot(int(name[5:]))
+    return builtin_robot(name)
 
 
 def _dir(out_dir: str | Path | None) -> Path | None:

@@ -87,10 +87,12 @@ class SNNPolicy:
         self._build(weights)
 
     @classmethod
-    def from_weights(cls, path: str | Path | Weights, *, run: int = 0, seed: int | None = None,
+    def from_weights(cls, path: str | Path | Weights | dict, *, run: int = 0, seed: int | None = None,
                      learning: bool = False) -> SNNPolicy:
-        """The networks of run ``run`` of a weights file; ``seed`` defaults to that run's own."""
-        w = path if isinstance(path, Weights) else load_weights(path)
+        """The networks of run ``run`` of a weights file (a path, :class:`Weights`, or the
+        ``weights`` arrays of a result); ``seed`` defaults to that run's own."""
+        w = path if isinstance(path, Weights) else (
+            Weights(path) if isinstance(path, dict) else load_weights(path))
         weights = w.run(run)  # checks the run index
         return cls(w.network, w.n_joints, seed=w.seeds[run] if seed is None else seed,
                    weights=weights, learning=learning)

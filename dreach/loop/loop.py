@@ -67,6 +67,49 @@ class ReachLoop:
         self.learns_after = learns_after
         self.state: LoopState | None = None
 
+    @classmethod
+    def from_spec(cls, spec, *, weights=None, split: str = "test", controller: str = "snn",
+                  record_steps: bool = False) -> ReachLoop:
+        """A loop built as ``dreach evaluate`` builds its stages: the spec's arms (one per seed),
+        its ``split`` targets and, for ``controller="snn"``, its networks holding ``weights`` (a
+        ``weights.npz`` path or the ``weights`` of a result; None: untrained). The phases: the
+        evaluation phase on ``test`` (learning as ``evaluation.learning``), the spec's schedule
+        on ``train``. Call :meth:`reset`, then :meth:`step` until :attr:`finished`;
+        :meth:`close` frees the arms.
+        """
+        from ..exceptions import DreachError
+        from ..experiment import load_targets, load_weight_arrays, load_weights, make_arms, make_networks
+        from .controllers import IKController, SNNController
+        from .schedule import eval_phase, train_phases
+
+        if split not in ("train", "test"):
+            raise DreachError(f"split: {split!r}; allowed: train, test")
+        if controller not in ("snn", "ik"):
+            raise DreachError(f"controller: {controller!r}; allowed: snn, ik")
+        seeds = list(spec.runs.seeds)
+        targets = load_targets(spec, split, spec.evaluation.targets if split == "test" else None)
+        arms = make_arms(spec, len(seeds))
+        if controller == "snn":
+            nets = make_networks(spec, seeds)
+            if isinstance(weights, dict):
+                load_weight_arrays(nets, weights)
+            elif weights is not None:
+                load_weights(nets, weights, weights_only=True)
+            ctrl = SNNController(nets, log_weights=record_steps)
+        else:
+            ctrl = IKController(arms[0].max_step_deg)
+        phases = [eval_phase(spec, len(targets))] if split == "test" else train_phases(spec)
+        return cls(ctrl, arms, spec.robot.dof, targets, phases, spec.metrics, seeds,
+                   StepLog(enabled=record_steps), spec.loop)
+
+    def close(self) -> None:
+        """Free the arms (and a NEST kernel)."""
+        for arm in self.arms:
+            arm.close()
+        close = getattr(getattr(self.controller, "networks", None), "close", None)
+        if close is not None:
+            close()
+
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | None = None, state: dict | LoopState | None = None
               ) -> tuple[dict, dict]:
