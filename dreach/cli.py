@@ -403,15 +403,58 @@ def bench_engine_cmd() -> None:
                       "--backend numba --breakdown` (options: docs/benchmarks.md)")
 
 
+try:  # typer 0.2x vendors click; older ones use click itself
+    from typer._click import exceptions as cx
+except ImportError:  # pragma: no cover - depends on the installed typer
+    import click.exceptions as cx
+
+PATH_OPTIONS = ("--out", "--weights", "--spec", "--replot")
+
+
+def _check_empty_paths(args: list[str]) -> None:
+    """An empty path option would mean the working directory; refuse it (one line)."""
+    for i, arg in enumerate(args):
+        name, eq, value = arg.partition("=")
+        if name in PATH_OPTIONS and ((eq and not value.strip()) or (
+                not eq and i + 1 < len(args) and not args[i + 1].strip())):
+            raise DreachError(f"{name}: an empty path; give a file or directory name")
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as one line on stderr (no source line, no file path of dreach's code)."""
+    text = " ".join(str(message).split())
+    typer.echo(f"warning: {category.__name__}: {text[:200]}", err=True)
+
+
 def main() -> None:
     """Entry point: one line on stderr for every user error (exit 2) and every stop by a signal
     (exit 128 + its number: SIGINT 130, SIGTERM 143, SIGHUP 129)."""
+    import warnings
+
     from .io import Interrupted, input_guard, install_signal_handlers
 
     install_signal_handlers()
+    warnings.showwarning = _warning_line  # numpy's and others' warnings: one line, no source
     try:
+        _check_empty_paths(sys.argv[1:])
         with input_guard():
-            app()
+            code = app(standalone_mode=False, prog_name="dreach")
+        if isinstance(code, int) and code:
+            sys.exit(code)
+    except cx.NoArgsIsHelpError as exc:
+        typer.echo(exc.ctx.get_help() if exc.ctx is not None else "", err=False)
+        sys.exit(0)
+    except cx.UsageError as exc:  # typer's box becomes one line naming the option
+        where = exc.ctx.command_path if exc.ctx is not None else "dreach"
+        text = " ".join(exc.format_message().split())
+        typer.echo(f"error: {where}: {text} (see {where} --help)", err=True)
+        sys.exit(2)
+    except cx.ClickException as exc:
+        typer.echo("error: " + " ".join(exc.format_message().split()), err=True)
+        sys.exit(2)
+    except typer.Abort:
+        typer.echo("interrupted by SIGINT: no file is left half-written", err=True)
+        sys.exit(130)
     except DreachError as exc:
         typer.echo("error: " + " ".join(str(exc).splitlines()), err=True)  # one line, always
         sys.exit(2)

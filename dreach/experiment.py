@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .exceptions import DatasetError, OutputError, SpecError, WeightsError
+from .exceptions import DatasetError, DreachError, OutputError, SpecError, WeightsError
 from .ik.targets import TargetSet
 from .io import (
     OutputDir,
@@ -430,6 +430,9 @@ def _execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: 
     try:
         return _execute_in(out, spec, command, networks, split_targets, weights, learning,
                            show_progress, realtime, start)
+    except DreachError:  # a user error after the claim (a display that cannot open, ...)
+        out.update(status="failed")
+        raise
     finally:
         out.release()
 

@@ -75,6 +75,27 @@ def robot_limits_deg(kind: str, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
     return r.lower_deg.copy(), r.upper_deg.copy()
 
 
+def _check_display(display: str) -> None:
+    """RobotError unless the X display opens (pybullet's GUI would exit 1 without a word)."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("X11")
+    try:
+        xlib = ctypes.CDLL(name or "libX11.so.6")
+    except OSError:
+        raise RobotError("robot.gui: libX11 is not installed, so no window can open; install it "
+                         "or run without --gui") from None
+    xlib.XOpenDisplay.restype = ctypes.c_void_p
+    xlib.XOpenDisplay.argtypes = [ctypes.c_char_p]
+    handle = xlib.XOpenDisplay(display.encode())
+    if not handle:
+        raise RobotError(f"robot.gui: cannot open display {display!r} (DISPLAY); check that the X "
+                         "server runs, or run under xvfb-run -a")
+    xlib.XCloseDisplay.argtypes = [ctypes.c_void_p]
+    xlib.XCloseDisplay(handle)
+
+
 class Arm:
     """A robot arm stepped in 150 ms control cycles.
 
@@ -143,6 +164,8 @@ class Arm:
             # pybullet would exit the process without a word
             raise RobotError("robot.gui: no display (DISPLAY is not set); run on a desktop, or "
                              "under a virtual one: xvfb-run -a dreach run SPEC --gui")
+        if self.robot.gui and sys.platform.startswith("linux"):
+            _check_display(os.environ["DISPLAY"])
         with _quiet_fds():
             import pybullet as p
             from pybullet_utils import bullet_client
