@@ -163,11 +163,15 @@ def test_spec_goal_field(tmp_path) -> None:
 
 
 def _run(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
+    """(exit code, stdout, stderr) of ``dreach ARGS`` in-process (success may or may not exit)."""
     monkeypatch.setattr(sys, "argv", ["dreach", *args])
-    with pytest.raises(SystemExit) as stop:
+    code = 0
+    try:
         main()
+    except SystemExit as stop:
+        code = 0 if stop.code is None else int(stop.code)
     out = capsys.readouterr()
-    return (0 if stop.value.code is None else int(stop.value.code)), out.out, out.err
+    return code, out.out, out.err
 
 
 def test_cli_goal(monkeypatch, capsys, tmp_path) -> None:
