@@ -319,3 +319,19 @@ def test_frozen_evaluation_without_traces_scores_the_same_rows():
                                for k, v in r.items()} for r in res.target_rows]
         assert nets.state_dict()["traces_kept"].all() == learns_after
     assert len(rows[False]) == 9 and rows[False] == rows[True]
+
+
+def test_position_targets_leave_the_orientation_error_unmeasured():
+    """A dataset of position goals (orientation free): the rows' ee_rot_err_deg is NaN, the
+    position error is measured as for poses."""
+    arms = _arms(1)
+    q = np.array([[20.0]])
+    pos, quat = arms[0].fk_deg(np.concatenate([q[0], np.zeros(arms[0].n_joints - 1)]))
+    rows = {}
+    for position_only in (False, True):
+        ts = TargetSet(np.array([1]), np.concatenate([q, np.zeros((1, arms[0].n_joints - 1))], axis=1),
+                       pos[None], quat[None], position_only=position_only)
+        rows[position_only] = _run(IKController(27.0), arms, 1, ts, [Phase("p", "none", "towards", 1)],
+                                   MetricsSpec(), [0], StepLog(enabled=False)).target_rows[0]
+    assert rows[False]["ee_rot_err_deg"] < 1e-3 and np.isnan(rows[True]["ee_rot_err_deg"])
+    assert rows[True]["ee_pos_err_mm"] == rows[False]["ee_pos_err_mm"] < 1e-3

@@ -211,6 +211,8 @@ class ReachLoop:
                          float(tracker.steps_to_reach[b]) if target_done else float("nan"),
                          q[b], st.target_full[b], self.arms[b].fk_deg(q[b]),
                          (targets.pos_m[tix], targets.quat_xyzw[tix]))
+        if targets.position_only:  # the orientation was free: its error measures nothing
+            row["ee_rot_err_deg"] = float("nan")
         self.recorder.add_target(row)
         sched.seq[b] += 1
         if phase_over and not st.end_phase(b):

@@ -99,7 +99,7 @@ def version_mismatch(mine: dict, theirs: dict) -> str:
 
 
 # ------------------------------------------------------------------------------------ payload
-TARGET_FIELDS = ("ids", "q_deg", "pos_m", "quat_xyzw")
+TARGET_FIELDS = ("ids", "q_deg", "pos_m", "quat_xyzw", "position_only")
 
 
 def targets_digest(arrays: dict) -> str:
@@ -168,7 +168,8 @@ def run_task(payload: dict, task: Task) -> dict:
 
         spec = ExperimentSpec.model_validate(payload["spec"])
         cell = cell_spec(spec, task.dof, task.k or spec.sweep.train_targets[0], Path("."))
-        targets = {split: TargetSet(**a) for split, a in payload["targets"].items()}
+        targets = {split: TargetSet(**{**a, "position_only": bool(a["position_only"])})
+                   for split, a in payload["targets"].items()}
         names = ("train", "test") if task.kind == "snn" else ("ik",)
         keep = payload["keep_state"] and task.kind == "snn"
         rows, states = run_in_memory(cell, targets, list(task.seeds), names, keep_state=keep,
