@@ -37,6 +37,7 @@ TRAIL_RGB = (255, 140, 0)
 CAPTION_BG = (30, 33, 40)
 CAPTION_FG = (245, 245, 245)
 LABELS = {"snn": "SNN", "ik": "IK"}
+POSE_NUMBERS = ("x_m", "y_m", "z_m", "quat_x", "quat_y", "quat_z", "quat_w")
 
 
 @dataclass
@@ -124,11 +125,34 @@ def parse_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _read_csv(path: Path) -> pd.DataFrame:
+MAX_CSV_BYTES = 8 << 30  # a run's steps.csv; read whole, as pandas does
+
+
+def _read_csv(path: Path, numeric: tuple[str, ...] = (), integer: tuple[str, ...] = ()) -> pd.DataFrame:
+    """A run's CSV (a regular file within MAX_CSV_BYTES); the ``numeric`` columns present must be
+    finite numbers, the ``integer`` ones whole numbers that fit int64: DreachError otherwise."""
+    from .io import check_regular, excerpt
+
+    check_regular(path, "run output CSV", MAX_CSV_BYTES, DreachError)
     try:
-        return pd.read_csv(path)
-    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
-        raise DreachError(f"{path}: cannot read ({exc})") from None
+        frame = pd.read_csv(path)
+    except (OSError, ValueError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise DreachError(f"{path}: cannot read ({excerpt(first, 80)})") from None
+    for col in (*numeric, *integer):
+        if col not in frame.columns:
+            continue
+        values = pd.to_numeric(frame[col], errors="coerce").to_numpy(dtype=float)
+        bad = ~np.isfinite(values)
+        if col in integer:
+            bad |= (np.abs(values) > 2**53) | (values != np.round(values))
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise DreachError(f"{path}: column {col}, line {row + 2}: "
+                              f"{excerpt(frame[col].iloc[row], 40)} is not a "
+                              f"{'whole' if col in integer else 'finite'} number; was it edited?")
+        frame[col] = values.astype(np.int64) if col in integer else values
+    return frame
 
 
 def load_replay(run_dir: Path, controller: str = "snn", seed: int | None = None,
@@ -168,7 +192,8 @@ def load_replay(run_dir: Path, controller: str = "snn", seed: int | None = None,
     names = ["snn", "ik"] if controller == "both" else [controller]
     if phase is None and controller != "snn":
         phase = "test"
-    steps = _read_csv(steps_path)
+    steps = _read_csv(steps_path, numeric=("angle_deg", "dist_deg"),
+                      integer=("seed", "target_id", "step", "joint"))
     missing = [c for c in STEP_NEEDS if c not in steps.columns]
     if missing:
         raise DreachError(f"{steps_path}: missing columns {', '.join(missing)}; not a steps.csv of dreach")
@@ -190,7 +215,9 @@ def load_replay(run_dir: Path, controller: str = "snn", seed: int | None = None,
     from .robots import describe
 
     return Replay(run_dir, spec.robot.kind, spec.robot.n_joints, spec.robot.dof, panels,
-                  _poses(_read_csv(poses_path), spec.robot.n_joints, poses_path), describe(spec.robot))
+                  _poses(_read_csv(poses_path, numeric=POSE_NUMBERS + tuple(
+                      f"q{i + 1}_deg" for i in range(spec.robot.n_joints)), integer=("target_id",)),
+                      spec.robot.n_joints, poses_path), describe(spec.robot))
 
 
 def _visits(rows: pd.DataFrame, dof: int) -> list[Visit]:
@@ -381,20 +408,6 @@ def iter_frames(replay: Replay, size: tuple[int, int], every: int = 1, with_mask
 
 
 # ---------------------------------------------------------------------------------- writing
-@contextlib.contextmanager
-def _temp_beside(path: Path):
-    """A temporary path beside ``path`` with the same suffix, renamed over it on success."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-
 
 GIF_CLEAR = 255  # palette index left free by the quantiser: "unchanged since the last frame"
 
@@ -453,22 +466,65 @@ def _write_gif(frames: Iterator[np.ndarray], path: Path, fps: float) -> int:
     return count
 
 
+MP4_CRF = 15  # libx264 quality (what imageio-ffmpeg's quality 7 meant)
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    """Linux: the kernel kills the child (ffmpeg) when dreach dies, even by SIGKILL."""
+    import ctypes
+    import signal
+
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+
+
 def _write_mp4(frames: Iterator[np.ndarray], path: Path, fps: float, size: tuple[int, int]) -> int:
-    """Encode as H.264 MP4 (yuv420p, plays everywhere) with imageio-ffmpeg's bundled ffmpeg."""
+    """Encode as H.264 MP4 (yuv420p, plays everywhere) with imageio-ffmpeg's bundled ffmpeg.
+
+    ffmpeg writes a temporary file beside ``path``; only if it exits 0 is that file renamed over
+    ``path`` (a full disk at the trailer leaves the old file). Its messages go to a log read back
+    for the one-line error, never to the terminal; it dies with dreach.
+    """
+    import subprocess
+    from fractions import Fraction
+
     import imageio_ffmpeg
 
+    from .io import excerpt, temp_beside
+
+    rate = Fraction(fps).limit_denominator(1000)
     count = 0
-    with _temp_beside(path) as tmp:
-        writer = imageio_ffmpeg.write_frames(str(tmp), size, fps=fps, codec="libx264",
-                                             pix_fmt_out="yuv420p", macro_block_size=2,
-                                             quality=7, ffmpeg_log_level="error")
-        writer.send(None)
+    with temp_beside(path) as (fd, tmp), tempfile.TemporaryFile() as log:
+        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostats", "-loglevel", "error",
+               "-y", "-f", "rawvideo", "-vcodec", "rawvideo", "-s", f"{size[0]}x{size[1]}",
+               "-pix_fmt", "rgb24", "-r", f"{rate.numerator}/{rate.denominator}", "-i", "-",
+               "-an", "-vcodec", "libx264", "-pix_fmt", "yuv420p", "-crf", str(MP4_CRF),
+               "-f", "mp4", str(tmp)]
         try:
-            for frame in frames:
-                writer.send(np.ascontiguousarray(frame))
-                count += 1
-        finally:
-            writer.close()
+            proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                    stderr=log, preexec_fn=_die_with_parent)  # noqa: PLW1509
+        except OSError as exc:
+            raise OutputError(f"{path}: cannot start ffmpeg ({exc.strerror or exc})") from None
+        try:
+            try:
+                for frame in frames:
+                    proc.stdin.write(np.ascontiguousarray(frame, dtype=np.uint8).tobytes())
+                    count += 1
+                proc.stdin.close()
+            except BrokenPipeError:  # ffmpeg stopped reading: its exit code and log say why
+                pass
+            code = proc.wait()
+        except BaseException:
+            proc.kill()
+            proc.wait()
+            raise
+        if code != 0:
+            log.seek(0)
+            lines = [ln for ln in log.read(1 << 16).decode("utf-8", "replace").splitlines() if ln.strip()]
+            why = lines[-1] if lines else f"exit code {code}"
+            raise OutputError(f"{path}: ffmpeg failed ({excerpt(why.strip(), 100)}); nothing "
+                              "replaced")
+        os.fsync(fd)
     return count
 
 
@@ -507,7 +563,13 @@ def render_run(run_dir: Path, out: Path | None = None, controller: str = "snn",
     if renderer not in ("tiny", "egl"):
         raise DreachError(f"render: --renderer: got {renderer!r}; allowed: tiny, egl")
     dims = parse_size(size)
-    replay = load_replay(run_dir, controller, seed, phase, parse_ids(targets))
+    try:
+        replay = load_replay(run_dir, controller, seed, phase, parse_ids(targets))
+    except (KeyError, IndexError, TypeError, ValueError) as exc:  # outputs edited past the checks
+        from .io import excerpt
+
+        raise DreachError(f"{run_dir}: damaged run outputs ({type(exc).__name__}: "
+                          f"{excerpt(str(exc), 80)}); run it again") from None
     n_frames = len(frame_plan(replay, every))
     render_s = 0.0
 
@@ -524,12 +586,13 @@ def render_run(run_dir: Path, out: Path | None = None, controller: str = "snn",
         finally:
             close()
 
-    from .io import OutputDir
+    from .io import OutputDir, remove_stale_temporaries
 
     owner = OutputDir.attach(out.parent)  # a run's dir: the file is listed before it is written
     try:
+        remove_stale_temporaries(out)  # a killed render's (none of a live one: they are locked)
         if owner is not None:
-            owner.path(out.name)
+            owner.path(out.name, replace=overwrite)
         if out.suffix.lower() == ".gif":
             written = _write_gif(frames(), out, fps)
         else:
