@@ -50,6 +50,7 @@ from .loop import (
     planned_targets,
     train_phases,
 )
+from .metrics import reach_rule_label
 from .results import (
     STEPS_CSV_COLUMNS,
     TARGET_COLUMNS,
@@ -454,7 +455,7 @@ def _execute_in(out: OutputDir, spec: ExperimentSpec, command: str, networks, sp
         out.update(weights_sha256=weights_sha, learning=learning)
     if out.resumed and out.manifest.get("status") == "complete":
         _drop_journal(out)  # a kill may have come between "complete" and this clean-up
-        return _result(out, start, None, None)
+        return _result(out, start, None, None, reach_rule_label(spec.metrics))
     stages = command_stages(spec, command, len(split_targets.get("test", ())), learning)
     journal = Journal(out, seeds, spec.output.steps_csv, [split_targets[s.split] for s in stages])
     first, state = _restore(out, journal, networks, sha)
@@ -482,7 +483,7 @@ def _execute_in(out: OutputDir, spec: ExperimentSpec, command: str, networks, sp
             "realtime": pacer.stats() if pacer else None}
     _write_outputs(out, spec, journal, len(stages), complete=signum is None,
                    info={**info, "wall_s": round(time.perf_counter() - start, 3)})
-    return _result(out, start, pacer, signum)
+    return _result(out, start, pacer, signum, reach_rule_label(spec.metrics))
 
 
 def run_in_memory(spec: ExperimentSpec, split_targets: dict, seeds: list[int], names: tuple[str, ...],
@@ -532,8 +533,9 @@ def _execute_in_memory(spec: ExperimentSpec, command: str, networks, split_targe
     steps = table(sink.steps, STEPS_CSV_COLUMNS) if spec.output.steps_csv else None
     weights = sink.weights.get("train" if command in ("train", "run") else "test")
     signum = (stop.signum or res.signum or 2) if res is not None else None
-    return ExperimentResult(None, targets, summarize_targets(targets), signum is not None,
-                            time.perf_counter() - start, None, signum, steps, weights)
+    return ExperimentResult(None, targets, summarize_targets(targets, rule=reach_rule_label(spec.metrics)),
+                            signum is not None, time.perf_counter() - start, None, signum, steps,
+                            weights)
 
 
 def _in_memory(spec: ExperimentSpec, stages: list[Stage], split_targets: dict, seeds: list[int],
@@ -745,10 +747,11 @@ def _restore(out: OutputDir, journal: Journal, networks, sha: str) -> tuple[int,
                    if in_stage else None)
 
 
-def _result(out: OutputDir, start: float, pacer: Pacer | None, signum: int | None) -> ExperimentResult:
+def _result(out: OutputDir, start: float, pacer: Pacer | None, signum: int | None,
+            rule: str | None = None) -> ExperimentResult:
     path = out.root / "targets.csv"
     targets = pd.read_csv(path) if path.exists() else pd.DataFrame(columns=TARGET_COLUMNS)
-    return ExperimentResult(out.root, targets, summarize_targets(targets), signum is not None,
+    return ExperimentResult(out.root, targets, summarize_targets(targets, rule=rule), signum is not None,
                             time.perf_counter() - start, pacer.stats() if pacer else None, signum)
 
 

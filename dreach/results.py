@@ -16,6 +16,9 @@ if TYPE_CHECKING:
 TARGET_COLUMNS = [
     "controller", "seed", "phase", "reward", "goal", "target_id", "dof", "reached",
     "steps_to_reach", "mean_dist_deg", "sigma_deg", "ee_pos_err_mm", "ee_rot_err_deg",
+    # the first step of the target from which the EE stayed within 50 / 10 / 5 mm (blank: it
+    # ended outside; dreach.metrics.EEThresholdTracker)
+    "ee_within_50mm_step", "ee_within_10mm_step", "ee_within_5mm_step",
 ]
 STEP_COLUMNS = [
     "controller", "seed", "phase", "reward", "goal", "target_id", "step", "joint", "angle_deg",

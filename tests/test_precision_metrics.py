@@ -135,3 +135,32 @@ def test_summary_takes_the_threshold_step_columns_when_present():
     assert "rule" not in out.columns
     for c in EE_THRESHOLD_COLUMNS:
         assert out.iloc[0][f"{c}_median"] == pytest.approx(15.0)
+
+
+def test_targets_csv_carries_the_threshold_steps_of_the_loop(tmp_path):
+    """A tiny run (UR5, 2 DoF, with the IK baseline): each row's ee_within_*mm_step agrees with
+    the EE error at the target's last step, and the rows and summary name the rule."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from tiny import tiny_spec
+
+    from dreach import experiment
+    from dreach.results import TARGET_COLUMNS
+    from dreach.spec import ExperimentSpec
+
+    assert TARGET_COLUMNS[-3:] == EE_THRESHOLD_COLUMNS
+    data = tiny_spec(seeds=(0,), robot={"kind": "ur5", "dof": 2},
+                     network={"preset": "graded"},
+                     metrics={"reach_deg": 5.0, "hold_steps": 20, "miss_reset_steps": 5,
+                              "timeout_steps": 120},
+                     evaluation={"targets": 2, "baseline": True})
+    res = experiment.run(ExperimentSpec.model_validate(data), tmp_path / "out", show_progress=False)
+    t = res.targets
+    assert list(t.columns) == TARGET_COLUMNS
+    ik = t[t["controller"] == "ik"]
+    assert (ik["ee_within_5mm_step"] <= ik["steps_to_reach"]).all()  # IK lands exactly
+    for thr, col in zip((50.0, 10.0, 5.0), EE_THRESHOLD_COLUMNS, strict=True):
+        inside = t["ee_pos_err_mm"] <= thr
+        assert t.loc[inside, col].notna().all() and t.loc[~inside, col].isna().all()
+        assert (t.loc[inside, col] <= t.loc[inside, "steps_to_reach"].fillna(120)).all()
+    assert set(res.summary["rule"]) == {"d<5deg hold 20"}
+    assert {"ee_pos_median_mm", "within_5mm_pct", "ee_within_5mm_step_median"} <= set(res.summary)

@@ -17,7 +17,13 @@ import numpy as np
 from ..arm.env import command_arms
 from ..ik.targets import TargetSet
 from ..io import Interrupted
-from ..metrics import dist_deg, ee_errors, mean_over_joints, sigma_over_joints
+from ..metrics import (
+    EE_THRESHOLD_COLUMNS,
+    dist_deg,
+    ee_errors,
+    mean_over_joints,
+    sigma_over_joints,
+)
 from ..results import PATHWAY_COLUMNS, StepLog
 from ..reward import compute_reward
 from ..spec import LoopSpec, MetricsSpec
@@ -27,15 +33,19 @@ from .schedule import LoopState, Phase, Schedule
 
 def target_row(controller: str, seed: int, phase: Phase, target_id: int, dof: int, reached: bool,
                steps_to_reach: float, q_deg: np.ndarray, target_deg: np.ndarray,
-               pose: tuple[np.ndarray, np.ndarray], target_pose: tuple[np.ndarray, np.ndarray]) -> dict:
-    """One targets.csv row: how the target ended and the joint and end-effector errors left."""
+               pose: tuple[np.ndarray, np.ndarray], target_pose: tuple[np.ndarray, np.ndarray],
+               ee_steps: dict | None = None) -> dict:
+    """One targets.csv row: how the target ended and the joint and end-effector errors left;
+    ``ee_steps``: the first step from which the EE stayed within each threshold
+    (:meth:`dreach.metrics.EEThresholdTracker.columns`; None: NaN)."""
     dist = dist_deg(q_deg[:dof], target_deg[:dof])
     pos_err_mm, rot_err_deg = ee_errors(*pose, *target_pose)
     return {"controller": controller, "seed": seed, "phase": phase.name, "reward": phase.reward,
             "goal": phase.goal, "target_id": target_id, "dof": dof, "reached": int(reached),
             "steps_to_reach": steps_to_reach, "mean_dist_deg": float(mean_over_joints(dist)),
             "sigma_deg": float(sigma_over_joints(dist)), "ee_pos_err_mm": pos_err_mm,
-            "ee_rot_err_deg": rot_err_deg}
+            "ee_rot_err_deg": rot_err_deg,
+            **(ee_steps or dict.fromkeys(EE_THRESHOLD_COLUMNS, float("nan")))}
 
 
 class ReachLoop:
@@ -166,6 +176,7 @@ class ReachLoop:
         self._rewards(kinds, active, dist, out)
         st.prev_dist[:] = dist
         done = tracker.update(mean_over_joints(dist), sigma_over_joints(dist))
+        self._track_ee(active)
         jt = st.joint_tracker
         jt.update(dist.reshape(-1))
         if self.rules.rest_after_hold_steps is not None:
@@ -191,6 +202,16 @@ class ReachLoop:
              "w_mean_up": out.w_mean_up[active], "w_mean_down": out.w_mean_down[active],
              **{c: pathways[active, :, k] for k, c in enumerate(PATHWAY_COLUMNS)}})
 
+    def _track_ee(self, active: np.ndarray) -> None:
+        """Count the step in each active run's EE threshold tracker (its position error now)."""
+        st, targets = self.state, self.targets
+        err = np.full(len(active), np.nan)
+        for b in np.flatnonzero(active):
+            tix = st.target_ix[b]
+            err[b] = ee_errors(*self.arms[b].fk_deg(st.q[b]), targets.pos_m[tix],
+                               targets.quat_xyzw[tix])[0]
+        st.ee_tracker.update(err, live=active)
+
     def _rewards(self, kinds: np.ndarray, active: np.ndarray, dist: np.ndarray, out) -> None:
         """Each run's dopamine for the next cycle, from its phase's reward function."""
         st, scale = self.state, self.rules.reward_scale_deg
@@ -210,7 +231,7 @@ class ReachLoop:
                          int(targets.ids[tix]), self.dof, target_done and bool(tracker.reached[b]),
                          float(tracker.steps_to_reach[b]) if target_done else float("nan"),
                          q[b], st.target_full[b], self.arms[b].fk_deg(q[b]),
-                         (targets.pos_m[tix], targets.quat_xyzw[tix]))
+                         (targets.pos_m[tix], targets.quat_xyzw[tix]), st.ee_tracker.columns(b))
         if targets.position_only:  # the orientation was free: its error measures nothing
             row["ee_rot_err_deg"] = float("nan")
         self.recorder.add_target(row)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..ik.targets import TargetSet
-from ..metrics import ReachTracker
+from ..metrics import EEThresholdTracker, ReachTracker
 from ..spec import ExperimentSpec, MetricsSpec
 
 
@@ -124,6 +124,8 @@ class LoopState:
     joint_tracker: ReachTracker  # the reach rules on each joint's own distance, (B * dof) runs
     rested: np.ndarray  # (B, dof) bool: the joint has held its target long enough to stop learning
     step: int = 0
+    # per run: the first step of the target from which the EE stays within 50 / 10 / 5 mm
+    ee_tracker: EEThresholdTracker | None = None
     ARRAYS = ("q", "target_full", "target_ix", "prev_dist", "reward_up", "reward_down", "rested")
 
     @classmethod
@@ -135,6 +137,7 @@ class LoopState:
                  np.zeros((n, n_full)), np.zeros(n, dtype=np.int64), np.zeros((n, dof)),
                  np.zeros((n, dof)), np.zeros((n, dof)), ReachTracker(n * dof, metrics),
                  np.zeros((n, dof), dtype=bool))
+        st.ee_tracker = EEThresholdTracker(n)
         for b in range(n):
             st.set_target(b, arms, targets)
         return st
@@ -170,6 +173,8 @@ class LoopState:
         self.tracker.restart(self._only(b), goal)
         self.joint_tracker.restart(np.repeat(self._only(b), self.prev_dist.shape[1]), goal)
         self.rested[b] = False
+        if self.ee_tracker is not None:
+            self.ee_tracker.restart(self._only(b))
 
     def end_phase(self, b: int) -> bool:
         """Run ``b`` leaves its phase (a reward earned under it is not delivered); False if done."""
@@ -186,6 +191,7 @@ class LoopState:
         d.update({f"schedule/{k}": v for k, v in self.schedule.state_dict().items()})
         d.update({f"tracker/{k}": v for k, v in self.tracker.state_dict().items()})
         d.update({f"joint_tracker/{k}": v for k, v in self.joint_tracker.state_dict().items()})
+        d.update({f"ee_tracker/{k}": v for k, v in self.ee_tracker.state_dict().items()})
         return d
 
     @classmethod
@@ -197,7 +203,9 @@ class LoopState:
             getattr(st, k)[...] = np.asarray(d[f"loop/{k}"])
         st.step = int(np.asarray(d["loop/step"]))
         st.schedule.load_state_dict({k: d[f"schedule/{k}"] for k in Schedule.ARRAYS})
-        for name in ("tracker", "joint_tracker"):
+        for name in ("tracker", "joint_tracker", "ee_tracker"):
+            if name == "ee_tracker" and not any(k.startswith("ee_tracker/") for k in d):
+                continue  # (a checkpoint written before it: its target's columns start afresh)
             getattr(st, name).load_state_dict({k.removeprefix(f"{name}/"): v for k, v in d.items()
                                                if k.startswith(f"{name}/")})
         for b, arm in enumerate(arms):
