@@ -5,6 +5,8 @@ block of ``MAX_LANES`` networks of the paper's size with their data in cache, wi
 synapse, plasticity or bookkeeping work around them. Their cost per item times the items of a
 joint-cycle is a floor for today's float64 formulation: the whole cycle cannot cost less.
 The loops have no branch on the data, so the values in the arrays do not change the timing.
+Compiled with :func:`dreach.jit.kernel`, as the engine: their cache is stamped by the
+kernel sources they inline, so an edit to the kernel recompiles them.
 """
 
 from __future__ import annotations
@@ -12,8 +14,8 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from numba import njit
 
+from ..jit import kernel
 from ..snn import kernels as K
 from ..snn.network import aligned_zeros
 from ..spec import NetworkSpec
@@ -24,19 +26,19 @@ RING_SLOTS = 10  # 1 ms delay
 LAMBDA_PER_STEP = 0.2  # the state drive's 2000 Hz x 0.1 ms
 
 
-@njit(**K.NJIT_FLAGS)
+@kernel
 def _neurons(S, ring, spk, n_k, p22, p21, p11):
     for j in range(STEPS):
         K.iaf_step(S, ring, j % RING_SLOTS, spk, 0, n_k, p22, p21, p11, 0.0, 15.0, 0.0, 20.0)
 
 
-@njit(**K.NJIT_FLAGS)
+@kernel
 def _hashes(zc, key, n_s):
     for j in range(0, STEPS, 2):
         K._source_hash(zc, key, 0, n_s, j)
 
 
-@njit(**K.NJIT_FLAGS)
+@kernel
 def _compares(zc, thr, ring, n_s):
     n_big = 0
     for j in range(STEPS):
@@ -45,7 +47,7 @@ def _compares(zc, thr, ring, n_s):
     return n_big
 
 
-@njit(**K.NJIT_FLAGS)
+@kernel
 def _draws(zc, key, thr, ring, n_s):
     n_big = 0
     for j in range(STEPS):

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import NamedTuple
@@ -26,22 +25,22 @@ import numpy as np
 from ..exceptions import DreachError, SpecError, WeightsError
 from ..spec import NetworkSpec, NeuronSpec
 from . import kernels as K
-from . import rng
-
-# numba's OpenMP layer crashes next to NEST's OpenMP runtime in one process; workqueue does not.
-if "NUMBA_THREADING_LAYER" not in os.environ:
-    numba.config.THREADING_LAYER = "workqueue"
+from . import rng  # (importing kernels configures numba: flags, threading layer, cache)
 
 # STICK neuron constants the subtract block does not depend on (it uses V-synapses only).
 STICK_TAU_M_MS = 100.0
 STICK_TAU_F_MS = 20.0
-CHECKPOINT_VERSION = 2
+# Checkpoint formats: 2 (the state arrays per network, whatever the blocking in memory), 3 (2
+# without the all-zero array "hl", which is then ignored); 1 (the engine before blocks, other
+# arrays) never loaded into this engine and is refused by its number.
+CHECKPOINT_VERSION = 3
+READABLE_VERSIONS = (2, 3)
 PARALLEL_MIN_NETWORKS = 16  # fewer networks than this run on one thread
 # Per-network state arrays (checkpoints hold them in this layout whatever the blocking);
 # "st" (G, 4, n_iaf) and "ring" (G, d, 2, n_iaf) are the iaf state, kept in blocks in memory.
 STATE_ARRAYS = (
     "st", "ring", "sv", "sring", "scount", "kplus", "kminus",
-    "w", "ct", "hl", "pring", "pcount", "dring", "n_vt", "sign_latched",
+    "w", "ct", "pring", "pcount", "dring", "n_vt", "sign_latched",
 )
 NETWORK_ARRAYS = STATE_ARRAYS[2:]
 # Every value below this many e-foldings of decay is flushed before it can turn subnormal.
@@ -186,7 +185,9 @@ def _network_fields(fingerprint: str) -> dict | None:
 
 
 def check_checkpoint(d, arrays, n_batch: int, n_joints: int, net: NetworkSpec) -> None:
-    """WeightsError unless checkpoint ``d`` has ``arrays`` and fits this shape and spec."""
+    """WeightsError unless checkpoint ``d`` has ``arrays``, a format version this engine reads
+    (if it has one) and fits this shape and spec."""
+    checkpoint_version(d, required=False)
     missing = [k for k in (*arrays, "shape", "spec") if k not in d]
     if missing:
         raise WeightsError(f"checkpoint: missing arrays {missing}")
@@ -196,6 +197,25 @@ def check_checkpoint(d, arrays, n_batch: int, n_joints: int, net: NetworkSpec) -
                            f"{(n_batch, n_joints)}")
     if _network_fields(str(np.asarray(d["spec"]))) != json.loads(spec_fingerprint(net)):
         raise WeightsError("checkpoint: its network spec differs from this network's spec")
+
+
+def checkpoint_version(d, required: bool = True) -> int | None:
+    """The format version of checkpoint ``d`` (None if it has none and ``required`` is False, as
+    a NEST backend's weights); WeightsError unless it is one of READABLE_VERSIONS (version 2 also
+    holds an all-zero array ``hl``, which is not read)."""
+    if "version" not in d:
+        if not required:
+            return None
+        raise WeightsError("checkpoint: no format version (not written by JointNetworks.save)")
+    try:
+        v = int(np.asarray(d["version"]))
+    except (TypeError, ValueError):
+        raise WeightsError(f"checkpoint: format version {np.asarray(d['version'])!r} is not an "
+                           "integer") from None
+    if v not in READABLE_VERSIONS:
+        raise WeightsError(f"checkpoint: format version {v} is not one this engine reads "
+                           f"{READABLE_VERSIONS}")
+    return v
 
 
 class JointNetworks:
@@ -346,7 +366,6 @@ class JointNetworks:
             scount=np.zeros((gp, self.r_stick), dtype=np.int64),
             kplus=np.zeros((gp, self.n_pre)), kminus=np.zeros((gp, self.n_post)),
             w=w, ct=np.zeros((gp, self.n_post, self.n_pre)),
-            hl=np.zeros((gp, self.n_post, self.n_pre)),
             pring=np.zeros((gp, d, self.n_post), dtype=np.int64),
             pcount=np.zeros((gp, d), dtype=np.int64), dring=np.zeros((gp, d, 2)),
             n_vt=np.zeros((gp, 2)), sign_latched=np.zeros(gp, dtype=np.int64),
@@ -630,7 +649,9 @@ class JointNetworks:
         return d
 
     def load_state_dict(self, d) -> None:
-        """Restore a state_dict bit-exactly; WeightsError if it belongs to another network."""
+        """Restore a state_dict bit-exactly; WeightsError if it belongs to another network or is
+        of a format version this engine does not read."""
+        checkpoint_version(d)
         check_checkpoint(d, (*STATE_ARRAYS, "cycle", "seeds"), self.n_batch, self.n_joints,
                          self.net)
         G, ni, d_steps = self.n_batch * self.n_joints, self.n_iaf, self.d_steps

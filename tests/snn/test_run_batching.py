@@ -57,7 +57,7 @@ def test_runs_stepped_apart_in_one_engine_equal_runs_alone(preset, override):
     assert state["run_cycles"].tolist() == [5, 3, 7]
     for b, part in enumerate(split_state(state, len(SEEDS), N_JOINTS)):
         mine = alone[b].state_dict()
-        for key in ("st", "ring", "w", "ct", "hl", "kplus", "kminus", "sv", "sring", "n_vt",
+        for key in ("st", "ring", "w", "ct", "kplus", "kminus", "sv", "sring", "n_vt",
                     "pring", "pcount", "dring", "sign_latched"):
             assert np.array_equal(part[key], mine[key]), (b, key)
         assert int(part["cycle"]) == int(mine["cycle"])

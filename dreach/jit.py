@@ -1,0 +1,101 @@
+"""Numba, configured in one place: the compile flags, the threading layer, and a cache that
+cannot go stale.
+
+Every compiled function of the engine (``dreach.snn.kernels``) and of ``dreach.bench.floor``,
+which inlines the engine's functions, is decorated with :func:`kernel`. Numba's own cache checks
+only the source file of the function it compiled, but a compiled function carries the code of
+every function it calls or inlines, which lives in other files: an edit to
+``snn/kernels/neurons.py`` would leave the cached ``_block_cycle`` of ``snn/kernels/cycle.py``
+running the old neuron update. So the freshness stamp of every function cached here is a SHA-256
+of every source file of the package that holds compiled code (every ``.py`` under ``dreach/``
+that mentions ``jit``) and of the function's own file: an edit to any of them recompiles what
+could contain it. Should numba's cache internals change shape, :func:`kernel` compiles without a
+cache (slower imports, never stale).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+
+# Exactness first: no fastmath (NEST's rounding order matters), numpy's error model (no
+# division checks in the hot loops), the GIL released.
+NJIT_FLAGS = {"nogil": True, "fastmath": False, "error_model": "numpy"}
+
+# numba's OpenMP layer crashes next to NEST's OpenMP runtime in one process; workqueue does not.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "workqueue"
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def _file_digest(path: Path) -> tuple[bytes, bool]:
+    """(SHA-256, mentions ``jit``) of a file."""
+    st = os.stat(path)
+    return _digest_of(str(path), st.st_mtime_ns, st.st_size)
+
+
+@functools.cache
+def _digest_of(path: str, mtime_ns: int, size: int) -> tuple[bytes, bool]:
+    # (mtime and size in the key: a file edited while the process runs is read again)
+    data = Path(path).read_bytes()
+    return hashlib.sha256(data).digest(), b"jit" in data
+
+
+def compiled_sources() -> list[Path]:
+    """Every ``.py`` file under the package that mentions ``jit`` (those that can hold compiled
+    code), sorted."""
+    return sorted(p for p in PACKAGE_DIR.rglob("*.py") if _file_digest(p)[1])
+
+
+def source_stamp(py_file: str | os.PathLike) -> str:
+    """SHA-256 of :func:`compiled_sources` and ``py_file``: the freshness stamp of a cached
+    function defined in ``py_file``."""
+    h = hashlib.sha256()
+    own = Path(py_file).resolve()
+    files = compiled_sources()
+    for path in files + ([] if own in files else [own]):
+        h.update(str(path.relative_to(PACKAGE_DIR) if path.is_relative_to(PACKAGE_DIR)
+                     else path).encode())
+        h.update(_file_digest(path)[0])
+    return h.hexdigest()
+
+
+def _stamped_cache_class():
+    """numba's FunctionCache whose locators stamp with :func:`source_stamp`; None if numba's
+    cache classes are not where this numba version was expected to keep them."""
+    try:
+        from numba.core import caching
+
+        class _Stamped:
+            def get_source_stamp(self):
+                return source_stamp(self._py_file)
+
+        locators = [type(f"Stamped{c.__name__}", (_Stamped, c), {}) for c in (
+            caching.UserProvidedCacheLocator, caching.InTreeCacheLocator,
+            caching.UserWideCacheLocator)]
+        impl = type("StampedCacheImpl", (caching.CompileResultCacheImpl,),
+                    {"_locator_classes": locators})
+        return type("StampedFunctionCache", (caching.FunctionCache,), {"_impl_class": impl})
+    except (ImportError, AttributeError):
+        return None
+
+
+_CACHE_CLASS = _stamped_cache_class()
+
+
+def kernel(fn=None, *, parallel: bool = False, inline: str = "never", cache: bool = True):
+    """``numba.njit`` with :data:`NJIT_FLAGS` and the stamped cache (``cache=False``: none)."""
+    def wrap(f):
+        disp = numba.njit(parallel=parallel, inline=inline, **NJIT_FLAGS)(f)
+        if cache and _CACHE_CLASS is not None:
+            try:
+                disp._cache = _CACHE_CLASS(disp.py_func)  # what ``cache=True`` does, stamped
+            except RuntimeError:  # no writable cache directory: compile every time
+                pass
+        return disp
+    return wrap if fn is None else wrap(fn)

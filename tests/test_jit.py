@@ -1,0 +1,89 @@
+"""dreach.jit: one set of numba flags, and a cache that recompiles a function when any source it
+could contain changes (numba's own cache checks only the function's own file)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+from dreach import jit
+from dreach.bench import floor
+from dreach.snn import kernels as K
+
+ROOT = jit.PACKAGE_DIR.parent
+
+
+def _run(pkg_dir, numba_plain: bool, cache_dir) -> str:
+    """g() of the package in ``pkg_dir`` in a fresh interpreter (the stamp over that package)."""
+    code = textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(pkg_dir.parent)!r})
+        from pathlib import Path
+        import dreach.jit as J
+        J.PACKAGE_DIR = Path({str(pkg_dir)!r})
+        import pkg.b
+        print(pkg.b.g())
+        """)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "NUMBA_CACHE_DIR": str(cache_dir),
+           "PKG_PLAIN": "1" if numba_plain else ""}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return out.stdout.strip()
+
+
+def _package(tmp_path):
+    pkg = tmp_path / "pkg"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    deco = textwrap.dedent("""
+        import os
+        import numba
+        from dreach.jit import kernel
+        deco = numba.njit(cache=True) if os.environ.get("PKG_PLAIN") else kernel
+        """)
+    (pkg / "a.py").write_text(deco + "\n@deco\ndef f():\n    return 1\n")
+    (pkg / "b.py").write_text(deco + "\nfrom .a import f\n\n@deco\ndef g():\n    return f() * 10\n")
+    return pkg
+
+
+def test_an_edit_to_a_called_function_recompiles_its_caller(tmp_path):
+    """g (b.py) calls f (a.py); f is edited after both were cached. numba's own cache still runs
+    the old f inside g (the stale cache this module exists for); the stamped cache the new one."""
+    for plain, name in ((True, "plain"), (False, "stamped")):
+        pkg = _package(tmp_path / name)
+        cache = tmp_path / f"cache_{name}"
+        assert _run(pkg, plain, cache) == "10"
+        (pkg / "a.py").write_text((pkg / "a.py").read_text().replace("return 1", "return 2"))
+        assert _run(pkg, plain, cache) == ("10" if plain else "20"), name
+
+
+def test_the_stamp_covers_every_compiled_source_and_nothing_else(tmp_path, monkeypatch):
+    pkg = _package(tmp_path)
+    (pkg / "plain.py").write_text("X = 1\n")
+    monkeypatch.setattr(jit, "PACKAGE_DIR", pkg)
+    assert jit.compiled_sources() == [pkg / "a.py", pkg / "b.py"]
+    before = jit.source_stamp(pkg / "b.py")
+    (pkg / "plain.py").write_text("X = 2\n")  # no compiled code: same stamp
+    assert jit.source_stamp(pkg / "b.py") == before
+    (pkg / "a.py").write_text((pkg / "a.py").read_text() + "# edited\n")
+    assert jit.source_stamp(pkg / "b.py") != before
+
+
+def test_the_engine_and_the_floor_use_the_stamped_cache_and_the_flags():
+    """Every compiled function of the engine and of the floor: the stamped cache, stamped by
+    today's sources, and the one set of flags (no fastmath, numpy's error model, no GIL)."""
+    funcs = [getattr(K, n) for n in K.__all__ if hasattr(getattr(K, n), "py_func")]
+    funcs += [floor._neurons, floor._hashes, floor._compares, floor._draws]
+    assert len(funcs) > 30
+    for f in funcs:
+        assert type(f._cache).__name__ == "StampedFunctionCache", f
+        locator = f._cache._impl.locator
+        assert locator.get_source_stamp() == jit.source_stamp(f.py_func.__code__.co_filename)
+        for key, value in jit.NJIT_FLAGS.items():
+            assert f.targetoptions[key] == value, (f, key)
+    assert K.run_cycle.targetoptions["parallel"] is True
+    assert "parallel" not in K.run_cycle_serial.targetoptions or \
+        not K.run_cycle_serial.targetoptions["parallel"]
