@@ -4,14 +4,14 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test install lint clean
+.PHONY: run test test-fast install lint clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
 $(STAMP): $(BIN)/python pyproject.toml
-	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,rl]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -25,6 +25,13 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check dreach tests
 	$(BIN)/python -m pytest -q
+
+# The lane to run while editing: the linter, then every test but the slow ones (resume by killed
+# subprocesses, the Dask cluster, NEST, the renderer, the property tests; tests/conftest.py names
+# them). `make test` above is the whole suite, what CI runs.
+test-fast: $(STAMP)
+	$(BIN)/ruff check dreach tests
+	$(BIN)/python -m pytest -q -m "not slow"
 
 lint: $(STAMP)
 	$(BIN)/ruff check dreach tests

@@ -4,7 +4,10 @@ are never accepted with other contents."""
 
 from __future__ import annotations
 
+import io
+import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -75,12 +78,63 @@ def test_random_yaml_as_a_spec(tmp_path, value):
     _load_spec_bytes(tmp_path, yaml.safe_dump(value).encode())
 
 
+def _leaves(x, path=()):
+    """(key path, scalar) of every leaf of parsed YAML (dict keys and list indices)."""
+    if isinstance(x, dict):
+        for k, v in x.items():
+            yield from _leaves(v, (*path, k))
+    elif isinstance(x, list):
+        for i, v in enumerate(x):
+            yield from _leaves(v, (*path, i))
+    else:
+        yield path, x
+
+
+def _says_what_the_file_says(spec: ExperimentSpec, data, base) -> None:
+    """Every leaf the YAML sets is in the accepted spec with that value (a relative input path
+    resolved from the file's directory; a value the spec converts must convert to it): no key is
+    ignored, no value replaced by a default or another file's."""
+    dumped = spec.model_dump(mode="json")
+    for path, leaf in _leaves(data):
+        node = dumped
+        for key in path:
+            if not (isinstance(node, dict) and key in node
+                    or isinstance(node, list) and isinstance(key, int) and key < len(node)):
+                pytest.fail(f"{path}: accepted but not in the spec")
+            node = node[key]
+        if path[-1] == "path" and isinstance(leaf, str) and leaf:
+            assert Path(node) == (base / leaf).resolve(), path
+        elif leaf is None or node is None or isinstance(node, dict | list):
+            assert node == leaf, (path, node, leaf)
+        else:
+            assert type(node)(leaf) == node, (path, node, leaf)
+
+
+VALID_DATA = yaml.safe_load(VALID_SPEC)
+
+
 @SETTINGS
 @given(changes=edits)
 def test_mutated_valid_spec(tmp_path, changes):
-    spec = _load_spec_bytes(tmp_path, _mutate(VALID_SPEC, changes))
-    if spec is not None:
-        assert isinstance(spec, ExperimentSpec)
+    """A mutated quickstart spec is refused in one line or accepted with what it says; one that
+    parses to the original's data (a change in a comment or spacing) is the original spec."""
+    data = _mutate(VALID_SPEC, changes)
+    spec = _load_spec_bytes(tmp_path, data)
+    if spec is None:
+        return
+    parsed = yaml.safe_load(data.decode("utf-8"))
+    _says_what_the_file_says(spec, parsed, tmp_path)
+    if parsed == VALID_DATA:
+        assert spec == _load_spec_bytes(tmp_path, VALID_SPEC)
+
+
+def test_the_valid_spec_says_what_it_says(tmp_path):
+    """The check above holds for the unmutated file and fails for a spec that drops a key."""
+    spec = _load_spec_bytes(tmp_path, VALID_SPEC)
+    _says_what_the_file_says(spec, VALID_DATA, tmp_path)
+    other = spec.model_copy(update={"name": "other"})
+    with pytest.raises(AssertionError):
+        _says_what_the_file_says(other, VALID_DATA, tmp_path)
 
 
 @pytest.fixture(scope="module")
@@ -170,6 +224,16 @@ def test_mutated_resume_checkpoint(resume_dir, changes):
     (out.root / experiment.CHECKPOINT).write_bytes(_mutate(raw, changes))
     out.resumed = True
     try:
-        experiment._restore(out, journal, nets, "sha")
+        stage, _ = experiment._restore(out, journal, nets, "sha")
     except DreachError as exc:
         _one_line(exc)
+        return
+    # accepted: then what it restored is the original checkpoint's contents
+    with np.load(io.BytesIO(raw)) as z:
+        orig = {k: z[k] for k in z.files}
+    assert stage == json.loads(str(orig["meta"]))["stage"]
+    restored = nets.state_dict()
+    assert any(f"net/{key}" in orig for key in restored)
+    for key, value in restored.items():
+        if f"net/{key}" in orig:
+            assert np.array_equal(value, orig[f"net/{key}"]), key

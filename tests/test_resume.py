@@ -94,6 +94,9 @@ def test_sigkill_at_a_wall_clock_moment_then_resume(reference, tmp_path):
     time.sleep(0.5)
     proc.send_signal(signal.SIGKILL)
     proc.wait(60)
+    # killed mid-run, not after it ended: the kill's exit status, the resume state left behind
+    assert proc.returncode == -signal.SIGKILL, ("the run ended before the kill", proc.returncode)
+    assert (out_dir / ".resume/state.npz").exists()
     resumed = dreach("run", str(spec), "--out", str(out_dir), "--no-progress", "--resume")
     assert resumed.returncode == 0, resumed.stderr
     for name in OUTPUTS:

@@ -1,0 +1,69 @@
+"""``dreach.bench.summary``: the linear fit and the goals."""
+
+from __future__ import annotations
+
+import pytest
+
+import dreach.bench as br
+
+
+def test_linear_fit_recovers_slope():
+    """The cost slope: exact line in, slope, intercept and R^2 = 1 out."""
+    dofs = [1, 4, 16, 64]
+    fit = br.fit_line(dofs, [0.002 + 3e-4 * d for d in dofs])
+    assert fit["s_per_joint_cycle"] == pytest.approx(3e-4, rel=1e-9)
+    assert fit["intercept_s"] == pytest.approx(0.002, rel=1e-9)
+    assert fit["r2"] == pytest.approx(1.0, abs=1e-12)
+
+
+def _row(dof, backend, threads, loop, sec, status="ok", preset="paper"):
+    row = br.empty_row(dof, backend, threads, loop, preset)
+    row.update(status=status, sec_per_cycle=sec, rtf=0.15 / sec, rtf_best=0.15 / sec)
+    return row
+
+
+def _goals(rows):
+    """The goals by their text up to the first ' (' (the two 13-DoF goals by their whole text)."""
+    return {g["goal"].split(" (")[0]: g for g in br.summarize(rows)["goals"]}
+
+
+def test_goals_pass_fail_and_not_measured():
+    """Goals from synthetic rows: each threshold on the right side, undecidable ones None."""
+    rows = [_row(13, "numba", 1, "snn", 0.00091), _row(13, "nest", 1, "snn", 0.7),
+            _row(13, "numba", 1, "snn", 0.00091, preset="dreach"),  # 1.0x at 13 DoF ...
+            _row(64, "numba", 1, "snn", 0.004), _row(64, "numba", 1, "snn", 0.0048, preset="dreach"),
+            _row(6, "numba", 1, "snn", 0.002), _row(6, "numba", 1, "full", 0.005),
+            _row(1024, "numba", 1, "snn", 0.2), _row(1024, "numba", 2, "snn", 0.1),
+            _row(2048, "numba", 2, "snn", 0.14)]
+    goals = _goals(rows)
+    per_jc = goals["paper preset, 13 DoF, 1 thread: ms per joint-cycle"]
+    assert per_jc["measured"] == pytest.approx(0.07) and per_jc["passed"] is True
+    rtf = goals["paper preset, 13 DoF, 1 thread: real-time factor"]
+    assert rtf["measured"] == pytest.approx(0.15 / 0.00091) and rtf["passed"] is True
+    dreach = goals["preset dreach against paper, same DoF"]
+    assert dreach["measured"] == pytest.approx(1.2) and dreach["passed"] is False  # ... 1.2x at 64
+    assert goals["numba / NEST at 13 DoF, 1 thread each"]["measured"] == pytest.approx(0.7 / 0.00091)
+    assert goals["numba / NEST at 13 DoF, 1 thread each"]["passed"] is True
+    assert goals["largest real-time DoF, 2 threads"]["measured"] == 2048  # rtf 1.07
+    assert goals["largest real-time DoF, 2 threads"]["passed"] is True
+    assert goals["2 threads against 1 at 1024 DoF"]["measured"] == pytest.approx(2.0)
+    assert goals["2 threads against 1 at 1024 DoF"]["passed"] is True
+    assert goals["full/snn seconds per cycle at 6 DoF"]["measured"] == pytest.approx(2.5)
+    assert goals["full/snn seconds per cycle at 6 DoF"]["passed"] is False
+    assert goals["cost linear in DoF: R^2 of the fit"]["passed"] is not None
+    only_small = br.summarize([_row(6, "numba", 1, "snn", 0.002)])["goals"]
+    assert [g["passed"] for g in only_small] == [None] * len(only_small) and len(only_small) == 9
+    nest_full = _row(1, "nest", 1, "full", 0.06)
+    nest_full.update(start_over_run=1.12, end_over_run=1.4)
+    loop = _goals([nest_full])["NEST closed-loop cycle over nest.Run alone"]
+    assert loop["measured"] == pytest.approx(1.4) and loop["passed"] is False
+
+
+@pytest.mark.parametrize(("rows", "measured", "passed"), [
+    ([(512, 0.1)], None, None),  # real time at 512, nothing larger measured: undecided
+    ([(512, 0.1), (1024, 0.2)], 512, False),  # 1024 too slow: decided
+    ([(512, 0.1), (2048, 0.2, "over_bound")], 512, False)])
+def test_largest_realtime_goal_is_decided_only_by_the_rows_that_decide_it(rows, measured, passed):
+    rows = [_row(r[0], "numba", 2, "snn", r[1], *r[2:]) for r in rows]
+    goal = _goals(rows)["largest real-time DoF, 2 threads"]
+    assert (goal["measured"], goal["passed"]) == (measured, passed)
