@@ -395,6 +395,29 @@ def bench_env(
         typer.echo(json.dumps({"env_vs_loop": cost, "vector": vec}, sort_keys=True))
 
 
+@app.command("rl-compare")
+def rl_compare(
+    spec: Path = typer.Argument(..., help="experiment spec with a comparison section (YAML)"),
+    out: Path | None = typer.Option(None, help="output directory (default: spec output.dir)"),
+    resume: bool = _RESUME_OPT,
+    overwrite: bool = _OVERWRITE_OPT,
+) -> None:
+    """The SNN beside RL agents (stable-baselines3) and the IK controller on the same test targets:
+    one table (comparison.csv) and plot of the paper's metrics against environment steps to learn."""
+    from .experiment import summary_table
+    from .rl_compare import load_comparison, run_comparison
+
+    _check_flags(resume, overwrite)
+    spec_obj, _ = load_comparison(spec)
+    out_dir = _out_dir(spec_obj, out)
+    _RESUME["command"] = f"dreach rl-compare {spec} --out {out_dir} --resume"
+    table, line = run_comparison(spec, out_dir, resume=resume, overwrite=overwrite,
+                                 log=lambda m: typer.echo(m, err=True))
+    typer.echo(summary_table(table))
+    typer.echo(line)
+    typer.echo(f"wrote {out_dir}")
+
+
 @app.command("bench-engine", hidden=True, context_settings={"allow_extra_args": True,
                                                              "ignore_unknown_options": True})
 def bench_engine_cmd() -> None:

@@ -85,6 +85,7 @@ class ExperimentResult:
     signum: int | None = None
     steps: pd.DataFrame | None = None
     weights: dict[str, np.ndarray] | None = None
+    agent: object | None = None  # an RL agent's trained SB3 model (dreach.rl)
 
 
 @dataclass(frozen=True)
@@ -92,9 +93,10 @@ class Stage:
     """One closed loop of a command: which controller, on which split, with which phases."""
 
     name: str
-    controller: str  # snn or ik
+    controller: str  # snn, ik, or an RL agent's kind
     split: str  # train or test
     phases: list[Phase] = field(default_factory=list)
+    agent: object | None = None  # the controller of an RL agent's stage (dreach.rl.AgentController)
 
 
 def command_stages(spec: ExperimentSpec, command: str, n_test: int, learning: str | None) -> list[Stage]:
@@ -401,6 +403,11 @@ def _execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: 
              resume: bool = False, overwrite: bool = False, make_datasets: bool = False,
              resume_hint: str = "") -> ExperimentResult:
     """Check the inputs, claim ``out_dir``, run (or continue) the stages, write the outputs."""
+    if spec.learner != "snn":  # an RL agent (dreach.rl)
+        from .rl import execute
+
+        return execute(spec, out_dir, command, weights=weights, learning=learning, resume=resume,
+                       overwrite=overwrite, make_datasets=make_datasets)
     start = time.perf_counter()
     seeds = list(spec.runs.seeds)
     sha = spec_sha256(spec)
@@ -640,7 +647,8 @@ def run_stages(spec: ExperimentSpec, stages: list[Stage], networks, arms: list, 
         stage = stages[i]
         recorder = StepLog(enabled=log_steps)
         controller = SNNController(networks, log_weights=recorder.enabled) \
-            if stage.controller == "snn" else IKController(arms[0].max_step_deg)
+            if stage.controller == "snn" else stage.agent if stage.agent is not None \
+            else IKController(arms[0].max_step_deg)
         loop = ReachLoop(controller, arms, spec.robot.dof, split_targets[stage.split], stage.phases,
                          spec.metrics, list(seeds), recorder, spec.loop,
                          learns_after=stage.name != "test")

@@ -1,0 +1,24 @@
+# The spiking network beside reinforcement-learning agents (stable-baselines3 SAC and PPO) and the
+# IK controller on the same test targets, UR5 with 1, 3 and 6 DoF: `dreach rl-compare
+# experiments/rl_vs_snn.yaml` (needs the rl extra). Every controller is scored frozen on the first
+# 50 test targets by the paper's reach rules; the table adds the environment steps and CPU seconds
+# each used to learn. An agent learns once up to its largest budget and is scored at every budget
+# (its learning curve); the SNN learns from 1, 3 and 10 training targets (3 seeds). docs/rl.md has
+# the results, the plot and what each budget costs.
+name: rl_vs_snn
+robot: {kind: ur5, dof: 6}
+dataset:
+  train: {n: 100, seed: 1, path: ../data/ur5_train.csv}
+  test: {n: 100, seed: 2, path: ../data/ur5_test.csv}
+network: {preset: dreach}
+evaluation: {learning: frozen, baseline: true, targets: 50}
+runs: {seeds: [0, 1, 2]}
+output: {dir: results/rl_vs_snn, steps_csv: false, plots: false}
+comparison:
+  dof: [1, 3, 6]
+  snn_train_targets: [1, 3, 10]
+  seed: 0
+  agents:
+    # defaults of dreach.rl.DEFAULTS (docs/rl.md: how they were chosen, what a step costs)
+    - {kind: sac, budgets: [1000, 3000, 10000, 30000]}
+    - {kind: ppo, budgets: [1000, 10000, 100000, 300000]}

@@ -1,0 +1,148 @@
+"""RL agents (stable-baselines3) as controllers: the spec section, the rows of the same loop as the
+SNN's (and as the env's), the agent file, the output-dir rules, and a tiny rl-compare."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+from tiny import ROOT, dreach, tiny_spec, write_spec
+
+import dreach as dr
+from dreach.exceptions import SpecError
+
+pytest.importorskip("stable_baselines3", reason="the rl extra is not installed (pip install 'dreach[rl]')")
+pytest.importorskip("torch", reason="the rl extra is not installed (pip install 'dreach[rl]')")
+
+
+def sac_spec(**controller) -> dict:
+    ctl = {"kind": "sac", "budget_steps": 240, "n_envs": 2,
+           "hyper": {"learning_starts": 80, "batch_size": 32, "net_arch": [16, 16]}, **controller}
+    return tiny_spec(seeds=[0], controller=ctl)
+
+
+def test_controller_section_is_checked_and_left_out_of_snn_specs():
+    plain = dr.load_spec(tiny_spec())
+    assert plain.learner == "snn" and "controller" not in dr.spec.resolved_yaml(plain)
+    from dreach.rl import resolved_hyper
+
+    n_envs, hyper = resolved_hyper(dr.load_spec(sac_spec()))
+    assert n_envs == 2 and hyper["batch_size"] == 32 and hyper["gamma"] == 0.98
+    with pytest.raises(SpecError, match=r"controller.hyper.n_steps: unknown for sac; allowed: "):
+        resolved_hyper(dr.load_spec(sac_spec(hyper={"n_steps": 5})))
+    with pytest.raises(SpecError, match=r"controller.hyper.gamma: 2.0; allowed: a finite number in 0-1"):
+        resolved_hyper(dr.load_spec(sac_spec(hyper={"gamma": 2.0})))
+    with pytest.raises(SpecError, match=r"controller.hyper.batch_size: 100 does not divide"):
+        resolved_hyper(dr.load_spec(tiny_spec(controller={"kind": "ppo", "hyper": {"batch_size": 100}})))
+    with pytest.raises(SpecError, match=r"controller.kind"):
+        dr.load_spec(tiny_spec(controller={"kind": "dqn"}))
+
+
+def test_agent_rows_come_from_the_loop_and_equal_the_env_driven_by_predict():
+    spec = dr.load_spec(sac_spec())
+    run = dr.run(spec)
+    assert set(run.targets["controller"]) == {"sac", "ik"}
+    assert set(run.targets[run.targets["controller"] == "sac"]["phase"]) == {"train", "test"}
+    again = dr.run(spec)  # same spec and seed: the same agent, the same rows
+    pd.testing.assert_frame_equal(run.targets, again.targets)
+    want = run.targets[(run.targets["controller"] == "sac") & (run.targets["phase"] == "test")]
+    env = dr.ReachEnv(spec, split="test")
+    rows = []
+    for k in range(len(want)):
+        obs, info = env.reset(options={"target_index": k, "keep_pose": k > 0})
+        while True:
+            action, _ = run.agent.predict(obs.astype(np.float32), deterministic=True)
+            obs, _, term, trunc, info = env.step(np.clip(action, -1, 1))
+            if term or trunc:
+                rows.append(info["target_row"])
+                break
+    env.close()
+    got = pd.DataFrame(rows)
+    assert got["target_id"].tolist() == want["target_id"].tolist()
+    assert got["reached"].tolist() == want["reached"].tolist()
+    np.testing.assert_allclose(got["mean_dist_deg"], want["mean_dist_deg"], atol=1e-5)
+    np.testing.assert_allclose(got["ee_pos_err_mm"], want["ee_pos_err_mm"], atol=1e-4)
+
+
+@pytest.mark.slow
+def test_train_writes_the_agent_evaluate_loads_it_and_resume_is_refused(tmp_path):
+    spec_path = write_spec(tmp_path / "s.yaml", sac_spec())
+    out = tmp_path / "run"
+    res = dreach("train", str(spec_path), "--out", str(out), "--no-progress")
+    assert res.returncode == 0, res.stderr
+    assert {"agent.zip", "targets.csv", "learn.json", "manifest.json"} <= {p.name for p in out.iterdir()}
+    learned = json.loads((out / "learn.json").read_text())
+    assert learned["env_steps"] == 240 and learned["cpu_s"] > 0 and learned["controller"] == "sac"
+    ev = tmp_path / "ev"
+    res = dreach("evaluate", str(spec_path), "--weights", str(out / "agent.zip"), "--out", str(ev),
+                 "--no-progress")
+    assert res.returncode == 0, res.stderr
+    rows = pd.read_csv(ev / "targets.csv")
+    whole = dr.run(dr.load_spec(sac_spec()))
+    pd.testing.assert_frame_equal(rows, whole.targets[whole.targets["phase"] == "test"].reset_index(drop=True))
+    res = dreach("train", str(spec_path), "--out", str(out), "--resume", "--no-progress")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1
+    assert "controller.kind: sac: --resume is not possible" in res.stderr
+    res = dreach("train", str(spec_path), "--out", str(out), "--no-progress")  # taken, no --resume hint
+    assert res.returncode == 2 and "--overwrite" in res.stderr and "--resume" not in res.stderr
+    snn_weights = tmp_path / "w.npz"
+    snn_weights.write_bytes(b"not a zip")
+    res = dreach("evaluate", str(spec_path), "--weights", str(snn_weights), "--out", str(tmp_path / "e2"),
+                 "--no-progress")
+    assert res.returncode == 2 and "not a stable-baselines3 sac agent" in res.stderr
+
+
+def test_a_users_agent_zip_in_the_out_dir_is_never_replaced(tmp_path):
+    spec_path = write_spec(tmp_path / "s.yaml", sac_spec())
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "agent.zip").write_bytes(b"mine")
+    res = dreach("train", str(spec_path), "--out", str(out), "--no-progress")
+    assert res.returncode == 2 and "agent.zip" in res.stderr
+    assert (out / "agent.zip").read_bytes() == b"mine"
+
+
+@pytest.mark.slow
+def test_rl_compare_tiny_gives_one_table_for_every_controller(tmp_path):
+    data = tiny_spec(seeds=[0, 1])
+    data["comparison"] = {"dof": [1], "snn_train_targets": [1, 3],
+                          "agents": [{"kind": "sac", "budgets": [60, 120], "n_envs": 2,
+                                      "hyper": {"learning_starts": 40, "batch_size": 16, "net_arch": [8]}},
+                                     {"kind": "ppo", "budgets": [64, 128], "n_envs": 2,
+                                      "hyper": {"n_steps": 32, "batch_size": 32, "net_arch": [8]}}]}
+    spec_path = tmp_path / "c.yaml"
+    spec_path.write_text(yaml.safe_dump(data))
+    out = tmp_path / "cmp"
+    res = dreach("rl-compare", str(spec_path), "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    table = pd.read_csv(out / "comparison.csv")
+    assert table["controller"].tolist() == ["ik", "snn", "snn", "sac", "sac", "ppo", "ppo"]
+    assert table[table.controller == "sac"]["env_steps"].tolist() == [60, 120]
+    assert table[table.controller == "ppo"]["env_steps"].tolist() == [64, 128]
+    snn = pd.read_csv(out / "targets.csv")
+    assert (snn[snn.controller == "snn"]["env_steps"] > 0).all()
+    assert (out / "comparison.png").stat().st_size > 1000
+    assert "1 DoF" in res.stdout.splitlines()[-2]
+    again = dreach("rl-compare", str(spec_path), "--out", str(out))
+    assert again.returncode == 2 and "--resume" in again.stderr
+    resumed = dreach("rl-compare", str(spec_path), "--out", str(out), "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    assert "cells/" not in resumed.stderr  # every cell kept, none run again
+    pd.testing.assert_frame_equal(pd.read_csv(out / "comparison.csv"), table)
+    data["comparison"]["agents"][0]["budgets"] = [120, 60]
+    spec_path.write_text(yaml.safe_dump(data))
+    bad = dreach("rl-compare", str(spec_path), "--out", str(tmp_path / "bad"))
+    assert bad.returncode == 2 and "comparison.agents[0].budgets: budgets must be distinct" in bad.stderr
+    assert bad.stderr.count("\n") == 1
+
+
+def test_rl_vs_snn_experiment_parses():
+    from dreach.rl_compare import load_comparison
+
+    spec, comp = load_comparison(ROOT / "experiments/rl_vs_snn.yaml")
+    assert comp.dof == [1, 3, 6] and comp.snn_train_targets == [1, 3, 10]
+    for plan in comp.agents:
+        assert len(plan.budgets) >= 4 and plan.budgets[0] == 1000 and plan.budgets[-1] >= 100 * plan.budgets[0]
