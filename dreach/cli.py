@@ -13,6 +13,7 @@ import typer
 from .exceptions import DreachError, OutputError, RobotError
 
 MAX_TARGETS = 10_000_000
+MAX_SEED = 2**63 - 1
 
 app = typer.Typer(
     add_completion=False,
@@ -64,8 +65,8 @@ def gen_dataset(
     from .ik.dataset import generate_dataset, generate_spec_datasets
     from .spec import DatasetSpec, load_spec
 
-    if seed < 0:
-        raise DreachError(f"gen-dataset: --seed: must be an integer >= 0, got {seed}")
+    if not 0 <= seed <= MAX_SEED:
+        raise DreachError(f"gen-dataset: --seed: allowed 0-{MAX_SEED} (int64), got {seed}")
     if n > MAX_TARGETS:
         raise DreachError(f"gen-dataset: --n: at most {MAX_TARGETS}, got {n}")
     if goal not in (None, "pose", "position"):
@@ -119,6 +120,8 @@ def bench_ik(
     from .ik.bench import TRAC_IK_PUBLISHED, run_bench_ik
 
     _check_robot_option("bench-ik", robot, chain=False)
+    if not 0 <= seed <= MAX_SEED:
+        raise DreachError(f"bench-ik: --seed: allowed 0-{MAX_SEED} (int64), got {seed}")
     if not 1 <= n <= MAX_TARGETS:
         raise DreachError(f"bench-ik: --n: allowed 1-{MAX_TARGETS}, got {n}")
     if not 0.0 < timeout_ms <= 60000.0:
@@ -329,6 +332,10 @@ def run(
     if spec_obj.sweep is not None:
         from .sweep import run_sweep
 
+        for flag, given in (("--realtime", realtime), ("--gui", gui)):
+            if given:
+                raise DreachError(f"run: {flag}: not for a sweep ({spec}: sweep:), whose tasks run "
+                                  f"unpaced and headless; drop {flag} or run one cell's spec")
         _finish(run_sweep(spec_obj, _out_dir(spec_obj, out), show_progress=progress, **opts))
         return
     _finish(experiment.run(spec_obj, _out_dir(spec_obj, out), show_progress=progress,
@@ -462,8 +469,7 @@ def main() -> None:
         _check_empty_paths(sys.argv[1:])
         with input_guard():
             code = app(standalone_mode=False, prog_name="dreach")
-        if isinstance(code, int) and code:
-            sys.exit(code)
+        sys.exit(code if isinstance(code, int) else 0)  # as click's standalone mode does
     except cx.NoArgsIsHelpError as exc:
         typer.echo(exc.ctx.get_help() if exc.ctx is not None else "", err=False)
         sys.exit(0)

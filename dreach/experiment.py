@@ -282,11 +282,12 @@ class Journal:
                                 else rows)
                 path = self.out.path(self.name(stage, int(seed), kind))
                 path.parent.mkdir(exist_ok=True)
-                with open(path, "a", newline="") as fh:
-                    fh.write(text)
+                data = text.encode("utf-8")
+                self.out.will_append(self.name(stage, int(seed), kind), data)  # digest first
+                with open(path, "ab") as fh:
+                    fh.write(data)
                     fh.flush()
                     os.fsync(fh.fileno())
-                self.out.record(self.name(stage, int(seed), kind))  # its bytes are dreach's
 
     def sizes(self) -> dict[str, int]:
         """Byte size of every journal file (what a checkpoint records)."""

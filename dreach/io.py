@@ -593,20 +593,39 @@ class OutputDir:
         self.save_manifest()
 
     def record(self, name: str) -> None:
-        """Put the current size and sha256 of output ``name`` (a file dreach appended to in
-        place, such as a journal) into the manifest."""
+        """Put the current size and sha256 of output ``name`` (a file dreach changes in place,
+        such as a journal cut back to a checkpoint) into the manifest."""
+        hasher, size = self._running_hash(name)
+        self.manifest["digests"][name] = [{"bytes": size, "sha256": hasher.copy().hexdigest()}]
+        self.save_manifest()
+
+    def will_append(self, name: str, data: bytes) -> None:
+        """Before ``data`` is appended to output ``name``: the size and sha256 the file will have
+        go into the manifest, beside the ones it has (a kill before the append leaves a file
+        still provably dreach's)."""
+        hasher, size = self._running_hash(name)
+        now = {"bytes": size, "sha256": hasher.copy().hexdigest()}
+        hasher.update(data)
+        self._hashers[name] = (hasher, size + len(data))
+        self.manifest["digests"][name] = [{"bytes": size + len(data),
+                                           "sha256": hasher.copy().hexdigest()}, now]
+        self.save_manifest()
+
+    def _running_hash(self, name: str) -> tuple[Any, int]:
+        """The sha256 object and size of output ``name`` as it is on disk (hashing only what was
+        added since the last call, when the file only grew)."""
         p = self.root / name
-        size = p.stat().st_size
+        size = p.stat().st_size if p.exists() else 0
         hasher, done = self._hashers.get(name, (None, 0))
         if hasher is None or done > size:
             hasher, done = hashlib.sha256(), 0
-        with open(p, "rb") as handle:
-            handle.seek(done)
-            for block in iter(lambda: handle.read(1 << 20), b""):
-                hasher.update(block)
+        if size > done:
+            with open(p, "rb") as handle:
+                handle.seek(done)
+                for block in iter(lambda: handle.read(1 << 20), b""):
+                    hasher.update(block)
         self._hashers[name] = (hasher, size)
-        self.manifest["digests"][name] = [{"bytes": size, "sha256": hasher.copy().hexdigest()}]
-        self.save_manifest()
+        return hasher, size
 
     def forget(self, name: str) -> None:
         """Drop the running digest of an appended file (it was cut back or rewritten)."""

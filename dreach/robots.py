@@ -21,6 +21,7 @@ Every problem is a one-line :class:`~dreach.exceptions.RobotError` naming the fi
 from __future__ import annotations
 
 import atexit
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -37,6 +38,7 @@ import numpy as np
 
 from .exceptions import RobotError
 from .geometry import xyz_rpy_to_matrix
+from .io import glob_escape
 
 CHAIN_MAX_DOF = 4096
 CHAIN_LINK_M = 0.1
@@ -195,6 +197,7 @@ def write_generated(path: Path, text: str) -> Path:
     path = Path(path)
     try:
         if path.read_text() == text:
+            os.utime(path)  # in use: not a stale copy (see _prune_copies)
             return path
     except (OSError, UnicodeDecodeError):
         pass
@@ -246,11 +249,17 @@ def _resolve_package(uri: str, urdf: Path, dirs: list[Path]) -> str:
                      "folders and example-robot-data)")
 
 
+MAX_URDF_BYTES = 64_000_000
+
+
 def _parse(path: Path) -> ET.Element:
+    import io
+
+    from .io import read_input
+
+    raw = read_input(path, "URDF", MAX_URDF_BYTES, RobotError)  # a regular file, bounded
     try:
-        root = ET.parse(path).getroot()
-    except FileNotFoundError:
-        raise RobotError(f"{path}: URDF file not found") from None
+        root = ET.parse(io.BytesIO(raw)).getroot()
     except (ET.ParseError, OSError) as exc:
         raise RobotError(f"{path}: not a loadable URDF ({str(exc).splitlines()[0]})") from None
     if root.tag != "robot":
@@ -460,8 +469,28 @@ def _write_resolved(path: Path, root: ET.Element, continuous: set[str], limits_d
             lim.set("lower", repr(float(np.deg2rad(lo))))
             lim.set("upper", repr(float(np.deg2rad(hi))))
     text = ET.tostring(root, encoding="unicode")
-    out = _tmp_dir() / f"{path.stem}-{_key(str(path.resolve()), text)}.urdf"
-    return write_generated(out, '<?xml version="1.0"?>\n' + text)
+    source = _key(str(path.resolve()))
+    out = _tmp_dir() / f"{path.stem}-{source}-{_key(text)}.urdf"
+    written = write_generated(out, '<?xml version="1.0"?>\n' + text)
+    _prune_copies(_tmp_dir(), f"{glob_escape(path.stem)}-{source}-*.urdf", keep=written)
+    return written
+
+
+STALE_COPY_S = 3600.0  # a copy of an edited URDF no process has touched for this long
+
+
+def _prune_copies(folder: Path, pattern: str, keep: Path) -> None:
+    """Remove the older copies of one URDF (its earlier edits) not used for STALE_COPY_S, so
+    generated files do not pile up under the temporary directory (a running process reads its
+    copy when it starts; an hour later, none is being read)."""
+    import time
+
+    now = time.time()
+    for old in folder.glob(pattern):
+        if old != keep:
+            with contextlib.suppress(OSError):
+                if now - old.stat().st_mtime > STALE_COPY_S:
+                    old.unlink()
 
 
 # ------------------------------------------------------------------------------------- chain

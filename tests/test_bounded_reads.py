@@ -7,6 +7,7 @@ import hashlib
 import json
 import os
 import shutil
+from pathlib import Path
 
 import pytest
 from test_overwrite_safety import cli_lines, refused
@@ -196,3 +197,53 @@ def test_an_output_dir_never_writes_over_a_datasets_sidecar(tmp_path, capsys):
                              "--overwrite")
     assert code == 2 and len(err) == 1, err
     assert csv.with_suffix(".json").read_bytes() == side
+
+
+# ----------------------------------------------------------------------------- robots, sweeps, benches
+def test_a_fifo_as_urdf_is_one_line(tmp_path):
+    from dreach.exceptions import RobotError
+    from dreach.robots import load_urdf_robot
+
+    with pytest.raises(RobotError, match="is a FIFO"):
+        load_urdf_robot(fifo(tmp_path / "arm.urdf"), "tool")
+
+
+def test_copies_of_an_edited_urdf_do_not_pile_up(tmp_path):
+    import importlib
+
+    robots = importlib.import_module("dreach.robots")
+    chain = robots.chain_robot(2)
+    text = Path(chain.urdf_path).read_text()
+    mine = tmp_path / "arm.urdf"
+    made = []
+    for edit in range(3):  # three edits of the same file
+        mine.write_text(text.replace('name="chain2"', f'name="chain2e{edit}"', 1))
+        made.append(Path(robots.load_urdf_robot(mine, chain.tool_link).urdf_path))
+        os.utime(made[-1], (1, 1))  # as if last used long ago
+    assert len(set(made)) == 3
+    assert [p for p in made if p.exists()] == [made[-1]]
+
+
+def test_a_damaged_bench_json_for_replot_is_one_line(tmp_path, capsys):
+    bench = tmp_path / "bench.json"
+    bench.write_text('{"rows": ' + "[" * 10_000 + "]" * 10_000 + ', "summary": {}}')
+    refused(capsys, "bench-realtime", "--replot", str(bench), "--out", str(tmp_path / "o"),
+            match="nested deeper")
+
+
+@pytest.mark.parametrize("args", [("gen-dataset", "--robot", "chain", "--dof", "2", "--seed",
+                                   str(2**64), "--out", "x.csv"),
+                                  ("bench-ik", "--seed", str(2**63)),
+                                  ("bench-realtime", "--seed", str(2**63), "--dof", "1",
+                                   "--backend", "numba", "--threads", "1")])
+def test_a_seed_beyond_int64_on_the_command_line_is_one_line(tmp_path, capsys, monkeypatch, args):
+    monkeypatch.chdir(tmp_path)
+    refused(capsys, *args, match="--seed: allowed 0-9223372036854775807")
+    assert not list(tmp_path.iterdir())
+
+
+def test_run_sweep_refuses_realtime(tmp_path, capsys):
+    spec = write_spec(tmp_path / "s.yaml", tiny_spec([5], sweep={"dof": [1], "train_targets": [1]}))
+    refused(capsys, "run", str(spec), "--realtime", "--out", str(tmp_path / "o"), "--no-progress",
+            match="--realtime: not for a sweep")
+    assert not (tmp_path / "o").exists()

@@ -65,6 +65,8 @@ class BenchConfig:
                               f"{self.cycles} and {self.warmup}")
         if not self.max_cycle_s > 0 or not self.max_build_s > 0:
             raise DreachError("bench-realtime: --max-cycle-s and --max-build-s must be > 0")
+        if not 0 <= self.seed <= 2**63 - 1:
+            raise DreachError(f"bench-realtime: --seed: allowed 0-{2**63 - 1} (int64), got {self.seed}")
         return self
 
     def as_dict(self) -> dict:

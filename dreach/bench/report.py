@@ -369,21 +369,23 @@ def claim_out_dir(out_dir: Path, config, overwrite: bool = False):
                            resumable=False)
 
 
+MAX_BENCH_JSON_BYTES = 64_000_000
+
+
 def load_result(path: Path) -> dict:
     """An earlier run's ``bench.json`` as ``{rows, summary}`` in today's row schema, the summary
     recomputed from its rows (for ``--replot``). Columns an older file lacks are derived from its
     rows where they can be (sizes, work per joint-cycle); the CPU cycles only where the file
     recorded the clock. Raises DreachError naming the file on anything else."""
-    import json
-
     from ..exceptions import DreachError
+    from ..io import read_json
     from ..spec import NetworkSpec
     from .rows import empty_row, fill_limits, fill_sizes
     from .summary import summarize
 
     path = Path(path)
+    data = read_json(path, "--replot bench.json", MAX_BENCH_JSON_BYTES, DreachError)
     try:
-        data = json.loads(path.read_text())
         old_rows, old_summary = data["rows"], data["summary"]
         if not isinstance(old_rows, list) or not old_rows or not isinstance(old_summary, dict):
             raise TypeError

@@ -9,11 +9,11 @@ again; a grain change (``seeds_per_task``) keeps every finished seed.
 
 from __future__ import annotations
 
-import json
-
-from ..io import OutputDir, read_npz, write_json_atomic, write_npz_atomic
+from ..exceptions import OutputError
+from ..io import OutputDir, read_json, read_npz, write_json_atomic, write_npz_atomic
 
 STORE_DIR = ".tasks"
+MAX_TASK_BYTES = 256_000_000
 
 
 def unit_name(kind: str, dof: int, k: int | None, seed: int) -> str:
@@ -32,9 +32,11 @@ class TaskStore:
         """The stored result, or None if absent, damaged or written under another key."""
         name = unit_name(kind, dof, k, seed)
         path = self.owned.root / f"{name}.json"
-        try:
-            data = json.loads(path.read_text())
-        except (OSError, ValueError, UnicodeDecodeError):
+        if not path.exists():
+            return None
+        try:  # a regular file, bounded, nested as dreach writes it; else not a result
+            data = read_json(path, "sweep task", MAX_TASK_BYTES, OutputError, note=False)
+        except OutputError:
             return None
         if not isinstance(data, dict) or data.get("key") != self.key or not isinstance(data.get("rows"), dict):
             return None
@@ -49,6 +51,8 @@ class TaskStore:
              info: dict, state: dict | None) -> None:
         """Write one seed's result (its state first: the JSON is what makes it count)."""
         name = unit_name(kind, dof, k, seed)
+        # replace: a damaged store file counts as missing and is written again (it is dreach's)
         if state is not None:
-            write_npz_atomic(self.owned.path(f"{name}.npz"), state)
-        write_json_atomic(self.owned.path(f"{name}.json"), {"key": self.key, "rows": rows, **info})
+            write_npz_atomic(self.owned.path(f"{name}.npz", replace=True), state)
+        write_json_atomic(self.owned.path(f"{name}.json", replace=True),
+                          {"key": self.key, "rows": rows, **info})
