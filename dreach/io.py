@@ -584,10 +584,12 @@ class OutputDir:
         target = self.root / name
         known = self.manifest["digests"].get(name)
         if known is not None and (target.exists() or target.is_symlink()) \
-                and not self._is_ours(name):
+                and not self._is_ours(name, quick=True):
             raise OutputError(f"{target}: changed since dreach wrote it; dreach does not replace "
                               "it (move it away, or give another --out)")
-        entry = {"bytes": tmp.stat().st_size, "sha256": sha256_file(tmp)}
+        st = tmp.stat()  # the rename keeps its inode and mtime: what quick checks compare
+        entry = {"bytes": st.st_size, "sha256": sha256_file(tmp), "mtime_ns": st.st_mtime_ns,
+                 "inode": st.st_ino}
         self.manifest["digests"][name] = ([entry] + [d for d in (known or []) if d != entry])[
             :DIGESTS_KEPT]
         self.save_manifest()
@@ -631,8 +633,10 @@ class OutputDir:
         """Drop the running digest of an appended file (it was cut back or rewritten)."""
         self._hashers.pop(name, None)
 
-    def _is_ours(self, name: str) -> bool:
-        """Whether output ``name`` is a regular file holding bytes dreach recorded writing."""
+    def _is_ours(self, name: str, quick: bool = False) -> bool:
+        """Whether output ``name`` is a regular file holding bytes dreach recorded writing (with
+        ``quick``, the very file dreach renamed there, untouched since, is taken without hashing:
+        what a run replacing its own checkpoint checks)."""
         import stat
 
         p = self.root / name
@@ -643,6 +647,9 @@ class OutputDir:
         if not stat.S_ISREG(st.st_mode) or not p.parent.resolve().is_relative_to(self.root.resolve()):
             return False
         known = self.manifest["digests"].get(name) or []
+        if quick and any(d.get("inode") == st.st_ino and d.get("mtime_ns") == st.st_mtime_ns
+                         and d["bytes"] == st.st_size for d in known):
+            return True
         sizes = {d["bytes"] for d in known}
         return st.st_size in sizes and sha256_file(p) in {d["sha256"] for d in known
                                                           if d["bytes"] == st.st_size}

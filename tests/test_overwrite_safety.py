@@ -203,3 +203,31 @@ def test_overwrite_never_removes_a_byte_dreach_did_not_write(tmp_path_factory, w
         for name, content in dreach_bytes.items():
             p = root / name
             assert not (p.is_file() and not p.is_symlink() and p.read_bytes() == content), name
+
+
+def test_a_run_never_replaces_its_own_output_once_the_user_edited_it(tmp_path):
+    owned = OutputDir.claim(tmp_path / "o", "run", "sha")
+    target = owned.path("targets.csv")
+    write_text_atomic(target, "first\n")
+    write_text_atomic(target, "second\n")  # dreach replacing its own file: fine
+    os.utime(target, ns=(1, 1))  # touched, same bytes: still dreach's (hashed, not trusted)
+    write_text_atomic(target, "third\n")
+    target.write_text("the user's edit\n")
+    with pytest.raises(OutputError, match="changed since dreach wrote it"):
+        write_text_atomic(target, "fourth\n")
+    owned.release()
+    assert target.read_text() == "the user's edit\n"
+    assert not [p for p in target.parent.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_appended_files_stay_provably_dreachs(tmp_path):
+    owned = OutputDir.claim(tmp_path / "o", "run", "sha")
+    journal = owned.path("j.csv")
+    for chunk in (b"a,b\n", b"1,2\n", b"3,4\n"):
+        owned.will_append("j.csv", chunk)
+        with open(journal, "ab") as fh:
+            fh.write(chunk)
+    owned.will_append("j.csv", b"5,6\n")  # killed before this append reached the file
+    owned.release()
+    OutputDir.claim(tmp_path / "o", "run", "sha2", overwrite=True).release()
+    assert not journal.exists()
