@@ -37,10 +37,10 @@ AGENT_FILE = "agent.zip"
 DEFAULTS: dict[str, dict] = {
     "sac": {"n_envs": 4, "hyper": {"learning_rate": 1e-3, "buffer_size": 200_000, "learning_starts": 1000,
                                    "batch_size": 256, "tau": 0.005, "gamma": 0.98, "train_freq": 1,
-                                   "gradient_steps": 1, "ent_coef": "auto", "net_arch": [64, 64]}},
+                                   "gradient_steps": 4, "ent_coef": "auto", "net_arch": [64, 64]}},
     "td3": {"n_envs": 4, "hyper": {"learning_rate": 1e-3, "buffer_size": 200_000, "learning_starts": 1000,
                                    "batch_size": 256, "tau": 0.005, "gamma": 0.98, "train_freq": 1,
-                                   "gradient_steps": 1, "action_noise_std": 0.1, "net_arch": [64, 64]}},
+                                   "gradient_steps": 4, "action_noise_std": 0.1, "net_arch": [64, 64]}},
     "ppo": {"n_envs": 8, "hyper": {"learning_rate": 3e-4, "n_steps": 256, "batch_size": 256, "n_epochs": 10,
                                    "gamma": 0.98, "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0,
                                    "vf_coef": 0.5, "max_grad_norm": 0.5, "log_std_init": -1.0,
