@@ -450,6 +450,18 @@ def _check_empty_paths(args: list[str]) -> None:
             raise DreachError(f"{name}: an empty path; give a file or directory name")
 
 
+MAX_LINE_CHARS = 1000  # an error line never echoes megabytes of what it was given
+
+
+def _one_line(text: str) -> str:
+    """``text`` on one line, cut to MAX_LINE_CHARS (its start and end kept)."""
+    line = " ".join(text.splitlines())
+    if len(line) <= MAX_LINE_CHARS:
+        return line
+    half = MAX_LINE_CHARS // 2 - 10
+    return f"{line[:half]} [...{len(line) - 2 * half} characters cut...] {line[-half:]}"
+
+
 def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
     """A warning as one line on stderr (no source line, no file path of dreach's code)."""
     text = " ".join(str(message).split())
@@ -485,7 +497,7 @@ def main() -> None:
         typer.echo("interrupted by SIGINT: no file is left half-written", err=True)
         sys.exit(130)
     except DreachError as exc:
-        typer.echo("error: " + " ".join(str(exc).splitlines()), err=True)  # one line, always
+        typer.echo("error: " + _one_line(str(exc)), err=True)  # one line, always
         sys.exit(2)
     except OSError as exc:  # a full disk, a path taken by a directory, no permission
         where = exc.filename or "output"

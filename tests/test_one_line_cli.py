@@ -56,3 +56,8 @@ def test_a_warning_is_one_line_without_source(capsys):
         warnings.warn("overflow encountered\nin multiply", RuntimeWarning, stacklevel=1)
     err = capsys.readouterr().err
     assert err == "warning: RuntimeWarning: overflow encountered in multiply\n"
+
+
+def test_an_error_never_echoes_megabytes(capsys):
+    line = refused(capsys, "bench-ik", "--robot", "x" * 1_000_000, match="--robot")
+    assert len(line) < 1100 and "characters cut" in line
