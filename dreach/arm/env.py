@@ -8,8 +8,6 @@ arms: their URDF's).
 
 from __future__ import annotations
 
-import contextlib
-import functools
 import os
 import sys
 from pathlib import Path
@@ -17,32 +15,23 @@ from pathlib import Path
 import numpy as np
 
 from ..exceptions import RobotError
-from ..robots import Robot, _tmp_dir, builtin_robot, chain_robot, describe, write_generated
+from ..robots import Robot, builtin_robot, chain_robot, describe
 from ..spec import RobotSpec
 from .chain import chain_fk
+from .quiet import quiet_fds
+from .scene import (
+    add_target_marker,
+    chain_visual_urdf_path,
+    gui_camera,
+    place_target_marker,
+    target_radius_m,
+    view_reach_m,
+)
 
 TOOL_FRAME = "tool0"  # the UR5's and the chain's tool link
 DYNAMIC_TIMESTEP_S = 1.0 / 240.0
 PYBULLET_MAX_LINK_INDEX = 126  # getLinkState fails beyond this link index (measured)
 CHAIN_DYNAMIC_MAX_DOF = 7  # pybullet position control of longer chains diverges (measured)
-
-
-@contextlib.contextmanager
-def _quiet_fds():
-    """Silence C-level stdout/stderr (pybullet prints its build time, argv and URDF warnings)."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        os.dup2(devnull, 2)
-        yield
-    finally:
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        for fd in (*saved, devnull):
-            os.close(fd)
 
 
 def ur5_urdf_path() -> Path:
@@ -53,15 +42,6 @@ def ur5_urdf_path() -> Path:
 def chain_urdf_path(n: int) -> Path:
     """The generated chain's URDF (written once per process and size)."""
     return chain_robot(n).urdf_path
-
-
-@functools.lru_cache(maxsize=8)
-def chain_visual_urdf_path(n: int) -> Path:
-    """The chain's URDF with a cylinder per link (for the GUI and ``dreach render``)."""
-    from .scene import chain_visual_urdf_text
-
-    chain_urdf_path(n)  # the same range check
-    return write_generated(_tmp_dir() / f"chain{n}_visual.urdf", chain_visual_urdf_text(n))
 
 
 def robot_limits_deg(kind: str, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
@@ -166,7 +146,7 @@ class Arm:
                              "under a virtual one: xvfb-run -a dreach run SPEC --gui")
         if self.robot.gui and sys.platform.startswith("linux"):
             _check_display(os.environ["DISPLAY"])
-        with _quiet_fds():
+        with quiet_fds():
             import pybullet as p
             from pybullet_utils import bullet_client
 
@@ -185,7 +165,6 @@ class Arm:
                 self._client = None
                 raise RobotError(f"{self.description.source}: pybullet cannot load the URDF") from None
             if self.robot.gui:  # the 3D view only (no side panels), looking at the whole arm
-                from .scene import gui_camera
 
                 c.configureDebugVisualizer(p.COV_ENABLE_GUI, 0)
                 c.resetDebugVisualizerCamera(*gui_camera(self.description))
@@ -308,7 +287,6 @@ class Arm:
         without the GUI."""
         if not self.robot.gui or self._client is None:
             return
-        from .scene import add_target_marker, place_target_marker, target_radius_m, view_reach_m
 
         if self._marker is None:
             reach = view_reach_m(self.description)

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..robots import Robot, _tmp_dir, builtin_robot, chain_robot, write_generated
 from .chain import CHAIN_LINK_M, chain_axes, chain_urdf_text
+from .quiet import import_pybullet, quiet_fds
 
 TARGET_RGBA = (0.90, 0.08, 0.08, 1.0)
 AXIS_RGBA = ((1.0, 0.55, 0.0, 1.0), (0.1, 0.75, 0.1, 1.0), (0.1, 0.3, 1.0, 1.0))
@@ -85,14 +86,19 @@ def stl_to_obj(src: Path, dst: Path) -> None:
 def ur5_render_urdf_path() -> Path:
     """The UR5 URDF with its collision meshes (about 5k triangles, as OBJ with normals) as visuals:
     TinyRenderer draws it about 4x faster than the detailed visual meshes (6.5 MB of COLLADA)."""
-    from .env import ur5_urdf_path
-
-    text = ur5_urdf_path().read_text()
+    text = builtin_robot("ur5").urdf_path.read_text()
     for stl in sorted(set(re.findall(r'filename="([^"]+/collision/\w+\.stl)"', text))):
         obj = _tmp_dir() / f"ur5_{Path(stl).stem}.obj"
         stl_to_obj(Path(stl), obj)
         text = text.replace(stl.replace("/collision/", "/visual/").replace(".stl", ".dae"), str(obj))
     return write_generated(_tmp_dir() / "ur5_robot_render.urdf", text)
+
+
+@functools.lru_cache(maxsize=8)
+def chain_visual_urdf_path(n: int) -> Path:
+    """The chain's URDF with a cylinder per link (for the GUI and ``dreach render``)."""
+    chain_robot(n)  # the same range check as the chain itself
+    return write_generated(_tmp_dir() / f"chain{n}_visual.urdf", chain_visual_urdf_text(n))
 
 
 def chain_link_positions(q_deg: np.ndarray) -> np.ndarray:
@@ -119,11 +125,7 @@ def p_tiny() -> int:
 
 def _pybullet():
     """The pybullet module, imported without its banner on stdout."""
-    from .env import _quiet_fds
-
-    with _quiet_fds():
-        import pybullet
-    return pybullet
+    return import_pybullet()
 
 
 # ------------------------------------------------------------------------------ target marker
@@ -252,7 +254,6 @@ class Scene:
     def __init__(self, robot: Robot | str, n_joints: int | None = None,
                  marker_radius_m: float | None = None, renderer: str = "tiny") -> None:
         from ..exceptions import DreachError
-        from .env import _quiet_fds, chain_visual_urdf_path
 
         if isinstance(robot, str):
             robot = chain_robot(int(n_joints)) if robot == "chain" else builtin_robot(robot)
@@ -260,7 +261,7 @@ class Scene:
         ur5 = robot.name == "ur5" and not robot.is_chain
         self.kind = "chain" if robot.is_chain else ("ur5" if ur5 else robot.name)
         self.n_joints = robot.n_joints
-        with _quiet_fds():
+        with quiet_fds():
             import pkgutil
 
             import pybullet as p
@@ -317,9 +318,7 @@ class Scene:
     def render(self, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
         """The image (H, W, 3) uint8 on a plain background and its segmentation (H, W) (body id
         per pixel, -1 for background)."""
-        from .env import _quiet_fds
-
-        quiet = _quiet_fds() if self._renderer != p_tiny() else contextlib.nullcontext()
+        quiet = quiet_fds() if self._renderer != p_tiny() else contextlib.nullcontext()
         with quiet:  # the EGL plugin prints its driver's name on stdout
             _, _, rgba, _, seg = self.client.getCameraImage(
                 camera.width, camera.height, list(camera.view), list(camera.proj),
@@ -331,9 +330,7 @@ class Scene:
 
     def close(self) -> None:
         """Disconnect the client."""
-        from .env import _quiet_fds
-
         if self.client is not None:
-            with _quiet_fds():
+            with quiet_fds():
                 self.client.disconnect()
             self.client = None
