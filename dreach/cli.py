@@ -284,7 +284,8 @@ def train(
 @app.command()
 def evaluate(
     spec: Path = typer.Argument(..., help="experiment spec (YAML)"),
-    weights: Path = typer.Option(..., help="weights checkpoint (weights.npz from train; agent.zip for an RL controller; read only)"),
+    weights: Path = typer.Option(..., help="weights checkpoint (weights.npz from train; agent.zip "
+                                 "for an RL controller; read only)"),
     out: Path | None = typer.Option(None, help="output directory (default: spec output.dir)"),
     learning: str | None = typer.Option(None, help="frozen (default) or online"),
     progress: bool = typer.Option(True, help="show a progress bar"),

@@ -21,6 +21,8 @@ when the target is reached (held ``metrics.hold_steps`` cycles) and is truncated
 
 from __future__ import annotations
 
+import tempfile
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -28,7 +30,9 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+from .api import load_spec
 from .exceptions import DreachError
+from .experiment import load_targets, make_arms
 from .ik.targets import TargetSet
 from .loop import ActionController, Phase, ReachLoop
 from .metrics import ee_errors, mean_over_joints, sigma_over_joints
@@ -46,8 +50,6 @@ def split_observation(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _spec_of(spec) -> ExperimentSpec:
-    from .api import load_spec
-
     return spec if isinstance(spec, ExperimentSpec) else load_spec(spec)
 
 
@@ -57,8 +59,6 @@ class _ReachCore:
 
     def __init__(self, spec, n: int, split: str, reward: str, robot: str | None, dof: int | None,
                  targets: TargetSet | None) -> None:
-        from .experiment import load_targets, make_arms
-
         spec = _spec_of(spec if spec is not None else {})
         if robot is not None or dof is not None:
             spec = _with_robot(spec, robot, dof)
@@ -152,8 +152,6 @@ class _ReachCore:
 
 def _with_robot(spec: ExperimentSpec, robot: str | None, dof: int | None) -> ExperimentSpec:
     """The spec with another built-in robot (and its committed datasets, if any) or DoF."""
-    from .api import load_spec
-
     data = spec.model_dump(mode="json")
     if robot is not None:
         data["robot"] = {"kind": "ur5"} if robot == "ur5" else (
@@ -170,9 +168,6 @@ def _with_robot(spec: ExperimentSpec, robot: str | None, dof: int | None) -> Exp
 def _default_datasets(robot: str) -> dict:
     """The committed datasets of a built-in robot when there are any, else paths under the temp
     dir that ``make_datasets`` fills (generated once, the same for the same robot)."""
-    import tempfile
-    from pathlib import Path
-
     root = Path(__file__).resolve().parent.parent / "data"
     out = {}
     for split, seed in (("train", 1), ("test", 2)):
@@ -245,7 +240,7 @@ class ReachEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        from .arm.scene import Camera, Scene
+        from .arm.scene import Camera, Scene  # the renderer only where a frame is asked for
         from .robots import describe
 
         if self._scene is None:

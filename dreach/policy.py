@@ -18,7 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .batch import RunNetworks, split_state
 from .exceptions import DreachError, WeightsError
+from .experiment import load_weight_arrays
+from .io import read_npz
+from .snn.network import LOOP_RULE_FIELDS
 from .spec import NetworkSpec
 
 __all__ = ["SNNPolicy", "Weights", "load_weights"]
@@ -36,8 +40,6 @@ class Weights:
         except (KeyError, ValueError, TypeError):
             raise WeightsError(f"{source}: not a dreach weights file (no spec, shape and seeds "
                                "arrays)") from None
-        from .snn.network import LOOP_RULE_FIELDS
-
         try:
             self.network = NetworkSpec.model_validate(
                 {k: v for k, v in fields.items() if k not in LOOP_RULE_FIELDS})
@@ -49,8 +51,6 @@ class Weights:
 
     def run(self, index: int = 0) -> dict[str, np.ndarray]:
         """The arrays of run ``index`` alone (a one-run checkpoint)."""
-        from .batch import split_state
-
         if not 0 <= index < self.n_runs:
             raise DreachError(f"run: {index} is not a run of {self.source}; allowed: "
                               f"0-{self.n_runs - 1}")
@@ -62,8 +62,6 @@ class Weights:
 
 def load_weights(path: str | Path) -> Weights:
     """Read a ``weights.npz`` (read only); WeightsError naming the file if it is not one."""
-    from .io import read_npz
-
     return Weights(read_npz(Path(path), "weights checkpoint"), str(path))
 
 
@@ -104,9 +102,6 @@ class SNNPolicy:
         return cls(spec.network, spec.robot.dof, seed=seed, learning=learning)
 
     def _build(self, weights: dict | None) -> None:
-        from .batch import RunNetworks
-        from .experiment import load_weight_arrays
-
         self.networks = RunNetworks(self.network, 1, self.n_joints, [self._seed])
         if weights is not None:
             load_weight_arrays(self.networks, weights, "weights")

@@ -14,12 +14,15 @@ import time
 
 import numpy as np
 
+from ..api import load_spec
 from ..envs import ReachEnv, ReachVectorEnv, split_observation
+from ..experiment import load_targets, make_arms, make_networks
+from ..loop import Phase, ReachLoop, SNNController, closed_loop
+from ..policy import SNNPolicy
+from ..results import StepLog
 
 
 def _spec(dof: int):
-    from ..api import load_spec
-
     return load_spec({"robot": {"kind": "ur5", "dof": dof}, "network": {"preset": "dreach"},
                       "metrics": {"timeout_steps": 1_000_000, "hold_steps": 1_000_000}})
 
@@ -27,11 +30,6 @@ def _spec(dof: int):
 def env_vs_loop(dof: int = 6, cycles: int = 200, repeats: int = 3) -> dict:
     """Seconds per cycle: the env with the SNN policy, and the loop's own SNN cycle (best of
     ``repeats``; targets never end within ``cycles``)."""
-    from ..experiment import load_targets, make_arms, make_networks
-    from ..loop import Phase, ReachLoop, SNNController, closed_loop
-    from ..policy import SNNPolicy
-    from ..results import StepLog
-
     spec = _spec(dof)
     env_s, loop_s = [], []
     for _ in range(repeats):
@@ -69,8 +67,6 @@ def _ik_actions(obs: np.ndarray, limit: np.ndarray) -> np.ndarray:
 def vector_speedup(n: int = 64, dof: int = 6, steps: int = 300, repeats: int = 3) -> dict:
     """Env steps per second (one step of one arm = one env step): ``n`` arms in one vector env
     against one env, IK policy, best of ``repeats``."""
-    from ..api import load_spec
-
     # the paper's reach rules: episodes end (reached, held 100 cycles) and reset meanwhile
     spec = load_spec({"robot": {"kind": "ur5", "dof": dof}})
     one_rate, vec_rate = [], []

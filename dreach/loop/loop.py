@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..arm.env import command_arms
+from ..exceptions import DreachError
 from ..ik.targets import TargetSet
 from ..io import Interrupted
 from ..metrics import (
@@ -27,8 +28,9 @@ from ..metrics import (
 from ..results import PATHWAY_COLUMNS, StepLog
 from ..reward import compute_reward
 from ..spec import LoopSpec, MetricsSpec
+from .controllers import IKController, SNNController
 from .pacing import Pacer
-from .schedule import LoopState, Phase, Schedule
+from .schedule import LoopState, Phase, Schedule, eval_phase, train_phases
 
 
 def target_row(controller: str, seed: int, phase: Phase, target_id: int, dof: int, reached: bool,
@@ -87,10 +89,8 @@ class ReachLoop:
         on ``train``. Call :meth:`reset`, then :meth:`step` until :attr:`finished`;
         :meth:`close` frees the arms.
         """
-        from ..exceptions import DreachError
+        # experiment builds on this module: its builders are imported where they are used
         from ..experiment import load_targets, load_weight_arrays, load_weights, make_arms, make_networks
-        from .controllers import IKController, SNNController
-        from .schedule import eval_phase, train_phases
 
         if split not in ("train", "test"):
             raise DreachError(f"split: {split!r}; allowed: train, test")
