@@ -537,9 +537,9 @@ class OutputDir:
             return None
         data = read_json(path, "manifest", MAX_MANIFEST_BYTES, OutputError, note=False)
         if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
-            raise OutputError(f"{path}: not a dreach manifest (no format: {MANIFEST_FORMAT}), "
-                              "another program's; dreach leaves this directory alone: give another "
-                              "--out")
+            raise OutputError(f"{path}: not a dreach manifest (no format: {MANIFEST_FORMAT}): "
+                              "another program's (or a dreach's from before manifests were "
+                              "tagged); dreach leaves this directory alone: give another --out")
         files = data.get("files")
         if not isinstance(files, list) or not all(
                 isinstance(f, str) and f and "\x00" not in f and not Path(f).is_absolute()
