@@ -247,3 +247,44 @@ def test_run_sweep_refuses_realtime(tmp_path, capsys):
     refused(capsys, "run", str(spec), "--realtime", "--out", str(tmp_path / "o"), "--no-progress",
             match="--realtime: not for a sweep")
     assert not (tmp_path / "o").exists()
+
+
+def test_a_deeply_nested_sweep_task_file_counts_as_missing(tmp_path):
+    from dreach.io import OutputDir
+    from dreach.sweep.store import TaskStore, unit_name
+
+    owned = OutputDir.claim(tmp_path / "o", "run (sweep)", "sha")
+    store = TaskStore(owned, {"spec_sha256": "sha"})
+    task = tmp_path / "o" / f"{unit_name('snn', 1, 1, 5)}.json"
+    task.parent.mkdir(parents=True)
+    task.write_text("[" * 200_000 + "]" * 200_000)
+    assert store.load("snn", 1, 1, 5, need_state=False) is None
+    store.save("snn", 1, 1, 5, {"targets": ""}, {"worker": "w", "wall_s": 0.0}, None)
+    assert store.load("snn", 1, 1, 5, need_state=False)["rows"] == {"targets": ""}
+    owned.release()
+
+
+def test_bench_png_gets_the_mode_of_open_and_an_encoder_error_keeps_the_old_one(tmp_path,
+                                                                                  monkeypatch):
+    import matplotlib.figure
+
+    from dreach.bench.report import plot_rtf
+
+    rows = [{"backend": "numba", "threads": 1, "loop": "snn", "preset": "paper", "dof": d,
+             "status": "ok", "rtf": 10.0 / d} for d in (1, 2, 4)]
+    png = tmp_path / "bench.png"
+    old = os.umask(0o022)
+    try:
+        plot_rtf(rows, png)
+    finally:
+        os.umask(old)
+    assert png.stat().st_mode & 0o777 == 0o644
+    before = png.read_bytes()
+
+    def broken(self, *a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", broken)
+    with pytest.raises(OutputError, match="No space left"):
+        plot_rtf(rows, png)
+    assert png.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["bench.png"]
