@@ -30,3 +30,16 @@ def test_api_doc_examples_run(capsys):
         os.chdir(cwd)
     out = capsys.readouterr().out
     assert "mean joint distance [deg]" in out and " mm" in out
+
+
+@pytest.mark.slow
+def test_readme_python_example_runs(capsys):
+    (code,) = _blocks(ROOT / "README.md")
+    cwd = os.getcwd()
+    os.chdir(ROOT)
+    try:
+        exec(compile(code, "README.md", "exec"), {})  # noqa: S102
+    finally:
+        os.chdir(cwd)
+    delta = capsys.readouterr().out
+    assert delta.startswith("[") and len(delta.split()) >= 6
