@@ -248,6 +248,8 @@ def _finish(result) -> None:
         signum = getattr(result, "signum", None) or signal.SIGINT
         name = signal.Signals(signum).name
         how = f"; resume with: {_RESUME['command']}" if "command" in _RESUME else ""
+        if getattr(result, "agent", None) is not None:  # an RL agent's run does not resume
+            how = "; an RL agent's learning does not resume: start again with --overwrite"
         typer.echo(f"interrupted by {name}: {result.out_dir} keeps every finished target{how}",
                    err=True)
         raise typer.Exit(128 + signum)
