@@ -332,12 +332,20 @@ NETWORK_PRESETS["graded"] = {**NETWORK_PRESETS["dreach"],
                              "gain_deg_per_spike": 0.0075,
                              "graded_state": {"full_deg": 30.0, "min_rate_hz": 950.0,
                                               "exploration": True}}
+# graded_fine: graded on a 0.05 ms grid, so one step of the subtract block's interval code is 0.36
+# instead of 0.72 deg (T_neu one grid step, or differences below it get no answer), with a lower
+# floor so that the smallest move fits in it; twice the simulation cost (docs/precision.md).
+NETWORK_PRESETS["graded_fine"] = {**NETWORK_PRESETS["graded"], "resolution_ms": 0.05,
+                                  "subtract": {"t_neu_ms": 0.05},  # one grid step, as on 0.1 ms
+                                  "graded_state": {"full_deg": 30.0, "min_rate_hz": 850.0,
+                                                   "exploration": True}}
 # The same presets' rules of the closed loop (the ``loop`` section; see the comment above).
 LOOP_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     "dreach": {"reward_scale_deg": 3.0, "rest_after_hold_steps": 50},
 }
 LOOP_PRESETS["graded"] = dict(LOOP_PRESETS["dreach"])
+LOOP_PRESETS["graded_fine"] = dict(LOOP_PRESETS["dreach"])
 # Keys that sat in ``network`` before the ``loop`` section existed: still read there, and moved.
 LOOP_KEYS_ONCE_IN_NETWORK = ("reward_scale_deg", "rest_after_hold_steps")
 
@@ -374,11 +382,12 @@ class NetworkSpec(_Model):
     """The per-joint network (paper Fig. 2) and how it is simulated."""
 
     backend: Literal["numba", "nest"] = Field("numba", description="simulator")
-    preset: Literal["paper", "dreach", "graded"] = Field(
+    preset: Literal["paper", "dreach", "graded", "graded_fine"] = Field(
         "paper",
         description="parameter preset for every field not given: paper (section III as printed), "
-        "dreach (our tuned departures) or graded (dreach with a state drive graded by the "
-        "subtract block's output magnitude), docs/presets.md",
+        "dreach (our tuned departures), graded (dreach with a state drive graded by the "
+        "subtract block's output magnitude) or graded_fine (graded on a 0.05 ms grid), "
+        "docs/presets.md",
     )
 
     @model_validator(mode="before")

@@ -13,6 +13,7 @@ from dreach.snn.network import JointNetworks, spec_fingerprint
 from dreach.spec import NetworkSpec
 
 GRADED = NetworkSpec(preset="graded")
+FINE = NetworkSpec(preset="graded_fine")
 
 
 def test_presets_paper_and_dreach_keep_the_fixed_drive():
@@ -26,12 +27,18 @@ def test_presets_paper_and_dreach_keep_the_fixed_drive():
     assert GRADED.gain_deg_per_spike == 0.0075
     assert GRADED.synapse.b == NetworkSpec(preset="dreach").synapse.b
     assert "graded_state" in json.loads(spec_fingerprint(GRADED))
+    # graded_fine: the same on a 0.05 ms grid (0.36 deg per step of the code), a lower floor
+    assert FINE.resolution_ms == 0.05 and FINE.graded_state.min_rate_hz == 850.0
+    assert FINE.subtract.t_neu_ms == 0.05  # one grid step
+    assert FINE.model_copy(update={"resolution_ms": 0.1, "graded_state": gs, "preset": "graded",
+                                   "subtract": GRADED.subtract}) == GRADED
 
 
-def test_latched_magnitude_is_the_blocks_output_interval():
+@pytest.mark.parametrize("net", [GRADED, FINE], ids=["graded", "graded_fine"])
+def test_latched_magnitude_is_the_blocks_output_interval(net):
     """Every cycle: the interval between the answering output neuron's two spikes, minus T_min,
     is the magnitude latched for the next cycle, and the next cycle's drive follows it."""
-    net = GRADED
+    floor = net.graded_state.min_rate_hz
     eng = JointNetworks(net, 1, 3, [5])
     rs = np.random.default_rng(3)
     h = net.resolution_ms
@@ -55,12 +62,27 @@ def test_latched_magnitude_is_the_blocks_output_interval():
         # the drive of this cycle followed the magnitude latched by the one before
         lam = eng.last_inputs["lam"]
         frac = np.minimum(1.0, eng.last_inputs["mag_latched"] * eng.deg_per_step / 30.0)
-        rate = np.where(eng.last_inputs["mag_latched"] > 0, 950.0 + 1050.0 * frac, 0.0)
+        rate = np.where(eng.last_inputs["mag_latched"] > 0, floor + (2000.0 - floor) * frac, 0.0)
         driven = np.where(eng.last_inputs["sign_latched"] < 0, 0, 1)
         np.testing.assert_allclose(lam[np.arange(3), driven], rate * h / 1000.0)
         np.testing.assert_array_equal(lam[np.arange(3), 1 - driven], 0.0)
         assert np.all(lam[:, 2:4] <= frac[:, None] * 2000.0 * h / 1000.0 + 1e-15)
         angle = angle + res.delta_deg
+
+
+@pytest.mark.parametrize("net", [GRADED, FINE], ids=["graded", "graded_fine"])
+def test_the_block_answers_every_difference_of_its_grid(net):
+    """Angle and target 0, 1, 2, ... steps of the interval code apart: the block always answers
+    (a sign) and its magnitude is that many steps (with T_neu above the grid step, differences
+    below T_neu would get no answer and leave a stale magnitude latched)."""
+    eng = JointNetworks(net, 1, 9, [0])
+    step = eng.deg_per_step
+    target = np.arange(-4, 5)[None, :] * step + 0.01 * step
+    zeros = np.zeros((1, 9))
+    for _ in range(2):
+        res = eng.step(zeros, target, zeros, zeros, np.ones(1, dtype=bool))
+    assert np.all(res.sign != 0)
+    np.testing.assert_array_equal(eng.mag_latched, np.abs(np.arange(-4, 5)))
 
 
 def test_state_rates_zero_at_the_target_full_far_away():
@@ -92,14 +114,15 @@ def test_checkpoint_keeps_the_latched_magnitude(tmp_path):
 
 
 @pytest.mark.nest
-def test_graded_drive_matches_nest():
-    """The graded preset on NEST (magnitude decoded from NEST's output spikes) and on the engine:
+@pytest.mark.parametrize("net", [GRADED, FINE], ids=["graded", "graded_fine"])
+def test_graded_drive_matches_nest(net):
+    """The graded presets on NEST (magnitude decoded from NEST's output spikes) and on the engine:
     the same latched magnitudes, spike counts and weights, cycle by cycle."""
     pytest.importorskip("nest", reason="NEST is not installed")
     from dreach.snn.nest_backend import NestJointNetworks
 
-    eng = JointNetworks(GRADED, 2, 2, [4, 9])
-    nst = NestJointNetworks(GRADED, 2, 2, [4, 9])
+    eng = JointNetworks(net, 2, 2, [4, 9])
+    nst = NestJointNetworks(net, 2, 2, [4, 9])
     rs = np.random.default_rng(1)
     ang_e, ang_n = np.zeros((2, 2)), np.zeros((2, 2))
     target = rs.uniform(-30, 30, (2, 2))
