@@ -48,16 +48,17 @@ _FLUSH_EFOLDS = 230.0
 
 
 def lane_layout(n_networks: int, n_iaf: int) -> tuple[int, int]:
-    """(blocks, lanes): the fewest blocks of at most ``MAX_LANES`` lanes, lanes as even as can be,
-    rounded up (with padding lanes) so that a block's row of ``n_iaf`` neurons x lanes is a whole
-    number of 64-byte lines where that costs at most a quarter more lanes."""
+    """(blocks, lanes): the fewest blocks of at most ``MAX_LANES`` lanes, lanes as even as can be
+    (``n_iaf`` is not needed: the rows are padded instead, :func:`row_length`)."""
     blocks = -(-n_networks // K.MAX_LANES)
-    lanes = -(-n_networks // blocks)
-    step = 8 // math.gcd(n_iaf, 8)
-    up = -(-lanes // step) * step
-    if lanes > 1 and up <= K.MAX_LANES and 4 * (up - lanes) <= lanes:
-        lanes = up
-    return blocks, lanes
+    return blocks, -(-n_networks // blocks)
+
+
+def row_length(n_iaf: int, lanes: int) -> int:
+    """Entries of one row of a block's state (``n_iaf`` neurons x ``lanes``), rounded up to whole
+    64-byte lines so that every row starts on a line: padding columns, not padding lanes (a
+    padding lane costs a network's work at every step; a padding column nothing)."""
+    return -(-n_iaf * lanes // 8) * 8
 
 
 def aligned_zeros(shape: tuple, dtype=np.float64, align: int = 64) -> np.ndarray:
@@ -71,7 +72,9 @@ def aligned_zeros(shape: tuple, dtype=np.float64, align: int = 64) -> np.ndarray
 
 
 def _pad(x: np.ndarray, n: int, fill) -> np.ndarray:
-    """x with its first axis padded to n rows of ``fill`` (contiguous)."""
+    """x with its first axis padded to n rows of ``fill`` (contiguous; x itself if it has n)."""
+    if x.shape[0] == n:
+        return np.ascontiguousarray(x)
     out = np.full((n, *x.shape[1:]), fill, dtype=x.dtype)
     out[: x.shape[0]] = x
     return out
@@ -360,8 +363,9 @@ class JointNetworks:
                                  sy.w_init_min, sy.w_init_max)
         w = np.zeros((gp, self.n_post, self.n_pre))
         w[:G] = w0.reshape(G, self.n_pre, self.n_post).transpose(0, 2, 1)
+        nr = row_length(ni, L)  # (the kernel uses the first ni * L entries of a row)
         self.state = K.State(
-            S=aligned_zeros((B, 4, ni * L)), ring=aligned_zeros((B, d, 2, ni * L)),
+            S=aligned_zeros((B, 4, nr)), ring=aligned_zeros((B, d, 2, nr)),
             sv=np.zeros((gp, 4, K.N_STICK)), sring=np.zeros((gp, self.r_stick, 4, K.N_STICK)),
             scount=np.zeros((gp, self.r_stick), dtype=np.int64),
             kplus=np.zeros((gp, self.n_pre)), kminus=np.zeros((gp, self.n_post)),
@@ -369,8 +373,8 @@ class JointNetworks:
             pring=np.zeros((gp, d, self.n_post), dtype=np.int64),
             pcount=np.zeros((gp, d), dtype=np.int64), dring=np.zeros((gp, d, 2)),
             n_vt=np.zeros((gp, 2)), sign_latched=np.zeros(gp, dtype=np.int64),
-            src_key=aligned_zeros((B, ni * L), dtype=np.uint64),
-            src_key_big=aligned_zeros((B, ni * L), dtype=np.uint64),
+            src_key=aligned_zeros((B, nr), dtype=np.uint64),
+            src_key_big=aligned_zeros((B, nr), dtype=np.uint64),
         )
         self._seeds_g = np.zeros(gp, dtype=np.uint64)
         self._seeds_g[:G] = np.repeat(self.seeds, self.n_joints)
@@ -391,20 +395,23 @@ class JointNetworks:
         raise AttributeError(name)
 
     def _blocked_to_networks(self, x: np.ndarray) -> np.ndarray:
-        """(B, ..., n_iaf L) block array -> (G, ..., n_iaf) per network (a copy)."""
+        """(B, ..., row) block array -> (G, ..., n_iaf) per network (a copy)."""
         B, L, ni = self.n_blocks, self.lanes, self.n_iaf
         mid = x.shape[1:-1]
-        y = x.reshape(B, *mid, ni, L)
+        y = x[..., : ni * L].reshape(B, *mid, ni, L)
         y = np.moveaxis(y, -1, 1).reshape(B * L, *mid, ni)
         return np.ascontiguousarray(y[: self.n_batch * self.n_joints])
 
     def _networks_to_blocked(self, y: np.ndarray, out: np.ndarray) -> None:
-        """Inverse of :meth:`_blocked_to_networks`, written into ``out`` (padding lanes zero)."""
+        """Inverse of :meth:`_blocked_to_networks`, written into ``out`` (padding lanes and
+        columns zero)."""
         B, L, ni = self.n_blocks, self.lanes, self.n_iaf
         mid = out.shape[1:-1]
         full = np.zeros((B * L, *mid, ni))
         full[: y.shape[0]] = y
-        out[...] = np.moveaxis(full.reshape(B, L, *mid, ni), 1, -1).reshape(out.shape)
+        out[..., ni * L:] = 0.0
+        out[..., : ni * L] = np.moveaxis(full.reshape(B, L, *mid, ni), 1, -1).reshape(
+            (B, *mid, ni * L))
 
     # ------------------------------------------------------------------ inputs
     def _check_inputs(self, angle_deg, target_deg, reward_up, reward_down, plastic):
@@ -530,7 +537,9 @@ class JointNetworks:
         net_on = _pad(np.repeat(act, J), gp, False)
         block_on = np.ascontiguousarray(net_on.reshape(self.n_blocks, L).any(axis=1))
         # waiting networks that share a block with active ones are computed, then put back
-        idle = np.flatnonzero(~net_on[:g] & block_on[np.arange(g) // L])
+        all_on = active is None or bool(act.all())
+        idle = np.zeros(0, dtype=np.int64) if all_on else np.flatnonzero(
+            ~net_on[:g] & block_on[np.arange(g) // L])
         saved = self._save_networks(idle)
         cycles_g = _pad(np.repeat(self.run_cycles, J), gp, 0)
         if cyc.size:
@@ -553,8 +562,9 @@ class JointNetworks:
             and numba.get_num_threads() > 1 else K.run_cycle_serial
         kernel(self.params, self.state, cin, out)
         self._restore_networks(idle, saved)
-        for a in (out.s_up, out.s_down, out.sign, out.dopa, out.nspk):
-            a[~net_on] = 0
+        if not all_on or gp > g:
+            for a in (out.s_up, out.s_down, out.sign, out.dopa, out.nspk):
+                a[~net_on] = 0
         if record_inputs:
             self.last_inputs = {"counts": rec[:g], "spikes": rec_spk[:g], "in_steps": in_steps.copy(),
                                 "lam": lam.copy(), "sign_latched": latched_before,
@@ -572,24 +582,24 @@ class JointNetworks:
         """Copies of networks ``idx``'s whole state (for :meth:`_restore_networks`)."""
         if idx.size == 0:
             return []
-        L = self.lanes
+        L, n_k = self.lanes, self.n_iaf * self.lanes
         saved = [getattr(self.state, k)[idx].copy() for k in NETWORK_ARRAYS]
         for g in idx:
             blk, lane = divmod(int(g), L)
-            saved.append((self.state.S[blk, :, lane::L].copy(),
-                          self.state.ring[blk, :, :, lane::L].copy()))
+            saved.append((self.state.S[blk, :, lane:n_k:L].copy(),
+                          self.state.ring[blk, :, :, lane:n_k:L].copy()))
         return saved
 
     def _restore_networks(self, idx: np.ndarray, saved: list) -> None:
         if idx.size == 0:
             return
-        L, n = self.lanes, len(NETWORK_ARRAYS)
+        L, n, n_k = self.lanes, len(NETWORK_ARRAYS), self.n_iaf * self.lanes
         for k, arr in zip(NETWORK_ARRAYS, saved[:n], strict=True):
             getattr(self.state, k)[idx] = arr
         for g, (s_lanes, ring_lanes) in zip(idx, saved[n:], strict=True):
             blk, lane = divmod(int(g), L)
-            self.state.S[blk, :, lane::L] = s_lanes
-            self.state.ring[blk, :, :, lane::L] = ring_lanes
+            self.state.S[blk, :, lane:n_k:L] = s_lanes
+            self.state.ring[blk, :, :, lane:n_k:L] = ring_lanes
 
     @property
     def v(self) -> np.ndarray:

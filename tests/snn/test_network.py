@@ -10,7 +10,7 @@ import pytest
 
 from dreach.exceptions import DreachError, WeightsError
 from dreach.snn import network as network_module
-from dreach.snn.network import PARALLEL_MIN_NETWORKS, JointNetworks, aligned_zeros, lane_layout
+from dreach.snn.network import PARALLEL_MIN_NETWORKS, JointNetworks, aligned_zeros, lane_layout, row_length
 from dreach.spec import NetworkSpec
 
 
@@ -263,34 +263,43 @@ def test_same_seed_same_run_whatever_the_batch_position():
     np.testing.assert_array_equal(a.weights()[0], b.weights()[1])
 
 
-def test_lane_layout_pads_rows_to_whole_cache_lines():
-    """Lanes rounded up so that a block's row (neurons x lanes float64) is whole 64-byte lines,
-    where that adds at most a quarter more lanes; the state arrays start on a line."""
-    assert lane_layout(60, 100) == (4, 16)  # 15 lanes -> 16
-    assert lane_layout(13, 100) == (1, 14)
-    assert lane_layout(6, 100) == (1, 6)  # 600 float64 = 75 lines already
-    assert lane_layout(1, 100) == (1, 1) and lane_layout(3, 100) == (1, 3)  # 4 lanes: too many
-    assert lane_layout(2048, 100) == (128, 16)
-    assert lane_layout(15, 101) == (1, 16) and lane_layout(6, 101) == (1, 6)
-    eng = JointNetworks(NetworkSpec(), 10, 6, list(range(10)))
-    assert eng.lanes == 16
-    for x in (eng.state.S, eng.state.ring, eng.state.src_key, eng.state.src_key_big):
-        assert x.ctypes.data % 64 == 0 and (x.shape[-1] * x.itemsize) % 64 == 0
+def test_lane_layout_pads_rows_not_lanes():
+    """The fewest blocks, lanes as even as can be, no padding lane; each row of a block's state
+    (neurons x lanes) is padded to whole 64-byte lines instead, and the arrays start on a line."""
+    assert lane_layout(60, 100) == (4, 15)
+    assert lane_layout(13, 100) == (1, 13)
+    assert lane_layout(17, 100) == (2, 9)
+    assert lane_layout(1, 100) == (1, 1) and lane_layout(2048, 100) == (128, 16)
+    assert row_length(100, 13) == 1304 and row_length(100, 16) == 1600 and row_length(101, 1) == 104
+    for n in (13, 60):
+        eng = JointNetworks(NetworkSpec(), 1, n, [0])
+        for x in (eng.state.S, eng.state.ring, eng.state.src_key, eng.state.src_key_big):
+            assert x.ctypes.data % 64 == 0 and (x.shape[-1] * x.itemsize) % 64 == 0
+            assert x.shape[-1] == row_length(eng.n_iaf, eng.lanes)
     z = aligned_zeros((3, 5), np.uint32)
     assert z.ctypes.data % 64 == 0 and z.shape == (3, 5) and not z.any()
 
 
-def test_padding_lanes_change_no_spike(monkeypatch):
-    """15 networks in 16 lanes (one padding lane) against the same 15 in 15 lanes: every output
-    and weight equal, learning on."""
-    padded = JointNetworks(NetworkSpec(preset="dreach"), 1, 15, [4])
+def test_padding_lanes_and_columns_change_no_spike(monkeypatch):
+    """13 networks in 13 lanes (padded row) against the same 13 in 16 lanes (three padding
+    lanes) and in an unpadded row: every output, weight and state array equal, learning on."""
+    tight = JointNetworks(NetworkSpec(preset="dreach"), 1, 13, [4])
+    monkeypatch.setattr(network_module, "lane_layout", lambda n, n_iaf: (1, 16))
+    padded = JointNetworks(NetworkSpec(preset="dreach"), 1, 13, [4])
     monkeypatch.setattr(network_module, "lane_layout", lambda n, n_iaf: (1, n))
-    tight = JointNetworks(NetworkSpec(preset="dreach"), 1, 15, [4])
-    assert (padded.lanes, tight.lanes) == (16, 15)
-    for x, y in zip(_drive(padded, 6), _drive(tight, 6)):
-        for a, b in zip(x, y):
-            np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(padded.weights(), tight.weights())
+    monkeypatch.setattr(network_module, "row_length", lambda n_iaf, lanes: n_iaf * lanes)
+    unpadded = JointNetworks(NetworkSpec(preset="dreach"), 1, 13, [4])
+    assert (tight.lanes, padded.lanes, unpadded.lanes) == (13, 16, 13)
+    assert (tight.state.S.shape[-1], unpadded.state.S.shape[-1]) == (1304, 1300)
+    runs = [_drive(e, 6) for e in (tight, padded, unpadded)]
+    for other in runs[1:]:
+        for x, y in zip(runs[0], other):
+            for a, b in zip(x, y):
+                np.testing.assert_array_equal(a, b)
+    sd = tight.state_dict()
+    for e in (padded, unpadded):
+        for key, value in e.state_dict().items():
+            np.testing.assert_array_equal(value, sd[key], err_msg=key)
 
 
 def test_decoder_and_first_cycle_sign():
