@@ -169,3 +169,29 @@ def test_rl_vs_snn_experiment_parses():
     assert comp.dof == [1, 3, 6] and comp.snn_train_targets == [1, 3, 10]
     for plan in comp.agents:
         assert len(plan.budgets) >= 4 and plan.budgets[0] == 1000 and plan.budgets[-1] >= 30 * plan.budgets[0]
+
+
+@needs_sb3
+@pytest.mark.slow
+def test_a_signal_stops_learning_keeps_no_agent_and_says_to_start_again(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    spec_path = write_spec(tmp_path / "s.yaml", sac_spec(budget_steps=10**7))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "dreach.cli", "train", str(spec_path), "--out", str(out),
+                             "--no-progress"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.monotonic() + 120
+    while not (out / "manifest.json").exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    time.sleep(2.0)  # learning
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "start again with --overwrite" in err and "--resume" not in err
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["status"] == "interrupted" and not (out / "agent.zip").exists()
+    assert 0 < json.loads((out / "learn.json").read_text())["env_steps"] < 10**7
