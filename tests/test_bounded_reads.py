@@ -288,3 +288,16 @@ def test_bench_png_gets_the_mode_of_open_and_an_encoder_error_keeps_the_old_one(
     with pytest.raises(OutputError, match="No space left"):
         plot_rtf(rows, png)
     assert png.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["bench.png"]
+
+
+def test_weights_reached_through_a_hard_link_are_never_overwritten(tmp_path, capsys):
+    spec = write_spec(tmp_path / "s.yaml", tiny_spec([5]))
+    train = tmp_path / "t"
+    assert cli_lines(capsys, "train", str(spec), "--out", str(train), "--no-progress")[0] == 0
+    link = tmp_path / "elsewhere.npz"
+    os.link(train / "weights.npz", link)  # the same file under another name
+    before = link.read_bytes()
+    line = refused(capsys, "evaluate", str(spec), "--weights", str(link), "--out", str(train),
+                   "--no-progress", "--overwrite", match="is an input")
+    assert "weights.npz" in line and link.read_bytes() == before
+    assert (train / "weights.npz").read_bytes() == before
