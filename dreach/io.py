@@ -217,8 +217,9 @@ EXCERPT_CHARS = 60
 
 def excerpt(value: Any, limit: int = EXCERPT_CHARS) -> str:
     """``repr(value)`` cut to ``limit`` characters (escaped, one line): what a message may quote."""
-    text = repr(value) if not isinstance(value, str) else repr(value)
-    text = text if len(text) <= 4 * limit else text[: 4 * limit]
+    if isinstance(value, str | bytes) and len(value) > limit:
+        value = value[:limit]  # never repr megabytes only to cut them
+    text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
