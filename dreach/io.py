@@ -1,4 +1,10 @@
-"""File output that never leaves a half-written file: write to a temporary file, then rename."""
+"""dreach's files, in and out, in one place.
+
+Writes never leave a half-written file (a locked temporary beside the target, then a rename);
+output dirs are owned by one run and proved dreach's by their manifest (sizes and sha256 of every
+file); every input is a regular file read within a stated size, JSON within a depth; no write
+lands on an input (the input guard); signals become a stop the closed loop reads.
+"""
 
 from __future__ import annotations
 
