@@ -53,7 +53,6 @@ from .layout import (
     EXP_P_PLUS,
     FAC,
     INV_TAU_N,
-    N_POPS,
     N_STICK,
     N_TYPES,
     NREF,
@@ -171,7 +170,7 @@ def _block_cycle(blk, P, St, In, Out):
     two_ch = P.two_ch
     tab = P.tab
     nprm, type_lo, type_hi = P.nprm, P.type_lo, P.type_hi
-    pop_lo, pop_n, pop_w = P.pop_lo, P.pop_n, P.pop_w
+    pop_lo, pop_w = P.pop_lo, P.pop_w
     neuron_of, lane_of = P.neuron_of, P.lane_of
     stick_prm, stick_conn, stick_w = P.stick_prm, P.stick_conn, P.stick_w
     conductances = stick_conductances(stick_conn)
@@ -202,7 +201,8 @@ def _block_cycle(blk, P, St, In, Out):
     learn, keep, step0, sslot_l = lanes[10:]
     src = cycle_sources(P, St.src_key[blk], St.src_key_big[blk], In.lam, g_lo, step0, do_rec)
     key_k, key_big_k, step0_k, zc, thr_f, thr, w_k, lam_k, pop_on, pop_on_all = src[:10]
-    pop_ch, split_on, zcv, keyv, keybv, thrv, thrfv, lamv, ma, mb, split_off, n_sk = src[10:]
+    pop_ch, split_on, zcv, keyv, keybv, thrv, thrfv, lamv, ma, mb, split_off, n_sk = src[10:22]
+    seg, seg_w = src.seg, src.seg_w
     type_on = _types_on(nprm, type_lo, type_hi, L, S, ring, pop_on_all, pop_lo)
     spk, spk_w, fired, nz, w_lo, w_hi = spike_scratch(n_iaf * L, type_on, type_lo, type_hi, L)
     sspk = np.zeros(N_STICK, dtype=np.bool_)
@@ -346,18 +346,16 @@ def _block_cycle(blk, P, St, In, Out):
                                  shift):
                 _source_fix_split(zcv, keybv, thrfv, pop_w[0], lamv, ring, slot, ch, ma, mb,
                                   split_off, n_sk, gs, step0_k, j)
-        for pop in range(N_POPS):
-            if not pop_on[pop]:
-                continue
-            lo = pop_lo[pop] * L
-            hi = (pop_lo[pop] + pop_n[pop]) * L
-            ch = pop_ch[pop]
+        for r in range(seg.shape[0]):  # runs of drawn populations (sources.source_runs)
+            lo = seg[r, 0]
+            hi = seg[r, 1]
+            ch = seg[r, 2]
             if hash_now:
                 _source_hash(zc, key_k, lo, hi, gs)
             if do_rec:
                 _source_record(zc, key_big_k, lam_k, w_k, ring, slot, ch, rec, lo, hi, gs, j, g_lo,
                                lane_of, neuron_of, step0_k)
-            elif _source_pop(zc, thr, pop_w[pop], ring, slot, ch, lo, hi, shift):
+            elif _source_pop(zc, thr, seg_w[r], ring, slot, ch, lo, hi, shift):
                 _source_fix(zc, key_big_k, thr_f, w_k, lam_k, ring, slot, ch, lo, hi, gs, step0_k,
                             j)
     # ---- end of cycle

@@ -210,6 +210,8 @@ class Sources(NamedTuple):
     mb: np.ndarray  # (n_sk,) 1.0 where it drives `greater`
     split_off: int  # flat offset of `greater` from `smaller`
     n_sk: int  # n_s L (0 unless split)
+    seg: np.ndarray  # (n_seg, 3) int64 [lo, hi) and channel of each run of drawn populations
+    seg_w: np.ndarray  # (n_seg,) the weight (pA) shared by a run's sources
 
 
 @kernel
@@ -289,5 +291,33 @@ def cycle_sources(P, key_blk, key_big_k, lam, g_lo, step0, do_rec):
         pop_on[0] = False
         pop_on[1] = False
     split_off = (pop_lo[1] - pop_lo[0]) * L
+    seg, seg_w = source_runs(pop_on, pop_lo, pop_n, pop_w, pop_ch, L)
     return Sources(key_k, key_big_k, step0_k, zc, thr_f, thr, w_k, lam_k, pop_on, pop_on_all,
-                   pop_ch, split_on, zcv, keyv, keybv, thrv, thrfv, lamv, ma, mb, split_off, n_sk)
+                   pop_ch, split_on, zcv, keyv, keybv, thrv, thrfv, lamv, ma, mb, split_off, n_sk,
+                   seg, seg_w)
+
+
+@kernel
+def source_runs(pop_on, pop_lo, pop_n, pop_w, pop_ch, L):
+    """The drawn populations as runs of flat indices [lo, hi): adjacent populations with the same
+    weight and channel (the two exploration populations, the two reward populations) are one run,
+    drawn by one call per step instead of one each. Exact: every source k is drawn and added by
+    itself, whatever the run it is in."""
+    seg = np.zeros((N_POPS, 3), dtype=np.int64)
+    seg_w = np.zeros(N_POPS)
+    n = 0
+    for pop in range(N_POPS):
+        if not pop_on[pop]:
+            continue
+        lo = pop_lo[pop] * L
+        hi = (pop_lo[pop] + pop_n[pop]) * L
+        if n > 0 and seg[n - 1, 1] == lo and seg[n - 1, 2] == pop_ch[pop] \
+                and seg_w[n - 1] == pop_w[pop]:
+            seg[n - 1, 1] = hi
+            continue
+        seg[n, 0] = lo
+        seg[n, 1] = hi
+        seg[n, 2] = pop_ch[pop]
+        seg_w[n] = pop_w[pop]
+        n += 1
+    return seg[:n].copy(), seg_w[:n].copy()
