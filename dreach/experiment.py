@@ -764,12 +764,36 @@ def _result(out: OutputDir, start: float, pacer: Pacer | None, signum: int | Non
                             time.perf_counter() - start, pacer.stats() if pacer else None, signum)
 
 
-def summary_table(summary: pd.DataFrame) -> str:
-    """The summary as an aligned text table (floats to two decimals, blanks for NaN)."""
+# What the terminal shows of a summary (every column is in the DataFrame): the paper's, then the
+# end-effector error a robotics user reads, under short names.
+TERMINAL_COLUMNS = {
+    "controller": "controller", "phase": "phase", "reward": "reward", "targets": "targets",
+    "reached_pct": "reached_%", "mean_dist_deg": "dist_deg", "sigma_deg": "sigma_deg",
+    "steps_to_reach": "steps", "ee_pos_median_mm": "ee_med_mm", "ee_pos_p90_mm": "ee_p90_mm",
+    "ee_rot_median_deg": "rot_med_deg", "within_10mm_pct": "in_1cm_%", "within_5mm_pct": "in_5mm_%",
+}
+
+
+def summary_table(summary: pd.DataFrame, wide: bool = False) -> str:
+    """The summary as an aligned text table (floats to two decimals, blanks for NaN): the reach
+    rule once above it, then :data:`TERMINAL_COLUMNS` (``wide``: every column)."""
     if summary.empty:
         return "(no targets finished)"
     fmt = summary.copy()
+    head = ""
+    if not wide:
+        if "rule" in fmt.columns and fmt["rule"].nunique() == 1:
+            head = f"reach rule: {fmt['rule'].iloc[0]}\n"
+            fmt = fmt.drop(columns="rule")
+        keep = [c for c in fmt.columns if c in TERMINAL_COLUMNS or c not in _SUMMARY_DETAIL]
+        fmt = fmt[keep].rename(columns=TERMINAL_COLUMNS)
     for col in fmt.columns:
         if pd.api.types.is_float_dtype(fmt[col]):
             fmt[col] = fmt[col].map(lambda v: "" if pd.isna(v) else f"{v:.2f}")
-    return fmt.to_string(index=False)
+    return head + fmt.to_string(index=False)
+
+
+# summary columns left out of the terminal table (still in the DataFrame and the docs)
+_SUMMARY_DETAIL = {"goal", "steps_sd", "ee_pos_err_mm", "ee_rot_err_deg", "within_50mm_pct",
+                   "ee_within_50mm_step_median", "ee_within_10mm_step_median",
+                   "ee_within_5mm_step_median"}
