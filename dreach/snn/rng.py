@@ -16,7 +16,9 @@ __all__ = ["initial_weights", "exploration_uniforms", "draw_source_counts", "see
 
 
 def seeds_array(seeds) -> np.ndarray:
-    """Run seeds as a contiguous uint64 array."""
+    """Run seeds as a contiguous uint64 array (a copy)."""
+    if isinstance(seeds, np.ndarray) and seeds.dtype == np.uint64 and seeds.ndim == 1:
+        return np.array(seeds, order="C")  # (the engine's own seeds, every cycle: no loop)
     return np.ascontiguousarray(np.asarray([int(s) for s in seeds], dtype=np.uint64))
 
 
