@@ -146,8 +146,9 @@ def test_graded_drive_matches_nest(net):
 
 
 @pytest.mark.nest
-def test_graded_four_phases_give_the_same_rows_on_nest(tmp_path):
-    """experiments/four_phase_short.yaml with preset graded on both backends: the same rows."""
+@pytest.mark.parametrize("preset", ["graded", "graded_fine"])
+def test_graded_four_phases_give_the_same_rows_on_nest(tmp_path, preset):
+    """experiments/four_phase_short.yaml with the graded presets on both backends: the same rows."""
     pytest.importorskip("nest", reason="NEST is not installed")
     from dreach import experiment
     from dreach.spec import ExperimentSpec, load_spec
@@ -155,7 +156,7 @@ def test_graded_four_phases_give_the_same_rows_on_nest(tmp_path):
     from .test_nest_experiment import ROOT, _on, assert_same_rows
 
     base = load_spec(ROOT / "experiments/four_phase_short.yaml").model_dump()
-    base["network"] = {"preset": "graded"}
+    base["network"] = {"preset": preset}
     spec = ExperimentSpec.model_validate(base)
     rows = {}
     for backend in ("numba", "nest"):
