@@ -305,15 +305,11 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
             log(f"  {name}: {100 * rows['reached'].mean():.1f} % reached, env steps "
                 f"{rows['env_steps'].mean():.0f}, CPU {rows['cpu_s'].mean():.1f} s")
 
-        if comp.snn_train_targets:  # compile the numba kernels outside any timed training
-            import contextlib
-
-            with contextlib.redirect_stdout(io.StringIO()):
-                snn_cell(_with(spec, robot={"dof": 1}, evaluation={"targets": 1},
-                               metrics={"timeout_steps": 20}), 1)
         names = []
         for dof in comp.dof:
             s = _with(spec, robot={"dof": int(dof)})
+            if comp.snn_train_targets:  # numba compiles outside any timed training (at this DoF)
+                snn_cell(_with(s, evaluation={"targets": 1}, metrics={"timeout_steps": 20}), 1)
             test = load_targets(s, "test", s.evaluation.targets)
             train = load_targets(s, "train")
             log(f"{dof} DoF ({len(test)} test targets)")
