@@ -44,7 +44,7 @@ STATE_ARRAYS = (
 )
 NETWORK_ARRAYS = STATE_ARRAYS[2:]
 # Every value below this many e-foldings of decay is flushed before it can turn subnormal.
-_FLUSH_EFOLDS = 230.0
+_ZERO_EFOLDS = 230.0
 
 
 def lane_layout(n_networks: int, n_iaf: int) -> tuple[int, int]:
@@ -333,8 +333,8 @@ class JointNetworks:
         self.trig_steps = max(1, int(round(1.0 / h)))
         self.flush_each = bool(sy.b != 0.0)
         # steps a value can decay before it must be flushed (0: only at the cycle end)
-        every = int(_FLUSH_EFOLDS * min(taus) / h)
-        flush_every = max(1, every) if every < self.n_steps else 0
+        every = int(_ZERO_EFOLDS * min(taus) / h)
+        zero_every = max(1, every) if every < self.n_steps else 0
         G = self.n_batch * self.n_joints
         self.n_blocks, self.lanes = lane_layout(G, self.n_iaf)
         L = self.lanes
@@ -342,7 +342,7 @@ class JointNetworks:
         self.params = K.Params(
             n_steps=int(self.n_steps), d_steps=int(self.d_steps), n_s=int(self.n_s),
             n_a=int(self.n_a), n_r=int(self.n_r), lanes=int(L), two_ch=bool(self.two_ch),
-            flush_every=int(flush_every),
+            zero_every=int(zero_every),
             type_lo=np.ascontiguousarray(type_hi - np.array(sizes), dtype=np.int64),
             type_hi=np.ascontiguousarray(type_hi, dtype=np.int64), nprm=self.nprm,
             pop_lo=np.ascontiguousarray(np.cumsum([0] + self.pop_sizes[:-1]), dtype=np.int64),
@@ -554,7 +554,7 @@ class JointNetworks:
             nspk=np.zeros((gp, self.n_iaf + K.N_STICK), dtype=np.int64), rec=rec, rec_spk=rec_spk)
         cin = K.CycleIn(cycles=cycles_g, block_on=block_on, seeds=self._seeds_g,
                         joints=self._joints_g,
-                        plastic=_pad(pl, gp, False), traces=_pad(keep_g, gp, True),
+                        plastic=_pad(pl, gp, False), keep_traces=_pad(keep_g, gp, True),
                         lam=_pad(lam, gp, 0.0), in_steps=_pad(in_steps, gp, -1))
         # threads only pay off with several networks per thread; a parallel region also waits for
         # every thread, which costs scheduler time slices on a loaded machine

@@ -39,7 +39,6 @@ from .layout import (
     EXP_P_MINUS,
     EXP_P_PLUS,
     FAC,
-    FLUSH_BELOW,
     GREATER,
     H_OVER_TAU_M,
     I_EX,
@@ -87,13 +86,14 @@ from .layout import (
     W_MAX,
     W_MIN,
     ZERO,
+    ZERO_BELOW,
     CycleIn,
     CycleOut,
     Params,
     State,
     V,
 )
-from .neurons import _flush_tiny, _types_on, iaf_step, iaf_step_2ch
+from .neurons import _types_on, _zero_tiny, iaf_step, iaf_step_2ch
 from .plasticity import _integrate_vt, _post_arrivals, _pre_spike, _transmit, _vt_step
 from .rng import half_uniform, mix64, poisson_count, poisson_from_u, stream_key, uniform, uniform_block
 from .sources import (
@@ -114,13 +114,13 @@ from .stick import _stick_step, stick_update
 __all__ = [
     "_block_cycle", "run_cycle", "run_cycle_serial", "NJIT_FLAGS", "kernel", "source_stamp",
     "B_INC", "CH_GATE", "CH_GE", "CH_GF", "CH_V", "DECAY_F", "DEP", "DOWN", "EXP_M_C", "EXP_P_C",
-    "EXP_P_MINUS", "EXP_P_PLUS", "FAC", "FLUSH_BELOW", "GREATER", "H_OVER_TAU_M", "I_EX", "I_IN",
+    "EXP_P_MINUS", "EXP_P_PLUS", "FAC", "ZERO_BELOW", "GREATER", "H_OVER_TAU_M", "I_EX", "I_IN",
     "IN1", "IN2", "INB1", "INB2", "INV_TAU_N", "MAX_LANES", "N_DECAY", "N_GAIN", "N_POPS",
     "N_STICK", "N_THRESH", "N_TYPES", "NREF", "OUT_MINUS", "OUT_PLUS", "P11EX", "P11IN", "P20IE",
     "P21EX", "P21IN", "P22", "P_F", "REFR", "REWARD_DOWN", "REWARD_UP", "SMALLER",
     "STREAM_EXPLORE", "STREAM_POISSON", "STREAM_POISSON_BIG", "STREAM_WEIGHTS", "SYNC1", "SYNC2",
     "T_ACTION", "T_REWARD", "T_SENSORY", "THETA", "TINY", "UP", "V_RESET", "V_T", "W_MAX",
-    "W_MIN", "ZERO", "CycleIn", "CycleOut", "Params", "State", "V", "_flush_tiny", "_types_on",
+    "W_MIN", "ZERO", "CycleIn", "CycleOut", "Params", "State", "V", "_zero_tiny", "_types_on",
     "iaf_step", "iaf_step_2ch", "_integrate_vt", "_post_arrivals", "_pre_spike", "_transmit",
     "_vt_step", "half_uniform", "mix64", "poisson_count", "poisson_from_u", "stream_key",
     "uniform", "uniform_block", "_source_fix", "_source_fix_split", "_source_hash", "_source_pop",

@@ -4,7 +4,7 @@ The phases of one step, in the order :func:`_block_cycle` runs them (the engine'
 ``docs/engine.md`` describes each by these numbers):
 
 1. neurons: :func:`.neurons.iaf_step` (or ``iaf_step_2ch``) per neuron type updated this cycle,
-   and every ``Params.flush_every`` steps :func:`.neurons._flush_tiny`;
+   and every ``Params.zero_every`` steps :func:`.neurons._zero_tiny`;
 2. spikes: :func:`.spikes._collect_spikes`, the flat indices that spiked in the step;
 3. volume transmitters, every lane: :func:`.plasticity._vt_step`, A(T_j), then the dopamine
    arriving at T_j (before 4: the two share no state);
@@ -67,7 +67,7 @@ from .layout import (
     W_MAX,
     W_MIN,
 )
-from .neurons import _flush_tiny, _types_on, iaf_step, iaf_step_2ch
+from .neurons import _types_on, _zero_tiny, iaf_step, iaf_step_2ch
 from .plasticity import _integrate_vt, _post_arrivals, _pre_spike, _transmit, _vt_step, synapses_end
 from .rng import S0, S32
 from .sources import (
@@ -97,7 +97,7 @@ class Lanes(NamedTuple):
     arr_lanes: np.ndarray  # (L,) lanes with post spikes arriving in this step
     first_sign: np.ndarray  # (L,) sign of the subtract block's first output spike
     learn: np.ndarray  # (L,) bool: integrate the weights
-    keep: np.ndarray  # (L,) bool: keep the traces c, K_plus, K_minus (always when learning)
+    keep_traces: np.ndarray  # (L,) bool: keep the traces c, K_plus, K_minus (always when learning)
     step0: np.ndarray  # (L,) grid step of the lane's cycle start
     sslot: np.ndarray  # (L,) the lane's subtract-ring slot (kept incrementally)
 
@@ -116,7 +116,7 @@ def cycle_lanes(St, In, Out, g_lo, L, n_steps, r_stick):
         a.nt[0, lane] = St.n_vt[g, 0]
         a.nt[1, lane] = St.n_vt[g, 1]
         a.learn[lane] = In.plastic[g]
-        a.keep[lane] = In.traces[g] or In.plastic[g]
+        a.keep_traces[lane] = In.keep_traces[g] or In.plastic[g]
         for i in range(Out.nspk.shape[1]):
             Out.nspk[g, i] = 0
         a.step0[lane] = In.cycles[g] * n_steps
@@ -126,12 +126,12 @@ def cycle_lanes(St, In, Out, g_lo, L, n_steps, r_stick):
 
 @kernel
 def cycle_end(P, St, Out, S, wf, ctf, a, g_lo):
-    """End of a block's cycle: tiny values flushed, every synapse integrated and the traces'
+    """End of a block's cycle: tiny values zeroed, every synapse integrated and the traces'
     reference time moved to the next cycle (:func:`.plasticity.synapses_end`), each VT's n
     carried over, and the cycle's outputs and latched signs written."""
     L = P.lanes
-    _flush_tiny(S, P.two_ch)
-    synapses_end(wf, ctf, St.kplus, St.kminus, P.tab, a.a_vt, a.a_f, a.learn, a.keep, g_lo, L,
+    _zero_tiny(S, P.two_ch)
+    synapses_end(wf, ctf, St.kplus, St.kminus, P.tab, a.a_vt, a.a_f, a.learn, a.keep_traces, g_lo, L,
                  2 * P.n_s, 2 * P.n_a, P.syn_prm[W_MIN], P.syn_prm[W_MAX])
     e_c = P.tab[P.n_steps - 1, EXP_P_C]
     for lane in range(L):
@@ -178,7 +178,7 @@ def _block_cycle(blk, P, St, In, Out):
     w_max = P.syn_prm[W_MAX]
     inv_tau_n = P.syn_prm[INV_TAU_N]
     b_inc = P.syn_prm[B_INC]
-    flush_each, trig_steps, flush_every = P.flush_each, P.trig_steps, P.flush_every
+    flush_each, trig_steps, zero_every = P.flush_each, P.trig_steps, P.zero_every
     x_wta = P.w_wta
     ch_wta = 0 if (x_wta >= 0.0 or not two_ch) else 1
     S = St.S[blk]
@@ -198,7 +198,7 @@ def _block_cycle(blk, P, St, In, Out):
 
     lanes = cycle_lanes(St, In, Out, g_lo, L, n_steps, r_stick)
     a_vt, a_f, nt, dsum, got, cnt, step_cnt, wta_list, arr_lanes, first_sign = lanes[:10]
-    learn, keep, step0, sslot_l = lanes[10:]
+    learn, keep_traces, step0, sslot_l = lanes[10:]
     src = cycle_sources(P, St.src_key[blk], St.src_key_big[blk], In.lam, g_lo, step0, do_rec)
     key_k, key_big_k, step0_k, zc, thr_f, thr, w_k, lam_k, pop_on, pop_on_all = src[:10]
     pop_ch, split_on, zcv, keyv, keybv, thrv, thrfv, lamv, ma, mb, split_off, n_sk = src[10:22]
@@ -237,9 +237,9 @@ def _block_cycle(blk, P, St, In, Out):
                 iaf_step(S, ring, slot, spk, lo, hi, nprm[t, P22], nprm[t, P21EX], nprm[t, P11EX],
                          nprm[t, P20IE], nprm[t, THETA], nprm[t, V_RESET], nprm[t, NREF])
         fcount += 1
-        if fcount == flush_every:
+        if fcount == zero_every:
             fcount = 0
-            _flush_tiny(S, two_ch)
+            _zero_tiny(S, two_ch)
         # ---- 2. spikes of the step (ascending k = i L + lane: per lane, ascending neuron)
         n_fired = _collect_spikes(spk_w, w_lo, w_hi, nz, fired)
         trig = False
@@ -289,7 +289,7 @@ def _block_cycle(blk, P, St, In, Out):
             if do_rec:
                 rec_spk[g, i, j] = True
             if i < n_pre:
-                if keep[lane]:
+                if keep_traces[lane]:
                     _pre_spike(w, ct, kminus, ring, slot, g, i, lane, L, up0, n_a,
                                a_vt[0, lane] - a_f[0, lane], a_vt[1, lane] - a_f[1, lane],
                                tab[j, DEP], learn[lane], w_min, w_max, two_ch)
@@ -317,7 +317,7 @@ def _block_cycle(blk, P, St, In, Out):
             i = neuron_of[k]
             lane = lane_of[k]
             g = g_lo + lane
-            if not keep[lane]:
+            if not keep_traces[lane]:
                 continue
             if i < n_pre:
                 kplus[g, i] += tab[j, EXP_P_PLUS]

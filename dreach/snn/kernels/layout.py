@@ -7,6 +7,13 @@ network alone (no cross-lane operation), so a network's result never depends on 
 lane or its batch-mates. Synapses, traces, the STICK block and the volume transmitters are per
 network (``[g, ...]``). Times within a cycle are relative to its start T0, step j ending at
 ``T_j = (j + 1) h``.
+
+Words, one meaning each: a *step* is one 0.1 ms grid step, a *cycle* one 150 ms control cycle
+(``JointNetworks.step`` advances one cycle); to *zero* a tiny value is to set it to 0 before it
+turns subnormal; to *flush* a synapse is to integrate its weight up to now and clip it;
+*keep_traces*: whether a network's eligibility traces are updated in this cycle (False only for a
+network that will never learn again; ``JointNetworks.traces_kept``, also a checkpoint key, says
+whether they have been kept so far).
 """
 
 from __future__ import annotations
@@ -15,10 +22,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-# Decaying values below these are set to 0 (:mod:`.neurons`, :mod:`.plasticity`); a difference
-# of 1e-200 mV or pA cannot move a spike.
+# Decaying values below these are zeroed (:mod:`.neurons`, :mod:`.plasticity`); a difference of
+# 1e-200 mV or pA cannot move a spike.
 TINY = 1e-300
-FLUSH_BELOW = 1e-200
+ZERO_BELOW = 1e-200
 
 # Most networks per block (one SIMD lane each): 16 measured ~8 % faster per network than 8 and as
 # fast as 32 (more SIMD iterations per step share the per-step work of a block).
@@ -65,7 +72,7 @@ class Params(NamedTuple):
     n_r: int
     lanes: int
     two_ch: bool  # separate I_ex / I_in (tau_syn_ex != tau_syn_in in some type)
-    flush_every: int  # steps between flushes of tiny potentials/currents (and at the cycle end)
+    zero_every: int  # steps between zeroings of tiny potentials/currents (0: only at the cycle end)
     type_lo: np.ndarray  # (3,) first neuron of each type
     type_hi: np.ndarray  # (3,) one past its last neuron
     nprm: np.ndarray  # (3, 9) columns P22 .. NREF
@@ -113,7 +120,7 @@ class CycleIn(NamedTuple):
     seeds: np.ndarray  # (Gp,) uint64 run seed of each network
     joints: np.ndarray  # (Gp,) joint index of each network
     plastic: np.ndarray  # (Gp,) bool: integrate the weights
-    traces: np.ndarray  # (Gp,) bool: keep the eligibility traces (False only if never plastic again)
+    keep_traces: np.ndarray  # (Gp,) bool: keep the eligibility traces (False only if never plastic again)
     lam: np.ndarray  # (Gp, 6) Poisson mean per neuron and step of each population's source
     in_steps: np.ndarray  # (Gp, 2, 2) arrival steps of the V_t kicks onto input1/input2 (-1: none)
 

@@ -11,8 +11,8 @@ two-current sum in the last bits only.
 A neuron type whose only input is its own sources (sensory, reward) is not updated in a cycle in
 which those sources are off in every lane of the block and its state and pending inputs are all
 exactly 0 (:func:`_types_on`): its update would be the identity. Potentials and currents below
-FLUSH_BELOW in magnitude are set to 0 every ``Params.flush_every`` steps and at the cycle end
-(:func:`_flush_tiny`: never reaching subnormal numbers, on which every operation costs ~100
+ZERO_BELOW in magnitude are set to 0 every ``Params.zero_every`` steps and at the cycle end
+(:func:`_zero_tiny`: never reaching subnormal numbers, on which every operation costs ~100
 cycles).
 
 :func:`iaf_step` and :func:`iaf_step_2ch` stay two functions: one choosing by a flag would have a
@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...jit import kernel
-from .layout import FLUSH_BELOW, I_EX, I_IN, N_POPS, N_TYPES, P20IE, REFR, T_REWARD, T_SENSORY, THETA, V
+from .layout import I_EX, I_IN, N_POPS, N_TYPES, P20IE, REFR, T_REWARD, T_SENSORY, THETA, ZERO_BELOW, V
 
 
 @kernel
@@ -102,10 +102,10 @@ def _types_on(nprm, type_lo, type_hi, L, S, ring, pop_on, pop_lo):
 
 
 @kernel
-def _flush_tiny(S, two_ch):
-    """Set |V|, |I| < FLUSH_BELOW to 0 (see the module docstring)."""
+def _zero_tiny(S, two_ch):
+    """Set |V|, |I| < ZERO_BELOW to 0 (see the module docstring)."""
     rows = 3 if two_ch else 2
     for row in range(rows):
         for k in range(np.uint64(S.shape[1])):
             x = S[row, k]
-            S[row, k] = x if abs(x) >= FLUSH_BELOW else 0.0
+            S[row, k] = x if abs(x) >= ZERO_BELOW else 0.0

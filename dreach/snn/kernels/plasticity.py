@@ -11,11 +11,11 @@ there. Within a cycle a plastic synapse's stored weight is taken relative to its
 (:func:`_integrate_vt`), so no per-synapse time of the last update is kept. The VTs' n below TINY
 are set to 0.
 
-A network whose traces are not kept (``CycleIn.traces`` False: it is frozen and will never learn
+A network whose traces are not kept (``CycleIn.keep_traces`` False: it is frozen and will never learn
 again) transmits its pre spikes only (:func:`_transmit`) and queues no post spike for its
 synapses: c, K_plus and K_minus stop moving, and since nothing reads them while the weights are
 frozen, every spike and weight is the same. :func:`_transmit` is the transmission of
-:func:`_pre_spike` without the trace work; one function choosing by ``keep`` would branch around
+:func:`_pre_spike` without the trace work; one function choosing by ``keep_traces`` would branch around
 its loop (a reference-count atomic per array and spike).
 """
 
@@ -138,7 +138,7 @@ def _transmit(w, ring, slot, g, p, lane, L, up0, n_post, two_ch):
 
 
 @kernel
-def synapses_end(wf, ctf, kplus, kminus, tab, a_vt, a_f, learn, keep, g_lo, L, n_pre, n_post,
+def synapses_end(wf, ctf, kplus, kminus, tab, a_vt, a_f, learn, keep_traces, g_lo, L, n_pre, n_post,
                  w_min, w_max):
     """End of a cycle, every lane: flush every learning synapse, then move the scaled traces'
     reference time to the next cycle's start (where the traces are kept)."""
@@ -152,7 +152,7 @@ def synapses_end(wf, ctf, kplus, kminus, tab, a_vt, a_f, learn, keep, g_lo, L, n
         if learn[lane]:
             _integrate_vt(wf, ctf, base, n_vt_syn, 0, lane, a_vt, a_f, w_min, w_max)
             _integrate_vt(wf, ctf, base + n_vt_syn, n_vt_syn, 1, lane, a_vt, a_f, w_min, w_max)
-        if keep[lane]:
+        if keep_traces[lane]:
             for x in range(base, base + n_syn):
                 ctf[x] *= ec_end
             for q in range(n_post):
