@@ -9,6 +9,9 @@ Order of one cycle (see :mod:`dreach.snn.kernels` for the per-step order): the s
 computes sign(angle - target) from this cycle's angles; the sensory population latched by the
 *previous* cycle's sign (or, in the first cycle, by the sign of the initial angles) receives the
 Poisson state drive; spikes of the action populations are counted and decoded.
+
+Over 500 lines: the engine's whole Python side (spec -> parameters, the state layout, the
+per-cycle inputs, checkpoints) is one class; the compiled side is split by phase in kernels/.
 """
 
 from __future__ import annotations

@@ -2,6 +2,8 @@
 
 Speed does not matter here: every function is a readable loop that follows NEST 3.10's own order of
 operations (see docs/models.md). The numba engine and the NEST backend are tested against these.
+One module of ~750 lines on purpose: it is the checking side, read beside NEST's sources, and its
+three models share the grid, delay and parameter helpers at its top.
 """
 
 from __future__ import annotations
