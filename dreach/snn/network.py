@@ -5,7 +5,7 @@ iaf_psc_exp neurons ``[smaller N_s | greater N_s | up N_a | down N_a | reward_up
 reward_down N_r]``, the 9 STICK neurons of the subtract block, and the plastic synapses
 sensory (2 N_s) -> action (2 N_a) stored post-major, ``w[g, post, pre]``.
 
-Order of one cycle (see :mod:`dreach.snn.kernels` for the per-step order): the subtract block
+Order of one cycle (see :mod:`dreach.snn.kernels.cycle` for the per-step order): the subtract block
 computes sign(angle - target) from this cycle's angles; the sensory population latched by the
 *previous* cycle's sign (or, in the first cycle, by the sign of the initial angles) receives the
 Poisson state drive; spikes of the action populations are counted and decoded.
