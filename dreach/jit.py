@@ -92,7 +92,7 @@ def kernel(fn=None, *, parallel: bool = False, inline: str = "never", cache: boo
     """``numba.njit`` with :data:`NJIT_FLAGS` and the stamped cache (``cache=False``: none)."""
     def wrap(f):
         disp = numba.njit(parallel=parallel, inline=inline, **NJIT_FLAGS)(f)
-        if cache and _CACHE_CLASS is not None:
+        if cache and _CACHE_CLASS is not None and hasattr(disp, "py_func"):  # (not NUMBA_DISABLE_JIT)
             try:
                 disp._cache = _CACHE_CLASS(disp.py_func)  # what ``cache=True`` does, stamped
             except RuntimeError:  # no writable cache directory: compile every time
