@@ -376,6 +376,9 @@ class GradedStateSpec(_Model):
     exploration: bool = Field(
         True, description="scale the exploration drive onto the action populations by the same "
         "factor (babbling that fades as the joint nears its target)")
+    learning_floor: float = Field(
+        0.0, ge=0.0, le=1.0, description="while a network learns (plastic), its exploration "
+        "factor is at least this (babbling at the target too); 0: none")
 
 
 class NetworkSpec(_Model):

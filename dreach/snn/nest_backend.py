@@ -290,7 +290,7 @@ class NestJointNetworks:
         a.sign_latched[:] = self.sign_latched
         a.mag_latched[:] = self.mag_latched
         a.cycle = self.cycle
-        lam = a.source_lambdas(r_up, r_dn)
+        lam = a.source_lambdas(r_up, r_dn, pl)
         counts = rng.draw_source_counts(a.seeds, a.n_joints, self.cycle, a.n_steps, lam,
                                         a.pop_sizes)
         self._set_generators(counts, in_steps)

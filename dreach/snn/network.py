@@ -467,7 +467,8 @@ class JointNetworks:
         lo = min(gs.min_rate_hz, full)
         return np.where(self.mag_latched > 0, lo + (full - lo) * self.graded_fraction(), 0.0)
 
-    def source_lambdas(self, reward_up: np.ndarray, reward_down: np.ndarray) -> np.ndarray:
+    def source_lambdas(self, reward_up: np.ndarray, reward_down: np.ndarray,
+                       plastic: np.ndarray | None = None) -> np.ndarray:
         """(G, 6) Poisson mean per step of each population's source in this cycle."""
         net, g = self.net, self.n_batch * self.n_joints
         hs = self.h / 1000.0
@@ -482,7 +483,10 @@ class JointNetworks:
         u = u.reshape(g, 2)
         lam[:, 2:4] = u * net.exploration.rate_hz * hs
         if net.graded_state is not None and net.graded_state.exploration:
-            lam[:, 2:4] *= self.graded_fraction()[:, None]
+            frac = self.graded_fraction()
+            if plastic is not None and net.graded_state.learning_floor > 0:
+                frac = np.where(plastic, np.maximum(frac, net.graded_state.learning_floor), frac)
+            lam[:, 2:4] *= frac[:, None]
         lam[:, 4] = reward_up.reshape(g) * net.reward_drive.rate_hz * hs
         lam[:, 5] = reward_down.reshape(g) * net.reward_drive.rate_hz * hs
         return lam
@@ -535,7 +539,7 @@ class JointNetworks:
         self.run_started |= act
         latched_before = self.sign_latched.copy()
         mag_before = self.mag_latched.copy()
-        lam = self.source_lambdas(r_up, r_dn)
+        lam = self.source_lambdas(r_up, r_dn, pl)
         gp, L = self.n_blocks * self.lanes, self.lanes
         net_on = _pad(np.repeat(act, J), gp, False)
         block_on = np.ascontiguousarray(net_on.reshape(self.n_blocks, L).any(axis=1))

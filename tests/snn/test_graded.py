@@ -98,6 +98,22 @@ def test_state_rates_zero_at_the_target_full_far_away():
     np.testing.assert_array_equal(fixed.state_rates_hz(), 2000.0)
 
 
+def test_learning_floor_babbles_at_the_target_only_while_learning():
+    """graded_state.learning_floor: a plastic network's exploration factor is at least the floor
+    (at |delta| = 0 too); a frozen one's follows |delta| alone (none at the target)."""
+    net = NetworkSpec.model_validate({"preset": "graded", "graded_state": {"learning_floor": 0.2}})
+    assert NetworkSpec(preset="graded").graded_state.learning_floor == 0.0
+    eng = JointNetworks(net, 1, 3, [0])
+    eng.mag_latched[:] = [0, 0, 1000]
+    zeros = np.zeros((1, 3))
+    lam = eng.source_lambdas(zeros, zeros, np.array([True, False, True]))
+    cap = 2000.0 * net.resolution_ms / 1000.0  # the exploration's top rate, per step
+    assert np.all(lam[0, 2:4] <= 0.2 * cap + 1e-15) and lam[0, 2:4].max() > 0.0
+    np.testing.assert_array_equal(lam[1, 2:4], 0.0)
+    np.testing.assert_array_equal(lam[:, :2][:2], 0.0)  # no state drive at the target either way
+    np.testing.assert_array_equal(eng.source_lambdas(zeros, zeros)[0, 2:4], 0.0)
+
+
 def test_checkpoint_keeps_the_latched_magnitude(tmp_path):
     eng = JointNetworks(GRADED, 2, 2, [1, 2])
     ang, tgt = np.zeros((2, 2)), np.array([[10.0, -3.0], [0.0, 50.0]])
@@ -113,8 +129,11 @@ def test_checkpoint_keeps_the_latched_magnitude(tmp_path):
     np.testing.assert_array_equal(a.s_down, b.s_down)
 
 
+FLOOR = NetworkSpec.model_validate({"preset": "graded", "graded_state": {"learning_floor": 0.2}})
+
+
 @pytest.mark.nest
-@pytest.mark.parametrize("net", [GRADED, FINE], ids=["graded", "graded_fine"])
+@pytest.mark.parametrize("net", [GRADED, FINE, FLOOR], ids=["graded", "graded_fine", "learning_floor"])
 def test_graded_drive_matches_nest(net):
     """The graded presets on NEST (magnitude decoded from NEST's output spikes) and on the engine:
     the same latched magnitudes, spike counts and weights, cycle by cycle."""
