@@ -13,7 +13,7 @@ from .fakes import run_cli
      "bench-realtime: --preset: unknown ['fast']; allowed: paper, dreach, graded, graded_fine"),
     (("--dof", "1,1"), "bench-realtime: --dof: a value appears twice in [1, 1]"),
     (("--dof", "1,x"), "bench-realtime: --dof: expected a comma list of int, got '1,x'"),
-    (("--replot", "no/such/bench.json"), "no/such/bench.json: --replot: file not found")])
+    (("--replot", "no/such/bench.json"), "no/such/bench.json: --replot bench.json file not found")])
 def test_cli_bad_option_is_one_line(tmp_path, args, line):
     proc = run_cli("bench-realtime", *args, "--out", str(tmp_path / "o"))
     assert proc.returncode == 2 and "Traceback" not in proc.stderr

@@ -38,7 +38,7 @@ def test_replot_rewrites_the_outputs_from_an_older_file(tmp_path, clock):
 
 
 @pytest.mark.parametrize(("text", "match"), [
-    ("{", "not a bench-realtime bench.json"), ('{"rows": [], "summary": {}}', "non-empty list"),
+    ("{", "bad.json: damaged JSON"), ('{"rows": [], "summary": {}}', "non-empty list"),
     ('{"rows": [{"dof": 1}], "summary": {}}', "row 0: KeyError")])
 def test_replot_bad_file_is_one_line(tmp_path, text, match):
     path = tmp_path / "bad.json"
