@@ -27,9 +27,9 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
-from numba import njit
 
 from ..exceptions import DreachError
+from ..jit import kernel
 from ..spec import NetworkSpec, NeuronSpec
 from . import rng
 from .network import JointNetworks, StepResult, decode, output_magnitude, pathway_means
@@ -63,7 +63,7 @@ def _syn_set(conns, params) -> None:
     nestkernel_api.llapi_set_connection_status(conns._datum, params)
 
 
-@njit(cache=True, nogil=True)
+@kernel
 def _vt_step_means(n0, arr, decay, inv_tau_n, n_steps):
     """Each VT's n after every step of the cycle (decay, then arrivals / tau_n); (n_end, mean)."""
     n_end = np.empty_like(n0)
