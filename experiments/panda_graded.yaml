@@ -1,6 +1,6 @@
-# panda.yaml with preset graded (docs/precision.md) and 6 training targets instead of 3: with 3, joint 1
-# never had to move down in training, and a graded approach (no overshoot) learns only the
-# directions it travels.
+# panda.yaml with preset graded (docs/precision.md) and 6 training targets instead of 3: with 3,
+# joint 1 moves down only once, by 8 deg, too little to learn that direction, and a graded
+# approach (no overshoot) learns only the directions it travels.
 name: panda_graded
 robot:
   kind: urdf
