@@ -214,14 +214,18 @@ def headline(table: pd.DataFrame, comp: ComparisonSpec) -> str:
         return f"{dof} DoF: no RL agent in the comparison"
     best = min(need, key=need.get)
     rl, goal = need[best], f">= {comp.goal_reached_pct:g} % reached"
-    top = table[(table["dof"] == dof) & (table["controller"] == best)]["env_steps"].max()
+    at_dof = table[(table["dof"] == dof) & table["controller"].isin(list(need))]
+    if np.isinf(rl):  # no agent got there: the one that came closest, at its largest budget
+        last = at_dof.sort_values(["reached_pct", "env_steps"]).iloc[-1]
+        best, top = last["controller"], float(at_dof[at_dof["controller"] == last["controller"]]["env_steps"].max())
+        closest = f"best {best}: {last['reached_pct']:.0f} % after {last['env_steps']:.0f} steps"
     if np.isinf(snn) and np.isinf(rl):
-        return f"{dof} DoF: neither the SNN nor any agent reached {goal}"
+        return f"{dof} DoF: neither the SNN nor any agent got {goal} ({closest})"
     if np.isinf(rl):
-        return (f"{dof} DoF: the SNN reached {goal} after {snn:.0f} environment steps; no agent did "
-                f"within its budget (best {best}: up to {top:.0f} steps), ratio < {snn / top:.2g}")
+        return (f"{dof} DoF: {goal}: the SNN after {snn:.0f} environment steps; no agent within its "
+                f"budget ({closest}): ratio SNN/{best} < {snn / top:.2g}")
     if np.isinf(snn):
-        return f"{dof} DoF: the SNN did not reach {goal}; {best} did after {rl:.0f} steps"
+        return f"{dof} DoF: {goal}: not the SNN; {best} after {rl:.0f} steps"
     return (f"{dof} DoF: {goal}: SNN {snn:.0f} environment steps, {best} {rl:.0f}; ratio SNN/{best} = "
             f"{snn / rl:.3g}")
 
