@@ -31,8 +31,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from .api import load_spec
+from .build import load_targets, make_arms
 from .exceptions import DreachError
-from .experiment import load_targets, make_arms
 from .ik.targets import TargetSet
 from .loop import ActionController, Phase, ReachLoop
 from .metrics import ee_errors, mean_over_joints, sigma_over_joints

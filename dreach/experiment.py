@@ -6,17 +6,14 @@ test targets) and ``ik`` (the classical baseline on them). It owns its output di
 ``target_poses.csv``: what ``dreach render`` replays), ``weights.npz``, ``spec.resolved.yaml`` and
 ``manifest.json`` there, each through a temporary file and a rename.
 
-Resume: rows are appended to per-stage, per-run journal files under ``.resume/`` and a
-checkpoint (``.resume/state.npz``: every engine's state, the loop state, the journal sizes) is
-written atomically at target boundaries, at every stage end and when a signal stops the loop.
-``--resume`` truncates the journals to the checkpoint's sizes and continues from it; as every
-random number is keyed by (seed, joint, cycle), the outputs are the bytes of an uninterrupted run.
+The stages run through one loop (:func:`run_stages`) into a sink: :class:`FileSink` (the output
+dir, with the journals and checkpoints of :mod:`dreach.journal` for resume) or :class:`MemorySink`
+(nothing written, rows as DataFrames). What a run is built from is :mod:`dreach.build`.
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 import subprocess
 import time
 from collections.abc import Callable
@@ -26,18 +23,26 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .exceptions import DatasetError, DreachError, OutputError, SpecError, WeightsError
-from .ik.targets import TargetSet
+from .build import (  # noqa: F401 - the builders, also imported from here by older callers
+    check_state,
+    fresh_with_weights,
+    input_files,
+    load_targets,
+    load_weight_arrays,
+    load_weights,
+    make_arms,
+    make_networks,
+    save_weights,
+)
+from .exceptions import DreachError, OutputError, SpecError
 from .io import (
     OutputDir,
     StopFlag,
-    atomic_open,
     package_versions,
-    read_npz,
     sha256_file,
-    write_npz_atomic,
     write_text_atomic,
 )
+from .journal import CHECKPOINT, RESUME_DIR, Journal, checkpoint, drop_journal, restore
 from .loop import (
     IKController,
     LoopState,
@@ -57,14 +62,10 @@ from .results import (
     StepLog,
     csv_header,
     csv_rows,
-    pose_columns,
     summarize_targets,
-    target_pose_rows,
 )
 from .spec import ExperimentSpec, resolved_yaml
 
-RESUME_DIR = ".resume"
-CHECKPOINT = f"{RESUME_DIR}/state.npz"
 OUTPUT_FILES = ("targets.csv", "steps.csv", "target_poses.csv", "weights.npz", "spec.resolved.yaml",
                 "reached.png", "fig9_joint0.png")
 
@@ -110,227 +111,6 @@ def command_stages(spec: ExperimentSpec, command: str, n_test: int, learning: st
         if spec.evaluation.baseline:
             stages.append(Stage("ik", "ik", "test", [phase]))
     return stages
-
-
-# ------------------------------------------------------------------------------------ building
-def input_files(spec: ExperimentSpec) -> tuple[str, ...]:
-    """Every file a run of ``spec`` reads: the datasets, their sidecars and a user's URDF (what
-    no output of the run may land on)."""
-    from .ik.dataset import sidecar_path
-
-    paths = [spec.dataset.train.path, spec.dataset.test.path]
-    paths += [str(sidecar_path(p)) for p in list(paths)]
-    if spec.robot.path:
-        paths.append(spec.robot.path)
-    return tuple(paths)
-
-
-def load_targets(spec: ExperimentSpec, split: str, limit: int | None = None,
-                 make_datasets: bool = False) -> TargetSet:
-    """The train or test targets of a spec; a missing CSV is an error unless ``make_datasets``."""
-    from .ik.dataset import generate_spec_datasets, load_dataset
-
-    path = Path(getattr(spec.dataset, split).path)
-    if not path.exists():
-        if not make_datasets:
-            raise DatasetError(f"{path}: dataset.{split}.path: file not found; make it with "
-                               "`dreach gen-dataset --spec SPEC` (or pass --make-datasets)")
-        generate_spec_datasets(spec, only_missing=True)
-    frame = load_dataset(path, spec.robot.n_joints, robot=spec.robot)
-    if len(frame) == 0:
-        raise DatasetError(f"{path}: the dataset holds no targets")
-    if limit is not None and limit > len(frame):
-        raise SpecError(f"evaluation.targets: {limit} exceeds the {len(frame)} targets of {path}; "
-                        f"allowed: 1-{len(frame)}")
-    return TargetSet.from_frame(frame, spec.robot.n_joints, limit)
-
-
-def make_arms(spec: ExperimentSpec, n_runs: int) -> list:
-    """One arm per run (the runs move independently); with ``robot.gui`` the first run's arm is
-    shown (pybullet allows one GUI window per process)."""
-    from .arm.env import Arm
-
-    headless = spec.robot.model_copy(update={"gui": False})
-    return [Arm(spec.robot if b == 0 else headless, step_ms=spec.network.step_ms)
-            for b in range(n_runs)]
-
-
-def make_networks(spec: ExperimentSpec, seeds: list[int]):
-    """The per-joint networks of every run: the numba engine (each run stepped on its own cycle),
-    or one batched NEST one."""
-    if spec.network.backend == "nest":
-        from .snn.nest_backend import NestJointNetworks
-
-        return NestJointNetworks(spec.network, len(seeds), spec.robot.dof, list(seeds))
-    from .batch import RunNetworks
-
-    return RunNetworks(spec.network, len(seeds), spec.robot.dof, list(seeds))
-
-
-def check_state(state: dict, path: Path, networks) -> None:
-    """WeightsError naming ``path`` unless the checkpoint's seeds and weights fit ``networks``."""
-    try:
-        seeds = [int(x) for x in np.asarray(state["seeds"]).reshape(-1)]
-    except (KeyError, TypeError, ValueError):
-        raise WeightsError(f"{path}: not a dreach checkpoint (no integer seeds array)") from None
-    want = [int(x) for x in networks.seeds]
-    if seeds != want:
-        raise WeightsError(f"{path}: trained with seeds {seeds}, but runs.seeds is {want}; "
-                           "give the same seeds")
-    for key, value in state.items():
-        arr = np.asarray(value)
-        if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
-            raise WeightsError(f"{path}: array {key} holds NaN or inf; allowed: finite values")
-    w = np.asarray(state.get("w", np.zeros(0)))
-    syn = networks.net.synapse
-    if w.dtype.kind != "f" or (w.size and (w.min() < syn.w_min or w.max() > syn.w_max)):
-        raise WeightsError(f"{path}: array w must be float weights in [w_min, w_max] = "
-                           f"[{syn.w_min}, {syn.w_max}]")
-
-
-def fresh_with_weights(spec: ExperimentSpec, seeds: list[int], networks):
-    """New networks, every state as built (cycle 0, no traces, nothing in flight), holding the
-    weights of ``networks``: evaluation starts so after training, as ``evaluate`` starts from a
-    checkpoint's weights, on either backend (so that ``run`` equals ``train`` then ``evaluate``)."""
-    w = np.asarray(networks.state_dict()["w"]).copy()
-    if hasattr(networks, "close"):
-        networks.close()
-    fresh = make_networks(spec, seeds)
-    fresh.load_state_dict({**fresh.state_dict(), "w": w})
-    return fresh
-
-
-def load_weights(networks, path: Path, weights_only: bool = False) -> None:
-    """Restore a checkpoint into ``networks`` (read only); WeightsError naming the file if it does
-    not fit.
-
-    ``weights_only``: take the checkpoint's weights and leave every other state as built (cycle 0,
-    no traces, nothing in flight), which both backends can do exactly.
-    """
-    path = Path(path)
-    state = read_npz(path, "weights checkpoint")
-    check_state(state, path, networks)
-    try:
-        if weights_only:
-            from .snn.network import check_checkpoint
-
-            check_checkpoint(state, ("w",), networks.n_batch, networks.n_joints, networks.net)
-            state = {**networks.state_dict(), "w": state["w"]}
-        networks.load_state_dict(state)
-    except WeightsError as exc:
-        raise WeightsError(f"{path}: {str(exc).removeprefix('checkpoint: ')}") from None
-    except (TypeError, ValueError, KeyError) as exc:
-        raise WeightsError(f"{path}: arrays do not fit this network ({exc})") from None
-
-
-def load_weight_arrays(networks, state: dict, source: str = "weights") -> None:
-    """Give ``networks`` the weights ``w`` of a checkpoint held in memory (every other state as
-    built); WeightsError naming ``source`` if they do not fit."""
-    from .snn.network import check_checkpoint
-
-    try:
-        check_checkpoint(state, ("w",), networks.n_batch, networks.n_joints, networks.net)
-        networks.load_state_dict({**networks.state_dict(), "w": np.asarray(state["w"])})
-    except WeightsError as exc:
-        raise WeightsError(f"{source}: {str(exc).removeprefix('checkpoint: ')}") from None
-    except (TypeError, ValueError, KeyError) as exc:
-        raise WeightsError(f"{source}: arrays do not fit this network ({exc})") from None
-
-
-def save_weights(networks, path: Path) -> None:
-    """Write the networks' checkpoint with stable bytes (temporary file, then rename)."""
-    write_npz_atomic(path, networks.state_dict())
-
-
-# ------------------------------------------------------------------------------------- journal
-class Journal:
-    """Rows of finished targets, steps and visited target poses, appended per stage and run to
-    files under .resume/.
-
-    ``stage_targets`` holds each stage's TargetSet (where the poses of its visited targets are read).
-    """
-
-    KINDS = ("targets", "steps", "poses")
-
-    def __init__(self, out: OutputDir, seeds: list[int], steps: bool,
-                 stage_targets: list[TargetSet] | None = None) -> None:
-        self.out, self.seeds, self.steps = out, sorted(seeds), steps
-        self.stage_targets = stage_targets or []
-
-    def name(self, stage: int, seed: int, kind: str) -> str:
-        """Journal file of one stage, run and kind (targets, steps or poses)."""
-        return f"{RESUME_DIR}/{stage}.{seed}.{kind}.csv"
-
-    def names(self) -> list[str]:
-        """Every journal file the manifest lists."""
-        return [n for n in self.out.manifest["files"] if n.startswith(f"{RESUME_DIR}/")
-                and n.endswith(tuple(f".{k}.csv" for k in self.KINDS))]
-
-    def append(self, stage: int, recorder: StepLog) -> None:
-        """Move the recorder's rows to the journals (flushed to disk)."""
-        import os
-
-        targets, steps = recorder.take()
-        tables = [("targets", targets), ("steps", steps)]
-        if stage < len(self.stage_targets):  # the poses of the targets these steps visited
-            tables.append(("poses", steps))
-        for kind, frame in tables:
-            if frame.empty:
-                continue
-            for seed, rows in frame.groupby("seed", sort=True):
-                text = csv_rows(target_pose_rows(rows, self.stage_targets[stage]) if kind == "poses"
-                                else rows)
-                path = self.out.path(self.name(stage, int(seed), kind))
-                path.parent.mkdir(exist_ok=True)
-                data = text.encode("utf-8")
-                self.out.will_append(self.name(stage, int(seed), kind), data)  # digest first
-                with open(path, "ab") as fh:
-                    fh.write(data)
-                    fh.flush()
-                    os.fsync(fh.fileno())
-
-    def sizes(self) -> dict[str, int]:
-        """Byte size of every journal file (what a checkpoint records)."""
-        return {n: (self.out.root / n).stat().st_size for n in self.names()
-                if (self.out.root / n).exists()}
-
-    def truncate(self, sizes: dict[str, int]) -> None:
-        """Cut every journal back to ``sizes`` (files not in it are emptied)."""
-        for name in self.names():
-            path = self.out.root / name
-            if path.exists():
-                with open(path, "r+b") as fh:
-                    fh.truncate(int(sizes.get(name, 0)))
-                self.out.forget(name)
-                self.out.record(name)
-
-    def write_table(self, path: Path, kind: str, n_stages: int) -> None:
-        """The stages' journals of ``kind`` as one CSV (stages in order, runs by seed)."""
-        with atomic_open(path, "w") as out:
-            out.write(csv_header(TARGET_COLUMNS if kind == "targets" else STEPS_CSV_COLUMNS))
-            for stage in range(n_stages):
-                for seed in self.seeds:
-                    src = self.out.root / self.name(stage, seed, kind)
-                    if src.exists():
-                        out.write(src.read_text())
-
-    def write_poses(self, path: Path, n_stages: int, n_joints: int) -> None:
-        """``target_poses.csv``: one row per (phase, target) visited, in order of first visit
-        (stages in order, runs by seed), the journals' text kept as written (same bytes on resume,
-        however the rows were split between checkpoints)."""
-        columns = pose_columns(n_joints)
-        frames = []
-        for stage in range(n_stages):
-            for seed in self.seeds:
-                src = self.out.root / self.name(stage, seed, "poses")
-                if src.exists() and src.stat().st_size:
-                    frames.append(pd.read_csv(src, header=None, names=columns, dtype=str,
-                                              keep_default_na=False))
-        table = (pd.concat(frames, ignore_index=True).drop_duplicates(["phase", "target_id"])
-                 if frames else pd.DataFrame(columns=columns))
-        with atomic_open(path, "w") as out:
-            out.write(csv_header(columns))
-            out.write(csv_rows(table))
 
 
 # ------------------------------------------------------------------------------------- outputs
@@ -462,11 +242,11 @@ def _execute_in(out: OutputDir, spec: ExperimentSpec, command: str, networks, sp
     if not out.resumed:
         out.update(weights_sha256=weights_sha, learning=learning)
     if out.resumed and out.manifest.get("status") == "complete":
-        _drop_journal(out)  # a kill may have come between "complete" and this clean-up
+        drop_journal(out)  # a kill may have come between "complete" and this clean-up
         return _result(out, start, None, None, reach_rule_label(spec.metrics))
     stages = command_stages(spec, command, len(split_targets.get("test", ())), learning)
     journal = Journal(out, seeds, spec.output.steps_csv, [split_targets[s.split] for s in stages])
-    first, state = _restore(out, journal, networks, sha)
+    first, state = restore(out, journal, networks, sha)
     if not 0 <= first <= len(stages) or (state is not None and first == len(stages)):
         raise OutputError(f"{out.root / CHECKPOINT}: stage {first} does not exist in {command}; "
                           "pass --overwrite to start over")
@@ -575,7 +355,7 @@ class FileSink:
         """The closed loop's boundary callback of stage ``index``."""
         def on_boundary(st: LoopState) -> None:
             if self.checkpoint_s is not None and time.monotonic() - self._last >= self.checkpoint_s:
-                _checkpoint(self.out, self.journal, networks, self.sha, index, st, recorder)
+                checkpoint(self.out, self.journal, networks, self.sha, index, st, recorder)
                 self._last = time.monotonic()
         return on_boundary
 
@@ -586,7 +366,7 @@ class FileSink:
     def interrupted(self, index: int, stage: Stage, networks, res) -> None:
         """A stage stopped: checkpoint where it stopped, if it stopped between two cycles."""
         if res.clean and self.checkpoint_s is not None:
-            _checkpoint(self.out, self.journal, networks, self.sha, index, res.state)
+            checkpoint(self.out, self.journal, networks, self.sha, index, res.state)
 
     def stage_done(self, index: int, stage: Stage, networks) -> None:
         """After stage ``index`` (before fresh networks replace trained ones): the weights file."""
@@ -596,7 +376,7 @@ class FileSink:
     def next_stage(self, index: int, networks) -> None:
         """Stage ``index`` is next: checkpoint before it."""
         if self.checkpoint_s is not None:
-            _checkpoint(self.out, self.journal, networks, self.sha, index, None)
+            checkpoint(self.out, self.journal, networks, self.sha, index, None)
         self._last = time.monotonic()
 
 
@@ -710,50 +490,7 @@ def _write_outputs(out: OutputDir, spec: ExperimentSpec, journal: Journal, n_sta
         steps = pd.read_csv(out.root / "steps.csv") if spec.output.steps_csv else pd.DataFrame()
         plot_run(out.root, targets, steps, spec)
     out.update(status="complete", **info)
-    _drop_journal(out)
-
-
-def _drop_journal(out: OutputDir) -> None:
-    """Remove the journals and checkpoint of a complete run (and their manifest entries)."""
-    for name in [n for n in out.manifest["files"] if n.startswith(f"{RESUME_DIR}/")]:
-        (out.root / name).unlink(missing_ok=True)
-    out.update(files=[n for n in out.manifest["files"] if not n.startswith(f"{RESUME_DIR}/")])
-    if (out.root / RESUME_DIR).is_dir() and not any((out.root / RESUME_DIR).iterdir()):
-        (out.root / RESUME_DIR).rmdir()
-
-
-def _checkpoint(out: OutputDir, journal: Journal, networks, sha: str, stage: int,
-                state: LoopState | None, recorder: StepLog | None = None) -> None:
-    """Journal the recorder's rows, then write the state that continues from exactly there."""
-    if recorder is not None:
-        journal.append(stage, recorder)
-    meta = {"spec_sha256": sha, "stage": stage, "in_stage": state is not None,
-            "journal": journal.sizes()}
-    arrays = {f"net/{k}": v for k, v in networks.state_dict().items()}
-    if state is not None:
-        arrays.update(state.state_dict())
-    arrays["meta"] = np.array(json.dumps(meta, sort_keys=True))
-    write_npz_atomic(out.path(CHECKPOINT), arrays)
-
-
-def _restore(out: OutputDir, journal: Journal, networks, sha: str) -> tuple[int, dict | None]:
-    """(first stage, its loop state) from the checkpoint of a resumed dir; journals cut to it."""
-    path = out.root / CHECKPOINT
-    if not out.resumed or not path.exists():
-        journal.truncate({})
-        return 0, None
-    d = read_npz(path, "resume checkpoint")
-    try:
-        meta = json.loads(str(d["meta"]))
-        stage, in_stage, sizes = int(meta["stage"]), bool(meta["in_stage"]), dict(meta["journal"])
-    except (KeyError, ValueError, TypeError):
-        raise OutputError(f"{path}: damaged resume checkpoint; pass --overwrite to start over") from None
-    if meta.get("spec_sha256") != sha:
-        raise OutputError(f"{path}: written for another spec (sha256 differs); pass --overwrite")
-    networks.load_state_dict({k[4:]: v for k, v in d.items() if k.startswith("net/")})
-    journal.truncate(sizes)
-    return stage, ({k: v for k, v in d.items() if not k.startswith(("net/", "meta"))}
-                   if in_stage else None)
+    drop_journal(out)
 
 
 def _result(out: OutputDir, start: float, pacer: Pacer | None, signum: int | None,

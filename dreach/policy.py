@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from .batch import RunNetworks, split_state
+from .build import load_weight_arrays
 from .exceptions import DreachError, WeightsError
-from .experiment import load_weight_arrays
 from .io import read_npz
 from .snn.network import LOOP_RULE_FIELDS
 from .spec import NetworkSpec

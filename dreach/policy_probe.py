@@ -15,8 +15,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .build import fresh_with_weights, load_targets, make_arms, make_networks
 from .exceptions import DreachError
-from .experiment import fresh_with_weights, load_targets, make_arms, make_networks
 from .loop import ReachLoop, SNNController, closed_loop, train_phases
 from .results import StepLog
 from .snn.network import pathway_means

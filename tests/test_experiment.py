@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from dreach import experiment
+from dreach.exceptions import WeightsError
 from dreach.results import PATHWAY_COLUMNS, STEP_COLUMNS, TARGET_COLUMNS
 from dreach.snn.network import JointNetworks
 from dreach.spec import ExperimentSpec
@@ -147,7 +148,7 @@ def test_evaluate_with_other_seeds_is_refused(tmp_path):
     spec = _spec(tmp_path)
     experiment.train(spec, tmp_path / "t", show_progress=False)
     other = _spec(tmp_path, runs={"seeds": [7, 8]})
-    with pytest.raises(experiment.WeightsError, match="trained with seeds"):
+    with pytest.raises(WeightsError, match="trained with seeds"):
         experiment.evaluate(other, tmp_path / "t/weights.npz", tmp_path / "e", show_progress=False)
 
 

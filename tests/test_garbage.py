@@ -213,7 +213,7 @@ def resume_dir(tmp_path_factory):
     out = OutputDir.claim(d / "o", "run", "sha")
     journal = experiment.Journal(out, [5], True)
     nets = experiment.make_networks(spec, [5])
-    experiment._checkpoint(out, journal, nets, "sha", 0, None)
+    experiment.checkpoint(out, journal, nets, "sha", 0, None)
     return out, journal, nets, (d / "o" / experiment.CHECKPOINT).read_bytes()
 
 
@@ -224,7 +224,7 @@ def test_mutated_resume_checkpoint(resume_dir, changes):
     (out.root / experiment.CHECKPOINT).write_bytes(_mutate(raw, changes))
     out.resumed = True
     try:
-        stage, _ = experiment._restore(out, journal, nets, "sha")
+        stage, _ = experiment.restore(out, journal, nets, "sha")
     except DreachError as exc:
         _one_line(exc)
         return

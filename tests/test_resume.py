@@ -21,18 +21,25 @@ OUTPUTS = ("targets.csv", "steps.csv", "target_poses.csv", "weights.npz")
 # Each prelude SIGKILLs the process at one moment: (function patched, the nth of its calls that
 # match the condition on its arguments ``a`` kills, after or inside the call).
 KILL_AT = {
-    "training, after the 2nd checkpoint": ("_checkpoint", 2, "after", "True"),
-    "training, halfway through writing a checkpoint": ("write_npz_atomic", 3, "inside", "True"),
+    "training, after the 2nd checkpoint": ("checkpoint", 2, "after", "True"),
+    "training, halfway through writing a checkpoint": ("journal.write_npz_atomic build.write_npz_atomic",
+                                                        3, "inside", "True"),
     "evaluation, rows journaled but not checkpointed": ("Journal.append", 2, "after", "a[1] == 1"),
-    "IK baseline, after its 1st checkpoint": ("_checkpoint", 1, "after", "a[4] == 2 and a[5] is not None"),
+    "IK baseline, after its 1st checkpoint": ("checkpoint", 1, "after", "a[4] == 2 and a[5] is not None"),
     "final writes, between targets.csv and steps.csv": ("Journal.write_table", 1, "after", "True"),
     "final writes, between steps.csv and target_poses.csv": ("Journal.write_table", 2, "after", "True"),
 }
 
 
 def _prelude(func: str, nth: int, where: str, when: str = "True") -> str:
+    """``func``: a name in dreach.experiment (``Class.method`` too), or ``module.name`` of
+    dreach.journal / dreach.build; several, space-separated, share one call count."""
+    if " " in func:  # one patched function in each place, one count
+        heads = [_prelude(f, nth, where, when) for f in func.split()]
+        return heads[0] + "".join(h.split("calls = [0]\n", 1)[1] for h in heads[1:])
     owner, _, name = func.rpartition(".")
-    target = f"experiment.{owner}" if owner else "experiment"
+    target = owner if owner in ("journal", "build") else (f"experiment.{owner}" if owner else "experiment")
+    tag = f"{owner}_{name}".replace(".", "_")
     body = {
         "after": "res = orig(*a, **k)\n        if calls[0] == NTH and " + when + ":\n"
                  "            os.kill(os.getpid(), signal.SIGKILL)\n"
@@ -43,10 +50,11 @@ def _prelude(func: str, nth: int, where: str, when: str = "True") -> str:
                   "            tmp.write_bytes(b'PK partial'); os.kill(os.getpid(), signal.SIGKILL)\n"
                   "        return orig(*a, **k)",
     }[where]
-    return (f"import os, signal\nfrom dreach import experiment\nNTH = {nth}\ncalls = [0]\n"
-            f"orig = {target}.{name}\n"
-            f"def patched(*a, **k):\n        calls[0] += bool({when})\n        {body}\n"
-            f"setattr({target}, '{name}', patched)\n")
+    return (f"import os, signal\nfrom dreach import build, experiment, journal\nNTH = {nth}\ncalls = [0]\n"
+            f"orig_{tag} = {target}.{name}\n"
+            f"def patched_{tag}(*a, **k):\n        orig = orig_{tag}\n        calls[0] += bool({when})\n"
+            f"        {body}\n"
+            f"setattr({target}, '{name}', patched_{tag})\n")
 
 
 @pytest.fixture(scope="module")
@@ -108,10 +116,10 @@ def test_signal_stops_with_one_line_and_resumes(reference, tmp_path, sig):
     spec, ref = reference
     out_dir = tmp_path / "out"
     # the signal arrives while the loop runs (from inside, at the 3rd checkpoint: deterministic)
-    prelude = ("import os, signal\nfrom dreach import experiment\norig = experiment._checkpoint\n"
+    prelude = ("import os, signal\nfrom dreach import experiment\norig = experiment.checkpoint\n"
                "calls = [0]\ndef patched(*a, **k):\n    calls[0] += 1\n    orig(*a, **k)\n"
                f"    if calls[0] == 3: os.kill(os.getpid(), {int(sig)})\n"
-               "experiment._checkpoint = patched\n")
+               "experiment.checkpoint = patched\n")
     stopped = dreach("run", str(spec), "--out", str(out_dir), "--no-progress", prelude=prelude)
     assert stopped.returncode == 128 + sig, stopped.stderr
     lines = stopped.stderr.strip().splitlines()
@@ -129,7 +137,7 @@ def test_signal_stops_with_one_line_and_resumes(reference, tmp_path, sig):
 def test_resume_refuses_another_spec(reference, tmp_path):
     spec, _ = reference
     out_dir = tmp_path / "out"
-    prelude = _prelude("_checkpoint", 2, "after")
+    prelude = _prelude("checkpoint", 2, "after")
     assert dreach("run", str(spec), "--out", str(out_dir), "--no-progress", prelude=prelude).returncode < 0
     other = write_spec(tmp_path / "other.yaml", tiny_spec(metrics={"timeout_steps": 41}))
     out = dreach("run", str(other), "--out", str(out_dir), "--no-progress", "--resume")
@@ -283,7 +291,7 @@ def test_train_and_evaluate_resume_after_sigkill(tmp_path, command):
     ref = dreach(command, str(spec), *extra, "--out", str(tmp_path / "ref"), "--no-progress")
     assert ref.returncode == 0, ref.stderr
     out = ["--out", str(tmp_path / "k"), "--no-progress"]
-    killed = dreach(command, str(spec), *extra, *out, prelude=_prelude("_checkpoint", 2, "after"))
+    killed = dreach(command, str(spec), *extra, *out, prelude=_prelude("checkpoint", 2, "after"))
     assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
     resumed = dreach(command, str(spec), *extra, *out, "--resume")
     assert resumed.returncode == 0, resumed.stderr

@@ -15,8 +15,8 @@ import time
 import numpy as np
 
 from ..api import load_spec
+from ..build import load_targets, make_arms, make_networks
 from ..envs import ReachEnv, ReachVectorEnv, split_observation
-from ..experiment import load_targets, make_arms, make_networks
 from ..loop import Phase, ReachLoop, SNNController, closed_loop
 from ..policy import SNNPolicy
 from ..results import StepLog

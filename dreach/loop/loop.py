@@ -89,8 +89,8 @@ class ReachLoop:
         on ``train``. Call :meth:`reset`, then :meth:`step` until :attr:`finished`;
         :meth:`close` frees the arms.
         """
-        # experiment builds on this module: its builders are imported where they are used
-        from ..experiment import load_targets, load_weight_arrays, load_weights, make_arms, make_networks
+        # deferred: the builders load the numba engine, which the loop alone does not need
+        from ..build import load_targets, load_weight_arrays, load_weights, make_arms, make_networks
 
         if split not in ("train", "test"):
             raise DreachError(f"split: {split!r}; allowed: train, test")

@@ -70,7 +70,7 @@ def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, r
               overwrite: bool = False, make_datasets: bool = False, resume_hint: str = ""):
     """Run every task of ``spec.sweep`` (only the missing ones with ``resume``) and aggregate;
     returns an ExperimentResult."""
-    from ..experiment import input_files, load_targets
+    from ..build import input_files, load_targets
     from ..io import OutputDir
 
     assert spec.sweep is not None

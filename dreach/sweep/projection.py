@@ -35,7 +35,7 @@ def makespan(times: list[float], n_workers: int) -> float:
 
 
 def main(argv: list[str]) -> int:
-    from ..experiment import load_targets
+    from ..build import load_targets
     from ..spec import load_spec
     from .tasks import make_tasks
 
