@@ -304,7 +304,7 @@ def load_agent(kind: str, source: str | Path | bytes):
     if not isinstance(source, bytes):
         from .io import read_input
 
-        source = read_input(source, "agent", 1 << 30)
+        source = read_input(source, "agent", 1 << 30, WeightsError)
     try:
         model = cls.load(io.BytesIO(source), device="cpu")
     except Exception as exc:  # noqa: BLE001 - any unreadable zip is one message
