@@ -8,9 +8,6 @@ or test opts in by its name there or by ``pytest.mark.slow``).
 
 from __future__ import annotations
 
-import signal
-import sys
-
 import pytest
 
 # Files whose tests are slow as a whole: resume by killed subprocesses, the Dask cluster, the
@@ -77,23 +74,7 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture
 def cli(capsys):
-    """``cli(*args)`` runs ``dreach ARGS`` in this process: (exit code, stdout, stderr). The
-    signal handlers the CLI installs are put back afterwards."""
-    from dreach import cli as cli_module
+    """``cli(*args)`` runs ``dreach ARGS`` in this process: (exit code, stdout, stderr)."""
+    from tiny import run_cli
 
-    def run(*args: str) -> tuple[int, str, str]:
-        saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-        argv, sys.argv = sys.argv, ["dreach", *args]
-        try:
-            cli_module.main()
-            code = 0
-        except SystemExit as exc:
-            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-        finally:
-            sys.argv = argv
-            for s, h in saved.items():
-                signal.signal(s, h)
-        out, err = capsys.readouterr()
-        return code, out, err
-
-    return run
+    return lambda *args: run_cli(capsys, *args)

@@ -4,34 +4,15 @@ from __future__ import annotations
 
 import json
 import shutil
-import signal
-import sys
 
 import numpy as np
 import pytest
-from tiny import ROOT, tiny_spec, write_spec
+from tiny import ROOT, run_cli, tiny_spec, write_spec
 
-from dreach import cli, experiment
+from dreach import experiment
 from dreach.exceptions import DatasetError, WeightsError
 from dreach.io import sha256_file
 from dreach.spec import ExperimentSpec
-
-
-def run_cli(capsys, *args: str) -> tuple[int, str, str]:
-    """``dreach ARGS`` in this process: (exit code, stdout, stderr)."""
-    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    argv, sys.argv = sys.argv, ["dreach", *args]
-    try:
-        cli.main()
-        code = 0
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-    finally:
-        sys.argv = argv
-        for s, h in saved.items():
-            signal.signal(s, h)
-    out = capsys.readouterr()
-    return code, out.out, out.err
 
 
 def one_line_error(capsys, *args: str, match: str = "") -> str:

@@ -5,35 +5,21 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import sys
 from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from tiny import tiny_spec, write_spec
+from tiny import run_cli, tiny_spec, write_spec
 
-from dreach import cli
 from dreach.exceptions import OutputError
 from dreach.io import MANIFEST, MANIFEST_FORMAT, OutputDir, write_text_atomic
 
 
 def cli_lines(capsys, *args: str) -> tuple[int, list[str], list[str]]:
-    """``dreach ARGS`` in-process: (exit code, stdout lines, stderr lines)."""
-    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    argv, sys.argv = sys.argv, ["dreach", *args]
-    code = 0
-    try:
-        cli.main()
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-    finally:
-        sys.argv = argv
-        for s, h in saved.items():
-            signal.signal(s, h)
-    out = capsys.readouterr()
-    return code, out.out.splitlines(), out.err.strip().splitlines()
+    """``dreach ARGS`` in this process: (exit code, stdout lines, stderr lines)."""
+    code, out, err = run_cli(capsys, *args)
+    return code, out.splitlines(), err.strip().splitlines()
 
 
 def refused(capsys, *args: str, match: str) -> str:
