@@ -40,7 +40,12 @@ def test_every_committed_spec_validates():
     specs = sorted((ROOT / "experiments").glob("*.yaml"))
     assert specs, "experiments/ holds no spec"
     for path in specs:
-        load_spec(path)
+        if "comparison" in yaml.safe_load(path.read_text()):  # dreach rl-compare's specs
+            from dreach.rl_compare import load_comparison
+
+            load_comparison(path)
+        else:
+            load_spec(path)
 
 
 def test_resolved_yaml_round_trips(tmp_path):
