@@ -14,9 +14,10 @@ when the target is reached (held ``metrics.hold_steps`` cycles) and is truncated
   −(mean joint distance [deg]) / 180.
 - ``info``: ``mean_dist_deg`` and ``sigma_deg`` (paper eqs. 4, 5), ``hold`` (cycles at target
   counted by the reach rules), ``steps``, ``ee_pos_err_mm`` and ``ee_rot_err_deg`` (the tool's
-  pose error), ``target_id``, ``angle_deg`` and ``target_deg`` (the observation in degrees,
-  unrounded); when an episode ends also ``target_row`` (its targets.csv row) and ``steps`` is
-  the steps to reach (or the timeout).
+  pose error now, by the robot description's numpy FK; the ``target_row``'s are pybullet's),
+  ``target_id``, ``angle_deg`` and ``target_deg`` (the observation in degrees, unrounded); when
+  an episode ends also ``target_row`` (its targets.csv row) and ``steps`` is the steps to reach
+  (or the timeout).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from .api import load_spec
 from .build import load_targets, make_arms
 from .exceptions import DreachError
+from .geometry import matrix_to_quat_xyzw
 from .ik.targets import TargetSet
 from .loop import ActionController, Phase, ReachLoop
 from .metrics import ee_errors, mean_over_joints, sigma_over_joints
@@ -130,8 +132,10 @@ class _ReachCore:
         st = self.loop.state
         tix = int(st.target_ix[b] if target_ix is None else target_ix)
         dist = np.abs(st.q[b, :self.dof] - st.target_full[b, :self.dof]) if dist is None else dist
-        pos_err_mm, rot_err_deg = ee_errors(*self.arms[b].fk_deg(st.q[b]), self.targets.pos_m[tix],
-                                            self.targets.quat_xyzw[tix])
+        arm = self.arms[b]
+        tool = arm.description.fk_matrix(np.clip(st.q[b], arm.lower_deg, arm.upper_deg))
+        pos_err_mm, rot_err_deg = ee_errors(tool[:3, 3], matrix_to_quat_xyzw(tool[:3, :3]),
+                                            self.targets.pos_m[tix], self.targets.quat_xyzw[tix])
         out = {"mean_dist_deg": float(mean_over_joints(dist)),
                "sigma_deg": float(sigma_over_joints(dist)), "hold": int(st.tracker.hold[b]),
                "steps": int(st.schedule.step_in_target[b]),

@@ -78,6 +78,9 @@ class ReachLoop:
         self.rules = rules or LoopSpec()
         self.learns_after = learns_after
         self.state: LoopState | None = None
+        # one description for every run's arm: the loop's arms are one robot
+        self._robot = arms[0].description
+        self._lower_deg, self._upper_deg = arms[0].lower_deg, arms[0].upper_deg
 
     @classmethod
     def from_spec(cls, spec, *, weights=None, split: str = "test", controller: str = "snn",
@@ -203,13 +206,18 @@ class ReachLoop:
              **{c: pathways[active, :, k] for k, c in enumerate(PATHWAY_COLUMNS)}})
 
     def _track_ee(self, active: np.ndarray) -> None:
-        """Count the step in each active run's EE threshold tracker (its position error now)."""
+        """Count the step in each active run's EE threshold tracker (its position error now).
+
+        The tool positions come from the robot description's numpy FK, all active runs in one
+        batched pass (one pybullet query per arm and cycle cost more than a 6-joint network's
+        cycle in a vector env); it agrees with pybullet's to ~1e-8 m, far inside the 5 mm
+        resolution of the thresholds. The rows' final errors stay pybullet's (``fk_deg``)."""
         st, targets = self.state, self.targets
         err = np.full(len(active), np.nan)
-        for b in np.flatnonzero(active):
-            tix = st.target_ix[b]
-            err[b] = ee_errors(*self.arms[b].fk_deg(st.q[b]), targets.pos_m[tix],
-                               targets.quat_xyzw[tix])[0]
+        rows = np.flatnonzero(active)
+        if rows.size:
+            pos_m = self._robot.fk_matrix(np.clip(st.q[rows], self._lower_deg, self._upper_deg))[:, :3, 3]
+            err[rows] = 1000.0 * np.linalg.norm(pos_m - targets.pos_m[st.target_ix[rows]], axis=1)
         st.ee_tracker.update(err, live=active)
 
     def _rewards(self, kinds: np.ndarray, active: np.ndarray, dist: np.ndarray, out) -> None:
