@@ -187,6 +187,10 @@ def _execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: 
     if spec.learner != "snn":  # an RL agent (dreach.rl)
         from .rl import execute
 
+        if realtime:
+            raise SpecError(f"controller.kind: {spec.learner}: --realtime paces the spiking "
+                            "networks' cycles; an RL agent's run is not paced (drop --realtime)")
+
         return execute(spec, out_dir, command, weights=weights, learning=learning, resume=resume,
                        overwrite=overwrite, make_datasets=make_datasets)
     start = time.perf_counter()

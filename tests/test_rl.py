@@ -195,3 +195,11 @@ def test_a_signal_stops_learning_keeps_no_agent_and_says_to_start_again(tmp_path
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["status"] == "interrupted" and not (out / "agent.zip").exists()
     assert 0 < json.loads((out / "learn.json").read_text())["env_steps"] < 10**7
+
+
+def test_an_agent_run_refuses_realtime_pacing_in_one_line(tmp_path):
+    """--realtime paces the networks' cycles; an agent's run says so instead of ignoring it."""
+    spec = dr.load_spec(sac_spec())
+    with pytest.raises(SpecError, match="controller.kind: sac: --realtime .*drop --realtime"):
+        dr.run(spec, tmp_path / "out", realtime=True)
+    assert not (tmp_path / "out").exists()
