@@ -49,6 +49,17 @@ def load_targets(spec: ExperimentSpec, split: str, limit: int | None = None,
     return TargetSet.from_frame(frame, spec.robot.n_joints, limit)
 
 
+def command_targets(spec: ExperimentSpec, command: str, make_datasets: bool = False) -> dict[str, TargetSet]:
+    """The splits a command reads: ``train`` for train and run, ``test`` (its first
+    ``evaluation.targets``) for evaluate and run."""
+    out = {}
+    if command in ("train", "run"):
+        out["train"] = load_targets(spec, "train", make_datasets=make_datasets)
+    if command in ("evaluate", "run"):
+        out["test"] = load_targets(spec, "test", spec.evaluation.targets, make_datasets)
+    return out
+
+
 def make_arms(spec: ExperimentSpec, n_runs: int) -> list:
     """One arm per run (the runs move independently); with ``robot.gui`` the first run's arm is
     shown (pybullet allows one GUI window per process)."""

@@ -25,6 +25,7 @@ import pandas as pd
 
 from .build import (  # noqa: F401 - the builders, also imported from here by older callers
     check_state,
+    command_targets,
     fresh_with_weights,
     input_files,
     load_targets,
@@ -203,12 +204,7 @@ def _execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: 
         raise SpecError("robot.stepping: --resume needs kinematic stepping (pybullet's dynamic "
                         "state cannot be checkpointed)")
     # Every input is checked before the output dir is touched or a step simulated.
-    do_train, do_eval = command in ("train", "run"), command in ("evaluate", "run")
-    split_targets = {}
-    if do_train:
-        split_targets["train"] = load_targets(spec, "train", make_datasets=make_datasets)
-    if do_eval:
-        split_targets["test"] = load_targets(spec, "test", spec.evaluation.targets, make_datasets)
+    split_targets = command_targets(spec, command, make_datasets)
     networks = make_networks(spec, seeds)
     if isinstance(weights, dict):
         load_weight_arrays(networks, weights)

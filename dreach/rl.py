@@ -397,16 +397,8 @@ def execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights=No
     ``spec.resolved.yaml``, ``learn.json`` (steps, CPU seconds) and the manifest as for the SNN;
     ``--resume`` is refused (an agent's learning is not checkpointed mid-way).
     """
-    from .experiment import (
-        ExperimentResult,
-        MemorySink,
-        Stage,
-        input_files,
-        load_targets,
-        make_arms,
-        run_stages,
-        spec_sha256,
-    )
+    from .build import command_targets, input_files, make_arms
+    from .experiment import ExperimentResult, MemorySink, Stage, run_stages, spec_sha256
     from .io import OutputDir, StopFlag, package_versions, write_json_atomic, write_text_atomic
     from .loop import eval_phase
     from .results import TARGET_COLUMNS, summarize_targets, write_csv
@@ -423,11 +415,7 @@ def execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights=No
     resolved_hyper(spec)
     require_sb3()
     do_train, do_eval = command in ("train", "run"), command in ("evaluate", "run")
-    split_targets = {}
-    if do_train:
-        split_targets["train"] = load_targets(spec, "train", make_datasets=make_datasets)
-    if do_eval:
-        split_targets["test"] = load_targets(spec, "test", spec.evaluation.targets, make_datasets)
+    split_targets = command_targets(spec, command, make_datasets)
     model = None
     if command == "evaluate":
         if weights is None or isinstance(weights, dict):
