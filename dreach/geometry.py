@@ -80,10 +80,19 @@ def xyz_rpy_to_matrix(xyz: np.ndarray, rpy: np.ndarray) -> np.ndarray:
 
 
 def axis_angle_matrix(axis: np.ndarray, angle_rad: float) -> np.ndarray:
-    """Rotation (3, 3) by ``angle_rad`` about the unit ``axis`` (Rodrigues)."""
+    """Rotation (3, 3) by ``angle_rad`` about ``axis`` (normalised here; Rodrigues)."""
     a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
     k = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
     return np.eye(3) + np.sin(angle_rad) * k + (1.0 - np.cos(angle_rad)) * (k @ k)
+
+
+def axis_angle_matrices(unit_axis: np.ndarray, angles_rad: np.ndarray) -> np.ndarray:
+    """Rotations (..., 3, 3) about one unit axis by angles (...) [rad] (Rodrigues, batched; the
+    axis is taken as given, as a robot description stores it)."""
+    a = np.asarray(unit_axis, dtype=float)
+    k = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    s, c = np.sin(angles_rad)[..., None, None], np.cos(angles_rad)[..., None, None]
+    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
 
 
 @njit(cache=True, fastmath=False)

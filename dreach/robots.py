@@ -37,8 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from .exceptions import RobotError
-from .geometry import xyz_rpy_to_matrix
-from .io import glob_escape
+from .geometry import axis_angle_matrices, xyz_rpy_to_matrix
+from .io import glob_escape, write_text_atomic
 
 CHAIN_MAX_DOF = 4096
 CHAIN_LINK_M = 0.1
@@ -128,7 +128,7 @@ class Robot:
         t = np.broadcast_to(np.eye(4), batch + (4, 4)).copy()
         for i in range(self.n_joints):
             rot = np.broadcast_to(np.eye(4), batch + (4, 4)).copy()
-            rot[..., :3, :3] = _rodrigues(self.axes[i], q[..., i])
+            rot[..., :3, :3] = axis_angle_matrices(self.axes[i], q[..., i])
             t = t @ self.origins[i] @ rot
         return t @ self.tool_origin
 
@@ -159,14 +159,6 @@ class Robot:
     def home_tool_matrix(self) -> np.ndarray:
         """Tool pose (4, 4) at the home configuration."""
         return self.fk_matrix(self.home_deg)
-
-
-def _rodrigues(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotations (..., 3, 3) about one unit axis by angles (...)."""
-    a = np.asarray(axis, dtype=float)
-    k = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
-    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
 
 
 # ------------------------------------------------------------------------------------- files
@@ -201,14 +193,7 @@ def write_generated(path: Path, text: str) -> Path:
             return path
     except (OSError, UnicodeDecodeError):
         pass
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(path, text)
     return path
 
 
