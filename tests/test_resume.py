@@ -216,7 +216,7 @@ def test_a_run_is_the_same_at_one_and_two_threads(tmp_path):
     assert outs[0] == outs[1]
 
 
-@pytest.mark.parametrize("where", ["load_targets", "Journal.write_table"])
+@pytest.mark.parametrize("where", ["command_targets", "Journal.write_table"])
 def test_sigterm_during_start_up_or_final_writes(reference, tmp_path, where):
     """Outside the loop a signal stops at once: one line, exit 143, no temporary file left."""
     spec, ref = reference
@@ -232,7 +232,7 @@ def test_sigterm_during_start_up_or_final_writes(reference, tmp_path, where):
     lines = stopped.stderr.strip().splitlines()
     assert len(lines) == 1 and "SIGTERM" in lines[0] and "Traceback" not in stopped.stderr
     assert not list(tmp_path.rglob("*.tmp"))
-    if where == "load_targets":
+    if where == "command_targets":
         assert not out_dir.exists()  # stopped before the output dir was claimed
         return
     resumed = dreach("run", str(spec), "--out", str(out_dir), "--no-progress", "--resume")
