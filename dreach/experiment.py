@@ -23,12 +23,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .build import (  # noqa: F401 - the builders, also imported from here by older callers
-    check_state,
+from .build import (
     command_targets,
     fresh_with_weights,
     input_files,
-    load_targets,
     load_weight_arrays,
     load_weights,
     make_arms,

@@ -368,7 +368,8 @@ class AgentController:
 def score_agent(spec: ExperimentSpec, model, test_targets) -> pd.DataFrame:
     """The agent frozen on ``test_targets`` by the spec's reach rules: the targets.csv rows (one
     run, seed ``controller.seed``), through the evaluation phase of ``dreach evaluate``."""
-    from .experiment import MemorySink, Stage, make_arms, run_stages
+    from .build import make_arms
+    from .experiment import MemorySink, Stage, run_stages
     from .loop import eval_phase
 
     seeds = [spec.controller.seed]

@@ -118,7 +118,8 @@ def _learn_steps(train_rows: pd.DataFrame, timeout: int) -> pd.Series:
 
 
 def ik_cell(spec: ExperimentSpec, test_targets) -> pd.DataFrame:
-    from .experiment import MemorySink, Stage, make_arms, run_stages
+    from .build import make_arms
+    from .experiment import MemorySink, Stage, run_stages
     from .loop import eval_phase
 
     phase = eval_phase(spec, len(test_targets), "frozen")
@@ -270,7 +271,7 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
                    overwrite: bool = False, log=print) -> tuple[pd.DataFrame, str]:
     """Every cell of the comparison in ``path`` into ``out_dir``; returns (comparison table,
     headline)."""
-    from .experiment import load_targets
+    from .build import load_targets
     from .io import OutputDir, read_input, write_text_atomic
     from .results import TARGET_COLUMNS, csv_header, write_csv
     from .rl import require_sb3, resolved_hyper
@@ -285,7 +286,7 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
     import hashlib
 
     sha = hashlib.sha256((resolved_yaml(spec) + comp.model_dump_json()).encode()).hexdigest()
-    from .experiment import input_files
+    from .build import input_files
 
     out = OutputDir.claim(out_dir, "rl-compare", sha, resume=resume, overwrite=overwrite,
                           planned=("targets.csv", "comparison.csv", "comparison.png", "spec.resolved.yaml"),

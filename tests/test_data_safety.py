@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from tiny import ROOT, run_cli, tiny_spec, write_spec
 
-from dreach import experiment
+from dreach import build, experiment
 from dreach.exceptions import DatasetError, WeightsError
 from dreach.io import sha256_file
 from dreach.spec import ExperimentSpec
@@ -68,8 +68,8 @@ def test_gen_dataset_spec_refuses_existing_splits_and_make_datasets_fills_only_t
     (tmp_path / "te.json").unlink()
     spec = ExperimentSpec.model_validate(data)
     with pytest.raises(DatasetError, match="gen-dataset"):
-        experiment.load_targets(spec, "test")
-    targets = experiment.load_targets(spec, "test", make_datasets=True)
+        build.load_targets(spec, "test")
+    targets = build.load_targets(spec, "test", make_datasets=True)
     assert len(targets) == 4 and (tmp_path / "tr.csv").read_bytes() == train_bytes
 
 
@@ -206,7 +206,7 @@ def _checkpoint(tmp_path):
 
 def test_damaged_checkpoints_are_weights_errors(tmp_path):
     spec, good = _checkpoint(tmp_path)
-    nets = experiment.make_networks(spec, [5])
+    nets = build.make_networks(spec, [5])
     path = tmp_path / "bad.npz"
     raw = (tmp_path / "t/weights.npz").read_bytes()
     cases = {
@@ -224,7 +224,7 @@ def test_damaged_checkpoints_are_weights_errors(tmp_path):
         path.unlink(missing_ok=True)
         make()
         with pytest.raises(WeightsError, match="bad.npz"):
-            experiment.load_weights(nets, path)
+            build.load_weights(nets, path)
         assert name
 
 

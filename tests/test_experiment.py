@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from dreach import experiment
+from dreach import build, experiment
 from dreach.exceptions import WeightsError
 from dreach.results import PATHWAY_COLUMNS, STEP_COLUMNS, TARGET_COLUMNS
 from dreach.snn.network import JointNetworks
@@ -90,7 +90,7 @@ def test_only_none_leaves_the_initial_weights(tmp_path):
     experiment.train(spec, tmp_path / "t", show_progress=False)
     fresh = JointNetworks(spec.network, 2, 1, [3, 4])
     trained = JointNetworks(spec.network, 2, 1, [3, 4])
-    experiment.load_weights(trained, tmp_path / "t/weights.npz")
+    build.load_weights(trained, tmp_path / "t/weights.npz")
     assert trained.cycle == 30 and fresh.cycle == 0
     assert np.array_equal(trained.weights(), fresh.weights())
 
@@ -162,9 +162,9 @@ def test_none_after_learning_keeps_every_weight_bit_for_bit(tmp_path):
         return closed_loop(loop)
 
     spec = _spec(tmp_path, network={"preset": "dreach"})  # b > 0: weights move even without reward
-    targets = experiment.load_targets(spec, "train")
-    net = experiment.make_networks(spec, [3, 4])
-    arms = experiment.make_arms(spec, 2)
+    targets = build.load_targets(spec, "train")
+    net = build.make_networks(spec, [3, 4])
+    arms = build.make_arms(spec, 2)
     ctrl = SNNController(net)
     closed_loop_of(ctrl, arms, 1, targets, [Phase("a", "towards", "towards", steps=30)],
                    spec.metrics, [3, 4], StepLog(False))

@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from tiny import ROOT, tiny_spec
 
-from dreach import experiment
+from dreach import build, experiment
 from dreach.exceptions import DatasetError, DreachError, WeightsError
 from dreach.ik.dataset import load_dataset
 from dreach.spec import ExperimentSpec, load_spec
@@ -161,7 +161,7 @@ def checkpoint(tmp_path_factory):
     d = tmp_path_factory.mktemp("ck")
     spec = ExperimentSpec.model_validate(tiny_spec([5], schedule=[{"reward": "towards", "steps": 3}]))
     experiment.train(spec, d / "t", show_progress=False)
-    nets = experiment.make_networks(spec, [5])
+    nets = build.make_networks(spec, [5])
     return d, spec, (d / "t/weights.npz").read_bytes(), nets
 
 
@@ -172,7 +172,7 @@ def test_mutated_checkpoint_is_refused_or_unchanged(checkpoint, changes):
     path = d / "m.npz"
     path.write_bytes(_mutate(raw, changes))
     try:
-        experiment.load_weights(nets, path)
+        build.load_weights(nets, path)
     except WeightsError as exc:
         _one_line(exc)
         return
@@ -212,7 +212,7 @@ def resume_dir(tmp_path_factory):
 
     out = OutputDir.claim(d / "o", "run", "sha")
     journal = experiment.Journal(out, [5], True)
-    nets = experiment.make_networks(spec, [5])
+    nets = build.make_networks(spec, [5])
     experiment.checkpoint(out, journal, nets, "sha", 0, None)
     return out, journal, nets, (d / "o" / experiment.CHECKPOINT).read_bytes()
 
