@@ -136,17 +136,19 @@ class _ReachCore:
         tool = arm.description.fk_matrix(np.clip(st.q[b], arm.lower_deg, arm.upper_deg))
         pos_err_mm, rot_err_deg = ee_errors(tool[:3, 3], matrix_to_quat_xyzw(tool[:3, :3]),
                                             self.targets.pos_m[tix], self.targets.quat_xyzw[tix])
+        if row is None:  # mid-episode: the cycles on this target so far
+            steps = int(st.schedule.step_in_target[b])
+        else:  # the episode ended: its steps to reach, as in targets.csv
+            steps = int(row["steps_to_reach"]) if row["reached"] else int(self.spec.metrics.timeout_steps)
         out = {"mean_dist_deg": float(mean_over_joints(dist)),
                "sigma_deg": float(sigma_over_joints(dist)), "hold": int(st.tracker.hold[b]),
-               "steps": int(st.schedule.step_in_target[b]),
+               "steps": steps,
                "ee_pos_err_mm": float(pos_err_mm), "ee_rot_err_deg": float(rot_err_deg),
                "target_id": int(self.targets.ids[tix]),
                # the observation's angles before scaling (what a policy in degrees reads exactly)
                "angle_deg": st.q[b, :self.dof].copy(), "target_deg": st.target_full[b, :self.dof].copy()}
         if row is not None:
             out["target_row"] = row
-            out["steps"] = int(row["steps_to_reach"]) if row["reached"] else \
-                int(self.spec.metrics.timeout_steps)
         return out
 
     def close(self) -> None:
@@ -171,14 +173,14 @@ def _with_robot(spec: ExperimentSpec, robot: str | None, dof: int | None) -> Exp
 
 def _default_datasets(robot: str) -> dict:
     """The committed datasets of a built-in robot when there are any, else paths under the temp
-    dir that ``make_datasets`` fills (generated once, the same for the same robot)."""
+    dir that ``make_datasets`` fills (generated once, the same for the same robot; the folder is
+    made by the dataset writer, not here)."""
     root = Path(__file__).resolve().parent.parent / "data"
     out = {}
     for split, seed in (("train", 1), ("test", 2)):
         path = root / f"{robot}_{split}.csv"
         if not path.exists():
             path = Path(tempfile.gettempdir()) / "dreach-env-datasets" / f"{robot}_{split}.csv"
-            path.parent.mkdir(exist_ok=True)
         out[split] = {"n": 100, "seed": seed, "path": str(path)}
     return out
 

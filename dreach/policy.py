@@ -152,7 +152,6 @@ class SNNPolicy:
         plastic = np.array([self.learning])
         res = self.networks.step(angle[None], target[None], r_up[None], r_down[None], plastic,
                                  keep_traces=None if self.learning else np.array([False]))
-        self.last_counts = (res.s_up[0].copy(), res.s_down[0].copy())
         return res.delta_deg[0].copy()
 
 
@@ -171,8 +170,10 @@ def _joint_vector(name: str, value, n: int) -> np.ndarray:
 def _reward(name: str, value, n: int) -> np.ndarray:
     if value is None:
         return np.zeros(n)
-    arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,)) if np.ndim(value) == 0 \
-        else np.asarray(value, dtype=np.float64)
+    try:  # a number stands for every joint
+        arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,))
+    except (TypeError, ValueError):
+        arr = np.empty(0)
     if arr.shape != (n,) or not np.all(np.isfinite(arr)) or arr.min() < 0.0 or arr.max() > 1.0:
         raise DreachError(f"{name}: allowed: a number or ({n},) numbers in [0, 1] (dopamine "
                           "levels)")
