@@ -12,6 +12,7 @@ from .floor import floor_per_joint_cycle
 
 PAPER_REALTIME_DOF = 13  # paper section IV-C / Fig. 10: NEST 2 on a 2014 desktop (docs/benchmarks.md)
 GOAL_MS_PER_JOINT_CYCLE = 0.07  # the engine's cost goal (paper preset, 13 DoF, 1 thread)
+SMALL_ARMS_FROM_DOF = 8  # from here up a DoF's cost per joint-cycle should be the fit's slope
 
 
 def fit_line(dofs: Sequence[float], secs: Sequence[float]) -> dict | None:
@@ -186,6 +187,15 @@ def goals(rows: list[dict], series: dict, ratios: list[dict]) -> list[dict]:
     out.append(("NEST closed-loop cycle over nest.Run alone (max of the first and last cycles, "
                 "max over rows)", max((max(r["start_over_run"], r["end_over_run"]) for r in nf),
                                       default=None), "<=", 1.3))
+    # small arms: the seconds per joint-cycle of every DoF >= SMALL_ARMS_FROM_DOF over the slope
+    # of its own series' fit (numba, 1 thread, paper); a fixed cost per cycle shows up here
+    s1 = (series.get("numba/1t/snn") or {}).get("fit")
+    small = [r for r in ok if (r["backend"], r["threads"], r["loop"], r.get("preset", "paper"))
+             == ("numba", 1, "snn", "paper") and r["dof"] >= SMALL_ARMS_FROM_DOF]
+    out.append((f"every DoF >= {SMALL_ARMS_FROM_DOF}, 1 thread: s per joint-cycle over the fit's "
+                "slope (max over the rows)",
+                max(r["sec_per_cycle"] / r["dof"] for r in small) / s1["s_per_joint_cycle"]
+                if s1 and small and s1["s_per_joint_cycle"] > 0 else None, "<=", 1.2))
     r2 = [s["fit"]["r2"] for n, s in series.items() if n.startswith("numba/") and s["fit"]]
     out.append(("cost linear in DoF: R^2 of the fit (min over numba series)",
                 min(r2) if r2 else None, ">=", 0.98))

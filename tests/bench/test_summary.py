@@ -52,7 +52,7 @@ def test_goals_pass_fail_and_not_measured():
     assert goals["full/snn seconds per cycle at 6 DoF"]["passed"] is False
     assert goals["cost linear in DoF: R^2 of the fit"]["passed"] is not None
     only_small = br.summarize([_row(6, "numba", 1, "snn", 0.002)])["goals"]
-    assert [g["passed"] for g in only_small] == [None] * len(only_small) and len(only_small) == 9
+    assert [g["passed"] for g in only_small] == [None] * len(only_small) and len(only_small) == 10
     nest_full = _row(1, "nest", 1, "full", 0.06)
     nest_full.update(start_over_run=1.12, end_over_run=1.4)
     loop = _goals([nest_full])["NEST closed-loop cycle over nest.Run alone"]
@@ -67,3 +67,20 @@ def test_largest_realtime_goal_is_decided_only_by_the_rows_that_decide_it(rows, 
     rows = [_row(r[0], "numba", 2, "snn", r[1], *r[2:]) for r in rows]
     goal = _goals(rows)["largest real-time DoF, 2 threads"]
     assert (goal["measured"], goal["passed"]) == (measured, passed)
+
+
+def test_small_arms_goal_is_the_worst_dof_from_8_over_the_slope():
+    """A fixed cost per cycle of 2 ms over a slope of 0.2 ms per joint: at 8 DoF the cost per
+    joint-cycle is 0.2 + 2/8 = 0.45 ms, 2.25x the slope (the 4-DoF row does not count)."""
+    dofs = [4, 8, 16, 64, 256, 1024]
+    rows = [_row(d, "numba", 1, "snn", 0.002 + 2e-4 * d) for d in dofs]
+    goal = _goals(rows)["every DoF >= 8, 1 thread: s per joint-cycle over the fit's slope"]
+    slope = br.fit_line(dofs, [0.002 + 2e-4 * d for d in dofs])["s_per_joint_cycle"]
+    assert slope == pytest.approx(2e-4, rel=1e-9)
+    assert goal["measured"] == pytest.approx((2e-4 + 0.002 / 8) / 2e-4, rel=1e-9)
+    assert goal["passed"] is False
+    flat = [_row(d, "numba", 1, "snn", 2e-4 * d * (1.1 if d == 8 else 1.0)) for d in dofs]
+    goal = _goals(flat)["every DoF >= 8, 1 thread: s per joint-cycle over the fit's slope"]
+    assert 1.09 < goal["measured"] < 1.2 and goal["passed"] is True
+    assert _goals([_row(4, "numba", 1, "snn", 0.003)])[
+        "every DoF >= 8, 1 thread: s per joint-cycle over the fit's slope"]["passed"] is None
