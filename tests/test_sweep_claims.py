@@ -89,6 +89,12 @@ def test_markdown_tables_of_the_grid(tmp_path, capsys):
     nothing = df.index[(df["controller"] == "snn") & (df["dof"] == 1) & (df["train_targets"] == 1)]
     df.loc[nothing, ["reached_pct", "steps_to_reach", "steps_sd"]] = [0.0, float("nan"), float("nan")]
     assert "| 1 | – | 151 ± 28 | 105 |" in markdown_tables(df).splitlines()
+    assert "End-effector" not in text  # a grid without the error columns: no error tables
+    df = df.assign(ee_pos_median_mm=3.44, ee_pos_p90_mm=6.25, within_50mm_pct=100.0,
+                   within_10mm_pct=96.0, within_5mm_pct=77.5)
+    lines = markdown_tables(df).splitlines()
+    assert "| 2 | 3.4 / 6.2 | 3.4 / 6.2 |" in lines  # (6.25 rounds to even)
+    assert "| 1 | 100 / 96 / 78 | 100 / 96 / 78 |" in lines
     df.to_csv(tmp_path / "fig8.csv", index=False)
     assert main([str(tmp_path), "--tables"]) == 0
     out = capsys.readouterr().out

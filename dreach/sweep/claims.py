@@ -111,7 +111,8 @@ def check(fig8: pd.DataFrame) -> list[tuple[str, bool | None, str]]:
 def markdown_tables(fig8: pd.DataFrame, goal_pct: float = 95.0) -> str:
     """The grid of ``fig8.csv`` as three Markdown tables, DoF down and learned targets k across:
     reached (%, cells below ``goal_pct`` in bold; IK per DoF beside), mean distance ± σ (deg),
-    mean steps to reach ± SD (IK beside)."""
+    mean steps to reach ± SD (IK beside); where the grid has them, the end-effector error's
+    median / p90 (mm) and the shares ending within 5 cm / 1 cm / 5 mm."""
     snn = fig8[fig8["controller"] == "snn"].set_index(["dof", "train_targets"]).sort_index()
     ik = fig8[fig8["controller"] == "ik"].groupby("dof").first()
     dofs = sorted(snn.index.get_level_values(0).unique())
@@ -144,6 +145,13 @@ def markdown_tables(fig8: pd.DataFrame, goal_pct: float = 95.0) -> str:
     out += table("Steps to reach ± SD (150 ms each):",
                  lambda r: pm(r, "steps_to_reach", "steps_sd", 0),
                  lambda r: f"{r['steps_to_reach']:.0f}" if np.isfinite(r["steps_to_reach"]) else "–")
+    if {"ee_pos_median_mm", "ee_pos_p90_mm"} <= set(snn.columns):
+        out += table("End-effector position error at each target's last step, median / p90 (mm):",
+                     lambda r: f"{r['ee_pos_median_mm']:.1f} / {r['ee_pos_p90_mm']:.1f}")
+    if {"within_50mm_pct", "within_10mm_pct", "within_5mm_pct"} <= set(snn.columns):
+        out += table("Targets ending within 5 cm / 1 cm / 5 mm of the target position (%):",
+                     lambda r: "{:.0f} / {:.0f} / {:.0f}".format(
+                         r["within_50mm_pct"], r["within_10mm_pct"], r["within_5mm_pct"]))
     return "\n".join(out)
 
 
