@@ -5,7 +5,9 @@ Every :class:`~dreach.exceptions.DreachError` becomes one line on stderr and exi
 
 from __future__ import annotations
 
+import signal
 import sys
+import warnings
 from pathlib import Path
 
 import typer
@@ -26,6 +28,7 @@ app = typer.Typer(
 @app.command()
 def validate(spec: Path = typer.Argument(..., help="experiment spec (YAML)")) -> None:
     """Check a spec and print it resolved with every default."""
+    # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     from .spec import load_spec, resolved_yaml
 
     typer.echo(resolved_yaml(load_spec(spec)), nl=False)
@@ -34,6 +37,7 @@ def validate(spec: Path = typer.Argument(..., help="experiment spec (YAML)")) ->
 @app.command()
 def robots(json_out: bool = typer.Option(False, "--json", help="print one JSON object as the last line")) -> None:
     """List the built-in robots: joints, tool frame, limits, speed, sampled reach and dataset box."""
+    # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     import json
 
     from .robots import robots_table
@@ -62,6 +66,7 @@ def gen_dataset(
                                     "position only, orientation free (a spec: dataset.goal)"),
 ) -> None:
     """Sample target poses, keep those with a valid IK solution, write CSV + JSON."""
+    # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     from .ik.dataset import generate_dataset, generate_spec_datasets
     from .spec import DatasetSpec, load_spec
 
@@ -91,6 +96,7 @@ def gen_dataset(
 
 def _check_robot_option(command: str, robot: str, chain: bool) -> None:
     """--robot names ur5, a built-in robot, or (where the command takes one) the chain."""
+    # deferred: robots loads numpy and numba; only commands given --robot need it
     from .robots import BUILTIN
 
     allowed = list(BUILTIN) + (["chain"] if chain else [])
@@ -115,6 +121,7 @@ def bench_ik(
     json_out: bool = typer.Option(False, "--json", help="print one JSON object as the last line"),
 ) -> None:
     """The Trac-IK benchmark protocol: solve rate and solve times."""
+    # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     import json
 
     from .ik.bench import TRAC_IK_PUBLISHED, run_bench_ik
@@ -147,6 +154,7 @@ def check_dataset_cmd(
     dof: int | None = typer.Option(None, help="joints of a chain robot (1-4096)"),
 ) -> None:
     """Load a dataset (columns, values, sha256) and re-check every row with pybullet FK."""
+    # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     from .ik.dataset import check_dataset
 
     _check_robot_option("check-dataset", robot, chain=True)
@@ -182,6 +190,7 @@ def bench_realtime(
 ) -> None:
     """Real-time factor against DoF, numba and NEST side by side (paper Fig. 10), with the
     machine's limit beside each figure."""
+    # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     import json
 
     from . import bench as br
@@ -234,8 +243,7 @@ def _resume_command(command: str, spec: Path, out: Path | None, weights: Path | 
 
 
 def _finish(result) -> None:
-    import signal
-
+    # deferred: experiment loads numba and pandas; only the run commands reach here
     from .experiment import summary_table
 
     typer.echo(summary_table(result.summary))
@@ -272,6 +280,7 @@ def train(
     make_datasets: bool = _MAKE_OPT,
 ) -> None:
     """Learn on the spec's training targets with its schedule; write the weights checkpoint."""
+    # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     from . import experiment
     from .spec import load_spec
 
@@ -296,6 +305,7 @@ def evaluate(
     make_datasets: bool = _MAKE_OPT,
 ) -> None:
     """Score the test targets from a checkpoint (learning frozen or online), with the IK baseline."""
+    # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     from . import experiment
     from .spec import load_spec
 
@@ -321,6 +331,7 @@ def run(
     make_datasets: bool = _MAKE_OPT,
 ) -> None:
     """The whole spec: every run seed, train then evaluate, plots and a summary table."""
+    # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     from . import experiment
     from .spec import load_spec
 
@@ -366,6 +377,7 @@ def render(
     progress: bool = typer.Option(True, help="show a progress bar"),
 ) -> None:
     """Replay a finished run from its outputs as a GIF or MP4 (headless pybullet, no simulation)."""
+    # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     from .render import render_run
 
     res = render_run(run_dir, out, controller=controller, targets=targets, fps=fps, size=size,
@@ -386,6 +398,7 @@ def bench_env(
 ) -> None:
     """The Gymnasium interface's cost: an env cycle with the SNN policy against the same cycle in
     the loop, and the steps per second of N arms in one vector env against one env."""
+    # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     import json
 
     from .bench.env import env_vs_loop, vector_speedup
@@ -414,6 +427,7 @@ def rl_compare(
 ) -> None:
     """The SNN beside RL agents (stable-baselines3) and the IK controller on the same test targets:
     one table (comparison.csv) and plot of the paper's metrics against environment steps to learn."""
+    # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     from .experiment import summary_table
     from .rl_compare import load_comparison, run_comparison
 
@@ -474,8 +488,7 @@ def _warning_line(message, category, filename, lineno, file=None, line=None) -> 
 def main() -> None:
     """Entry point: one line on stderr for every user error (exit 2) and every stop by a signal
     (exit 128 + its number: SIGINT 130, SIGTERM 143, SIGHUP 129)."""
-    import warnings
-
+    # deferred: io loads in the entry point, not on `import dreach.cli` (tests use the app alone)
     from .io import Interrupted, input_guard, install_signal_handlers
 
     install_signal_handlers()
@@ -508,8 +521,6 @@ def main() -> None:
         sys.exit(2)
     except (KeyboardInterrupt, Interrupted) as exc:
         signum = exc.signum if isinstance(exc, Interrupted) else 2
-        import signal
-
         how = f"; resume with: {_RESUME['command']}" if "command" in _RESUME else ""
         typer.echo(f"interrupted by {signal.Signals(signum).name}: no file is left half-written"
                    f"{how}", err=True)

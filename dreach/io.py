@@ -9,15 +9,22 @@ lands on an input (the input guard); signals become a stop the closed loop reads
 from __future__ import annotations
 
 import contextlib
+import fcntl
+import glob
 import hashlib
 import json
 import os
+import re
+import signal
+import stat
 import tempfile
+import threading
+import uuid
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-from .exceptions import OutputError
+from .exceptions import OutputError, WeightsError
 
 
 def ensure_writable_dir(path: Path) -> Path:
@@ -42,8 +49,6 @@ def temp_beside(path: str | os.PathLike[str]) -> Iterator[tuple[int, Path]]:
     The lock tells a live temporary from a killed run's: :func:`remove_stale_temporaries` removes
     only the unlocked ones.
     """
-    import fcntl
-
     target = Path(path)
     parent = target.parent if str(target.parent) else Path(".")
     ensure_writable_dir(parent)
@@ -73,8 +78,6 @@ def temp_beside(path: str | os.PathLike[str]) -> Iterator[tuple[int, Path]]:
 
 def remove_stale_temporaries(path: str | os.PathLike[str]) -> None:
     """Remove the temporaries of ``path`` that no live process holds (a killed writer's)."""
-    import fcntl
-
     target = Path(path)
     parent = target.parent if str(target.parent) else Path(".")
     if not parent.is_dir():
@@ -86,8 +89,6 @@ def remove_stale_temporaries(path: str | os.PathLike[str]) -> None:
             continue
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            import stat
-
             if stat.S_ISREG(os.fstat(fd).st_mode):
                 tmp.unlink()
         except OSError:
@@ -98,8 +99,6 @@ def remove_stale_temporaries(path: str | os.PathLike[str]) -> None:
 
 def glob_escape(name: str) -> str:
     """``name`` with glob's special characters taken literally."""
-    import glob
-
     return glob.escape(name)
 
 
@@ -161,6 +160,7 @@ def sha256_file(path: str | os.PathLike[str]) -> str:
 
 def package_versions(*names: str) -> dict[str, str]:
     """Installed versions of the named distributions ('missing' when absent)."""
+    # deferred: importlib.metadata costs ~25 ms and io loads with every command (cli.main)
     from importlib import metadata
 
     out = {}
@@ -179,6 +179,7 @@ def write_npz_atomic(path: str | os.PathLike[str], arrays: dict) -> None:
     ``np.savez`` stamps each member with the current time, so equal arrays give other bytes a
     second later; this writer gives the same bytes for the same arrays (and ``np.load`` reads it).
     """
+    # deferred: numpy and zipfile stay off the CLI's start-up path (io loads with every command)
     import zipfile
 
     import numpy as np
@@ -196,9 +197,7 @@ MAX_NPZ_BYTES = 8 << 30  # a 4096-DoF network's checkpoint is well under 1 GiB
 
 def read_npz(path: str | os.PathLike[str], what: str = "checkpoint") -> dict:
     """Every array of an .npz (no pickles); WeightsError naming the file if it cannot be read."""
-    import numpy as np
-
-    from .exceptions import WeightsError
+    import numpy as np  # deferred: numpy stays off the CLI's start-up path
 
     p = Path(path)
     check_regular(p, f"{what} (.npz)", MAX_NPZ_BYTES, WeightsError)
@@ -230,8 +229,6 @@ def excerpt(value: Any, limit: int = EXCERPT_CHARS) -> str:
 
 
 def _kind(mode: int) -> str:
-    import stat
-
     for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"),
                        (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"),
                        (stat.S_ISBLK, "a block device")):
@@ -245,8 +242,6 @@ def check_regular(path: str | os.PathLike[str], what: str, limit: int,
     """``path`` must be a regular file of at most ``limit`` bytes (so that reading it ends and
     fits): ``error`` naming the file and what it is otherwise. Notes it as an input (unless
     ``note`` is false: dreach's own manifest)."""
-    import stat
-
     p = Path(path)
     try:
         st = os.stat(p)
@@ -267,8 +262,6 @@ def read_input(path: str | os.PathLike[str], what: str, limit: int,
                error: type[Exception] = OutputError, note: bool = True) -> bytes:
     """The bytes of the regular file ``path``, at most ``limit`` of them (see
     :func:`check_regular`); opened without blocking, so a FIFO is refused, not waited on."""
-    import stat
-
     p = Path(path)
     check_regular(p, what, limit, error, note)
     try:
@@ -292,9 +285,7 @@ def read_input(path: str | os.PathLike[str], what: str, limit: int,
 
 def json_depth(text: str) -> int:
     """How deep arrays and objects nest in JSON ``text`` (strings skipped), without parsing it."""
-    import re
-
-    import numpy as np
+    import numpy as np  # deferred: numpy stays off the CLI's start-up path
 
     bare = re.sub(r'"(?:[^"\\]|\\.)*"', '""', text).encode("utf-8", "replace")
     arr = np.frombuffer(bare, np.uint8)
@@ -425,8 +416,6 @@ class OutputDir:
     @staticmethod
     def _lock(root: Path) -> int:
         """An exclusive flock on the directory itself: two processes never write into one dir."""
-        import fcntl
-
         fd = os.open(root, os.O_RDONLY)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -527,8 +516,6 @@ class OutputDir:
 
     @classmethod
     def _fresh(cls, root: Path, command: str, spec_sha256: str, lock: int) -> OutputDir:
-        import uuid
-
         out = cls(root, {"format": MANIFEST_FORMAT, "format_version": MANIFEST_VERSION,
                          "run_id": uuid.uuid4().hex, "command": command, "spec_sha256": spec_sha256,
                          "status": "running", "files": [MANIFEST], "digests": {}},
@@ -644,8 +631,6 @@ class OutputDir:
         """Whether output ``name`` is a regular file holding bytes dreach recorded writing (with
         ``quick``, the very file dreach renamed there, untouched since, is taken without hashing:
         what a run replacing its own checkpoint checks)."""
-        import stat
-
         p = self.root / name
         try:
             st = os.lstat(p)
@@ -730,8 +715,6 @@ class Interrupted(BaseException):
     """
 
     def __init__(self, signum: int) -> None:
-        import signal
-
         super().__init__(signal.Signals(signum).name)
         self.signum = signum
         self.exit_code = 128 + signum
@@ -760,9 +743,6 @@ class StopFlag:
         self.signum = signum
 
     def __enter__(self) -> StopFlag:
-        import signal
-        import threading
-
         if threading.current_thread() is threading.main_thread():
             for name in self.SIGNALS:
                 if hasattr(signal, name):
@@ -771,8 +751,6 @@ class StopFlag:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        import signal
-
         for sig, old in self._old.items():
             signal.signal(sig, old)
         self._old.clear()
@@ -784,8 +762,6 @@ def _raise_interrupted(signum, frame) -> None:
 
 def install_signal_handlers() -> None:
     """SIGTERM and SIGHUP raise :class:`Interrupted` like SIGINT (so ``finally`` blocks run)."""
-    import signal
-
     for name in StopFlag.SIGNALS:
         if hasattr(signal, name):
             signal.signal(getattr(signal, name), _raise_interrupted)

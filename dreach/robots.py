@@ -25,10 +25,12 @@ import contextlib
 import dataclasses
 import functools
 import hashlib
+import io
 import os
 import shutil
 import stat
 import tempfile
+import time
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -38,7 +40,7 @@ import numpy as np
 
 from .exceptions import RobotError
 from .geometry import axis_angle_matrices, xyz_rpy_to_matrix
-from .io import glob_escape, write_text_atomic
+from .io import glob_escape, read_input, write_text_atomic
 
 CHAIN_MAX_DOF = 4096
 CHAIN_LINK_M = 0.1
@@ -238,10 +240,6 @@ MAX_URDF_BYTES = 64_000_000
 
 
 def _parse(path: Path) -> ET.Element:
-    import io
-
-    from .io import read_input
-
     raw = read_input(path, "URDF", MAX_URDF_BYTES, RobotError)  # a regular file, bounded
     try:
         root = ET.parse(io.BytesIO(raw)).getroot()
@@ -468,8 +466,6 @@ def _prune_copies(folder: Path, pattern: str, keep: Path) -> None:
     """Remove the older copies of one URDF (its earlier edits) not used for STALE_COPY_S, so
     generated files do not pile up under the temporary directory (a running process reads its
     copy when it starts; an hour later, none is being read)."""
-    import time
-
     now = time.time()
     for old in folder.glob(pattern):
         if old != keep:

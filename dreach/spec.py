@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import yaml
 from pydantic import (
@@ -27,7 +27,7 @@ from pydantic import (
 )
 
 from .exceptions import DreachError, RobotError, SpecError
-from .io import excerpt
+from .io import excerpt, read_input
 
 UR5_DOF = 6
 CHAIN_MAX_DOF = 4096
@@ -47,11 +47,9 @@ StepCount = Annotated[int, Field(gt=0, le=MAX_STEPS)]
 
 def _allows_bool(annotation: Any) -> bool:
     """Whether a field's type takes a boolean (bool itself, or Any, inside any wrapper)."""
-    import typing
-
     if annotation is bool or annotation is Any:
         return True
-    return any(_allows_bool(a) for a in typing.get_args(annotation))
+    return any(_allows_bool(a) for a in get_args(annotation))
 
 
 def _holds_bool(value: Any) -> bool:
@@ -143,6 +141,7 @@ class RobotSpec(_Model):
     def n_joints(self) -> int:
         """Joints of the arm model (6 for the UR5 whatever ``dof`` is)."""
         if self.kind == "urdf":
+            # deferred: robots loads numpy and numba; only a kind: urdf robot needs it
             from .robots import describe
 
             return describe(self).n_joints
@@ -151,6 +150,7 @@ class RobotSpec(_Model):
 
 def _describe_fields(data: dict):
     """The robot of a ``kind: urdf`` mapping (RobotError on a bad one)."""
+    # deferred: robots loads numpy and numba; only a kind: urdf robot needs it
     from .robots import BUILTIN, builtin_robot, user_robot
 
     name, path = data.get("name"), data.get("path")
@@ -762,8 +762,6 @@ MAX_SPEC_BYTES = 1_000_000
 
 def load_spec(path: str | Path) -> ExperimentSpec:
     """Read and validate a YAML spec file (UTF-8 text, not empty, no key given twice)."""
-    from .io import read_input
-
     p = Path(path)
     raw = read_input(p, "spec", MAX_SPEC_BYTES, SpecError)  # a regular file, bounded
     try:
