@@ -10,7 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .arm.env import Arm
+from .batch import RunNetworks
 from .exceptions import DatasetError, SpecError, WeightsError
+from .ik.dataset import generate_spec_datasets, load_dataset, sidecar_path
 from .ik.targets import TargetSet
 from .io import read_npz, write_npz_atomic
 from .snn.network import check_checkpoint
@@ -20,8 +23,6 @@ from .spec import ExperimentSpec
 def input_files(spec: ExperimentSpec) -> tuple[str, ...]:
     """Every file a run of ``spec`` reads: the datasets, their sidecars and a user's URDF (what
     no output of the run may land on)."""
-    from .ik.dataset import sidecar_path
-
     paths = [spec.dataset.train.path, spec.dataset.test.path]
     paths += [str(sidecar_path(p)) for p in list(paths)]
     if spec.robot.path:
@@ -32,8 +33,6 @@ def input_files(spec: ExperimentSpec) -> tuple[str, ...]:
 def load_targets(spec: ExperimentSpec, split: str, limit: int | None = None,
                  make_datasets: bool = False) -> TargetSet:
     """The train or test targets of a spec; a missing CSV is an error unless ``make_datasets``."""
-    from .ik.dataset import generate_spec_datasets, load_dataset
-
     path = Path(getattr(spec.dataset, split).path)
     if not path.exists():
         if not make_datasets:
@@ -63,8 +62,6 @@ def command_targets(spec: ExperimentSpec, command: str, make_datasets: bool = Fa
 def make_arms(spec: ExperimentSpec, n_runs: int) -> list:
     """One arm per run (the runs move independently); with ``robot.gui`` the first run's arm is
     shown (pybullet allows one GUI window per process)."""
-    from .arm.env import Arm
-
     headless = spec.robot.model_copy(update={"gui": False})
     return [Arm(spec.robot if b == 0 else headless, step_ms=spec.network.step_ms)
             for b in range(n_runs)]
@@ -74,11 +71,10 @@ def make_networks(spec: ExperimentSpec, seeds: list[int]):
     """The per-joint networks of every run: the numba engine (each run stepped on its own cycle),
     or one batched NEST one."""
     if spec.network.backend == "nest":
+        # deferred: the NEST backend (nest is optional) and its kernels (~20 ms) load only for backend: nest
         from .snn.nest_backend import NestJointNetworks
 
         return NestJointNetworks(spec.network, len(seeds), spec.robot.dof, list(seeds))
-    from .batch import RunNetworks
-
     return RunNetworks(spec.network, len(seeds), spec.robot.dof, list(seeds))
 
 

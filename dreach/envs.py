@@ -32,12 +32,14 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from .api import load_spec
+from .arm.scene import Camera, Scene
 from .build import load_targets, make_arms
 from .exceptions import DreachError
 from .geometry import matrix_to_quat_xyzw
 from .ik.targets import TargetSet
 from .loop import ActionController, Phase, ReachLoop
 from .metrics import ee_errors, mean_over_joints, sigma_over_joints
+from .robots import describe
 from .spec import ExperimentSpec
 
 ENV_ID = "dreach/Reach-v0"
@@ -246,9 +248,6 @@ class ReachEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        from .arm.scene import Camera, Scene  # the renderer only where a frame is asked for
-        from .robots import describe
-
         if self._scene is None:
             robot = describe(self.core.spec.robot)
             self._scene = Scene(robot, marker_radius_m=0.03)

@@ -14,6 +14,7 @@ dir, with the journals and checkpoints of :mod:`dreach.journal` for resume) or :
 from __future__ import annotations
 
 import hashlib
+import io
 import subprocess
 import time
 from collections.abc import Callable
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .batch import split_state
 from .build import (
     command_targets,
     fresh_with_weights,
@@ -124,6 +126,7 @@ def _git_commit() -> str:
 
 def _progress(total: int | None, label: str) -> tuple[Callable, Callable]:
     """A rich progress bar (targets done, steps, ETA); returns (on_step, close)."""
+    # deferred: rich.progress (~0.1 s) loads only when a bar is shown (not for the API or sweep workers)
     from rich.progress import (
         BarColumn,
         Progress,
@@ -184,6 +187,7 @@ def _execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: 
              resume_hint: str = "") -> ExperimentResult:
     """Check the inputs, claim ``out_dir``, run (or continue) the stages, write the outputs."""
     if spec.learner != "snn":  # an RL agent (dreach.rl)
+        # deferred: dreach.rl imports this module (an RL agent's run goes there)
         from .rl import execute
 
         if realtime:
@@ -297,8 +301,6 @@ def _execute_in_memory(spec: ExperimentSpec, command: str, networks, split_targe
                        learning: str | None, start: float) -> ExperimentResult:
     """The stages of ``command`` with nothing written: rows and weights come back in the result,
     the same values as the files of a run into an output dir."""
-    import io
-
     seeds = list(spec.runs.seeds)
     stages = command_stages(spec, command, len(split_targets.get("test", ())), learning)
     sink = MemorySink(seeds=seeds, dof=spec.robot.dof)
@@ -404,8 +406,6 @@ class MemorySink:
             return
         self.weights[stage.name] = networks.state_dict()
         if stage.name == "train" and self.keep_state:
-            from .batch import split_state
-
             parts = split_state(networks.state_dict(), len(self.seeds), self.dof)
             self.states = {int(s): part for s, part in zip(self.seeds, parts, strict=True)}
 
@@ -481,6 +481,7 @@ def _write_outputs(out: OutputDir, spec: ExperimentSpec, journal: Journal, n_sta
         return
     targets = pd.read_csv(out.root / "targets.csv")
     if spec.output.plots and not targets.empty:
+        # deferred: dreach.plots loads matplotlib; only a run that writes plots needs it
         from .plots import plot_run
 
         for name in ("reached.png", "fig9_joint0.png"):

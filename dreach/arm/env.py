@@ -8,6 +8,8 @@ arms: their URDF's).
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import os
 import sys
 from pathlib import Path
@@ -57,9 +59,6 @@ def robot_limits_deg(kind: str, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _check_display(display: str) -> None:
     """RobotError unless the X display opens (pybullet's GUI would exit 1 without a word)."""
-    import ctypes
-    import ctypes.util
-
     name = ctypes.util.find_library("X11")
     try:
         xlib = ctypes.CDLL(name or "libX11.so.6")
@@ -147,6 +146,7 @@ class Arm:
         if self.robot.gui and sys.platform.startswith("linux"):
             _check_display(os.environ["DISPLAY"])
         with quiet_fds():
+            # deferred: pybullet is heavy and prints on import: it loads, quietly, when an arm connects
             import pybullet as p
             from pybullet_utils import bullet_client
 
@@ -231,6 +231,7 @@ class Arm:
         return self._dynamic_step(q_cmd)
 
     def _dynamic_step(self, q_cmd_deg: np.ndarray) -> np.ndarray:
+        # deferred: pybullet is heavy and stays out of the import (_connect loaded it before any step)
         import pybullet as p
 
         self._sync()

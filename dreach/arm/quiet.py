@@ -28,5 +28,6 @@ def quiet_fds():
 def import_pybullet():
     """The pybullet module, imported without its banner on stdout."""
     with quiet_fds():
+        # deferred: pybullet is heavy and prints on import; this loads it quietly, when asked
         import pybullet
     return pybullet

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import math
+import pkgutil
 import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -19,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..exceptions import DreachError
+from ..geometry import axis_angle_matrix
 from ..robots import Robot, _tmp_dir, builtin_robot, chain_robot, write_generated
 from .chain import CHAIN_LINK_M, chain_axes, chain_urdf_text
 from .quiet import import_pybullet, quiet_fds
@@ -184,8 +187,6 @@ def gui_camera(robot: Robot) -> tuple[float, float, float, list[float]]:
 
 def joint_positions_m(robot: Robot, q_deg: np.ndarray) -> np.ndarray:
     """Positions (n + 1, 3) of the robot's joints and its tool frame, base to tip (m)."""
-    from ..geometry import axis_angle_matrix
-
     q = np.deg2rad(np.asarray(q_deg, dtype=float))
     t = np.eye(4)
     out = []
@@ -253,8 +254,6 @@ class Scene:
 
     def __init__(self, robot: Robot | str, n_joints: int | None = None,
                  marker_radius_m: float | None = None, renderer: str = "tiny") -> None:
-        from ..exceptions import DreachError
-
         if isinstance(robot, str):
             robot = chain_robot(int(n_joints)) if robot == "chain" else builtin_robot(robot)
         self.robot = robot
@@ -262,8 +261,7 @@ class Scene:
         self.kind = "chain" if robot.is_chain else ("ur5" if ur5 else robot.name)
         self.n_joints = robot.n_joints
         with quiet_fds():
-            import pkgutil
-
+            # deferred: pybullet is heavy and prints on import: it loads, quietly, when a scene is made
             import pybullet as p
             from pybullet_utils import bullet_client
 
