@@ -16,18 +16,27 @@ removes it with the run's other files.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import math
 import os
+import signal
+import subprocess
 import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from PIL import GifImagePlugin, Image, ImageDraw, ImageFont
 
+from .arm.scene import UR5_REACH_M, Camera, Scene, chain_link_positions, chain_link_radius_m, joint_positions_m
 from .exceptions import DreachError, OutputError
+from .io import OutputDir, atomic_open, check_regular, excerpt, remove_stale_temporaries, temp_beside
+from .robots import builtin_robot, chain_robot, describe
+from .spec import load_spec
 
 FORMATS = (".gif", ".mp4")
 MAX_IDS = 1_000_000
@@ -79,8 +88,6 @@ class Replay:
 
     def description(self):
         """The robot description (:class:`dreach.robots.Robot`)."""
-        from .robots import builtin_robot, chain_robot
-
         if self.robot is None:
             self.robot = chain_robot(self.n_joints) if self.kind == "chain" else builtin_robot(self.kind)
         return self.robot
@@ -131,8 +138,6 @@ MAX_CSV_BYTES = 8 << 30  # a run's steps.csv; read whole, as pandas does
 def _read_csv(path: Path, numeric: tuple[str, ...] = (), integer: tuple[str, ...] = ()) -> pd.DataFrame:
     """A run's CSV (a regular file within MAX_CSV_BYTES); the ``numeric`` columns present must be
     finite numbers, the ``integer`` ones whole numbers that fit int64: DreachError otherwise."""
-    from .io import check_regular, excerpt
-
     check_regular(path, "run output CSV", MAX_CSV_BYTES, DreachError)
     try:
         frame = pd.read_csv(path)
@@ -166,8 +171,6 @@ def load_replay(run_dir: Path, controller: str = "snn", seed: int | None = None,
         phase: only this phase (default: every phase; the test phase for ``ik`` and ``both``).
         targets: only these target ids.
     """
-    from .spec import load_spec
-
     run_dir = Path(run_dir)
     spec_path = run_dir / "spec.resolved.yaml"
     if not spec_path.is_file():
@@ -212,8 +215,6 @@ def load_replay(run_dir: Path, controller: str = "snn", seed: int | None = None,
         panels.append(visits)
     if controller == "both":
         panels = _pair(panels, steps_path)
-    from .robots import describe
-
     return Replay(run_dir, spec.robot.kind, spec.robot.n_joints, spec.robot.dof, panels,
                   _poses(_read_csv(poses_path, numeric=POSE_NUMBERS + tuple(
                       f"q{i + 1}_deg" for i in range(spec.robot.n_joints)), integer=("target_id",)),
@@ -283,14 +284,6 @@ def frame_plan(replay: Replay, every: int) -> list[tuple[int, int]]:
 
 def _camera(replay: Replay, width: int, height: int):
     """A fixed camera that sees the whole replay, and the radius (m) of the sphere it frames."""
-    from .arm.scene import (
-        UR5_REACH_M,
-        Camera,
-        chain_link_positions,
-        chain_link_radius_m,
-        joint_positions_m,
-    )
-
     robot = replay.description()
     if replay.kind == "ur5":
         radius = 0.85 * UR5_REACH_M
@@ -314,8 +307,6 @@ def _camera(replay: Replay, width: int, height: int):
 
 
 def _font(size: int):
-    from PIL import ImageFont
-
     try:
         return ImageFont.load_default(size=size)
     except TypeError:  # Pillow < 10.1: the bitmap font, one size
@@ -348,10 +339,6 @@ def iter_frames(replay: Replay, size: tuple[int, int], every: int = 1, with_mask
     """Render the replay: yields (image (H, W, 3) uint8, per panel FrameInfo, per panel
     (segmentation mask: body id per pixel, the scene's image before the overlays) if
     ``with_masks``)."""
-    from PIL import Image, ImageDraw
-
-    from .arm.scene import Scene
-
     width, height = size
     n_panels = len(replay.panels)
     pw = width // n_panels
@@ -416,10 +403,6 @@ def _write_gif(frames: Iterator[np.ndarray], path: Path, fps: float) -> int:
     """Encode as a looping GIF, streamed to the file (memory does not grow with the clip): one
     palette taken from the first frame; each later frame is the box of pixels that changed, the
     unchanged ones inside it transparent."""
-    from PIL import GifImagePlugin, Image
-
-    from .io import atomic_open
-
     first = next(frames, None)
     if first is None:
         raise DreachError("render: no frames to write")
@@ -471,9 +454,6 @@ MP4_CRF = 15  # libx264 quality (what imageio-ffmpeg's quality 7 meant)
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
     """Linux: the kernel kills the child (ffmpeg) when dreach dies, even by SIGKILL."""
-    import ctypes
-    import signal
-
     with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
 
@@ -485,12 +465,8 @@ def _write_mp4(frames: Iterator[np.ndarray], path: Path, fps: float, size: tuple
     ``path`` (a full disk at the trailer leaves the old file). Its messages go to a log read back
     for the one-line error, never to the terminal; it dies with dreach.
     """
-    import subprocess
-    from fractions import Fraction
-
+    # deferred: imageio_ffmpeg (the bundled ffmpeg) is needed only for an .mp4
     import imageio_ffmpeg
-
-    from .io import excerpt, temp_beside
 
     rate = Fraction(fps).limit_denominator(1000)
     count = 0
@@ -566,8 +542,6 @@ def render_run(run_dir: Path, out: Path | None = None, controller: str = "snn",
     try:
         replay = load_replay(run_dir, controller, seed, phase, parse_ids(targets))
     except (KeyError, IndexError, TypeError, ValueError) as exc:  # outputs edited past the checks
-        from .io import excerpt
-
         raise DreachError(f"{run_dir}: damaged run outputs ({type(exc).__name__}: "
                           f"{excerpt(str(exc), 80)}); run it again") from None
     n_frames = len(frame_plan(replay, every))
@@ -585,8 +559,6 @@ def render_run(run_dir: Path, out: Path | None = None, controller: str = "snn",
                 t = time.perf_counter()
         finally:
             close()
-
-    from .io import OutputDir, remove_stale_temporaries
 
     owner = OutputDir.attach(out.parent)  # a run's dir: the file is listed before it is written
     try:
@@ -607,6 +579,7 @@ def _progress(total: int, label: str, enabled: bool):
     """A rich progress bar on stderr; returns (advance, close)."""
     if not enabled:
         return (lambda: None), (lambda: None)
+    # deferred: rich.progress (~0.1 s) loads only when a bar is shown
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 

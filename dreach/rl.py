@@ -27,9 +27,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .build import command_targets, input_files, make_arms
+from .envs import _ReachCore
 from .exceptions import DreachError, SpecError, WeightsError
+from .experiment import ExperimentResult, MemorySink, Stage, run_stages, spec_sha256
+from .io import OutputDir, StopFlag, atomic_open, package_versions, read_input, write_json_atomic, write_text_atomic
+from .loop import eval_phase
 from .loop.controllers import StepOut
-from .spec import RL_KINDS, ExperimentSpec
+from .results import TARGET_COLUMNS, csv_header, csv_rows, summarize_targets, write_csv
+from .spec import RL_KINDS, ExperimentSpec, resolved_yaml
 
 AGENT_FILE = "agent.zip"
 
@@ -53,6 +59,7 @@ _INTS = {"buffer_size", "learning_starts", "batch_size", "train_freq", "gradient
 def require_sb3():
     """(stable_baselines3, torch), or a one-line DreachError saying how to install them."""
     try:
+        # deferred: stable-baselines3 and torch are the optional rl extra
         import stable_baselines3
         import torch
     except ImportError:
@@ -111,6 +118,7 @@ def deterministic_torch(torch) -> None:
 
 # ----------------------------------------------------------------------------------- learning
 def _vec_env_base():
+    # deferred: stable-baselines3 and torch are the optional rl extra
     from stable_baselines3.common.vec_env import VecEnv
 
     return VecEnv
@@ -139,8 +147,6 @@ def _train_env_class():
         is kept in :attr:`rows`."""
 
         def __init__(self, spec, targets, n, seed, reward):
-            from .envs import _ReachCore
-
             self.core = _ReachCore(spec, n, "train", reward, None, None, targets)
             self.render_mode = None
             super().__init__(n, self.core.observation_space, self.core.action_space)
@@ -214,6 +220,7 @@ def make_model(spec: ExperimentSpec, env):
         return sb3.PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
                        policy_kwargs=policy_kwargs, **hyper)
     if kind == "td3":
+        # deferred: stable-baselines3 and torch are the optional rl extra
         from stable_baselines3.common.noise import NormalActionNoise
 
         std = float(hyper.pop("action_noise_std"))
@@ -260,6 +267,7 @@ def learn(spec: ExperimentSpec, train_targets, snapshots: tuple[int, ...] = (), 
     each taken at the first step count at or past it). A truthy ``stop`` (a signal) ends
     learning after the current step (``interrupted`` in the result)."""
     _, torch = require_sb3()
+    # deferred: stable-baselines3 and torch are the optional rl extra
     from stable_baselines3.common.callbacks import BaseCallback
 
     n_envs, _ = resolved_hyper(spec)
@@ -287,8 +295,6 @@ def learn(spec: ExperimentSpec, train_targets, snapshots: tuple[int, ...] = (), 
     if not rows.empty:
         rows["controller"], rows["seed"], rows["phase"] = ctl.kind, ctl.seed, "train"
         rows["reward"] = ctl.reward
-    from .results import TARGET_COLUMNS
-
     rows = rows.reindex(columns=TARGET_COLUMNS) if not rows.empty else pd.DataFrame(columns=TARGET_COLUMNS)
     return LearnResult(model, int(model.num_timesteps), cpu_s, wall_s, rows, taken,
                        interrupted=bool(stop) or model.num_timesteps < ctl.budget_steps)
@@ -302,8 +308,6 @@ def load_agent(kind: str, source: str | Path | bytes):
     cls = {"sac": sb3.SAC, "ppo": sb3.PPO, "td3": sb3.TD3}[kind]
     name = "agent" if isinstance(source, bytes) else str(source)
     if not isinstance(source, bytes):
-        from .io import read_input
-
         source = read_input(source, "agent", 1 << 30, WeightsError)
     try:
         model = cls.load(io.BytesIO(source), device="cpu")
@@ -350,6 +354,7 @@ class AgentController:
         """(B, dof) actions in [-1, 1]: ``model.predict(obs, deterministic=True)`` without its
         per-call overhead (the policy's own forward pass, then the same clip to the action box;
         the box is [-1, 1], so a squashed policy's unscaling is the identity)."""
+        # deferred: stable-baselines3 and torch are the optional rl extra
         import torch
 
         with torch.no_grad():
@@ -368,10 +373,6 @@ class AgentController:
 def score_agent(spec: ExperimentSpec, model, test_targets) -> pd.DataFrame:
     """The agent frozen on ``test_targets`` by the spec's reach rules: the targets.csv rows (one
     run, seed ``controller.seed``), through the evaluation phase of ``dreach evaluate``."""
-    from .build import make_arms
-    from .experiment import MemorySink, Stage, run_stages
-    from .loop import eval_phase
-
     seeds = [spec.controller.seed]
     arms = make_arms(spec, 1)
     try:
@@ -398,13 +399,6 @@ def execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights=No
     ``spec.resolved.yaml``, ``learn.json`` (steps, CPU seconds) and the manifest as for the SNN;
     ``--resume`` is refused (an agent's learning is not checkpointed mid-way).
     """
-    from .build import command_targets, input_files, make_arms
-    from .experiment import ExperimentResult, MemorySink, Stage, run_stages, spec_sha256
-    from .io import OutputDir, StopFlag, package_versions, write_json_atomic, write_text_atomic
-    from .loop import eval_phase
-    from .results import TARGET_COLUMNS, summarize_targets, write_csv
-    from .spec import resolved_yaml
-
     start = time.perf_counter()
     kind = spec.controller.kind
     if resume:
@@ -440,8 +434,6 @@ def execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights=No
                 info = {"env_steps": res.env_steps, "cpu_s": round(res.cpu_s, 3),
                         "wall_s": round(res.wall_s, 3)}
                 if out is not None and not interrupted:
-                    from .io import atomic_open
-
                     with atomic_open(out.path(AGENT_FILE), "wb") as fh:
                         fh.write(_agent_bytes(model))
             if do_eval and not interrupted:
@@ -476,8 +468,6 @@ def execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights=No
                        wall_s=round(time.perf_counter() - start, 3))
             targets = pd.read_csv(out.root / "targets.csv")
         else:  # the values the file would hold (its float format), as for the SNN in memory
-            from .results import csv_header, csv_rows
-
             targets = pd.read_csv(io.StringIO(csv_header(TARGET_COLUMNS) + csv_rows(targets)))
     finally:
         if out is not None:

@@ -20,6 +20,7 @@ with ``train_targets``, ``budget_steps``, ``env_steps`` and ``cpu_s`` columns), 
 
 from __future__ import annotations
 
+import hashlib
 import io
 import time
 from pathlib import Path
@@ -27,10 +28,18 @@ from typing import Literal
 
 import numpy as np
 import pandas as pd
-from pydantic import Field, field_validator
+from pydantic import Field, ValidationError, field_validator
 
+from . import experiment
+from .api import load_spec
+from .build import input_files, load_targets, make_arms
 from .exceptions import SpecError
-from .spec import ExperimentSpec, HyperValue, _Model
+from .experiment import MemorySink, Stage, run_stages
+from .io import OutputDir, atomic_open, read_input, write_text_atomic
+from .loop import eval_phase
+from .results import TARGET_COLUMNS, csv_header, write_csv
+from .rl import learn, load_agent, require_sb3, resolved_hyper, score_agent
+from .spec import ExperimentSpec, HyperValue, _Model, format_validation_error, parse_yaml, resolved_yaml
 
 
 class AgentPlan(_Model):
@@ -71,12 +80,6 @@ EXTRA_COLUMNS = ["train_targets", "budget_steps", "env_steps", "cpu_s"]
 def load_comparison(path: str | Path) -> tuple[ExperimentSpec, ComparisonSpec]:
     """The experiment spec and its ``comparison`` section from a YAML file (one-line SpecError
     naming the field for bad input)."""
-    from pydantic import ValidationError
-
-    from .api import load_spec
-    from .io import read_input
-    from .spec import format_validation_error, parse_yaml
-
     path = Path(path)
     data = parse_yaml(read_input(path, "spec", 1 << 20, SpecError).decode("utf-8", "replace"), str(path))
     if not isinstance(data, dict):
@@ -98,8 +101,6 @@ def load_comparison(path: str | Path) -> tuple[ExperimentSpec, ComparisonSpec]:
 
 # ------------------------------------------------------------------------------------ cells
 def _with(spec: ExperimentSpec, **top) -> ExperimentSpec:
-    from .api import load_spec
-
     data = spec.model_dump(mode="json")
     for key, value in top.items():
         if value is None:
@@ -118,10 +119,6 @@ def _learn_steps(train_rows: pd.DataFrame, timeout: int) -> pd.Series:
 
 
 def ik_cell(spec: ExperimentSpec, test_targets) -> pd.DataFrame:
-    from .build import make_arms
-    from .experiment import MemorySink, Stage, run_stages
-    from .loop import eval_phase
-
     phase = eval_phase(spec, len(test_targets), "frozen")
     arms = make_arms(spec, 1)
     try:
@@ -140,8 +137,6 @@ def snn_cell(spec: ExperimentSpec, k: int) -> pd.DataFrame:
     """The SNN learns from the first ``k`` training targets (towards reward), then is scored
     frozen; env steps = its training cycles, CPU seconds = process time of its training (numba
     compiled beforehand), both means over the spec's seeds (each row keeps its own seed's)."""
-    from . import experiment
-
     s = _with(spec, controller=None, schedule=[{"reward": "towards", "targets": int(k)}],
               evaluation={"learning": "frozen", "baseline": False},
               output={"steps_csv": False, "plots": False})
@@ -161,8 +156,6 @@ def agent_cells(spec: ExperimentSpec, plan: AgentPlan, seed: int, test_targets, 
                 done: set[int], on_cell) -> None:
     """Learn once up to the largest budget not in ``done``; score the snapshot at each budget
     (``on_cell(budget, rows)``)."""
-    from .rl import learn, load_agent, score_agent
-
     s = _with(spec, controller={"kind": plan.kind, "budget_steps": max(plan.budgets), "seed": seed,
                                 "n_envs": plan.n_envs, "reward": plan.reward, "hyper": plan.hyper})
     todo = [b for b in plan.budgets if b not in done]
@@ -233,12 +226,11 @@ def headline(table: pd.DataFrame, comp: ComparisonSpec) -> str:
 
 def plot(table: pd.DataFrame, path: Path) -> None:
     """Reached share and EE error median against environment steps, per controller and DoF."""
+    # deferred: matplotlib is heavy and only the plot needs it
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from .io import atomic_open
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     styles = {"snn": "o-", "sac": "s-", "ppo": "^-", "td3": "d-"}
@@ -271,23 +263,13 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
                    overwrite: bool = False, log=print) -> tuple[pd.DataFrame, str]:
     """Every cell of the comparison in ``path`` into ``out_dir``; returns (comparison table,
     headline)."""
-    from .build import load_targets
-    from .io import OutputDir, read_input, write_text_atomic
-    from .results import TARGET_COLUMNS, csv_header, write_csv
-    from .rl import require_sb3, resolved_hyper
-    from .spec import resolved_yaml
-
     spec, comp = load_comparison(path)
     if comp.agents:
         require_sb3()
     for plan in comp.agents:  # every hyper-parameter checked before anything runs
         resolved_hyper(_with(spec, controller={"kind": plan.kind, "n_envs": plan.n_envs,
                                                "hyper": plan.hyper}))
-    import hashlib
-
     sha = hashlib.sha256((resolved_yaml(spec) + comp.model_dump_json()).encode()).hexdigest()
-    from .build import input_files
-
     out = OutputDir.claim(out_dir, "rl-compare", sha, resume=resume, overwrite=overwrite,
                           planned=("targets.csv", "comparison.csv", "comparison.png", "spec.resolved.yaml"),
                           inputs=(str(path), *input_files(spec)))
