@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import io
+import os
 import sys
 import time
 from pathlib import Path
@@ -24,9 +25,10 @@ from pathlib import Path
 import pandas as pd
 
 from ..exceptions import DreachError
-from ..io import package_versions, sha256_file, write_text_atomic
+from ..io import OutputDir, package_versions, sha256_file, write_npz_atomic, write_text_atomic
 from ..results import TARGET_COLUMNS, csv_header, summarize_targets, write_csv
 from ..spec import ExperimentSpec, PhaseSpec, SweepSpec, resolved_yaml
+from .executors import DaskExecutor, LocalExecutor
 from .store import STORE_DIR, TaskStore
 from .tasks import Task, code_version, make_payload, make_tasks
 
@@ -70,8 +72,9 @@ def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, r
               overwrite: bool = False, make_datasets: bool = False, resume_hint: str = ""):
     """Run every task of ``spec.sweep`` (only the missing ones with ``resume``) and aggregate;
     returns an ExperimentResult."""
+    # deferred: the engine (build: the kernels, IK, the arm) loads in the driver only; workers import
+    # this package to unpickle run_task, which checks their versions before it loads the engine
     from ..build import input_files, load_targets
-    from ..io import OutputDir
 
     assert spec.sweep is not None
     start = time.perf_counter()
@@ -99,19 +102,16 @@ def _units(task: Task):
 
 
 def _executor(sweep: SweepSpec):
-    from .executors import DaskExecutor, LocalExecutor
-
     if sweep.executor == "dask":
         return DaskExecutor(sweep.dask_address, sweep.workers, sweep.retries, sweep.connect_timeout_s,
                             sweep.no_worker_timeout_s)
-    import os
-
     return LocalExecutor(sweep.workers or os.cpu_count() or 1, sweep.retries)
 
 
 def _sweep_in(owned, store: TaskStore, spec: ExperimentSpec, split_targets: dict, datasets: dict,
               start: float, show_progress: bool):
     """Run the missing tasks in the claimed dir, storing each result, then the aggregate."""
+    # deferred: experiment loads the engine; see run_sweep
     from ..experiment import ExperimentResult
 
     sweep = spec.sweep
@@ -198,8 +198,8 @@ def _aggregate(owned, spec: ExperimentSpec, done: dict) -> pd.DataFrame:
             frame.insert(frame.columns.get_loc("dof") + 1, "train_targets", k)
             frames.append(frame)
             if sweep.keep_weights:
+                # deferred: batch loads the engine; see run_sweep
                 from ..batch import combine_states
-                from ..io import write_npz_atomic
 
                 states = [done[("snn", dof, k, s)]["state"] for s in seeds]
                 write_npz_atomic(owned.path(f"weights/dof{dof}_k{k}.npz"), combine_states(states, dof))
@@ -244,6 +244,7 @@ class _Progress:
 
     def __enter__(self) -> _Progress:
         if self.enabled:
+            # deferred: rich.progress (~0.1 s) loads only when a bar is shown
             from rich.console import Console
             from rich.progress import (
                 BarColumn,

@@ -9,10 +9,17 @@ dies, and the driver kills them on every exit it survives).
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import logging
+import multiprocessing as mp
 import os
+import signal
+import time
+import uuid
 from collections import Counter, deque
 from collections.abc import Iterator
+from multiprocessing.connection import wait
 
 from ..exceptions import DreachError
 from .tasks import Task, run_task, version_mismatch, versions
@@ -28,11 +35,7 @@ def lost_result(task: Task, worker: str, attempts: int, why: str) -> dict:
 # ------------------------------------------------------------------------------------ local
 def _child_init(parent_pid: int) -> None:
     """In a local worker: die with the driver, leave signals to it, one numba thread."""
-    import signal
-
     try:
-        import ctypes
-
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG (Linux): SIGKILL when the parent dies
     except (OSError, AttributeError):
@@ -82,9 +85,6 @@ class LocalExecutor:
             for task in tasks:
                 yield task, run_task(payload, task)
             return
-        import multiprocessing as mp
-        from multiprocessing.connection import wait
-
         ctx = mp.get_context("fork")  # as the CLI runs: no re-import of a main script
         queue, attempts, slots = deque(tasks), Counter(), []
         try:
@@ -145,6 +145,7 @@ def _short(exc: BaseException) -> str:
 
 def _silence(prefix: str) -> dict[str, int]:
     """Mute the loggers under ``prefix`` (each may carry its own level); returns their old levels."""
+    # deferred: distributed is the optional dask extra (imported here to create its loggers)
     import distributed  # noqa: F401 - creates its loggers
 
     names = [prefix] + [n for n in logging.root.manager.loggerDict if n.startswith(prefix + ".")]
@@ -189,6 +190,7 @@ class DaskExecutor:
         # the driver reports every fault itself, in one line; distributed's own log would add dozens
         self._log_levels = _silence("distributed")
         try:
+            # deferred: dask and distributed are the optional dask extra
             import dask
             from dask.distributed import Client, LocalCluster
         except ImportError:
@@ -237,8 +239,6 @@ class DaskExecutor:
             self.seen[addr] = theirs
 
     def __exit__(self, *exc) -> None:
-        import contextlib
-
         for thing in (self.client, self.cluster):
             if thing is not None:
                 with contextlib.suppress(Exception):
@@ -267,8 +267,6 @@ class DaskExecutor:
         """The futures of ``ac`` (``as_completed``) finished by now, waiting up to ``poll_s`` for
         one; while none finishes, raise :class:`NoWorkers` once the scheduler has had no worker
         for ``no_worker_timeout_s`` (``idle_since[0]``: since when, or None)."""
-        import time
-
         end = time.monotonic() + self.poll_s
         batch = ac.next_batch(block=False)
         while not batch and time.monotonic() < end:
@@ -293,8 +291,7 @@ class DaskExecutor:
 
     def run(self, payload: dict, tasks: list[Task]) -> Iterator[tuple[Task, dict]]:
         """Submit every task (priority: the given order) and yield results as they arrive."""
-        import uuid
-
+        # deferred: dask and distributed are the optional dask extra
         from dask.distributed import as_completed
         from distributed.client import FutureCancelledError
         from distributed.scheduler import KilledWorker
@@ -351,7 +348,5 @@ class DaskExecutor:
         except (OSError, TimeoutError) as exc:
             raise self._lost(exc) from None
         finally:
-            import contextlib
-
             with contextlib.suppress(Exception):
                 self.client.cancel(list(futures), force=True)

@@ -14,6 +14,10 @@ import json
 import sys
 from pathlib import Path
 
+from ..build import load_targets
+from ..spec import load_spec
+from .tasks import make_tasks
+
 
 def fit(tasks: dict) -> dict[str, float]:
     """Seconds per cost unit for network (snn) and baseline (ik) tasks, least squares through 0."""
@@ -35,10 +39,6 @@ def makespan(times: list[float], n_workers: int) -> float:
 
 
 def main(argv: list[str]) -> int:
-    from ..build import load_targets
-    from ..spec import load_spec
-    from .tasks import make_tasks
-
     if len(argv) != 3 or argv[1] != "--spec":
         print("usage: python -m dreach.sweep.projection SAMPLE_DIR --spec SPEC", file=sys.stderr)
         return 2

@@ -15,9 +15,13 @@ import socket
 import time
 from dataclasses import dataclass
 from functools import lru_cache
+from importlib import metadata
 from pathlib import Path
 
+import numba
 import numpy as np
+
+from ..spec import ExperimentSpec
 
 # IK baseline cost per (joint, test target) relative to a network task's: no network is simulated
 # (measured in docs/sweeps.md; only its order among the tasks depends on it).
@@ -73,8 +77,6 @@ def make_tasks(spec, n_test: int) -> list[Task]:
 @lru_cache(maxsize=1)
 def code_version() -> str:
     """dreach's version and a digest of its source files: equal only for the same code."""
-    from importlib import metadata
-
     try:
         version = metadata.version("dreach")
     except metadata.PackageNotFoundError:
@@ -88,8 +90,6 @@ def code_version() -> str:
 
 def versions() -> dict[str, str]:
     """What must agree between the driver and every worker (same code, same numerics)."""
-    import numba
-
     return {"dreach": code_version(), "numpy": np.__version__, "numba": numba.__version__}
 
 
@@ -136,6 +136,7 @@ class Deadline:
 def where() -> str:
     """This worker's name: the Dask worker's address, or host and pid of a local process."""
     try:
+        # deferred: distributed is optional (the dask extra); a local worker has none
         from distributed import get_worker
 
         return get_worker().address
@@ -152,8 +153,6 @@ def run_task(payload: dict, task: Task) -> dict:
     start, cpu = time.perf_counter(), time.thread_time()
     out = {"worker": where(), "versions": None, "error": None}
     try:
-        import numba
-
         numba.set_num_threads(1)  # one core per task: the tasks are the parallelism
         out["versions"] = versions()
         bad = version_mismatch(payload["versions"], out["versions"])
@@ -161,9 +160,10 @@ def run_task(payload: dict, task: Task) -> dict:
             raise RuntimeError(f"refused: this worker has {bad}; install the driver's versions")
         if targets_digest(payload["targets"]) != payload["digest"]:
             raise RuntimeError("the target arrays arrived damaged (digest differs)")
+        # deferred: the engine loads only after the version check above, so a worker with other
+        # versions refuses in one line; cell_spec: dreach.sweep imports this module (a cycle)
         from ..experiment import run_in_memory
         from ..ik.targets import TargetSet
-        from ..spec import ExperimentSpec
         from . import cell_spec
 
         spec = ExperimentSpec.model_validate(payload["spec"])
