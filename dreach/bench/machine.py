@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+import resource
 import shutil
 import subprocess
 
@@ -63,8 +64,6 @@ def rss_hwm_mb() -> float:
     kib = proc_kib("/proc/self/status", "VmHWM")
     if kib is not None:
         return kib / 1024.0
-    import resource
-
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 

@@ -11,11 +11,16 @@ import sys
 import time
 from collections.abc import Callable
 
+import numba
 import numpy as np
 
+from ..arm.env import Arm
 from ..exceptions import DreachError
+from ..ik.targets import TargetSet
+from ..loop import Phase, ReachLoop, SNNController, closed_loop
+from ..results import StepLog
 from ..reward import compute_reward
-from ..spec import MetricsSpec, NetworkSpec
+from ..spec import LOOP_PRESETS, LoopSpec, MetricsSpec, NetworkSpec
 from . import machine
 from .floor import measure_floor
 from .plan import BenchConfig, plan, robot_for
@@ -31,6 +36,7 @@ def load_engine(backend: str) -> type:
     """The engine class of ``backend``; raises BackendMissing when it cannot be imported."""
     try:
         if backend == "nest":
+            # deferred: nest is optional; an engine that fails to import is reported (BackendMissing)
             import nest  # noqa: F401  (the backend imports it lazily, at build time)
 
             from ..snn.nest_backend import NestJointNetworks as engine
@@ -45,8 +51,6 @@ def _set_threads(backend: str, engine: type, threads: int) -> dict:
     """Thread setting for one build: numba in-process (``set_num_threads``); otherwise the
     engine's ``threads`` keyword (NEST: ``local_num_threads``). Returns constructor keywords."""
     if backend == "numba":
-        import numba
-
         if threads > numba.config.NUMBA_NUM_THREADS:
             raise DreachError(
                 f"bench-realtime: --threads: numba has {numba.config.NUMBA_NUM_THREADS} threads "
@@ -72,6 +76,7 @@ def _engine_threads(backend: str, networks, requested: int, n_networks: int) -> 
     if not type(networks).__module__.startswith("dreach.snn"):
         return requested
     if backend == "nest":
+        # deferred: nest is optional
         import nest
 
         return int(nest.GetKernelStatus("local_num_threads"))
@@ -188,11 +193,6 @@ def _time_snn(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) ->
 
 def _time_full(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) -> None:
     """Time whole cycles of the runner's closed loop (encode, network, decode, arm, reward, log)."""
-    from ..ik.targets import TargetSet
-    from ..loop import Phase, ReachLoop, SNNController, closed_loop
-    from ..results import StepLog
-    from ..spec import LOOP_PRESETS, LoopSpec
-
     q_t = _targets_deg(rng, arm.n_joints)
     pos, quat = arm.fk_deg(q_t)
     targets = TargetSet(np.zeros(1, dtype=np.int64), q_t[None], pos[None], quat[None])
@@ -269,8 +269,6 @@ def breakdown(engine: type, net: NetworkSpec, dof: int, seed: int, inputs: list[
 def bench_one(engine: type, backend: str, dof: int, threads: int, loop: str,
               config: BenchConfig, preset: str = "paper", cpu_mhz: float = math.nan) -> dict:
     """Build one DoF's networks on ``backend`` and time warm-up + timed cycles (batch 1)."""
-    from ..arm.env import Arm
-
     net = NetworkSpec(backend=backend, preset=preset)
     row = empty_row(dof, backend, threads, loop, preset)
     fill_sizes(row, net)
@@ -453,6 +451,4 @@ def _warm_engines(engines: dict, config: BenchConfig) -> float:
 
 
 def _restore_numba_threads() -> None:
-    import numba
-
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+
+import numba
 
 from ..exceptions import DreachError
 from ..spec import CHAIN_MAX_DOF, NETWORK_PRESETS, UR5_DOF, NetworkSpec, RobotSpec
@@ -52,10 +55,6 @@ class BenchConfig:
                              ("--preset", self.presets)):
             if len(set(values)) != len(values):
                 raise DreachError(f"bench-realtime: {name}: a value appears twice in {list(values)}")
-        import os
-
-        import numba
-
         top = min(os.cpu_count() or 1, numba.config.NUMBA_NUM_THREADS)
         if not self.threads or min(self.threads) < 1 or max(self.threads) > top:
             raise DreachError(

@@ -6,13 +6,26 @@ Every figure cited here comes from the run itself, except the paper's 13 real-ti
 
 from __future__ import annotations
 
+import csv
+import hashlib
 import math
 from pathlib import Path
 
 import numpy as np
 
-from .rows import EDGE_SHARE, ROW_FIELDS
-from .summary import PAPER_REALTIME_DOF, row_series
+from ..exceptions import DreachError
+from ..io import (
+    OutputDir,
+    atomic_open,
+    ensure_writable_dir,
+    package_versions,
+    read_json,
+    write_json_atomic,
+    write_text_atomic,
+)
+from ..spec import NetworkSpec
+from .rows import EDGE_SHARE, ROW_FIELDS, empty_row, fill_limits, fill_sizes
+from .summary import PAPER_REALTIME_DOF, row_series, summarize
 
 OUTPUT_FILES = ("bench.csv", "bench.json", "bench.png", "bench.md")
 
@@ -44,16 +57,6 @@ def write_outputs(result: dict, out_dir: Path, owned=None) -> list[Path]:
 
     ``owned``: the :class:`~dreach.io.OutputDir` from :func:`claim_out_dir` (files registered
     in its manifest before they are written)."""
-    import csv
-
-    from ..io import (
-        atomic_open,
-        ensure_writable_dir,
-        package_versions,
-        write_json_atomic,
-        write_text_atomic,
-    )
-
     out_dir = ensure_writable_dir(Path(out_dir))
     if owned is not None:
         for name in OUTPUT_FILES:
@@ -86,6 +89,7 @@ def _csv_cell(value):
 def plot_rtf(rows: list[dict], path: Path) -> None:
     """Real-time factor against DoF, log-log, one line per series; rtf = 1 and the paper marked."""
 
+    # deferred: matplotlib is heavy and only the plot needs it
     import matplotlib
 
     matplotlib.use("Agg")
@@ -123,8 +127,6 @@ def plot_rtf(rows: list[dict], path: Path) -> None:
     ax.set_title("Real-time factor against DoF (cf. paper Fig. 10); x: stopped over the bound")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="best")
-    from ..io import atomic_open
-
     try:  # the encoder's error leaves the old file; the new one gets open()'s mode, not 0600
         with atomic_open(path, "wb") as handle:
             fig.savefig(handle, dpi=110, bbox_inches="tight", format="png")
@@ -360,10 +362,6 @@ def markdown_table(result: dict) -> str:
 def claim_out_dir(out_dir: Path, config, overwrite: bool = False):
     """Own ``out_dir`` for this bench before it starts (refuses another run's outputs without
     ``overwrite``; see :class:`dreach.io.OutputDir`)."""
-    import hashlib
-
-    from ..io import OutputDir
-
     sha = hashlib.sha256(repr(config).encode()).hexdigest()
     return OutputDir.claim(out_dir, "bench-realtime", sha, overwrite=overwrite, planned=OUTPUT_FILES,
                            resumable=False)
@@ -377,12 +375,6 @@ def load_result(path: Path) -> dict:
     recomputed from its rows (for ``--replot``). Columns an older file lacks are derived from its
     rows where they can be (sizes, work per joint-cycle); the CPU cycles only where the file
     recorded the clock. Raises DreachError naming the file on anything else."""
-    from ..exceptions import DreachError
-    from ..io import read_json
-    from ..spec import NetworkSpec
-    from .rows import empty_row, fill_limits, fill_sizes
-    from .summary import summarize
-
     path = Path(path)
     data = read_json(path, "--replot bench.json", MAX_BENCH_JSON_BYTES, DreachError)
     try:
