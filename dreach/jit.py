@@ -69,6 +69,7 @@ def _stamped_cache_class():
     """numba's FunctionCache whose locators stamp with :func:`source_stamp`; None if numba's
     cache classes are not where this numba version was expected to keep them."""
     try:
+        # deferred: numba.core.caching is internal; where a numba version lacks it, this returns None
         from numba.core import caching
 
         class _Stamped:

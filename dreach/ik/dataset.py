@@ -31,6 +31,8 @@ dict adds ``wall_s`` and solve times), so CSV and JSON both reproduce byte for b
 
 from __future__ import annotations
 
+import hashlib
+import io
 import os
 import time
 from pathlib import Path
@@ -39,9 +41,19 @@ import numpy as np
 import pandas as pd
 
 from ..arm.chain import chain_fk_matrix
+from ..arm.env import PYBULLET_MAX_LINK_INDEX, Arm
 from ..exceptions import DatasetError, DreachError, OutputError, RobotError
 from ..geometry import matrix_to_quat_xyzw, pose_errors, pose_to_matrix, rpy_to_matrix
-from ..io import atomic_open, ensure_writable_dir, package_versions, sha256_file, write_json_atomic
+from ..io import (
+    atomic_open,
+    check_inputs,
+    ensure_writable_dir,
+    package_versions,
+    read_input,
+    read_json,
+    sha256_file,
+    write_json_atomic,
+)
 from ..robots import BUILTIN, Robot, describe
 from ..spec import CHAIN_MAX_DOF, UR5_DOF, DatasetSpec, ExperimentSpec, RobotSpec
 from .solver import load_robot_model, solve_ik
@@ -72,8 +84,6 @@ def dataset_columns(n_joints: int) -> list[str]:
 def check_dataset_outputs(outs: dict[str, Path]) -> None:
     """Before a dataset is written: each CSV and its sidecar are two files, no two outputs are one,
     and none is an input of the command (the spec itself, say); OutputError naming the option."""
-    from ..io import check_inputs
-
     seen: dict[str, str] = {}
     for option, csv in outs.items():
         side = sidecar_path(csv)
@@ -146,8 +156,6 @@ def _sampling_text(robot: Robot, dataset: DatasetSpec) -> str:
 def _fk_checker(arm) -> tuple[str, object]:
     """The FK used to re-check rows: pybullet for arms and chains of <= 126 joints (its
     getLinkState limit), else the chain's numpy FK (itself tested against pybullet)."""
-    from ..arm.env import PYBULLET_MAX_LINK_INDEX
-
     if not arm.description.is_chain:
         return "pybullet", arm.fk_deg
     if arm.n_joints <= PYBULLET_MAX_LINK_INDEX:
@@ -210,8 +218,6 @@ def generate_dataset(
     DreachError) and an unwritable path (OutputError) are reported before any work; the CSV
     and JSON are written atomically, so a failure leaves no partial file.
     """
-    from ..arm.env import Arm
-
     t0 = time.perf_counter()
     robot_spec = _check_args(robot, dof, n)
     desc = describe(robot_spec)
@@ -398,10 +404,6 @@ def load_dataset(path: str | Path, n_joints: int, robot: RobotSpec | str | None 
     ``robot`` (a RobotSpec or kind; default: a UR5 for 6 joints, else a chain) and the sidecar's
     sha256. Raises DatasetError (one line naming the file and the problem).
     """
-    import io as _bytes_io
-
-    from ..io import read_input, read_json
-
     path = Path(path)
     raw = read_input(path, "dataset CSV", MAX_DATASET_BYTES, DatasetError)  # regular, bounded
     file_bytes = raw
@@ -429,7 +431,7 @@ def load_dataset(path: str | Path, n_joints: int, robot: RobotSpec | str | None 
                 f"{path}: line {number} has {line.count(',') + 1} fields, expected {len(header)}"
             )
     try:
-        frame = pd.read_csv(_bytes_io.BytesIO(raw), dtype=np.float64)
+        frame = pd.read_csv(io.BytesIO(raw), dtype=np.float64)
     except (ValueError, pd.errors.ParserError) as exc:
         raise DatasetError(f"{path}: unparsable rows ({str(exc).splitlines()[0]})") from None
     bad = frame.columns[frame.isna().any()].tolist()
@@ -472,8 +474,6 @@ def load_dataset(path: str | Path, n_joints: int, robot: RobotSpec | str | None 
     want = meta.get("sha256") if isinstance(meta, dict) else None
     if not isinstance(want, str):
         raise DatasetError(f"{side}: damaged JSON sidecar (no sha256)")
-    import hashlib
-
     if hashlib.sha256(file_bytes).hexdigest() != want:
         raise DatasetError(f"{path}: sha256 does not match its JSON sidecar {side.name}")
     if robot is None:  # the robot the sidecar names, else the UR5 (6 joints) or a chain
@@ -500,8 +500,6 @@ def check_dataset(path: str | Path, robot: str | RobotSpec = "ur5", dof: int | N
     Raises DatasetError for a damaged file or a row whose FK misses its pose by more than
     1e-4 m / 1e-4 rad; returns rows and the largest FK discrepancies.
     """
-    from ..arm.env import Arm
-
     robot_spec = _check_args(robot, dof, 1)
     n_joints = robot_spec.n_joints
     frame = load_dataset(path, n_joints, robot_spec)

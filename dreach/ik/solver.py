@@ -259,6 +259,7 @@ class RobotModel:
     """
 
     def __init__(self, robot: Robot | str = "ur5", n_joints: int | None = None) -> None:
+        # deferred: placo (pinocchio) is heavy: it loads when a robot model or solver is made
         import placo
 
         robot = _as_robot(robot, n_joints)
@@ -341,6 +342,7 @@ class RobotModel:
     def _solver(self, hard: bool):
         """placo's KinematicsSolver with a 6-D frame task (soft, or hard with a soft posture task
         pulling every joint to the home pose) and joint limits."""
+        # deferred: placo (pinocchio) is heavy: it loads when a robot model or solver is made
         import placo
 
         solver = placo.KinematicsSolver(self.placo_robot)

@@ -25,14 +25,24 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
-from ..exceptions import DreachError
+from ..exceptions import DreachError, WeightsError
+from ..io import atomic_open
 from ..jit import kernel
 from ..spec import NetworkSpec, NeuronSpec
 from . import rng
-from .network import JointNetworks, StepResult, decode, output_magnitude, pathway_means
+from .network import (
+    JointNetworks,
+    StepResult,
+    check_checkpoint,
+    decode,
+    output_magnitude,
+    pathway_means,
+    spec_fingerprint,
+)
 
 NEST_MAX_NETWORKS = 200  # each VT needs its own stdp_dopamine_synapse copy (NEST: 511 models)
 STICK_NEST_TAU_M_MS = 1.0e300  # exp(-0.1 / 1e300) == 1.0 in double precision: no leak at all
@@ -51,6 +61,7 @@ def _syn_values(conns, key: str) -> np.ndarray:
     """``conns.get(key)`` as an array. SynapseCollection.get and .set first query the whole
     kernel status, whose cost grows with the simulated time (~0.1 s after 300 cycles here);
     the low-level call they wrap does not."""
+    # deferred: nest is optional (the package works without it); it loads when a NEST engine is used
     from nest import nestkernel_api
 
     return np.array([st[key] for st in nestkernel_api.llapi_get_connection_status(conns._datum)])
@@ -58,6 +69,7 @@ def _syn_values(conns, key: str) -> np.ndarray:
 
 def _syn_set(conns, params) -> None:
     """``conns.set(params)`` (one dict for all, or one per connection) without that query."""
+    # deferred: nest is optional (the package works without it); it loads when a NEST engine is used
     from nest import nestkernel_api
 
     nestkernel_api.llapi_set_connection_status(conns._datum, params)
@@ -135,6 +147,7 @@ class NestJointNetworks:
 
     def __init__(self, net: NetworkSpec, n_batch: int, n_joints: int, seeds: Sequence[int],
                  threads: int = 1):
+        # deferred: nest is optional (the package works without it); it loads when a NEST engine is used
         import nest
 
         if n_batch * n_joints > NEST_MAX_NETWORKS:
@@ -438,8 +451,6 @@ class NestJointNetworks:
         NEST's other state (potentials, traces, queued spikes) is not captured: restoring such a
         checkpoint restores the weights only.
         """
-        from .network import spec_fingerprint
-
         return {"w": self._weights_post_major().copy(),
                 "shape": np.array([self.n_batch, self.n_joints]),
                 "seeds": self.seeds.copy(), "cycle": np.array(self.cycle),
@@ -447,9 +458,6 @@ class NestJointNetworks:
 
     def load_state_dict(self, d) -> None:
         """Set the weights from an engine or NEST checkpoint; WeightsError if it does not fit."""
-        from ..exceptions import WeightsError
-        from .network import check_checkpoint
-
         a = self.aux
         check_checkpoint(d, ("w",), self.n_batch, self.n_joints, self.net)
         w = np.asarray(d["w"], dtype=np.float64)
@@ -464,10 +472,6 @@ class NestJointNetworks:
 
     def save(self, path) -> None:
         """Write :meth:`state_dict` to an .npz (atomically)."""
-        from pathlib import Path
-
-        from ..io import atomic_open
-
         with atomic_open(Path(path), "wb") as fh:
             np.savez(fh, **self.state_dict())
 
