@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 
+import imageio_ffmpeg
 import numpy as np
 import pandas as pd
 from PIL import GifImagePlugin, Image, ImageDraw, ImageFont
@@ -465,9 +466,6 @@ def _write_mp4(frames: Iterator[np.ndarray], path: Path, fps: float, size: tuple
     ``path`` (a full disk at the trailer leaves the old file). Its messages go to a log read back
     for the one-line error, never to the terminal; it dies with dreach.
     """
-    # deferred: imageio_ffmpeg (the bundled ffmpeg) is needed only for an .mp4
-    import imageio_ffmpeg
-
     rate = Fraction(fps).limit_denominator(1000)
     count = 0
     with temp_beside(path) as (fd, tmp), tempfile.TemporaryFile() as log:

@@ -146,7 +146,7 @@ class Arm:
         if self.robot.gui and sys.platform.startswith("linux"):
             _check_display(os.environ["DISPLAY"])
         with quiet_fds():
-            # deferred: pybullet is heavy and prints on import: it loads, quietly, when an arm connects
+            # deferred: pybullet prints a banner on stdout when imported: it loads inside quiet_fds, here
             import pybullet as p
             from pybullet_utils import bullet_client
 
@@ -231,7 +231,7 @@ class Arm:
         return self._dynamic_step(q_cmd)
 
     def _dynamic_step(self, q_cmd_deg: np.ndarray) -> np.ndarray:
-        # deferred: pybullet is heavy and stays out of the import (_connect loaded it before any step)
+        # deferred: pybullet stays out of the module import (its banner); _connect loaded it quietly
         import pybullet as p
 
         self._sync()

@@ -28,6 +28,6 @@ def quiet_fds():
 def import_pybullet():
     """The pybullet module, imported without its banner on stdout."""
     with quiet_fds():
-        # deferred: pybullet is heavy and prints on import; this loads it quietly, when asked
+        # deferred: pybullet prints a banner on stdout when imported; this loads it silenced
         import pybullet
     return pybullet

@@ -261,7 +261,7 @@ class Scene:
         self.kind = "chain" if robot.is_chain else ("ur5" if ur5 else robot.name)
         self.n_joints = robot.n_joints
         with quiet_fds():
-            # deferred: pybullet is heavy and prints on import: it loads, quietly, when a scene is made
+            # deferred: pybullet prints a banner on stdout when imported: it loads inside quiet_fds, here
             import pybullet as p
             from pybullet_utils import bullet_client
 
