@@ -327,18 +327,20 @@ NETWORK_PRESETS: dict[str, dict[str, Any]] = {
     "dreach": {"synapse": {"b": 0.05}, "reward_drive": {"rate_hz": 300.0, "weight_pa": 60.0}},
 }
 # graded: dreach's values, and the state drive (and the exploration) follow the magnitude of the
-# subtract block's output instead of only its sign (docs/precision.md).
+# subtract block's output instead of only its sign (docs/precision.md). While a network learns its
+# babbling stays at dreach's full rate (learning_floor 1): a joint that never overshoots would
+# otherwise learn only the directions it travels, and one resting at its target nothing new.
 NETWORK_PRESETS["graded"] = {**NETWORK_PRESETS["dreach"],
                              "gain_deg_per_spike": 0.0075,
                              "graded_state": {"full_deg": 30.0, "min_rate_hz": 950.0,
-                                              "exploration": True}}
+                                              "exploration": True, "learning_floor": 1.0}}
 # graded_fine: graded on a 0.05 ms grid, so one step of the subtract block's interval code is 0.36
 # instead of 0.72 deg (T_neu one grid step, or differences below it get no answer), with a lower
 # floor so that the smallest move fits in it; twice the simulation cost (docs/precision.md).
 NETWORK_PRESETS["graded_fine"] = {**NETWORK_PRESETS["graded"], "resolution_ms": 0.05,
                                   "subtract": {"t_neu_ms": 0.05},  # one grid step, as on 0.1 ms
                                   "graded_state": {"full_deg": 30.0, "min_rate_hz": 850.0,
-                                                   "exploration": True}}
+                                                   "exploration": True, "learning_floor": 1.0}}
 # The same presets' rules of the closed loop (the ``loop`` section; see the comment above).
 LOOP_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},

@@ -48,7 +48,8 @@ def test_latched_magnitude_is_the_blocks_output_interval(net):
     for c in range(12):
         if c == 6:
             target = rs.uniform(-20, 20, (1, 3))
-        res = eng.step(angle, target, np.zeros((1, 3)), np.zeros((1, 3)), np.ones(1, dtype=bool),
+        learning = c % 2 == 0  # (the babbling's factor is at least learning_floor while learning)
+        res = eng.step(angle, target, np.zeros((1, 3)), np.zeros((1, 3)), np.array([learning]),
                        record_inputs=True)
         spikes = eng.last_inputs["spikes"]
         for g in range(3):
@@ -66,7 +67,8 @@ def test_latched_magnitude_is_the_blocks_output_interval(net):
         driven = np.where(eng.last_inputs["sign_latched"] < 0, 0, 1)
         np.testing.assert_allclose(lam[np.arange(3), driven], rate * h / 1000.0)
         np.testing.assert_array_equal(lam[np.arange(3), 1 - driven], 0.0)
-        assert np.all(lam[:, 2:4] <= frac[:, None] * 2000.0 * h / 1000.0 + 1e-15)
+        babble = np.maximum(frac, net.graded_state.learning_floor) if learning else frac
+        assert np.all(lam[:, 2:4] <= babble[:, None] * 2000.0 * h / 1000.0 + 1e-15)
         angle = angle + res.delta_deg
 
 
@@ -102,7 +104,8 @@ def test_learning_floor_babbles_at_the_target_only_while_learning():
     """graded_state.learning_floor: a plastic network's exploration factor is at least the floor
     (at |delta| = 0 too); a frozen one's follows |delta| alone (none at the target)."""
     net = NetworkSpec.model_validate({"preset": "graded", "graded_state": {"learning_floor": 0.2}})
-    assert NetworkSpec(preset="graded").graded_state.learning_floor == 0.0
+    assert NetworkSpec(preset="graded").graded_state.learning_floor == 1.0
+    assert NetworkSpec(preset="graded_fine").graded_state.learning_floor == 1.0
     eng = JointNetworks(net, 1, 3, [0])
     eng.mag_latched[:] = [0, 0, 1000]
     zeros = np.zeros((1, 3))
@@ -112,6 +115,13 @@ def test_learning_floor_babbles_at_the_target_only_while_learning():
     np.testing.assert_array_equal(lam[1, 2:4], 0.0)
     np.testing.assert_array_equal(lam[:, :2][:2], 0.0)  # no state drive at the target either way
     np.testing.assert_array_equal(eng.source_lambdas(zeros, zeros)[0, 2:4], 0.0)
+    # the presets' floor 1: a learning network babbles as dreach's does, at its target too
+    pre, fixed = JointNetworks(GRADED, 1, 3, [0]), JointNetworks(NetworkSpec(preset="dreach"), 1, 3, [0])
+    pre.mag_latched[:] = [0, 3, 1000]
+    learning = np.ones(3, dtype=bool)
+    np.testing.assert_array_equal(pre.source_lambdas(zeros, zeros, learning)[:, 2:4],
+                                  fixed.source_lambdas(zeros, zeros, learning)[:, 2:4])
+    assert pre.source_lambdas(zeros, zeros, ~learning)[0, 2:4].max() == 0.0
 
 
 def test_checkpoint_keeps_the_latched_magnitude(tmp_path):
