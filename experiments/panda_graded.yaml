@@ -1,6 +1,5 @@
-# panda.yaml with preset graded (docs/precision.md) and 6 training targets instead of 3: with 3,
-# joint 1 moves down only once, by 8 deg, too little to learn that direction, and a graded
-# approach (no overshoot) learns only the directions it travels.
+# panda.yaml with preset graded (docs/precision.md): the same 3 training targets, the same 25 test
+# targets frozen, beside the IK controller.
 name: panda_graded
 robot:
   kind: urdf
@@ -11,7 +10,7 @@ dataset:
 network:
   preset: graded
 schedule:
-  - {reward: towards, targets: 6}
+  - {reward: towards, targets: 3}
 evaluation: {learning: frozen, targets: 25, baseline: true}
 runs:
   seeds: [0]
