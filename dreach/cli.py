@@ -1,6 +1,10 @@
 """The ``dreach`` command line: a thin typer layer over spec, runner and io.
 
 Every :class:`~dreach.exceptions.DreachError` becomes one line on stderr and exit code 2.
+
+One module because every command registers on the one typer ``app`` and shares its option checks,
+the resume line and :func:`main`'s one-line errors; each command's work lives in the module it
+calls.
 """
 
 from __future__ import annotations

@@ -11,6 +11,9 @@ the same test targets; the one that finishes a target first holds its last pose 
 finishes too. The output file is written to a temporary file and renamed; written into a run's
 output dir (the default), it is first listed in that dir's manifest, so ``--overwrite`` of the run
 removes it with the run's other files.
+
+One module because its three sections (loading, frames, writing) are the stages of this one
+command, each used only by the next and by :func:`render_run`.
 """
 
 from __future__ import annotations

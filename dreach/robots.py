@@ -16,6 +16,10 @@ the root to the tool link, base to tip; joints elsewhere in the tree (fingers, g
 ``continuous`` joints are loaded as revolute joints with their URDF limits, or +-360 deg. A copy of
 the URDF with ``package://`` URIs resolved to absolute paths is what pybullet and placo load.
 Every problem is a one-line :class:`~dreach.exceptions.RobotError` naming the file.
+
+One module because the four sources end in the one :class:`Robot` through :func:`describe`: the
+built-ins and a user's arm through the same URDF reader, and every generated file (resolved URDF
+copies, the chain's URDF) through the same per-user folder and :func:`write_generated`.
 """
 
 from __future__ import annotations

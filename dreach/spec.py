@@ -5,6 +5,10 @@ Every model forbids unknown keys and is frozen. Field names carry their units (`
 (section III for the network, section IV-B for the metrics) unless a field's description says
 otherwise. ``load_spec`` turns every problem into a one-line :class:`SpecError` naming the file,
 the field's path in the YAML, the value given and what is allowed.
+
+One module because the sections nest into :class:`ExperimentSpec` and its validators reach across
+them (a preset's loop rules move into ``loop``, a sweep is checked against the robot); the YAML
+reading at the end (``parse_yaml`` to ``resolved_yaml``) exists only for these models.
 """
 
 from __future__ import annotations

@@ -27,6 +27,9 @@ implementation independent of pinocchio; chains above 126 joints: the numpy chai
 pybullet cannot read those links); rows off by more than 1e-4 m / 1e-4 rad are rejected and
 counted. The JSON sidecar holds everything except run-time figures (the returned
 dict adds ``wall_s`` and solve times), so CSV and JSON both reproduce byte for byte.
+
+One module because it holds one file format: the columns, number formats and sidecar fields that
+:func:`generate_dataset` writes are the ones :func:`load_dataset` and :func:`check_dataset` check.
 """
 
 from __future__ import annotations
