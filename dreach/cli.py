@@ -492,8 +492,9 @@ def _warning_line(message, category, filename, lineno, file=None, line=None) -> 
 def main() -> None:
     """Entry point: one line on stderr for every user error (exit 2) and every stop by a signal
     (exit 128 + its number: SIGINT 130, SIGTERM 143, SIGHUP 129)."""
-    # deferred: io loads in the entry point, not on `import dreach.cli` (tests use the app alone)
-    from .io import Interrupted, input_guard, install_signal_handlers
+    # deferred: io and signals load in main, not on `import dreach.cli` (tests use the app alone)
+    from .io import input_guard
+    from .signals import Interrupted, install_signal_handlers
 
     install_signal_handlers()
     warnings.showwarning = _warning_line  # numpy's and others' warnings: one line, no source

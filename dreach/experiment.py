@@ -2,7 +2,7 @@
 
 A command is a list of stages (closed loops): ``train`` (the schedule), ``test`` (the SNN on the
 test targets) and ``ik`` (the classical baseline on them). It owns its output directory (see
-:class:`dreach.io.OutputDir`) and writes ``targets.csv``, ``steps.csv`` (with
+:class:`dreach.outdir.OutputDir`) and writes ``targets.csv``, ``steps.csv`` (with
 ``target_poses.csv``: what ``dreach render`` replays), ``weights.npz``, ``spec.resolved.yaml`` and
 ``manifest.json`` there, each through a temporary file and a rename.
 
@@ -36,13 +36,7 @@ from .build import (
     save_weights,
 )
 from .exceptions import DreachError, OutputError, SpecError
-from .io import (
-    OutputDir,
-    StopFlag,
-    package_versions,
-    sha256_file,
-    write_text_atomic,
-)
+from .io import package_versions, sha256_file, write_text_atomic
 from .journal import CHECKPOINT, RESUME_DIR, Journal, checkpoint, drop_journal, restore
 from .loop import (
     IKController,
@@ -57,6 +51,7 @@ from .loop import (
     train_phases,
 )
 from .metrics import reach_rule_label
+from .outdir import OutputDir
 from .results import (
     STEPS_CSV_COLUMNS,
     TARGET_COLUMNS,
@@ -65,6 +60,7 @@ from .results import (
     csv_rows,
     summarize_targets,
 )
+from .signals import StopFlag
 from .spec import ExperimentSpec, resolved_yaml
 
 OUTPUT_FILES = ("targets.csv", "steps.csv", "target_poses.csv", "weights.npz", "spec.resolved.yaml",

@@ -19,8 +19,9 @@ import pandas as pd
 
 from .exceptions import OutputError
 from .ik.targets import TargetSet
-from .io import OutputDir, atomic_open, read_npz, write_npz_atomic
+from .io import atomic_open, read_npz, write_npz_atomic
 from .loop import LoopState
+from .outdir import OutputDir
 from .results import STEPS_CSV_COLUMNS, TARGET_COLUMNS, StepLog, csv_header, csv_rows, pose_columns, target_pose_rows
 
 RESUME_DIR = ".resume"

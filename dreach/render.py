@@ -38,7 +38,8 @@ from PIL import GifImagePlugin, Image, ImageDraw, ImageFont
 
 from .arm.scene import UR5_REACH_M, Camera, Scene, chain_link_positions, chain_link_radius_m, joint_positions_m
 from .exceptions import DreachError, OutputError
-from .io import OutputDir, atomic_open, check_regular, excerpt, remove_stale_temporaries, temp_beside
+from .io import atomic_open, check_regular, excerpt, remove_stale_temporaries, temp_beside
+from .outdir import OutputDir
 from .robots import builtin_robot, chain_robot, describe
 from .spec import load_spec
 

@@ -31,10 +31,12 @@ from .build import command_targets, input_files, make_arms
 from .envs import _ReachCore
 from .exceptions import DreachError, SpecError, WeightsError
 from .experiment import ExperimentResult, MemorySink, Stage, run_stages, spec_sha256
-from .io import OutputDir, StopFlag, atomic_open, package_versions, read_input, write_json_atomic, write_text_atomic
+from .io import atomic_open, package_versions, read_input, write_json_atomic, write_text_atomic
 from .loop import eval_phase
 from .loop.controllers import StepOut
+from .outdir import OutputDir
 from .results import TARGET_COLUMNS, csv_header, csv_rows, summarize_targets, write_csv
+from .signals import StopFlag
 from .spec import RL_KINDS, ExperimentSpec, resolved_yaml
 
 AGENT_FILE = "agent.zip"

@@ -35,8 +35,9 @@ from .api import load_spec
 from .build import input_files, load_targets, make_arms
 from .exceptions import SpecError
 from .experiment import MemorySink, Stage, run_stages
-from .io import OutputDir, atomic_open, read_input, write_text_atomic
+from .io import atomic_open, read_input, write_text_atomic
 from .loop import eval_phase
+from .outdir import OutputDir
 from .results import TARGET_COLUMNS, csv_header, write_csv
 from .rl import learn, load_agent, require_sb3, resolved_hyper, score_agent
 from .spec import ExperimentSpec, HyperValue, _Model, format_validation_error, parse_yaml, resolved_yaml

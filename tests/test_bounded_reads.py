@@ -250,7 +250,7 @@ def test_run_sweep_refuses_realtime(tmp_path, capsys):
 
 
 def test_a_deeply_nested_sweep_task_file_counts_as_missing(tmp_path):
-    from dreach.io import OutputDir
+    from dreach.outdir import OutputDir
     from dreach.sweep.store import TaskStore, unit_name
 
     owned = OutputDir.claim(tmp_path / "o", "run (sweep)", "sha")

@@ -272,7 +272,7 @@ def test_evaluate_resume_refuses_another_learning_mode(tmp_path, capsys):
 
 def test_two_processes_never_write_into_one_dir(tmp_path):
     from dreach.exceptions import OutputError
-    from dreach.io import OutputDir
+    from dreach.outdir import OutputDir
 
     first = OutputDir.claim(tmp_path / "o", "run", "sha")
     with pytest.raises(OutputError, match="another dreach process"):

@@ -189,7 +189,7 @@ def test_mutated_checkpoint_is_refused_or_unchanged(checkpoint, changes):
 def test_garbage_manifest(tmp_path, data):
     """A damaged manifest is an OutputError; --overwrite never removes a file outside the dir."""
     from dreach.exceptions import OutputError
-    from dreach.io import OutputDir
+    from dreach.outdir import OutputDir
 
     out = tmp_path / "o"
     out.mkdir(exist_ok=True)
@@ -208,7 +208,7 @@ def test_garbage_manifest(tmp_path, data):
 def resume_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("rs")
     spec = ExperimentSpec.model_validate(tiny_spec([5], output={"checkpoint_s": 0}))
-    from dreach.io import OutputDir
+    from dreach.outdir import OutputDir
 
     out = OutputDir.claim(d / "o", "run", "sha")
     journal = experiment.Journal(out, [5], True)

@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 from tiny import run_cli, tiny_spec, write_spec
 
 from dreach.exceptions import OutputError
-from dreach.io import MANIFEST, MANIFEST_FORMAT, OutputDir, write_text_atomic
+from dreach.io import write_text_atomic
+from dreach.outdir import MANIFEST, MANIFEST_FORMAT, OutputDir
 
 
 def cli_lines(capsys, *args: str) -> tuple[int, list[str], list[str]]:

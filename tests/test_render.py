@@ -192,7 +192,7 @@ def test_pathway_means_match_a_plain_loop_and_the_up_down_means(run_dir):
 def test_a_render_into_the_run_dir_is_in_its_manifest_and_goes_with_overwrite(run_dir, tmp_path):
     import json
 
-    from dreach.io import OutputDir
+    from dreach.outdir import OutputDir
 
     run = tmp_path / "run"
     shutil.copytree(run_dir, run)

@@ -17,7 +17,6 @@ import numpy as np
 from ..arm.env import command_arms
 from ..exceptions import DreachError
 from ..ik.targets import TargetSet
-from ..io import Interrupted
 from ..metrics import (
     EE_THRESHOLD_COLUMNS,
     dist_deg,
@@ -27,6 +26,7 @@ from ..metrics import (
 )
 from ..results import PATHWAY_COLUMNS, StepLog
 from ..reward import compute_reward
+from ..signals import Interrupted
 from ..spec import LoopSpec, MetricsSpec
 from .controllers import IKController, SNNController
 from .pacing import Pacer

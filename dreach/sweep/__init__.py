@@ -25,7 +25,8 @@ from pathlib import Path
 import pandas as pd
 
 from ..exceptions import DreachError
-from ..io import OutputDir, package_versions, sha256_file, write_npz_atomic, write_text_atomic
+from ..io import package_versions, sha256_file, write_npz_atomic, write_text_atomic
+from ..outdir import OutputDir
 from ..results import TARGET_COLUMNS, csv_header, summarize_targets, write_csv
 from ..spec import ExperimentSpec, PhaseSpec, SweepSpec, resolved_yaml
 from .executors import DaskExecutor, LocalExecutor
