@@ -1,8 +1,9 @@
 """Numba, configured in one place: the compile flags, the threading layer, and a cache that
 cannot go stale.
 
-Every compiled function of the engine (``dreach.snn.kernels``) and of ``dreach.bench.floor``,
-which inlines the engine's functions, is decorated with :func:`kernel`. Numba's own cache checks
+Every compiled function of the engine (``dreach.snn.kernels``), of ``dreach.bench.floor``,
+which inlines the engine's functions, and of ``dreach.ik.kernel``, which calls
+``dreach.geometry.log3``, is decorated with :func:`kernel`. Numba's own cache checks
 only the source file of the function it compiled, but a compiled function carries the code of
 every function it calls or inlines, which lives in other files: an edit to
 ``snn/kernels/neurons.py`` would leave the cached ``_block_cycle`` of ``snn/kernels/cycle.py``

@@ -10,6 +10,7 @@ import textwrap
 
 from dreach import jit
 from dreach.bench import floor
+from dreach.ik import kernel as ik_kernel
 from dreach.snn import kernels as K
 
 ROOT = jit.PACKAGE_DIR.parent
@@ -72,11 +73,13 @@ def test_the_stamp_covers_every_compiled_source_and_nothing_else(tmp_path, monke
     assert jit.source_stamp(pkg / "b.py") != before
 
 
-def test_the_engine_and_the_floor_use_the_stamped_cache_and_the_flags():
-    """Every compiled function of the engine and of the floor: the stamped cache, stamped by
-    today's sources, and the one set of flags (no fastmath, numpy's error model, no GIL)."""
+def test_the_engine_the_floor_and_the_ik_kernel_use_the_stamped_cache_and_the_flags():
+    """Every compiled function of the engine, the floor and the IK kernel: the stamped cache,
+    stamped by today's sources, and the one set of flags (no fastmath, numpy's error model, no
+    GIL)."""
     funcs = [getattr(K, n) for n in K.__all__ if hasattr(getattr(K, n), "py_func")]
     funcs += [floor._neurons, floor._hashes, floor._compares, floor._draws]
+    funcs += [ik_kernel._matmul3, ik_kernel._fk_jac, ik_kernel._solve_spd6, ik_kernel._dls_solve]
     assert len(funcs) > 30
     for f in funcs:
         assert type(f._cache).__name__ == "StampedFunctionCache", f

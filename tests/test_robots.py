@@ -118,7 +118,7 @@ def test_fifty_pose_dataset_is_valid(name: str, tmp_path: Path) -> None:
 def test_redundant_solutions_are_stationary_toward_home(tmp_path: Path) -> None:
     """Panda dataset rows are stationary points of |q - home| on the pose's self-motion: the
     null-space part of (q - home) vanishes (<= 1e-6 rad) for rows away from the joint limits."""
-    from dreach.ik.solver import _fk_jac
+    from dreach.ik.kernel import _fk_jac
 
     out = tmp_path / "panda.csv"
     generate_dataset("panda", None, 30, 5, out, DatasetSpec())

@@ -9,9 +9,8 @@ import pytest
 from dreach.arm import Arm
 from dreach.arm.chain import matrix_to_quat_xyzw
 from dreach.ik.bench import run_bench_ik
+from dreach.ik.kernel import _fk_jac, _log3
 from dreach.ik.solver import (
-    _fk_jac,
-    _log3,
     load_robot_model,
     pose_errors,
     pose_to_matrix,
