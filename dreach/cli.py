@@ -177,7 +177,7 @@ def bench_realtime(
     threads: str = typer.Option("1,2", help="comma list of thread counts"),
     cycles: int = typer.Option(20, help="timed 150 ms control cycles per row"),
     warmup: int = typer.Option(3, help="untimed cycles before the timed ones"),
-    loop: str = typer.Option("snn", help="snn (network step alone), full (whole cycle), or both"),
+    loop: str = typer.Option("snn", help="comma list: snn (network step alone), full (whole cycle)"),
     max_cycle_s: float = typer.Option(2.0, help="stop a row whose cycle takes longer (over_bound)"),
     max_build_s: float = typer.Option(120.0, help="do not build a DoF predicted to take longer"),
     seed: int = typer.Option(0, help="network and target seed"),

@@ -1,11 +1,16 @@
-"""A tiny Fig. 8 sweep on local processes: every cell runs, the table aggregates them."""
+"""A tiny Fig. 8 sweep on local processes: every cell runs, the table aggregates them; the Dask
+executor without the dask extra says so in one line."""
 
+import sys
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
+from dreach.exceptions import DreachError
 from dreach.spec import ExperimentSpec
 from dreach.sweep import cell_spec, run_sweep
+from dreach.sweep.executors import DaskExecutor
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -92,3 +97,14 @@ def test_kept_weights_and_rows_are_those_of_the_cell_run_alone(tmp_path):
     assert (tmp_path / "s/weights/dof2_k2.npz").read_bytes() == (tmp_path / "c/weights.npz").read_bytes()
     rows = pd.read_csv(tmp_path / "s/targets.csv").drop(columns="train_targets")
     pd.testing.assert_frame_equal(rows, alone.targets)
+
+
+def test_dask_executor_without_the_dask_extra_is_one_line(monkeypatch):
+    """Neither dask nor distributed importable: the one-line "install the dask extra" error, not a
+    raw ModuleNotFoundError (distributed was imported first, to silence its loggers)."""
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    monkeypatch.setitem(sys.modules, "dask", None)
+    with pytest.raises(DreachError) as exc, DaskExecutor(None, 1, 0, 1.0):
+        pass
+    assert str(exc.value) == ("sweep.executor: dask needs the dask extra; install it with "
+                              "pip install 'dreach[dask]'")

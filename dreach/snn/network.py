@@ -26,6 +26,7 @@ import numba
 import numpy as np
 
 from ..exceptions import DreachError, SpecError, WeightsError
+from ..io import atomic_open
 from ..spec import NetworkSpec, NeuronSpec
 from . import kernels as K
 from . import rng  # (importing kernels configures numba: flags, threading layer, cache)
@@ -713,8 +714,6 @@ class JointNetworks:
 
     def save(self, path) -> None:
         """Write the state to an .npz checkpoint (atomically)."""
-        from ..io import atomic_open
-
         with atomic_open(Path(path), "wb") as fh:
             np.savez(fh, **self.state_dict())
 

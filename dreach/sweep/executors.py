@@ -187,8 +187,6 @@ class DaskExecutor:
         return f"sweep.dask_address {self.address}" if self.address else "the local Dask cluster"
 
     def __enter__(self) -> DaskExecutor:
-        # the driver reports every fault itself, in one line; distributed's own log would add dozens
-        self._log_levels = _silence("distributed")
         try:
             # deferred: dask and distributed are the optional dask extra
             import dask
@@ -196,6 +194,8 @@ class DaskExecutor:
         except ImportError:
             raise DreachError("sweep.executor: dask needs the dask extra; install it with "
                               "pip install 'dreach[dask]'") from None
+        # the driver reports every fault itself, in one line; distributed's own log would add dozens
+        self._log_levels = _silence("distributed")
         try:
             with dask.config.set({"distributed.comm.timeouts.connect": f"{self.connect_timeout_s}s"}):
                 if self.address:
