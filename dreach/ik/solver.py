@@ -22,6 +22,9 @@ Whatever the method, the reported errors come from placo's own forward kinematic
 Joint limits are the robot description's (:mod:`dreach.robots`); a joint whose
 range spans a full turn is wrapped by 2 pi back into its range instead of clipped. An
 unreachable target returns ``converged=False``; nothing here raises for it.
+
+One module (~530 lines): the goal's checks and frames, the two methods and their shared restart
+loop are one solve path that each public function runs whole; the kernel it calls lives apart.
 """
 
 from __future__ import annotations
