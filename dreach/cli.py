@@ -286,14 +286,9 @@ def train(
     """Learn on the spec's training targets with its schedule; write the weights checkpoint."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     from . import experiment
-    from .spec import load_spec
 
-    _check_flags(resume, overwrite)
-    spec_obj = load_spec(spec)
-    hint = _resume_command("train", spec, out)
-    _finish(experiment.train(spec_obj, _out_dir(spec_obj, out), show_progress=progress, resume=resume,
-                             overwrite=overwrite, make_datasets=make_datasets,
-                             resume_hint=f" ({hint})"))
+    spec_obj, opts = _start("train", spec, out, resume, overwrite, make_datasets)
+    _finish(experiment.train(spec_obj, _out_dir(spec_obj, out), show_progress=progress, **opts))
 
 
 @app.command()
@@ -311,16 +306,12 @@ def evaluate(
     """Score the test targets from a checkpoint (learning frozen or online), with the IK baseline."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     from . import experiment
-    from .spec import load_spec
 
     if learning not in (None, "frozen", "online"):
         raise DreachError(f"evaluate: --learning: got {learning!r}; allowed: frozen, online")
-    _check_flags(resume, overwrite)
-    spec_obj = load_spec(spec)
-    hint = _resume_command("evaluate", spec, out, weights)
+    spec_obj, opts = _start("evaluate", spec, out, resume, overwrite, make_datasets, weights)
     _finish(experiment.evaluate(spec_obj, weights, _out_dir(spec_obj, out), learning=learning,
-                                show_progress=progress, resume=resume, overwrite=overwrite,
-                                make_datasets=make_datasets, resume_hint=f" ({hint})"))
+                                show_progress=progress, **opts))
 
 
 @app.command()
@@ -337,16 +328,11 @@ def run(
     """The whole spec: every run seed, train then evaluate, plots and a summary table."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     from . import experiment
-    from .spec import load_spec
 
-    _check_flags(resume, overwrite)
-    spec_obj = load_spec(spec)
+    spec_obj, opts = _start("run", spec, out, resume, overwrite, make_datasets)
     if gui:
         robot = spec_obj.robot.model_copy(update={"gui": True})
         spec_obj = spec_obj.model_copy(update={"robot": robot})
-    hint = _resume_command("run", spec, out)
-    opts = {"resume": resume, "overwrite": overwrite, "make_datasets": make_datasets,
-            "resume_hint": f" ({hint})"}
     if spec_obj.sweep is not None:
         from .sweep import run_sweep
 
@@ -363,6 +349,20 @@ def run(
 def _check_flags(resume: bool, overwrite: bool) -> None:
     if resume and overwrite:
         raise DreachError("--resume and --overwrite exclude each other; give one")
+
+
+def _start(command: str, spec: Path, out: Path | None, resume: bool, overwrite: bool,
+           make_datasets: bool, weights: Path | None = None) -> tuple:
+    """What train, evaluate and run do first: the flags checked, the spec loaded, the resume
+    command noted; returns (spec, the keyword arguments every run command takes)."""
+    # deferred: spec loads pydantic; `dreach --help` starts on typer alone
+    from .spec import load_spec
+
+    _check_flags(resume, overwrite)
+    spec_obj = load_spec(spec)
+    hint = _resume_command(command, spec, out, weights)
+    return spec_obj, {"resume": resume, "overwrite": overwrite, "make_datasets": make_datasets,
+                      "resume_hint": f" ({hint})"}
 
 
 @app.command()
