@@ -213,25 +213,33 @@ def make_model(spec: ExperimentSpec, env):
     """A fresh SB3 agent of the spec's kind and hyper-parameters on ``env`` (CPU, seeded)."""
     sb3, torch = require_sb3()
     deterministic_torch(torch)
+    # deferred: stable-baselines3 and torch are the optional rl extra
+    from stable_baselines3.common.logger import Logger
+
     kind, seed = spec.controller.kind, spec.controller.seed
     _, hyper = resolved_hyper(spec)
     hyper = dict(hyper)
     policy_kwargs = {"net_arch": list(hyper.pop("net_arch"))}
     if kind == "ppo":
         policy_kwargs["log_std_init"] = float(hyper.pop("log_std_init"))
-        return sb3.PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
-                       policy_kwargs=policy_kwargs, **hyper)
-    if kind == "td3":
+        model = sb3.PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
+                        policy_kwargs=policy_kwargs, **hyper)
+    elif kind == "td3":
         # deferred: stable-baselines3 and torch are the optional rl extra
         from stable_baselines3.common.noise import NormalActionNoise
 
         std = float(hyper.pop("action_noise_std"))
         dof = env.action_space.shape[0]
         hyper["action_noise"] = NormalActionNoise(np.zeros(dof), std * np.ones(dof))
-        return sb3.TD3("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
-                       policy_kwargs=policy_kwargs, **hyper)
-    return sb3.SAC("MlpPolicy", env, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs,
-                   **hyper)
+        model = sb3.TD3("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
+                        policy_kwargs=policy_kwargs, **hyper)
+    else:
+        model = sb3.SAC("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
+                        policy_kwargs=policy_kwargs, **hyper)
+    # a logger with no outputs: without one, learn() calls SB3's configure(folder=None), which
+    # makes an empty tempdir/SB3-<date> folder every time (verbose 0 writes nothing into it)
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 @dataclass

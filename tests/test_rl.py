@@ -203,3 +203,24 @@ def test_an_agent_run_refuses_realtime_pacing_in_one_line(tmp_path):
     with pytest.raises(SpecError, match="controller.kind: sac: --realtime .*drop --realtime"):
         dr.run(spec, tmp_path / "out", realtime=True)
     assert not (tmp_path / "out").exists()
+
+
+@needs_sb3
+def test_learning_leaves_no_sb3_folder_in_the_temp_dir(tmp_path, monkeypatch):
+    """SB3's default logger (verbose 0) makes an empty tempdir/SB3-<date> folder per learn();
+    each model gets a logger with no outputs instead, so nothing is written outside the out dir."""
+    import tempfile
+
+    from dreach.build import load_targets
+    from dreach.rl import learn
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # this test's own temp dir
+    assert tempfile.gettempdir() == str(tmp_path)
+    spec = dr.load_spec(sac_spec(budget_steps=100, hyper={"learning_starts": 40, "batch_size": 16,
+                                                          "net_arch": [8]}))
+    res = learn(spec, load_targets(spec, "train"))
+    ppo = dr.load_spec(tiny_spec(seeds=[0], controller={"kind": "ppo", "budget_steps": 64, "n_envs": 2,
+                                                         "hyper": {"n_steps": 32, "batch_size": 32}}))
+    learn(ppo, load_targets(ppo, "train"))
+    assert res.env_steps == 100
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith("SB3-")] == []
