@@ -131,7 +131,7 @@ def test_a_users_agent_zip_in_the_out_dir_is_never_replaced(tmp_path):
 @pytest.mark.slow
 def test_rl_compare_tiny_gives_one_table_for_every_controller(tmp_path):
     data = tiny_spec(seeds=[0, 1])
-    data["comparison"] = {"dof": [1], "snn_train_targets": [1, 3],
+    data["comparison"] = {"dof": [1], "snn_train_targets": [1, 3], "workers": 1,
                           "agents": [{"kind": "sac", "budgets": [60, 120], "n_envs": 2,
                                       "hyper": {"learning_starts": 40, "batch_size": 16, "net_arch": [8]}},
                                      {"kind": "ppo", "budgets": [64, 128], "n_envs": 2,
@@ -167,8 +167,145 @@ def test_rl_vs_snn_experiment_parses():
 
     spec, comp = load_comparison(ROOT / "experiments/rl_vs_snn.yaml")
     assert comp.dof == [1, 3, 6] and comp.snn_train_targets == [1, 3, 10]
-    for plan in comp.agents:
-        assert len(plan.budgets) >= 4 and plan.budgets[0] == 1000 and plan.budgets[-1] >= 30 * plan.budgets[0]
+    assert comp.seeds == [0, 1, 2] and spec.runs.seeds == [0, 1, 2] and comp.workers == 0
+    assert [p.kind for p in comp.agents] == ["sac", "ppo"]
+    for plan in comp.agents:  # at least 4 budgets over at least two decades from 1e3
+        assert len(plan.budgets) >= 4 and plan.budgets[0] == 1000 and plan.budgets[-1] >= 100 * plan.budgets[0]
+    spec, comp = load_comparison(ROOT / "experiments/rl_vs_snn_small.yaml")
+    assert comp.dof == [1, 3] and comp.seeds == [0, 1] and spec.evaluation.targets == 10
+    assert {p.kind: p.budgets for p in comp.agents} == {"sac": [1000, 3000], "ppo": [1000, 10000]}
+
+
+def comparison_spec(tmp_path, name="c.yaml", **comparison):
+    data = tiny_spec(seeds=[0, 1])
+    data["evaluation"] = {**data["evaluation"], "targets": 2}
+    data["comparison"] = {"dof": [1], "snn_train_targets": [1], "seeds": [0, 1], "workers": 1,
+                          "agents": [{"kind": "sac", "budgets": [60, 120], "n_envs": 2,
+                                      "hyper": {"learning_starts": 40, "batch_size": 16, "net_arch": [8]}}],
+                          **comparison}
+    data["comparison"] = {k: v for k, v in data["comparison"].items() if v is not None}  # None: left out
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_comparison_seeds_seed_and_workers_are_checked_in_one_line(tmp_path, cli):
+    from dreach.rl_compare import load_comparison
+
+    assert load_comparison(comparison_spec(tmp_path))[1].seeds == [0, 1]
+    short = load_comparison(comparison_spec(tmp_path, seeds=None, seed=3))[1]
+    assert short.seeds == [3] and short.seed is None
+    # seed: N and seeds: [N] are the same run (one output dir resumes the other); workers is not in it
+    same = [load_comparison(comparison_spec(tmp_path, seeds=[3], workers=w))[1].sha_json() for w in (1, 2)]
+    assert same == [short.sha_json()] * 2
+    both = comparison_spec(tmp_path, seed=0)
+    with pytest.raises(SpecError, match=r"comparison.seed, comparison.seeds: both given; give one"):
+        load_comparison(both)
+    code, out, err = cli("rl-compare", str(both), "--out", str(tmp_path / "o"))
+    assert code == 2 and err.count("\n") == 1 and "comparison.seed, comparison.seeds: both given" in err
+    assert not (tmp_path / "o").exists()
+    for bad, want in (({"seeds": [0, 0]}, "comparison.seeds: seeds must be distinct integers"),
+                      ({"seeds": []}, "comparison.seeds: "), ({"seeds": [-1]}, "comparison.seeds: "),
+                      ({"workers": -1}, "comparison.workers: ")):
+        path = comparison_spec(tmp_path, **bad)
+        code, _, err = cli("rl-compare", str(path), "--out", str(tmp_path / "o"))
+        assert code == 2 and err.count("\n") == 1 and want in err, err
+
+
+def test_cell_table_gives_the_mean_and_sd_over_seeds_of_each_seeds_metrics():
+    from dreach.rl_compare import CELL_COLUMNS, cell_table
+
+    def rows(controller, seed, reached, ee_mm, env_steps, budget=np.nan, k=np.nan):
+        n = len(reached)
+        return pd.DataFrame({"controller": controller, "dof": 1, "train_targets": k, "budget_steps": budget,
+                             "seed": seed, "reached": reached, "mean_dist_deg": [1.0] * n,
+                             "sigma_deg": [0.0] * n, "ee_pos_err_mm": ee_mm,
+                             "steps_to_reach": [100.0 if r else np.nan for r in reached],
+                             "env_steps": env_steps, "cpu_s": 2.0 * (seed + 1)})
+
+    frame = pd.concat([
+        rows("ik", 0, [True] * 4, [0.0, 0.0, 0.0, 0.0], 0),
+        rows("snn", 0, [True, True, False, False], [10.0, 20.0, 30.0, 40.0], 100, k=1),  # 50 %, median 25
+        rows("snn", 1, [True, True, True, False], [10.0, 10.0, 50.0, 90.0], 200, k=1),  # 75 %, median 30
+        rows("snn", 2, [True] * 4, [1.0, 2.0, 4.0, 800.0], 600, k=1),  # 100 %, median 3
+        rows("sac", 0, [False] * 4, [5.0, 5.0, 5.0, 5.0], 1000, budget=1000),
+        rows("sac", 1, [True, False, False, False], [1.0, 3.0, 5.0, 7.0], 1000, budget=1000),
+    ], ignore_index=True)
+    table = cell_table(frame).set_index("controller")
+    assert list(cell_table(frame).columns) == CELL_COLUMNS
+    snn, sac, ik = table.loc["snn"], table.loc["sac"], table.loc["ik"]
+    assert (snn["runs"], snn["targets"], sac["runs"], ik["runs"]) == (3, 4, 2, 1)
+    assert snn["reached_pct"] == pytest.approx((50 + 75 + 100) / 3)
+    assert snn["reached_pct_sd"] == pytest.approx(25.0)  # deviations -25, 0, 25: sqrt(1250 / 2)
+    assert snn["ee_pos_median_mm"] == pytest.approx((25 + 30 + 3) / 3)
+    m = (25 + 30 + 3) / 3
+    assert snn["ee_pos_median_mm_sd"] == pytest.approx(np.sqrt(((25 - m) ** 2 + (30 - m) ** 2 + (3 - m) ** 2) / 2))
+    assert snn["env_steps"] == pytest.approx(300.0) and snn["env_steps_sd"] == pytest.approx(np.sqrt(70000.0))
+    assert snn["cpu_s"] == pytest.approx(4.0) and snn["steps_to_reach"] == pytest.approx(100.0)
+    assert sac["reached_pct"] == pytest.approx(12.5) and sac["reached_pct_sd"] == pytest.approx(np.sqrt(2 * 12.5**2))
+    assert sac["ee_pos_median_mm"] == pytest.approx(4.5) and sac["env_steps_sd"] == 0.0
+    assert sac["steps_to_reach"] == pytest.approx(100.0)  # the seed that reached none is left out
+    assert np.isnan(ik["reached_pct_sd"]) and np.isnan(ik["env_steps_sd"])  # one seed: no SD
+
+
+@needs_sb3
+@pytest.mark.slow
+def test_rl_compare_keeps_cells_per_seed_and_resume_runs_only_the_missing_seed(tmp_path):
+    from dreach.rl_compare import run_comparison
+
+    path, out = comparison_spec(tmp_path), tmp_path / "cmp"
+    first: list[str] = []
+    table, _ = run_comparison(path, out, log=first.append)
+    cells = sorted(p.name for p in (out / "cells").iterdir())
+    assert cells == ["dof1_ik_0.csv", "dof1_sac_120_s0.csv", "dof1_sac_120_s1.csv", "dof1_sac_60_s0.csv",
+                     "dof1_sac_60_s1.csv", "dof1_snn_1.csv"]
+    assert set(pd.read_csv(out / "cells/dof1_sac_60_s1.csv")["seed"]) == {1}
+    sac = table[table.controller == "sac"]
+    assert sac["runs"].tolist() == [2, 2] and sac["env_steps"].tolist() == [60, 120]
+    assert {"reached_pct_sd", "ee_pos_median_mm_sd", "env_steps_sd"} <= set(table.columns)
+    assert sum(line.startswith("  job sac 1 DoF seed ") for line in first) == 2
+    timing = json.loads((out / "timing.json").read_text())
+    assert set(timing["parts"]) == {"snn", "ik", "sac", "other"} and len(timing["jobs"]) == 2
+    assert sum(p["share_pct"] for p in timing["parts"].values()) == pytest.approx(100.0, abs=0.1)
+    assert all(j["wall_s"] > 0 and j["cpu_s"] > 0 for j in timing["jobs"])
+    assert "timing.json" in json.loads((out / "manifest.json").read_text())["files"]
+    kept = pd.read_csv(out / "cells/dof1_sac_60_s0.csv")
+    # as if stopped while seed 1 learned, with seed 0's last cell lost too
+    for name in ("dof1_sac_60_s1.csv", "dof1_sac_120_s1.csv", "dof1_sac_120_s0.csv"):
+        (out / "cells" / name).unlink()
+    again: list[str] = []
+    resumed, _ = run_comparison(path, out, resume=True, log=again.append)
+    assert sorted(line.split(":")[0] for line in again if line.startswith("  job ")) == [
+        "  job sac 1 DoF seed 0", "  job sac 1 DoF seed 1"]
+    assert "seed 0: learned 120 env steps, scored at 1 budget:" in "\n".join(again)
+    assert sorted(line.split(":")[0] for line in again if line.startswith("  cells/")) == [
+        "  cells/dof1_sac_120_s0.csv", "  cells/dof1_sac_120_s1.csv", "  cells/dof1_sac_60_s1.csv"]
+    pd.testing.assert_frame_equal(pd.read_csv(out / "cells/dof1_sac_60_s0.csv"), kept)  # not run again
+    pd.testing.assert_frame_equal(resumed.drop(columns="cpu_s"), table.drop(columns="cpu_s"))
+    assert len(json.loads((out / "timing.json").read_text())["jobs"]) == 2
+
+
+@needs_sb3
+@pytest.mark.slow
+def test_rl_compare_rows_do_not_depend_on_the_worker_count(tmp_path):
+    from dreach.rl_compare import run_comparison
+
+    agents = [{"kind": "sac", "budgets": [60, 120], "n_envs": 2,
+               "hyper": {"learning_starts": 40, "batch_size": 16, "net_arch": [8]}},
+              {"kind": "ppo", "budgets": [64], "n_envs": 2,
+               "hyper": {"n_steps": 32, "batch_size": 32, "net_arch": [8]}}]
+    rows, logs = {}, {}
+    for workers in (1, 2):
+        path = comparison_spec(tmp_path, f"w{workers}.yaml", workers=workers, snn_train_targets=[],
+                               baseline=False, agents=agents)
+        logs[workers] = []
+        run_comparison(path, tmp_path / f"w{workers}", log=logs[workers].append)
+        rows[workers] = pd.read_csv(tmp_path / f"w{workers}" / "targets.csv")
+        assert json.loads((tmp_path / f"w{workers}" / "timing.json").read_text())["workers"] == workers
+    assert "4 agent trainings in 2 processes" in "\n".join(logs[2])
+    assert sorted(set(zip(rows[1]["controller"], rows[1]["seed"], rows[1]["budget_steps"]))) == [
+        ("ppo", 0, 64), ("ppo", 1, 64), ("sac", 0, 60), ("sac", 0, 120), ("sac", 1, 60), ("sac", 1, 120)]
+    pd.testing.assert_frame_equal(rows[1].drop(columns="cpu_s"), rows[2].drop(columns="cpu_s"))
 
 
 @needs_sb3
