@@ -232,16 +232,18 @@ class AgentJob:
         return f"{self.plan.kind} {self.dof} DoF seed {self.seed}"
 
     def cost(self) -> float:
-        """Estimated CPU seconds of its learning (to start the longest first): ~0.2 ms an env
-        step, plus ~9 ms per gradient step of batch 256 (SAC, TD3) or ~0.03 ms per env step and
-        epoch (PPO): docs/rl.md's measurements."""
+        """Estimated CPU seconds (to start the longest first). Learning: ~0.2 ms an env step,
+        plus ~9 ms per gradient step of batch 256 (SAC, TD3) or ~0.03 ms per env step and epoch
+        (PPO): docs/rl.md's measurements. Scoring: ~1 ms a cycle, half the test targets taken to
+        time out at each budget."""
         n_envs, hyper = resolved_hyper(_agent_spec(self.spec, self.plan, self.seed, max(self.todo)))
         if self.plan.kind == "ppo":
             per_step = 2e-4 + 3e-5 * hyper["n_epochs"]
         else:
             per_step = 2e-4 + 9e-3 * hyper["gradient_steps"] / (hyper["train_freq"] * n_envs) * \
                 hyper["batch_size"] / 256
-        return max(self.todo) * per_step
+        scoring = len(self.todo) * self.spec.evaluation.targets * self.spec.metrics.timeout_steps * 0.5e-3
+        return max(self.todo) * per_step + scoring
 
 
 def run_agent_job(job: AgentJob) -> dict:

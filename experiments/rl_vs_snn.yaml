@@ -8,10 +8,12 @@
 # over seeds. docs/rl.md has the results, the plot and what each budget costs.
 #
 # Cost: SAC (gradient_steps 4) ~7 ms CPU per env step, so its 1e5 steps ~700 CPU s per (DoF,
-# seed): 9 such trainings; PPO's 3e5 steps 80-200 CPU s each, 9 too; the SNN and IK cells a few
-# minutes. The agent trainings run 2 at a time on a 2-core machine (workers: 0, one per core),
-# longest first: the whole run ~1-1.5 h wall (an estimate; timing.json measures it and each part's
-# share). For a first look in a few minutes: experiments/rl_vs_snn_small.yaml.
+# seed): 9 such trainings; PPO's 3e5 steps 80-200 CPU s each, 9 too. Scoring ~0.5-1 ms a cycle:
+# an agent that has not learned times out on all 50 targets (50 000 cycles, 25-50 CPU s a cell;
+# ~2.5e6 cycles over the 81 agent cells). The SNN and IK cells a few minutes. The (kind, DoF,
+# seed) trainings run 2 at a time on a 2-core machine (workers: 0, one per core), longest first:
+# the whole run ~1-1.5 h wall (an estimate, ~9000-10000 CPU s in all; timing.json measures it and
+# each part's share). For a first look in a few minutes: experiments/rl_vs_snn_small.yaml.
 name: rl_vs_snn
 robot: {kind: ur5, dof: 6}
 dataset:
