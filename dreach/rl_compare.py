@@ -24,6 +24,10 @@ of each seed's metrics, with the SD over seeds of reached %, EE median and env s
 ``timing.json`` (wall and CPU seconds of every job and each part's share of the wall time) and
 ``spec.resolved.yaml``. Finished cells are kept in ``cells/`` (an agent's per seed): ``--resume``
 skips them.
+
+One module (~540 lines) because its sections (the ``comparison`` schema, the cells, the jobs, the
+table and plot) are the stages of this one command, each used only by the next; the agents
+themselves are :mod:`dreach.rl`.
 """
 
 from __future__ import annotations
