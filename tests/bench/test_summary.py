@@ -79,8 +79,11 @@ def test_small_arms_goal_is_the_worst_dof_from_8_over_the_slope():
     assert slope == pytest.approx(2e-4, rel=1e-9)
     assert goal["measured"] == pytest.approx((2e-4 + 0.002 / 8) / 2e-4, rel=1e-9)
     assert goal["passed"] is False
-    flat = [_row(d, "numba", 1, "snn", 2e-4 * d * (1.1 if d == 8 else 1.0)) for d in dofs]
-    goal = _goals(flat)["every DoF >= 8, 1 thread: s per joint-cycle over the fit's slope"]
-    assert 1.09 < goal["measured"] < 1.2 and goal["passed"] is True
+    secs = [2e-4 * d * (1.1 if d == 8 else 1.0) for d in dofs]  # the 8-DoF row 10 % above
+    goal = _goals([_row(d, "numba", 1, "snn", t) for d, t in zip(dofs, secs)])[
+        "every DoF >= 8, 1 thread: s per joint-cycle over the fit's slope"]
+    slope = br.fit_line(dofs, secs)["s_per_joint_cycle"]
+    assert goal["measured"] == pytest.approx(2.2e-4 / slope, rel=1e-9)  # 8 DoF: 1.1 x 2e-4 / slope
+    assert goal["passed"] is True
     assert _goals([_row(4, "numba", 1, "snn", 0.003)])[
         "every DoF >= 8, 1 thread: s per joint-cycle over the fit's slope"]["passed"] is None
