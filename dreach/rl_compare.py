@@ -38,13 +38,13 @@ import multiprocessing as mp
 import os
 import signal
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 import pandas as pd
+import yaml
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from . import experiment
@@ -144,6 +144,20 @@ def load_comparison(path: str | Path) -> tuple[ExperimentSpec, ComparisonSpec]:
     return spec, comp
 
 
+class Clock:
+    """Wall (``perf_counter``) and CPU (``process_time`` of this process) seconds since it was
+    made: each cell's, job's and the whole comparison's timing."""
+
+    def __init__(self) -> None:
+        self.wall0, self.cpu0 = time.perf_counter(), time.process_time()
+
+    def wall_s(self) -> float:
+        return time.perf_counter() - self.wall0
+
+    def cpu_s(self) -> float:
+        return time.process_time() - self.cpu0
+
+
 # ------------------------------------------------------------------------------------ cells
 def _with(spec: ExperimentSpec, **top) -> ExperimentSpec:
     data = spec.model_dump(mode="json")
@@ -185,9 +199,9 @@ def snn_cell(spec: ExperimentSpec, k: int) -> pd.DataFrame:
     s = _with(spec, controller=None, schedule=[{"reward": "towards", "targets": int(k)}],
               evaluation={"learning": "frozen", "baseline": False},
               output={"steps_csv": False, "plots": False})
-    cpu0 = time.process_time()
+    clock = Clock()
     trained = experiment.train(s, None, show_progress=False)
-    cpu_s = time.process_time() - cpu0
+    cpu_s = clock.cpu_s()
     tested = experiment.evaluate(s, trained.weights, None, show_progress=False)
     per_seed = _learn_steps(trained.targets, s.metrics.timeout_steps)
     rows = tested.targets.copy()
@@ -253,11 +267,16 @@ class AgentJob:
 def run_agent_job(job: AgentJob) -> dict:
     """The job's cells (``[(budget, rows)]``) with its wall and CPU seconds (process time of the
     process that ran it: the learning and the scoring)."""
-    wall0, cpu0 = time.perf_counter(), time.process_time()
+    clock = Clock()
     cells: list[tuple[int, pd.DataFrame]] = []
     agent_cells(job.spec, job.plan, job.seed, job.test_targets, job.train_targets,
                 set(job.plan.budgets) - set(job.todo), lambda budget, rows: cells.append((budget, rows)))
-    return {"cells": cells, "wall_s": time.perf_counter() - wall0, "cpu_s": time.process_time() - cpu0}
+    return {"cells": cells, "wall_s": clock.wall_s(), "cpu_s": clock.cpu_s()}
+
+
+def _run_numbered(item: tuple[int, AgentJob]) -> tuple[int, dict]:
+    """:func:`run_agent_job` in a worker, returned with the job's place in the list."""
+    return item[0], run_agent_job(item[1])
 
 
 def _worker_init() -> None:
@@ -288,19 +307,18 @@ def run_agent_jobs(jobs: list[AgentJob], workers: int, on_done) -> None:
             on_done(job, run_agent_job(job))
         return
     # spawn: a fresh interpreter per worker (torch and numba's threads do not survive a fork)
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                               initializer=_worker_init)
+    pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init)
     finished = False
-    try:
-        futures = {pool.submit(run_agent_job, job): job for job in jobs}  # queued in this order
-        for fut in as_completed(futures):
-            on_done(futures[fut], fut.result())
+    try:  # one job per task, queued in the order given
+        for i, res in pool.imap_unordered(_run_numbered, list(enumerate(jobs)), chunksize=1):
+            on_done(jobs[i], res)
         finished = True
     finally:
-        if not finished:
-            for proc in list((getattr(pool, "_processes", None) or {}).values()):
-                proc.terminate()
-        pool.shutdown(wait=True, cancel_futures=True)
+        if finished:
+            pool.close()
+        else:
+            pool.terminate()
+        pool.join()
 
 
 def cell_table(rows: pd.DataFrame) -> pd.DataFrame:
@@ -440,7 +458,7 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
     headline). With ``comparison.workers`` other than 1 the agent jobs run in spawned processes,
     which import the caller's main module: a script calling this needs the usual ``if __name__ ==
     "__main__":`` guard (``dreach rl-compare`` has it)."""
-    wall0, cpu0 = time.perf_counter(), time.process_time()
+    clock = Clock()
     spec, comp = load_comparison(path)
     if comp.agents:
         require_sb3()
@@ -456,7 +474,7 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
     parts = {"snn": [0.0, 0.0], "ik": [0.0, 0.0]}  # wall, CPU seconds of the cells run here
     try:
         write_text_atomic(out.path("spec.resolved.yaml"), resolved_yaml(spec) + "comparison:\n" + "".join(
-            f"  {line}\n" for line in __import__("yaml").safe_dump(comp.model_dump(mode="json", exclude={"seed"}),
+            f"  {line}\n" for line in yaml.safe_dump(comp.model_dump(mode="json", exclude={"seed"}),
                                                                    sort_keys=False).splitlines()))
 
         def cell_name(dof, name, n, seed=None):
@@ -473,10 +491,10 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
                 f"{rows['env_steps'].mean():.0f}, CPU {rows['cpu_s'].mean():.1f} s")
 
         def timed(part: str, make):
-            w, c = time.perf_counter(), time.process_time()
+            clock = Clock()
             rows = make()
-            parts[part][0] += time.perf_counter() - w
-            parts[part][1] += time.process_time() - c
+            parts[part][0] += clock.wall_s()
+            parts[part][1] += clock.cpu_s()
             return rows
 
         names, jobs = [], []
@@ -520,9 +538,9 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
             job_times.append({"kind": job.plan.kind, "dof": job.dof, "seed": job.seed, "budgets": job.todo,
                               "wall_s": res["wall_s"], "cpu_s": res["cpu_s"]})
 
-        agent_wall0 = time.perf_counter()
+        agent_clock = Clock()
         run_agent_jobs(jobs, workers, done)
-        agent_wall = time.perf_counter() - agent_wall0
+        agent_wall = agent_clock.wall_s()
         text = csv_header(columns) + "".join(
             read_input(out.root / n, "cell rows", 1 << 30).decode().split("\n", 1)[1] for n in names)
         rows = pd.read_csv(io.StringIO(text))
@@ -531,8 +549,8 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
         write_csv(table, out.path("comparison.csv"))
         plot(table, out.path("comparison.png"))
         line = headline(table, comp)
-        wall_s = time.perf_counter() - wall0
-        cpu_s = time.process_time() - cpu0 + (sum(j["cpu_s"] for j in job_times) if workers > 1 else 0.0)
+        wall_s = clock.wall_s()
+        cpu_s = clock.cpu_s() + (sum(j["cpu_s"] for j in job_times) if workers > 1 else 0.0)
         timing = timing_report(wall_s, cpu_s, workers, parts, job_times, agent_wall)
         write_json_atomic(out.path("timing.json"), timing)
         log(f"timing: {wall_s:.1f} s wall, {cpu_s:.1f} s CPU ({workers or 1} process"

@@ -4,6 +4,7 @@ SNN's (and as the env's), the agent file, the output-dir rules, and a tiny rl-co
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -361,3 +362,58 @@ def test_learning_leaves_no_sb3_folder_in_the_temp_dir(tmp_path, monkeypatch):
     learn(ppo, load_targets(ppo, "train"))
     assert res.env_steps == 100
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith("SB3-")] == []
+
+
+def _children(pid: int) -> set[int]:
+    """The live child processes of ``pid`` (Linux /proc)."""
+    try:
+        text = (Path("/proc") / str(pid) / "task" / str(pid) / "children").read_text()
+    except OSError:
+        return set()
+    return {int(x) for x in text.split()}
+
+
+@needs_sb3
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc to list children")
+def test_a_signal_to_a_parallel_comparison_ends_its_workers(tmp_path):
+    """SIGINT while two spawned workers learn: the command exits 130 and leaves no worker running."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = comparison_spec(tmp_path, workers=2, snn_train_targets=[], baseline=False,
+                           agents=[{"kind": "sac", "budgets": [10**7], "n_envs": 1,
+                                    "hyper": {"learning_starts": 10, "batch_size": 16, "net_arch": [8]}}])
+    proc = subprocess.Popen([sys.executable, "-m", "dreach.cli", "rl-compare", str(path), "--out",
+                             str(tmp_path / "o")], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 180
+    workers: set[int] = set()
+    while time.monotonic() < deadline and proc.poll() is None:
+        workers = {c for c in _children(proc.pid)
+                   if "spawn_main" in (Path("/proc") / str(c) / "cmdline").read_text(errors="replace")}
+        if len(workers) >= 2:
+            break
+        time.sleep(0.2)
+    assert len(workers) >= 2, proc.communicate(timeout=60)
+    time.sleep(3.0)  # the workers import torch and start learning
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    gone_by = time.monotonic() + 20
+    alive = set(workers)
+    while alive and time.monotonic() < gone_by:
+        for pid in list(alive):
+            try:
+                state = (Path("/proc") / str(pid) / "stat").read_text().split(")")[-1].split()[0]
+            except OSError:
+                state = "gone"
+            if state in ("gone", "Z"):
+                alive.discard(pid)
+        time.sleep(0.2)
+    for pid in alive:  # (so that a failure leaves nothing behind either)
+        os.kill(pid, signal.SIGKILL)
+    assert not alive, f"workers {sorted(alive)} still running after the command exited"
