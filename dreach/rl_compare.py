@@ -131,13 +131,10 @@ def load_comparison(path: str | Path) -> tuple[ExperimentSpec, ComparisonSpec]:
                         "(dof, snn_train_targets, agents)")
     data = dict(data)
     raw = data.pop("comparison")
-    if isinstance(raw, dict) and "seed" in raw and "seeds" in raw:
-        raise SpecError(f"{path}: comparison.seed, comparison.seeds: both given; give one (seed: N "
-                        "is short for seeds: [N])")
     try:
         comp = ComparisonSpec.model_validate(raw)
     except ValidationError as exc:
-        raise SpecError(format_validation_error(str(path), exc).replace(": ", ": comparison.", 1)) from None
+        raise SpecError(format_validation_error(str(path), exc, ("comparison",))) from None
     spec = load_spec(data, base_dir=path.parent)
     if spec.robot.kind == "ur5" and max(comp.dof) > 6:
         raise SpecError(f"{path}: comparison.dof: {max(comp.dof)} exceeds the ur5's 6 joints")

@@ -677,10 +677,11 @@ def _format_loc(loc: tuple[Any, ...]) -> str:
     return out or "(top level)"
 
 
-def format_validation_error(source: str, exc: ValidationError) -> str:
-    """The first error of ``exc`` as one line: file, field path, value given, what is allowed."""
+def format_validation_error(source: str, exc: ValidationError, within: tuple[str, ...] = ()) -> str:
+    """The first error of ``exc`` as one line: file, field path, value given, what is allowed
+    (``within``: the path of the validated section in its file, for a section validated alone)."""
     err = exc.errors(include_url=False)[0]
-    path = _format_loc(tuple(err.get("loc", ())))
+    path = _format_loc((*within, *err.get("loc", ())))
     msg = err.get("msg", "invalid").replace("Value error, ", "")
     if err.get("type") == "extra_forbidden":
         msg = "unknown key (misspelt?)"

@@ -200,10 +200,12 @@ def test_comparison_seeds_seed_and_workers_are_checked_in_one_line(tmp_path, cli
     same = [load_comparison(comparison_spec(tmp_path, seeds=[3], workers=w))[1].sha_json() for w in (1, 2)]
     assert same == [short.sha_json()] * 2
     both = comparison_spec(tmp_path, seed=0)
-    with pytest.raises(SpecError, match=r"comparison.seed, comparison.seeds: both given; give one"):
+    with pytest.raises(SpecError) as exc:
         load_comparison(both)
+    assert str(exc.value) == (f"{both}: comparison: seed and seeds both given; give one "
+                              "(seed: N is short for seeds: [N])")
     code, out, err = cli("rl-compare", str(both), "--out", str(tmp_path / "o"))
-    assert code == 2 and err.count("\n") == 1 and "comparison.seed, comparison.seeds: both given" in err
+    assert code == 2 and err.count("\n") == 1 and "comparison: seed and seeds both given" in err
     assert not (tmp_path / "o").exists()
     for bad, want in (({"seeds": [0, 0]}, "comparison.seeds: seeds must be distinct integers"),
                       ({"seeds": []}, "comparison.seeds: "), ({"seeds": [-1]}, "comparison.seeds: "),
