@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..exceptions import RobotError
+from ..geometry import matrix_to_quat_xyzw
 from ..robots import Robot, builtin_robot, chain_robot, describe
 from ..spec import RobotSpec
 from .chain import chain_fk
@@ -95,9 +96,12 @@ class Arm:
     pybullet misses a 10 deg command by 0.4 deg after 3 cycles, with 16 by 20 deg, with 64 it
     diverges (measured; more solver iterations or heavier links did not help).
 
-    For a chain, pybullet loads lazily (dynamic stepping, the GUI or :meth:`pybullet_tool_pose`);
-    its FK comes from :func:`dreach.arm.chain.chain_fk` (pybullet's getLinkState cannot reach
-    link indices above 126), so a 4096-joint chain stays cheap.
+    pybullet loads lazily: at once for dynamic stepping or the GUI, else at the first pybullet
+    FK (:meth:`tool_pose`, :meth:`fk_deg`, :meth:`pybullet_tool_pose`). A kinematic run never
+    loads it: the loop's poses come from :meth:`numpy_fk_deg`, the description's FK (loading the
+    UR5's meshes costs ~0.4 s per arm, a tenth of a Fig. 8 cell's work). For a chain the FK is
+    always :func:`dreach.arm.chain.chain_fk` (pybullet's getLinkState cannot reach link indices
+    above 126), so a 4096-joint chain stays cheap.
     Each Arm owns its own pybullet client, so several can coexist.
     """
 
@@ -131,7 +135,7 @@ class Arm:
         self._body = -1
         self._synced = False
         self._marker: list[int] | None = None
-        if robot.gui or not d.is_chain or robot.stepping == "dynamic":
+        if robot.gui or robot.stepping == "dynamic":
             self._connect()
 
     # ------------------------------------------------------------------------------- pybullet
@@ -274,6 +278,16 @@ class Arm:
             self._q_deg, self._synced = saved, False
             if saved_synced or self.robot.stepping == "dynamic":
                 self._sync()
+
+    def numpy_fk_deg(self, q_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`fk_deg` from the robot description's numpy FK (:meth:`dreach.robots.Robot.
+        fk_matrix`; the chain's :func:`~dreach.arm.chain.chain_fk`), never from pybullet: the two
+        agree within 2.5e-8 m (tests/arm). The arm's state is not touched."""
+        q = np.clip(self._check_shape(q_deg), self.lower_deg, self.upper_deg)
+        if self.description.is_chain:
+            return chain_fk(q)
+        m = self.description.fk_matrix(q)
+        return m[:3, 3].copy(), matrix_to_quat_xyzw(m[:3, :3])
 
     def _check_shape(self, q_deg: np.ndarray) -> np.ndarray:
         q = np.asarray(q_deg, dtype=float).reshape(-1)

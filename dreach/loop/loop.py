@@ -238,7 +238,7 @@ class ReachLoop:
         row = target_row(self.controller.name, int(self.seeds[b]), sched.phase(b),
                          int(targets.ids[tix]), self.dof, target_done and bool(tracker.reached[b]),
                          float(tracker.steps_to_reach[b]) if target_done else float("nan"),
-                         q[b], st.target_full[b], self.arms[b].fk_deg(q[b]),
+                         q[b], st.target_full[b], self.arms[b].numpy_fk_deg(q[b]),
                          (targets.pos_m[tix], targets.quat_xyzw[tix]), st.ee_tracker.columns(b))
         if targets.position_only:  # the orientation was free: its error measures nothing
             row["ee_rot_err_deg"] = float("nan")

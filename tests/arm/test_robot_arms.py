@@ -56,3 +56,26 @@ def test_every_builtin_has_its_tool_link_in_pybullet() -> None:
         with Arm(RobotSpec(kind="urdf", name=name)) as arm:
             pos, _ = arm.tool_pose()
             np.testing.assert_allclose(pos, builtin_robot(name).home_tool_matrix()[:3, 3], atol=1e-6)
+
+
+def test_numpy_fk_equals_pybullet_fk_and_a_kinematic_arm_never_loads_pybullet() -> None:
+    """The loop's poses (numpy_fk_deg, the description's FK) equal pybullet's getLinkState within
+    1e-7 m and 1e-6 in each rotation-matrix entry, for every built-in arm at random angles; an arm
+    stepped kinematically and asked only for numpy FK opens no pybullet client (it costs ~0.4 s)."""
+    from dreach.geometry import quat_xyzw_to_matrix
+
+    rng = np.random.default_rng(7)
+    specs = [RobotSpec(kind="ur5", dof=6)] + [RobotSpec(kind="urdf", name=n) for n in BUILTIN]
+    for spec in specs:
+        with Arm(spec) as arm:
+            poses = []
+            for _ in range(5):
+                arm.command(rng.uniform(arm.lower_deg, arm.upper_deg))
+                q = arm.joint_angles_deg()
+                poses.append((q, *arm.numpy_fk_deg(q)))
+            assert arm._client is None, f"{arm.name}: pybullet loaded by a kinematic step"
+            for q, pos, quat in poses:
+                pb_pos, pb_quat = arm.fk_deg(q)
+                np.testing.assert_allclose(pos, pb_pos, atol=1e-7, err_msg=arm.name)
+                np.testing.assert_allclose(quat_xyzw_to_matrix(quat), quat_xyzw_to_matrix(pb_quat),
+                                           atol=1e-6, err_msg=arm.name)
