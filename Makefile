@@ -21,17 +21,20 @@ install: $(STAMP)
 run: $(STAMP)
 	$(BIN)/dreach run experiments/quickstart.yaml --overwrite
 
-# The linter, then the whole test suite (pytest's exit 5, "no tests collected", counts as a failure).
+# The linter, then the whole test suite (pytest's exit 5, "no tests collected", counts as a failure)
+# on every core (pytest-xdist; TEST_WORKERS=1 for one process). A file's tests stay in one worker,
+# so a module's fixtures are built once; the 25 slowest tests are listed at the end.
+TEST_WORKERS ?= auto
 test: $(STAMP)
 	$(BIN)/ruff check dreach tests
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=25
 
 # The lane to run while editing: the linter, then every test but the slow ones (resume by killed
 # subprocesses, the Dask cluster, NEST, the renderer, the property tests; tests/conftest.py names
 # them). `make test` above is the whole suite, what CI runs.
 test-fast: $(STAMP)
 	$(BIN)/ruff check dreach tests
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -m "not slow" -n $(TEST_WORKERS) --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff check dreach tests
