@@ -175,6 +175,13 @@ def test_rl_vs_snn_experiment_parses():
     spec, comp = load_comparison(ROOT / "experiments/rl_vs_snn_small.yaml")
     assert comp.dof == [1, 3] and comp.seeds == [0, 1] and spec.evaluation.targets == 10
     assert {p.kind: p.budgets for p in comp.agents} == {"sac": [1000, 3000], "ppo": [1000, 10000]}
+    # the graded SNN's companion run: the very targets, DoF, training targets and seeds, no agent
+    full, full_comp = load_comparison(ROOT / "experiments/rl_vs_snn.yaml")
+    graded, graded_comp = load_comparison(ROOT / "experiments/rl_vs_snn_graded.yaml")
+    assert graded.network.preset == "graded" and graded_comp.agents == []
+    for a, b in ((graded, full), (graded_comp, full_comp)):
+        for field in ("dataset", "evaluation", "runs", "robot") if a is graded else ("dof", "snn_train_targets"):
+            assert getattr(a, field) == getattr(b, field), field
 
 
 def comparison_spec(tmp_path, name="c.yaml", **comparison):
