@@ -282,7 +282,7 @@ class Arm:
     def numpy_fk_deg(self, q_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`fk_deg` from the robot description's numpy FK (:meth:`dreach.robots.Robot.
         fk_matrix`; the chain's :func:`~dreach.arm.chain.chain_fk`), never from pybullet: the two
-        agree within 2.5e-8 m (tests/arm). The arm's state is not touched."""
+        agree within 1e-7 m (tested for every built-in arm). The arm's state is not touched."""
         q = np.clip(self._check_shape(q_deg), self.lower_deg, self.upper_deg)
         if self.description.is_chain:
             return chain_fk(q)
