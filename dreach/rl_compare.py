@@ -393,6 +393,11 @@ def plot(table: pd.DataFrame, path: Path) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     styles = {"snn": "o-", "sac": "s-", "ppo": "^-", "td3": "d-"}
+
+    def style(name: str) -> str:  # "snn graded", a labelled variant of a controller: dashed, hollow marker
+        kind, _, variant = name.partition(" ")
+        fmt = styles.get(kind, "x-")
+        return fmt[0] + "--" if variant else fmt
     dofs = sorted(table["dof"].unique())
     colors = dict(zip(dofs, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
     for (name, dof), grp in table[table["controller"] != "ik"].groupby(["controller", "dof"]):
@@ -400,7 +405,7 @@ def plot(table: pd.DataFrame, path: Path) -> None:
         x = grp["env_steps"].clip(lower=1)
         for ax, col in zip(axes, ("reached_pct", "ee_pos_median_mm")):  # mean ± SD over seeds
             ax.errorbar(x, grp[col], yerr=grp[f"{col}_sd"].fillna(0.0), xerr=grp["env_steps_sd"].fillna(0.0),
-                        fmt=styles.get(name, "x-"), color=colors[dof], capsize=2, elinewidth=0.8,
+                        fmt=style(name), color=colors[dof], capsize=2, elinewidth=0.8,
                         label=f"{name} {dof} DoF")
     for _, r in table[table["controller"] == "ik"].iterrows():
         axes[0].axhline(r["reached_pct"], color=colors[r["dof"]], ls=":", lw=0.8)

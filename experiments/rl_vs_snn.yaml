@@ -12,8 +12,8 @@
 # an agent that has not learned times out on all 50 targets (50 000 cycles, 25-50 CPU s a cell;
 # ~2.5e6 cycles over the 81 agent cells). The SNN and IK cells a few minutes. The (kind, DoF,
 # seed) trainings run 2 at a time on a 2-core machine (workers: 0, one per core), longest first:
-# the whole run ~1-1.5 h wall (an estimate, ~9000-10000 CPU s in all; timing.json measures it and
-# each part's share). For a first look in a few minutes: experiments/rl_vs_snn_small.yaml.
+# the whole run took 2 h 4 min wall here (12 259 CPU s; SAC 78 %, PPO 16 %, SNN 5 % of the wall
+# time: timing.json). For a first look in a few minutes: experiments/rl_vs_snn_small.yaml.
 name: rl_vs_snn
 robot: {kind: ur5, dof: 6}
 dataset:
