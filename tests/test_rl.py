@@ -179,9 +179,9 @@ def test_rl_vs_snn_experiment_parses():
     full, full_comp = load_comparison(ROOT / "experiments/rl_vs_snn.yaml")
     graded, graded_comp = load_comparison(ROOT / "experiments/rl_vs_snn_graded.yaml")
     assert graded.network.preset == "graded" and graded_comp.agents == []
-    for a, b in ((graded, full), (graded_comp, full_comp)):
-        for field in ("dataset", "evaluation", "runs", "robot") if a is graded else ("dof", "snn_train_targets"):
-            assert getattr(a, field) == getattr(b, field), field
+    for field in ("dataset", "evaluation", "runs", "robot"):
+        assert getattr(graded, field) == getattr(full, field), field
+    assert (graded_comp.dof, graded_comp.snn_train_targets) == (full_comp.dof, full_comp.snn_train_targets)
 
 
 def comparison_spec(tmp_path, name="c.yaml", **comparison):
@@ -373,13 +373,17 @@ def test_learning_leaves_no_sb3_folder_in_the_temp_dir(tmp_path, monkeypatch):
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith("SB3-")] == []
 
 
+def _proc_text(*parts) -> str:
+    """A /proc file's text, or "" once the process is gone."""
+    try:
+        return Path("/proc", *map(str, parts)).read_text(errors="replace")
+    except OSError:
+        return ""
+
+
 def _children(pid: int) -> set[int]:
     """The live child processes of ``pid`` (Linux /proc)."""
-    try:
-        text = (Path("/proc") / str(pid) / "task" / str(pid) / "children").read_text()
-    except OSError:
-        return set()
-    return {int(x) for x in text.split()}
+    return {int(x) for x in _proc_text(pid, "task", pid, "children").split()}
 
 
 @needs_sb3
@@ -402,8 +406,7 @@ def test_a_signal_to_a_parallel_comparison_ends_its_workers(tmp_path):
     deadline = time.monotonic() + 180
     workers: set[int] = set()
     while time.monotonic() < deadline and proc.poll() is None:
-        workers = {c for c in _children(proc.pid)
-                   if "spawn_main" in (Path("/proc") / str(c) / "cmdline").read_text(errors="replace")}
+        workers = {c for c in _children(proc.pid) if "spawn_main" in _proc_text(c, "cmdline")}
         if len(workers) >= 2:
             break
         time.sleep(0.2)
@@ -416,11 +419,8 @@ def test_a_signal_to_a_parallel_comparison_ends_its_workers(tmp_path):
     alive = set(workers)
     while alive and time.monotonic() < gone_by:
         for pid in list(alive):
-            try:
-                state = (Path("/proc") / str(pid) / "stat").read_text().split(")")[-1].split()[0]
-            except OSError:
-                state = "gone"
-            if state in ("gone", "Z"):
+            stat = _proc_text(pid, "stat")  # "" once reaped; state "Z" while a zombie
+            if not stat or stat.split(")")[-1].split()[0] == "Z":
                 alive.discard(pid)
         time.sleep(0.2)
     for pid in alive:  # (so that a failure leaves nothing behind either)
