@@ -1,6 +1,7 @@
 """dreach render: frame counts, moving frames, the target where the camera projects it, videos that
 decode back, the replay's own outputs (poses, pathway weights), the GUI under Xvfb, Fig. 9 labels."""
 
+import json
 import math
 import os
 import shutil
@@ -303,14 +304,14 @@ def test_render_errors_are_one_line_naming_the_option(run_dir, tmp_path):
 
 
 # ----------------------------------------------------------------------------------- the GUI
-def _start_xvfb():
+def _start_xvfb(*extra: str):
     """An Xvfb display (``:N``) and its process, or None when Xvfb is not installed."""
     if shutil.which("Xvfb") is None:
         return None, None
     read, write = os.pipe()
     proc = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-screen", "0", "800x600x24",
-                             "-nolisten", "tcp"], pass_fds=(write,), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+                             "-nolisten", "tcp", *extra], pass_fds=(write,),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     os.close(write)
     with os.fdopen(read) as handle:
         number = handle.readline().strip()
@@ -364,6 +365,13 @@ def test_run_gui_shows_the_arm_and_the_target_sphere(tmp_path):
             found = _sphere_and_arm(shot)
             if found:
                 Image.fromarray(shot).save(tmp_path / "gui.png")
+        if not found and run.poll() is not None:
+            said = run.stderr.read()
+            if run.returncode == 2 and "cannot open its OpenGL window" in said:
+                # dreach's own check found pybullet's GUI unusable here (tested below with GLX off)
+                pytest.skip(f"pybullet's GUI cannot start on this Xvfb: {said.strip()}")
+            raise AssertionError(f"the run ended (exit {run.returncode}) before a screenshot showed "
+                                 f"the arm and the sphere: {said[-2000:]}")
         assert found, "no screenshot showed the arm and the sphere"
         assert run.wait(timeout=240) == 0, run.stderr.read()
     finally:
@@ -372,6 +380,31 @@ def test_run_gui_shows_the_arm_and_the_target_sphere(tmp_path):
         if xvfb is not None:
             xvfb.kill()
             xvfb.wait()
+
+
+def test_run_gui_where_opengl_cannot_start_is_one_line_and_the_run_is_marked_failed(tmp_path):
+    """pybullet's GUI ends the process from C (exit 0, nothing said) where the display has no GLX:
+    dreach tries it in a child first, so the user reads one line and the manifest says failed."""
+    display, xvfb = _start_xvfb("-extension", "GLX")
+    if display is None:
+        pytest.skip("Xvfb (Debian package xvfb) is not installed: no display without GLX can be made")
+    try:
+        spec = tmp_path / "gui.yaml"
+        spec.write_text(yaml.safe_dump(_spec_data(tmp_path / "out")))
+        env = {**os.environ, "DISPLAY": display}
+        proc = subprocess.run([sys.executable, "-m", "dreach.cli", "run", str(spec), "--gui",
+                               "--no-progress"], cwd=ROOT, env=env, capture_output=True, text=True,
+                              timeout=240)
+    finally:
+        xvfb.kill()
+        xvfb.wait()
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and lines[0].startswith("error: robot.gui: pybullet cannot open its OpenGL "
+                                                 "window")
+    assert "GLX" in lines[0], lines[0]
+    manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert manifest["status"] == "failed"
 
 
 def test_run_gui_without_a_display_is_one_line_naming_the_option(tmp_path):

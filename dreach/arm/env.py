@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -74,6 +76,33 @@ def _check_display(display: str) -> None:
                          "server runs, or run under xvfb-run -a")
     xlib.XCloseDisplay.argtypes = [ctypes.c_void_p]
     xlib.XCloseDisplay(handle)
+
+
+# A child process opens pybullet's GUI once: where OpenGL cannot start (no GLX on the display, no
+# Mesa driver) pybullet ends the process from C, often with exit code 0 and nothing said.
+_GUI_PROBE = ("import pybullet as p\n"
+              "c = p.connect(p.GUI)\n"
+              "p.disconnect(c)\n"
+              "print('dreach: gui ok', flush=True)\n")
+
+
+@functools.cache
+def _check_gui(display: str) -> None:
+    """RobotError unless pybullet's OpenGL window opens on ``display`` (tried in a child process,
+    once per process and display; ~1.5 s), quoting pybullet's last line where it does not."""
+    try:
+        probe = subprocess.run([sys.executable, "-c", _GUI_PROBE], stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True, timeout=120,
+                               env={**os.environ, "DISPLAY": display}, stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        raise RobotError(f"robot.gui: pybullet's window did not open on display {display!r} within "
+                         "120 s; run without --gui") from None
+    if "dreach: gui ok" in probe.stdout:
+        return
+    said = [line.strip() for line in probe.stdout.splitlines() if line.strip()]
+    last = said[-1] if said else f"exit code {probe.returncode}"
+    raise RobotError(f"robot.gui: pybullet cannot open its OpenGL window on display {display!r} "
+                     f"({last}); the X server needs GLX (check with glxinfo), or run without --gui")
 
 
 class Arm:
@@ -149,6 +178,7 @@ class Arm:
                              "under a virtual one: xvfb-run -a dreach run SPEC --gui")
         if self.robot.gui and sys.platform.startswith("linux"):
             _check_display(os.environ["DISPLAY"])
+            _check_gui(os.environ["DISPLAY"])
         with quiet_fds():
             # deferred: pybullet prints a banner on stdout when imported: it loads inside quiet_fds, here
             import pybullet as p
