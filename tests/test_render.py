@@ -402,7 +402,8 @@ def test_run_gui_where_opengl_cannot_start_is_one_line_and_the_run_is_marked_fai
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1 and lines[0].startswith("error: robot.gui: pybullet cannot open its OpenGL "
                                                  "window")
-    assert "GLX" in lines[0], lines[0]
+    quoted = lines[0].split(" (", 1)[1].split(");", 1)[0]  # pybullet's own last line
+    assert quoted and not quoted.startswith("exit code"), lines[0]
     manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
     assert manifest["status"] == "failed"
 
