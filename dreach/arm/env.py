@@ -128,9 +128,10 @@ class Arm:
     pybullet loads lazily: at once for dynamic stepping or the GUI, else at the first pybullet
     FK (:meth:`tool_pose`, :meth:`fk_deg`, :meth:`pybullet_tool_pose`). A kinematic run never
     loads it: the loop's poses come from :meth:`numpy_fk_deg`, the description's FK (loading the
-    UR5's meshes costs ~0.4 s per arm, a tenth of a Fig. 8 cell's work). For a chain the FK is
-    always :func:`dreach.arm.chain.chain_fk` (pybullet's getLinkState cannot reach link indices
-    above 126), so a 4096-joint chain stays cheap.
+    UR5's meshes costs ~0.4 s per arm: a third of a small 3-DoF cell's CPU, within the noise of a
+    whole 6-DoF Fig. 8 cell's). For a chain the FK is always :func:`dreach.arm.chain.chain_fk`
+    (pybullet's getLinkState cannot reach link indices above 126), so a 4096-joint chain stays
+    cheap.
     Each Arm owns its own pybullet client, so several can coexist.
     """
 
