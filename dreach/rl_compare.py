@@ -394,7 +394,7 @@ def plot(table: pd.DataFrame, path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     styles = {"snn": "o-", "sac": "s-", "ppo": "^-", "td3": "d-"}
 
-    def style(name: str) -> str:  # "snn graded", a labelled variant of a controller: dashed, hollow marker
+    def style(name: str) -> str:  # "snn graded", a labelled variant of a controller: dashed line
         kind, _, variant = name.partition(" ")
         fmt = styles.get(kind, "x-")
         return fmt[0] + "--" if variant else fmt

@@ -384,7 +384,11 @@ def test_run_gui_shows_the_arm_and_the_target_sphere(tmp_path):
 
 def test_run_gui_where_opengl_cannot_start_is_one_line_and_the_run_is_marked_failed(tmp_path):
     """pybullet's GUI ends the process from C (exit 0, nothing said) where the display has no GLX:
-    dreach tries it in a child first, so the user reads one line and the manifest says failed."""
+    dreach tries it in a child first, so the user reads one line and the manifest says failed.
+
+    dreach runs in a subprocess here, not in-process like test_one_line_cli.py's display test: were
+    the child's check gone, pybullet would end the test process itself with exit 0 (measured:
+    plain pytest then reports nothing and exits 0)."""
     display, xvfb = _start_xvfb("-extension", "GLX")
     if display is None:
         pytest.skip("Xvfb (Debian package xvfb) is not installed: no display without GLX can be made")
