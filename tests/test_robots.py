@@ -277,10 +277,10 @@ def test_robots_command_lists_builtins(monkeypatch, capsys) -> None:
 
 
 @pytest.mark.parametrize("experiment", ["panda", "so100"])
-def test_committed_robot_sets_reproduce_byte_for_byte(experiment: str, tmp_path: Path, monkeypatch) -> None:
+def test_committed_robot_sets_reproduce_on_any_cpu(experiment: str, tmp_path: Path, monkeypatch) -> None:
     """`gen-dataset --spec experiments/NAME.yaml` rewrites data/NAME_{train,test} as committed
-    (the sidecar too, except package versions), and the splits share no pose."""
-    import json
+    (on any x86-64 CPU: tests/committed.py says within what), and the splits share no pose."""
+    from committed import assert_dataset_matches_committed
 
     from dreach.ik.dataset import generate_spec_datasets
     from dreach.spec import load_spec
@@ -296,11 +296,8 @@ def test_committed_robot_sets_reproduce_byte_for_byte(experiment: str, tmp_path:
     generate_spec_datasets(spec)
     for split in ("train", "test"):
         name = f"{experiment}_{split}"
-        assert (tmp_path / "data" / f"{name}.csv").read_bytes() == (repo / "data" / f"{name}.csv").read_bytes()
-        new = json.loads((tmp_path / "data" / f"{name}.json").read_text())
-        old = json.loads((repo / "data" / f"{name}.json").read_text())
-        new.pop("versions"), old.pop("versions")
-        assert new == old, name
+        assert_dataset_matches_committed(tmp_path / "data" / f"{name}.csv",
+                                         repo / "data" / f"{name}.csv", spec.robot.n_joints)
     cols = ["x_m", "y_m", "z_m"]
     n = spec.robot.n_joints
     a = {tuple(r) for r in load_dataset(tmp_path / "data" / f"{experiment}_train.csv", n)[cols].to_numpy()}

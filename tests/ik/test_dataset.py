@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from committed import assert_dataset_matches_committed
 
 from dreach.arm import Arm
 from dreach.exceptions import DatasetError
@@ -90,8 +91,8 @@ def test_so3_orientation_and_chain(tmp_path) -> None:
     assert _fk_check(frame, RobotSpec(kind="chain", dof=7)) < FK_TOL
 
 
-def test_committed_sets_reproduce_byte_for_byte(tmp_path, monkeypatch) -> None:
-    """`gen-dataset --spec experiments/quickstart.yaml` rewrites data/ exactly as committed."""
+def test_committed_sets_reproduce_on_any_cpu(tmp_path, monkeypatch) -> None:
+    """`gen-dataset --spec experiments/quickstart.yaml` rewrites data/ as committed."""
     spec = load_spec(REPO / "experiments" / "quickstart.yaml")
     # the spec's paths resolve to the repository's data/; write the sets under tmp_path instead
     dataset = spec.dataset.model_copy(update={
@@ -101,14 +102,10 @@ def test_committed_sets_reproduce_byte_for_byte(tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
     metas = generate_spec_datasets(spec)
     for meta, name in zip(metas, ("ur5_train", "ur5_test"), strict=True):
-        new = (tmp_path / "data" / f"{name}.csv").read_bytes()
-        assert new == (REPO / "data" / f"{name}.csv").read_bytes(), f"{name}.csv"
-        # the sidecar too, except the package versions it records (a newer install may differ)
-        side_new = json.loads((tmp_path / "data" / f"{name}.json").read_text())
-        side_old = json.loads((REPO / "data" / f"{name}.json").read_text())
-        side_new.pop("versions", None)
-        side_old.pop("versions", None)
-        assert side_new == side_old, f"{name}.json"
+        # on any x86-64 CPU: poses to the printed digit, angles within the IK tolerance
+        # (tests/committed.py); the same machine's bytes are pinned by test_same_seed_same_bytes
+        assert_dataset_matches_committed(tmp_path / "data" / f"{name}.csv",
+                                         REPO / "data" / f"{name}.csv", 6)
         assert meta["kept"] == 100
     train = load_dataset(tmp_path / "data/ur5_train.csv", 6)
     test = load_dataset(tmp_path / "data/ur5_test.csv", 6)

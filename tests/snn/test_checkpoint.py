@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from committed import assert_same_within_ulps
 
 from dreach.exceptions import WeightsError
 from dreach.snn.network import CHECKPOINT_VERSION, JointNetworks, spec_fingerprint
@@ -47,9 +48,18 @@ def test_version_3_is_written_without_hl(tmp_path):
         assert int(z["version"]) == 3 and "hl" not in z.files
 
 
-def test_version_2_file_loads_and_continues_bit_exactly():
-    """The v2 file (4 cycles, all-zero hl) restored, then 3 more cycles == 7 uninterrupted
-    cycles of today's engine: every output and every state array equal."""
+def _as_v2(state: dict) -> dict:
+    """Today's state dict in the version-2 layout: an all-zero ``hl`` beside ``w``."""
+    d = dict(state)
+    d["version"] = np.array(2)
+    d["hl"] = np.zeros_like(d["w"])
+    return d
+
+
+def test_version_2_file_holds_what_todays_engine_computes():
+    """The committed v2 file (written on another CPU) against today's engine after the same 4
+    cycles: integer and boolean state exactly, floats within tests/committed.py's ULPS (another
+    CPU's exp may round differently in the last bit; bit-identity is a same-machine promise)."""
     d = _v2()
     assert int(d["version"]) == 2 and d["hl"].shape == d["w"].shape and not d["hl"].any()
     ref = JointNetworks(NET, 2, 2, [3, 4])
@@ -57,7 +67,36 @@ def test_version_2_file_loads_and_continues_bit_exactly():
     ref_state = ref.state_dict()
     for key in ref_state:
         if key not in ("version", "spec"):
-            np.testing.assert_array_equal(d[key], ref_state[key], err_msg=key)
+            assert_same_within_ulps(d[key], ref_state[key], err_msg=key)
+
+
+def test_version_2_file_loads_and_continues():
+    """The committed v2 file restored, then 3 more cycles: the same spikes as 7 uninterrupted
+    cycles of today's engine, and every float within 1e-9 relative (the file's last-bit
+    differences on another CPU may grow through 3 cycles of exp and products, never to this)."""
+    d = _v2()
+    ref = JointNetworks(NET, 2, 2, [3, 4])
+    _drive(ref, range(4))
+    back = JointNetworks(NET, 2, 2, [0, 0])
+    back.load_state_dict(d)
+    for a, b in zip(_drive(ref, range(4, 7)), _drive(back, range(4, 7)), strict=True):
+        for x, y in zip(a, b, strict=True):
+            if np.issubdtype(np.asarray(x).dtype, np.floating):
+                np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-12)
+            else:
+                np.testing.assert_array_equal(y, x)
+    assert ref.weights().std() > 0.0 and not np.array_equal(ref.weights(), _weights_at_start())
+
+
+def test_version_2_layout_loads_and_continues_bit_exactly(tmp_path):
+    """A v2 file written on this machine (today's state in the v2 layout) restored, then 3 more
+    cycles == 7 uninterrupted cycles: every output and every state array bit for bit."""
+    ref = JointNetworks(NET, 2, 2, [3, 4])
+    _drive(ref, range(4))
+    path = tmp_path / "v2.npz"
+    np.savez_compressed(path, **_as_v2(ref.state_dict()))
+    with np.load(path) as z:
+        d = {k: z[k] for k in z.files}
     back = JointNetworks(NET, 2, 2, [0, 0])
     back.load_state_dict(d)
     for a, b in zip(_drive(ref, range(4, 7)), _drive(back, range(4, 7)), strict=True):
@@ -67,7 +106,6 @@ def test_version_2_file_loads_and_continues_bit_exactly():
     assert sa.keys() == sb.keys()
     for key in sa:
         np.testing.assert_array_equal(sa[key], sb[key], err_msg=key)
-    assert ref.weights().std() > 0.0 and not np.array_equal(ref.weights(), _weights_at_start())
 
 
 def _weights_at_start() -> np.ndarray:
