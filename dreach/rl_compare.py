@@ -223,7 +223,7 @@ def agent_cells(spec: ExperimentSpec, plan: AgentPlan, seed: int, test_targets, 
     s = _agent_spec(spec, plan, seed, max(todo))
     res = learn(s, train_targets, snapshots=tuple(todo))
     for snap, budget in zip(res.snapshots, todo):
-        rows = score_agent(s, load_agent(plan.kind, snap.agent), test_targets)
+        rows = score_agent(s, load_agent(s, snap.agent), test_targets)
         rows["train_targets"], rows["budget_steps"] = np.nan, budget
         rows["env_steps"], rows["cpu_s"] = snap.env_steps, snap.cpu_s
         on_cell(budget, rows)

@@ -114,7 +114,7 @@ def test_train_writes_the_agent_evaluate_loads_it_and_resume_is_refused(tmp_path
     snn_weights.write_bytes(b"not a zip")
     res = dreach("evaluate", str(spec_path), "--weights", str(snn_weights), "--out", str(tmp_path / "e2"),
                  "--no-progress")
-    assert res.returncode == 2 and "not a stable-baselines3 sac agent" in res.stderr
+    assert res.returncode == 2 and "not a dreach sac agent (not a zip file)" in res.stderr
 
 
 @needs_sb3
