@@ -34,10 +34,11 @@ __version__ = "0.1.0"
 
 _LAZY = {
     "load_spec": "api", "train": "api", "evaluate": "api", "run": "api", "robots": "api",
-    "robot": "api", "solve_position": "ik", "solve_ik": "ik", "fk_world": "ik",
-    "ExperimentSpec": "spec", "load_weights": "policy", "SNNPolicy": "policy", "Weights": "policy",
-    "ReachLoop": "loop", "closed_loop": "loop", "TargetSet": "ik.targets",
-    "ReachEnv": "envs", "ReachVectorEnv": "envs", "ExperimentResult": "experiment",
+    "robot": "api", "solve_position": "arms.ik", "solve_ik": "arms.ik", "fk_world": "arms.ik",
+    "ExperimentSpec": "spec", "load_weights": "loop.policy", "SNNPolicy": "loop.policy",
+    "Weights": "loop.policy", "ReachLoop": "loop", "closed_loop": "loop",
+    "TargetSet": "arms.ik.targets", "ReachEnv": "envs", "ReachVectorEnv": "envs",
+    "ExperimentResult": "runs.experiment",
 }
 
 __all__ = [
@@ -50,12 +51,12 @@ __all__ = [
 
 if TYPE_CHECKING:
     from .api import evaluate, load_spec, robot, robots, run, train
+    from .arms.ik import fk_world, solve_ik, solve_position
+    from .arms.ik.targets import TargetSet
     from .envs import ReachEnv, ReachVectorEnv
-    from .experiment import ExperimentResult
-    from .ik import fk_world, solve_ik, solve_position
-    from .ik.targets import TargetSet
     from .loop import ReachLoop, closed_loop
-    from .policy import SNNPolicy, Weights, load_weights
+    from .loop.policy import SNNPolicy, Weights, load_weights
+    from .runs.experiment import ExperimentResult
     from .spec import ExperimentSpec
 
 

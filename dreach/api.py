@@ -45,12 +45,12 @@ def train(spec, out_dir: str | Path | None = None, *, make_datasets: bool = Fals
           show_progress: bool = False, **opts):
     """Learn on the training targets with the spec's schedule.
 
-    Returns an :class:`~dreach.experiment.ExperimentResult`: ``targets`` and ``summary``
+    Returns an :class:`~dreach.runs.experiment.ExperimentResult`: ``targets`` and ``summary``
     DataFrames, ``steps`` (in memory) and ``weights`` (in memory; with ``out_dir`` they are in
     ``out_dir/weights.npz``). ``opts``: ``resume``, ``overwrite`` (with an ``out_dir``).
     """
     # deferred: experiment loads numba, pandas and the engine; `dreach.load_spec` (this module) stays light
-    from . import experiment
+    from .runs import experiment
 
     return experiment.train(load_spec(spec), _dir(out_dir), show_progress=show_progress,
                             make_datasets=make_datasets, **opts)
@@ -61,7 +61,7 @@ def evaluate(spec, weights, out_dir: str | Path | None = None, *, learning: str 
     """Score the test targets (learning frozen unless ``learning="online"``) from ``weights``:
     a ``weights.npz`` path, or the ``weights`` of an earlier result."""
     # deferred: experiment loads numba, pandas and the engine; `dreach.load_spec` (this module) stays light
-    from . import experiment
+    from .runs import experiment
 
     w = weights if isinstance(weights, dict) else Path(weights)
     return experiment.evaluate(load_spec(spec), w, _dir(out_dir), learning=learning,
@@ -72,7 +72,7 @@ def run(spec, out_dir: str | Path | None = None, *, make_datasets: bool = False,
         show_progress: bool = False, **opts):
     """Train, then evaluate every seed beside the IK baseline (``dreach run`` without a sweep)."""
     # deferred: experiment loads numba, pandas and the engine; `dreach.load_spec` (this module) stays light
-    from . import experiment
+    from .runs import experiment
 
     return experiment.run(load_spec(spec), _dir(out_dir), show_progress=show_progress,
                           make_datasets=make_datasets, **opts)
@@ -82,17 +82,17 @@ def robots() -> list[str]:
     """The built-in arms' names (``robot: {kind: urdf, name: NAME}``, or ``kind: ur5``); a
     generated serial chain is ``kind: chain``."""
     # deferred: robots loads numpy and numba, which `dreach.load_spec` (this module) does not need
-    from .robots import BUILTIN
+    from .arms.describe import BUILTIN
 
     return list(BUILTIN)
 
 
 def robot(name: str):
-    """A built-in arm's description (:class:`dreach.robots.Robot`): ``urdf_path`` (a loadable URDF,
+    """A built-in arm's description (:class:`dreach.arms.describe.Robot`): ``urdf_path`` (a loadable URDF,
     meshes resolved), ``joint_names``, ``lower_deg`` / ``upper_deg``, ``speed_limit_deg_s``,
     ``home_deg``, ``tool_link``; ``chainN`` for an N-joint generated chain."""
     # deferred: robots loads numpy and numba, which `dreach.load_spec` (this module) does not need
-    from .robots import builtin_robot, chain_robot
+    from .arms.describe import builtin_robot, chain_robot
 
     if isinstance(name, str) and name.startswith("chain") and name[5:].isdigit():
         return chain_robot(int(name[5:]))

@@ -44,7 +44,7 @@ def robots(json_out: bool = typer.Option(False, "--json", help="print one JSON o
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     import json
 
-    from .robots import robots_table
+    from .arms.describe import robots_table
 
     rows = robots_table()
     for row in rows:
@@ -71,7 +71,7 @@ def gen_dataset(
 ) -> None:
     """Sample target poses, keep those with a valid IK solution, write CSV + JSON."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
-    from .ik.dataset import generate_dataset, generate_spec_datasets
+    from .arms.ik.dataset import generate_dataset, generate_spec_datasets
     from .spec import DatasetSpec, load_spec
 
     if not 0 <= seed <= MAX_SEED:
@@ -101,7 +101,7 @@ def gen_dataset(
 def _check_robot_option(command: str, robot: str, chain: bool) -> None:
     """--robot names ur5, a built-in robot, or (where the command takes one) the chain."""
     # deferred: robots loads numpy and numba; only commands given --robot need it
-    from .robots import BUILTIN
+    from .arms.describe import BUILTIN
 
     allowed = list(BUILTIN) + (["chain"] if chain else [])
     if robot not in allowed:
@@ -128,7 +128,7 @@ def bench_ik(
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     import json
 
-    from .ik.bench import TRAC_IK_PUBLISHED, run_bench_ik
+    from .arms.ik.bench import TRAC_IK_PUBLISHED, run_bench_ik
 
     _check_robot_option("bench-ik", robot, chain=False)
     if not 0 <= seed <= MAX_SEED:
@@ -159,7 +159,7 @@ def check_dataset_cmd(
 ) -> None:
     """Load a dataset (columns, values, sha256) and re-check every row with pybullet FK."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
-    from .ik.dataset import check_dataset
+    from .arms.ik.dataset import check_dataset
 
     _check_robot_option("check-dataset", robot, chain=True)
     res = check_dataset(csv, robot=robot, dof=dof)
@@ -248,7 +248,7 @@ def _resume_command(command: str, spec: Path, out: Path | None, weights: Path | 
 
 def _finish(result) -> None:
     # deferred: experiment loads numba and pandas; only the run commands reach here
-    from .experiment import summary_table
+    from .runs.experiment import summary_table
 
     typer.echo(summary_table(result.summary))
     typer.echo(f"wrote {result.out_dir} in {result.wall_s:.1f} s")
@@ -285,7 +285,7 @@ def train(
 ) -> None:
     """Learn on the spec's training targets with its schedule; write the weights checkpoint."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
-    from . import experiment
+    from .runs import experiment
 
     spec_obj, opts = _start("train", spec, out, resume, overwrite, make_datasets)
     _finish(experiment.train(spec_obj, _out_dir(spec_obj, out), show_progress=progress, **opts))
@@ -305,7 +305,7 @@ def evaluate(
 ) -> None:
     """Score the test targets from a checkpoint (learning frozen or online), with the IK baseline."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
-    from . import experiment
+    from .runs import experiment
 
     if learning not in (None, "frozen", "online"):
         raise DreachError(f"evaluate: --learning: got {learning!r}; allowed: frozen, online")
@@ -327,7 +327,7 @@ def run(
 ) -> None:
     """The whole spec: every run seed, train then evaluate, plots and a summary table."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
-    from . import experiment
+    from .runs import experiment
 
     spec_obj, opts = _start("run", spec, out, resume, overwrite, make_datasets)
     if gui:
@@ -432,8 +432,8 @@ def rl_compare(
     """The SNN beside RL agents (stable-baselines3) and the IK controller on the same test targets:
     one table (comparison.csv) and plot of the paper's metrics against environment steps to learn."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
-    from .experiment import summary_table
-    from .rl_compare import load_comparison, run_comparison
+    from .agents.rl_compare import load_comparison, run_comparison
+    from .runs.experiment import summary_table
 
     _check_flags(resume, overwrite)
     spec_obj, _ = load_comparison(spec)
@@ -493,8 +493,8 @@ def main() -> None:
     """Entry point: one line on stderr for every user error (exit 2) and every stop by a signal
     (exit 128 + its number: SIGINT 130, SIGTERM 143, SIGHUP 129)."""
     # deferred: io and signals load in main, not on `import dreach.cli` (tests use the app alone)
-    from .io import input_guard
-    from .signals import Interrupted, install_signal_handlers
+    from .files.io import input_guard
+    from .files.signals import Interrupted, install_signal_handlers
 
     install_signal_handlers()
     warnings.showwarning = _warning_line  # numpy's and others' warnings: one line, no source

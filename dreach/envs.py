@@ -32,14 +32,14 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from .api import load_spec
-from .arm.scene import Camera, Scene
-from .build import load_targets, make_arms
+from .arms.describe import describe
+from .arms.ik.targets import TargetSet
+from .arms.sim.scene import Camera, Scene
 from .exceptions import DreachError
 from .geometry import matrix_to_quat_xyzw
-from .ik.targets import TargetSet
 from .loop import ActionController, Phase, ReachLoop
-from .metrics import ee_errors, mean_over_joints, sigma_over_joints
-from .robots import describe
+from .loop.build import load_targets, make_arms
+from .loop.metrics import ee_errors, mean_over_joints, sigma_over_joints
 from .spec import ExperimentSpec
 
 ENV_ID = "dreach/Reach-v0"

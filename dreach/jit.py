@@ -2,7 +2,7 @@
 cannot go stale.
 
 Every compiled function of the engine (``dreach.snn.kernels``), of ``dreach.bench.floor``,
-which inlines the engine's functions, and of ``dreach.ik.kernel``, which calls
+which inlines the engine's functions, and of ``dreach.arms.ik.kernel``, which calls
 ``dreach.geometry.log3``, is decorated with :func:`kernel`. Numba's own cache checks
 only the source file of the function it compiled, but a compiled function carries the code of
 every function it calls or inlines, which lives in other files: an edit to

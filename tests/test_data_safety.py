@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from tiny import ROOT, run_cli, tiny_spec, write_spec
 
-from dreach import build, experiment
 from dreach.exceptions import DatasetError, WeightsError
-from dreach.io import sha256_file
+from dreach.files.io import sha256_file
+from dreach.loop import build
+from dreach.runs import experiment
 from dreach.spec import ExperimentSpec
 
 
@@ -118,7 +119,7 @@ def test_a_dir_with_files_dreach_did_not_write_is_refused(tmp_path, capsys):
 def test_a_full_disk_is_one_line(tmp_path, capsys, monkeypatch):
     import errno
 
-    import dreach.io as io
+    import dreach.files.io as io
 
     def full(fd):
         raise OSError(errno.ENOSPC, "No space left on device")
@@ -180,7 +181,7 @@ def _rewrite_dataset(tmp_path, edit):
 
 
 def test_datasets_are_checked_for_joint_limits_and_unique_ids(tmp_path):
-    from dreach.ik.dataset import load_dataset
+    from dreach.arms.ik.dataset import load_dataset
 
     def beyond(lines):
         f = lines[1].split(",")
@@ -272,7 +273,7 @@ def test_evaluate_resume_refuses_another_learning_mode(tmp_path, capsys):
 
 def test_two_processes_never_write_into_one_dir(tmp_path):
     from dreach.exceptions import OutputError
-    from dreach.outdir import OutputDir
+    from dreach.files.outdir import OutputDir
 
     first = OutputDir.claim(tmp_path / "o", "run", "sha")
     with pytest.raises(OutputError, match="another dreach process"):

@@ -12,13 +12,13 @@ from tiny import tiny_spec
 
 import dreach
 import dreach.envs
+from dreach.arms.ik.targets import TargetSet
 from dreach.envs import ReachEnv, ReachVectorEnv, split_observation
-from dreach.ik.targets import TargetSet
 
 
 def _fk_targets(robot: str, dof: int, n: int = 8) -> TargetSet:
     """Targets at random joint angles within the limits, posed by the arm's own FK."""
-    from dreach.arm.env import Arm
+    from dreach.arms.sim.arm import Arm
 
     spec = dreach.load_spec({"robot": {"kind": "chain", "dof": dof}})
     arm = Arm(spec.robot)

@@ -16,9 +16,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from tiny import ROOT, tiny_spec
 
-from dreach import build, experiment
+from dreach.arms.ik.dataset import load_dataset
 from dreach.exceptions import DatasetError, DreachError, WeightsError
-from dreach.ik.dataset import load_dataset
+from dreach.loop import build
+from dreach.runs import experiment
 from dreach.spec import ExperimentSpec, load_spec
 
 SETTINGS = settings(max_examples=int(__import__("os").environ.get("DREACH_FUZZ_EXAMPLES", 100)), deadline=None,
@@ -189,7 +190,7 @@ def test_mutated_checkpoint_is_refused_or_unchanged(checkpoint, changes):
 def test_garbage_manifest(tmp_path, data):
     """A damaged manifest is an OutputError; --overwrite never removes a file outside the dir."""
     from dreach.exceptions import OutputError
-    from dreach.outdir import OutputDir
+    from dreach.files.outdir import OutputDir
 
     out = tmp_path / "o"
     out.mkdir(exist_ok=True)
@@ -208,7 +209,7 @@ def test_garbage_manifest(tmp_path, data):
 def resume_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("rs")
     spec = ExperimentSpec.model_validate(tiny_spec([5], output={"checkpoint_s": 0}))
-    from dreach.outdir import OutputDir
+    from dreach.files.outdir import OutputDir
 
     out = OutputDir.claim(d / "o", "run", "sha")
     journal = experiment.Journal(out, [5], True)

@@ -9,8 +9,8 @@ import sys
 import textwrap
 
 from dreach import jit
+from dreach.arms.ik import kernel as ik_kernel
 from dreach.bench import floor
-from dreach.ik import kernel as ik_kernel
 from dreach.snn import kernels as K
 
 ROOT = jit.PACKAGE_DIR.parent

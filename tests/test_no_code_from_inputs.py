@@ -108,7 +108,7 @@ def test_a_stable_baselines3_save_with_payloads_everywhere_is_refused_and_nothin
     assert len(planted) >= 4 and "data:observation_space" in planted and "policy.pth" in planted
     path = tmp_path / "evil_agent.zip"
     path.write_bytes(raw)
-    from dreach.rl import load_agent
+    from dreach.agents.rl import load_agent
 
     with pytest.raises(WeightsError) as err:
         load_agent(spec, path)
@@ -151,7 +151,7 @@ def dreach_agent_zip(members: dict[str, bytes]) -> bytes:
 @needs_sb3
 def test_a_dreach_agent_file_is_read_as_tensors_only(trained, tmp_path):
     spec, model = trained
-    from dreach.rl import agent_bytes, load_agent
+    from dreach.agents.rl import agent_bytes, load_agent
 
     good = agent_bytes(model, spec)
     assert agent_bytes(model, spec) == good  # same parameters, same bytes
@@ -199,7 +199,7 @@ def test_a_dreach_agent_file_is_read_as_tensors_only(trained, tmp_path):
 @needs_sb3
 def test_an_agent_member_that_inflates_past_its_bound_is_refused_before_inflating(trained, monkeypatch):
     spec, model = trained
-    from dreach import rl
+    from dreach.agents import rl
 
     good = rl.agent_bytes(model, spec)
     members = {n: zipfile.ZipFile(io.BytesIO(good)).read(n) for n in ("agent.json", "policy.pth")}
@@ -230,8 +230,8 @@ def test_a_spec_with_python_yaml_tags_is_refused_and_nothing_runs(tmp_path):
 
 
 def test_a_pickled_weights_file_or_checkpoint_is_refused_and_nothing_runs(tmp_path):
-    from dreach.io import read_npz
-    from dreach.policy import load_weights
+    from dreach.files.io import read_npz
+    from dreach.loop.policy import load_weights
 
     marker = tmp_path / "ran"
     path = tmp_path / "weights.npz"
@@ -249,7 +249,7 @@ def test_a_pickled_weights_file_or_checkpoint_is_refused_and_nothing_runs(tmp_pa
 
 
 def test_a_dataset_csv_or_sidecar_holding_a_payload_is_refused_and_nothing_runs(tmp_path):
-    from dreach.ik.dataset import load_dataset, sidecar_path
+    from dreach.arms.ik.dataset import load_dataset, sidecar_path
 
     marker = tmp_path / "ran"
     csv = tmp_path / "d.csv"
@@ -266,7 +266,7 @@ def test_a_dataset_csv_or_sidecar_holding_a_payload_is_refused_and_nothing_runs(
 
 
 def test_a_urdf_with_entities_or_a_payload_is_refused_and_nothing_runs(tmp_path):
-    from dreach.robots import load_urdf_robot
+    from dreach.arms.describe import load_urdf_robot
 
     marker = tmp_path / "ran"
     secret = tmp_path / "secret.txt"
@@ -286,7 +286,7 @@ def test_a_urdf_with_entities_or_a_payload_is_refused_and_nothing_runs(tmp_path)
 
 
 def test_a_manifest_holding_a_payload_is_refused_and_nothing_runs(tmp_path):
-    from dreach.outdir import OutputDir
+    from dreach.files.outdir import OutputDir
 
     marker = tmp_path / "ran"
     out = tmp_path / "out"

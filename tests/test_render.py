@@ -16,9 +16,10 @@ import pytest
 import yaml
 from PIL import Image
 
-from dreach import experiment, render
-from dreach.arm.chain import chain_fk
-from dreach.arm.scene import Camera, Scene, chain_link_positions
+from dreach import render
+from dreach.arms.sim.chain import chain_fk
+from dreach.arms.sim.scene import Camera, Scene, chain_link_positions
+from dreach.runs import experiment
 from dreach.snn.network import pathway_means
 from dreach.spec import ExperimentSpec
 
@@ -193,7 +194,7 @@ def test_pathway_means_match_a_plain_loop_and_the_up_down_means(run_dir):
 def test_a_render_into_the_run_dir_is_in_its_manifest_and_goes_with_overwrite(run_dir, tmp_path):
     import json
 
-    from dreach.outdir import OutputDir
+    from dreach.files.outdir import OutputDir
 
     run = tmp_path / "run"
     shutil.copytree(run_dir, run)
@@ -426,7 +427,7 @@ def test_run_gui_without_a_display_is_one_line_naming_the_option(tmp_path):
 
 # ------------------------------------------------------------------------------------ Fig. 9
 def test_fig9_phase_labels_do_not_overlap(tmp_path):
-    from dreach.plots import plot_fig9
+    from dreach.runs.plots import plot_fig9
 
     lengths = {"train1": 400, "train2": 6, "train3": 5, "train4": 7, "test": 300}
     rows = []

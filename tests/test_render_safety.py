@@ -15,8 +15,9 @@ import pytest
 from test_overwrite_safety import cli_lines, refused
 from tiny import ROOT, tiny_spec
 
-from dreach import experiment, render
+from dreach import render
 from dreach.exceptions import OutputError
+from dreach.runs import experiment
 from dreach.spec import ExperimentSpec
 
 pytestmark = pytest.mark.slow

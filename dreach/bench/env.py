@@ -15,11 +15,11 @@ import time
 import numpy as np
 
 from ..api import load_spec
-from ..build import load_targets, make_arms, make_networks
 from ..envs import ReachEnv, ReachVectorEnv, split_observation
 from ..loop import Phase, ReachLoop, SNNController, closed_loop
-from ..policy import SNNPolicy
-from ..results import StepLog
+from ..loop.build import load_targets, make_arms, make_networks
+from ..loop.policy import SNNPolicy
+from ..loop.results import StepLog
 
 
 def _spec(dof: int):

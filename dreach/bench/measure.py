@@ -14,12 +14,12 @@ from collections.abc import Callable
 import numba
 import numpy as np
 
-from ..arm.env import Arm
+from ..arms.ik.targets import TargetSet
+from ..arms.sim.arm import Arm
 from ..exceptions import DreachError
-from ..ik.targets import TargetSet
 from ..loop import Phase, ReachLoop, SNNController, closed_loop
-from ..results import StepLog
-from ..reward import compute_reward
+from ..loop.results import StepLog
+from ..loop.reward import compute_reward
 from ..spec import LOOP_PRESETS, LoopSpec, MetricsSpec, NetworkSpec
 from . import machine
 from .floor import measure_floor

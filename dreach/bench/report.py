@@ -14,8 +14,15 @@ from pathlib import Path
 import numpy as np
 
 from ..exceptions import DreachError
-from ..io import atomic_open, ensure_writable_dir, package_versions, read_json, write_json_atomic, write_text_atomic
-from ..outdir import OutputDir
+from ..files.io import (
+    atomic_open,
+    ensure_writable_dir,
+    package_versions,
+    read_json,
+    write_json_atomic,
+    write_text_atomic,
+)
+from ..files.outdir import OutputDir
 from ..spec import NetworkSpec
 from .rows import EDGE_SHARE, ROW_FIELDS, empty_row, fill_limits, fill_sizes
 from .summary import PAPER_REALTIME_DOF, row_series, summarize
@@ -48,7 +55,7 @@ def write_outputs(result: dict, out_dir: Path, owned=None) -> list[Path]:
     """``bench.csv`` (one row per measurement), ``bench.json`` (rows, summary, versions),
     ``bench.png`` (Fig. 10 style) and ``bench.md`` (the table), each written atomically.
 
-    ``owned``: the :class:`~dreach.outdir.OutputDir` from :func:`claim_out_dir` (files registered
+    ``owned``: the :class:`~dreach.files.outdir.OutputDir` from :func:`claim_out_dir` (files registered
     in its manifest before they are written)."""
     out_dir = ensure_writable_dir(Path(out_dir))
     if owned is not None:
@@ -354,7 +361,7 @@ def markdown_table(result: dict) -> str:
 
 def claim_out_dir(out_dir: Path, config, overwrite: bool = False):
     """Own ``out_dir`` for this bench before it starts (refuses another run's outputs without
-    ``overwrite``; see :class:`dreach.outdir.OutputDir`)."""
+    ``overwrite``; see :class:`dreach.files.outdir.OutputDir`)."""
     sha = hashlib.sha256(repr(config).encode()).hexdigest()
     return OutputDir.claim(out_dir, "bench-realtime", sha, overwrite=overwrite, planned=OUTPUT_FILES,
                            resumable=False)

@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from ..baseline import IKBaselineController
+from .baseline import IKBaselineController
 
 
 @dataclass
@@ -43,7 +43,7 @@ class Controller(Protocol):
 class SNNController:
     """The paper's controller: the per-joint dopamine-STDP networks, on either engine.
 
-    ``networks`` is a :class:`~dreach.batch.RunNetworks` (numba) or a
+    ``networks`` is a :class:`~dreach.snn.batch.RunNetworks` (numba) or a
     :class:`~dreach.snn.nest_backend.NestJointNetworks`; both take the same ``step(...)`` and only
     advance the ``active`` runs' learning (NEST steps every run, waiting ones frozen).
     """
@@ -79,7 +79,7 @@ class SNNController:
 
 class IKController:
     """The classical baseline (paper's contrast): IK per target, each joint moved toward its IK
-    angle at the arm's top speed (:class:`dreach.baseline.IKBaselineController`)."""
+    angle at the arm's top speed (:class:`dreach.loop.baseline.IKBaselineController`)."""
 
     name = "ik"
 

@@ -14,22 +14,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..arm.env import command_arms
+from ..arms.ik.targets import TargetSet
+from ..arms.sim.arm import command_arms
 from ..exceptions import DreachError
-from ..ik.targets import TargetSet
-from ..metrics import (
+from ..files.signals import Interrupted
+from ..spec import LoopSpec, MetricsSpec
+from .controllers import IKController, SNNController
+from .metrics import (
     EE_THRESHOLD_COLUMNS,
     dist_deg,
     ee_errors,
     mean_over_joints,
     sigma_over_joints,
 )
-from ..results import PATHWAY_COLUMNS, StepLog
-from ..reward import compute_reward
-from ..signals import Interrupted
-from ..spec import LoopSpec, MetricsSpec
-from .controllers import IKController, SNNController
 from .pacing import Pacer
+from .results import PATHWAY_COLUMNS, StepLog
+from .reward import compute_reward
 from .schedule import LoopState, Phase, Schedule, eval_phase, train_phases
 
 
@@ -39,7 +39,7 @@ def target_row(controller: str, seed: int, phase: Phase, target_id: int, dof: in
                ee_steps: dict | None = None) -> dict:
     """One targets.csv row: how the target ended and the joint and end-effector errors left;
     ``ee_steps``: the first step from which the EE stayed within each threshold
-    (:meth:`dreach.metrics.EEThresholdTracker.columns`; None: NaN)."""
+    (:meth:`dreach.loop.metrics.EEThresholdTracker.columns`; None: NaN)."""
     dist = dist_deg(q_deg[:dof], target_deg[:dof])
     pos_err_mm, rot_err_deg = ee_errors(*pose, *target_pose)
     return {"controller": controller, "seed": seed, "phase": phase.name, "reward": phase.reward,
@@ -93,7 +93,7 @@ class ReachLoop:
         :meth:`close` frees the arms.
         """
         # deferred: the builders load the numba engine, which the loop alone does not need
-        from ..build import load_targets, load_weight_arrays, load_weights, make_arms, make_networks
+        from .build import load_targets, load_weight_arrays, load_weights, make_arms, make_networks
 
         if split not in ("train", "test"):
             raise DreachError(f"split: {split!r}; allowed: train, test")

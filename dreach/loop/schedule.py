@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..ik.targets import TargetSet
-from ..metrics import EEThresholdTracker, ReachTracker
+from ..arms.ik.targets import TargetSet
 from ..spec import ExperimentSpec, MetricsSpec
+from .metrics import EEThresholdTracker, ReachTracker
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..exceptions import DreachError, WeightsError
-from ..io import atomic_open
+from ..files.io import atomic_open
 from ..jit import kernel
 from ..spec import NetworkSpec, NeuronSpec
 from . import rng
@@ -440,7 +440,7 @@ class NestJointNetworks:
 
     def pathway_means(self, active=None) -> np.ndarray:
         """(n_batch, n_joints, 4) mean weight of each sensory -> action pathway of the ``active``
-        runs (the others: zeros), as :meth:`dreach.batch.RunNetworks.pathway_means`."""
+        runs (the others: zeros), as :meth:`dreach.snn.batch.RunNetworks.pathway_means`."""
         rows = np.ones(self.n_batch, dtype=bool) if active is None else np.asarray(active, dtype=bool)
         return np.where(rows[:, None, None], pathway_means(np.asarray(self.weights())), 0.0)
 

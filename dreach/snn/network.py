@@ -26,7 +26,7 @@ import numba
 import numpy as np
 
 from ..exceptions import DreachError, SpecError, WeightsError
-from ..io import atomic_open
+from ..files.io import atomic_open
 from ..spec import NetworkSpec, NeuronSpec
 from . import kernels as K
 from . import rng  # (importing kernels configures numba: flags, threading layer, cache)

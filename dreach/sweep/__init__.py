@@ -25,9 +25,9 @@ from pathlib import Path
 import pandas as pd
 
 from ..exceptions import DreachError
-from ..io import package_versions, sha256_file, write_npz_atomic, write_text_atomic
-from ..outdir import OutputDir
-from ..results import TARGET_COLUMNS, csv_header, summarize_targets, write_csv
+from ..files.io import package_versions, sha256_file, write_npz_atomic, write_text_atomic
+from ..files.outdir import OutputDir
+from ..loop.results import TARGET_COLUMNS, csv_header, summarize_targets, write_csv
 from ..spec import ExperimentSpec, PhaseSpec, SweepSpec, resolved_yaml
 from .executors import DaskExecutor, LocalExecutor
 from .store import STORE_DIR, TaskStore
@@ -75,7 +75,7 @@ def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, r
     returns an ExperimentResult."""
     # deferred: the engine (build: the kernels, IK, the arm) loads in the driver only; workers import
     # this package to unpickle run_task, which checks their versions before it loads the engine
-    from ..build import input_files, load_targets
+    from ..loop.build import input_files, load_targets
 
     assert spec.sweep is not None
     start = time.perf_counter()
@@ -113,7 +113,7 @@ def _sweep_in(owned, store: TaskStore, spec: ExperimentSpec, split_targets: dict
               start: float, show_progress: bool):
     """Run the missing tasks in the claimed dir, storing each result, then the aggregate."""
     # deferred: experiment loads the engine; see run_sweep
-    from ..experiment import ExperimentResult
+    from ..runs.experiment import ExperimentResult
 
     sweep = spec.sweep
     keep = sweep.keep_weights
@@ -175,7 +175,7 @@ def _sweep_in(owned, store: TaskStore, spec: ExperimentSpec, split_targets: dict
     table = fig8_table(cells)
     write_csv(table, owned.path("fig8.csv"))
     if spec.output.plots:
-        from ..plots import plot_fig8
+        from ..runs.plots import plot_fig8
 
         owned.path("fig8a_distance.png")
         owned.path("fig8b_time.png")
@@ -200,7 +200,7 @@ def _aggregate(owned, spec: ExperimentSpec, done: dict) -> pd.DataFrame:
             frames.append(frame)
             if sweep.keep_weights:
                 # deferred: batch loads the engine; see run_sweep
-                from ..batch import combine_states
+                from ..snn.batch import combine_states
 
                 states = [done[("snn", dof, k, s)]["state"] for s in seeds]
                 write_npz_atomic(owned.path(f"weights/dof{dof}_k{k}.npz"), combine_states(states, dof))

@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..build import load_targets
+from ..loop.build import load_targets
 from ..spec import load_spec
 from .tasks import make_tasks
 

@@ -10,8 +10,8 @@ again; a grain change (``seeds_per_task``) keeps every finished seed.
 from __future__ import annotations
 
 from ..exceptions import OutputError
-from ..io import read_json, read_npz, write_json_atomic, write_npz_atomic
-from ..outdir import OutputDir
+from ..files.io import read_json, read_npz, write_json_atomic, write_npz_atomic
+from ..files.outdir import OutputDir
 
 STORE_DIR = ".tasks"
 MAX_TASK_BYTES = 256_000_000

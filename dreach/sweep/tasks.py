@@ -162,8 +162,8 @@ def run_task(payload: dict, task: Task) -> dict:
             raise RuntimeError("the target arrays arrived damaged (digest differs)")
         # deferred: the engine loads only after the version check above, so a worker with other
         # versions refuses in one line; cell_spec: dreach.sweep imports this module (a cycle)
-        from ..experiment import run_in_memory
-        from ..ik.targets import TargetSet
+        from ..arms.ik.targets import TargetSet
+        from ..runs.experiment import run_in_memory
         from . import cell_spec
 
         spec = ExperimentSpec.model_validate(payload["spec"])

@@ -179,7 +179,7 @@ def test_graded_drive_matches_nest(net):
 def test_graded_four_phases_give_the_same_rows_on_nest(tmp_path, preset):
     """experiments/four_phase_short.yaml with the graded presets on both backends: the same rows."""
     pytest.importorskip("nest", reason="NEST is not installed")
-    from dreach import experiment
+    from dreach.runs import experiment
     from dreach.spec import ExperimentSpec, load_spec
 
     from .test_nest_experiment import ROOT, _on, assert_same_rows

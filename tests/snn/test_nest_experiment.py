@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dreach import experiment
+from dreach.runs import experiment
 from dreach.spec import ExperimentSpec, load_spec
 from dreach.sweep import cell_spec
 

@@ -4,8 +4,8 @@ each run alone in its own engine: same counts every cycle, same state arrays bit
 import numpy as np
 import pytest
 
-from dreach.batch import RunNetworks, split_state
 from dreach.exceptions import DreachError
+from dreach.snn.batch import RunNetworks, split_state
 from dreach.snn.network import JointNetworks
 from dreach.spec import NetworkSpec
 

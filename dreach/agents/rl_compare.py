@@ -1,0 +1,564 @@
+"""``dreach rl-compare``: the spiking network beside RL agents and the IK controller on the same
+test targets, by the paper's metrics and by environment steps and CPU seconds used to learn.
+
+The spec is an experiment spec with one more section, ``comparison``::
+
+    comparison:
+      dof: [1, 3, 6]
+      snn_train_targets: [1, 3, 10]       # the SNN learns from this many training targets
+      agents:                             # each learns once per seed, up to its largest
+        - {kind: sac, budgets: [1000, 3000, 10000, 30000]}   # budget, scored frozen at every one
+        - {kind: ppo, budgets: [1000, 10000, 100000], n_envs: 8, hyper: {n_steps: 128}}
+      seeds: [0, 1, 2]                    # the agents' seeds (seed: N is short for seeds: [N])
+      workers: 0                          # agent trainings at once: 0 one per core, 1 in-process
+
+Every cell (DoF x controller x budget x seed) is scored on the first ``evaluation.targets`` test
+targets by the spec's reach rules with learning frozen, through the same loop and row builder as
+``dreach evaluate``. The SNN's cells use the spec's ``runs.seeds``. An agent's (kind, DoF, seed)
+training is one job; the jobs run in ``workers`` processes, longest first, each seeded, so the
+rows do not depend on the worker count (only ``cpu_s`` does). Outputs (an owned output dir,
+atomic writes): ``targets.csv`` (every row, with ``train_targets``, ``budget_steps``,
+``env_steps`` and ``cpu_s`` columns), ``comparison.csv`` (one row per cell: the mean over seeds
+of each seed's metrics, with the SD over seeds of reached %, EE median and env steps),
+``comparison.png`` (reached share and EE error against environment steps, mean ± SD),
+``timing.json`` (wall and CPU seconds of every job and each part's share of the wall time) and
+``spec.resolved.yaml``. Finished cells are kept in ``cells/`` (an agent's per seed): ``--resume``
+skips them.
+
+One module (~540 lines) because its sections (the ``comparison`` schema, the cells, the jobs, the
+table and plot) are the stages of this one command, each used only by the next; the agents
+themselves are :mod:`dreach.agents.rl`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import multiprocessing as mp
+import os
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import pandas as pd
+import yaml
+from pydantic import Field, ValidationError, field_validator, model_validator
+
+from ..api import load_spec
+from ..exceptions import SpecError
+from ..files.io import atomic_open, read_input, write_json_atomic, write_text_atomic
+from ..files.outdir import OutputDir
+from ..loop import eval_phase
+from ..loop.build import input_files, load_targets, make_arms
+from ..loop.results import TARGET_COLUMNS, csv_header, write_csv
+from ..runs import experiment
+from ..runs.experiment import MemorySink, Stage, run_stages
+from ..spec import ExperimentSpec, HyperValue, _Model, format_validation_error, parse_yaml, resolved_yaml
+from .rl import learn, load_agent, require_sb3, resolved_hyper, score_agent
+
+
+class AgentPlan(_Model):
+    """One RL agent of a comparison: learns up to max(budgets) steps, scored at each budget."""
+
+    kind: Literal["sac", "ppo", "td3"]
+    budgets: list[int] = Field(..., min_length=1, max_length=64)
+    n_envs: int | None = Field(None, ge=1, le=256)
+    reward: Literal["towards", "dense"] = "dense"
+    hyper: dict[str, HyperValue] = Field(default_factory=dict)
+
+    @field_validator("budgets")
+    @classmethod
+    def _ascending(cls, v: list[int]) -> list[int]:
+        if any(b < 1 or b > 10**9 for b in v) or sorted(set(v)) != v:
+            raise ValueError("budgets must be distinct step counts 1-1e9 in ascending order")
+        return v
+
+
+class ComparisonSpec(_Model):
+    """What ``dreach rl-compare`` runs (see the module docstring)."""
+
+    dof: list[int] = Field(..., min_length=1, max_length=64)
+    snn_train_targets: list[int] = Field(default_factory=lambda: [1, 3, 10], max_length=64)
+    agents: list[AgentPlan] = Field(default_factory=list, max_length=16)
+    seeds: list[int] = Field(default_factory=lambda: [0], min_length=1, max_length=64,
+                             description="the agents' seeds: each agent learns once per seed")
+    seed: int | None = Field(None, ge=0, le=2**31 - 1, description="short for seeds: [seed]")
+    workers: int = Field(0, ge=0, le=256, description="processes training agents at once (0: one "
+                         "per core; 1: in this process)")
+    baseline: bool = Field(True, description="score the IK controller too")
+    goal_reached_pct: float = Field(95.0, gt=0.0, le=100.0, description="the share reached whose "
+                                    "environment steps the ratio compares")
+
+    @field_validator("seeds")
+    @classmethod
+    def _distinct_seeds(cls, v: list[int]) -> list[int]:
+        if any(s < 0 or s > 2**31 - 1 for s in v) or len(set(v)) != len(v):
+            raise ValueError("seeds must be distinct integers 0-2147483647")
+        return v
+
+    @model_validator(mode="after")
+    def _seed_is_short_for_seeds(self) -> ComparisonSpec:
+        if self.seed is None:
+            return self
+        if "seeds" in self.model_fields_set:
+            raise ValueError("seed and seeds both given; give one (seed: N is short for seeds: [N])")
+        return self.model_copy(update={"seeds": [self.seed], "seed": None})
+
+    def sha_json(self) -> str:
+        """The fields that decide the rows (not ``workers``; ``seed`` is folded into ``seeds``)."""
+        return self.model_dump_json(exclude={"seed", "workers"})
+
+
+CELL_COLUMNS = ["controller", "dof", "train_targets", "budget_steps", "runs", "targets", "reached_pct",
+                "reached_pct_sd", "mean_dist_deg", "sigma_deg", "ee_pos_median_mm", "ee_pos_median_mm_sd",
+                "ee_pos_p90_mm", "steps_to_reach", "env_steps", "env_steps_sd", "cpu_s"]
+SD_COLUMNS = ("reached_pct", "ee_pos_median_mm", "env_steps")  # each with a <name>_sd over seeds
+EXTRA_COLUMNS = ["train_targets", "budget_steps", "env_steps", "cpu_s"]
+
+
+def load_comparison(path: str | Path) -> tuple[ExperimentSpec, ComparisonSpec]:
+    """The experiment spec and its ``comparison`` section from a YAML file (one-line SpecError
+    naming the field for bad input)."""
+    path = Path(path)
+    data = parse_yaml(read_input(path, "spec", 1 << 20, SpecError).decode("utf-8", "replace"), str(path))
+    if not isinstance(data, dict):
+        raise SpecError(f"{path}: (top level): expected a mapping of keys")
+    if "comparison" not in data:
+        raise SpecError(f"{path}: comparison: missing; rl-compare needs a comparison section "
+                        "(dof, snn_train_targets, agents)")
+    data = dict(data)
+    raw = data.pop("comparison")
+    try:
+        comp = ComparisonSpec.model_validate(raw)
+    except ValidationError as exc:
+        raise SpecError(format_validation_error(str(path), exc, ("comparison",))) from None
+    spec = load_spec(data, base_dir=path.parent)
+    if spec.robot.kind == "ur5" and max(comp.dof) > 6:
+        raise SpecError(f"{path}: comparison.dof: {max(comp.dof)} exceeds the ur5's 6 joints")
+    return spec, comp
+
+
+class Clock:
+    """Wall (``perf_counter``) and CPU (``process_time`` of this process) seconds since it was
+    made: each cell's, job's and the whole comparison's timing."""
+
+    def __init__(self) -> None:
+        self.wall0, self.cpu0 = time.perf_counter(), time.process_time()
+
+    def wall_s(self) -> float:
+        return time.perf_counter() - self.wall0
+
+    def cpu_s(self) -> float:
+        return time.process_time() - self.cpu0
+
+
+# ------------------------------------------------------------------------------------ cells
+def _with(spec: ExperimentSpec, **top) -> ExperimentSpec:
+    data = spec.model_dump(mode="json")
+    for key, value in top.items():
+        if value is None:
+            data.pop(key, None)
+        elif isinstance(value, dict) and isinstance(data.get(key), dict):
+            data[key] = {**data[key], **value}
+        else:
+            data[key] = value
+    return load_spec(data)
+
+
+def _learn_steps(train_rows: pd.DataFrame, timeout: int) -> pd.Series:
+    """Per seed, the cycles of a training stage: each target's steps to reach, or the timeout."""
+    steps = train_rows["steps_to_reach"].fillna(float(timeout))
+    return steps.groupby(train_rows["seed"]).sum()
+
+
+def ik_cell(spec: ExperimentSpec, test_targets) -> pd.DataFrame:
+    phase = eval_phase(spec, len(test_targets), "frozen")
+    arms = make_arms(spec, 1)
+    try:
+        sink = MemorySink(seeds=[0], dof=spec.robot.dof)
+        run_stages(spec, [Stage("ik", "ik", "test", [phase])], None, arms, {"test": test_targets}, [0],
+                   sink, log_steps=False)
+    finally:
+        for arm in arms:
+            arm.close()
+    rows = sink.targets["ik"].copy()
+    rows["train_targets"], rows["budget_steps"], rows["env_steps"], rows["cpu_s"] = np.nan, np.nan, 0, 0.0
+    return rows
+
+
+def snn_cell(spec: ExperimentSpec, k: int) -> pd.DataFrame:
+    """The SNN learns from the first ``k`` training targets (towards reward), then is scored
+    frozen; env steps = its training cycles, CPU seconds = process time of its training (numba
+    compiled beforehand), both means over the spec's seeds (each row keeps its own seed's)."""
+    s = _with(spec, controller=None, schedule=[{"reward": "towards", "targets": int(k)}],
+              evaluation={"learning": "frozen", "baseline": False},
+              output={"steps_csv": False, "plots": False})
+    clock = Clock()
+    trained = experiment.train(s, None, show_progress=False)
+    cpu_s = clock.cpu_s()
+    tested = experiment.evaluate(s, trained.weights, None, show_progress=False)
+    per_seed = _learn_steps(trained.targets, s.metrics.timeout_steps)
+    rows = tested.targets.copy()
+    rows["train_targets"], rows["budget_steps"] = k, np.nan
+    rows["env_steps"] = rows["seed"].map(per_seed).astype(float)
+    rows["cpu_s"] = cpu_s / len(s.runs.seeds)  # the seeds learn in one engine: CPU shared evenly
+    return rows
+
+
+def _agent_spec(spec: ExperimentSpec, plan: AgentPlan, seed: int, budget: int) -> ExperimentSpec:
+    return _with(spec, controller={"kind": plan.kind, "budget_steps": int(budget), "seed": int(seed),
+                                   "n_envs": plan.n_envs, "reward": plan.reward, "hyper": plan.hyper})
+
+
+def agent_cells(spec: ExperimentSpec, plan: AgentPlan, seed: int, test_targets, train_targets,
+                done: set[int], on_cell) -> None:
+    """Learn once up to the largest budget not in ``done``; score the snapshot at each budget
+    (``on_cell(budget, rows)``)."""
+    todo = [b for b in plan.budgets if b not in done]
+    if not todo:
+        return
+    s = _agent_spec(spec, plan, seed, max(todo))
+    res = learn(s, train_targets, snapshots=tuple(todo))
+    for snap, budget in zip(res.snapshots, todo):
+        rows = score_agent(s, load_agent(s, snap.agent), test_targets)
+        rows["train_targets"], rows["budget_steps"] = np.nan, budget
+        rows["env_steps"], rows["cpu_s"] = snap.env_steps, snap.cpu_s
+        on_cell(budget, rows)
+
+
+@dataclass
+class AgentJob:
+    """One agent's training for one (kind, DoF, seed), scored at each budget of ``todo``; the
+    unit of work a worker process runs (picklable: the spec at its DoF and the target arrays)."""
+
+    spec: ExperimentSpec
+    plan: AgentPlan
+    dof: int
+    seed: int
+    todo: list[int]
+    test_targets: object
+    train_targets: object
+
+    @property
+    def label(self) -> str:
+        return f"{self.plan.kind} {self.dof} DoF seed {self.seed}"
+
+    def cost(self) -> float:
+        """Estimated CPU seconds (to start the longest first). Learning: ~0.2 ms an env step,
+        plus ~9 ms per gradient step of batch 256 (SAC, TD3) or ~0.03 ms per env step and epoch
+        (PPO): docs/rl.md's measurements. Scoring: ~1 ms a cycle, half the test targets taken to
+        time out at each budget."""
+        n_envs, hyper = resolved_hyper(_agent_spec(self.spec, self.plan, self.seed, max(self.todo)))
+        if self.plan.kind == "ppo":
+            per_step = 2e-4 + 3e-5 * hyper["n_epochs"]
+        else:
+            per_step = 2e-4 + 9e-3 * hyper["gradient_steps"] / (hyper["train_freq"] * n_envs) * \
+                hyper["batch_size"] / 256
+        scoring = len(self.todo) * self.spec.evaluation.targets * self.spec.metrics.timeout_steps * 0.5e-3
+        return max(self.todo) * per_step + scoring
+
+
+def run_agent_job(job: AgentJob) -> dict:
+    """The job's cells (``[(budget, rows)]``) with its wall and CPU seconds (process time of the
+    process that ran it: the learning and the scoring)."""
+    clock = Clock()
+    cells: list[tuple[int, pd.DataFrame]] = []
+    agent_cells(job.spec, job.plan, job.seed, job.test_targets, job.train_targets,
+                set(job.plan.budgets) - set(job.todo), lambda budget, rows: cells.append((budget, rows)))
+    return {"cells": cells, "wall_s": clock.wall_s(), "cpu_s": clock.cpu_s()}
+
+
+def _run_numbered(item: tuple[int, AgentJob]) -> tuple[int, dict]:
+    """:func:`run_agent_job` in a worker, returned with the job's place in the list."""
+    return item[0], run_agent_job(item[1])
+
+
+def _worker_init() -> None:
+    """A worker process: one thread for torch (as rl.py sets it) and numba (the jobs are the
+    parallelism); SIGINT is the driver's to act on (it ends the workers)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # deferred: numba and torch load in the worker, after its signal handling is set
+    import numba
+
+    from .rl import deterministic_torch
+
+    numba.set_num_threads(1)
+    deterministic_torch(require_sb3()[1])
+
+
+def resolve_workers(workers: int, jobs: int) -> int:
+    """Worker processes for ``jobs`` jobs: ``workers`` (0: one per core), at most one per job."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(workers or cores, jobs))
+
+
+def run_agent_jobs(jobs: list[AgentJob], workers: int, on_done) -> None:
+    """Every job (longest first, in the order given): in this process if ``workers`` is 1, else in
+    ``workers`` spawned processes; ``on_done(job, result)`` in this process as each finishes. On
+    an error or a signal here the workers are ended at once."""
+    if workers <= 1:
+        for job in jobs:
+            on_done(job, run_agent_job(job))
+        return
+    # spawn: a fresh interpreter per worker (torch and numba's threads do not survive a fork)
+    pool = mp.get_context("spawn").Pool(workers, initializer=_worker_init)
+    finished = False
+    try:  # one job per task, queued in the order given
+        for i, res in pool.imap_unordered(_run_numbered, list(enumerate(jobs)), chunksize=1):
+            on_done(jobs[i], res)
+        finished = True
+    finally:
+        if finished:
+            pool.close()
+        else:
+            pool.terminate()
+        pool.join()
+
+
+def cell_table(rows: pd.DataFrame) -> pd.DataFrame:
+    """One row per (controller, dof, train_targets, budget): the paper's metrics of each seed's
+    rows, then their mean over the seeds (``runs``); ``reached_pct``, ``ee_pos_median_mm`` and
+    ``env_steps`` also get their SD over the seeds (``*_sd``, ddof 1; blank for one seed).
+    ``targets``: the test targets per seed; ``steps_to_reach``: the mean over the seeds that
+    reached any."""
+    keys = ["controller", "dof", "train_targets", "budget_steps"]
+    frame = rows.copy()
+    for k in ("train_targets", "budget_steps"):
+        frame[k] = frame[k].fillna(-1)
+    per_seed = frame.groupby([*keys, "seed"], sort=False).agg(
+        targets=("reached", "size"),
+        reached_pct=("reached", lambda r: 100.0 * float(np.mean(r))),
+        mean_dist_deg=("mean_dist_deg", "mean"), sigma_deg=("sigma_deg", "mean"),
+        ee_pos_median_mm=("ee_pos_err_mm", "median"),
+        ee_pos_p90_mm=("ee_pos_err_mm", lambda e: float(np.quantile(e, 0.9))),
+        steps_to_reach=("steps_to_reach", "mean"), env_steps=("env_steps", "mean"),
+        cpu_s=("cpu_s", "mean")).reset_index()
+    by = per_seed.groupby(keys, sort=False)
+    metrics = [c for c in per_seed.columns if c not in (*keys, "seed", "targets")]
+    out = by[metrics].mean()
+    out["runs"], out["targets"] = by["seed"].nunique(), by["targets"].max()
+    for col in SD_COLUMNS:
+        out[f"{col}_sd"] = by[col].std(ddof=1)
+    out = out.reset_index()
+    for k in ("train_targets", "budget_steps"):
+        out[k] = out[k].where(out[k] >= 0)
+    return out[CELL_COLUMNS]
+
+
+def steps_to_goal(table: pd.DataFrame, dof: int, goal_pct: float) -> dict[str, float]:
+    """Per learner at ``dof``: the fewest environment steps of a cell reaching ``goal_pct`` %
+    (inf: none did)."""
+    out = {}
+    for name, grp in table[(table["dof"] == dof) & (table["controller"] != "ik")].groupby("controller"):
+        ok = grp[grp["reached_pct"] >= goal_pct]
+        out[name] = float(ok["env_steps"].min()) if len(ok) else float("inf")
+    return out
+
+
+def headline(table: pd.DataFrame, comp: ComparisonSpec) -> str:
+    """The SNN's environment steps to the goal share at the largest DoF against the best agent's."""
+    dof = max(comp.dof)
+    need = steps_to_goal(table, dof, comp.goal_reached_pct)
+    snn = need.pop("snn", float("inf"))
+    if not need:
+        return f"{dof} DoF: no RL agent in the comparison"
+    best = min(need, key=need.get)
+    rl, goal = need[best], f">= {comp.goal_reached_pct:g} % reached"
+    at_dof = table[(table["dof"] == dof) & table["controller"].isin(list(need))]
+    if np.isinf(rl):  # no agent got there: the one that came closest, at its largest budget
+        last = at_dof.sort_values(["reached_pct", "env_steps"]).iloc[-1]
+        best, top = last["controller"], float(at_dof[at_dof["controller"] == last["controller"]]["env_steps"].max())
+        closest = f"best {best}: {last['reached_pct']:.0f} % after {last['env_steps']:.0f} steps"
+    if np.isinf(snn) and np.isinf(rl):
+        return f"{dof} DoF: neither the SNN nor any agent got {goal} ({closest})"
+    if np.isinf(rl):
+        return (f"{dof} DoF: {goal}: the SNN after {snn:.0f} environment steps; no agent within its "
+                f"budget ({closest}): ratio SNN/{best} < {snn / top:.2g}")
+    if np.isinf(snn):
+        return f"{dof} DoF: {goal}: not the SNN; {best} after {rl:.0f} steps"
+    return (f"{dof} DoF: {goal}: SNN {snn:.0f} environment steps, {best} {rl:.0f}; ratio SNN/{best} = "
+            f"{snn / rl:.3g}")
+
+
+def plot(table: pd.DataFrame, path: Path) -> None:
+    """Reached share and EE error median against environment steps, per controller and DoF."""
+    # deferred: matplotlib is heavy and only the plot needs it
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    styles = {"snn": "o-", "sac": "s-", "ppo": "^-", "td3": "d-"}
+
+    def style(name: str) -> str:  # "snn graded", a labelled variant of a controller: dashed line
+        kind, _, variant = name.partition(" ")
+        fmt = styles.get(kind, "x-")
+        return fmt[0] + "--" if variant else fmt
+    dofs = sorted(table["dof"].unique())
+    colors = dict(zip(dofs, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
+    for (name, dof), grp in table[table["controller"] != "ik"].groupby(["controller", "dof"]):
+        grp = grp.sort_values("env_steps")
+        x = grp["env_steps"].clip(lower=1)
+        for ax, col in zip(axes, ("reached_pct", "ee_pos_median_mm")):  # mean ± SD over seeds
+            ax.errorbar(x, grp[col], yerr=grp[f"{col}_sd"].fillna(0.0), xerr=grp["env_steps_sd"].fillna(0.0),
+                        fmt=style(name), color=colors[dof], capsize=2, elinewidth=0.8,
+                        label=f"{name} {dof} DoF")
+    for _, r in table[table["controller"] == "ik"].iterrows():
+        axes[0].axhline(r["reached_pct"], color=colors[r["dof"]], ls=":", lw=0.8)
+    axes[0].set_ylabel("reached (%), paper's rule")
+    axes[1].set_ylabel("end-effector error, median (mm)")
+    axes[1].set_yscale("log", nonpositive="clip")
+    for ax in axes:
+        ax.set_xscale("log", nonpositive="clip")
+        ax.set_xlabel("environment steps used to learn (150 ms cycles)")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=2)
+    fig.suptitle("same test targets, learning frozen; mean ± SD over seeds (dotted: IK controller)")
+    fig.tight_layout()
+    with atomic_open(path, "wb") as fh:
+        fig.savefig(fh, dpi=110, format="png")
+    plt.close(fig)
+
+
+# ------------------------------------------------------------------------------------ command
+def timing_report(wall_s: float, cpu_s: float, workers: int, parts: dict[str, list[float]],
+                  jobs: list[dict], agent_wall_s: float) -> dict:
+    """What ``timing.json`` holds: the invocation's wall and CPU seconds, each part's (SNN, IK,
+    each agent kind, other) wall and CPU seconds and share of the wall time, and every agent job.
+    The agent jobs run side by side, so the wall time of the agent phase is split between the
+    kinds by their jobs' summed wall seconds; ``other`` is the rest (numba warm-up, reading the
+    targets, the table and plot)."""
+    out_parts: dict[str, dict] = {name: {"wall_s": w, "cpu_s": c} for name, (w, c) in parts.items()}
+    job_wall = sum(j["wall_s"] for j in jobs)
+    for kind in dict.fromkeys(j["kind"] for j in jobs):
+        mine = [j for j in jobs if j["kind"] == kind]
+        kw = sum(j["wall_s"] for j in mine)
+        out_parts[kind] = {"wall_s": agent_wall_s * kw / job_wall if job_wall else 0.0,
+                           "cpu_s": sum(j["cpu_s"] for j in mine), "jobs": len(mine), "jobs_wall_s": kw}
+    known = sum(p["wall_s"] for p in out_parts.values())
+    known_cpu = sum(p["cpu_s"] for p in out_parts.values())
+    out_parts["other"] = {"wall_s": max(0.0, wall_s - known), "cpu_s": max(0.0, cpu_s - known_cpu)}
+    for p in out_parts.values():
+        p["share_pct"] = round(100.0 * p["wall_s"] / wall_s, 2) if wall_s > 0 else 0.0
+        for k in ("wall_s", "cpu_s", "jobs_wall_s"):
+            if k in p:
+                p[k] = round(p[k], 3)
+    return {"wall_s": round(wall_s, 3), "cpu_s": round(cpu_s, 3), "workers": workers,
+            "agent_phase_wall_s": round(agent_wall_s, 3), "parts": out_parts,
+            "jobs": [{**j, "wall_s": round(j["wall_s"], 3), "cpu_s": round(j["cpu_s"], 3)} for j in jobs],
+            "note": "this invocation only (a --resume times the cells it ran); CPU seconds are "
+                    "process_time of this process and of every worker"}
+
+
+def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = False,
+                   overwrite: bool = False, log=print) -> tuple[pd.DataFrame, str]:
+    """Every cell of the comparison in ``path`` into ``out_dir``; returns (comparison table,
+    headline). With ``comparison.workers`` other than 1 the agent jobs run in spawned processes,
+    which import the caller's main module: a script calling this needs the usual ``if __name__ ==
+    "__main__":`` guard (``dreach rl-compare`` has it)."""
+    clock = Clock()
+    spec, comp = load_comparison(path)
+    if comp.agents:
+        require_sb3()
+    for plan in comp.agents:  # every hyper-parameter checked before anything runs
+        resolved_hyper(_with(spec, controller={"kind": plan.kind, "n_envs": plan.n_envs,
+                                               "hyper": plan.hyper}))
+    sha = hashlib.sha256((resolved_yaml(spec) + comp.sha_json()).encode()).hexdigest()
+    out = OutputDir.claim(out_dir, "rl-compare", sha, resume=resume, overwrite=overwrite,
+                          planned=("targets.csv", "comparison.csv", "comparison.png", "spec.resolved.yaml",
+                                   "timing.json"),
+                          inputs=(str(path), *input_files(spec)))
+    columns = TARGET_COLUMNS + EXTRA_COLUMNS
+    parts = {"snn": [0.0, 0.0], "ik": [0.0, 0.0]}  # wall, CPU seconds of the cells run here
+    try:
+        write_text_atomic(out.path("spec.resolved.yaml"), resolved_yaml(spec) + "comparison:\n" + "".join(
+            f"  {line}\n" for line in yaml.safe_dump(comp.model_dump(mode="json", exclude={"seed"}),
+                                                                   sort_keys=False).splitlines()))
+
+        def cell_name(dof, name, n, seed=None):
+            return f"cells/dof{dof}_{name}_{n}" + ("" if seed is None else f"_s{seed}") + ".csv"
+
+        def have(name: str) -> bool:
+            return out.resumed and name in out.manifest["files"] and (out.root / name).exists() \
+                and name in out.manifest["digests"]
+
+        def save(name: str, rows: pd.DataFrame) -> None:
+            (out.root / "cells").mkdir(exist_ok=True)
+            write_csv(rows.reindex(columns=columns), out.path(name))
+            log(f"  {name}: {100 * rows['reached'].mean():.1f} % reached, env steps "
+                f"{rows['env_steps'].mean():.0f}, CPU {rows['cpu_s'].mean():.1f} s")
+
+        def timed(part: str, make):
+            clock = Clock()
+            rows = make()
+            parts[part][0] += clock.wall_s()
+            parts[part][1] += clock.cpu_s()
+            return rows
+
+        names, jobs = [], []
+        for dof in comp.dof:
+            s = _with(spec, robot={"dof": int(dof)})
+            test = load_targets(s, "test", s.evaluation.targets)
+            train = load_targets(s, "train")
+            log(f"{dof} DoF ({len(test)} test targets)")
+            if comp.baseline:
+                name = cell_name(dof, "ik", 0)
+                names.append(name)
+                if not have(name):
+                    save(name, timed("ik", lambda s=s, test=test: ik_cell(s, test)))
+            snn_names = [cell_name(dof, "snn", k) for k in comp.snn_train_targets]
+            names += snn_names
+            if not all(have(n) for n in snn_names):  # numba compiles outside the timed training
+                snn_cell(_with(s, evaluation={"targets": 1}, metrics={"timeout_steps": 20}), 1)
+            for k, name in zip(comp.snn_train_targets, snn_names):
+                if not have(name):
+                    save(name, timed("snn", lambda s=s, k=k: snn_cell(s, k)))
+            for plan in comp.agents:
+                for seed in comp.seeds:
+                    plan_names = {b: cell_name(dof, plan.kind, b, seed) for b in plan.budgets}
+                    names += list(plan_names.values())
+                    todo = [b for b, n in plan_names.items() if not have(n)]
+                    if todo:
+                        jobs.append(AgentJob(s, plan, int(dof), int(seed), todo, test, train))
+        jobs.sort(key=AgentJob.cost, reverse=True)  # longest first (stable: spec order otherwise)
+        workers = resolve_workers(comp.workers, len(jobs)) if jobs else 0
+        if jobs:
+            log(f"{len(jobs)} agent trainings in {workers} process{'es' if workers > 1 else ''} "
+                f"({'spawned workers' if workers > 1 else 'this one'}), longest first")
+        job_times: list[dict] = []
+
+        def done(job: AgentJob, res: dict) -> None:
+            for budget, rows in res["cells"]:
+                save(cell_name(job.dof, job.plan.kind, budget, job.seed), rows)
+            log(f"  job {job.label}: learned {max(job.todo)} env steps, scored at {len(job.todo)} "
+                f"budget{'s' if len(job.todo) > 1 else ''}: wall {res['wall_s']:.1f} s, CPU "
+                f"{res['cpu_s']:.1f} s")
+            job_times.append({"kind": job.plan.kind, "dof": job.dof, "seed": job.seed, "budgets": job.todo,
+                              "wall_s": res["wall_s"], "cpu_s": res["cpu_s"]})
+
+        agent_clock = Clock()
+        run_agent_jobs(jobs, workers, done)
+        agent_wall = agent_clock.wall_s()
+        text = csv_header(columns) + "".join(
+            read_input(out.root / n, "cell rows", 1 << 30).decode().split("\n", 1)[1] for n in names)
+        rows = pd.read_csv(io.StringIO(text))
+        write_csv(rows, out.path("targets.csv"))
+        table = cell_table(rows)
+        write_csv(table, out.path("comparison.csv"))
+        plot(table, out.path("comparison.png"))
+        line = headline(table, comp)
+        wall_s = clock.wall_s()
+        cpu_s = clock.cpu_s() + (sum(j["cpu_s"] for j in job_times) if workers > 1 else 0.0)
+        timing = timing_report(wall_s, cpu_s, workers, parts, job_times, agent_wall)
+        write_json_atomic(out.path("timing.json"), timing)
+        log(f"timing: {wall_s:.1f} s wall, {cpu_s:.1f} s CPU ({workers or 1} process"
+            f"{'es' if workers > 1 else ''} for the agents): " + ", ".join(
+                f"{name} {p['share_pct']:.1f} %" for name, p in timing["parts"].items()))
+        out.update(status="complete", headline=line, wall_s=round(wall_s, 3))
+    finally:
+        out.release()
+    return table, line

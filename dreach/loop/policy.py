@@ -1,0 +1,180 @@
+"""A trained network as a policy for any loop: joint angles and target angles in, Δθ out.
+
+:class:`SNNPolicy` holds one run's per-joint networks (numba engine). Each call simulates one
+network cycle (``network.step_ms``, 150 ms by default) and returns Δθ = gain·(S_up − S_down) per
+joint in degrees. Learning is frozen (no dopamine, weights bit-for-bit constant) unless
+``learning=True``, when the call takes the dopamine levels earned by the previous move.
+
+A loop whose step is not the network's cycle: call the policy once per ``period_ms`` of the
+loop's time and spread the returned Δθ over the loop steps of that period (Δθ · dt / period_ms
+per step of dt ms); calling it every step of a faster loop instead makes the arm
+``period_ms / dt`` times faster than the network learned it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..exceptions import DreachError, WeightsError
+from ..files.io import read_npz
+from ..snn.batch import RunNetworks, split_state
+from ..snn.network import LOOP_RULE_FIELDS
+from ..spec import NetworkSpec
+from .build import load_weight_arrays
+
+__all__ = ["SNNPolicy", "Weights", "load_weights"]
+
+
+class Weights:
+    """A ``weights.npz`` read without its spec: the network spec stored in it, the runs' seeds and
+    their joint count, and the arrays (``state``)."""
+
+    def __init__(self, state: dict[str, np.ndarray], source: str = "weights") -> None:
+        try:
+            fields = json.loads(str(np.asarray(state["spec"])))
+            n_runs, n_joints = (int(x) for x in np.asarray(state["shape"]).reshape(-1))
+            seeds = [int(x) for x in np.asarray(state["seeds"]).reshape(-1)]
+        except (KeyError, ValueError, TypeError):
+            raise WeightsError(f"{source}: not a dreach weights file (no spec, shape and seeds "
+                               "arrays)") from None
+        try:
+            self.network = NetworkSpec.model_validate(
+                {k: v for k, v in fields.items() if k not in LOOP_RULE_FIELDS})
+        except ValueError as exc:
+            raise WeightsError(f"{source}: its stored network spec does not validate "
+                               f"({str(exc).splitlines()[0]})") from None
+        self.state, self.source = state, source
+        self.n_runs, self.n_joints, self.seeds = n_runs, n_joints, seeds
+
+    def run(self, index: int = 0) -> dict[str, np.ndarray]:
+        """The arrays of run ``index`` alone (a one-run checkpoint)."""
+        if not 0 <= index < self.n_runs:
+            raise DreachError(f"run: {index} is not a run of {self.source}; allowed: "
+                              f"0-{self.n_runs - 1}")
+        return split_state(self.state, self.n_runs, self.n_joints)[index]
+
+    def __repr__(self) -> str:
+        return f"Weights({self.source!r}, runs={self.n_runs}, joints={self.n_joints})"
+
+
+def load_weights(path: str | Path) -> Weights:
+    """Read a ``weights.npz`` (read only); WeightsError naming the file if it is not one."""
+    return Weights(read_npz(Path(path), "weights checkpoint"), str(path))
+
+
+class SNNPolicy:
+    """One run's per-joint dopamine-STDP networks as a policy: ``policy(angle_deg, target_deg)``
+    -> Δθ [deg] per joint for one network cycle.
+
+    Build it from a weights file (:meth:`from_weights`), from a spec (:meth:`from_spec`, untrained)
+    or from a network spec and joint count. ``seed`` keys the networks' random numbers (any seed
+    works with any weights); :meth:`reset` starts the networks afresh (cycle 0, nothing in flight)
+    holding the current weights.
+    """
+
+    def __init__(self, network: NetworkSpec, n_joints: int, *, seed: int = 0,
+                 weights: dict[str, np.ndarray] | None = None, learning: bool = False) -> None:
+        if int(n_joints) < 1:
+            raise DreachError(f"n_joints: {n_joints}; allowed: 1 or more")
+        self.network, self.n_joints, self._learning = network, int(n_joints), bool(learning)
+        self.period_ms = network.step_ms
+        self._seed = int(seed)
+        self._build(weights)
+
+    @classmethod
+    def from_weights(cls, path: str | Path | Weights | dict, *, run: int = 0, seed: int | None = None,
+                     learning: bool = False) -> SNNPolicy:
+        """The networks of run ``run`` of a weights file (a path, :class:`Weights`, or the
+        ``weights`` arrays of a result); ``seed`` defaults to that run's own."""
+        w = path if isinstance(path, Weights) else (
+            Weights(path) if isinstance(path, dict) else load_weights(path))
+        weights = w.run(run)  # checks the run index
+        return cls(w.network, w.n_joints, seed=w.seeds[run] if seed is None else seed,
+                   weights=weights, learning=learning)
+
+    @classmethod
+    def from_spec(cls, spec, *, seed: int = 0, learning: bool = True) -> SNNPolicy:
+        """Untrained networks of an :class:`~dreach.spec.ExperimentSpec` (its ``robot.dof``
+        joints), learning on by default."""
+        return cls(spec.network, spec.robot.dof, seed=seed, learning=learning)
+
+    def _build(self, weights: dict | None) -> None:
+        self.networks = RunNetworks(self.network, 1, self.n_joints, [self._seed])
+        if weights is not None:
+            load_weight_arrays(self.networks, weights, "weights")
+
+    def reset(self, seed: int | None = None) -> None:
+        """Fresh networks (cycle 0, no traces, nothing in flight) holding the current weights;
+        ``seed``: a new seed for their random numbers."""
+        if seed is not None:
+            self._seed = int(seed)
+        self._build({k: v for k, v in self.networks.state_dict().items()})
+
+    @property
+    def learning(self) -> bool:
+        """Whether calls take dopamine and change the weights. Frozen networks drop their
+        eligibility traces (same spikes, less work), so turning learning on restarts them
+        (:meth:`reset`) with their weights."""
+        return self._learning
+
+    @learning.setter
+    def learning(self, on: bool) -> None:
+        if bool(on) and not self._learning:
+            self._learning = True
+            self.reset()
+        self._learning = bool(on)
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(n_joints, 2 N_s, 2 N_a) sensory -> action weights [pA]."""
+        return self.networks.weights()[0]
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """The networks' checkpoint (what ``weights.npz`` holds for one run)."""
+        return self.networks.state_dict()
+
+    def __call__(self, angle_deg, target_deg, reward_up=None, reward_down=None) -> np.ndarray:
+        """One network cycle: (n_joints,) angles and targets [deg] -> (n_joints,) Δθ [deg].
+
+        With ``learning`` the dopamine levels in [0, 1] earned by the previous move go to the
+        reward populations of up and of down (None: none); frozen, rewards must be None.
+        """
+        angle = _joint_vector("angle_deg", angle_deg, self.n_joints)
+        target = _joint_vector("target_deg", target_deg, self.n_joints)
+        if not self.learning and (reward_up is not None or reward_down is not None):
+            raise DreachError("reward_up, reward_down: a frozen policy takes no reward; build it "
+                              "with learning=True to learn")
+        r_up = _reward("reward_up", reward_up, self.n_joints)
+        r_down = _reward("reward_down", reward_down, self.n_joints)
+        plastic = np.array([self.learning])
+        res = self.networks.step(angle[None], target[None], r_up[None], r_down[None], plastic,
+                                 keep_traces=None if self.learning else np.array([False]))
+        return res.delta_deg[0].copy()
+
+
+def _joint_vector(name: str, value, n: int) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise DreachError(f"{name}: expected {n} numbers [deg], got {type(value).__name__}") from None
+    if arr.shape != (n,):
+        raise DreachError(f"{name}: shape {arr.shape}; allowed: ({n},), one angle [deg] per joint")
+    if not np.all(np.isfinite(arr)):
+        raise DreachError(f"{name}: holds NaN or inf; allowed: finite angles [deg]")
+    return arr
+
+
+def _reward(name: str, value, n: int) -> np.ndarray:
+    if value is None:
+        return np.zeros(n)
+    try:  # a number stands for every joint
+        arr = np.broadcast_to(np.asarray(value, dtype=np.float64), (n,))
+    except (TypeError, ValueError):
+        arr = np.empty(0)
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)) or arr.min() < 0.0 or arr.max() > 1.0:
+        raise DreachError(f"{name}: allowed: a number or ({n},) numbers in [0, 1] (dopamine "
+                          "levels)")
+    return np.array(arr)

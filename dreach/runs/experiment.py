@@ -1,0 +1,531 @@
+"""``dreach train`` / ``evaluate`` / ``run``: build everything from a spec, loop, write the outputs.
+
+A command is a list of stages (closed loops): ``train`` (the schedule), ``test`` (the SNN on the
+test targets) and ``ik`` (the classical baseline on them). It owns its output directory (see
+:class:`dreach.files.outdir.OutputDir`) and writes ``targets.csv``, ``steps.csv`` (with
+``target_poses.csv``: what ``dreach render`` replays), ``weights.npz``, ``spec.resolved.yaml`` and
+``manifest.json`` there, each through a temporary file and a rename.
+
+The stages run through one loop (:func:`run_stages`) into a sink: :class:`FileSink` (the output
+dir, with the journals and checkpoints of :mod:`dreach.runs.journal` for resume) or :class:`MemorySink`
+(nothing written, rows as DataFrames). What a run is built from is :mod:`dreach.loop.build`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import subprocess
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..exceptions import DreachError, OutputError, SpecError
+from ..files.io import package_versions, sha256_file, write_text_atomic
+from ..files.outdir import OutputDir
+from ..files.signals import StopFlag
+from ..loop import (
+    IKController,
+    LoopState,
+    Pacer,
+    Phase,
+    ReachLoop,
+    SNNController,
+    closed_loop,
+    eval_phase,
+    planned_targets,
+    train_phases,
+)
+from ..loop.build import (
+    command_targets,
+    fresh_with_weights,
+    input_files,
+    load_weight_arrays,
+    load_weights,
+    make_arms,
+    make_networks,
+    save_weights,
+)
+from ..loop.metrics import reach_rule_label
+from ..loop.results import (
+    STEPS_CSV_COLUMNS,
+    TARGET_COLUMNS,
+    StepLog,
+    csv_header,
+    csv_rows,
+    summarize_targets,
+)
+from ..snn.batch import split_state
+from ..spec import ExperimentSpec, resolved_yaml
+from .journal import CHECKPOINT, RESUME_DIR, Journal, checkpoint, drop_journal, restore
+
+OUTPUT_FILES = ("targets.csv", "steps.csv", "target_poses.csv", "weights.npz", "spec.resolved.yaml",
+                "reached.png", "fig9_joint0.png")
+
+
+@dataclass
+class ExperimentResult:
+    """What a command produced: its rows (``targets``: targets.csv as read back; ``steps``:
+    steps.csv, when the run kept it in memory), the summary table and the trained networks'
+    checkpoint (``weights``: the arrays of weights.npz, in memory) or the dir they were written to.
+    ``signum`` is the signal that stopped it (None: not stopped)."""
+
+    out_dir: Path | None
+    targets: pd.DataFrame
+    summary: pd.DataFrame
+    interrupted: bool
+    wall_s: float
+    realtime: dict | None = None
+    signum: int | None = None
+    steps: pd.DataFrame | None = None
+    weights: dict[str, np.ndarray] | None = None
+    agent: object | None = None  # an RL agent's trained SB3 model (dreach.agents.rl)
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One closed loop of a command: which controller, on which split, with which phases."""
+
+    name: str
+    controller: str  # snn, ik, or an RL agent's kind
+    split: str  # train or test
+    phases: list[Phase] = field(default_factory=list)
+    agent: object | None = None  # the controller of an RL agent's stage (dreach.agents.rl.AgentController)
+
+
+def command_stages(spec: ExperimentSpec, command: str, n_test: int, learning: str | None) -> list[Stage]:
+    """The stages of ``train``, ``evaluate`` or ``run``, in order."""
+    stages = []
+    if command in ("train", "run"):
+        stages.append(Stage("train", "snn", "train", train_phases(spec)))
+    if command in ("evaluate", "run"):
+        phase = eval_phase(spec, n_test, learning)
+        stages.append(Stage("test", "snn", "test", [phase]))
+        if spec.evaluation.baseline:
+            stages.append(Stage("ik", "ik", "test", [phase]))
+    return stages
+
+
+# ------------------------------------------------------------------------------------- outputs
+def _git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             cwd=Path(__file__).resolve().parent, timeout=5)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _progress(total: int | None, label: str) -> tuple[Callable, Callable]:
+    """A rich progress bar (targets done, steps, ETA); returns (on_step, close)."""
+    # deferred: rich.progress (~0.1 s) loads only when a bar is shown (not for the API or sweep workers)
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                        TextColumn("{task.completed}/{task.total} targets"),
+                        TextColumn("step {task.fields[step]}"), TimeElapsedColumn(),
+                        TimeRemainingColumn(), transient=True)
+    progress.start()
+    task = progress.add_task(label, total=total, step=0)
+
+    def on_step(n_done: int, step: int) -> None:
+        if step % 25 == 0:
+            progress.update(task, completed=n_done, step=step)
+
+    return on_step, progress.stop
+
+
+def spec_sha256(spec: ExperimentSpec) -> str:
+    """sha256 of the resolved spec (what ``--resume`` compares)."""
+    return hashlib.sha256(resolved_yaml(spec).encode()).hexdigest()
+
+
+# ------------------------------------------------------------------------------------ commands
+def train(spec: ExperimentSpec, out_dir: Path | None = None, show_progress: bool = True,
+          **opts) -> ExperimentResult:
+    """Learn on the training targets with the spec's schedule; write weights and results into
+    ``out_dir`` (None: nothing written, rows and weights in the result)."""
+    return _execute(spec, out_dir, "train", show_progress=show_progress, **opts)
+
+
+def evaluate(spec: ExperimentSpec, weights: Path | dict, out_dir: Path | None = None,
+             learning: str | None = None,
+             show_progress: bool = True, **opts) -> ExperimentResult:
+    """Score the test targets with learning frozen (default) or online, from a checkpoint's
+    weights (every other state fresh, so that either backend can evaluate either's checkpoint)."""
+    return _execute(spec, out_dir, "evaluate", weights=weights, learning=learning,
+                    show_progress=show_progress, **opts)
+
+
+def run(spec: ExperimentSpec, out_dir: Path | None = None, show_progress: bool = True, realtime: bool = False,
+        **opts) -> ExperimentResult:
+    """Train then evaluate every run seed, with the IK baseline beside it.
+
+    ``realtime`` paces every SNN cycle to the wall clock (step_ms) and reports overruns.
+    Options: ``resume``, ``overwrite``, ``make_datasets`` (see :func:`_execute`).
+    """
+    return _execute(spec, out_dir, "run", show_progress=show_progress, realtime=realtime, **opts)
+
+
+def _execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: Path | dict | None = None,
+             learning: str | None = None, show_progress: bool = True, realtime: bool = False,
+             resume: bool = False, overwrite: bool = False, make_datasets: bool = False,
+             resume_hint: str = "") -> ExperimentResult:
+    """Check the inputs, claim ``out_dir``, run (or continue) the stages, write the outputs."""
+    if spec.learner != "snn":  # an RL agent (dreach.agents.rl)
+        # deferred: dreach.agents.rl imports this module (an RL agent's run goes there)
+        from ..agents.rl import execute
+
+        if realtime:
+            raise SpecError(f"controller.kind: {spec.learner}: --realtime paces the spiking "
+                            "networks' cycles; an RL agent's run is not paced (drop --realtime)")
+
+        return execute(spec, out_dir, command, weights=weights, learning=learning, resume=resume,
+                       overwrite=overwrite, make_datasets=make_datasets)
+    start = time.perf_counter()
+    seeds = list(spec.runs.seeds)
+    sha = spec_sha256(spec)
+    if resume and spec.network.backend == "nest":
+        raise SpecError("network.backend: --resume needs the numba engine (NEST's state cannot be "
+                        "checkpointed)")
+    if resume and spec.robot.stepping == "dynamic":
+        raise SpecError("robot.stepping: --resume needs kinematic stepping (pybullet's dynamic "
+                        "state cannot be checkpointed)")
+    # Every input is checked before the output dir is touched or a step simulated.
+    split_targets = command_targets(spec, command, make_datasets)
+    networks = make_networks(spec, seeds)
+    if isinstance(weights, dict):
+        load_weight_arrays(networks, weights)
+        weights = None
+    elif weights is not None:
+        load_weights(networks, weights, weights_only=True)
+    if out_dir is None:
+        return _execute_in_memory(spec, command, networks, split_targets, learning, start)
+    inputs = (weights, *input_files(spec))
+    out = OutputDir.claim(out_dir, command, sha, resume=resume, overwrite=overwrite,
+                          planned=(*OUTPUT_FILES, RESUME_DIR), inputs=inputs, resume_hint=resume_hint)
+    try:
+        return _execute_in(out, spec, command, networks, split_targets, weights, learning,
+                           show_progress, realtime, start)
+    except DreachError:  # a user error after the claim (a display that cannot open, ...)
+        out.update(status="failed")
+        raise
+    finally:
+        out.release()
+
+
+def _execute_in(out: OutputDir, spec: ExperimentSpec, command: str, networks, split_targets: dict,
+                weights: Path | None, learning: str | None, show_progress: bool, realtime: bool,
+                start: float) -> ExperimentResult:
+    """The stages of ``command`` in the claimed ``out`` (continued from its checkpoint if resumed)."""
+    seeds, sha = list(spec.runs.seeds), out.manifest["spec_sha256"]
+    do_train = command in ("train", "run")
+    weights_sha = sha256_file(weights) if weights is not None else None
+    if out.resumed and out.manifest.get("weights_sha256") != weights_sha:
+        raise OutputError(f"{out.root}: cannot resume: --weights {weights} is not the checkpoint the "
+                          "interrupted run started from (sha256 differs); pass --overwrite")
+    if out.resumed and out.manifest.get("learning") != learning:
+        raise OutputError(f"{out.root}: cannot resume: the interrupted run used --learning "
+                          f"{out.manifest.get('learning')}, not {learning}; pass --overwrite")
+    if not out.resumed:
+        out.update(weights_sha256=weights_sha, learning=learning)
+    if out.resumed and out.manifest.get("status") == "complete":
+        drop_journal(out)  # a kill may have come between "complete" and this clean-up
+        return _result(out, start, None, None, reach_rule_label(spec.metrics))
+    stages = command_stages(spec, command, len(split_targets.get("test", ())), learning)
+    journal = Journal(out, seeds, spec.output.steps_csv, [split_targets[s.split] for s in stages])
+    first, state = restore(out, journal, networks, sha)
+    if not 0 <= first <= len(stages) or (state is not None and first == len(stages)):
+        raise OutputError(f"{out.root / CHECKPOINT}: stage {first} does not exist in {command}; "
+                          "pass --overwrite to start over")
+    checkpoints = spec.network.backend == "numba" and spec.robot.stepping == "kinematic"
+    pacer = Pacer(spec.network.step_ms / 1000.0) if realtime else None
+    arms = make_arms(spec, len(seeds))
+    sink = FileSink(out, journal, sha, spec.output.checkpoint_s if checkpoints else None,
+                    save_weights_after="train" if do_train else "test")
+    try:
+        with StopFlag() as stop:
+            networks, res = run_stages(spec, stages, networks, arms, split_targets, seeds, sink,
+                                       first=first, state=state, stop=stop, pacer=pacer,
+                                       show_progress=show_progress, log_steps=spec.output.steps_csv)
+        signum = (stop.signum or res.signum or 2) if res is not None else None
+    finally:
+        for arm in arms:
+            arm.close()
+    info = {"experiment": spec.name, "seeds": seeds, "git_commit": _git_commit(),
+            "versions": package_versions("dreach", "numpy", "numba", "pybullet", "placo", "pandas",
+                                         "nest-simulator"),
+            "weights_in": str(weights) if weights else None,
+            "realtime": pacer.stats() if pacer else None}
+    _write_outputs(out, spec, journal, len(stages), complete=signum is None,
+                   info={**info, "wall_s": round(time.perf_counter() - start, 3)})
+    return _result(out, start, pacer, signum, reach_rule_label(spec.metrics))
+
+
+def run_in_memory(spec: ExperimentSpec, split_targets: dict, seeds: list[int], names: tuple[str, ...],
+                  keep_state: bool = False, stop=None) -> tuple[dict[tuple[str, int], str], dict[int, dict]]:
+    """The stages of ``run`` named in ``names`` (train, test, ik) for ``seeds``, from targets already
+    loaded, nothing read or written: what a sweep task does on a worker.
+
+    Returns ``{(stage, seed): targets.csv rows as CSV text}`` (the bytes the journals of ``run``
+    hold) and, with ``keep_state``, ``{seed: that run's engine state after training}``. A truthy
+    ``stop`` (a deadline) ends the loop after the current cycle and raises TimeoutError.
+    """
+    stages = [s for s in command_stages(spec, "run", len(split_targets["test"]), None) if s.name in names]
+    sink = MemorySink(keep_state=keep_state, seeds=seeds, dof=spec.robot.dof)
+    networks, _ = _in_memory(spec, stages, split_targets, seeds, sink, stop, log_steps=False)
+    if hasattr(networks, "close"):
+        networks.close()
+    if sink.interrupted_in is not None:
+        raise TimeoutError(f"stopped during stage {sink.interrupted_in}")
+    rows = {(stage, int(seed)): csv_rows(frame[frame["seed"] == seed])
+            for stage, frame in sink.targets.items() for seed in seeds}
+    return rows, sink.states
+
+
+def _execute_in_memory(spec: ExperimentSpec, command: str, networks, split_targets: dict,
+                       learning: str | None, start: float) -> ExperimentResult:
+    """The stages of ``command`` with nothing written: rows and weights come back in the result,
+    the same values as the files of a run into an output dir."""
+    seeds = list(spec.runs.seeds)
+    stages = command_stages(spec, command, len(split_targets.get("test", ())), learning)
+    sink = MemorySink(seeds=seeds, dof=spec.robot.dof)
+    with StopFlag() as stop:
+        networks, res = _in_memory(spec, stages, split_targets, seeds, sink, stop,
+                                   log_steps=spec.output.steps_csv, networks=networks)
+    if hasattr(networks, "close"):
+        networks.close()
+
+    def table(frames: dict[str, pd.DataFrame], columns: list[str]) -> pd.DataFrame:
+        # stages in order, runs by seed: the row order of the files
+        text = csv_header(columns) + "".join(
+            csv_rows(frames[st.name][frames[st.name]["seed"] == seed])
+            for st in stages if st.name in frames for seed in sorted(seeds))
+        return pd.read_csv(io.StringIO(text))
+
+    targets = table(sink.targets, TARGET_COLUMNS)
+    steps = table(sink.steps, STEPS_CSV_COLUMNS) if spec.output.steps_csv else None
+    weights = sink.weights.get("train" if command in ("train", "run") else "test")
+    signum = (stop.signum or res.signum or 2) if res is not None else None
+    return ExperimentResult(None, targets, summarize_targets(targets, rule=reach_rule_label(spec.metrics)),
+                            signum is not None, time.perf_counter() - start, None, signum, steps,
+                            weights)
+
+
+def _in_memory(spec: ExperimentSpec, stages: list[Stage], split_targets: dict, seeds: list[int],
+               sink: MemorySink, stop=None, log_steps: bool = False, networks=None):
+    """Run ``stages`` into ``sink`` with fresh arms (and fresh networks unless given)."""
+    if networks is None and any(s.controller == "snn" for s in stages):
+        networks = make_networks(spec, seeds)
+    arms = make_arms(spec, len(seeds))
+    try:
+        return run_stages(spec, stages, networks, arms, split_targets, seeds, sink, stop=stop,
+                          log_steps=log_steps)
+    finally:
+        for arm in arms:
+            arm.close()
+
+
+# ------------------------------------------------------------------------------------- stages
+class FileSink:
+    """Where the stages of a command in an output dir go: rows to the journals, checkpoints at
+    target boundaries (every ``checkpoint_s``; None: never) and stage ends, the weights file."""
+
+    def __init__(self, out: OutputDir, journal: Journal, sha: str, checkpoint_s: float | None,
+                 save_weights_after: str) -> None:
+        self.out, self.journal, self.sha, self.checkpoint_s = out, journal, sha, checkpoint_s
+        self.save_weights_after = save_weights_after
+        self._last = time.monotonic()
+
+    def on_boundary(self, index: int, networks, recorder: StepLog):
+        """The closed loop's boundary callback of stage ``index``."""
+        def on_boundary(st: LoopState) -> None:
+            if self.checkpoint_s is not None and time.monotonic() - self._last >= self.checkpoint_s:
+                checkpoint(self.out, self.journal, networks, self.sha, index, st, recorder)
+                self._last = time.monotonic()
+        return on_boundary
+
+    def stage_rows(self, index: int, stage: Stage, recorder: StepLog) -> None:
+        """Journal what the stage's recorder still holds."""
+        self.journal.append(index, recorder)
+
+    def interrupted(self, index: int, stage: Stage, networks, res) -> None:
+        """A stage stopped: checkpoint where it stopped, if it stopped between two cycles."""
+        if res.clean and self.checkpoint_s is not None:
+            checkpoint(self.out, self.journal, networks, self.sha, index, res.state)
+
+    def stage_done(self, index: int, stage: Stage, networks) -> None:
+        """After stage ``index`` (before fresh networks replace trained ones): the weights file."""
+        if stage.name == self.save_weights_after:
+            save_weights(networks, self.out.path("weights.npz"))
+
+    def next_stage(self, index: int, networks) -> None:
+        """Stage ``index`` is next: checkpoint before it."""
+        if self.checkpoint_s is not None:
+            checkpoint(self.out, self.journal, networks, self.sha, index, None)
+        self._last = time.monotonic()
+
+
+class MemorySink:
+    """Where the stages go when nothing is written: rows as DataFrames per stage, the trained
+    networks' state, and the stage a stop interrupted."""
+
+    def __init__(self, keep_state: bool = False, seeds: list[int] | None = None, dof: int = 0) -> None:
+        self.keep_state, self.seeds, self.dof = keep_state, list(seeds or []), dof
+        self.targets: dict[str, pd.DataFrame] = {}
+        self.steps: dict[str, pd.DataFrame] = {}
+        self.states: dict[int, dict] = {}
+        self.weights: dict[str, dict] = {}
+        self.interrupted_in: str | None = None
+
+    def on_boundary(self, index: int, networks, recorder: StepLog):
+        return None
+
+    def stage_rows(self, index: int, stage: Stage, recorder: StepLog) -> None:
+        self.targets[stage.name], self.steps[stage.name] = recorder.take()
+
+    def interrupted(self, index: int, stage: Stage, networks, res) -> None:
+        self.interrupted_in = stage.name
+
+    def stage_done(self, index: int, stage: Stage, networks) -> None:
+        if stage.controller != "snn":
+            return
+        self.weights[stage.name] = networks.state_dict()
+        if stage.name == "train" and self.keep_state:
+            parts = split_state(networks.state_dict(), len(self.seeds), self.dof)
+            self.states = {int(s): part for s, part in zip(self.seeds, parts, strict=True)}
+
+    def next_stage(self, index: int, networks) -> None:
+        pass
+
+
+def run_stages(spec: ExperimentSpec, stages: list[Stage], networks, arms: list, split_targets: dict,
+               seeds: list[int], sink, *, first: int = 0, state: dict | None = None, stop=None,
+               pacer: Pacer | None = None, show_progress: bool = False, log_steps: bool = True):
+    """The one stage loop of every command: each stage's closed loop from ``first`` on (the first
+    continued from ``state``), its rows to ``sink``; trained networks are replaced by fresh ones
+    holding their weights before a later stage (``fresh_with_weights``).
+
+    Returns ``(networks, res)``: ``res`` the interrupted stage's LoopResult, or None if all ran.
+    """
+    for i in range(first, len(stages)):
+        stage = stages[i]
+        recorder = StepLog(enabled=log_steps)
+        controller = SNNController(networks, log_weights=recorder.enabled) \
+            if stage.controller == "snn" else stage.agent if stage.agent is not None \
+            else IKController(arms[0].max_step_deg)
+        loop = ReachLoop(controller, arms, spec.robot.dof, split_targets[stage.split], stage.phases,
+                         spec.metrics, list(seeds), recorder, spec.loop,
+                         learns_after=stage.name != "test")
+        _reset(loop, state if i == first else None, sink)
+        on_step, close = (_progress(planned_targets(stage.phases, len(arms)), stage.name)
+                          if show_progress else (None, lambda: None))
+        try:
+            res = closed_loop(loop, on_step=on_step, stop=stop,
+                              pacer=pacer if stage.controller == "snn" else None,
+                              on_boundary=sink.on_boundary(i, networks, recorder))
+        finally:
+            close()
+            sink.stage_rows(i, stage, recorder)
+        if res.interrupted:
+            sink.interrupted(i, stage, networks, res)
+            return networks, res
+        sink.stage_done(i, stage, networks)
+        if stage.name == "train" and i + 1 < len(stages):
+            networks = fresh_with_weights(spec, list(seeds), networks)
+        sink.next_stage(i + 1, networks)
+    return networks, None
+
+
+def _reset(loop: ReachLoop, state_d: dict | None, sink) -> None:
+    """Start ``loop`` afresh or from a checkpoint's loop state (OutputError if it does not fit)."""
+    if state_d is None:
+        loop.reset()
+        return
+    try:
+        loop.reset(state=state_d)
+    except (KeyError, ValueError, TypeError, IndexError):
+        where = sink.out.root / CHECKPOINT if isinstance(sink, FileSink) else "checkpoint"
+        raise OutputError(f"{where}: the loop state does not fit this spec; pass --overwrite to "
+                          "start over") from None
+
+
+def _write_outputs(out: OutputDir, spec: ExperimentSpec, journal: Journal, n_stages: int,
+                   complete: bool, info: dict) -> None:
+    """targets.csv, steps.csv and target_poses.csv from the journals, the resolved spec, plots
+    and the manifest.
+
+    A complete run then drops its journals and checkpoint; an interrupted one keeps them.
+    """
+    journal.write_table(out.path("targets.csv"), "targets", n_stages)
+    if spec.output.steps_csv:
+        journal.write_table(out.path("steps.csv"), "steps", n_stages)
+        journal.write_poses(out.path("target_poses.csv"), n_stages, spec.robot.n_joints)
+    write_text_atomic(out.path("spec.resolved.yaml"), resolved_yaml(spec))
+    if not complete:
+        out.update(status="interrupted", **info)
+        return
+    targets = pd.read_csv(out.root / "targets.csv")
+    if spec.output.plots and not targets.empty:
+        # deferred: dreach.runs.plots loads matplotlib; only a run that writes plots needs it
+        from .plots import plot_run
+
+        for name in ("reached.png", "fig9_joint0.png"):
+            out.path(name)
+        steps = pd.read_csv(out.root / "steps.csv") if spec.output.steps_csv else pd.DataFrame()
+        plot_run(out.root, targets, steps, spec)
+    out.update(status="complete", **info)
+    drop_journal(out)
+
+
+def _result(out: OutputDir, start: float, pacer: Pacer | None, signum: int | None,
+            rule: str | None = None) -> ExperimentResult:
+    path = out.root / "targets.csv"
+    targets = pd.read_csv(path) if path.exists() else pd.DataFrame(columns=TARGET_COLUMNS)
+    return ExperimentResult(out.root, targets, summarize_targets(targets, rule=rule), signum is not None,
+                            time.perf_counter() - start, pacer.stats() if pacer else None, signum)
+
+
+# What the terminal shows of a summary (every column is in the DataFrame): the paper's, then the
+# end-effector error a robotics user reads, under short names.
+TERMINAL_COLUMNS = {
+    "controller": "controller", "phase": "phase", "reward": "reward", "targets": "targets",
+    "reached_pct": "reached_%", "mean_dist_deg": "dist_deg", "sigma_deg": "sigma_deg",
+    "steps_to_reach": "steps", "ee_pos_median_mm": "ee_med_mm", "ee_pos_p90_mm": "ee_p90_mm",
+    "ee_rot_median_deg": "rot_med_deg", "within_10mm_pct": "in_1cm_%", "within_5mm_pct": "in_5mm_%",
+}
+
+
+def summary_table(summary: pd.DataFrame, wide: bool = False) -> str:
+    """The summary as an aligned text table (floats to two decimals, blanks for NaN): the reach
+    rule once above it, then :data:`TERMINAL_COLUMNS` (``wide``: every column)."""
+    if summary.empty:
+        return "(no targets finished)"
+    fmt = summary.copy()
+    head = ""
+    if not wide:
+        if "rule" in fmt.columns and fmt["rule"].nunique() == 1:
+            head = f"reach rule: {fmt['rule'].iloc[0]}\n"
+            fmt = fmt.drop(columns="rule")
+        keep = [c for c in fmt.columns if c in TERMINAL_COLUMNS or c not in _SUMMARY_DETAIL]
+        fmt = fmt[keep].rename(columns=TERMINAL_COLUMNS)
+    for col in fmt.columns:
+        if pd.api.types.is_float_dtype(fmt[col]):
+            fmt[col] = fmt[col].map(lambda v: "" if pd.isna(v) else f"{v:.2f}")
+    return head + fmt.to_string(index=False)
+
+
+# summary columns left out of the terminal table (still in the DataFrame and the docs)
+_SUMMARY_DETAIL = {"goal", "steps_sd", "ee_pos_err_mm", "ee_rot_err_deg", "within_50mm_pct",
+                   "ee_within_50mm_step_median", "ee_within_10mm_step_median",
+                   "ee_within_5mm_step_median"}

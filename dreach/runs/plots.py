@@ -1,0 +1,135 @@
+"""PNG plots of a run (paper Fig. 9 panels) and of a sweep (Fig. 8). Files are written atomically."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from ..files.io import atomic_open  # noqa: E402
+
+
+def _save(fig, path: Path) -> None:
+    try:
+        with atomic_open(path, "wb") as handle:
+            fig.savefig(handle, dpi=110, bbox_inches="tight", format="png")
+    finally:
+        plt.close(fig)
+
+
+def plot_run(out_dir: Path, targets: pd.DataFrame, steps: pd.DataFrame, spec) -> list[Path]:
+    """Reached share per phase; for the SNN's first seed and joint, the Fig. 9 panels."""
+    written = []
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    summary = targets.groupby(["controller", "phase"], sort=False)["reached"].mean() * 100
+    labels = [f"{c}\n{p}" for c, p in summary.index]
+    ax.bar(range(len(summary)), summary.to_numpy(), color="tab:blue")
+    ax.set_xticks(range(len(summary)), labels, fontsize=8)
+    ax.set_ylabel("targets reached (%)")
+    ax.set_ylim(0, 105)
+    ax.set_title(f"{spec.name}: reached share per phase")
+    path = Path(out_dir) / "reached.png"
+    _save(fig, path)
+    written.append(path)
+    if not steps.empty:
+        snn = steps[(steps["controller"] == "snn") & (steps["seed"] == spec.runs.seeds[0])
+                    & (steps["joint"] == 0)]
+        if not snn.empty:
+            path = Path(out_dir) / "fig9_joint0.png"
+            plot_fig9(snn, path)
+            written.append(path)
+    return written
+
+
+PATHWAYS = (("w_smaller_up", "smaller -> up"), ("w_smaller_down", "smaller -> down"),
+            ("w_greater_up", "greater -> up"), ("w_greater_down", "greater -> down"))
+
+
+def plot_fig9(rows: pd.DataFrame, path: Path) -> list[tuple[float, float, float, float]]:
+    """Fig. 9 for one joint: (a) angle and target; (b) the mean weight of each of the four
+    sensory -> action pathways; (c) distance and dopamine; phases marked and labelled.
+
+    Returns the phase labels' extents (x0, y0, x1, y1 in pixels), which do not overlap: a label
+    that would touch the one before it on its row moves up a row.
+    """
+    t = np.arange(len(rows))
+    fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True)
+    axes[0].plot(t, rows["angle_deg"], lw=0.8, label="joint angle")
+    axes[0].plot(t, rows["target_deg"], lw=0.8, ls="--", label="target")
+    axes[0].set_ylabel("angle (deg)")
+    axes[0].legend(loc="upper right", fontsize=8)
+    if all(col in rows for col, _ in PATHWAYS):
+        for (col, label), colour in zip(PATHWAYS, ("tab:blue", "tab:cyan", "tab:red", "tab:orange")):
+            axes[1].plot(t, rows[col], lw=0.9, color=colour, label=label)
+        axes[1].set_ylabel("mean weight (pA)")
+    else:  # a steps.csv written before the pathway columns existed
+        axes[1].plot(t, rows["w_mean_up"], lw=0.8, label="mean weight onto up")
+        axes[1].plot(t, rows["w_mean_down"], lw=0.8, label="mean weight onto down")
+        axes[1].set_ylabel("weight (pA)")
+    axes[1].legend(loc="upper right", fontsize=8, ncol=2)
+    axes[2].plot(t, rows["dist_deg"], lw=0.8, color="k", label="distance to target")
+    axes[2].set_ylabel("distance (deg)")
+    ax2 = axes[2].twinx()
+    ax2.fill_between(t, 0, rows["dopamine"], color="tab:red", alpha=0.4, step="mid",
+                     label="dopamine")
+    ax2.set_ylabel("dopamine n (1/ms)")
+    axes[2].set_xlabel("control step (150 ms)")
+    phases = rows["phase"].to_numpy()
+    edges = [0] + [i for i in range(1, len(phases)) if phases[i] != phases[i - 1]] + [len(phases)]
+    for ax in axes:
+        for a in edges[:-1]:
+            ax.axvline(a, color="grey", lw=0.6)
+    labels = [(a, b, f"{phases[a]} ({rows['reward'].iloc[a]})") for a, b in zip(edges[:-1], edges[1:])]
+    extents = _phase_labels(fig, axes[0], labels)
+    rows_used = round((max(e[1] for e in extents) - min(e[1] for e in extents)) / fig.dpi / 0.3)
+    fig.suptitle("Learning and unlearning by reward function (paper Fig. 9)", y=1.0 + 0.025 * rows_used)
+    _save(fig, path)
+    return extents
+
+
+def _phase_labels(fig, ax, labels: list[tuple[int, int, str]]) -> list[tuple[float, float, float, float]]:
+    """Write each phase's label centred over its span, on the lowest row where it touches no
+    other label; returns their extents in pixels."""
+    renderer = fig.canvas.get_renderer()
+    placed: list[tuple[int, float, float]] = []  # (row, x0, x1)
+    extents = []
+    for a, b, text in labels:
+        row = 0
+        while True:
+            label = ax.text((a + b) / 2, 1.02 + 0.11 * row, text, transform=ax.get_xaxis_transform(),
+                            ha="center", va="bottom", fontsize=8)
+            box = label.get_window_extent(renderer)
+            if all(r != row or box.x0 > x1 + 2 or box.x1 < x0 - 2 for r, x0, x1 in placed):
+                break
+            label.remove()
+            row += 1
+        placed.append((row, box.x0, box.x1))
+        extents.append((box.x0, box.y0, box.x1, box.y1))
+    return extents
+
+
+def plot_fig8(table: pd.DataFrame, out_dir: Path) -> list[Path]:
+    """Fig. 8: (a) mean distance with sigma and (b) mean steps to reach, per DoF, by learned targets."""
+    written = []
+    snn = table[table["controller"] == "snn"]
+    for column, err, ylabel, name in (
+        ("mean_dist_deg", "sigma_deg", "mean distance to target (deg)", "fig8a_distance.png"),
+        ("steps_to_reach", "steps_sd", "mean steps to reach (150 ms)", "fig8b_time.png"),
+    ):
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for dof, rows in snn.groupby("dof"):
+            rows = rows.sort_values("train_targets")
+            ax.errorbar(rows["train_targets"], rows[column], yerr=rows.get(err), capsize=3,
+                        marker="o", ms=3, lw=1, label=f"{dof} DoF")
+        ax.set_xlabel("initially learned targets")
+        ax.set_ylabel(ylabel)
+        ax.legend(fontsize=8, ncol=2)
+        path = Path(out_dir) / name
+        _save(fig, path)
+        written.append(path)
+    return written
