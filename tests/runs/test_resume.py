@@ -50,7 +50,7 @@ def _prelude(func: str, nth: int, where: str, when: str = "True") -> str:
                   "            tmp.write_bytes(b'PK partial'); os.kill(os.getpid(), signal.SIGKILL)\n"
                   "        return orig(*a, **k)",
     }[where]
-    return (f"import os, signal\nfrom dreach import build, experiment, journal\nNTH = {nth}\ncalls = [0]\n"
+    return (f"import os, signal\nfrom dreach.loop import build\nfrom dreach.runs import experiment, journal\nNTH = {nth}\ncalls = [0]\n"
             f"orig_{tag} = {target}.{name}\n"
             f"def patched_{tag}(*a, **k):\n        orig = orig_{tag}\n        calls[0] += bool({when})\n"
             f"        {body}\n"
@@ -116,7 +116,7 @@ def test_signal_stops_with_one_line_and_resumes(reference, tmp_path, sig):
     spec, ref = reference
     out_dir = tmp_path / "out"
     # the signal arrives while the loop runs (from inside, at the 3rd checkpoint: deterministic)
-    prelude = ("import os, signal\nfrom dreach import experiment\norig = experiment.checkpoint\n"
+    prelude = ("import os, signal\nfrom dreach.runs import experiment\norig = experiment.checkpoint\n"
                "calls = [0]\ndef patched(*a, **k):\n    calls[0] += 1\n    orig(*a, **k)\n"
                f"    if calls[0] == 3: os.kill(os.getpid(), {int(sig)})\n"
                "experiment.checkpoint = patched\n")
@@ -223,7 +223,7 @@ def test_sigterm_during_start_up_or_final_writes(reference, tmp_path, where):
     out_dir = tmp_path / "out"
     owner, _, name = where.rpartition(".")
     target = f"experiment.{owner}" if owner else "experiment"
-    prelude = (f"import os, signal\nfrom dreach import experiment\norig = {target}.{name}\n"
+    prelude = (f"import os, signal\nfrom dreach.runs import experiment\norig = {target}.{name}\n"
                "def patched(*a, **k):\n    os.kill(os.getpid(), signal.SIGTERM)\n"
                "    return orig(*a, **k)\n"
                f"setattr({target}, '{name}', patched)\n")

@@ -173,7 +173,7 @@ def test_sigterm_stops_the_driver_and_its_workers_in_one_line(tmp_path):
 def test_a_task_that_raises_is_one_line_the_others_finish_and_resume_completes(reference, tmp_path):
     spec = _spec_dir(tmp_path, workers=1)
     out = tmp_path / "out"
-    prelude = ("from dreach import experiment\norig = experiment.run_in_memory\n"
+    prelude = ("from dreach.runs import experiment\norig = experiment.run_in_memory\n"
                "def boom(spec, targets, seeds, names, **k):\n"
                "    if spec.robot.dof == 2 and 'train' in names and 6 in seeds:\n"
                "        raise RuntimeError('boom in the engine')\n"
@@ -197,7 +197,7 @@ def test_a_task_that_raises_is_one_line_the_others_finish_and_resume_completes(r
 def test_a_lost_local_worker_is_retried_a_bounded_number_of_times(tmp_path):
     spec = _spec_dir(tmp_path)
     out = tmp_path / "out"
-    prelude = ("import os, signal\nfrom dreach import experiment\norig = experiment.run_in_memory\n"
+    prelude = ("import os, signal\nfrom dreach.runs import experiment\norig = experiment.run_in_memory\n"
                "def die(spec, targets, seeds, names, **k):\n"
                "    if spec.robot.dof == 1 and 'ik' in names:\n"
                "        os.kill(os.getpid(), signal.SIGKILL)\n"
