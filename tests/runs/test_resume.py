@@ -50,7 +50,8 @@ def _prelude(func: str, nth: int, where: str, when: str = "True") -> str:
                   "            tmp.write_bytes(b'PK partial'); os.kill(os.getpid(), signal.SIGKILL)\n"
                   "        return orig(*a, **k)",
     }[where]
-    return (f"import os, signal\nfrom dreach.loop import build\nfrom dreach.runs import experiment, journal\nNTH = {nth}\ncalls = [0]\n"
+    return ("import os, signal\nfrom dreach.loop import build\nfrom dreach.runs import experiment, journal\n"
+            f"NTH = {nth}\ncalls = [0]\n"
             f"orig_{tag} = {target}.{name}\n"
             f"def patched_{tag}(*a, **k):\n        orig = orig_{tag}\n        calls[0] += bool({when})\n"
             f"        {body}\n"
