@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
@@ -498,8 +499,55 @@ def _move_loop_keys(data: Any) -> Any:
 
 
 # ------------------------------------------------------------------------------------ schedule
+PERTURB_KINDS = ("reverse", "gain", "offset", "noise", "delay", "lock")
+# allowed value per kind (inclusive bounds; None: the kind takes no value)
+PERTURB_VALUES: dict[str, tuple[float, float] | None] = {
+    "reverse": None, "gain": (0.25, 4.0), "offset": (-90.0, 90.0), "noise": (0.0, 30.0),
+    "delay": (1, 50), "lock": None,
+}
+
+
+class PerturbSpec(_Model):
+    """A change of the arm at the start of a phase (docs/adaptation.md): on the driven joints
+    ``joints`` (0-based, as steps.csv's ``joint``), ``reverse`` (commanded move -> -move),
+    ``gain`` (value x the commanded move, 0.25-4), ``offset`` (the sensor reads value deg off,
+    -90 to 90), ``noise`` (Gaussian sensor noise of value deg SD per cycle, 0-30), ``delay`` (a
+    command takes effect value cycles late, 1-50) or ``lock`` (the joint does not move)."""
+
+    kind: Literal["reverse", "gain", "offset", "noise", "delay", "lock"]
+    joints: list[Annotated[int, Field(ge=0, le=CHAIN_MAX_DOF - 1)]] = Field(
+        min_length=1, description="driven joints it applies to (0-based)")
+    value: float | None = Field(None, description="gain factor, offset or noise SD [deg], delay "
+                                "[cycles]; none for reverse and lock")
+    scope: Literal["rest", "phase"] = Field(
+        "rest", description="rest: from this phase to the end of the schedule; phase: this phase only")
+
+    @field_validator("joints")
+    @classmethod
+    def _unique_joints(cls, joints: list[int]) -> list[int]:
+        if len(set(joints)) != len(joints):
+            raise ValueError(f"a joint is given twice: {joints}")
+        return joints
+
+    @model_validator(mode="after")
+    def _value_fits_kind(self) -> PerturbSpec:
+        allowed = PERTURB_VALUES[self.kind]
+        if allowed is None:
+            if self.value is not None:
+                raise ValueError(f"value: {self.kind} takes no value (got {excerpt(self.value)})")
+            return self
+        lo, hi = allowed
+        if self.value is None or not lo <= self.value <= hi:
+            raise ValueError(f"value: {self.kind} needs a value in {lo:g}-{hi:g} (got "
+                             f"{excerpt(self.value)})")
+        if self.kind == "delay" and self.value != int(self.value):
+            raise ValueError(f"value: delay is a whole number of cycles (got {self.value:g})")
+        return self
+
+
 class PhaseSpec(_Model):
-    """One phase of the schedule: a reward function, the goal it is scored by, and its length."""
+    """One phase of the schedule: a reward function, the goal it is scored by, its length, and
+    the changes of the arm that start with it (``perturb``)."""
 
     reward: Literal["towards", "away", "none"]
     goal: Literal["towards", "away"] | None = Field(
@@ -508,6 +556,16 @@ class PhaseSpec(_Model):
     targets: TargetCount | None = Field(None, description="length in targets")
     steps: StepCount | None = Field(None, description="length in control steps")
     name: str | None = None
+    perturb: list[PerturbSpec] = Field(default_factory=list, description="changes of the arm "
+                                       "applied at the phase's start (docs/adaptation.md)")
+
+    @model_serializer(mode="wrap")
+    def _drop_no_perturb(self, handler):
+        # no perturbation is left out, so specs from before the field dump the same
+        data = handler(self)
+        if isinstance(data, dict) and not data.get("perturb"):
+            data.pop("perturb", None)
+        return data
 
     @model_validator(mode="after")
     def _one_length(self) -> PhaseSpec:
@@ -662,6 +720,26 @@ class ExperimentSpec(_Model):
             raise ValueError(f"sweep.dof {max(self.sweep.dof)} exceeds the ur5's {UR5_DOF} joints")
         return self
 
+    @model_validator(mode="after")
+    def _perturbations_fit_arm(self) -> ExperimentSpec:
+        dof = self.robot.dof
+        for i, phase in enumerate(self.schedule):
+            for k, p in enumerate(phase.perturb):
+                bad = [j for j in p.joints if j >= dof]
+                if bad:
+                    raise ValueError(f"schedule[{i}].perturb[{k}].joints: joint {bad[0]} is not "
+                                     f"driven; allowed: 0-{dof - 1} (robot.dof {dof}, 0-based)")
+        first = next((i for i, p in enumerate(self.schedule) if p.perturb), None)
+        if self.sweep is not None and first is not None:
+            raise ValueError(f"schedule[{first}].perturb: not offered in a sweep (run the spec "
+                             "with dreach run)")
+        return self
+
+    @property
+    def perturbed(self) -> bool:
+        """Whether any phase of the schedule changes the arm."""
+        return any(p.perturb for p in self.schedule)
+
 
 # ------------------------------------------------------------------------------------- loading
 def _format_loc(loc: tuple[Any, ...]) -> str:
@@ -677,12 +755,21 @@ def _format_loc(loc: tuple[Any, ...]) -> str:
     return out or "(top level)"
 
 
+_FIELD_PATH = re.compile(r"[A-Za-z_]\w*(\[\d+\])*(\.[A-Za-z_]\w*(\[\d+\])*)+")
+
+
 def format_validation_error(source: str, exc: ValidationError, within: tuple[str, ...] = ()) -> str:
     """The first error of ``exc`` as one line: file, field path, value given, what is allowed
     (``within``: the path of the validated section in its file, for a section validated alone)."""
     err = exc.errors(include_url=False)[0]
     path = _format_loc((*within, *err.get("loc", ())))
     msg = err.get("msg", "invalid").replace("Value error, ", "")
+    head = msg.split(": ", 1)
+    if len(head) == 2 and path.endswith("(top level)") and _FIELD_PATH.fullmatch(head[0]):
+        # a check across sections names the field it found wrong: that is the path
+        path, msg = head[0], head[1]
+    elif len(head) == 2 and head[0] == "value" and ".perturb[" in path:
+        path, msg = f"{path}.{head[0]}", head[1]  # a PerturbSpec check naming its field
     if err.get("type") == "extra_forbidden":
         msg = "unknown key (misspelt?)"
     given = err.get("input")
