@@ -28,6 +28,7 @@ from .metrics import (
     sigma_over_joints,
 )
 from .pacing import Pacer
+from .perturb import ArmChanges
 from .results import PATHWAY_COLUMNS, StepLog
 from .reward import compute_reward
 from .schedule import LoopState, Phase, Schedule, eval_phase, train_phases
@@ -81,6 +82,9 @@ class ReachLoop:
         # one description for every run's arm: the loop's arms are one robot
         self._robot = arms[0].description
         self._lower_deg, self._upper_deg = arms[0].lower_deg, arms[0].upper_deg
+        # the changes of the arm per phase; every controller senses and moves through them
+        self.changes = ArmChanges(phases, dof)
+        self._seeds = np.asarray(self.seeds, dtype=np.int64)
 
     @classmethod
     def from_spec(cls, spec, *, weights=None, split: str = "test", controller: str = "snn",
@@ -145,9 +149,21 @@ class ReachLoop:
         return bool(self.state.schedule.finished.all())
 
     def observation(self) -> dict:
-        """Every run's joint angles and target angles of the driven joints [deg], (B, dof) each."""
+        """Every run's joint angles (as its sensors read them: :meth:`sensed`) and target angles
+        of the driven joints [deg], (B, dof) each."""
         st = self.state
-        return {"angle_deg": st.q[:, :self.dof].copy(), "target_deg": st.target_full[:, :self.dof].copy()}
+        return {"angle_deg": self.sensed(), "target_deg": st.target_full[:, :self.dof].copy()}
+
+    def sensed(self, after_step: bool = False) -> np.ndarray:
+        """(B, dof) the driven joints' angles [deg] as the sensors read them now (the true angles
+        unless a phase changes the arm: :class:`~dreach.loop.perturb.ArmChanges`); ``after_step``:
+        the reading of the coming cycle (its noise keyed one cycle on)."""
+        st = self.state
+        q = st.q[:, :self.dof].copy()
+        if not self.changes.any:
+            return q
+        sched = st.schedule
+        return self.changes.sense(q, sched.phase_ix, self._seeds, sched.steps_in_phase + after_step)
 
     # ------------------------------------------------------------------ step
     def step(self) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray, dict]:
@@ -168,16 +184,24 @@ class ReachLoop:
         if self.rules.rest_after_hold_steps is not None:  # per joint: a rested joint keeps its weights
             plastic = plastic[:, None] & ~st.rested
         keep = None if self.learns_after else sched.learns_from_now()
-        out = self.controller.step(active, q[:, :dof], target, st.reward_up, st.reward_down, plastic,
+        changed = self.changes.any
+        seen = self.sensed() if changed else q[:, :dof]
+        if changed:  # the reward compares what the sensors read before and after the move
+            st.prev_dist[:] = dist_deg(seen, target)
+        out = self.controller.step(active, seen, target, st.reward_up, st.reward_down, plastic,
                                    keep_traces=keep)
         cmd = q[active]
-        cmd[:, :dof] += out.delta_deg[active]
+        move = out.delta_deg[active]
+        if changed:
+            move = self.changes.actuate(move, sched.phase_ix, st.cmd_hist, active)
+        cmd[:, :dof] += move
         q[active] = command_arms([arms[b] for b in np.flatnonzero(active)], cmd)
-        dist = dist_deg(q[:, :dof], target)
+        dist = dist_deg(q[:, :dof], target)  # scored on the true angles
         if self.recorder.enabled:
             self._record(out, active, target, dist)
-        self._rewards(kinds, active, dist, out)
-        st.prev_dist[:] = dist
+        felt = dist_deg(self.sensed(after_step=True), target) if changed else dist
+        self._rewards(kinds, active, felt, out)
+        st.prev_dist[:] = felt
         done = tracker.update(mean_over_joints(dist), sigma_over_joints(dist))
         self._track_ee(active)
         jt = st.joint_tracker
@@ -242,16 +266,33 @@ class ReachLoop:
                          (targets.pos_m[tix], targets.quat_xyzw[tix]), st.ee_tracker.columns(b))
         if targets.position_only:  # the orientation was free: its error measures nothing
             row["ee_rot_err_deg"] = float("nan")
+        if self.changes.any:
+            row.update(self._adapt_fields(b))
         self.recorder.add_target(row)
         sched.seq[b] += 1
+        before = int(sched.phase_ix[b])
         if phase_over and not st.end_phase(b):
             return row
+        if phase_over and not self.changes.same_delay(before, int(sched.phase_ix[b])):
+            st.cmd_hist[b] = 0.0  # the delay changes: the commands in flight are dropped
         if target_done:
             st.set_target(b, self.arms, targets)
         elif phase_over:  # the cut target carries on into the next phase
             st.restart_trackers(b, sched.phase(b).goal)
             sched.step_in_target[b] = 0
         return row
+
+
+    def _adapt_fields(self, b: int) -> dict:
+        """The targets.csv fields of a run whose schedule changes the arm: the changes in force
+        (:data:`~dreach.results.ADAPT_COLUMNS`), the target's cycles, each joint's final distance."""
+        st = self.state
+        kind, joints, value = self.changes.labels[min(int(st.schedule.phase_ix[b]),
+                                                      len(self.phases) - 1)]
+        dist = dist_deg(st.q[b, :self.dof], st.target_full[b, :self.dof])
+        return {"perturb_kind": kind, "perturb_joints": joints, "perturb_value": value,
+                "target_cycles": int(st.tracker.steps[b]),
+                "joint_dist_deg": " ".join(f"{d:.3f}" for d in dist)}
 
 
 def _step_meta(name: str, seeds, sched: Schedule, target_ids: np.ndarray, active: np.ndarray) -> dict:

@@ -20,6 +20,19 @@ TARGET_COLUMNS = [
     # ended outside; dreach.loop.metrics.EEThresholdTracker)
     "ee_within_50mm_step", "ee_within_10mm_step", "ee_within_5mm_step",
 ]
+# What a run whose schedule changes the arm adds (docs/adaptation.md): the changes in force during
+# the target's phase (kinds, joints and values; ";" between changes, "none" for the nominal arm),
+# the cycles the target took, and each driven joint's true distance at its end [deg], space-separated.
+ADAPT_COLUMNS = ["perturb_kind", "perturb_joints", "perturb_value", "target_cycles",
+                 "joint_dist_deg"]
+
+
+def target_columns(perturbed: bool = False) -> list[str]:
+    """targets.csv's columns: :data:`TARGET_COLUMNS`, and :data:`ADAPT_COLUMNS` for a run whose
+    schedule changes the arm (a run without changes keeps the columns it always had)."""
+    return TARGET_COLUMNS + ADAPT_COLUMNS if perturbed else list(TARGET_COLUMNS)
+
+
 STEP_COLUMNS = [
     "controller", "seed", "phase", "reward", "goal", "target_id", "step", "joint", "angle_deg",
     "target_deg", "dist_deg", "dopamine", "s_up", "s_down", "w_mean_up", "w_mean_down",
@@ -38,8 +51,9 @@ class StepLog:
     :meth:`take` turns them into a table; target rows as dicts.
     """
 
-    def __init__(self, enabled: bool = True) -> None:
+    def __init__(self, enabled: bool = True, target_columns: list[str] | None = None) -> None:
         self.enabled = enabled
+        self.target_columns = list(target_columns or TARGET_COLUMNS)
         self._chunks: list[dict[str, np.ndarray]] = []
         self.targets: list[dict] = []
 
@@ -70,7 +84,7 @@ class StepLog:
 
     def take(self) -> tuple[pd.DataFrame, pd.DataFrame]:
         """(target rows, step rows) recorded since the last take, and forget them."""
-        targets = pd.DataFrame(self.targets, columns=TARGET_COLUMNS)
+        targets = pd.DataFrame(self.targets, columns=self.target_columns)
         steps = self.frame()
         self._chunks, self.targets = [], []
         return targets, steps

@@ -3,13 +3,14 @@ loop carries from one cycle to the next (what a checkpoint saves)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..arms.ik.targets import TargetSet
 from ..spec import ExperimentSpec, MetricsSpec
 from .metrics import EEThresholdTracker, ReachTracker
+from .perturb import Perturbation, phase_changes
 
 
 @dataclass(frozen=True)
@@ -21,14 +22,24 @@ class Phase:
     goal: str
     targets: int | None = None
     steps: int | None = None
+    perturb: tuple[Perturbation, ...] = ()  # the changes of the arm in force during it
 
 
 def train_phases(spec: ExperimentSpec) -> list[Phase]:
     """The spec's schedule as loop phases (names default to train1, train2, ...)."""
+    changes = phase_changes(spec.schedule)
     return [
-        Phase(p.name or f"train{i + 1}", p.reward, p.resolved_goal, p.targets, p.steps)
+        Phase(p.name or f"train{i + 1}", p.reward, p.resolved_goal, p.targets, p.steps, changes[i])
         for i, p in enumerate(spec.schedule)
     ]
+
+
+def frozen_phases(spec: ExperimentSpec) -> list[Phase]:
+    """The schedule with learning frozen (reward none, goals kept) from the first phase that
+    changes the arm on: the network that meets the changes with the weights it had before."""
+    phases, first = train_phases(spec), next((i for i, p in enumerate(spec.schedule) if p.perturb),
+                                             len(spec.schedule))
+    return [p if i < first else replace(p, reward="none") for i, p in enumerate(phases)]
 
 
 def eval_phase(spec: ExperimentSpec, n_targets: int, learning: str | None = None) -> Phase:
@@ -126,6 +137,8 @@ class LoopState:
     step: int = 0
     # per run: the first step of the target from which the EE stays within 50 / 10 / 5 mm
     ee_tracker: EEThresholdTracker | None = None
+    # (B, dof, max delay) the commands of the last cycles, for a delayed joint (ArmChanges)
+    cmd_hist: np.ndarray | None = None
     ARRAYS = ("q", "target_full", "target_ix", "prev_dist", "reward_up", "reward_down", "rested")
 
     @classmethod
@@ -138,6 +151,7 @@ class LoopState:
                  np.zeros((n, dof)), np.zeros((n, dof)), ReachTracker(n * dof, metrics),
                  np.zeros((n, dof), dtype=bool))
         st.ee_tracker = EEThresholdTracker(n)
+        st.cmd_hist = np.zeros((n, dof, max_delay(phases)))
         for b in range(n):
             st.set_target(b, arms, targets)
         return st
@@ -192,6 +206,8 @@ class LoopState:
         d.update({f"tracker/{k}": v for k, v in self.tracker.state_dict().items()})
         d.update({f"joint_tracker/{k}": v for k, v in self.joint_tracker.state_dict().items()})
         d.update({f"ee_tracker/{k}": v for k, v in self.ee_tracker.state_dict().items()})
+        if self.cmd_hist is not None and self.cmd_hist.size:  # (only a run with a delay has it)
+            d["loop/cmd_hist"] = self.cmd_hist.copy()
         return d
 
     @classmethod
@@ -202,6 +218,8 @@ class LoopState:
         for k in cls.ARRAYS:
             getattr(st, k)[...] = np.asarray(d[f"loop/{k}"])
         st.step = int(np.asarray(d["loop/step"]))
+        if "loop/cmd_hist" in d:
+            st.cmd_hist[...] = np.asarray(d["loop/cmd_hist"])
         st.schedule.load_state_dict({k: d[f"schedule/{k}"] for k in Schedule.ARRAYS})
         for name in ("tracker", "joint_tracker", "ee_tracker"):
             if name == "ee_tracker" and not any(k.startswith("ee_tracker/") for k in d):
@@ -212,6 +230,19 @@ class LoopState:
             arm.set_joint_angles_deg(st.q[b])
             arm.show_target(targets.pos_m[st.target_ix[b]], targets.quat_xyzw[st.target_ix[b]])
         return st
+
+
+def max_delay(phases: list[Phase]) -> int:
+    """The longest delay [cycles] of any driven joint in any phase (0: no phase delays)."""
+    delays = [0]
+    for phase in phases:
+        per_joint: dict[int, int] = {}
+        for p in phase.perturb:
+            if p.kind == "delay":
+                for j in p.joints:
+                    per_joint[j] = per_joint.get(j, 0) + int(p.value)
+        delays += per_joint.values()
+    return max(delays)
 
 
 def planned_targets(phases: list[Phase], n_runs: int) -> int | None:

@@ -37,6 +37,7 @@ from ..loop import (
     SNNController,
     closed_loop,
     eval_phase,
+    frozen_phases,
     planned_targets,
     train_phases,
 )
@@ -58,6 +59,7 @@ from ..loop.results import (
     csv_header,
     csv_rows,
     summarize_targets,
+    target_columns,
 )
 from ..snn.batch import split_state
 from ..spec import ExperimentSpec, resolved_yaml
@@ -107,6 +109,10 @@ def command_stages(spec: ExperimentSpec, command: str, n_test: int, learning: st
         stages.append(Stage("test", "snn", "test", [phase]))
         if spec.evaluation.baseline:
             stages.append(Stage("ik", "ik", "test", [phase]))
+    if command == "run" and spec.perturbed:  # beside the online network, through the same changes
+        stages.append(Stage("frozen", "snn", "train", frozen_phases(spec)))
+        if spec.evaluation.baseline:
+            stages.append(Stage("ik_schedule", "ik", "train", train_phases(spec)))
     return stages
 
 
@@ -243,7 +249,8 @@ def _execute_in(out: OutputDir, spec: ExperimentSpec, command: str, networks, sp
         drop_journal(out)  # a kill may have come between "complete" and this clean-up
         return _result(out, start, None, None, reach_rule_label(spec.metrics))
     stages = command_stages(spec, command, len(split_targets.get("test", ())), learning)
-    journal = Journal(out, seeds, spec.output.steps_csv, [split_targets[s.split] for s in stages])
+    journal = Journal(out, seeds, spec.output.steps_csv, [split_targets[s.split] for s in stages],
+                      target_columns(spec.perturbed))
     first, state = restore(out, journal, networks, sha)
     if not 0 <= first <= len(stages) or (state is not None and first == len(stages)):
         raise OutputError(f"{out.root / CHECKPOINT}: stage {first} does not exist in {command}; "
@@ -313,7 +320,7 @@ def _execute_in_memory(spec: ExperimentSpec, command: str, networks, split_targe
             for st in stages if st.name in frames for seed in sorted(seeds))
         return pd.read_csv(io.StringIO(text))
 
-    targets = table(sink.targets, TARGET_COLUMNS)
+    targets = table(sink.targets, target_columns(spec.perturbed))
     steps = table(sink.steps, STEPS_CSV_COLUMNS) if spec.output.steps_csv else None
     weights = sink.weights.get("train" if command in ("train", "run") else "test")
     signum = (stop.signum or res.signum or 2) if res is not None else None
@@ -420,13 +427,17 @@ def run_stages(spec: ExperimentSpec, stages: list[Stage], networks, arms: list, 
     """
     for i in range(first, len(stages)):
         stage = stages[i]
-        recorder = StepLog(enabled=log_steps)
+        recorder = StepLog(enabled=log_steps, target_columns=target_columns(spec.perturbed))
+        if stage.name == "frozen" and not (i == first and state is not None):
+            networks = _fresh_networks(spec, seeds, networks)  # from the initial weights again
         controller = SNNController(networks, log_weights=recorder.enabled) \
             if stage.controller == "snn" else stage.agent if stage.agent is not None \
             else IKController(arms[0].max_step_deg)
+        if stage.name == "frozen":
+            controller.name = "snn_frozen"
         loop = ReachLoop(controller, arms, spec.robot.dof, split_targets[stage.split], stage.phases,
                          spec.metrics, list(seeds), recorder, spec.loop,
-                         learns_after=stage.name != "test")
+                         learns_after=stage.name not in ("test", "frozen"))
         _reset(loop, state if i == first else None, sink)
         on_step, close = (_progress(planned_targets(stage.phases, len(arms)), stage.name)
                           if show_progress else (None, lambda: None))
@@ -445,6 +456,13 @@ def run_stages(spec: ExperimentSpec, stages: list[Stage], networks, arms: list, 
             networks = fresh_with_weights(spec, list(seeds), networks)
         sink.next_stage(i + 1, networks)
     return networks, None
+
+
+def _fresh_networks(spec: ExperimentSpec, seeds: list[int], old):
+    """New networks from the spec's seeded initial weights (the old ones closed)."""
+    if hasattr(old, "close"):
+        old.close()
+    return make_networks(spec, list(seeds))
 
 
 def _reset(loop: ReachLoop, state_d: dict | None, sink) -> None:

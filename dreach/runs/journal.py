@@ -46,9 +46,11 @@ class Journal:
     KINDS = ("targets", "steps", "poses")
 
     def __init__(self, out: OutputDir, seeds: list[int], steps: bool,
-                 stage_targets: list[TargetSet] | None = None) -> None:
+                 stage_targets: list[TargetSet] | None = None,
+                 target_columns: list[str] | None = None) -> None:
         self.out, self.seeds, self.steps = out, sorted(seeds), steps
         self.stage_targets = stage_targets or []
+        self.target_columns = list(target_columns or TARGET_COLUMNS)
 
     def name(self, stage: int, seed: int, kind: str) -> str:
         """Journal file of one stage, run and kind (targets, steps or poses)."""
@@ -98,7 +100,7 @@ class Journal:
     def write_table(self, path: Path, kind: str, n_stages: int) -> None:
         """The stages' journals of ``kind`` as one CSV (stages in order, runs by seed)."""
         with atomic_open(path, "w") as out:
-            out.write(csv_header(TARGET_COLUMNS if kind == "targets" else STEPS_CSV_COLUMNS))
+            out.write(csv_header(self.target_columns if kind == "targets" else STEPS_CSV_COLUMNS))
             for stage in range(n_stages):
                 for seed in self.seeds:
                     src = self.out.root / self.name(stage, seed, kind)

@@ -733,6 +733,9 @@ class ExperimentSpec(_Model):
         if self.sweep is not None and first is not None:
             raise ValueError(f"schedule[{first}].perturb: not offered in a sweep (run the spec "
                              "with dreach run)")
+        if self.learner != "snn" and first is not None:
+            raise ValueError(f"schedule[{first}].perturb: not offered for an RL agent's run "
+                             f"(controller.kind {self.learner}); drop the controller section")
         return self
 
     @property
