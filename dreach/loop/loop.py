@@ -29,7 +29,7 @@ from .metrics import (
 )
 from .pacing import Pacer
 from .perturb import ArmChanges
-from .results import PATHWAY_COLUMNS, StepLog
+from .results import ADAPT_COLUMNS, PATHWAY_COLUMNS, StepLog
 from .reward import compute_reward
 from .schedule import LoopState, Phase, Schedule, eval_phase, train_phases
 
@@ -85,6 +85,9 @@ class ReachLoop:
         # the changes of the arm per phase; every controller senses and moves through them
         self.changes = ArmChanges(phases, dof)
         self._seeds = np.asarray(self.seeds, dtype=np.int64)
+        # targets.csv rows with the adaptation columns: a loop that changes the arm, or one whose
+        # rows join a perturbed run's table (its evaluation on the nominal arm)
+        self._adapt_rows = self.changes.any or ADAPT_COLUMNS[0] in self.recorder.target_columns
 
     @classmethod
     def from_spec(cls, spec, *, weights=None, split: str = "test", controller: str = "snn",
@@ -266,7 +269,7 @@ class ReachLoop:
                          (targets.pos_m[tix], targets.quat_xyzw[tix]), st.ee_tracker.columns(b))
         if targets.position_only:  # the orientation was free: its error measures nothing
             row["ee_rot_err_deg"] = float("nan")
-        if self.changes.any:
+        if self._adapt_rows:
             row.update(self._adapt_fields(b))
         self.recorder.add_target(row)
         sched.seq[b] += 1

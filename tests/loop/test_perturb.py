@@ -3,6 +3,7 @@ loop's one sensing and actuation path, and the spec's checks of a change that do
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -23,7 +24,8 @@ from dreach.loop import (
 )
 from dreach.loop.results import ADAPT_COLUMNS, TARGET_COLUMNS, StepLog, target_columns
 from dreach.loop.schedule import LoopState
-from dreach.spec import LoopSpec, MetricsSpec, RobotSpec, spec_from_dict
+from dreach.runs.experiment import run
+from dreach.spec import LoopSpec, MetricsSpec, RobotSpec, resolve_input_paths, spec_from_dict
 
 
 def _targets(q_rows):
@@ -216,3 +218,36 @@ def test_cli_refuses_a_joint_not_driven_with_exit_2(tmp_path):
     assert proc.returncode == 2, proc.stderr
     lines = [ln for ln in (proc.stdout + proc.stderr).splitlines() if ln.strip()]
     assert len(lines) == 1 and "bad.yaml: schedule[0].perturb[0].joints: joint 6 is not driven" in lines[0]
+
+
+def test_run_adds_the_frozen_network_and_the_ik_controller_on_the_perturbed_schedule():
+    """dreach run on a schedule that changes the arm: the SNN frozen from the change and the IK
+    controller run the same schedule; before the change the frozen network's rows are the online
+    one's (same initial weights, same targets), and only a perturbed run has the extra columns."""
+    data = {"robot": {"kind": "ur5", "dof": 1},
+            "dataset": {"train": {"n": 100, "seed": 1, "path": "data/ur5_train.csv"},
+                        "test": {"n": 100, "seed": 2, "path": "data/ur5_test.csv"}},
+            "network": {"preset": "graded"},
+            "schedule": [{"name": "learn", "reward": "towards", "targets": 2},
+                         {"name": "rev", "reward": "towards", "targets": 2,
+                          "perturb": [{"kind": "reverse", "joints": [0], "scope": "phase"}]},
+                         {"name": "back", "reward": "towards", "targets": 1}],
+            "evaluation": {"targets": 1, "baseline": True}, "runs": {"seeds": [0]},
+            "output": {"steps_csv": False, "plots": False}}
+    root = Path(__file__).resolve().parents[2]
+    spec = spec_from_dict(resolve_input_paths(data, root))
+    t = run(spec, None, show_progress=False).targets
+    assert list(t.columns) == TARGET_COLUMNS + ADAPT_COLUMNS
+    got = {(c, p): n for (c, p), n in t.groupby(["controller", "phase"]).size().items()}
+    assert got == {("snn", "learn"): 2, ("snn", "rev"): 2, ("snn", "back"): 1, ("snn", "test"): 1,
+                   ("ik", "test"): 1, ("snn_frozen", "learn"): 2, ("snn_frozen", "rev"): 2,
+                   ("snn_frozen", "back"): 1, ("ik", "learn"): 2, ("ik", "rev"): 2, ("ik", "back"): 1}
+    cols = [c for c in TARGET_COLUMNS + ADAPT_COLUMNS if c != "controller"]
+    on, off = (t[(t.controller == c) & (t.phase == "learn")][cols].reset_index(drop=True)
+               for c in ("snn", "snn_frozen"))
+    assert on.equals(off)
+    assert set(t[t.phase == "rev"]["perturb_kind"]) == {"reverse"}
+    assert set(t[t.phase != "rev"]["perturb_kind"]) == {"none"}
+    assert (t[t.controller == "snn_frozen"].query("phase != 'learn'")["reward"] == "none").all()
+    ik_rev = t[(t.controller == "ik") & (t.phase == "rev")]
+    assert (ik_rev["reached"] == 0).all()  # the nominal model drives the reversed joint away
