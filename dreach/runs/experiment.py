@@ -51,7 +51,7 @@ from ..loop.build import (
     make_networks,
     save_weights,
 )
-from ..loop.metrics import reach_rule_label
+from ..loop.metrics import adaptation, reach_rule_label
 from ..loop.results import (
     STEPS_CSV_COLUMNS,
     TARGET_COLUMNS,
@@ -60,13 +60,14 @@ from ..loop.results import (
     csv_rows,
     summarize_targets,
     target_columns,
+    write_csv,
 )
 from ..snn.batch import split_state
 from ..spec import ExperimentSpec, resolved_yaml
 from .journal import CHECKPOINT, RESUME_DIR, Journal, checkpoint, drop_journal, restore
 
 OUTPUT_FILES = ("targets.csv", "steps.csv", "target_poses.csv", "weights.npz", "spec.resolved.yaml",
-                "reached.png", "fig9_joint0.png")
+                "reached.png", "fig9_joint0.png", "adaptation.csv")
 
 
 @dataclass
@@ -494,6 +495,9 @@ def _write_outputs(out: OutputDir, spec: ExperimentSpec, journal: Journal, n_sta
         out.update(status="interrupted", **info)
         return
     targets = pd.read_csv(out.root / "targets.csv")
+    if spec.perturbed and not targets.empty:  # the metrics of adaptation (docs/adaptation.md)
+        table = adaptation(targets, [p.name for p in train_phases(spec)], spec.metrics.reach_deg)
+        write_csv(table, out.path("adaptation.csv"))
     if spec.output.plots and not targets.empty:
         # deferred: dreach.runs.plots loads matplotlib; only a run that writes plots needs it
         from .plots import plot_run

@@ -220,22 +220,35 @@ def test_cli_refuses_a_joint_not_driven_with_exit_2(tmp_path):
     assert len(lines) == 1 and "bad.yaml: schedule[0].perturb[0].joints: joint 6 is not driven" in lines[0]
 
 
-def test_run_adds_the_frozen_network_and_the_ik_controller_on_the_perturbed_schedule():
-    """dreach run on a schedule that changes the arm: the SNN frozen from the change and the IK
-    controller run the same schedule; before the change the frozen network's rows are the online
-    one's (same initial weights, same targets), and only a perturbed run has the extra columns."""
+def _tiny_spec(second_phase_perturb):
     data = {"robot": {"kind": "ur5", "dof": 1},
             "dataset": {"train": {"n": 100, "seed": 1, "path": "data/ur5_train.csv"},
                         "test": {"n": 100, "seed": 2, "path": "data/ur5_test.csv"}},
             "network": {"preset": "graded"},
             "schedule": [{"name": "learn", "reward": "towards", "targets": 2},
                          {"name": "rev", "reward": "towards", "targets": 2,
-                          "perturb": [{"kind": "reverse", "joints": [0], "scope": "phase"}]},
+                          "perturb": second_phase_perturb},
                          {"name": "back", "reward": "towards", "targets": 1}],
             "evaluation": {"targets": 1, "baseline": True}, "runs": {"seeds": [0]},
             "output": {"steps_csv": False, "plots": False}}
-    root = Path(__file__).resolve().parents[2]
-    spec = spec_from_dict(resolve_input_paths(data, root))
+    return spec_from_dict(resolve_input_paths(data, Path(__file__).resolve().parents[2]))
+
+
+@pytest.mark.slow
+def test_a_noisy_delayed_run_gives_the_same_rows_twice():
+    spec = _tiny_spec([{"kind": "noise", "joints": [0], "value": 2},
+                       {"kind": "delay", "joints": [0], "value": 3}])
+    a, b = (run(spec, None, show_progress=False).targets for _ in range(2))
+    assert a.equals(b)
+    assert set(a[a.phase == "rev"]["perturb_kind"]) == {"noise;delay"}
+
+
+@pytest.mark.slow
+def test_run_adds_the_frozen_network_and_the_ik_controller_on_the_perturbed_schedule():
+    """dreach run on a schedule that changes the arm: the SNN frozen from the change and the IK
+    controller run the same schedule; before the change the frozen network's rows are the online
+    one's (same initial weights, same targets), and only a perturbed run has the extra columns."""
+    spec = _tiny_spec([{"kind": "reverse", "joints": [0], "scope": "phase"}])
     t = run(spec, None, show_progress=False).targets
     assert list(t.columns) == TARGET_COLUMNS + ADAPT_COLUMNS
     got = {(c, p): n for (c, p), n in t.groupby(["controller", "phase"]).size().items()}
