@@ -288,7 +288,7 @@ class ReachLoop:
 
     def _adapt_fields(self, b: int) -> dict:
         """The targets.csv fields of a run whose schedule changes the arm: the changes in force
-        (:data:`~dreach.results.ADAPT_COLUMNS`), the target's cycles, each joint's final distance."""
+        (:data:`~dreach.loop.results.ADAPT_COLUMNS`), the target's cycles, each joint's final distance."""
         st = self.state
         kind, joints, value = self.changes.labels[min(int(st.schedule.phase_ix[b]),
                                                       len(self.phases) - 1)]
