@@ -471,7 +471,7 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
     out = OutputDir.claim(out_dir, "rl-compare", sha, resume=resume, overwrite=overwrite,
                           planned=("targets.csv", "comparison.csv", "comparison.png", "spec.resolved.yaml",
                                    "timing.json"),
-                          inputs=(str(path), *input_files(spec)))
+                          inputs=(str(path), *input_files(spec)), rebuildable=("cells/",))
     columns = TARGET_COLUMNS + EXTRA_COLUMNS
     parts = {"snn": [0.0, 0.0], "ik": [0.0, 0.0]}  # wall, CPU seconds of the cells run here
     try:
@@ -544,7 +544,7 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
         run_agent_jobs(jobs, workers, done)
         agent_wall = agent_clock.wall_s()
         text = csv_header(columns) + "".join(
-            read_input(out.root / n, "cell rows", 1 << 30).decode().split("\n", 1)[1] for n in names)
+            out.read_own(n, 1 << 30).decode().split("\n", 1)[1] for n in names)
         rows = pd.read_csv(io.StringIO(text))
         write_csv(rows, out.path("targets.csv"))
         table = cell_table(rows)

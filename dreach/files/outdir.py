@@ -16,10 +16,12 @@ from typing import Any
 
 from ..exceptions import OutputError
 from .io import (
+    TEMP_MARK,
     check_inputs,
     claim_root,
     disown_files,
     ensure_writable_dir,
+    glob_escape,
     own_file,
     read_json,
     remove_stale_temporaries,
@@ -56,6 +58,8 @@ class OutputDir:
         if lock_fd is not None:
             claim_root(path)
         self._hashers: dict[str, tuple[Any, int]] = {}  # appended files: running sha256, bytes
+        self._known: dict[str, tuple[int, int]] = {}  # files this run wrote or verified: inode, bytes
+        self.untrusted: set[str] = set()  # replaceable files a resume found changed: not to be read
 
     @staticmethod
     def _lock(root: Path) -> int:
@@ -82,8 +86,13 @@ class OutputDir:
     def claim(cls, path: str | os.PathLike[str], command: str, spec_sha256: str, *,
               resume: bool = False, overwrite: bool = False, planned: tuple[str, ...] = (),
               inputs: tuple[str | os.PathLike[str], ...] = (), resume_hint: str = "",
-              resumable: bool = True) -> OutputDir:
-        """Take ``path`` for a run of ``command`` (see the class docstring); OutputError if not."""
+              resumable: bool = True, rebuildable: tuple[str, ...] = (),
+              replaceable: tuple[str, ...] = ()) -> OutputDir:
+        """Take ``path`` for a run of ``command`` (see the class docstring); OutputError if not.
+        ``rebuildable``: name prefixes of files whose absence a resume makes up for by computing
+        them again (rl-compare's cells); ``replaceable``: of rebuildable files that, changed, a
+        resume never reads but computes again (a sweep's task results: see :attr:`untrusted`).
+        Every other listed file that is gone or changed is refused."""
         root = Path(path)
         if not str(path).strip():
             raise OutputError("--out: an empty path; give an output directory")
@@ -96,7 +105,7 @@ class OutputDir:
         lock = cls._lock(root)
         try:
             return cls._claim_locked(root, lock, command, spec_sha256, resume, overwrite, planned,
-                                     inputs, resume_hint, resumable)
+                                     inputs, resume_hint, resumable, rebuildable, replaceable)
         except BaseException:
             os.close(lock)
             raise
@@ -118,7 +127,8 @@ class OutputDir:
     @classmethod
     def _claim_locked(cls, root: Path, lock: int, command: str, spec_sha256: str, resume: bool,
                       overwrite: bool, planned: tuple[str, ...], inputs, resume_hint: str,
-                      resumable: bool) -> OutputDir:
+                      resumable: bool, rebuildable: tuple[str, ...] = (),
+                      replaceable: tuple[str, ...] = ()) -> OutputDir:
         old = cls._read_manifest(root)
         listed = set(old["files"]) if old else set()
         check_inputs((*inputs,), [root / n for n in (*planned, *listed, MANIFEST)], root)
@@ -135,6 +145,7 @@ class OutputDir:
                 raise OutputError(f"{root}: cannot resume: the earlier run used another {what}; "
                                   "pass --overwrite to start over or give another --out")
             out = cls(root, old, resumed=True, lock_fd=lock)
+            out.verify_all(rebuildable, replaceable)
             out.remove_temporaries()
             return out
         if overwrite:
@@ -211,6 +222,7 @@ class OutputDir:
             self.save_manifest()
         if replace:
             self.manifest["digests"].pop(name, None)
+            self._known.pop(name, None)
         own_file(target, self, name)
         return target
 
@@ -224,12 +236,14 @@ class OutputDir:
                 and not self._is_ours(name, quick=True):
             raise OutputError(f"{target}: changed since dreach wrote it; dreach does not replace "
                               "it (move it away, or give another --out)")
+        self.check_intact()
         st = tmp.stat()  # the rename keeps its inode and mtime: what quick checks compare
         entry = {"bytes": st.st_size, "sha256": sha256_file(tmp), "mtime_ns": st.st_mtime_ns,
                  "inode": st.st_ino}
         self.manifest["digests"][name] = ([entry] + [d for d in (known or []) if d != entry])[
             :DIGESTS_KEPT]
         self.save_manifest()
+        self._known[name] = (st.st_ino, st.st_size)  # what the rename puts there
 
     def record(self, name: str) -> None:
         """Put the current size and sha256 of output ``name`` (a file dreach changes in place,
@@ -266,6 +280,13 @@ class OutputDir:
         self._hashers[name] = (hasher, size)
         return hasher, size
 
+    def discard(self, name: str) -> None:
+        """Remove output ``name`` (a file of this run's it no longer needs: a finished run's
+        journals) and stop watching it; the manifest still lists it until updated."""
+        (self.root / name).unlink(missing_ok=True)
+        self._known.pop(name, None)
+        self._hashers.pop(name, None)
+
     def forget(self, name: str) -> None:
         """Drop the running digest of an appended file (it was cut back or rewritten)."""
         self._hashers.pop(name, None)
@@ -288,6 +309,160 @@ class OutputDir:
         sizes = {d["bytes"] for d in known}
         return st.st_size in sizes and sha256_file(p) in {d["sha256"] for d in known
                                                           if d["bytes"] == st.st_size}
+
+    # ---------------------------------------------------------------------- trust nothing
+    def _inside(self, name: str) -> bool:
+        """Whether output ``name`` resolves to itself under the root (no directory of its path is a
+        symlink leading elsewhere)."""
+        real_root = os.path.realpath(self.root)
+        return os.path.realpath(self.root / name) == os.path.normpath(os.path.join(real_root, name))
+
+    def verify_all(self, rebuildable: tuple[str, ...] = (), replaceable: tuple[str, ...] = ()) -> None:
+        """What ``--resume`` does before it reads or extends anything: every file the manifest lists
+        must be a regular file inside the directory (no symlink) holding bytes dreach recorded
+        writing, or absent where dreach may not have written it yet; OutputError naming the first
+        that is not (nothing is changed then). A file whose last write a kill cut between the
+        manifest and the rename is completed from its temporary (its bytes are the recorded ones)."""
+        for name in self.manifest["files"]:
+            if name != MANIFEST:
+                self._verify(name, bool(rebuildable) and name.startswith(rebuildable),
+                             bool(replaceable) and name.startswith(replaceable))
+
+    def _verify(self, name: str, rebuildable: bool = False, replaceable: bool = False) -> None:
+        p = self.root / name
+        known = self.manifest["digests"].get(name) or []
+        fix = "move it out of the directory and pass --overwrite to start over, or give another --out"
+        try:
+            st = os.lstat(p)
+        except FileNotFoundError:
+            if not known or any(d["bytes"] == 0 for d in known) or self._finish_rename(name) \
+                    or rebuildable:
+                return  # dreach had not written it yet (or had written nothing), or computes it again
+            raise OutputError(f"{p}: gone: the manifest lists it with {known[0]['bytes']} bytes; "
+                              "--resume refused, nothing changed: pass --overwrite to start over, or "
+                              "give another --out") from None
+        except OSError as exc:
+            raise OutputError(f"{p}: cannot check ({exc.strerror}); --resume refused") from None
+        if stat.S_ISLNK(st.st_mode) or not stat.S_ISREG(st.st_mode) or not self._inside(name):
+            what = "a symlink" if stat.S_ISLNK(st.st_mode) else (
+                "not a regular file" if not stat.S_ISREG(st.st_mode) else "reached through a symlink")
+            raise OutputError(f"{p}: is {what}, not a file dreach wrote; --resume refused, nothing "
+                              f"changed: {fix}")
+        if not known or not self._is_ours(name):
+            if replaceable:
+                self.untrusted.add(name)  # never read; computed again and replaced
+                return
+            raise OutputError(f"{p}: changed since dreach wrote it (its size or sha256 is not the "
+                              f"manifest's); --resume refused, nothing changed: {fix}")
+        self._known[name] = (st.st_ino, st.st_size)
+
+    def _finish_rename(self, name: str) -> bool:
+        """A temporary of ``name`` holding its newest recorded bytes (a kill came between the
+        manifest and the rename) is renamed into place; whether one was."""
+        p = self.root / name
+        newest = self.manifest["digests"][name][0]
+        if not p.parent.is_dir() or not self._inside(name):
+            return False
+        for tmp in p.parent.glob(f".{glob_escape(p.name)}{TEMP_MARK}*.tmp"):
+            try:
+                st = os.lstat(tmp)
+                if stat.S_ISREG(st.st_mode) and st.st_size == newest["bytes"] \
+                        and sha256_file(tmp) == newest["sha256"]:
+                    os.replace(tmp, p)
+                    return True
+            except OSError:
+                continue
+        return False
+
+    def check_intact(self) -> None:
+        """Every file this run wrote or verified is still there as it left it (same inode and
+        size); OutputError naming the first that is not: the run stops rather than end with outputs
+        that miss what was removed (checked at every commit and checkpoint)."""
+        for name, (ino, size) in self._known.items():
+            p = self.root / name
+            try:
+                st = os.lstat(p)
+                ok = stat.S_ISREG(st.st_mode) and st.st_ino == ino and st.st_size == size
+            except OSError:
+                ok = False
+            if not ok:
+                raise OutputError(f"{p}: gone or changed while this run was writing it; the run "
+                                  "stops (its outputs would miss what was there): start again with "
+                                  "--overwrite, or give another --out")
+
+    def _open_own(self, name: str, flags: int) -> int:
+        """An fd of output ``name`` opened without following a symlink, inside the root."""
+        p = self.root / name
+        if not self._inside(name):
+            raise OutputError(f"{p}: reached through a symlink; dreach writes only inside "
+                              f"{self.root}: give another --out")
+        try:
+            fd = os.open(p, flags | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
+        except OSError as exc:
+            raise OutputError(f"{p}: cannot open ({exc.strerror}); a symlink or a file dreach did "
+                              "not write? give another --out") from None
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
+            raise OutputError(f"{p}: not a regular file dreach wrote; give another --out")
+        return fd
+
+    def append(self, name: str, data: bytes) -> None:
+        """Append ``data`` to output ``name`` (registered first), flushed to disk: the file must be
+        the one this run left (or new and empty), never a symlink; its digest goes into the
+        manifest before the bytes (see :meth:`will_append`)."""
+        p = self.path(name)
+        p.parent.mkdir(exist_ok=True)
+        fd = self._open_own(name, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+        try:
+            st = os.fstat(fd)
+            want = self._known.get(name)
+            if (want is None and st.st_size) or (want is not None and (st.st_ino, st.st_size) != want):
+                raise OutputError(f"{p}: gone or changed while this run was writing it; the run "
+                                  "stops (its outputs would miss what was there): start again "
+                                  "with --overwrite, or give another --out")
+            self.check_intact()
+            self.will_append(name, data)  # digest first
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+            os.fsync(fd)
+            self._known[name] = (st.st_ino, st.st_size + len(data))
+        finally:
+            os.close(fd)
+
+    def truncate(self, name: str, size: int) -> None:
+        """Cut output ``name`` (verified: see :meth:`verify_all`) back to ``size`` bytes, never
+        through a symlink, and record its new digest."""
+        if not (self.root / name).exists():
+            return
+        fd = self._open_own(name, os.O_RDWR)
+        try:
+            os.ftruncate(fd, size)
+            os.fsync(fd)
+            st = os.fstat(fd)
+        finally:
+            os.close(fd)
+        self.forget(name)
+        self.record(name)
+        self._known[name] = (st.st_ino, st.st_size)
+
+    def read_own(self, name: str, limit: int = 1 << 34) -> bytes:
+        """The bytes of output ``name``, which must be as dreach recorded writing them (size and
+        sha256 in the manifest; never through a symlink); OutputError naming it otherwise."""
+        p = self.root / name
+        fd = self._open_own(name, os.O_RDONLY)
+        try:
+            with os.fdopen(os.dup(fd), "rb") as fh:
+                data = fh.read(limit + 1)
+        finally:
+            os.close(fd)
+        sha = hashlib.sha256(data).hexdigest()
+        if not any(d["bytes"] == len(data) and d["sha256"] == sha
+                   for d in self.manifest["digests"].get(name) or []):
+            raise OutputError(f"{p}: changed since dreach wrote it (its size or sha256 is not the "
+                              "manifest's); the run stops: start again with --overwrite, or give "
+                              "another --out")
+        return data
 
     def check_removable(self) -> None:
         """OutputError naming the first listed file that is not as dreach wrote it (``--overwrite``
@@ -342,6 +517,7 @@ class OutputDir:
                 d.rmdir()
         self.manifest["files"] = [MANIFEST]
         self.manifest["digests"] = {}
+        self._known.clear()
 
 
 def _is_digest(d: Any) -> bool:

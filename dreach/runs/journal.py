@@ -10,8 +10,8 @@ journals to the checkpoint's sizes and continues from it; as every random number
 
 from __future__ import annotations
 
+import io
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -73,14 +73,7 @@ class Journal:
             for seed, rows in frame.groupby("seed", sort=True):
                 text = csv_rows(target_pose_rows(rows, self.stage_targets[stage]) if kind == "poses"
                                 else rows)
-                path = self.out.path(self.name(stage, int(seed), kind))
-                path.parent.mkdir(exist_ok=True)
-                data = text.encode("utf-8")
-                self.out.will_append(self.name(stage, int(seed), kind), data)  # digest first
-                with open(path, "ab") as fh:
-                    fh.write(data)
-                    fh.flush()
-                    os.fsync(fh.fileno())
+                self.out.append(self.name(stage, int(seed), kind), text.encode("utf-8"))
 
     def sizes(self) -> dict[str, int]:
         """Byte size of every journal file (what a checkpoint records)."""
@@ -88,14 +81,17 @@ class Journal:
                 if (self.out.root / n).exists()}
 
     def truncate(self, sizes: dict[str, int]) -> None:
-        """Cut every journal back to ``sizes`` (files not in it are emptied)."""
+        """Cut every journal back to ``sizes`` (files not in it are emptied); OutputError if one is
+        shorter than ``sizes`` says (rows the checkpoint counts on are gone)."""
         for name in self.names():
             path = self.out.root / name
-            if path.exists():
-                with open(path, "r+b") as fh:
-                    fh.truncate(int(sizes.get(name, 0)))
-                self.out.forget(name)
-                self.out.record(name)
+            have = path.stat().st_size if path.exists() else 0
+            if have < int(sizes.get(name, 0)):
+                raise OutputError(f"{path}: {have} bytes, shorter than the {int(sizes[name])} its "
+                                  f"checkpoint counts on; --resume refused: pass --overwrite to "
+                                  "start over")
+        for name in self.names():
+            self.out.truncate(name, int(sizes.get(name, 0)))
 
     def write_table(self, path: Path, kind: str, n_stages: int) -> None:
         """The stages' journals of ``kind`` as one CSV (stages in order, runs by seed)."""
@@ -103,9 +99,9 @@ class Journal:
             out.write(csv_header(self.target_columns if kind == "targets" else STEPS_CSV_COLUMNS))
             for stage in range(n_stages):
                 for seed in self.seeds:
-                    src = self.out.root / self.name(stage, seed, kind)
-                    if src.exists():
-                        out.write(src.read_text())
+                    name = self.name(stage, seed, kind)
+                    if (self.out.root / name).exists():
+                        out.write(self.out.read_own(name).decode("utf-8"))
 
     def write_poses(self, path: Path, n_stages: int, n_joints: int) -> None:
         """``target_poses.csv``: one row per (phase, target) visited, in order of first visit
@@ -115,10 +111,10 @@ class Journal:
         frames = []
         for stage in range(n_stages):
             for seed in self.seeds:
-                src = self.out.root / self.name(stage, seed, "poses")
-                if src.exists() and src.stat().st_size:
-                    frames.append(pd.read_csv(src, header=None, names=columns, dtype=str,
-                                              keep_default_na=False))
+                name = self.name(stage, seed, "poses")
+                if (self.out.root / name).exists() and (self.out.root / name).stat().st_size:
+                    frames.append(pd.read_csv(io.BytesIO(self.out.read_own(name)), header=None,
+                                              names=columns, dtype=str, keep_default_na=False))
         table = (pd.concat(frames, ignore_index=True).drop_duplicates(["phase", "target_id"])
                  if frames else pd.DataFrame(columns=columns))
         with atomic_open(path, "w") as out:
@@ -130,7 +126,7 @@ class Journal:
 def drop_journal(out: OutputDir) -> None:
     """Remove the journals and checkpoint of a complete run (and their manifest entries)."""
     for name in [n for n in out.manifest["files"] if n.startswith(f"{RESUME_DIR}/")]:
-        (out.root / name).unlink(missing_ok=True)
+        out.discard(name)
     out.update(files=[n for n in out.manifest["files"] if not n.startswith(f"{RESUME_DIR}/")])
     if (out.root / RESUME_DIR).is_dir() and not any((out.root / RESUME_DIR).iterdir()):
         (out.root / RESUME_DIR).rmdir()

@@ -89,7 +89,8 @@ def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, r
     owned = OutputDir.claim(out_dir, "run (sweep)", sha, resume=resume, overwrite=overwrite,
                             planned=("targets.csv", "fig8.csv", "fig8a_distance.png", "fig8b_time.png",
                                      "spec.resolved.yaml", STORE_DIR, "weights"),
-                            inputs=input_files(spec), resume_hint=resume_hint)
+                            inputs=input_files(spec), resume_hint=resume_hint,
+                            rebuildable=(f"{STORE_DIR}/",), replaceable=(f"{STORE_DIR}/",))
     try:
         store = TaskStore(owned, {"spec_sha256": sha, "datasets_sha256": datasets,
                                   "dreach": code_version()})

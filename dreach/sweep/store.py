@@ -33,8 +33,8 @@ class TaskStore:
         """The stored result, or None if absent, damaged or written under another key."""
         name = unit_name(kind, dof, k, seed)
         path = self.owned.root / f"{name}.json"
-        if not path.exists():
-            return None
+        if not path.exists() or {f"{name}.json", f"{name}.npz"} & self.owned.untrusted:
+            return None  # absent, or not the bytes dreach wrote (a resume found it changed)
         try:  # a regular file, bounded, nested as dreach writes it; else not a result
             data = read_json(path, "sweep task", MAX_TASK_BYTES, OutputError, note=False)
         except OutputError:
