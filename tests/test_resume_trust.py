@@ -12,8 +12,8 @@ import pytest
 from tiny import run_cli, tiny_spec, write_spec
 
 import dreach as dr
-from dreach import experiment, journal
 from dreach.exceptions import OutputError
+from dreach.runs import experiment, journal
 
 
 def interrupted_run(tmp_path: Path, monkeypatch, after: int = 2) -> tuple[Path, Path]:
@@ -163,7 +163,7 @@ def test_a_run_whose_files_vanish_midway_stops_with_one_line(tmp_path, monkeypat
 
 
 def test_appending_never_follows_a_symlink(tmp_path):
-    from dreach.outdir import OutputDir
+    from dreach.files.outdir import OutputDir
 
     out = OutputDir.claim(tmp_path / "o", "run", "0" * 64)
     try:
