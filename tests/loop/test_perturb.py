@@ -264,3 +264,21 @@ def test_run_adds_the_frozen_network_and_the_ik_controller_on_the_perturbed_sche
     assert (t[t.controller == "snn_frozen"].query("phase != 'learn'")["reward"] == "none").all()
     ik_rev = t[(t.controller == "ik") & (t.phase == "rev")]
     assert (ik_rev["reached"] == 0).all()  # the nominal model drives the reversed joint away
+
+
+@pytest.mark.nest
+def test_nest_gives_the_numba_rows_through_a_reversed_joint():
+    """The online network through a reversed joint on NEST: the rows of the numba engine (reach,
+    steps, cycles exactly; distances and errors to the printed digit)."""
+    pytest.importorskip("nest", reason="NEST is not installed (the dev extra installs it)")
+    base = _tiny_spec([{"kind": "reverse", "joints": [0], "scope": "phase"}])
+    rows = {}
+    for backend in ("numba", "nest"):
+        spec = base.model_copy(update={"network": base.network.model_copy(update={"backend": backend})})
+        t = run(spec, None, show_progress=False).targets
+        rows[backend] = t[t.controller == "snn"].reset_index(drop=True)
+    a, b = rows["numba"], rows["nest"]
+    exact = ["phase", "target_id", "reached", "steps_to_reach", "target_cycles", "perturb_kind"]
+    pd.testing.assert_frame_equal(a[exact], b[exact])
+    for col in ("mean_dist_deg", "ee_pos_err_mm"):
+        np.testing.assert_allclose(a[col], b[col], atol=1e-6)
