@@ -67,7 +67,7 @@ from ..spec import ExperimentSpec, resolved_yaml
 from .journal import CHECKPOINT, RESUME_DIR, Journal, checkpoint, drop_journal, restore
 
 OUTPUT_FILES = ("targets.csv", "steps.csv", "target_poses.csv", "weights.npz", "spec.resolved.yaml",
-                "reached.png", "fig9_joint0.png", "adaptation.csv")
+                "reached.png", "fig9_joint0.png", "adaptation.csv", "adaptation.png")
 
 
 @dataclass
@@ -506,6 +506,10 @@ def _write_outputs(out: OutputDir, spec: ExperimentSpec, journal: Journal, n_sta
             out.path(name)
         steps = pd.read_csv(out.root / "steps.csv") if spec.output.steps_csv else pd.DataFrame()
         plot_run(out.root, targets, steps, spec)
+        if spec.perturbed:
+            from .plots import plot_adaptation
+
+            plot_adaptation(targets, out.path("adaptation.png"), [p.name for p in train_phases(spec)])
     out.update(status="complete", **info)
     drop_journal(out)
 

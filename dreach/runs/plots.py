@@ -133,3 +133,52 @@ def plot_fig8(table: pd.DataFrame, out_dir: Path) -> list[Path]:
         _save(fig, path)
         written.append(path)
     return written
+
+
+ADAPT_STYLE = {"snn": ("tab:blue", "-", "SNN, learning online"),
+               "snn_frozen": ("tab:purple", "--", "SNN, frozen from the first change"),
+               "ik": ("tab:green", ":", "IK controller, nominal model")}
+
+
+def plot_adaptation(targets: pd.DataFrame, path: Path, phases: list[str], window: int = 10) -> None:
+    """A perturbed schedule target by target: (a) share reached over a trailing window of
+    ``window`` targets, (b) the EE position error (median over seeds, log scale), one line per
+    controller; the phases that change the arm shaded and labelled with their change."""
+    rows = targets[targets["phase"].isin(phases)]
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    for controller, group in rows.groupby("controller", sort=False):
+        colour, ls, label = ADAPT_STYLE.get(controller, ("grey", "-", controller))
+        shares, errors = [], []
+        for _, run in group.groupby("seed"):
+            order = np.argsort([phases.index(p) for p in run["phase"]], kind="stable")
+            run = run.iloc[order]
+            shares.append(run["reached"].rolling(window, min_periods=1).mean().to_numpy())
+            errors.append(run["ee_pos_err_mm"].to_numpy())
+        n = min(len(s) for s in shares)
+        x = np.arange(1, n + 1)
+        axes[0].plot(x, 100 * np.mean([s[:n] for s in shares], axis=0), color=colour, ls=ls,
+                     lw=1.2, label=label)
+        axes[1].plot(x, np.median([e[:n] for e in errors], axis=0), color=colour, ls=ls, lw=0.9)
+    first = rows[(rows["controller"] == rows["controller"].iloc[0])
+                 & (rows["seed"] == rows["seed"].iloc[0])]
+    first = first.iloc[np.argsort([phases.index(p) for p in first["phase"]], kind="stable")]
+    start = 0
+    for phase in phases:
+        part = first[first["phase"] == phase]
+        if part.empty:
+            continue
+        kind = str(part["perturb_kind"].iloc[0])
+        end = start + len(part)
+        if kind != "none":
+            for ax in axes:
+                ax.axvspan(start + 0.5, end + 0.5, color="tab:orange", alpha=0.15, lw=0)
+            axes[0].text((start + end) / 2 + 0.5, 103, phase, ha="center", va="bottom", fontsize=7)
+        start = end
+    axes[0].set_ylabel(f"reached, last {window} targets (%)")
+    axes[0].set_ylim(-3, 112)
+    axes[0].legend(loc="lower left", fontsize=8)
+    axes[1].set_yscale("log")
+    axes[1].set_ylabel("EE position error (mm)")
+    axes[1].set_xlabel("target of the schedule (shaded: the arm changed)")
+    fig.suptitle("The arm changes: reach and end-effector error across each change", y=0.995)
+    _save(fig, path)
