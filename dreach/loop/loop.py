@@ -18,6 +18,7 @@ from ..arms.ik.targets import TargetSet
 from ..arms.sim.arm import command_arms
 from ..exceptions import DreachError
 from ..files.signals import Interrupted
+from ..geometry import matrix_to_quat_xyzw
 from ..spec import LoopSpec, MetricsSpec
 from .controllers import IKController, SNNController
 from .metrics import (
@@ -242,7 +243,12 @@ class ReachLoop:
         st, targets = self.state, self.targets
         err = np.full(len(active), np.nan)
         rows = np.flatnonzero(active)
-        if rows.size:
+        if rows.size and self.changes.links:  # a link changed: each run by its phase's lengths
+            for b in rows:
+                robot = self.changes.scaled_robot(self._robot, st.schedule.phase_ix[b])
+                pos_m = robot.fk_matrix(np.clip(st.q[b], self._lower_deg, self._upper_deg))[:3, 3]
+                err[b] = 1000.0 * np.linalg.norm(pos_m - targets.pos_m[st.target_ix[b]])
+        elif rows.size:
             pos_m = self._robot.fk_matrix(np.clip(st.q[rows], self._lower_deg, self._upper_deg))[:, :3, 3]
             err[rows] = 1000.0 * np.linalg.norm(pos_m - targets.pos_m[st.target_ix[rows]], axis=1)
         st.ee_tracker.update(err, live=active)
@@ -265,7 +271,7 @@ class ReachLoop:
         row = target_row(self.controller.name, int(self.seeds[b]), sched.phase(b),
                          int(targets.ids[tix]), self.dof, target_done and bool(tracker.reached[b]),
                          float(tracker.steps_to_reach[b]) if target_done else float("nan"),
-                         q[b], st.target_full[b], self.arms[b].numpy_fk_deg(q[b]),
+                         q[b], st.target_full[b], self._tool_pose(b),
                          (targets.pos_m[tix], targets.quat_xyzw[tix]), st.ee_tracker.columns(b))
         if targets.position_only:  # the orientation was free: its error measures nothing
             row["ee_rot_err_deg"] = float("nan")
@@ -285,6 +291,16 @@ class ReachLoop:
             sched.step_in_target[b] = 0
         return row
 
+
+    def _tool_pose(self, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """Run ``b``'s tool pose (position [m], quaternion xyzw) by its arm's numpy FK, or by its
+        phase's link lengths where a link changed."""
+        q = self.state.q[b]
+        if not self.changes.links:
+            return self.arms[b].numpy_fk_deg(q)
+        robot = self.changes.scaled_robot(self._robot, self.state.schedule.phase_ix[b])
+        m = robot.fk_matrix(np.clip(q, self._lower_deg, self._upper_deg))
+        return m[:3, 3].copy(), matrix_to_quat_xyzw(m[:3, :3])
 
     def _adapt_fields(self, b: int) -> dict:
         """The targets.csv fields of a run whose schedule changes the arm: the changes in force

@@ -11,7 +11,7 @@ limits apply to what results, as they do without a change.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -57,6 +57,7 @@ class ArmChanges:
         self.offset_deg = np.zeros((n, dof))
         self.noise_var = np.zeros((n, dof))
         self.delay = np.zeros((n, dof), dtype=np.int64)
+        self.link_scale = np.ones((n, dof))  # the link after each driven joint, x its length
         self.labels: list[tuple[str, str, str]] = []
         for k, phase in enumerate(phases):
             changes = getattr(phase, "perturb", ())
@@ -74,6 +75,8 @@ class ArmChanges:
                     self.noise_var[k, j] += p.value ** 2
                 elif p.kind == "delay":
                     self.delay[k, j] += int(p.value)
+                elif p.kind == "link":
+                    self.link_scale[k, j] *= p.value
                 else:
                     raise ValueError(f"unknown perturbation kind {p.kind!r}")
             parts = [p.label() for p in changes]
@@ -83,6 +86,23 @@ class ArmChanges:
         self.any = any(getattr(p, "perturb", ()) for p in phases)
         self.max_delay = int(self.delay.max()) if self.delay.size else 0
         self._last = len(phases) - 1
+        self.links = bool(np.any(self.link_scale != 1.0))
+        self._robots: dict = {}
+
+    def scaled_robot(self, robot, phase_ix: int):
+        """The robot description of phase ``phase_ix`` (``robot`` itself where no link changes):
+        the origin of the joint after each scaled link (or the tool's) moved by the factor."""
+        scale = self.link_scale[min(int(phase_ix), self._last)]
+        if np.all(scale == 1.0):
+            return robot
+        key = scale.tobytes()
+        if key not in self._robots:
+            origins, tool = robot.origins.copy(), robot.tool_origin.copy()
+            for j, s in enumerate(scale):
+                frame = origins[j + 1] if j + 1 < robot.n_joints else tool
+                frame[:3, 3] *= s
+            self._robots[key] = replace(robot, origins=origins, tool_origin=tool, _cache={})
+        return self._robots[key]
 
     def _live(self, phase_ix: np.ndarray) -> np.ndarray:
         return np.minimum(phase_ix, self._last)

@@ -499,11 +499,11 @@ def _move_loop_keys(data: Any) -> Any:
 
 
 # ------------------------------------------------------------------------------------ schedule
-PERTURB_KINDS = ("reverse", "gain", "offset", "noise", "delay", "lock")
+PERTURB_KINDS = ("reverse", "gain", "offset", "noise", "delay", "lock", "link")
 # allowed value per kind (inclusive bounds; None: the kind takes no value)
 PERTURB_VALUES: dict[str, tuple[float, float] | None] = {
     "reverse": None, "gain": (0.25, 4.0), "offset": (-90.0, 90.0), "noise": (0.0, 30.0),
-    "delay": (1, 50), "lock": None,
+    "delay": (1, 50), "lock": None, "link": (0.25, 4.0),
 }
 
 
@@ -512,9 +512,10 @@ class PerturbSpec(_Model):
     ``joints`` (0-based, as steps.csv's ``joint``), ``reverse`` (commanded move -> -move),
     ``gain`` (value x the commanded move, 0.25-4), ``offset`` (the sensor reads value deg off,
     -90 to 90), ``noise`` (Gaussian sensor noise of value deg SD per cycle, 0-30), ``delay`` (a
-    command takes effect value cycles late, 1-50) or ``lock`` (the joint does not move)."""
+    command takes effect value cycles late, 1-50), ``lock`` (the joint does not move) or ``link``
+    (the link after the joint, to the next joint or the tool, is value x its length, 0.25-4)."""
 
-    kind: Literal["reverse", "gain", "offset", "noise", "delay", "lock"]
+    kind: Literal["reverse", "gain", "offset", "noise", "delay", "lock", "link"]
     joints: list[Annotated[int, Field(ge=0, le=CHAIN_MAX_DOF - 1)]] = Field(
         min_length=1, description="driven joints it applies to (0-based)")
     value: float | None = Field(None, description="gain factor, offset or noise SD [deg], delay "
@@ -729,6 +730,11 @@ class ExperimentSpec(_Model):
                 if bad:
                     raise ValueError(f"schedule[{i}].perturb[{k}].joints: joint {bad[0]} is not "
                                      f"driven; allowed: 0-{dof - 1} (robot.dof {dof}, 0-based)")
+        link = next((i for i, p in enumerate(self.schedule) if any(q.kind == "link" for q in p.perturb)),
+                    None)
+        if link is not None and self.robot.stepping == "dynamic":
+            raise ValueError(f"schedule[{link}].perturb: link changes the kinematic model the loop "
+                             "scores; pybullet's dynamic arm keeps its lengths (use stepping: kinematic)")
         first = next((i for i, p in enumerate(self.schedule) if p.perturb), None)
         if self.sweep is not None and first is not None:
             raise ValueError(f"schedule[{first}].perturb: not offered in a sweep (run the spec "

@@ -282,3 +282,35 @@ def test_nest_gives_the_numba_rows_through_a_reversed_joint():
     pd.testing.assert_frame_equal(a[exact], b[exact])
     for col in ("mean_dist_deg", "ee_pos_err_mm"):
         np.testing.assert_allclose(a[col], b[col], atol=1e-6)
+
+
+def test_link_scales_the_fk_the_rows_score_against_an_independent_fk():
+    """link 1.5 after joint 1 of a 3-joint chain (0.1 m links along z, joint 1 about y): the
+    joints reach the dataset's angles, the EE error is what the longer link puts the tool off by.
+    The reference: the chain's tool position summed link by link, by hand."""
+    from dreach.loop.perturb import ArmChanges
+
+    q = [0.0, 90.0, 0.0]  # joint 1 (about y) bends the rest of the chain onto +x
+    targets = TargetSet(np.array([7]), np.array([q]), np.array([[0.2, 0.0, 0.1]]),
+                        np.array([[0.0, 0.0, 0.0, 1.0]]))
+    phase = Phase("p", "none", "towards", 1, perturb=(Perturbation("link", (1,), 1.5),))
+    arms = [Arm(RobotSpec(kind="chain", dof=3))]
+    loop = ReachLoop(IKController(27.0), arms, 3, targets, [phase], MetricsSpec(), [0], StepLog(),
+                     LoopSpec())
+    loop.reset()
+    rows = closed_loop(loop).target_rows
+    # nominal tool at (0.2, 0, 0.1): base->j1 0.1 up, j1->j2 0.1 along x, j2->tool 0.1 along x;
+    # the link after joint 1 (j1 -> j2) at 0.15 m puts it at (0.25, 0, 0.1): 50 mm off
+    assert rows[0]["reached"] == 1 and rows[0]["mean_dist_deg"] == 0.0
+    assert rows[0]["ee_pos_err_mm"] == pytest.approx(50.0, abs=1e-6)
+    robot = arms[0].description
+    scaled = ArmChanges([phase], 3).scaled_robot(robot, 0)
+    np.testing.assert_allclose(robot.fk_matrix(np.array(q))[:3, 3], [0.2, 0.0, 0.1], atol=1e-12)
+    np.testing.assert_allclose(scaled.fk_matrix(np.array(q))[:3, 3], [0.25, 0.0, 0.1], atol=1e-12)
+    assert robot.origins[2, 2, 3] == pytest.approx(0.1)  # the nominal description is untouched
+
+
+def test_link_is_refused_for_dynamic_stepping():
+    with pytest.raises(SpecError, match=r"schedule\[1\]\.perturb: link .*stepping: kinematic"):
+        spec_from_dict({**_spec([{"kind": "link", "joints": [0], "value": 1.2}]),
+                        "robot": {"kind": "chain", "dof": 3, "stepping": "dynamic"}}, "a.yaml")
