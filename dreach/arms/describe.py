@@ -52,6 +52,7 @@ CHAIN_LIMIT_DEG = 180.0
 CHAIN_LINK_MASS_KG = 0.1
 CHAIN_EFFORT_NM = 50.0
 CONTINUOUS_LIMIT_DEG = 360.0
+MAX_JOINT_LIMIT = 1000.0  # rad (m): ~160 turns; keeps every angle in degrees far from overflow
 REACH_SAMPLES = 4000
 REACH_SEED = 12345
 BOX_QUANTILES = (0.05, 0.95)  # the default dataset box: this central range of sampled positions
@@ -306,7 +307,11 @@ def _read_joints(root: ET.Element, path: Path) -> tuple[set[str], list[_Joint]]:
         def num(attr: str, lim=lim, where=where) -> float | None:
             if lim is None or lim.get(attr) is None:
                 return None
-            return float(_floats(lim.get(attr), 1, 0.0, f"{where} limit {attr}")[0])
+            value = float(_floats(lim.get(attr), 1, 0.0, f"{where} limit {attr}")[0])
+            if attr in ("lower", "upper") and abs(value) > MAX_JOINT_LIMIT:
+                raise RobotError(f"{where} limit {attr}: {value:g}; allowed: within "
+                                 f"±{MAX_JOINT_LIMIT:g} (rad, or m for a prismatic joint)")
+            return value
 
         joints.append(_Joint(name, e.get("type", ""), parent.get("link"), child.get("link"), origin,
                              axis, num("lower"), num("upper"), num("velocity"),

@@ -211,6 +211,7 @@ def _run(monkeypatch, capsys, *args: str) -> tuple[int, str]:
         ("missing_joint", ["j3", "missing from joints"]),
         ("missing_mesh", ["package://my_arm/meshes/gone.obj not found"]),
         ("no_tool_link", ["needs tool_link"]),
+        ("huge_limits", ["joint j1 limit lower: -1e+308; allowed: within ±1000 (rad"]),
     ],
 )
 def test_bad_urdf_is_one_line_exit_2(monkeypatch, capsys, tmp_path: Path, case: str, words: list[str]) -> None:
@@ -232,6 +233,8 @@ def test_bad_urdf_is_one_line_exit_2(monkeypatch, capsys, tmp_path: Path, case: 
         robot["joints"] = ["j1", "j2"]
     elif case == "no_tool_link":
         del robot["tool_link"]
+    elif case == "huge_limits":  # an OverflowError once, in degrees
+        path.write_text(path.read_text().replace('lower="-2" upper="2"', 'lower="-1e308" upper="1e308"'))
     import yaml
 
     spec = tmp_path / "spec.yaml"
