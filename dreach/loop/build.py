@@ -16,7 +16,7 @@ from ..arms.sim.arm import Arm
 from ..exceptions import DatasetError, SpecError, WeightsError
 from ..files.io import read_npz, write_npz_atomic
 from ..snn.batch import RunNetworks
-from ..snn.network import check_checkpoint
+from ..snn.network import check_checkpoint, check_weight_values
 from ..spec import ExperimentSpec
 
 
@@ -88,15 +88,10 @@ def check_state(state: dict, path: Path, networks) -> None:
     if seeds != want:
         raise WeightsError(f"{path}: trained with seeds {seeds}, but runs.seeds is {want}; "
                            "give the same seeds")
-    for key, value in state.items():
-        arr = np.asarray(value)
-        if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
-            raise WeightsError(f"{path}: array {key} holds NaN or inf; allowed: finite values")
-    w = np.asarray(state.get("w", np.zeros(0)))
-    syn = networks.net.synapse
-    if w.dtype.kind != "f" or (w.size and (w.min() < syn.w_min or w.max() > syn.w_max)):
-        raise WeightsError(f"{path}: array w must be float weights in [w_min, w_max] = "
-                           f"[{syn.w_min}, {syn.w_max}]")
+    try:
+        check_weight_values(state, networks.net)
+    except WeightsError as exc:
+        raise WeightsError(f"{path}: {str(exc).removeprefix('checkpoint: ')}") from None
 
 
 def fresh_with_weights(spec: ExperimentSpec, seeds: list[int], networks):

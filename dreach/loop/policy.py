@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..exceptions import DreachError, WeightsError
-from ..files.io import read_npz
+from ..files.io import MAX_JSON_DEPTH, json_depth, read_npz
 from ..snn.batch import RunNetworks, split_state
 from ..snn.network import LOOP_RULE_FIELDS
 from ..spec import NetworkSpec
@@ -34,7 +34,13 @@ class Weights:
 
     def __init__(self, state: dict[str, np.ndarray], source: str = "weights") -> None:
         try:
-            fields = json.loads(str(np.asarray(state["spec"])))
+            text = str(np.asarray(state["spec"]))
+            if json_depth(text) > MAX_JSON_DEPTH:
+                raise WeightsError(f"{source}: spec: JSON nested deeper than {MAX_JSON_DEPTH} levels; "
+                                   "not a weights file dreach wrote")
+            fields = json.loads(text)
+            if not isinstance(fields, dict):
+                raise TypeError
             n_runs, n_joints = (int(x) for x in np.asarray(state["shape"]).reshape(-1))
             seeds = [int(x) for x in np.asarray(state["seeds"]).reshape(-1)]
         except (KeyError, ValueError, TypeError):
@@ -76,13 +82,14 @@ class SNNPolicy:
     """
 
     def __init__(self, network: NetworkSpec, n_joints: int, *, seed: int = 0,
-                 weights: dict[str, np.ndarray] | None = None, learning: bool = False) -> None:
+                 weights: dict[str, np.ndarray] | None = None, learning: bool = False,
+                 source: str = "weights") -> None:
         if int(n_joints) < 1:
             raise DreachError(f"n_joints: {n_joints}; allowed: 1 or more")
         self.network, self.n_joints, self._learning = network, int(n_joints), bool(learning)
         self.period_ms = network.step_ms
         self._seed = int(seed)
-        self._build(weights)
+        self._build(weights, source)
 
     @classmethod
     def from_weights(cls, path: str | Path | Weights | dict, *, run: int = 0, seed: int | None = None,
@@ -93,7 +100,7 @@ class SNNPolicy:
             Weights(path) if isinstance(path, dict) else load_weights(path))
         weights = w.run(run)  # checks the run index
         return cls(w.network, w.n_joints, seed=w.seeds[run] if seed is None else seed,
-                   weights=weights, learning=learning)
+                   weights=weights, learning=learning, source=w.source)
 
     @classmethod
     def from_spec(cls, spec, *, seed: int = 0, learning: bool = True) -> SNNPolicy:
@@ -101,10 +108,10 @@ class SNNPolicy:
         joints), learning on by default."""
         return cls(spec.network, spec.robot.dof, seed=seed, learning=learning)
 
-    def _build(self, weights: dict | None) -> None:
+    def _build(self, weights: dict | None, source: str = "weights") -> None:
         self.networks = RunNetworks(self.network, 1, self.n_joints, [self._seed])
         if weights is not None:
-            load_weight_arrays(self.networks, weights, "weights")
+            load_weight_arrays(self.networks, weights, source)
 
     def reset(self, seed: int | None = None) -> None:
         """Fresh networks (cycle 0, no traces, nothing in flight) holding the current weights;

@@ -26,7 +26,7 @@ import numba
 import numpy as np
 
 from ..exceptions import DreachError, SpecError, WeightsError
-from ..files.io import atomic_open
+from ..files.io import MAX_JSON_DEPTH, atomic_open, json_depth
 from ..spec import NetworkSpec, NeuronSpec
 from . import kernels as K
 from . import rng  # (importing kernels configures numba: flags, threading layer, cache)
@@ -181,9 +181,11 @@ def spec_fingerprint(net: NetworkSpec) -> str:
 def _network_fields(fingerprint: str) -> dict | None:
     """A stored fingerprint's fields without LOOP_RULE_FIELDS (checkpoints written before they
     were left out still hold some of them); None if it is no JSON object."""
+    if json_depth(fingerprint) > MAX_JSON_DEPTH:
+        return None  # not a fingerprint dreach wrote (and json.loads would recurse too deep)
     try:
         d = json.loads(fingerprint)
-    except ValueError:
+    except (ValueError, RecursionError):
         return None
     if not isinstance(d, dict):
         return None
@@ -204,6 +206,22 @@ def check_checkpoint(d, arrays, n_batch: int, n_joints: int, net: NetworkSpec) -
                            f"{(n_batch, n_joints)}")
     if _network_fields(str(np.asarray(d["spec"]))) != json.loads(spec_fingerprint(net)):
         raise WeightsError("checkpoint: its network spec differs from this network's spec")
+    check_weight_values(d, net)
+
+
+def check_weight_values(d, net: NetworkSpec) -> None:
+    """WeightsError unless every float array of checkpoint ``d`` is finite and its weights ``w``
+    lie in the spec's [w_min, w_max]: the one check of weights wherever they come in (a file, a
+    result's arrays in memory, a policy's)."""
+    for key, value in d.items():
+        arr = np.asarray(value)
+        if arr.dtype.kind in "fc" and not np.all(np.isfinite(arr)):
+            raise WeightsError(f"checkpoint: array {key} holds NaN or inf; allowed: finite values")
+    w = np.asarray(d.get("w", np.zeros(0)))
+    syn = net.synapse
+    if w.dtype.kind != "f" or (w.size and (w.min() < syn.w_min or w.max() > syn.w_max)):
+        raise WeightsError(f"checkpoint: array w must be float weights in [w_min, w_max] = "
+                           f"[{syn.w_min}, {syn.w_max}]")
 
 
 def checkpoint_version(d, required: bool = True) -> int | None:
