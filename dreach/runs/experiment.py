@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from ..exceptions import DreachError, OutputError, SpecError
-from ..files.io import package_versions, sha256_file, write_text_atomic
+from ..files.io import excerpt, package_versions, sha256_file, write_text_atomic
 from ..files.outdir import OutputDir
 from ..files.signals import StopFlag
 from ..loop import (
@@ -505,11 +505,17 @@ def _write_outputs(out: OutputDir, spec: ExperimentSpec, journal: Journal, n_sta
         for name in ("reached.png", "fig9_joint0.png"):
             out.path(name)
         steps = pd.read_csv(out.root / "steps.csv") if spec.output.steps_csv else pd.DataFrame()
-        plot_run(out.root, targets, steps, spec)
-        if spec.perturbed:
-            from .plots import plot_adaptation
+        try:
+            plot_run(out.root, targets, steps, spec)
+            if spec.perturbed:
+                from .plots import plot_adaptation
 
-            plot_adaptation(targets, out.path("adaptation.png"), [p.name for p in train_phases(spec)])
+                plot_adaptation(targets, out.path("adaptation.png"), [p.name for p in train_phases(spec)])
+        except OutputError:
+            raise  # a file of the dir's own at stake: the run stops
+        except Exception as exc:  # noqa: BLE001 - a plot never fails the run's data (written above)
+            info = {**info, "plots": f"not drawn ({type(exc).__name__}: "
+                                     f"{excerpt((str(exc).splitlines() or [''])[0], 120)})"}
     out.update(status="complete", **info)
     drop_journal(out)
 

@@ -29,10 +29,10 @@ def plot_run(out_dir: Path, targets: pd.DataFrame, steps: pd.DataFrame, spec) ->
     summary = targets.groupby(["controller", "phase"], sort=False)["reached"].mean() * 100
     labels = [f"{c}\n{p}" for c, p in summary.index]
     ax.bar(range(len(summary)), summary.to_numpy(), color="tab:blue")
-    ax.set_xticks(range(len(summary)), labels, fontsize=8)
+    ax.set_xticks(range(len(summary)), labels, fontsize=8, parse_math=False)  # user text: literal
     ax.set_ylabel("targets reached (%)")
     ax.set_ylim(0, 105)
-    ax.set_title(f"{spec.name}: reached share per phase")
+    ax.set_title(f"{spec.name}: reached share per phase", parse_math=False)  # a $ stays a $
     path = Path(out_dir) / "reached.png"
     _save(fig, path)
     written.append(path)
@@ -102,7 +102,7 @@ def _phase_labels(fig, ax, labels: list[tuple[int, int, str]]) -> list[tuple[flo
         row = 0
         while True:
             label = ax.text((a + b) / 2, 1.02 + 0.11 * row, text, transform=ax.get_xaxis_transform(),
-                            ha="center", va="bottom", fontsize=8)
+                            ha="center", va="bottom", fontsize=8, parse_math=False)
             box = label.get_window_extent(renderer)
             if all(r != row or box.x0 > x1 + 2 or box.x1 < x0 - 2 for r, x0, x1 in placed):
                 break
@@ -172,7 +172,8 @@ def plot_adaptation(targets: pd.DataFrame, path: Path, phases: list[str], window
         if kind != "none":
             for ax in axes:
                 ax.axvspan(start + 0.5, end + 0.5, color="tab:orange", alpha=0.15, lw=0)
-            axes[0].text((start + end) / 2 + 0.5, 103, phase, ha="center", va="bottom", fontsize=7)
+            axes[0].text((start + end) / 2 + 0.5, 103, phase, ha="center", va="bottom", fontsize=7,
+                         parse_math=False)  # a phase name is user text
         start = end
     axes[0].set_ylabel(f"reached, last {window} targets (%)")
     axes[0].set_ylim(-3, 112)
