@@ -37,6 +37,7 @@ from ..files.io import (
     package_versions,
     parse_json,
     read_input,
+    read_upto,
     write_json_atomic,
     write_text_atomic,
 )
@@ -373,8 +374,8 @@ def _agent_members(raw: bytes, name: str, kind: str) -> dict[str, bytes]:
         out = {}
         for member, limit in ((AGENT_JSON, MAX_AGENT_JSON_BYTES), (POLICY_PTH, MAX_AGENT_BYTES)):
             try:
-                with zf.open(member) as fh:
-                    data = fh.read(limit + 1)
+                with zf.open(member) as fh:  # the stated size only sizes the first read
+                    data = read_upto(fh, limit + 1, zf.getinfo(member).file_size + 1)
             except Exception as exc:  # noqa: BLE001 - a damaged member (bad CRC, method, ...)
                 raise WeightsError(f"{name}: {member}: unreadable ({excerpt(str(exc) or type(exc).__name__, 80)}); "
                                    f"{give}") from None

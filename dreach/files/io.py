@@ -269,6 +269,21 @@ def check_regular(path: str | os.PathLike[str], what: str, limit: int,
     return st
 
 
+def read_upto(handle, limit: int, first: int) -> bytes:
+    """At most ``limit`` bytes of ``handle``, asking for ``first`` (the size the file says) and
+    then 1 MiB at a time: ``read(limit)`` would allocate the whole limit up front (2 GiB for a
+    100-byte dataset)."""
+    chunks, total, want = [], 0, max(1, min(first, limit))
+    while total < limit:
+        block = handle.read(min(want, limit - total))
+        if not block:
+            break
+        chunks.append(block)
+        total += len(block)
+        want = 1 << 20
+    return b"".join(chunks)
+
+
 def read_input(path: str | os.PathLike[str], what: str, limit: int,
                error: type[Exception] = OutputError, note: bool = True) -> bytes:
     """The bytes of the regular file ``path``, at most ``limit`` of them (see
@@ -284,7 +299,7 @@ def read_input(path: str | os.PathLike[str], what: str, limit: int,
         if not stat.S_ISREG(st.st_mode):
             raise error(f"{p}: is {_kind(st.st_mode)}, expected a {what} file (a regular file)")
         with os.fdopen(os.dup(fd), "rb") as handle:
-            raw = handle.read(limit + 1)
+            raw = read_upto(handle, limit + 1, st.st_size + 1)
     except OSError as exc:
         raise error(f"{p}: cannot read {what} ({exc.strerror or exc})") from None
     finally:

@@ -24,6 +24,7 @@ from .io import (
     glob_escape,
     own_file,
     read_json,
+    read_upto,
     remove_stale_temporaries,
     sha256_file,
     unclaim_root,
@@ -453,7 +454,7 @@ class OutputDir:
         fd = self._open_own(name, os.O_RDONLY)
         try:
             with os.fdopen(os.dup(fd), "rb") as fh:
-                data = fh.read(limit + 1)
+                data = read_upto(fh, limit + 1, os.fstat(fd).st_size + 1)
         finally:
             os.close(fd)
         sha = hashlib.sha256(data).hexdigest()

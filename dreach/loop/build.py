@@ -16,7 +16,7 @@ from ..arms.sim.arm import Arm
 from ..exceptions import DatasetError, SpecError, WeightsError
 from ..files.io import read_npz, write_npz_atomic
 from ..snn.batch import RunNetworks
-from ..snn.network import check_checkpoint, check_weight_values
+from ..snn.network import check_checkpoint, check_network_memory, check_weight_values
 from ..spec import ExperimentSpec
 
 
@@ -70,6 +70,8 @@ def make_arms(spec: ExperimentSpec, n_runs: int) -> list:
 def make_networks(spec: ExperimentSpec, seeds: list[int]):
     """The per-joint networks of every run: the numba engine (each run stepped on its own cycle),
     or one batched NEST one."""
+    if spec.network.backend == "numba":  # the memory the spec implies, before anything is built
+        check_network_memory(spec.network, len(seeds), spec.robot.dof)
     if spec.network.backend == "nest":
         # deferred: the NEST backend (nest is optional) and its kernels (~20 ms) load only for backend: nest
         from ..snn.nest_backend import NestJointNetworks

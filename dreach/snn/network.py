@@ -243,6 +243,39 @@ def checkpoint_version(d, required: bool = True) -> int | None:
     return v
 
 
+MAX_NETWORK_BYTES = 8 << 30  # a third of the 24 GiB a 2-core machine of this project has
+
+
+def network_bytes(net: NetworkSpec, n_batch: int, n_joints: int) -> int:
+    """Bytes the numba engine holds for ``n_batch`` runs of ``n_joints`` joints at its peak while
+    building. The per-synapse float64 arrays dominate: weights and eligibility traces of every
+    network and padding lane, the initial weights drawn, and two transient copies; measured with
+    tracemalloc within 10 % (1 to 30 networks, 200 to 1000 neurons a population)."""
+    pops = net.populations
+    n_pre, n_post = 2 * pops.sensory, 2 * pops.action
+    n_iaf = n_pre + n_post + 2 * pops.reward
+    G = int(n_batch) * int(n_joints)
+    blocks, lanes = lane_layout(G, n_iaf)
+    gp = blocks * lanes
+    d = int(round(net.synapse.delay_ms / net.resolution_ms))
+    per_net = (G + 2 * gp + 2) * n_pre * n_post + gp * (d + 1) * n_post + gp * n_pre
+    rows = blocks * (4 + 2 * d + 2) * row_length(n_iaf, lanes)
+    return 8 * (per_net + rows)
+
+
+def check_network_memory(net: NetworkSpec, n_batch: int, n_joints: int) -> None:
+    """SpecError, with the figure, when the networks of ``n_batch`` runs x ``n_joints`` joints
+    would need more than :data:`MAX_NETWORK_BYTES` (checked before anything is allocated)."""
+    need = network_bytes(net, n_batch, n_joints)
+    if need > MAX_NETWORK_BYTES:
+        pops = net.populations
+        raise SpecError(f"network.populations: sensory {pops.sensory}, action {pops.action} for "
+                        f"{n_batch} run{'s' if n_batch != 1 else ''} x {n_joints} joint"
+                        f"{'s' if n_joints != 1 else ''} need {need / 2**30:.2f} GiB (2 x sensory x "
+                        f"2 x action synapses per joint, 8 bytes each, several arrays); allowed: at "
+                        f"most {MAX_NETWORK_BYTES / 2**30:.0f} GiB: fewer neurons, joints or runs")
+
+
 class JointNetworks:
     """Every joint's network of every batch member (run), advanced together one cycle per step()."""
 
@@ -253,6 +286,7 @@ class JointNetworks:
         if len(seeds) != n_batch:
             raise DreachError(f"JointNetworks: seeds: need one seed per batch member ({n_batch}), "
                               f"got {len(seeds)}")
+        check_network_memory(net, n_batch, n_joints)
         self.net = net
         self.n_batch, self.n_joints = int(n_batch), int(n_joints)
         self.seeds = rng.seeds_array(seeds)

@@ -301,3 +301,21 @@ def test_weights_reached_through_a_hard_link_are_never_overwritten(tmp_path, cap
                    "--no-progress", "--overwrite", match="is an input")
     assert "weights.npz" in line and link.read_bytes() == before
     assert (train / "weights.npz").read_bytes() == before
+
+
+def test_a_small_input_costs_its_size_not_the_limit(tmp_path):
+    """read_input asks for the size the file has: reading a 100-byte dataset under its 2 GiB
+    limit once allocated the whole limit (read(limit + 1))."""
+    import tracemalloc
+
+    from dreach.files.io import read_input
+
+    path = tmp_path / "small.csv"
+    path.write_bytes(b"x" * 100)
+    tracemalloc.start()
+    try:
+        assert read_input(path, "dataset CSV", 2 << 30) == b"x" * 100
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 1 << 20, peak
