@@ -318,4 +318,4 @@ def test_a_small_input_costs_its_size_not_the_limit(tmp_path):
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    assert peak < 1 << 20, peak
+    assert peak < 4 << 20, peak  # the file, and one 1 MiB read that finds its end
