@@ -117,10 +117,47 @@ def resolved_hyper(spec: ExperimentSpec) -> tuple[int, dict]:
             raise SpecError(f"controller.hyper.{key}: {value!r}; allowed: {what} (default {want!r})")
         hyper[key] = value
     n_envs = ctl.n_envs if ctl.n_envs is not None else base["n_envs"]
+    _check_buffer_memory(ctl.kind, hyper, n_envs, spec.robot.dof)
     if ctl.kind == "ppo" and (hyper["n_steps"] * n_envs) % hyper["batch_size"]:
         raise SpecError(f"controller.hyper.batch_size: {hyper['batch_size']} does not divide n_steps x "
                         f"n_envs = {hyper['n_steps'] * n_envs}; allowed: a divisor of it")
     return n_envs, hyper
+
+
+MAX_BUFFER_BYTES = 8 << 30  # a third of the 24 GiB a 2-core machine of this project has
+MAX_LAYERS = 16
+
+
+def buffer_bytes(kind: str, hyper: dict, n_envs: int, dof: int) -> int:
+    """Bytes of the agent's replay buffer (SAC, TD3: ``buffer_size`` transitions of observation
+    and next observation in float64, action, reward, done and timeout in float32) or rollout buffer
+    (PPO: ``n_steps`` x ``n_envs`` steps of observation and action in float64, six float32 per
+    step); as stable-baselines3 allocates them (measured: 48 and 228 bytes a transition at 1 and 6
+    DoF)."""
+    obs = 2 * dof
+    if kind == "ppo":
+        return int(hyper["n_steps"]) * int(n_envs) * (8 * (obs + dof) + 24)
+    return int(hyper["buffer_size"]) * (16 * obs + 4 * dof + 12)
+
+
+def _check_buffer_memory(kind: str, hyper: dict, n_envs: int, dof: int) -> None:
+    """SpecError, with the figure, before an agent's buffer over :data:`MAX_BUFFER_BYTES` (or a
+    network deeper than :data:`MAX_LAYERS`) is allocated."""
+    if len(hyper["net_arch"]) > MAX_LAYERS:
+        raise SpecError(f"controller.hyper.net_arch: {len(hyper['net_arch'])} layers; allowed: 1-"
+                        f"{MAX_LAYERS} layer widths")
+    need = buffer_bytes(kind, hyper, n_envs, dof)
+    if need > MAX_BUFFER_BYTES:
+        key = "n_steps" if kind == "ppo" else "buffer_size"
+        per = need // (int(hyper[key]) * (n_envs if kind == "ppo" else 1))
+        most = MAX_BUFFER_BYTES // (per * (n_envs if kind == "ppo" else 1))
+        raise SpecError(f"controller.hyper.{key}: {hyper[key]} needs a {need / 2**30:.1f} GiB "
+                        f"{'rollout' if kind == 'ppo' else 'replay'} buffer ({per} bytes a "
+                        f"{'step' if kind == 'ppo' else 'transition'} at {dof} DoF); allowed: at most "
+                        f"{MAX_BUFFER_BYTES / 2**30:.0f} GiB, a {key} up to {most}")
+    if kind != "ppo" and hyper["batch_size"] > hyper["buffer_size"]:
+        raise SpecError(f"controller.hyper.batch_size: {hyper['batch_size']} is larger than "
+                        f"buffer_size {hyper['buffer_size']}; allowed: up to buffer_size")
 
 
 def deterministic_torch(torch) -> None:

@@ -464,9 +464,10 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
     spec, comp = load_comparison(path)
     if comp.agents:
         require_sb3()
-    for plan in comp.agents:  # every hyper-parameter checked before anything runs
-        resolved_hyper(_with(spec, controller={"kind": plan.kind, "n_envs": plan.n_envs,
-                                               "hyper": plan.hyper}))
+    for plan in comp.agents:  # every hyper-parameter checked before anything runs, at every DoF
+        for dof in comp.dof:
+            resolved_hyper(_with(spec, robot={"dof": int(dof)}, controller={
+                "kind": plan.kind, "n_envs": plan.n_envs, "hyper": plan.hyper}))
     sha = hashlib.sha256((resolved_yaml(spec) + comp.sha_json()).encode()).hexdigest()
     out = OutputDir.claim(out_dir, "rl-compare", sha, resume=resume, overwrite=overwrite,
                           planned=("targets.csv", "comparison.csv", "comparison.png", "spec.resolved.yaml",

@@ -1,0 +1,57 @@
+"""An agent's hyper-parameters are bounded by the memory they imply: the replay or rollout buffer
+(as stable-baselines3 allocates it, measured) and the network's depth, refused in one line with the
+figure before anything is allocated."""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import pytest
+from tiny import tiny_spec
+
+import dreach as dr
+from dreach.agents.rl import MAX_BUFFER_BYTES, buffer_bytes, resolved_hyper
+from dreach.exceptions import SpecError
+
+
+def spec(kind="sac", dof=1, **hyper):
+    return dr.load_spec(tiny_spec(seeds=[0], robot={"kind": "ur5", "dof": dof},
+                                  controller={"kind": kind, "n_envs": 1, "hyper": hyper}))
+
+
+def test_a_buffer_size_of_1e12_is_refused_with_the_figure_before_allocating():
+    tracemalloc.start()
+    try:
+        with pytest.raises(SpecError, match=r"^controller.hyper.buffer_size: 1000000000000 needs a 44703.5 GiB "
+                           r"replay buffer \(48 bytes a transition at 1 DoF\); allowed: at most 8 GiB, a "
+                           r"buffer_size up to 178956970$"):
+            dr.train(spec(buffer_size=10**12))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 64 << 20
+    most = MAX_BUFFER_BYTES // 228
+    resolved_hyper(spec(dof=6, buffer_size=most))
+    with pytest.raises(SpecError, match=rf"a buffer_size up to {most}$"):
+        resolved_hyper(spec(dof=6, buffer_size=most + 1))
+    with pytest.raises(SpecError, match=r"^controller.hyper.n_steps: 1000000000 needs a .* rollout buffer"):
+        resolved_hyper(spec("ppo", n_steps=10**9, batch_size=10**9))
+    with pytest.raises(SpecError, match=r"^controller.hyper.net_arch: 17 layers; allowed: 1-16"):
+        resolved_hyper(spec(net_arch=[4] * 17))
+    with pytest.raises(SpecError, match=r"^controller.hyper.batch_size: 1000000000 is larger than buffer_size"):
+        resolved_hyper(spec(batch_size=10**9))
+
+
+@pytest.mark.parametrize(("kind", "hyper", "dof"), [("sac", {"buffer_size": 5000}, 1),
+                                                    ("td3", {"buffer_size": 5000}, 6),
+                                                    ("ppo", {"n_steps": 512, "batch_size": 64}, 6)])
+def test_the_estimate_is_what_stable_baselines3_allocates(kind, hyper, dof):
+    pytest.importorskip("stable_baselines3")
+    from dreach.agents.rl import _spaces_env, make_model
+
+    s = spec(kind, dof, **hyper)
+    model = make_model(s, _spaces_env(s))
+    buf = getattr(model, "replay_buffer", None) or model.rollout_buffer
+    got = sum(v.nbytes for v in vars(buf).values() if hasattr(v, "nbytes"))
+    _, resolved = resolved_hyper(s)
+    assert buffer_bytes(kind, resolved, 1, dof) == got
