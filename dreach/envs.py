@@ -35,7 +35,8 @@ from .api import load_spec
 from .arms.describe import describe
 from .arms.ik.targets import TargetSet
 from .arms.sim.scene import Camera, Scene
-from .exceptions import DreachError
+from .exceptions import DreachError, EnvError
+from .files.io import excerpt
 from .geometry import matrix_to_quat_xyzw
 from .loop import ActionController, Phase, ReachLoop
 from .loop.build import load_targets, make_arms
@@ -55,6 +56,47 @@ def split_observation(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _spec_of(spec) -> ExperimentSpec:
     return spec if isinstance(spec, ExperimentSpec) else load_spec(spec)
+
+
+MAX_NUM_ENVS = 4096  # arms in one vector env (what `dreach bench-env --n` allows)
+
+
+def real_action(action) -> np.ndarray:
+    """``action`` as a float64 array, or EnvError if it is not real numbers (a string, a dict, a
+    complex or boolean array, anything numpy cannot make numbers of): the imaginary part of a
+    complex action was once dropped silently."""
+    if isinstance(action, (str, bytes, dict)):
+        raise EnvError(f"action: a {type(action).__name__}; allowed: real numbers in [-1, 1] per joint")
+    try:
+        a = np.asarray(action)
+    except (TypeError, ValueError) as exc:
+        why = (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise EnvError(f"action: not an array of numbers ({excerpt(why, 80)}); allowed: real "
+                       "numbers in [-1, 1] per joint") from None
+    if a.dtype.kind not in "iuf":
+        raise EnvError(f"action: {a.dtype} values; allowed: real numbers in [-1, 1] per joint")
+    return a.astype(np.float64)
+
+
+def check_options(options, n_targets: int) -> dict:
+    """The reset options as documented (``target_index``: an integer row of the split or None,
+    ``keep_pose``: a bool), or EnvError naming the key: ``keep_pose: "no"`` once kept the pose."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise EnvError(f"options: a {type(options).__name__}; allowed: a dict with target_index, keep_pose")
+    unknown = set(options) - {"target_index", "keep_pose"}
+    if unknown:
+        raise EnvError(f"options: unknown key(s) {sorted(map(str, unknown))}; allowed: target_index, "
+                       "keep_pose")
+    ix = options.get("target_index")
+    if ix is not None and (isinstance(ix, (bool, np.bool_)) or not isinstance(ix, (int, np.integer))
+                           or not 0 <= ix < n_targets):
+        raise EnvError(f"options.target_index: {excerpt(ix)}; allowed: an integer in 0-{n_targets - 1}")
+    keep = options.get("keep_pose", False)
+    if not isinstance(keep, (bool, np.bool_)):
+        raise EnvError(f"options.keep_pose: {excerpt(keep)}; allowed: true or false (a bool)")
+    return {"target_index": None if ix is None else int(ix), "keep_pose": bool(keep)}
 
 
 class _ReachCore:
@@ -98,14 +140,14 @@ class _ReachCore:
         self.loop.state.restart_run(b, self.arms, self.targets, target_ix, keep_pose)
 
     def deltas(self, action) -> np.ndarray:
-        a = np.asarray(action, dtype=np.float64)
+        a = real_action(action)
         want = (self.n, self.dof)
         if a.shape != want and not (self.n == 1 and a.shape == (self.dof,)):
-            raise DreachError(f"action: shape {a.shape}; allowed: {want[1:] if self.n == 1 else want}")
+            raise EnvError(f"action: shape {a.shape}; allowed: {want[1:] if self.n == 1 else want}")
         if not np.all(np.isfinite(a)):
-            raise DreachError("action: holds NaN or inf; allowed: finite numbers in [-1, 1]")
+            raise EnvError("action: holds NaN or inf; allowed: finite numbers in [-1, 1]")
         if np.any(np.abs(a) > 1.0 + 1e-9):
-            raise DreachError("action: outside the action space; allowed: [-1, 1] per joint (a "
+            raise EnvError("action: outside the action space; allowed: [-1, 1] per joint (a "
                               "share of the speed limit per cycle)")
         return np.clip(a.reshape(want), -1.0, 1.0) * self.max_step_deg
 
@@ -223,18 +265,12 @@ class ReachEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        options = dict(options or {})
-        unknown = set(options) - {"target_index", "keep_pose"}
-        if unknown:
-            raise DreachError(f"options: unknown key(s) {sorted(unknown)}; allowed: target_index, "
-                              "keep_pose")
         n = len(self.core.targets)
-        ix = options.get("target_index")
+        opts = check_options(options, n)
+        ix = opts.get("target_index")
         if ix is None:
             ix = int(self.np_random.integers(n))
-        elif isinstance(ix, bool) or not isinstance(ix, (int, np.integer)) or not 0 <= ix < n:
-            raise DreachError(f"options.target_index: {ix!r}; allowed: an integer in 0-{n - 1}")
-        self.core.start(0, int(ix), bool(options.get("keep_pose", False)))
+        self.core.start(0, int(ix), opts.get("keep_pose", False))
         self._needs_reset = False
         return self.core.obs()[0], self.core.info(0)
 
@@ -275,8 +311,10 @@ class ReachVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int, spec=None, *, robot: str | None = None,
                  dof: int | None = None, split: str = "train", reward: str = "towards") -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise DreachError(f"num_envs: {num_envs!r}; allowed: an integer >= 1")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
+                or not 1 <= num_envs <= MAX_NUM_ENVS:
+            raise EnvError(f"num_envs: {excerpt(num_envs)}; allowed: an integer in 1-{MAX_NUM_ENVS}")
+        num_envs = int(num_envs)
         self.core = _ReachCore(spec, num_envs, split, reward, robot, dof, None)
         self.num_envs = num_envs
         self.single_observation_space = self.core.observation_space
@@ -297,7 +335,7 @@ class ReachVectorEnv(VectorEnv):
         return self.core.obs(), {}
 
     def step(self, actions):
-        actions = np.array(actions, dtype=np.float64)
+        actions = real_action(actions).copy()
         ended = np.flatnonzero(self._ended)
         for b in ended:  # next-step autoreset
             self.core.start(int(b), int(self._rng.integers(len(self.core.targets))), False)

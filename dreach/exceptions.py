@@ -31,3 +31,8 @@ class OutputError(DreachError):
 
 class WeightsError(DreachError):
     """A weights checkpoint that does not match the network it is loaded into."""
+
+
+class EnvError(DreachError, ValueError):
+    """An env action or reset option that is not of its documented type or range (a ValueError
+    too, as Gymnasium code expects of a bad action)."""

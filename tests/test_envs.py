@@ -159,6 +159,42 @@ def test_bad_input_is_one_line_dreach_errors():
     env.close()
 
 
+def test_actions_must_be_real_numbers_and_options_their_documented_types():
+    """A string or dict action was a plain ValueError/TypeError, a complex one silently lost its
+    imaginary part, and keep_pose "no" kept the pose (bool("no"))."""
+    from dreach.exceptions import EnvError
+
+    env = ReachEnv(tiny_spec(seeds=[0]))
+    env.reset(seed=0)
+    for action, pattern in (("0.5", r"^action: a str; allowed: real numbers"),
+                            ({"a": 0.5}, r"^action: a dict; allowed: real numbers"),
+                            (np.array([0.5 + 0.5j]), r"^action: complex128 values; allowed: real numbers"),
+                            ([0.5 + 0j], r"^action: complex128 values"),
+                            (np.array([True]), r"^action: bool values"),
+                            ([object()], r"^action: object values"),
+                            ([[0.1], [0.2, 0.3]], r"^action: not an array of numbers")):
+        with pytest.raises(EnvError, match=pattern) as err:
+            env.step(action)
+        assert "\n" not in str(err.value) and isinstance(err.value, ValueError)
+    obs, *_ = env.step([0.25])  # a list of floats is a real action
+    for options, pattern in (({"keep_pose": "no"}, r"^options.keep_pose: 'no'; allowed: true or false"),
+                             ({"keep_pose": 1}, r"^options.keep_pose: 1;"),
+                             ({"target_index": True}, r"^options.target_index: True;"),
+                             ({"target_index": 1.0}, r"^options.target_index: 1.0;"),
+                             ("keep_pose", r"^options: a str; allowed: a dict")):
+        with pytest.raises(EnvError, match=pattern):
+            env.reset(options=options)
+    env.reset(options={"target_index": np.int64(1), "keep_pose": np.bool_(True)})
+    env.close()
+    with pytest.raises(EnvError, match=r"^num_envs: 1000000; allowed: an integer in 1-4096$"):
+        dreach.ReachVectorEnv(10**6, tiny_spec(seeds=[0]))
+    vec = dreach.ReachVectorEnv(2, tiny_spec(seeds=[0]))
+    vec.reset(seed=0)
+    with pytest.raises(EnvError, match=r"^action: complex128 values"):
+        vec.step(np.zeros((2, 1), dtype=complex))
+    vec.close()
+
+
 def test_render_rgb_array_shows_the_arm():
     env = ReachEnv(tiny_spec(seeds=[0]), render_mode="rgb_array")
     env.reset(seed=0)

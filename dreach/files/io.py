@@ -204,6 +204,45 @@ def write_npz_atomic(path: str | os.PathLike[str], arrays: dict) -> None:
 
 
 MAX_NPZ_BYTES = 8 << 30  # a 4096-DoF network's checkpoint is well under 1 GiB
+# What an .npz's arrays may inflate to: the largest checkpoint of a network the engine builds
+# (dreach.snn.network.MAX_NETWORK_BYTES, 4 GiB) is 2/3 of it, 2.7 GiB.
+MAX_NPZ_INFLATED_BYTES = 3 << 30
+
+
+def check_npz_inflated(path: Path, what: str) -> None:
+    """WeightsError, before anything is inflated, when the arrays of the .npz ``path`` would take
+    more than :data:`MAX_NPZ_INFLATED_BYTES` (the sizes its zip directory states, which bound what
+    each member yields), or when an array's header claims more bytes than its member holds (numpy
+    would allocate the claimed array first)."""
+    import zipfile
+
+    import numpy as np
+
+    try:
+        zf = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError):
+        return  # not a zip: np.load says what it is
+    with zf:
+        infos = zf.infolist()
+        total = sum(i.file_size for i in infos)
+        if total > MAX_NPZ_INFLATED_BYTES:
+            raise WeightsError(f"{path}: its arrays inflate to {total} bytes; a dreach {what} holds "
+                               f"at most {MAX_NPZ_INFLATED_BYTES} (refused before inflating)")
+        for info in infos:
+            try:
+                with zf.open(info) as fh:
+                    version = np.lib.format.read_magic(fh)
+                    header = {(1, 0): np.lib.format.read_array_header_1_0,
+                              (2, 0): np.lib.format.read_array_header_2_0}.get(version)
+                    if header is None:
+                        continue
+                    shape, _, dtype = header(fh)
+            except Exception:  # noqa: BLE001 - a damaged member: np.load says how
+                continue
+            claimed = int(np.prod(shape, dtype=object)) * dtype.itemsize
+            if claimed > info.file_size:
+                raise WeightsError(f"{path}: {excerpt(info.filename)} claims a {claimed}-byte array "
+                                   f"in a {info.file_size}-byte member; not a file dreach wrote")
 
 
 def read_npz(path: str | os.PathLike[str], what: str = "checkpoint") -> dict:
@@ -212,6 +251,7 @@ def read_npz(path: str | os.PathLike[str], what: str = "checkpoint") -> dict:
 
     p = Path(path)
     check_regular(p, f"{what} (.npz)", MAX_NPZ_BYTES, WeightsError)
+    check_npz_inflated(p, what)
     try:
         with np.load(p, allow_pickle=False) as npz:
             out = {k: npz[k] for k in npz.files}

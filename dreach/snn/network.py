@@ -243,14 +243,15 @@ def checkpoint_version(d, required: bool = True) -> int | None:
     return v
 
 
-MAX_NETWORK_BYTES = 8 << 30  # a third of the 24 GiB a 2-core machine of this project has
+MAX_NETWORK_BYTES = 4 << 30  # a sixth of the 24 GiB a 2-core machine of this project has
 
 
 def network_bytes(net: NetworkSpec, n_batch: int, n_joints: int) -> int:
     """Bytes the numba engine holds for ``n_batch`` runs of ``n_joints`` joints at its peak while
     building. The per-synapse float64 arrays dominate: weights and eligibility traces of every
     network and padding lane, the initial weights drawn, and two transient copies; measured with
-    tracemalloc within 10 % (1 to 30 networks, 200 to 1000 neurons a population)."""
+    tracemalloc: within 11 % for 6 to 30 networks; for one network an upper bound (its peak is 3
+    to 5 of its synapse arrays)."""
     pops = net.populations
     n_pre, n_post = 2 * pops.sensory, 2 * pops.action
     n_iaf = n_pre + n_post + 2 * pops.reward

@@ -319,3 +319,88 @@ def test_a_small_input_costs_its_size_not_the_limit(tmp_path):
     finally:
         tracemalloc.stop()
     assert peak < 4 << 20, peak  # the file, and one 1 MiB read that finds its end
+
+
+def _zeros_npz(path, n_bytes: int) -> None:
+    """An .npz of one float64 array of zeros, deflated: n_bytes inflate from ~n_bytes / 1000."""
+    import zipfile
+
+    import numpy as np
+
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf, \
+            zf.open("w.npy", "w", force_zip64=True) as fh:
+        np.lib.format.write_array_header_1_0(fh, {"descr": "<f8", "fortran_order": False,
+                                                  "shape": (n_bytes // 8,)})
+        block = bytes(1 << 20)
+        for _ in range(n_bytes // len(block)):
+            fh.write(block)
+
+
+def test_an_npz_that_inflates_past_its_bound_is_refused_before_inflating(tmp_path, monkeypatch):
+    import tracemalloc
+
+    from dreach.exceptions import WeightsError
+    from dreach.files import io as dio
+
+    monkeypatch.setattr(dio, "MAX_NPZ_INFLATED_BYTES", 64 << 20)
+    path = tmp_path / "bomb.npz"
+    _zeros_npz(path, 128 << 20)
+    assert path.stat().st_size < 1 << 20
+    tracemalloc.start()
+    try:
+        with pytest.raises(WeightsError, match=rf"^{path}: its arrays inflate to 134217\d\d\d bytes; a dreach "
+                           r"weights checkpoint holds at most 67108864 \(refused before inflating\)$"):
+            dio.read_npz(path, "weights checkpoint")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 4 << 20, peak
+
+
+def test_an_npy_header_claiming_more_than_its_member_is_refused_before_allocating(tmp_path):
+    import io
+    import tracemalloc
+    import zipfile
+
+    import numpy as np
+
+    from dreach.exceptions import WeightsError
+    from dreach.files.io import read_npz
+
+    head = io.BytesIO()
+    np.lib.format.write_array_header_1_0(head, {"descr": "<f8", "fortran_order": False, "shape": (1 << 29,)})
+    path = tmp_path / "liar.npz"
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr("w.npy", head.getvalue() + bytes(64))
+    tracemalloc.start()
+    try:
+        with pytest.raises(WeightsError, match=r"'w.npy' claims a 4294967296-byte array in a \d+-byte member"):
+            read_npz(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 4 << 20, peak
+
+
+@pytest.mark.slow
+def test_a_small_npz_inflating_to_4_gib_is_refused_before_inflating(tmp_path):
+    """The case as found (there a 4 MB file; here ~18 MB, deflated at level 1 to stay fast): the
+    8 GiB bound was on the file, not on what it inflates to."""
+    import resource
+    import tracemalloc
+
+    from dreach.exceptions import WeightsError
+    from dreach.files.io import read_npz
+
+    path = tmp_path / "bomb.npz"
+    _zeros_npz(path, 4 << 30)
+    assert path.stat().st_size < 32 << 20
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    tracemalloc.start()
+    try:
+        with pytest.raises(WeightsError, match=r"its arrays inflate to 4294967\d\d\d bytes; .* at most 3221225472"):
+            read_npz(path, "weights checkpoint")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 4 << 20 and resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0 < 64 << 10  # KiB
