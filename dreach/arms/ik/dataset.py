@@ -48,6 +48,7 @@ from ...files.io import (
     atomic_open,
     check_inputs,
     ensure_writable_dir,
+    excerpt,
     package_versions,
     read_input,
     read_json,
@@ -479,10 +480,16 @@ def load_dataset(path: str | Path, n_joints: int, robot: RobotSpec | str | None 
         raise DatasetError(f"{side}: damaged JSON sidecar (no sha256)")
     if hashlib.sha256(file_bytes).hexdigest() != want:
         raise DatasetError(f"{path}: sha256 does not match its JSON sidecar {side.name}")
+    named = meta.get("robot") if isinstance(meta, dict) else None
+    given = robot is not None
     if robot is None:  # the robot the sidecar names, else the UR5 (6 joints) or a chain
-        named = meta.get("robot") if isinstance(meta, dict) else None
         robot = named if named in BUILTIN else ("ur5" if n_joints == UR5_DOF else "chain")
     desc = describe(robot_spec_for(robot, n_joints if robot == "chain" else None))
+    if given and named is not None and named != desc.name:
+        # its targets were solved for another arm: its IK angles would not reach them on this one
+        raise DatasetError(f"{side}: robot {excerpt(named)}; this spec's robot is {desc.name!r}: a "
+                           f"dataset's targets are solved for one arm; give a dataset of "
+                           f"{desc.name} (dreach gen-dataset --spec SPEC writes one)")
     lower, upper = desc.lower_deg[:n_joints], desc.upper_deg[:n_joints]
     q = frame[[f"q{i + 1}_deg" for i in range(n_joints)]].to_numpy()
     out = (q < lower - 1e-9) | (q > upper + 1e-9)

@@ -192,3 +192,22 @@ def test_checksum_and_missing_files(small_set, tmp_path) -> None:
     sidecar_path(path).unlink()
     with pytest.raises(DatasetError, match="sidecar"):
         load_dataset(path, 6)
+
+
+def test_a_dataset_solved_for_another_robot_is_refused():
+    """A ur5 dataset (its sidecar says robot: ur5) used for a ur10 spec once ran to exit 0, the IK
+    reaching 100 % with a 257 mm end-effector median: the sidecar's robot must be the spec's."""
+    from tiny import ROOT, tiny_spec
+
+    import dreach as dr
+    from dreach.exceptions import DatasetError
+    from dreach.loop.build import load_targets
+
+    spec = dr.load_spec(tiny_spec(seeds=[5], robot={"kind": "urdf", "name": "ur10", "dof": 1}))
+    side = ROOT / "data/ur5_train.json"
+    with pytest.raises(DatasetError, match=rf"^{side}: robot 'ur5'; this spec's robot is 'ur10': a dataset's "
+                       r"targets are solved for one arm; give a dataset of ur10"):
+        load_targets(spec, "train")
+    with pytest.raises(DatasetError, match=r"robot 'ur5'; this spec's robot is 'ur10'"):
+        dr.run(spec)
+    assert len(load_targets(dr.load_spec(tiny_spec(seeds=[5])), "train")) == 100  # ur5 for ur5
