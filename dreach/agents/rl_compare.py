@@ -40,7 +40,7 @@ import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 import pandas as pd
@@ -56,7 +56,16 @@ from ..loop.build import input_files, load_targets, make_arms
 from ..loop.results import TARGET_COLUMNS, csv_header, write_csv
 from ..runs import experiment
 from ..runs.experiment import MemorySink, Stage, run_stages
-from ..spec import ExperimentSpec, HyperValue, _Model, format_validation_error, parse_yaml, resolved_yaml
+from ..spec import (
+    CHAIN_MAX_DOF,
+    ExperimentSpec,
+    HyperValue,
+    TargetCount,
+    _Model,
+    format_validation_error,
+    parse_yaml,
+    resolved_yaml,
+)
 from .rl import learn, load_agent, require_sb3, resolved_hyper, score_agent
 
 
@@ -80,8 +89,8 @@ class AgentPlan(_Model):
 class ComparisonSpec(_Model):
     """What ``dreach rl-compare`` runs (see the module docstring)."""
 
-    dof: list[int] = Field(..., min_length=1, max_length=64)
-    snn_train_targets: list[int] = Field(default_factory=lambda: [1, 3, 10], max_length=64)
+    dof: list[Annotated[int, Field(ge=1, le=CHAIN_MAX_DOF)]] = Field(..., min_length=1, max_length=64)
+    snn_train_targets: list[TargetCount] = Field(default_factory=lambda: [1, 3, 10], max_length=64)
     agents: list[AgentPlan] = Field(default_factory=list, max_length=16)
     seeds: list[int] = Field(default_factory=lambda: [0], min_length=1, max_length=64,
                              description="the agents' seeds: each agent learns once per seed")
@@ -138,6 +147,12 @@ def load_comparison(path: str | Path) -> tuple[ExperimentSpec, ComparisonSpec]:
     spec = load_spec(data, base_dir=path.parent)
     if spec.robot.kind == "ur5" and max(comp.dof) > 6:
         raise SpecError(f"{path}: comparison.dof: {max(comp.dof)} exceeds the ur5's 6 joints")
+    for i, dof in enumerate(comp.dof):  # each DoF a spec of its own: its errors name this field
+        try:
+            _with(spec, robot={"dof": int(dof)})
+        except SpecError as exc:
+            why = str(exc).split(": ", 1)[1] if str(exc).startswith("<dict>: ") else str(exc)
+            raise SpecError(f"{path}: comparison.dof[{i}]: {dof}: {why}") from None
     return spec, comp
 
 
