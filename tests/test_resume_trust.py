@@ -220,3 +220,26 @@ def test_a_changed_sweep_task_result_is_computed_again_never_read(tmp_path):
     run_sweep(spec, tmp_path / "s", show_progress=False, resume=True)
     assert (tmp_path / "s/targets.csv").read_bytes() == first
     assert json.loads(task.read_text())["rows"]["test"] == rows
+
+
+def test_a_kill_between_the_manifest_and_the_rename_is_completed_on_resume(tmp_path):
+    """The manifest records a file's digest just before its temporary is renamed over it: a kill
+    in between leaves the digest and the temporary, not the file. Resume renames it into place
+    (its bytes are the recorded ones) rather than call the file gone."""
+    from dreach.files.outdir import OutputDir
+
+    out = OutputDir.claim(tmp_path / "o", "run", "0" * 64)
+    out.path("targets.csv")
+    tmp = out.root / ".targets.csv.dreach-abc123.tmp"
+    tmp.write_text("target_id\n1\n")
+    out._will_replace("targets.csv", tmp)  # the manifest has the digest; the rename never came
+    out.release()
+    assert not (out.root / "targets.csv").exists()
+    again = OutputDir.claim(tmp_path / "o", "run", "0" * 64, resume=True)
+    again.release()
+    assert (out.root / "targets.csv").read_text() == "target_id\n1\n" and not tmp.exists()
+    # a temporary with other bytes is not taken for it: the file is gone, resume refuses
+    (out.root / "targets.csv").unlink()
+    tmp.write_text("target_id\n2\n")
+    with pytest.raises(OutputError, match=r"targets.csv: gone: the manifest lists it with 12 bytes"):
+        OutputDir.claim(tmp_path / "o", "run", "0" * 64, resume=True)
