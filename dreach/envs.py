@@ -327,6 +327,9 @@ class ReachVectorEnv(VectorEnv):
         self._rng = np.random.default_rng()
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if options:  # none are documented for the vector env: never silently ignored
+            raise EnvError(f"options: {excerpt(options)}; ReachVectorEnv.reset takes none (each arm "
+                           "draws its targets from the seed)")
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         for b in range(self.num_envs):

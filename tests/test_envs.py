@@ -189,7 +189,9 @@ def test_actions_must_be_real_numbers_and_options_their_documented_types():
     with pytest.raises(EnvError, match=r"^num_envs: 1000000; allowed: an integer in 1-4096$"):
         dreach.ReachVectorEnv(10**6, tiny_spec(seeds=[0]))
     vec = dreach.ReachVectorEnv(2, tiny_spec(seeds=[0]))
-    vec.reset(seed=0)
+    with pytest.raises(EnvError, match=r"^options: \{'keep_pose': True\}; ReachVectorEnv.reset takes none"):
+        vec.reset(options={"keep_pose": True})
+    vec.reset(seed=0, options={})
     with pytest.raises(EnvError, match=r"^action: complex128 values"):
         vec.step(np.zeros((2, 1), dtype=complex))
     vec.close()
