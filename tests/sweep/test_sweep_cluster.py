@@ -379,13 +379,18 @@ def test_real_cluster_same_bytes_nothing_written_by_workers(reference, cluster, 
 def test_real_cluster_driver_sigkill_then_resume_runs_only_the_missing(reference, cluster, tmp_path):
     spec = _spec_dir(tmp_path)
     out = tmp_path / "out"
+    # killed at the first save of a 4th task: exactly 3 tasks are whole (a task's seeds are saved
+    # one after another; the baseline's tasks hold two seeds, so 3 or 4 results are stored)
     prelude = ("import os, signal\nfrom dreach.sweep import store\norig = store.TaskStore.save\n"
-               "calls = [0]\ndef save(*a, **k):\n    orig(*a, **k)\n    calls[0] += 1\n"
-               "    if calls[0] == 3:\n        os.kill(os.getpid(), signal.SIGKILL)\n"
+               "seen = []\ndef save(self, kind, dof, k, seed, rows, info, state):\n"
+               "    if info['task'] not in seen:\n"
+               "        if len(seen) == 3:\n            os.kill(os.getpid(), signal.SIGKILL)\n"
+               "        seen.append(info['task'])\n"
+               "    orig(self, kind, dof, k, seed, rows, info, state)\n"
                "store.TaskStore.save = save\n")
     killed = _driver(spec, out, prelude=prelude, executor="dask", dask_address=cluster.address)
     assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
-    assert _stored(out) == 3
+    assert _stored(out) in (3, 4)
     resumed = _driver(spec, out, "--resume", executor="dask", dask_address=cluster.address)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert "resuming: 3 of 6 tasks already done" in resumed.stderr
