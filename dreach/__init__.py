@@ -33,8 +33,8 @@ from .exceptions import (
 __version__ = "0.1.0"
 
 _LAZY = {
-    "load_spec": "api", "train": "api", "evaluate": "api", "run": "api", "robots": "api",
-    "robot": "api", "solve_position": "arms.ik", "solve_ik": "arms.ik", "fk_world": "arms.ik",
+    "load_spec": "spec", "train": "api", "evaluate": "api", "run": "api", "robots": "urdf.describe",
+    "robot": "urdf.describe", "solve_position": "arms.ik", "solve_ik": "arms.ik", "fk_world": "arms.ik",
     "ExperimentSpec": "spec", "load_weights": "loop.policy", "SNNPolicy": "loop.policy",
     "Weights": "loop.policy", "ReachLoop": "loop", "closed_loop": "loop",
     "TargetSet": "arms.ik.targets", "ReachEnv": "envs", "ReachVectorEnv": "envs",
@@ -50,14 +50,15 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from .api import evaluate, load_spec, robot, robots, run, train
+    from .api import evaluate, run, train
     from .arms.ik import fk_world, solve_ik, solve_position
     from .arms.ik.targets import TargetSet
     from .envs import ReachEnv, ReachVectorEnv
     from .loop import ReachLoop, closed_loop
     from .loop.policy import SNNPolicy, Weights, load_weights
     from .runs.experiment import ExperimentResult
-    from .spec import ExperimentSpec
+    from .spec import ExperimentSpec, load_spec
+    from .urdf.describe import robot, robots
 
 
 def __getattr__(name: str):

@@ -44,7 +44,7 @@ def robots(json_out: bool = typer.Option(False, "--json", help="print one JSON o
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     import json
 
-    from .arms.describe import robots_table
+    from .urdf.describe import robots_table
 
     rows = robots_table()
     for row in rows:
@@ -101,7 +101,7 @@ def gen_dataset(
 def _check_robot_option(command: str, robot: str, chain: bool) -> None:
     """--robot names ur5, a built-in robot, or (where the command takes one) the chain."""
     # deferred: robots loads numpy and numba; only commands given --robot need it
-    from .arms.describe import BUILTIN
+    from .urdf.describe import BUILTIN
 
     allowed = list(BUILTIN) + (["chain"] if chain else [])
     if robot not in allowed:
@@ -285,10 +285,10 @@ def train(
 ) -> None:
     """Learn on the spec's training targets with its schedule; write the weights checkpoint."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
-    from .runs import experiment
+    from .api import command
 
     spec_obj, opts = _start("train", spec, out, resume, overwrite, make_datasets)
-    _finish(experiment.train(spec_obj, _out_dir(spec_obj, out), show_progress=progress, **opts))
+    _finish(command(spec_obj, "train", _out_dir(spec_obj, out), show_progress=progress, **opts))
 
 
 @app.command()
@@ -305,13 +305,13 @@ def evaluate(
 ) -> None:
     """Score the test targets from a checkpoint (learning frozen or online), with the IK baseline."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
-    from .runs import experiment
+    from .api import command
 
     if learning not in (None, "frozen", "online"):
         raise DreachError(f"evaluate: --learning: got {learning!r}; allowed: frozen, online")
     spec_obj, opts = _start("evaluate", spec, out, resume, overwrite, make_datasets, weights)
-    _finish(experiment.evaluate(spec_obj, weights, _out_dir(spec_obj, out), learning=learning,
-                                show_progress=progress, **opts))
+    _finish(command(spec_obj, "evaluate", _out_dir(spec_obj, out), weights=weights, learning=learning,
+                    show_progress=progress, **opts))
 
 
 @app.command()
@@ -327,13 +327,14 @@ def run(
 ) -> None:
     """The whole spec: every run seed, train then evaluate, plots and a summary table."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
-    from .runs import experiment
+    from .api import command
 
     spec_obj, opts = _start("run", spec, out, resume, overwrite, make_datasets)
     if gui:
         robot = spec_obj.robot.model_copy(update={"gui": True})
         spec_obj = spec_obj.model_copy(update={"robot": robot})
     if spec_obj.sweep is not None:
+        # deferred: the sweep's driver (executors, the task store) loads only for a spec with a sweep
         from .sweep import run_sweep
 
         for flag, given in (("--realtime", realtime), ("--gui", gui)):
@@ -342,8 +343,8 @@ def run(
                                   f"unpaced and headless; drop {flag} or run one cell's spec")
         _finish(run_sweep(spec_obj, _out_dir(spec_obj, out), show_progress=progress, **opts))
         return
-    _finish(experiment.run(spec_obj, _out_dir(spec_obj, out), show_progress=progress,
-                           realtime=realtime, **opts))
+    _finish(command(spec_obj, "run", _out_dir(spec_obj, out), show_progress=progress,
+                    realtime=realtime, **opts))
 
 
 def _check_flags(resume: bool, overwrite: bool) -> None:

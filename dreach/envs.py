@@ -22,8 +22,6 @@ when the target is reached (held ``metrics.hold_steps`` cycles) and is truncated
 
 from __future__ import annotations
 
-import tempfile
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -31,20 +29,14 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from .api import load_spec
-from .arms.describe import describe
 from .arms.ik.targets import TargetSet
 from .arms.sim.scene import Camera, Scene
 from .exceptions import DreachError, EnvError
 from .files.io import excerpt
-from .geometry import matrix_to_quat_xyzw
-from .loop import ActionController, Phase, ReachLoop
-from .loop.build import load_targets, make_arms
-from .loop.metrics import ee_errors, mean_over_joints, sigma_over_joints
-from .spec import ExperimentSpec
+from .loop.actions import ReachCore, real_action
+from .urdf.describe import describe
 
 ENV_ID = "dreach/Reach-v0"
-REWARDS = ("towards", "dense")
 
 
 def split_observation(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -54,28 +46,7 @@ def split_observation(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return 180.0 * obs[..., :dof], 180.0 * obs[..., dof:]
 
 
-def _spec_of(spec) -> ExperimentSpec:
-    return spec if isinstance(spec, ExperimentSpec) else load_spec(spec)
-
-
 MAX_NUM_ENVS = 4096  # arms in one vector env (what `dreach bench-env --n` allows)
-
-
-def real_action(action) -> np.ndarray:
-    """``action`` as a float64 array, or EnvError if it is not real numbers (a string, a dict, a
-    complex or boolean array, anything numpy cannot make numbers of): the imaginary part of a
-    complex action was once dropped silently."""
-    if isinstance(action, (str, bytes, dict)):
-        raise EnvError(f"action: a {type(action).__name__}; allowed: real numbers in [-1, 1] per joint")
-    try:
-        a = np.asarray(action)
-    except (TypeError, ValueError) as exc:
-        why = (str(exc).splitlines() or [type(exc).__name__])[0]
-        raise EnvError(f"action: not an array of numbers ({excerpt(why, 80)}); allowed: real "
-                       "numbers in [-1, 1] per joint") from None
-    if a.dtype.kind not in "iuf":
-        raise EnvError(f"action: {a.dtype} values; allowed: real numbers in [-1, 1] per joint")
-    return a.astype(np.float64)
 
 
 def check_options(options, n_targets: int) -> dict:
@@ -97,136 +68,6 @@ def check_options(options, n_targets: int) -> dict:
     if not isinstance(keep, (bool, np.bool_)):
         raise EnvError(f"options.keep_pose: {excerpt(keep)}; allowed: true or false (a bool)")
     return {"target_index": None if ix is None else int(ix), "keep_pose": bool(keep)}
-
-
-class _ReachCore:
-    """What the single and the vector env share: the spec, the arms, the targets and one
-    ReachLoop of ``n`` runs driven by outside actions."""
-
-    def __init__(self, spec, n: int, split: str, reward: str, robot: str | None, dof: int | None,
-                 targets: TargetSet | None) -> None:
-        spec = _spec_of(spec if spec is not None else {})
-        if robot is not None or dof is not None:
-            spec = _with_robot(spec, robot, dof)
-        if reward not in REWARDS:
-            raise DreachError(f"reward: {reward!r}; allowed: {', '.join(REWARDS)}")
-        if split not in ("train", "test"):
-            raise DreachError(f"split: {split!r}; allowed: train, test")
-        self.spec, self.n, self.reward_kind = spec, int(n), reward
-        self.dof = spec.robot.dof
-        self.targets = targets if targets is not None else load_targets(
-            spec, split, make_datasets=True)
-        self.arms = make_arms(spec.model_copy(update={"robot": spec.robot.model_copy(
-            update={"gui": False})}), self.n)
-        a0 = self.arms[0]
-        self.max_step_deg = np.asarray(a0.joint_step_deg, dtype=np.float64)[:self.dof]
-        lo, hi = a0.lower_deg[:self.dof] / 180.0, a0.upper_deg[:self.dof] / 180.0
-        self.observation_space = spaces.Box(np.concatenate([lo, lo]), np.concatenate([hi, hi]),
-                                            dtype=np.float64)
-        self.action_space = spaces.Box(-1.0, 1.0, (self.dof,), dtype=np.float64)
-        self.controller = ActionController(self.n, self.dof)
-        phases = [Phase("episode", "none", "towards", targets=1)]
-        self.loop = ReachLoop(self.controller, self.arms, self.dof, self.targets, phases,
-                              spec.metrics, list(range(self.n)))
-        self.loop.reset()
-
-    def obs(self) -> np.ndarray:
-        st = self.loop.state
-        lo, hi = self.observation_space.low, self.observation_space.high
-        raw = np.concatenate([st.q[:, :self.dof], st.target_full[:, :self.dof]], axis=1) / 180.0
-        return np.clip(raw, lo, hi)
-
-    def start(self, b: int, target_ix: int, keep_pose: bool) -> None:
-        self.loop.state.restart_run(b, self.arms, self.targets, target_ix, keep_pose)
-
-    def deltas(self, action) -> np.ndarray:
-        a = real_action(action)
-        want = (self.n, self.dof)
-        if a.shape != want and not (self.n == 1 and a.shape == (self.dof,)):
-            raise EnvError(f"action: shape {a.shape}; allowed: {want[1:] if self.n == 1 else want}")
-        if not np.all(np.isfinite(a)):
-            raise EnvError("action: holds NaN or inf; allowed: finite numbers in [-1, 1]")
-        if np.any(np.abs(a) > 1.0 + 1e-9):
-            raise EnvError("action: outside the action space; allowed: [-1, 1] per joint (a "
-                              "share of the speed limit per cycle)")
-        return np.clip(a.reshape(want), -1.0, 1.0) * self.max_step_deg
-
-    def advance(self, action, with_info: bool = True
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list]:
-        """One cycle of every run; (obs, reward, terminated, truncated, per-run infos; without
-        ``with_info`` only the ended runs' ``target_row``)."""
-        st = self.loop.state
-        prev = np.abs(st.q[:, :self.dof] - st.target_full[:, :self.dof])
-        self.controller.set_action(self.deltas(action))
-        target_ix = st.target_ix.copy()
-        _, _, terminated, truncated, info = self.loop.step()
-        dist = info["dist_deg"]
-        if self.reward_kind == "towards":
-            reward = (dist < prev - 1e-9).mean(axis=1)
-        else:
-            reward = -mean_over_joints(dist) / 180.0
-        rows = {r["seed"]: r for r in info["target_rows"]}
-        if not with_info:
-            return self.obs(), reward, terminated, truncated, [rows.get(b) for b in range(self.n)]
-        infos = [self.info(b, dist[b], int(target_ix[b]), rows.get(b)) for b in range(self.n)]
-        return self.obs(), reward, terminated, truncated, infos
-
-    def info(self, b: int, dist: np.ndarray | None = None, target_ix: int | None = None,
-             row: dict | None = None) -> dict:
-        st = self.loop.state
-        tix = int(st.target_ix[b] if target_ix is None else target_ix)
-        dist = np.abs(st.q[b, :self.dof] - st.target_full[b, :self.dof]) if dist is None else dist
-        arm = self.arms[b]
-        tool = arm.description.fk_matrix(np.clip(st.q[b], arm.lower_deg, arm.upper_deg))
-        pos_err_mm, rot_err_deg = ee_errors(tool[:3, 3], matrix_to_quat_xyzw(tool[:3, :3]),
-                                            self.targets.pos_m[tix], self.targets.quat_xyzw[tix])
-        if row is None:  # mid-episode: the cycles on this target so far
-            steps = int(st.schedule.step_in_target[b])
-        else:  # the episode ended: its steps to reach, as in targets.csv
-            steps = int(row["steps_to_reach"]) if row["reached"] else int(self.spec.metrics.timeout_steps)
-        out = {"mean_dist_deg": float(mean_over_joints(dist)),
-               "sigma_deg": float(sigma_over_joints(dist)), "hold": int(st.tracker.hold[b]),
-               "steps": steps,
-               "ee_pos_err_mm": float(pos_err_mm), "ee_rot_err_deg": float(rot_err_deg),
-               "target_id": int(self.targets.ids[tix]),
-               # the observation's angles before scaling (what a policy in degrees reads exactly)
-               "angle_deg": st.q[b, :self.dof].copy(), "target_deg": st.target_full[b, :self.dof].copy()}
-        if row is not None:
-            out["target_row"] = row
-        return out
-
-    def close(self) -> None:
-        for arm in self.arms:
-            arm.close()
-
-
-def _with_robot(spec: ExperimentSpec, robot: str | None, dof: int | None) -> ExperimentSpec:
-    """The spec with another built-in robot (and its committed datasets, if any) or DoF."""
-    data = spec.model_dump(mode="json")
-    if robot is not None:
-        data["robot"] = {"kind": "ur5"} if robot == "ur5" else (
-            {"kind": "chain", "dof": int(robot.removeprefix("chain"))} if robot.startswith("chain")
-            else {"kind": "urdf", "name": robot})
-        if robot != "ur5":
-            data.pop("dataset", None)
-            data["dataset"] = _default_datasets(robot)
-    if dof is not None:
-        data["robot"]["dof"] = int(dof)
-    return load_spec(data)
-
-
-def _default_datasets(robot: str) -> dict:
-    """The committed datasets of a built-in robot when there are any, else paths under the temp
-    dir that ``make_datasets`` fills (generated once, the same for the same robot; the folder is
-    made by the dataset writer, not here)."""
-    root = Path(__file__).resolve().parent.parent / "data"
-    out = {}
-    for split, seed in (("train", 1), ("test", 2)):
-        path = root / f"{robot}_{split}.csv"
-        if not path.exists():
-            path = Path(tempfile.gettempdir()) / "dreach-env-datasets" / f"{robot}_{split}.csv"
-        out[split] = {"n": 100, "seed": seed, "path": str(path)}
-    return out
 
 
 class ReachEnv(gym.Env):
@@ -251,7 +92,7 @@ class ReachEnv(gym.Env):
                  targets: TargetSet | None = None) -> None:
         if render_mode not in (None, "rgb_array"):
             raise DreachError(f"render_mode: {render_mode!r}; allowed: None, rgb_array")
-        self.core = _ReachCore(spec, 1, split, reward, robot, dof, targets)
+        self.core = ReachCore(spec, 1, split, reward, robot, dof, targets)
         self.observation_space, self.action_space = self.core.observation_space, self.core.action_space
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": 1000.0 / self.core.spec.network.step_ms}
@@ -315,7 +156,7 @@ class ReachVectorEnv(VectorEnv):
                 or not 1 <= num_envs <= MAX_NUM_ENVS:
             raise EnvError(f"num_envs: {excerpt(num_envs)}; allowed: an integer in 1-{MAX_NUM_ENVS}")
         num_envs = int(num_envs)
-        self.core = _ReachCore(spec, num_envs, split, reward, robot, dof, None)
+        self.core = ReachCore(spec, num_envs, split, reward, robot, dof, None)
         self.num_envs = num_envs
         self.single_observation_space = self.core.observation_space
         self.single_action_space = self.core.action_space

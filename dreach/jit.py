@@ -6,7 +6,7 @@ which inlines the engine's functions, and of ``dreach.arms.ik.kernel``, which ca
 ``dreach.geometry.log3``, is decorated with :func:`kernel`. Numba's own cache checks
 only the source file of the function it compiled, but a compiled function carries the code of
 every function it calls or inlines, which lives in other files: an edit to
-``snn/kernels/neurons.py`` would leave the cached ``_block_cycle`` of ``snn/kernels/cycle.py``
+``snn/kernels/neurons.py`` would leave the cached ``block_cycle`` of ``snn/kernels/cycle.py``
 running the old neuron update. So the freshness stamp of every function cached here is a SHA-256
 of every source file of the package that holds compiled code (every ``.py`` under ``dreach/``
 that mentions ``jit``) and of the function's own file: an edit to any of them recompiles what

@@ -36,12 +36,12 @@ import numpy as np
 import pandas as pd
 from PIL import GifImagePlugin, Image, ImageDraw, ImageFont
 
-from .arms.describe import builtin_robot, chain_robot, describe
 from .arms.sim.scene import UR5_REACH_M, Camera, Scene, chain_link_positions, chain_link_radius_m, joint_positions_m
 from .exceptions import DreachError, OutputError
 from .files.io import atomic_open, check_regular, excerpt, remove_stale_temporaries, temp_beside
 from .files.outdir import OutputDir
 from .spec import load_spec
+from .urdf.describe import builtin_robot, chain_robot, describe
 
 FORMATS = (".gif", ".mp4")
 MAX_IDS = 1_000_000
@@ -89,10 +89,10 @@ class Replay:
     dof: int
     panels: list[list[Visit]]
     poses: dict[tuple[str, int], TargetPose]
-    robot: object = None  # the robot description (dreach.arms.describe.Robot); None: from kind, n_joints
+    robot: object = None  # the robot description (dreach.urdf.describe.Robot); None: from kind, n_joints
 
     def description(self):
-        """The robot description (:class:`dreach.arms.describe.Robot`)."""
+        """The robot description (:class:`dreach.urdf.describe.Robot`)."""
         if self.robot is None:
             self.robot = chain_robot(self.n_joints) if self.kind == "chain" else builtin_robot(self.kind)
         return self.robot

@@ -12,6 +12,7 @@ from dreach import jit
 from dreach.arms.ik import kernel as ik_kernel
 from dreach.bench import floor
 from dreach.snn import kernels as K
+from dreach.snn.kernels import cycle, layout, neurons, plasticity, rng, sources, spikes, stick
 
 ROOT = jit.PACKAGE_DIR.parent
 
@@ -77,9 +78,10 @@ def test_the_engine_the_floor_and_the_ik_kernel_use_the_stamped_cache_and_the_fl
     """Every compiled function of the engine, the floor and the IK kernel: the stamped cache,
     stamped by today's sources, and the one set of flags (no fastmath, numpy's error model, no
     GIL)."""
-    funcs = [getattr(K, n) for n in K.__all__ if hasattr(getattr(K, n), "py_func")]
+    phases = (cycle, layout, neurons, plasticity, rng, sources, spikes, stick)
+    funcs = list({id(f): f for m in phases for f in vars(m).values() if hasattr(f, "py_func")}.values())
     funcs += [floor._neurons, floor._hashes, floor._compares, floor._draws]
-    funcs += [ik_kernel._matmul3, ik_kernel._fk_jac, ik_kernel._solve_spd6, ik_kernel._dls_solve]
+    funcs += [ik_kernel._matmul3, ik_kernel._fk_jac, ik_kernel._solve_spd6, ik_kernel.dls_solve]
     assert len(funcs) > 30
     for f in funcs:
         assert type(f._cache).__name__ == "StampedFunctionCache", f

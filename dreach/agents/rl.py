@@ -29,7 +29,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..envs import _ReachCore
 from ..exceptions import DreachError, SpecError, WeightsError
 from ..files.io import (
     atomic_open,
@@ -44,6 +43,7 @@ from ..files.io import (
 from ..files.outdir import OutputDir
 from ..files.signals import StopFlag
 from ..loop import eval_phase
+from ..loop.actions import ReachCore
 from ..loop.build import command_targets, input_files, make_arms
 from ..loop.controllers import StepOut
 from ..loop.results import TARGET_COLUMNS, csv_header, csv_rows, summarize_targets, write_csv
@@ -197,7 +197,7 @@ def _train_env_class():
         is kept in :attr:`rows`."""
 
         def __init__(self, spec, targets, n, seed, reward):
-            self.core = _ReachCore(spec, n, "train", reward, None, None, targets)
+            self.core = ReachCore(spec, n, "train", reward, None, None, targets)
             self.render_mode = None
             super().__init__(n, self.core.observation_space, self.core.action_space)
             self._rng = np.random.default_rng(seed)

@@ -47,7 +47,6 @@ import pandas as pd
 import yaml
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from ..api import load_spec
 from ..exceptions import SpecError
 from ..files.io import atomic_open, read_input, write_json_atomic, write_text_atomic
 from ..files.outdir import OutputDir
@@ -60,16 +59,17 @@ from ..spec import (
     CHAIN_MAX_DOF,
     ExperimentSpec,
     HyperValue,
+    SpecModel,
     TargetCount,
-    _Model,
     format_validation_error,
+    load_spec,
     parse_yaml,
     resolved_yaml,
 )
-from .rl import learn, load_agent, require_sb3, resolved_hyper, score_agent
+from .rl import deterministic_torch, learn, load_agent, require_sb3, resolved_hyper, score_agent
 
 
-class AgentPlan(_Model):
+class AgentPlan(SpecModel):
     """One RL agent of a comparison: learns up to max(budgets) steps, scored at each budget."""
 
     kind: Literal["sac", "ppo", "td3"]
@@ -86,7 +86,7 @@ class AgentPlan(_Model):
         return v
 
 
-class ComparisonSpec(_Model):
+class ComparisonSpec(SpecModel):
     """What ``dreach rl-compare`` runs (see the module docstring)."""
 
     dof: list[Annotated[int, Field(ge=1, le=CHAIN_MAX_DOF)]] = Field(..., min_length=1, max_length=64)
@@ -297,8 +297,6 @@ def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # deferred: numba and torch load in the worker, after its signal handling is set
     import numba
-
-    from .rl import deterministic_torch
 
     numba.set_num_threads(1)
     deterministic_torch(require_sb3()[1])

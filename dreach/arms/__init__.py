@@ -1,2 +1,2 @@
-"""The robot arms: their descriptions (describe: the built-ins, a generated chain, a user's URDF),
-the simulated arm in pybullet (sim) and inverse kinematics (ik)."""
+"""The robot arms a spec names: the simulated arm in pybullet (sim) and inverse kinematics (ik),
+both over the arms' descriptions (:mod:`dreach.urdf`)."""

@@ -14,12 +14,12 @@ import time
 
 import numpy as np
 
-from ..api import load_spec
 from ..envs import ReachEnv, ReachVectorEnv, split_observation
 from ..loop import Phase, ReachLoop, SNNController, closed_loop
 from ..loop.build import load_targets, make_arms, make_networks
 from ..loop.policy import SNNPolicy
 from ..loop.results import StepLog
+from ..spec import load_spec
 
 
 def _spec(dof: int):

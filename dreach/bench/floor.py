@@ -1,6 +1,6 @@
 """The floor under the engine's cycle: its neuron update and its Poisson draw timed alone.
 
-Both are the kernel's own functions (``iaf_step``, ``_source_hash`` + ``_source_pop``), run on one
+Both are the kernel's own functions (``iaf_step``, ``source_hash`` + ``source_pop``), run on one
 block of ``MAX_LANES`` networks of the paper's size with their data in cache, with no spike,
 synapse, plasticity or bookkeeping work around them. Their cost per item times the items of a
 joint-cycle is a floor for today's float64 formulation: the whole cycle cannot cost less.
@@ -35,7 +35,7 @@ def _neurons(S, ring, spk, n_k, p22, p21, p11):
 @kernel
 def _hashes(zc, key, n_s):
     for j in range(0, STEPS, 2):
-        K._source_hash(zc, key, 0, n_s, j)
+        K.source_hash(zc, key, 0, n_s, j)
 
 
 @kernel
@@ -43,7 +43,7 @@ def _compares(zc, thr, ring, n_s):
     n_big = 0
     for j in range(STEPS):
         shift = np.uint64(32) if j % 2 == 0 else np.uint64(0)
-        n_big += K._source_pop(zc, thr, 50.0, ring, j % RING_SLOTS, 0, 0, n_s, shift)
+        n_big += K.source_pop(zc, thr, 50.0, ring, j % RING_SLOTS, 0, 0, n_s, shift)
     return n_big
 
 
@@ -52,9 +52,9 @@ def _draws(zc, key, thr, ring, n_s):
     n_big = 0
     for j in range(STEPS):
         if j % 2 == 0:
-            K._source_hash(zc, key, 0, n_s, j)
+            K.source_hash(zc, key, 0, n_s, j)
         shift = np.uint64(32) if j % 2 == 0 else np.uint64(0)
-        n_big += K._source_pop(zc, thr, 50.0, ring, j % RING_SLOTS, 0, 0, n_s, shift)
+        n_big += K.source_pop(zc, thr, 50.0, ring, j % RING_SLOTS, 0, 0, n_s, shift)
     return n_big
 
 

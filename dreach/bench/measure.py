@@ -20,6 +20,8 @@ from ..exceptions import DreachError
 from ..loop import Phase, ReachLoop, SNNController, closed_loop
 from ..loop.results import StepLog
 from ..loop.reward import compute_reward
+from ..snn.nest_backend import NestJointNetworks
+from ..snn.network import JointNetworks
 from ..spec import LOOP_PRESETS, LoopSpec, MetricsSpec, NetworkSpec
 from . import machine
 from .floor import measure_floor
@@ -36,15 +38,12 @@ def load_engine(backend: str) -> type:
     """The engine class of ``backend``; raises BackendMissing when it cannot be imported."""
     try:
         if backend == "nest":
-            # deferred: nest is optional; an engine that fails to import is reported (BackendMissing)
+            # deferred: nest is optional; a simulator that fails to import is reported (BackendMissing)
             import nest  # noqa: F401  (the backend imports it lazily, at build time)
 
-            from ..snn.nest_backend import NestJointNetworks as engine
-        else:
-            from ..snn.network import JointNetworks as engine
-    except ImportError as exc:  # the simulator (or the engine module) is not installed
+    except ImportError as exc:  # the simulator is not installed
         raise BackendMissing(f"{backend}: {exc}") from None
-    return engine
+    return NestJointNetworks if backend == "nest" else JointNetworks
 
 
 def _set_threads(backend: str, engine: type, threads: int) -> dict:

@@ -15,14 +15,11 @@ import os
 import re
 import stat
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any
+from typing import IO, Any
 
 from ..exceptions import OutputError, WeightsError
-
-if TYPE_CHECKING:
-    from .outdir import OutputDir
 
 
 def ensure_writable_dir(path: Path) -> Path:
@@ -101,16 +98,17 @@ def glob_escape(name: str) -> str:
 
 
 # The files of the output dirs this process holds (dreach.files.outdir): their commits ask the owner.
-_OWNED: dict[str, tuple[OutputDir, str]] = {}  # absolute target path -> (owner, name)
+_OWNED: dict[str, tuple[object, Callable[[Path], None]]] = {}  # absolute path -> (owner, hook)
 
 
-def own_file(target: Path, owner: OutputDir, name: str) -> None:
-    """Make ``target`` the file ``name`` of the output dir ``owner``: :func:`commit_temp` then
-    asks the owner before renaming over it (see :meth:`dreach.files.outdir.OutputDir.path`)."""
-    _OWNED[os.path.abspath(target)] = (owner, name)
+def own_file(target: Path, owner: object, before_replace: Callable[[Path], None]) -> None:
+    """Make ``target`` a file of the output dir ``owner``: :func:`commit_temp` then calls
+    ``before_replace(tmp)`` before renaming the finished ``tmp`` over it (the owner checks the old
+    file and records the new one; :meth:`dreach.files.outdir.OutputDir.will_replace`)."""
+    _OWNED[os.path.abspath(target)] = (owner, before_replace)
 
 
-def disown_files(owner: OutputDir) -> None:
+def disown_files(owner: object) -> None:
     """Forget every file of ``owner`` (the output dir is released)."""
     for key in [k for k, (o, _) in _OWNED.items() if o is owner]:
         del _OWNED[key]
@@ -122,8 +120,7 @@ def commit_temp(tmp: Path, target: Path) -> None:
     check_inputs((), [target])
     owned = _OWNED.get(os.path.abspath(target))
     if owned is not None:
-        owner, name = owned
-        owner._will_replace(name, tmp)
+        owned[1](tmp)
     os.replace(tmp, target)
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import hashlib
 import os
 import stat
@@ -224,10 +225,10 @@ class OutputDir:
         if replace:
             self.manifest["digests"].pop(name, None)
             self._known.pop(name, None)
-        own_file(target, self, name)
+        own_file(target, self, functools.partial(self.will_replace, name))
         return target
 
-    def _will_replace(self, name: str, tmp: Path) -> None:
+    def will_replace(self, name: str, tmp: Path) -> None:
         """Before ``tmp`` is renamed over output ``name``: the file there must be dreach's, and the
         new bytes' size and sha256 go into the manifest (the old ones kept: a kill between the
         two leaves the old file, still provably dreach's)."""

@@ -16,6 +16,7 @@ from ..arms.sim.arm import Arm
 from ..exceptions import DatasetError, SpecError, WeightsError
 from ..files.io import read_npz, write_npz_atomic
 from ..snn.batch import RunNetworks
+from ..snn.nest_backend import NestJointNetworks
 from ..snn.network import check_checkpoint, check_network_memory, check_weight_values
 from ..spec import ExperimentSpec
 
@@ -73,9 +74,6 @@ def make_networks(spec: ExperimentSpec, seeds: list[int]):
     if spec.network.backend == "numba":  # the memory the spec implies, before anything is built
         check_network_memory(spec.network, len(seeds), spec.robot.dof)
     if spec.network.backend == "nest":
-        # deferred: the NEST backend (nest is optional) and its kernels (~20 ms) load only for backend: nest
-        from ..snn.nest_backend import NestJointNetworks
-
         return NestJointNetworks(spec.network, len(seeds), spec.robot.dof, list(seeds))
     return RunNetworks(spec.network, len(seeds), spec.robot.dof, list(seeds))
 

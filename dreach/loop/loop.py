@@ -20,6 +20,7 @@ from ..exceptions import DreachError
 from ..files.signals import Interrupted
 from ..geometry import matrix_to_quat_xyzw
 from ..spec import LoopSpec, MetricsSpec
+from .build import load_targets, load_weight_arrays, load_weights, make_arms, make_networks
 from .controllers import IKController, SNNController
 from .metrics import (
     EE_THRESHOLD_COLUMNS,
@@ -100,9 +101,6 @@ class ReachLoop:
         on ``train``. Call :meth:`reset`, then :meth:`step` until :attr:`finished`;
         :meth:`close` frees the arms.
         """
-        # deferred: the builders load the numba engine, which the loop alone does not need
-        from .build import load_targets, load_weight_arrays, load_weights, make_arms, make_networks
-
         if split not in ("train", "test"):
             raise DreachError(f"split: {split!r}; allowed: train, test")
         if controller not in ("snn", "ik"):

@@ -65,6 +65,7 @@ from ..loop.results import (
 from ..snn.batch import split_state
 from ..spec import ExperimentSpec, resolved_yaml
 from .journal import CHECKPOINT, RESUME_DIR, Journal, checkpoint, drop_journal, restore
+from .plots import plot_run
 
 OUTPUT_FILES = ("targets.csv", "steps.csv", "target_poses.csv", "weights.npz", "spec.resolved.yaml",
                 "reached.png", "fig9_joint0.png", "adaptation.csv", "adaptation.png")
@@ -162,7 +163,7 @@ def train(spec: ExperimentSpec, out_dir: Path | None = None, show_progress: bool
           **opts) -> ExperimentResult:
     """Learn on the training targets with the spec's schedule; write weights and results into
     ``out_dir`` (None: nothing written, rows and weights in the result)."""
-    return _execute(spec, out_dir, "train", show_progress=show_progress, **opts)
+    return execute(spec, out_dir, "train", show_progress=show_progress, **opts)
 
 
 def evaluate(spec: ExperimentSpec, weights: Path | dict, out_dir: Path | None = None,
@@ -170,7 +171,7 @@ def evaluate(spec: ExperimentSpec, weights: Path | dict, out_dir: Path | None = 
              show_progress: bool = True, **opts) -> ExperimentResult:
     """Score the test targets with learning frozen (default) or online, from a checkpoint's
     weights (every other state fresh, so that either backend can evaluate either's checkpoint)."""
-    return _execute(spec, out_dir, "evaluate", weights=weights, learning=learning,
+    return execute(spec, out_dir, "evaluate", weights=weights, learning=learning,
                     show_progress=show_progress, **opts)
 
 
@@ -179,26 +180,19 @@ def run(spec: ExperimentSpec, out_dir: Path | None = None, show_progress: bool =
     """Train then evaluate every run seed, with the IK baseline beside it.
 
     ``realtime`` paces every SNN cycle to the wall clock (step_ms) and reports overruns.
-    Options: ``resume``, ``overwrite``, ``make_datasets`` (see :func:`_execute`).
+    Options: ``resume``, ``overwrite``, ``make_datasets`` (see :func:`execute`).
     """
-    return _execute(spec, out_dir, "run", show_progress=show_progress, realtime=realtime, **opts)
+    return execute(spec, out_dir, "run", show_progress=show_progress, realtime=realtime, **opts)
 
 
-def _execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: Path | dict | None = None,
-             learning: str | None = None, show_progress: bool = True, realtime: bool = False,
-             resume: bool = False, overwrite: bool = False, make_datasets: bool = False,
-             resume_hint: str = "") -> ExperimentResult:
+def execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: Path | dict | None = None,
+            learning: str | None = None, show_progress: bool = True, realtime: bool = False,
+            resume: bool = False, overwrite: bool = False, make_datasets: bool = False,
+            resume_hint: str = "") -> ExperimentResult:
     """Check the inputs, claim ``out_dir``, run (or continue) the stages, write the outputs."""
-    if spec.learner != "snn":  # an RL agent (dreach.agents.rl)
-        # deferred: dreach.agents.rl imports this module (an RL agent's run goes there)
-        from ..agents.rl import execute
-
-        if realtime:
-            raise SpecError(f"controller.kind: {spec.learner}: --realtime paces the spiking "
-                            "networks' cycles; an RL agent's run is not paced (drop --realtime)")
-
-        return execute(spec, out_dir, command, weights=weights, learning=learning, resume=resume,
-                       overwrite=overwrite, make_datasets=make_datasets)
+    if spec.learner != "snn":
+        raise SpecError(f"controller.kind: {spec.learner}: an RL agent's spec runs through "
+                        "dreach.train / evaluate / run (dreach.api.command), not the SNN's stages")
     start = time.perf_counter()
     seeds = list(spec.runs.seeds)
     sha = spec_sha256(spec)
@@ -217,12 +211,15 @@ def _execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: 
     elif weights is not None:
         load_weights(networks, weights, weights_only=True)
     if out_dir is None:
-        return _execute_in_memory(spec, command, networks, split_targets, learning, start)
+        with StopFlag() as stop:
+            sink = run_in_memory(spec, split_targets, seeds, command=command, learning=learning,
+                                 networks=networks, log_steps=spec.output.steps_csv, stop=stop)
+        return _memory_result(spec, command, sink, stop, start)
     inputs = (weights, *input_files(spec))
     out = OutputDir.claim(out_dir, command, sha, resume=resume, overwrite=overwrite,
                           planned=(*OUTPUT_FILES, RESUME_DIR), inputs=inputs, resume_hint=resume_hint)
     try:
-        return _execute_in(out, spec, command, networks, split_targets, weights, learning,
+        return _run_in_dir(out, spec, command, networks, split_targets, weights, learning,
                            show_progress, realtime, start)
     except DreachError:  # a user error after the claim (a display that cannot open, ...)
         out.update(status="failed")
@@ -231,7 +228,7 @@ def _execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: 
         out.release()
 
 
-def _execute_in(out: OutputDir, spec: ExperimentSpec, command: str, networks, split_targets: dict,
+def _run_in_dir(out: OutputDir, spec: ExperimentSpec, command: str, networks, split_targets: dict,
                 weights: Path | None, learning: str | None, show_progress: bool, realtime: bool,
                 start: float) -> ExperimentResult:
     """The stages of ``command`` in the claimed ``out`` (continued from its checkpoint if resumed)."""
@@ -280,68 +277,57 @@ def _execute_in(out: OutputDir, spec: ExperimentSpec, command: str, networks, sp
     return _result(out, start, pacer, signum, reach_rule_label(spec.metrics))
 
 
-def run_in_memory(spec: ExperimentSpec, split_targets: dict, seeds: list[int], names: tuple[str, ...],
-                  keep_state: bool = False, stop=None) -> tuple[dict[tuple[str, int], str], dict[int, dict]]:
-    """The stages of ``run`` named in ``names`` (train, test, ik) for ``seeds``, from targets already
-    loaded, nothing read or written: what a sweep task does on a worker.
+def run_in_memory(spec: ExperimentSpec, split_targets: dict, seeds: list[int],
+                  names: tuple[str, ...] | None = None, *, command: str = "run",
+                  learning: str | None = None, networks=None, keep_state: bool = False,
+                  log_steps: bool = False, stop=None) -> MemorySink:
+    """The one in-memory entry point (the API without an output dir, a sweep task on a worker):
+    the stages of ``command`` (only those in ``names``: train, test, ik; None: all) for ``seeds``,
+    from targets already loaded, with fresh arms (and fresh networks unless given); nothing is
+    read or written.
 
-    Returns ``{(stage, seed): targets.csv rows as CSV text}`` (the bytes the journals of ``run``
-    hold) and, with ``keep_state``, ``{seed: that run's engine state after training}``. A truthy
-    ``stop`` (a deadline) ends the loop after the current cycle and raises TimeoutError.
+    Returns the filled :class:`MemorySink`: each stage's rows, the trained weights, with
+    ``keep_state`` each run's engine state after training, and where a truthy ``stop`` ended the
+    loop (``interrupted_in``, ``res``).
     """
-    stages = [s for s in command_stages(spec, "run", len(split_targets["test"]), None) if s.name in names]
-    sink = MemorySink(keep_state=keep_state, seeds=seeds, dof=spec.robot.dof)
-    networks, _ = _in_memory(spec, stages, split_targets, seeds, sink, stop, log_steps=False)
+    stages = [s for s in command_stages(spec, command, len(split_targets.get("test", ())), learning)
+              if names is None or s.name in names]
+    sink = MemorySink(stages, keep_state=keep_state, seeds=seeds, dof=spec.robot.dof)
+    if networks is None and any(s.controller == "snn" for s in stages):
+        networks = make_networks(spec, seeds)
+    arms = make_arms(spec, len(seeds))
+    try:
+        networks, sink.res = run_stages(spec, stages, networks, arms, split_targets, seeds, sink,
+                                        stop=stop, log_steps=log_steps)
+    finally:
+        for arm in arms:
+            arm.close()
     if hasattr(networks, "close"):
         networks.close()
-    if sink.interrupted_in is not None:
-        raise TimeoutError(f"stopped during stage {sink.interrupted_in}")
-    rows = {(stage, int(seed)): csv_rows(frame[frame["seed"] == seed])
-            for stage, frame in sink.targets.items() for seed in seeds}
-    return rows, sink.states
+    return sink
 
 
-def _execute_in_memory(spec: ExperimentSpec, command: str, networks, split_targets: dict,
-                       learning: str | None, start: float) -> ExperimentResult:
-    """The stages of ``command`` with nothing written: rows and weights come back in the result,
-    the same values as the files of a run into an output dir."""
-    seeds = list(spec.runs.seeds)
-    stages = command_stages(spec, command, len(split_targets.get("test", ())), learning)
-    sink = MemorySink(seeds=seeds, dof=spec.robot.dof)
-    with StopFlag() as stop:
-        networks, res = _in_memory(spec, stages, split_targets, seeds, sink, stop,
-                                   log_steps=spec.output.steps_csv, networks=networks)
-    if hasattr(networks, "close"):
-        networks.close()
+def _memory_result(spec: ExperimentSpec, command: str, sink: MemorySink, stop: StopFlag,
+                   start: float) -> ExperimentResult:
+    """The result of a command run in memory: its rows as DataFrames and its weights, the same
+    values as the files of a run into an output dir."""
+    seeds = sink.seeds
 
     def table(frames: dict[str, pd.DataFrame], columns: list[str]) -> pd.DataFrame:
         # stages in order, runs by seed: the row order of the files
         text = csv_header(columns) + "".join(
             csv_rows(frames[st.name][frames[st.name]["seed"] == seed])
-            for st in stages if st.name in frames for seed in sorted(seeds))
+            for st in sink.stages if st.name in frames for seed in sorted(seeds))
         return pd.read_csv(io.StringIO(text))
 
     targets = table(sink.targets, target_columns(spec.perturbed))
     steps = table(sink.steps, STEPS_CSV_COLUMNS) if spec.output.steps_csv else None
     weights = sink.weights.get("train" if command in ("train", "run") else "test")
+    res = sink.res
     signum = (stop.signum or res.signum or 2) if res is not None else None
     return ExperimentResult(None, targets, summarize_targets(targets, rule=reach_rule_label(spec.metrics)),
                             signum is not None, time.perf_counter() - start, None, signum, steps,
                             weights)
-
-
-def _in_memory(spec: ExperimentSpec, stages: list[Stage], split_targets: dict, seeds: list[int],
-               sink: MemorySink, stop=None, log_steps: bool = False, networks=None):
-    """Run ``stages`` into ``sink`` with fresh arms (and fresh networks unless given)."""
-    if networks is None and any(s.controller == "snn" for s in stages):
-        networks = make_networks(spec, seeds)
-    arms = make_arms(spec, len(seeds))
-    try:
-        return run_stages(spec, stages, networks, arms, split_targets, seeds, sink, stop=stop,
-                          log_steps=log_steps)
-    finally:
-        for arm in arms:
-            arm.close()
 
 
 # ------------------------------------------------------------------------------------- stages
@@ -388,8 +374,10 @@ class MemorySink:
     """Where the stages go when nothing is written: rows as DataFrames per stage, the trained
     networks' state, and the stage a stop interrupted."""
 
-    def __init__(self, keep_state: bool = False, seeds: list[int] | None = None, dof: int = 0) -> None:
-        self.keep_state, self.seeds, self.dof = keep_state, list(seeds or []), dof
+    def __init__(self, stages: list[Stage] | None = None, keep_state: bool = False,
+                 seeds: list[int] | None = None, dof: int = 0) -> None:
+        self.stages, self.keep_state, self.seeds, self.dof = list(stages or []), keep_state, list(seeds or []), dof
+        self.res = None  # the interrupted stage's LoopResult (None: every stage ran)
         self.targets: dict[str, pd.DataFrame] = {}
         self.steps: dict[str, pd.DataFrame] = {}
         self.states: dict[int, dict] = {}
@@ -415,6 +403,12 @@ class MemorySink:
 
     def next_stage(self, index: int, networks) -> None:
         pass
+
+    def rows_text(self) -> dict[tuple[str, int], str]:
+        """``{(stage, seed): targets.csv rows as CSV text}``: the bytes the journals of ``run``
+        hold (what a sweep task sends back)."""
+        return {(stage, int(seed)): csv_rows(frame[frame["seed"] == seed])
+                for stage, frame in self.targets.items() for seed in self.seeds}
 
 
 def run_stages(spec: ExperimentSpec, stages: list[Stage], networks, arms: list, split_targets: dict,
@@ -499,9 +493,6 @@ def _write_outputs(out: OutputDir, spec: ExperimentSpec, journal: Journal, n_sta
         table = adaptation(targets, [p.name for p in train_phases(spec)], spec.metrics.reach_deg)
         write_csv(table, out.path("adaptation.csv"))
     if spec.output.plots and not targets.empty:
-        # deferred: dreach.runs.plots loads matplotlib; only a run that writes plots needs it
-        from .plots import plot_run
-
         for name in ("reached.png", "fig9_joint0.png"):
             out.path(name)
         steps = pd.read_csv(out.root / "steps.csv") if spec.output.steps_csv else pd.DataFrame()

@@ -4,17 +4,25 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import pandas as pd
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+from ..files.io import atomic_open
 
-from ..files.io import atomic_open  # noqa: E402
+
+def _pyplot():
+    """matplotlib's pyplot on the Agg backend, loaded by the first plot (about 0.3 s that a run
+    without plots, the API and a sweep's workers do not pay)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def _save(fig, path: Path) -> None:
+    plt = _pyplot()
     try:
         with atomic_open(path, "wb") as handle:
             fig.savefig(handle, dpi=110, bbox_inches="tight", format="png")
@@ -24,6 +32,7 @@ def _save(fig, path: Path) -> None:
 
 def plot_run(out_dir: Path, targets: pd.DataFrame, steps: pd.DataFrame, spec) -> list[Path]:
     """Reached share per phase; for the SNN's first seed and joint, the Fig. 9 panels."""
+    plt = _pyplot()
     written = []
     fig, ax = plt.subplots(figsize=(7, 3.2))
     summary = targets.groupby(["controller", "phase"], sort=False)["reached"].mean() * 100
@@ -57,6 +66,7 @@ def plot_fig9(rows: pd.DataFrame, path: Path) -> list[tuple[float, float, float,
     Returns the phase labels' extents (x0, y0, x1, y1 in pixels), which do not overlap: a label
     that would touch the one before it on its row moves up a row.
     """
+    plt = _pyplot()
     t = np.arange(len(rows))
     fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True)
     axes[0].plot(t, rows["angle_deg"], lw=0.8, label="joint angle")
@@ -115,6 +125,7 @@ def _phase_labels(fig, ax, labels: list[tuple[int, int, str]]) -> list[tuple[flo
 
 def plot_fig8(table: pd.DataFrame, out_dir: Path) -> list[Path]:
     """Fig. 8: (a) mean distance with sigma and (b) mean steps to reach, per DoF, by learned targets."""
+    plt = _pyplot()
     written = []
     snn = table[table["controller"] == "snn"]
     for column, err, ylabel, name in (

@@ -33,6 +33,7 @@ from pydantic import (
 
 from ..exceptions import DreachError, RobotError, SpecError
 from ..files.io import excerpt, read_input
+from ..urdf.describe import BUILTIN, builtin_robot, describe, user_robot
 
 UR5_DOF = 6
 CHAIN_MAX_DOF = 4096
@@ -65,7 +66,7 @@ def _holds_bool(value: Any) -> bool:
     return False
 
 
-class _Model(BaseModel):
+class SpecModel(BaseModel):
     # floats are finite everywhere (no field documents NaN or inf)
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
@@ -80,7 +81,7 @@ class _Model(BaseModel):
 
 
 # --------------------------------------------------------------------------------------- robot
-class RobotSpec(_Model):
+class RobotSpec(SpecModel):
     """Which arm, how many joints the network drives, and how the arm is stepped.
 
     ``kind: urdf`` takes either ``name`` (a built-in arm of example-robot-data, see ``dreach
@@ -146,18 +147,12 @@ class RobotSpec(_Model):
     def n_joints(self) -> int:
         """Joints of the arm model (6 for the UR5 whatever ``dof`` is)."""
         if self.kind == "urdf":
-            # deferred: robots loads numpy and numba; only a kind: urdf robot needs it
-            from ..arms.describe import describe
-
             return describe(self).n_joints
         return UR5_DOF if self.kind == "ur5" else self.dof
 
 
 def _describe_fields(data: dict):
     """The robot of a ``kind: urdf`` mapping (RobotError on a bad one)."""
-    # deferred: robots loads numpy and numba; only a kind: urdf robot needs it
-    from ..arms.describe import BUILTIN, builtin_robot, user_robot
-
     name, path = data.get("name"), data.get("path")
     if (name is None) == (path is None):
         raise RobotError("kind urdf needs exactly one of name (a built-in robot) or path (a URDF file)")
@@ -177,7 +172,7 @@ def _describe_fields(data: dict):
 
 
 # ------------------------------------------------------------------------------------- dataset
-class IKSpec(_Model):
+class IKSpec(SpecModel):
     """Inverse-kinematics tolerances and effort (defaults: the Trac-IK benchmark protocol's)."""
 
     pos_tol_m: float = Field(1e-5, gt=0.0, description="position error accepted")
@@ -186,7 +181,7 @@ class IKSpec(_Model):
     max_iters: int = Field(200, ge=1, le=1_000_000, description="solver iterations per restart")
 
 
-class DatasetSplitSpec(_Model):
+class DatasetSplitSpec(SpecModel):
     """One dataset split: how many targets, its seed and where its CSV lives."""
 
     n: TargetCount = Field(100, description="number of targets")
@@ -194,7 +189,7 @@ class DatasetSplitSpec(_Model):
     path: str = Field(..., description="CSV path (a JSON sidecar sits beside it)")
 
 
-class DatasetSpec(_Model):
+class DatasetSpec(SpecModel):
     """How target poses are sampled (paper section IV-A) and which files hold them."""
 
     train: DatasetSplitSpec = DatasetSplitSpec(n=100, seed=1, path="data/ur5_train.csv")
@@ -232,7 +227,7 @@ class DatasetSpec(_Model):
 
 
 # ------------------------------------------------------------------------------------- network
-class NeuronSpec(_Model):
+class NeuronSpec(SpecModel):
     """``iaf_psc_exp`` parameters (NEST names, units in the suffix). Defaults: paper section III."""
 
     e_l_mv: float = -70.0
@@ -254,7 +249,7 @@ class NeuronSpec(_Model):
         return self
 
 
-class SynapseSpec(_Model):
+class SynapseSpec(SpecModel):
     """``stdp_dopamine_synapse`` parameters (paper section III) plus delay and initial weights."""
 
     w_min: float = Field(10.0, description="Wmin (pA)")
@@ -282,7 +277,7 @@ class SynapseSpec(_Model):
         return self
 
 
-class PopulationSizes(_Model):
+class PopulationSizes(SpecModel):
     """Neurons per population of one joint's network."""
 
     sensory: int = Field(20, gt=0, le=MAX_POPULATION, description="per sensory population "
@@ -291,14 +286,14 @@ class PopulationSizes(_Model):
     reward: int = Field(10, gt=0, le=MAX_POPULATION, description="per reward population (up, down)")
 
 
-class PoissonDrive(_Model):
+class PoissonDrive(SpecModel):
     """A Poisson spike source: rate per target neuron and the weight of each spike."""
 
     rate_hz: float = Field(..., ge=0.0)
     weight_pa: float
 
 
-class SubtractSpec(_Model):
+class SubtractSpec(SpecModel):
     """The STICK subtract block and the angle range its interval code spans."""
 
     angle_min_deg: float = Field(-360.0, description="angle encoded as value 0")
@@ -367,7 +362,7 @@ def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-class GradedStateSpec(_Model):
+class GradedStateSpec(SpecModel):
     """A state drive graded by the subtract block's output: its rate follows |angle - target|.
 
     The block encodes the difference in the interval between its two output spikes (T_min +
@@ -388,7 +383,7 @@ class GradedStateSpec(_Model):
         "factor is at least this (babbling at the target too); 0: none")
 
 
-class NetworkSpec(_Model):
+class NetworkSpec(SpecModel):
     """The per-joint network (paper Fig. 2) and how it is simulated."""
 
     backend: Literal["numba", "nest"] = Field("numba", description="simulator")
@@ -457,7 +452,7 @@ class NetworkSpec(_Model):
 
 
 # ---------------------------------------------------------------------------------------- loop
-class LoopSpec(_Model):
+class LoopSpec(SpecModel):
     """Rules of the closed loop that are not the network's: how a reward is graded and when a
     joint stops learning. Weights trained under one setting are the same network's weights under
     another. Defaults come from ``network.preset`` (``LOOP_PRESETS``)."""
@@ -507,7 +502,7 @@ PERTURB_VALUES: dict[str, tuple[float, float] | None] = {
 }
 
 
-class PerturbSpec(_Model):
+class PerturbSpec(SpecModel):
     """A change of the arm at the start of a phase (docs/adaptation.md): on the driven joints
     ``joints`` (0-based, as steps.csv's ``joint``), ``reverse`` (commanded move -> -move),
     ``gain`` (value x the commanded move, 0.25-4), ``offset`` (the sensor reads value deg off,
@@ -546,7 +541,7 @@ class PerturbSpec(_Model):
         return self
 
 
-class PhaseSpec(_Model):
+class PhaseSpec(SpecModel):
     """One phase of the schedule: a reward function, the goal it is scored by, its length, and
     the changes of the arm that start with it (``perturb``)."""
 
@@ -582,7 +577,7 @@ class PhaseSpec(_Model):
         return "away" if self.reward == "away" else "towards"
 
 
-class MetricsSpec(_Model):
+class MetricsSpec(SpecModel):
     """The paper's reach rules (section IV-B)."""
 
     reach_deg: float = Field(5.0, gt=0.0, description="towards: at target when d_total < this")
@@ -592,7 +587,7 @@ class MetricsSpec(_Model):
     timeout_steps: StepCount = Field(1000, description="give up on a target after this many")
 
 
-class RunsSpec(_Model):
+class RunsSpec(SpecModel):
     """Independent runs (seeds) of the experiment."""
 
     seeds: list[Annotated[int, Field(ge=0, le=MAX_SEED)]] = Field(
@@ -609,7 +604,7 @@ class RunsSpec(_Model):
         return self
 
 
-class EvaluationSpec(_Model):
+class EvaluationSpec(SpecModel):
     """How ``dreach evaluate`` (and the evaluation half of ``dreach run``) scores the test targets."""
 
     learning: Literal["frozen", "online"] = Field(
@@ -620,7 +615,7 @@ class EvaluationSpec(_Model):
     baseline: bool = Field(True, description="also score the classical IK controller (controller=ik)")
 
 
-class SweepSpec(_Model):
+class SweepSpec(SpecModel):
     """A grid over DoF and the number of initially learned targets (paper Fig. 8)."""
 
     dof: list[Annotated[int, Field(ge=1, le=CHAIN_MAX_DOF)]] = Field(..., min_length=1, max_length=4096)
@@ -644,7 +639,7 @@ class SweepSpec(_Model):
                                "(weights/dof{d}_k{k}.npz, all seeds)")
 
 
-class OutputSpec(_Model):
+class OutputSpec(SpecModel):
     """Where results go and how much is written."""
 
     dir: str = "results/default"
@@ -660,7 +655,7 @@ RL_KINDS = ("sac", "ppo", "td3")
 HyperValue = float | int | str | bool | list[int]
 
 
-class ControllerSpec(_Model):
+class ControllerSpec(SpecModel):
     """Which controller learns: the paper's spiking networks (``snn``, the default) or a
     stable-baselines3 agent on ``dreach/Reach-v0`` (``sac``, ``ppo``, ``td3``; the ``rl`` extra).
     An agent learns for ``budget_steps`` environment steps on the training split and is scored
@@ -677,7 +672,7 @@ class ControllerSpec(_Model):
                                          "hyper-parameters over the kind's defaults")
 
 
-class ExperimentSpec(_Model):
+class ExperimentSpec(SpecModel):
     """A whole experiment."""
 
     name: str = "experiment"
@@ -863,7 +858,7 @@ def parse_yaml(text: str, source: str) -> Any:
 MAX_SPEC_BYTES = 1_000_000
 
 
-def load_spec(path: str | Path) -> ExperimentSpec:
+def read_spec_file(path: str | Path) -> ExperimentSpec:
     """Read and validate a YAML spec file (UTF-8 text, not empty, no key given twice)."""
     p = Path(path)
     raw = read_input(p, "spec", MAX_SPEC_BYTES, SpecError)  # a regular file, bounded
@@ -878,6 +873,29 @@ def load_spec(path: str | Path) -> ExperimentSpec:
     if data is None:
         raise SpecError(f"{p}: the spec is empty; give at least one key (see experiments/)")
     return spec_from_dict(resolve_input_paths(data, p.parent), str(p))
+
+
+def load_spec(source: str | Path | dict[str, Any] | ExperimentSpec, *,
+              base_dir: str | Path | None = None) -> ExperimentSpec:
+    """A validated spec from a YAML file (a ``Path``, or a ``str`` without a newline), YAML text
+    (a ``str`` holding a newline), a dict, or an ExperimentSpec (returned as it is).
+
+    Relative dataset and URDF paths are taken from the spec file's folder, or from ``base_dir``
+    (default: the working directory) for text and dicts.
+    """
+    if isinstance(source, ExperimentSpec):
+        return source
+    if isinstance(source, dict):
+        return spec_from_dict(resolve_input_paths(source, Path(base_dir or ".")), "<dict>")
+    if isinstance(source, str) and "\n" in source:
+        data = parse_yaml(source, "<yaml text>")
+        if not isinstance(data, dict):
+            raise SpecError("<yaml text>: (top level): expected a mapping of keys")
+        return spec_from_dict(resolve_input_paths(data, Path(base_dir or ".")), "<yaml text>")
+    if isinstance(source, (str, Path)):
+        return read_spec_file(source)
+    raise SpecError(f"spec: got {type(source).__name__}; allowed: a path, YAML text, a dict or an "
+                    "ExperimentSpec")
 
 
 def resolve_input_paths(data: Any, base: Path) -> Any:

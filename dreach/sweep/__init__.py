@@ -27,11 +27,15 @@ import pandas as pd
 from ..exceptions import DreachError
 from ..files.io import package_versions, sha256_file, write_npz_atomic, write_text_atomic
 from ..files.outdir import OutputDir
+from ..loop.build import input_files, load_targets
 from ..loop.results import TARGET_COLUMNS, csv_header, summarize_targets, write_csv
-from ..spec import ExperimentSpec, PhaseSpec, SweepSpec, resolved_yaml
+from ..runs.experiment import ExperimentResult
+from ..runs.plots import plot_fig8
+from ..snn.batch import combine_states
+from ..spec import ExperimentSpec, SweepSpec, resolved_yaml
 from .executors import DaskExecutor, LocalExecutor
 from .store import STORE_DIR, TaskStore
-from .tasks import Task, code_version, make_payload, make_tasks
+from .tasks import Task, cell_spec, code_version, make_payload, make_tasks
 
 __all__ = ["run_sweep", "cell_spec", "fig8_table"]
 
@@ -42,16 +46,6 @@ EXECUTION_FIELDS = ("workers", "executor", "dask_address", "seeds_per_task", "re
 
 class SweepFailed(DreachError):
     """Some tasks failed; the others are kept for ``--resume``."""
-
-
-def cell_spec(spec: ExperimentSpec, dof: int, train_targets: int, out_dir: Path) -> ExperimentSpec:
-    """The spec of one cell: ``dof`` driven joints, learn ``train_targets`` towards, then test."""
-    data = spec.model_dump()
-    data["sweep"] = None
-    data["robot"]["dof"] = dof
-    data["schedule"] = [PhaseSpec(reward="towards", targets=train_targets).model_dump()]
-    data["output"] = {**data["output"], "dir": str(out_dir), "steps_csv": False, "plots": False}
-    return ExperimentSpec.model_validate(data)
 
 
 def fig8_table(cells: pd.DataFrame) -> pd.DataFrame:
@@ -73,10 +67,6 @@ def run_sweep(spec: ExperimentSpec, out_dir: Path, show_progress: bool = True, r
               overwrite: bool = False, make_datasets: bool = False, resume_hint: str = ""):
     """Run every task of ``spec.sweep`` (only the missing ones with ``resume``) and aggregate;
     returns an ExperimentResult."""
-    # deferred: the engine (build: the kernels, IK, the arm) loads in the driver only; workers import
-    # this package to unpickle run_task, which checks their versions before it loads the engine
-    from ..loop.build import input_files, load_targets
-
     assert spec.sweep is not None
     start = time.perf_counter()
     out_dir = Path(out_dir)
@@ -113,9 +103,6 @@ def _executor(sweep: SweepSpec):
 def _sweep_in(owned, store: TaskStore, spec: ExperimentSpec, split_targets: dict, datasets: dict,
               start: float, show_progress: bool):
     """Run the missing tasks in the claimed dir, storing each result, then the aggregate."""
-    # deferred: experiment loads the engine; see run_sweep
-    from ..runs.experiment import ExperimentResult
-
     sweep = spec.sweep
     keep = sweep.keep_weights
     tasks = make_tasks(spec, len(split_targets["test"]))
@@ -176,8 +163,6 @@ def _sweep_in(owned, store: TaskStore, spec: ExperimentSpec, split_targets: dict
     table = fig8_table(cells)
     write_csv(table, owned.path("fig8.csv"))
     if spec.output.plots:
-        from ..runs.plots import plot_fig8
-
         owned.path("fig8a_distance.png")
         owned.path("fig8b_time.png")
         plot_fig8(table, owned.root)
@@ -200,9 +185,6 @@ def _aggregate(owned, spec: ExperimentSpec, done: dict) -> pd.DataFrame:
             frame.insert(frame.columns.get_loc("dof") + 1, "train_targets", k)
             frames.append(frame)
             if sweep.keep_weights:
-                # deferred: batch loads the engine; see run_sweep
-                from ..snn.batch import combine_states
-
                 states = [done[("snn", dof, k, s)]["state"] for s in seeds]
                 write_npz_atomic(owned.path(f"weights/dof{dof}_k{k}.npz"), combine_states(states, dof))
     cells = pd.concat(frames, ignore_index=True)

@@ -21,7 +21,9 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from ..spec import ExperimentSpec
+from ..arms.ik.targets import TargetSet
+from ..runs.experiment import run_in_memory
+from ..spec import ExperimentSpec, PhaseSpec
 
 # IK baseline cost per (joint, test target) relative to a network task's: no network is simulated
 # (measured in docs/sweeps.md; only its order among the tasks depends on it).
@@ -71,6 +73,17 @@ def make_tasks(spec, n_test: int) -> list[Task]:
         tasks += [Task("ik", d, None, tuple(seeds), task_cost("ik", d, 0, n_test, len(seeds)))
                   for d in dofs]
     return sorted(tasks, key=lambda t: (-t.cost, t.kind, t.dof, t.k or 0, t.seeds))
+
+
+def cell_spec(spec: ExperimentSpec, dof: int, train_targets: int, out_dir: Path) -> ExperimentSpec:
+    """The spec of one cell: ``dof`` driven joints, learn ``train_targets`` towards, then test."""
+    data = spec.model_dump()
+    data["sweep"] = None
+    data["robot"]["dof"] = dof
+    data["schedule"] = [PhaseSpec(reward="towards", targets=train_targets).model_dump()]
+    data["output"] = {**data["output"], "dir": str(out_dir), "steps_csv": False, "plots": False}
+    return ExperimentSpec.model_validate(data)
+
 
 
 # ------------------------------------------------------------------------------------ versions
@@ -160,21 +173,17 @@ def run_task(payload: dict, task: Task) -> dict:
             raise RuntimeError(f"refused: this worker has {bad}; install the driver's versions")
         if targets_digest(payload["targets"]) != payload["digest"]:
             raise RuntimeError("the target arrays arrived damaged (digest differs)")
-        # deferred: the engine loads only after the version check above, so a worker with other
-        # versions refuses in one line; cell_spec: dreach.sweep imports this module (a cycle)
-        from ..arms.ik.targets import TargetSet
-        from ..runs.experiment import run_in_memory
-        from . import cell_spec
-
         spec = ExperimentSpec.model_validate(payload["spec"])
         cell = cell_spec(spec, task.dof, task.k or spec.sweep.train_targets[0], Path("."))
         targets = {split: TargetSet(**{**a, "position_only": bool(a["position_only"])})
                    for split, a in payload["targets"].items()}
         names = ("train", "test") if task.kind == "snn" else ("ik",)
         keep = payload["keep_state"] and task.kind == "snn"
-        rows, states = run_in_memory(cell, targets, list(task.seeds), names, keep_state=keep,
-                                     stop=Deadline(payload["timeout_s"]))
-        out.update(rows=rows, states=states)
+        sink = run_in_memory(cell, targets, list(task.seeds), names, keep_state=keep,
+                             stop=Deadline(payload["timeout_s"]))
+        if sink.interrupted_in is not None:
+            raise TimeoutError(f"stopped during stage {sink.interrupted_in}")
+        out.update(rows=sink.rows_text(), states=sink.states)
     except TimeoutError:
         out["error"] = f"timed out after {payload['timeout_s']} s (sweep.task_timeout_s)"
     except Exception as exc:  # noqa: BLE001 - reported as one line naming the task and worker

@@ -264,9 +264,8 @@ def test_engine_failing_at_warm_up_gives_error_rows():
     assert rows["rows"][1]["note"] == "warm-up failed: RuntimeError: broken from the start"
 
 
-@pytest.mark.parametrize("module", ["dreach.snn.nest_backend", "nest"])
-def test_load_engine_reports_missing_module(monkeypatch, module):
-    """An engine module or simulator that cannot be imported raises BackendMissing."""
-    monkeypatch.setitem(sys.modules, module, None)
+def test_load_engine_reports_missing_module(monkeypatch):
+    """A simulator that cannot be imported raises BackendMissing."""
+    monkeypatch.setitem(sys.modules, "nest", None)
     with pytest.raises(br.BackendMissing, match="nest"):
         br.load_engine("nest")

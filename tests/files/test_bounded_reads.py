@@ -201,8 +201,8 @@ def test_an_output_dir_never_writes_over_a_datasets_sidecar(tmp_path, capsys):
 
 # ----------------------------------------------------------------------------- robots, sweeps, benches
 def test_a_fifo_as_urdf_is_one_line(tmp_path):
-    from dreach.arms.describe import load_urdf_robot
     from dreach.exceptions import RobotError
+    from dreach.urdf.describe import load_urdf_robot
 
     with pytest.raises(RobotError, match="is a FIFO"):
         load_urdf_robot(fifo(tmp_path / "arm.urdf"), "tool")
@@ -211,7 +211,7 @@ def test_a_fifo_as_urdf_is_one_line(tmp_path):
 def test_copies_of_an_edited_urdf_do_not_pile_up(tmp_path):
     import importlib
 
-    robots = importlib.import_module("dreach.arms.describe")
+    robots = importlib.import_module("dreach.urdf.describe")
     chain = robots.chain_robot(2)
     text = Path(chain.urdf_path).read_text()
     mine = tmp_path / "arm.urdf"

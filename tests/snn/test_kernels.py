@@ -9,6 +9,8 @@ import pytest
 
 from dreach.snn import kernels as K
 from dreach.snn import rng
+from dreach.snn.kernels import layout, neurons, spikes, stick
+from dreach.snn.kernels import rng as krng
 from dreach.snn.network import JointNetworks, iaf_propagators
 from dreach.snn.reference import neuron_trace, subtract
 from dreach.spec import NetworkSpec, NeuronSpec
@@ -34,7 +36,7 @@ def _kernel_trace(nrn: NeuronSpec, times_ms, weights_pa, t_stop_ms, two_ch, h=0.
     for s in range(1, n + 1):
         if two_ch:
             ring[0, 0, 0], ring[0, 1, 0] = ex[s], inh[s]
-            K.iaf_step_2ch(S, ring, 0, spk, 0, 1, p22, p21ex, p21in, p11ex, p11in, p20ie, theta,
+            neurons.iaf_step_2ch(S, ring, 0, spk, 0, 1, p22, p21ex, p21in, p11ex, p11in, p20ie, theta,
                            v_reset, float(nref))
         else:
             ring[0, 0, 0] = ex[s] + inh[s]
@@ -74,7 +76,7 @@ def test_stick_update_charges_linearly_with_ge():
     v = ge = gf = gate = 0.0
     fired_at = None
     for s in range(1, 400):
-        v, ge, gf, gate, fired = K.stick_update(v, ge, gf, gate, 0.0, ge_w if s == 1 else 0.0,
+        v, ge, gf, gate, fired = stick.stick_update(v, ge, gf, gate, 0.0, ge_w if s == 1 else 0.0,
                                                 0.0, 0.0, h / tau_m, 0.0, 1.0, v_t)
         if fired:
             fired_at = s
@@ -105,8 +107,8 @@ def test_subtract_block_sign_matches_reference_subtract(angle, target):
 def test_uniforms_are_uniform_and_streams_independent():
     """Mean 1/2, variance 1/12 within 5 sigma; two streams uncorrelated."""
     n = 50_000
-    a = np.array([K.uniform(K.stream_key(1, 0, 0, 1), c) for c in range(n)])
-    b = np.array([K.uniform(K.stream_key(1, 0, 1, 1), c) for c in range(n)])
+    a = np.array([krng.uniform(krng.stream_key(1, 0, 0, 1), c) for c in range(n)])
+    b = np.array([krng.uniform(krng.stream_key(1, 0, 1, 1), c) for c in range(n)])
     assert a.min() >= 0.0 and a.max() < 1.0
     assert abs(a.mean() - 0.5) < 5 * math.sqrt(1 / 12 / n)
     assert abs(a.var() - 1 / 12) < 5 * 0.0745 / math.sqrt(n)
@@ -117,9 +119,9 @@ def test_uniforms_are_uniform_and_streams_independent():
 def test_poisson_counts_mean_and_variance(lam):
     """Mean and variance of the per-step counts equal lam within 5 standard errors."""
     n = 40_000
-    key = np.uint64(K.stream_key(3, 1, 2, K.STREAM_POISSON))
-    kb = np.uint64(K.stream_key(3, 1, 2, K.STREAM_POISSON_BIG))
-    x = np.array([K.poisson_count(key, kb, c, lam, math.exp(-lam)) for c in range(n)], float)
+    key = np.uint64(krng.stream_key(3, 1, 2, layout.STREAM_POISSON))
+    kb = np.uint64(krng.stream_key(3, 1, 2, layout.STREAM_POISSON_BIG))
+    x = np.array([krng.poisson_count(key, kb, c, lam, math.exp(-lam)) for c in range(n)], float)
     assert abs(x.mean() - lam) < 5 * math.sqrt(lam / n)
     assert abs(x.var() - lam) < 5 * lam * math.sqrt(2.0 / n) + 5 * math.sqrt(lam / n)
 
@@ -155,14 +157,14 @@ def test_update_of_a_neuron_at_rest_without_input_is_the_identity():
     type's update leaves the state exactly 0 and fires nothing."""
     nets = JointNetworks(NetworkSpec(preset="dreach"), 1, 1, [0])
     P = nets.params
-    for t in range(K.N_TYPES):
+    for t in range(layout.N_TYPES):
         S = np.zeros((4, 16))
         ring = np.zeros((1, 2, 16))
         spk = np.zeros(16, dtype=np.bool_)
         p = P.nprm[t]
         for _ in range(50):
-            K.iaf_step(S, ring, 0, spk, 0, 16, p[K.P22], p[K.P21EX], p[K.P11EX], p[K.P20IE],
-                       p[K.THETA], p[K.V_RESET], p[K.NREF])
+            K.iaf_step(S, ring, 0, spk, 0, 16, p[layout.P22], p[layout.P21EX], p[layout.P11EX], p[layout.P20IE],
+                       p[layout.THETA], p[layout.V_RESET], p[layout.NREF])
         assert not S.any() and not spk.any()
 
 
@@ -173,28 +175,28 @@ def test_quiet_types_are_those_at_rest_with_every_source_off():
     P, St = nets.params, nets.state
     S, ring = St.S[0].copy(), St.ring[0].copy()
     L = P.lanes
-    off = np.zeros(K.N_POPS, dtype=np.bool_)
+    off = np.zeros(layout.N_POPS, dtype=np.bool_)
 
     def on(S, ring, pop_on):
-        return list(K._types_on(P.nprm, P.type_lo, P.type_hi, L, S, ring, pop_on, P.pop_lo))
+        return list(neurons.types_on(P.nprm, P.type_lo, P.type_hi, L, S, ring, pop_on, P.pop_lo))
 
     assert not S.any() and not ring.any()
     assert on(S, ring, off) == [False, True, False]  # action neurons always updated
-    for pop, want in ((K.SMALLER, [True, True, False]), (K.REWARD_DOWN, [False, True, True])):
+    for pop, want in ((layout.SMALLER, [True, True, False]), (layout.REWARD_DOWN, [False, True, True])):
         pop_on = off.copy()
         pop_on[pop] = True
         assert on(S, ring, pop_on) == want
-    k = P.type_lo[K.T_REWARD] * L + L - 1  # last lane of the first reward neuron
-    for row in (K.V, K.I_EX, K.REFR):
+    k = P.type_lo[layout.T_REWARD] * L + L - 1  # last lane of the first reward neuron
+    for row in (K.V, K.I_EX, layout.REFR):
         S2 = S.copy()
-        S2[row, k] = 1e-250 if row != K.REFR else 1.0
+        S2[row, k] = 1e-250 if row != layout.REFR else 1.0
         assert on(S2, ring, off) == [False, True, True]
     ring2 = ring.copy()
     ring2[ring.shape[0] - 1, 0, k] = 50.0  # a source spike still on its way
     assert on(S, ring2, off) == [False, True, True]
     nprm = P.nprm.copy()
-    nprm[K.T_REWARD, K.P20IE] = 1e-3  # a constant current moves a neuron at rest
-    assert list(K._types_on(nprm, P.type_lo, P.type_hi, L, S, ring, off, P.pop_lo)) == \
+    nprm[layout.T_REWARD, layout.P20IE] = 1e-3  # a constant current moves a neuron at rest
+    assert list(neurons.types_on(nprm, P.type_lo, P.type_hi, L, S, ring, off, P.pop_lo)) == \
         [False, True, True]
 
 
@@ -210,6 +212,6 @@ def test_collect_spikes_lists_every_set_flag_in_order(density):
     w_lo, w_hi = 3, n_words - 5
     nz = np.empty(n_words + 1, dtype=np.int64)
     fired = np.empty(8 * n_words + 8, dtype=np.int64)
-    n = K._collect_spikes(spk.view(np.uint64), w_lo, w_hi, nz, fired)
+    n = spikes.collect_spikes(spk.view(np.uint64), w_lo, w_hi, nz, fired)
     expect = np.flatnonzero(spk[8 * w_lo: 8 * w_hi]) + 8 * w_lo
     np.testing.assert_array_equal(fired[:n], expect)

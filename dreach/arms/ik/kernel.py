@@ -1,7 +1,7 @@
 """The IK solver's numba kernel: forward kinematics and Jacobian of a serial chain, a 6x6 Cholesky
-solve and the damped-least-squares Newton restarts of :func:`_dls_solve`; arrays in and out, no
+solve and the damped-least-squares Newton restarts of :func:`dls_solve`; arrays in and out, no
 I/O (:mod:`dreach.arms.ik.solver` reads the chain from placo and checks the answer). Compiled with
-:func:`dreach.jit.kernel`: ``_dls_solve`` contains ``log3`` of :mod:`dreach.geometry`, so its
+:func:`dreach.jit.kernel`: ``dls_solve`` contains ``log3`` of :mod:`dreach.geometry`, so its
 cache is stamped by every compiled source, not by this file alone.
 """
 
@@ -99,7 +99,7 @@ def _solve_spd6(a, b, out) -> None:
 
 
 @kernel
-def _dls_solve(
+def dls_solve(
     q_starts, place_r, place_p, axes, tool_r, tool_p, target_r, target_p,
     lo, hi, wrap, pos_tol, rot_tol, rot_w, max_iters, limit_aware, q_out, stats,
 ):  # fmt: skip

@@ -19,7 +19,7 @@ restart loop and the final check:
 
 Whatever the method, the reported errors come from placo's own forward kinematics
 (``update_kinematics`` / ``get_T_world_frame``) of the returned angles, not from the kernel.
-Joint limits are the robot description's (:mod:`dreach.arms.describe`); a joint whose
+Joint limits are the robot description's (:mod:`dreach.urdf.describe`); a joint whose
 range spans a full turn is wrapped by 2 pi back into its range instead of clipped. An
 unreachable target returns ``converged=False``; nothing here raises for it.
 
@@ -37,8 +37,8 @@ from numba import njit
 
 from ...exceptions import GoalError, RobotError
 from ...geometry import pose_errors, pose_to_matrix
-from ..describe import Robot, builtin_robot, chain_robot
-from .kernel import _dls_solve
+from ...urdf.describe import Robot, builtin_robot, chain_robot
+from .kernel import dls_solve
 
 NUMBA_FLAGS = {"cache": True, "fastmath": False}  # the goal checks (they call no other compiled code)
 RESTARTS_PER_BATCH = 4
@@ -60,7 +60,7 @@ class IKResult(NamedTuple):
 class RobotModel:
     """A robot for IK: placo's RobotWrapper plus the chain arrays the kernel needs.
 
-    Attributes: ``robot`` (the :class:`~dreach.arms.describe.Robot`), ``kind``, ``n_joints``,
+    Attributes: ``robot`` (the :class:`~dreach.urdf.describe.Robot`), ``kind``, ``n_joints``,
     ``joint_names``, ``lower_deg``/``upper_deg``, ``home_deg``, ``tool_frame``, ``urdf_path``,
     ``placo_robot``.
     """
@@ -91,7 +91,7 @@ class RobotModel:
             self.placo_robot.set_joint_limits(name, np.deg2rad(lo), np.deg2rad(hi))
         self.lo_rad, self.hi_rad = np.deg2rad(self.lower_deg), np.deg2rad(self.upper_deg)
         self.wrap = (self.hi_rad - self.lo_rad) >= 2.0 * np.pi - 1e-9
-        self.limit_aware = True  # see dreach.arms.ik.kernel._dls_solve
+        self.limit_aware = True  # see dreach.arms.ik.kernel.dls_solve
         self._placo_solver = None
         self._home_solver = None
 
@@ -201,7 +201,7 @@ _MODELS: dict[str, RobotModel] = {}
 
 
 def load_robot_model(robot: Robot | str = "ur5", n_joints: int | None = None) -> RobotModel:
-    """The (cached per robot) IK model of a :class:`~dreach.arms.describe.Robot`, or of ``"ur5"``, a
+    """The (cached per robot) IK model of a :class:`~dreach.urdf.describe.Robot`, or of ``"ur5"``, a
     built-in name, or ``"chain"`` with ``n_joints``."""
     robot = _as_robot(robot, n_joints)
     if robot.key not in _MODELS:
@@ -400,7 +400,7 @@ def solve_ik(
             for i in range(k):
                 starts[i] = m.placo_steps(link_goal, starts[i], placo_steps)
         q_out = np.empty(m.n_joints)
-        _dls_solve(
+        dls_solve(
             starts, m.place_r, m.place_p, m.axes, k_tool_r, k_tool_p, t_r, t_p,
             m.lo_rad, m.hi_rad, m.wrap, pos_tol_m, rot_tol_rad, w, int(max_iters), m.limit_aware, q_out, stats,
         )  # fmt: skip
@@ -466,7 +466,7 @@ def solve_position(
     """Joint angles (deg) that put the tool point at ``pos_m`` (x, y, z in m), orientation free.
 
     ``robot``: a built-in name (``"ur5"``, ``"panda"``, ... see ``dreach robots``), a
-    :class:`~dreach.arms.describe.Robot` or a loaded :class:`RobotModel`. ``pos_m`` is in the caller's
+    :class:`~dreach.urdf.describe.Robot` or a loaded :class:`RobotModel`. ``pos_m`` is in the caller's
     world frame; ``base``: the robot base's pose in that frame, ``tool``: the tool point in the
     robot's tool link (each a position (3,) m, (pos_m, quat_xyzw) or 4x4; default identity).
     Seeded from the robot's home pose unless ``q_seed_deg``. Returns :class:`IKResult`
@@ -523,7 +523,7 @@ def toward_home(m: RobotModel, target: np.ndarray, q_deg: np.ndarray, pos_tol_m:
             if moved < 1e-9:
                 break
         q_out, stats = np.empty(m.n_joints), np.zeros(5)
-        _dls_solve(
+        dls_solve(
             q0[None, :], m.place_r, m.place_p, m.axes, m.tool_r, m.tool_p, t_r, t_p,
             m.lo_rad, m.hi_rad, m.wrap, pos_tol_m, rot_tol_rad, 1.0, int(max_iters), m.limit_aware, q_out, stats,
         )  # fmt: skip

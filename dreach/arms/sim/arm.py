@@ -1,4 +1,4 @@
-"""A described robot arm (:mod:`dreach.arms.describe`) on pybullet, stepped per 150 ms control cycle.
+"""A described robot arm (:mod:`dreach.urdf.describe`) on pybullet, stepped per 150 ms control cycle.
 
 Frames: poses are of the robot's tool link in the URDF's root frame (for the UR5, ``tool0`` in
 ``world``, which coincides with ``base_link``). Joint limits and speed limits are the robot
@@ -21,7 +21,7 @@ import numpy as np
 from ...exceptions import RobotError
 from ...geometry import matrix_to_quat_xyzw
 from ...spec import RobotSpec
-from ..describe import Robot, builtin_robot, chain_robot, describe
+from ...urdf.describe import Robot, builtin_robot, chain_robot, describe
 from .chain import chain_fk
 from .quiet import quiet_fds
 from .scene import (
@@ -50,7 +50,7 @@ def chain_urdf_path(n: int) -> Path:
 
 
 def robot_limits_deg(kind: str, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
-    """(lower, upper) joint limits in degrees of the UR5 or a chain (others: :mod:`dreach.arms.describe`)."""
+    """(lower, upper) joint limits in degrees of the UR5 or a chain (others: :mod:`dreach.urdf.describe`)."""
     if kind == "ur5":
         r = builtin_robot("ur5")
     elif kind == "chain":
@@ -116,7 +116,7 @@ class Arm:
         (speed limit as maxVelocity, URDF effort limits, gravity -9.81 m/s^2) for ``step_ms`` of
         simulated time at 240 Hz and reads back the angles.
     Arguments:
-        robot: which arm (:func:`dreach.arms.describe.describe`), stepping mode, speed limit, GUI.
+        robot: which arm (:func:`dreach.urdf.describe.describe`), stepping mode, speed limit, GUI.
         step_ms: one control cycle.
     Starting State:
         the robot's home pose (UR5 and chain: all joints at 0 deg, the paper's start pose).
@@ -311,7 +311,7 @@ class Arm:
                 self._sync()
 
     def numpy_fk_deg(self, q_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`fk_deg` from the robot description's numpy FK (:meth:`dreach.arms.describe.Robot.
+        """:meth:`fk_deg` from the robot description's numpy FK (:meth:`dreach.urdf.describe.Robot.
         fk_matrix`; the chain's :func:`~dreach.arms.sim.chain.chain_fk`), never from pybullet: the two
         agree within 1e-7 m (tested for every built-in arm). The arm's state is not touched."""
         q = np.clip(self._check_shape(q_deg), self.lower_deg, self.upper_deg)

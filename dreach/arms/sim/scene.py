@@ -22,7 +22,7 @@ import numpy as np
 
 from ...exceptions import DreachError
 from ...geometry import axis_angle_matrix
-from ..describe import Robot, _tmp_dir, builtin_robot, chain_robot, write_generated
+from ...urdf.describe import Robot, builtin_robot, chain_robot, generated_dir, write_generated
 from .chain import CHAIN_LINK_M, chain_axes, chain_urdf_text
 from .quiet import import_pybullet, quiet_fds
 
@@ -91,17 +91,17 @@ def ur5_render_urdf_path() -> Path:
     TinyRenderer draws it about 4x faster than the detailed visual meshes (6.5 MB of COLLADA)."""
     text = builtin_robot("ur5").urdf_path.read_text()
     for stl in sorted(set(re.findall(r'filename="([^"]+/collision/\w+\.stl)"', text))):
-        obj = _tmp_dir() / f"ur5_{Path(stl).stem}.obj"
+        obj = generated_dir() / f"ur5_{Path(stl).stem}.obj"
         stl_to_obj(Path(stl), obj)
         text = text.replace(stl.replace("/collision/", "/visual/").replace(".stl", ".dae"), str(obj))
-    return write_generated(_tmp_dir() / "ur5_robot_render.urdf", text)
+    return write_generated(generated_dir() / "ur5_robot_render.urdf", text)
 
 
 @functools.lru_cache(maxsize=8)
 def chain_visual_urdf_path(n: int) -> Path:
     """The chain's URDF with a cylinder per link (for the GUI and ``dreach render``)."""
     chain_robot(n)  # the same range check as the chain itself
-    return write_generated(_tmp_dir() / f"chain{n}_visual.urdf", chain_visual_urdf_text(n))
+    return write_generated(generated_dir() / f"chain{n}_visual.urdf", chain_visual_urdf_text(n))
 
 
 def chain_link_positions(q_deg: np.ndarray) -> np.ndarray:
@@ -245,7 +245,7 @@ class Scene:
     """A robot, the target marker and a camera in a headless pybullet client.
 
     Args:
-        robot: a robot description (:func:`dreach.arms.describe.describe`), or ``ur5`` / ``chain``.
+        robot: a robot description (:func:`dreach.urdf.describe.describe`), or ``ur5`` / ``chain``.
         n_joints: joints of the arm (all of them, driven and held; the chain's length).
         marker_radius_m: the target sphere's radius (default: scaled to the robot's reach).
         renderer: ``tiny`` (pybullet's TinyRenderer, on the CPU) or ``egl`` (OpenGL through

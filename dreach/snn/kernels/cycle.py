@@ -1,30 +1,30 @@
 """One cycle of a block of L networks: its once-per-cycle setup, its steps, its end.
 
-The phases of one step, in the order :func:`_block_cycle` runs them (the engine's one numbering;
+The phases of one step, in the order :func:`block_cycle` runs them (the engine's one numbering;
 ``docs/engine.md`` describes each by these numbers):
 
 1. neurons: :func:`.neurons.iaf_step` (or ``iaf_step_2ch``) per neuron type updated this cycle,
-   and every ``Params.zero_every`` steps :func:`.neurons._zero_tiny`;
-2. spikes: :func:`.spikes._collect_spikes`, the flat indices that spiked in the step;
-3. volume transmitters, every lane: :func:`.plasticity._vt_step`, A(T_j), then the dopamine
+   and every ``Params.zero_every`` steps :func:`.neurons.zero_tiny`;
+2. spikes: :func:`.spikes.collect_spikes`, the flat indices that spiked in the step;
+3. volume transmitters, every lane: :func:`.plasticity.vt_step`, A(T_j), then the dopamine
    arriving at T_j (before 4: the two share no state);
 
    then lane by lane:
 
-4. STICK subtract block: :func:`.stick._stick_step`, where input is pending;
+4. STICK subtract block: :func:`.stick.stick_step`, where input is pending;
 5. b != 0 only: each VT's synapses flushed at each trigger and dopamine arrival, where NEST clips
-   (:func:`.plasticity._integrate_vt`);
-6. post spikes emitted d earlier reach their synapses: :func:`.plasticity._post_arrivals`;
+   (:func:`.plasticity.integrate_vt`);
+6. post spikes emitted d earlier reach their synapses: :func:`.plasticity.post_arrivals`;
 
    then spike by spike:
 
-7. pre spikes at T_j: :func:`.plasticity._pre_spike` (:func:`.plasticity._transmit` where the
+7. pre spikes at T_j: :func:`.plasticity.pre_spike` (:func:`.plasticity.transmit` where the
    traces are not kept); action and reward spikes counted, reward spikes sent to their VT;
 8. traces after use: K_minus for the post arrivals, K_plus for the pre spikes; the new post
    spikes queued (they arrive d later);
 9. winner-take-all: each action spike inhibits the other population (d later);
-10. Poisson sources emitted this step (arrive d later): :func:`.sources._source_hash`,
-    :func:`.sources._source_pop` and the rare exact counts.
+10. Poisson sources emitted this step (arrive d later): :func:`.sources.source_hash`,
+    :func:`.sources.source_pop` and the rare exact counts.
 
 Reference counts: numba increments and decrements an array's reference count with an atomic
 instruction wherever its pruning pass cannot prove the pair redundant: in a function that takes
@@ -32,8 +32,8 @@ arrays and has a branch around a loop or a call, or in an ``inline="always"`` fu
 arrays. Such atomics at every step once cost ~13 % of a frozen 6-DoF cycle. So the functions
 called inside the step loop are leaves with one loop nest and no branch around it, inlined
 helpers take scalars only, no array view is made inside the loop, and the branches of phases 1,
-4-7 and 10 stay in :func:`_block_cycle`, whose own atomics run once per cycle. For the same reason
-every array is taken out of the NamedTuples once, before the step loop. Only :func:`._stick_step`,
+4-7 and 10 stay in :func:`block_cycle`, whose own atomics run once per cycle. For the same reason
+every array is taken out of the NamedTuples once, before the step loop. Only :func:`.stick_step`,
 called at the few steps with subtract-block input, keeps some.
 """
 
@@ -67,27 +67,27 @@ from .layout import (
     W_MAX,
     W_MIN,
 )
-from .neurons import _types_on, _zero_tiny, iaf_step, iaf_step_2ch
-from .plasticity import _integrate_vt, _post_arrivals, _pre_spike, _transmit, _vt_step, synapses_end
+from .neurons import iaf_step, iaf_step_2ch, types_on, zero_tiny
+from .plasticity import integrate_vt, post_arrivals, pre_spike, synapses_end, transmit, vt_step
 from .rng import S0, S32
 from .sources import (
-    _source_fix,
-    _source_fix_split,
-    _source_hash,
-    _source_pop,
-    _source_pop_split,
-    _source_record,
     cycle_sources,
+    source_fix,
+    source_fix_split,
+    source_hash,
+    source_pop,
+    source_pop_split,
+    source_record,
 )
-from .spikes import _collect_spikes, spike_scratch
-from .stick import _stick_step, stick_conductances
+from .spikes import collect_spikes, spike_scratch
+from .stick import stick_conductances, stick_step
 
 
 class Lanes(NamedTuple):
     """Per-lane values of one cycle of a block; (VT, lane) or (lane, side) arrays."""
 
     a_vt: np.ndarray  # (2, L) each VT's A(T_j)
-    a_f: np.ndarray  # (2, L) each VT's A at its last flush (b != 0), see _integrate_vt
+    a_f: np.ndarray  # (2, L) each VT's A at its last flush (b != 0), see integrate_vt
     nt: np.ndarray  # (2, L) each VT's n (scaled)
     dsum: np.ndarray  # (2, L) sum of n over the steps
     got: np.ndarray  # (2, L) bool: dopamine arrived at the VT in this step
@@ -130,7 +130,7 @@ def cycle_end(P, St, Out, S, wf, ctf, a, g_lo):
     reference time moved to the next cycle (:func:`.plasticity.synapses_end`), each VT's n
     carried over, and the cycle's outputs and latched signs written."""
     L = P.lanes
-    _zero_tiny(S, P.two_ch)
+    zero_tiny(S, P.two_ch)
     synapses_end(wf, ctf, St.kplus, St.kminus, P.tab, a.a_vt, a.a_f, a.learn, a.keep_traces, g_lo, L,
                  2 * P.n_s, 2 * P.n_a, P.syn_prm[W_MIN], P.syn_prm[W_MAX])
     e_c = P.tab[P.n_steps - 1, EXP_P_C]
@@ -148,7 +148,7 @@ def cycle_end(P, St, Out, S, wf, ctf, a, g_lo):
 
 
 @kernel
-def _block_cycle(blk, P, St, In, Out):
+def block_cycle(blk, P, St, In, Out):
     """Advance the L networks of block ``blk`` by one cycle of ``n_steps`` grid steps.
 
     Each network keeps its own cycle (a run that waits is not stepped), so its grid steps are
@@ -203,7 +203,7 @@ def _block_cycle(blk, P, St, In, Out):
     key_k, key_big_k, step0_k, zc, thr_f, thr, w_k, lam_k, pop_on, pop_on_all = src[:10]
     pop_ch, split_on, zcv, keyv, keybv, thrv, thrfv, lamv, ma, mb, split_off, n_sk = src[10:22]
     seg, seg_w = src.seg, src.seg_w
-    type_on = _types_on(nprm, type_lo, type_hi, L, S, ring, pop_on_all, pop_lo)
+    type_on = types_on(nprm, type_lo, type_hi, L, S, ring, pop_on_all, pop_lo)
     spk, spk_w, fired, nz, w_lo, w_hi = spike_scratch(n_iaf * L, type_on, type_lo, type_hi, L)
     sspk = np.zeros(N_STICK, dtype=np.bool_)
     par0 = step0[0] & 1
@@ -239,9 +239,9 @@ def _block_cycle(blk, P, St, In, Out):
         fcount += 1
         if fcount == zero_every:
             fcount = 0
-            _zero_tiny(S, two_ch)
+            zero_tiny(S, two_ch)
         # ---- 2. spikes of the step (ascending k = i L + lane: per lane, ascending neuron)
-        n_fired = _collect_spikes(spk_w, w_lo, w_hi, nz, fired)
+        n_fired = collect_spikes(spk_w, w_lo, w_hi, nz, fired)
         trig = False
         if flush_each:
             # (a counter, not (j + 1) % trig_steps: a 64-bit division costs ~40-90 cycles)
@@ -250,7 +250,7 @@ def _block_cycle(blk, P, St, In, Out):
             if trig:
                 tcount = 0
         # ---- 3. volume transmitters, every lane
-        _vt_step(tab, b_inc, inv_tau_n, dring, g_lo, L, j, slot, a_vt, nt, dsum, got)
+        vt_step(tab, b_inc, inv_tau_n, dring, g_lo, L, j, slot, a_vt, nt, dsum, got)
         n_arr = 0
         for lane in range(L):
             g = g_lo + lane
@@ -259,7 +259,7 @@ def _block_cycle(blk, P, St, In, Out):
             sslot = sslot_l[lane]
             if (conductances or scount[g, sslot] != 0 or in_steps[g, 0, 0] == j
                     or in_steps[g, 0, 1] == j or in_steps[g, 1, 0] == j or in_steps[g, 1, 1] == j):
-                sg = _stick_step(sv, sring, scount, in_steps, stick_prm, stick_conn, stick_w,
+                sg = stick_step(sv, sring, scount, in_steps, stick_prm, stick_conn, stick_w,
                                  conductances, g, j, sslot, sspk, nspk, n_iaf, do_rec, rec_spk)
                 if sg != 0 and first_sign[lane] == 0:
                     first_sign[lane] = sg
@@ -267,15 +267,15 @@ def _block_cycle(blk, P, St, In, Out):
             if flush_each and learn[lane]:
                 base = g * 2 * n_vt_syn
                 if trig or got[0, lane]:
-                    _integrate_vt(wf, ctf, base, n_vt_syn, 0, lane, a_vt, a_f, w_min, w_max)
+                    integrate_vt(wf, ctf, base, n_vt_syn, 0, lane, a_vt, a_f, w_min, w_max)
                 if trig or got[1, lane]:
-                    _integrate_vt(wf, ctf, base + n_vt_syn, n_vt_syn, 1, lane, a_vt, a_f, w_min,
+                    integrate_vt(wf, ctf, base + n_vt_syn, n_vt_syn, 1, lane, a_vt, a_f, w_min,
                                   w_max)
             # ---- 6. post spikes arriving at the synapses (emitted d earlier)
             if pcount[g, slot] > 0:
                 arr_lanes[n_arr] = lane
                 n_arr += 1
-                _post_arrivals(wf, ctf, kplus, pring, pcount, g, slot, n_pre, n_a,
+                post_arrivals(wf, ctf, kplus, pring, pcount, g, slot, n_pre, n_a,
                                a_vt[0, lane] - a_f[0, lane], a_vt[1, lane] - a_f[1, lane],
                                tab[j, FAC], learn[lane], w_min, w_max)
         # ---- 7. pre spikes at T_j; action and reward spike counts
@@ -290,11 +290,11 @@ def _block_cycle(blk, P, St, In, Out):
                 rec_spk[g, i, j] = True
             if i < n_pre:
                 if keep_traces[lane]:
-                    _pre_spike(w, ct, kminus, ring, slot, g, i, lane, L, up0, n_a,
+                    pre_spike(w, ct, kminus, ring, slot, g, i, lane, L, up0, n_a,
                                a_vt[0, lane] - a_f[0, lane], a_vt[1, lane] - a_f[1, lane],
                                tab[j, DEP], learn[lane], w_min, w_max, two_ch)
                 else:
-                    _transmit(w, ring, slot, g, i, lane, L, up0, n_post, two_ch)
+                    transmit(w, ring, slot, g, i, lane, L, up0, n_post, two_ch)
             elif i < rw0:
                 side = 0 if i < up0 + n_a else 1
                 if step_cnt[lane, side] == 0:
@@ -341,22 +341,22 @@ def _block_cycle(blk, P, St, In, Out):
         if split_on:
             ch = pop_ch[0]
             if hash_now:
-                _source_hash(zcv, keyv, 0, n_sk, gs)
-            if _source_pop_split(zcv, thrv, pop_w[0], ring, slot, ch, ma, mb, split_off, n_sk,
+                source_hash(zcv, keyv, 0, n_sk, gs)
+            if source_pop_split(zcv, thrv, pop_w[0], ring, slot, ch, ma, mb, split_off, n_sk,
                                  shift):
-                _source_fix_split(zcv, keybv, thrfv, pop_w[0], lamv, ring, slot, ch, ma, mb,
+                source_fix_split(zcv, keybv, thrfv, pop_w[0], lamv, ring, slot, ch, ma, mb,
                                   split_off, n_sk, gs, step0_k, j)
         for r in range(seg.shape[0]):  # runs of drawn populations (sources.source_runs)
             lo = seg[r, 0]
             hi = seg[r, 1]
             ch = seg[r, 2]
             if hash_now:
-                _source_hash(zc, key_k, lo, hi, gs)
+                source_hash(zc, key_k, lo, hi, gs)
             if do_rec:
-                _source_record(zc, key_big_k, lam_k, w_k, ring, slot, ch, rec, lo, hi, gs, j, g_lo,
+                source_record(zc, key_big_k, lam_k, w_k, ring, slot, ch, rec, lo, hi, gs, j, g_lo,
                                lane_of, neuron_of, step0_k)
-            elif _source_pop(zc, thr, seg_w[r], ring, slot, ch, lo, hi, shift):
-                _source_fix(zc, key_big_k, thr_f, w_k, lam_k, ring, slot, ch, lo, hi, gs, step0_k,
+            elif source_pop(zc, thr, seg_w[r], ring, slot, ch, lo, hi, shift):
+                source_fix(zc, key_big_k, thr_f, w_k, lam_k, ring, slot, ch, lo, hi, gs, step0_k,
                             j)
     # ---- end of cycle
     cycle_end(P, St, Out, S, wf, ctf, lanes, g_lo)
@@ -367,7 +367,7 @@ def run_cycle(P, St, In, Out):
     """Every block's cycle, blocks spread over the numba threads (``prange``)."""
     for blk in prange(St.S.shape[0]):
         if In.block_on[blk]:
-            _block_cycle(blk, P, St, In, Out)
+            block_cycle(blk, P, St, In, Out)
 
 
 @kernel
@@ -376,4 +376,4 @@ def run_cycle_serial(P, St, In, Out):
     function, not ``run_cycle`` compiled twice: numba's cache would file both under one name."""
     for blk in range(St.S.shape[0]):
         if In.block_on[blk]:
-            _block_cycle(blk, P, St, In, Out)
+            block_cycle(blk, P, St, In, Out)

@@ -10,9 +10,9 @@ two-current sum in the last bits only.
 
 A neuron type whose only input is its own sources (sensory, reward) is not updated in a cycle in
 which those sources are off in every lane of the block and its state and pending inputs are all
-exactly 0 (:func:`_types_on`): its update would be the identity. Potentials and currents below
+exactly 0 (:func:`types_on`): its update would be the identity. Potentials and currents below
 ZERO_BELOW in magnitude are set to 0 every ``Params.zero_every`` steps and at the cycle end
-(:func:`_zero_tiny`: never reaching subnormal numbers, on which every operation costs ~100
+(:func:`zero_tiny`: never reaching subnormal numbers, on which every operation costs ~100
 cycles).
 
 :func:`iaf_step` and :func:`iaf_step_2ch` stay two functions: one choosing by a flag would have a
@@ -72,7 +72,7 @@ def iaf_step_2ch(S, ring, slot, spk, lo, hi, p22, p21ex, p21in, p11ex, p11in, p2
 
 
 @kernel
-def _types_on(nprm, type_lo, type_hi, L, S, ring, pop_on, pop_lo):
+def types_on(nprm, type_lo, type_hi, L, S, ring, pop_on, pop_lo):
     """Which neuron types must be updated this cycle. The sensory and reward neurons' only input
     is their own Poisson sources, so a type whose sources are all off for the block (rate 0 in
     every lane) and whose state and pending inputs are all exactly 0, with no constant current
@@ -102,7 +102,7 @@ def _types_on(nprm, type_lo, type_hi, L, S, ring, pop_on, pop_lo):
 
 
 @kernel
-def _zero_tiny(S, two_ch):
+def zero_tiny(S, two_ch):
     """Set |V|, |I| < ZERO_BELOW to 0 (see the module docstring)."""
     rows = 3 if two_ch else 2
     for row in range(rows):

@@ -8,14 +8,14 @@ spike arriving after the dendritic delay, end of cycle). For b = 0 and n >= 0 th
 monotonically between events, so this equals NEST's piecewise-clipped result; for b != 0 every
 synapse is also flushed at each dopamine arrival and each volume-transmitter trigger, as NEST clips
 there. Within a cycle a plastic synapse's stored weight is taken relative to its VT's last flush
-(:func:`_integrate_vt`), so no per-synapse time of the last update is kept. The VTs' n below TINY
+(:func:`integrate_vt`), so no per-synapse time of the last update is kept. The VTs' n below TINY
 are set to 0.
 
 A network whose traces are not kept (``CycleIn.keep_traces`` False: it is frozen and will never learn
-again) transmits its pre spikes only (:func:`_transmit`) and queues no post spike for its
+again) transmits its pre spikes only (:func:`transmit`) and queues no post spike for its
 synapses: c, K_plus and K_minus stop moving, and since nothing reads them while the weights are
-frozen, every spike and weight is the same. :func:`_transmit` is the transmission of
-:func:`_pre_spike` without the trace work; one function choosing by ``keep_traces`` would branch around
+frozen, every spike and weight is the same. :func:`transmit` is the transmission of
+:func:`pre_spike` without the trace work; one function choosing by ``keep_traces`` would branch around
 its loop (a reference-count atomic per array and spike).
 """
 
@@ -28,7 +28,7 @@ from .layout import EXP_M_C, EXP_P_C, EXP_P_MINUS, EXP_P_PLUS, N_DECAY, N_GAIN, 
 
 
 @kernel
-def _integrate_vt(wf, ctf, base, n, v, lane, a_vt, a_f, w_min, w_max):
+def integrate_vt(wf, ctf, base, n, v, lane, a_vt, a_f, w_min, w_max):
     """Flush VT v's n synapses of one network (flat ``base .. base + n - 1``) up to now:
     w += C (A - A_f), clipped; then A_f = A (``a_vt``, ``a_f``: (VT, lane)).
 
@@ -49,7 +49,7 @@ def _integrate_vt(wf, ctf, base, n, v, lane, a_vt, a_f, w_min, w_max):
 
 
 @kernel
-def _vt_step(tab, b_inc, inv_tau_n, dring, g_lo, L, j, slot, a_vt, nt, dsum, got):
+def vt_step(tab, b_inc, inv_tau_n, dring, g_lo, L, j, slot, a_vt, nt, dsum, got):
     """Phase 3 for the block's networks g_lo + lane: A(T_j) of both VTs, then the dopamine
     arriving at T_j (``got[v, lane]``: whether some arrived at VT v). Per-lane scalars are stored
     (VT, lane), one loop over the lanes per VT."""
@@ -75,11 +75,11 @@ def _vt_step(tab, b_inc, inv_tau_n, dring, g_lo, L, j, slot, a_vt, nt, dsum, got
 
 
 @kernel
-def _post_arrivals(wf, ctf, kplus, pring, pcount, g, slot, n_pre, n_a, d0, d1, fac, learn,
+def post_arrivals(wf, ctf, kplus, pring, pcount, g, slot, n_pre, n_a, d0, d1, fac, learn,
                    w_min, w_max):
     """Phase 6 for network g: post spikes emitted d earlier reach their synapses: integrate each
     row to T_j, then facilitation c += A_plus K_plus(T_j), in one SIMD pass per row
-    (``d0, d1``: A(T_j) - A_f of each VT, see :func:`_integrate_vt`).
+    (``d0, d1``: A(T_j) - A_f of each VT, see :func:`integrate_vt`).
     ``wf, ctf``: flat (Gp n_syn)."""
     base = g * 2 * n_a * n_pre
     for m in range(pcount[g, slot]):
@@ -100,11 +100,11 @@ def _post_arrivals(wf, ctf, kplus, pring, pcount, g, slot, n_pre, n_a, d0, d1, f
 
 
 @kernel
-def _pre_spike(w, ct, kminus, ring, slot, g, p, lane, L, up0, n_a, d0, d1, dep, learn,
+def pre_spike(w, ct, kminus, ring, slot, g, p, lane, L, up0, n_a, d0, d1, dep, learn,
                w_min, w_max, two_ch):
     """Phase 7 for one pre spike of neuron p in network g: integrate its column, depression
     c -= A_minus K_minus, then transmission with the weight after it (NEST's ``send()`` order;
-    ``d0, d1``: A(T_j) - A_f of each VT, see :func:`_integrate_vt`)."""
+    ``d0, d1``: A(T_j) - A_f of each VT, see :func:`integrate_vt`)."""
     for q in range(2 * n_a):
         if learn:
             d_a = d0 if q < n_a else d1
@@ -127,10 +127,10 @@ def _pre_spike(w, ct, kminus, ring, slot, g, p, lane, L, up0, n_a, d0, d1, dep, 
 
 
 @kernel
-def _transmit(w, ring, slot, g, p, lane, L, up0, n_post, two_ch):
+def transmit(w, ring, slot, g, p, lane, L, up0, n_post, two_ch):
     """Phase 7 for one pre spike of neuron p in network g whose traces are not kept (frozen for
     good): transmission only. Its weights cannot change (it is not plastic), and c and K_minus
-    are read by nothing, so the spikes and weights are those of :func:`_pre_spike`."""
+    are read by nothing, so the spikes and weights are those of :func:`pre_spike`."""
     for q in range(n_post):
         ww = w[g, q, p]
         ch = 1 if (ww < 0.0 and two_ch) else 0
@@ -150,8 +150,8 @@ def synapses_end(wf, ctf, kplus, kminus, tab, a_vt, a_f, learn, keep_traces, g_l
         g = g_lo + lane
         base = g * n_syn
         if learn[lane]:
-            _integrate_vt(wf, ctf, base, n_vt_syn, 0, lane, a_vt, a_f, w_min, w_max)
-            _integrate_vt(wf, ctf, base + n_vt_syn, n_vt_syn, 1, lane, a_vt, a_f, w_min, w_max)
+            integrate_vt(wf, ctf, base, n_vt_syn, 0, lane, a_vt, a_f, w_min, w_max)
+            integrate_vt(wf, ctf, base + n_vt_syn, n_vt_syn, 1, lane, a_vt, a_f, w_min, w_max)
         if keep_traces[lane]:
             for x in range(base, base + n_syn):
                 ctf[x] *= ec_end

@@ -9,8 +9,8 @@ each network drives is drawn); the rare larger counts (and lam > 30, a normal ap
 drawn exactly by :func:`.rng.poisson_from_u`. :func:`draw_counts` gives the NEST backend the very
 same counts.
 
-Near-copies kept apart: :func:`_source_pop` / :func:`_source_pop_split` and :func:`_source_fix` /
-:func:`_source_fix_split` differ in where a count goes. One function choosing by a flag would have
+Near-copies kept apart: :func:`source_pop` / :func:`source_pop_split` and :func:`source_fix` /
+:func:`source_fix_split` differ in where a count goes. One function choosing by a flag would have
 a branch around its loop, and numba then keeps an atomic reference-count increment and decrement
 of every array it takes at every call (once per population and step).
 """
@@ -63,7 +63,7 @@ def _count_times_w(h, t0, t1, t2, t3, wk):
 
 
 @kernel
-def _source_hash(zc, key, lo, hi, gs):
+def source_hash(zc, key, lo, hi, gs):
     """Phase 10, first half: the hash of every source k in [lo, hi) for the pair of steps that
     contains ``gs`` (one 64-bit hash serves two steps, its high half the even one).
 
@@ -78,12 +78,12 @@ def _source_hash(zc, key, lo, hi, gs):
 
 
 @kernel
-def _source_pop(zc, thr, wk, ring, slot, ch, lo, hi, shift):
+def source_pop(zc, thr, wk, ring, slot, ch, lo, hi, shift):
     """Phase 10 for the sources of one population in a block (k in [lo, hi)), one SIMD loop.
 
     ``shift`` (32 on even steps, 0 on odd ones) selects the hash half of the step. Counts below
     N_THRESH come from the thresholds; returns whether some source needs its exact count
-    (>= N_THRESH, rare), which :func:`_source_fix` then adds.
+    (>= N_THRESH, rare), which :func:`source_fix` then adds.
     """
     # the compares stay in integers (x86 has no SIMD int64 -> float), the thresholds are uint32
     # and the population's weight one scalar: the loop streams 40 bytes per source and step, not 64
@@ -96,8 +96,8 @@ def _source_pop(zc, thr, wk, ring, slot, ch, lo, hi, shift):
 
 
 @kernel
-def _source_pop_split(zc, thr, wk, ring, slot, ch, ma, mb, off, n, shift):
-    """:func:`_source_pop` for the driven sensory neurons only: entry k (< n) is neuron i of the
+def source_pop_split(zc, thr, wk, ring, slot, ch, ma, mb, off, n, shift):
+    """:func:`source_pop` for the driven sensory neurons only: entry k (< n) is neuron i of the
     population a network drives, whose counts go to ``ring[slot, ch, k]`` (``ma[k] = 1``,
     smaller) or to ``ring[slot, ch, k + off]`` (``mb[k] = 1``, greater); the undriven population
     is not drawn."""
@@ -112,8 +112,8 @@ def _source_pop_split(zc, thr, wk, ring, slot, ch, ma, mb, off, n, shift):
 
 
 @kernel
-def _source_fix_split(zc, key_big, thr_f, wk, lam_k, ring, slot, ch, ma, mb, off, n, gs, step0_k, j):
-    """:func:`_source_fix` for :func:`_source_pop_split`'s sources."""
+def source_fix_split(zc, key_big, thr_f, wk, lam_k, ring, slot, ch, ma, mb, off, n, gs, step0_k, j):
+    """:func:`source_fix` for :func:`source_pop_split`'s sources."""
     odd = (gs & 1) != 0
     for k in range(n):
         u = half_uniform(zc[k], odd)
@@ -126,7 +126,7 @@ def _source_fix_split(zc, key_big, thr_f, wk, lam_k, ring, slot, ch, ma, mb, off
 
 
 @kernel
-def _source_fix(zc, key_big, thr_f, w_k, lam_k, ring, slot, ch, lo, hi, gs, step0_k, j):
+def source_fix(zc, key_big, thr_f, w_k, lam_k, ring, slot, ch, lo, hi, gs, step0_k, j):
     """The exact count of every source of [lo, hi) whose uniform lies above its last threshold
     (``step0_k``: the grid step at which each source's network began this cycle)."""
     odd = (gs & 1) != 0
@@ -140,10 +140,10 @@ def _source_fix(zc, key_big, thr_f, w_k, lam_k, ring, slot, ch, lo, hi, gs, step
 
 
 @kernel
-def _source_record(zc, key_big, lam_k, w_k, ring, slot, ch, rec, lo, hi, gs, j, g_lo, lane_of,
+def source_record(zc, key_big, lam_k, w_k, ring, slot, ch, rec, lo, hi, gs, j, g_lo, lane_of,
                    neuron_of, step0_k):
-    """:func:`_source_pop` + :func:`_source_fix` with every count drawn exactly and recorded
-    (tests, NEST parity), on the hashes :func:`_source_hash` left in ``zc``."""
+    """:func:`source_pop` + :func:`source_fix` with every count drawn exactly and recorded
+    (tests, NEST parity), on the hashes :func:`source_hash` left in ``zc``."""
     odd = (gs & 1) != 0
     for k in range(lo, hi):
         la = lam_k[k]

@@ -32,7 +32,7 @@ _S56 = np.uint64(56)
 
 
 @kernel
-def _collect_spikes(spk_w, w_lo, w_hi, nz, fired):
+def collect_spikes(spk_w, w_lo, w_hi, nz, fired):
     """Phase 2: the flat indices k that spiked, ascending (``spk_w``: the spike flags viewed as
     uint64 words; only words [w_lo, w_hi) can hold a spike: the flags of the neuron types not
     updated stay False). About one neuron per network and step spikes, at places no branch

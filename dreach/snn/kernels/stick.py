@@ -29,7 +29,7 @@ def stick_update(v, ge, gf, gate, in_v, in_ge, in_gf, in_gate, h_over_tau_m, p_f
 
 
 @kernel
-def _stick_step(sv, sring, scount, in_steps, stick_prm, stick_conn, stick_w, conductances, g, j,
+def stick_step(sv, sring, scount, in_steps, stick_prm, stick_conn, stick_w, conductances, g, j,
                 sslot, sspk, nspk, n_iaf, do_rec, rec_spk):
     """Phase 4 for network g: the subtract block (skipped while nothing is pending and
     g_e = g_f = 0, which always holds without g_e/g_f synapses: ``conductances`` False); returns

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dreach.arms.describe import BUILTIN
 from dreach.arms.ik.bench import run_bench_ik
 from dreach.arms.ik.solver import load_robot_model, solve_ik, wrap_toward_home
 from dreach.geometry import pose_errors
+from dreach.urdf.describe import BUILTIN
 
 
 @pytest.mark.parametrize("name", [n for n in BUILTIN if n != "ur5"])

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dreach.arms.describe import BUILTIN, builtin_robot
 from dreach.arms.sim import Arm
 from dreach.spec import RobotSpec
+from dreach.urdf.describe import BUILTIN, builtin_robot
 
 
 def test_panda_starts_at_home_and_clips_to_its_limits() -> None:

@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dreach.arms.describe import BUILTIN, builtin_robot, load_urdf_robot, robot_data_share, robots_table
 from dreach.arms.ik.dataset import check_dataset, generate_dataset, load_dataset
 from dreach.arms.ik.solver import load_robot_model
 from dreach.arms.sim import Arm
@@ -19,6 +18,7 @@ from dreach.cli import main
 from dreach.exceptions import RobotError
 from dreach.geometry import pose_errors, pose_to_matrix
 from dreach.spec import DatasetSpec, RobotSpec
+from dreach.urdf.describe import BUILTIN, builtin_robot, load_urdf_robot, robot_data_share, robots_table
 
 NAMES = list(BUILTIN)
 PB_PLACO_TOL_M = 1e-6  # pybullet keeps poses in float32-ish precision (measured worst ~6e-8 m)

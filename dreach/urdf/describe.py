@@ -170,7 +170,7 @@ class Robot:
 
 # ------------------------------------------------------------------------------------- files
 @functools.lru_cache(maxsize=1)
-def _tmp_dir() -> Path:
+def generated_dir() -> Path:
     """Where generated robot files (URDFs, meshes) go: one folder per user under the system's
     temporary directory, reused by every dreach process, so that processes which end without
     running exit handlers (SIGKILL, pool workers) leave nothing behind. Files there are written
@@ -190,7 +190,7 @@ def _tmp_dir() -> Path:
 
 
 def write_generated(path: Path, text: str) -> Path:
-    """Write a generated file into :func:`_tmp_dir` unless it already holds exactly ``text``
+    """Write a generated file into :func:`generated_dir` unless it already holds exactly ``text``
     (a temporary file, then a rename: processes writing the same file at once never see half of
     it)."""
     path = Path(path)
@@ -462,9 +462,9 @@ def _write_resolved(path: Path, root: ET.Element, continuous: set[str], limits_d
             lim.set("upper", repr(float(np.deg2rad(hi))))
     text = ET.tostring(root, encoding="unicode")
     source = _key(str(path.resolve()))
-    out = _tmp_dir() / f"{path.stem}-{source}-{_key(text)}.urdf"
+    out = generated_dir() / f"{path.stem}-{source}-{_key(text)}.urdf"
     written = write_generated(out, '<?xml version="1.0"?>\n' + text)
-    _prune_copies(_tmp_dir(), f"{glob_escape(path.stem)}-{source}-*.urdf", keep=written)
+    _prune_copies(generated_dir(), f"{glob_escape(path.stem)}-{source}-*.urdf", keep=written)
     return written
 
 
@@ -553,7 +553,7 @@ def chain_robot(n: int) -> Robot:
     tool = np.eye(4)
     tool[2, 3] = CHAIN_LINK_M
     return Robot(
-        name="chain", key=f"chain{n}", urdf_path=write_chain_urdf(n, _tmp_dir()),
+        name="chain", key=f"chain{n}", urdf_path=write_chain_urdf(n, generated_dir()),
         source="generated", base_link="base_link", tool_link="tool0",
         joint_names=tuple(chain_joint_names(n)), lower_deg=np.full(n, -CHAIN_LIMIT_DEG),
         upper_deg=np.full(n, CHAIN_LIMIT_DEG), speed_limit_deg_s=np.full(n, 180.0),
@@ -603,6 +603,21 @@ def robot_by_name(name: str, dof: int | None = None) -> Robot:
         return chain_robot(dof)
     return builtin_robot(name)
 
+
+
+def robots() -> list[str]:
+    """The built-in arms' names (``robot: {kind: urdf, name: NAME}``, or ``kind: ur5``); a
+    generated serial chain is ``kind: chain``."""
+    return list(BUILTIN)
+
+
+def robot(name: str) -> Robot:
+    """A built-in arm's description (:class:`Robot`): ``urdf_path`` (a loadable URDF, meshes
+    resolved), ``joint_names``, ``lower_deg`` / ``upper_deg``, ``speed_limit_deg_s``,
+    ``home_deg``, ``tool_link``; ``chainN`` for an N-joint generated chain."""
+    if isinstance(name, str) and name.startswith("chain") and name[5:].isdigit():
+        return chain_robot(int(name[5:]))
+    return builtin_robot(name)
 
 
 def robots_table() -> list[dict]:
