@@ -1,0 +1,97 @@
+"""The whole spec: every section nested into one :class:`ExperimentSpec`."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import (
+    Field,
+    model_serializer,
+    model_validator,
+)
+
+from .base import UR5_DOF, SpecModel
+from .controller import ControllerSpec
+from .dataset import DatasetSpec
+from .evaluation import EvaluationSpec, MetricsSpec
+from .loop import LoopSpec, move_loop_keys
+from .network import NetworkSpec
+from .output import OutputSpec
+from .robot import RobotSpec
+from .runs import RunsSpec, SweepSpec
+from .schedule import PhaseSpec
+
+
+class ExperimentSpec(SpecModel):
+    """A whole experiment."""
+
+    name: str = "experiment"
+    robot: RobotSpec = RobotSpec()
+    dataset: DatasetSpec = DatasetSpec()
+    network: NetworkSpec = NetworkSpec()
+    loop: LoopSpec = LoopSpec()
+    schedule: list[PhaseSpec] = Field(
+        default_factory=lambda: [PhaseSpec(reward="towards", targets=5)], min_length=1
+    )
+    metrics: MetricsSpec = MetricsSpec()
+    evaluation: EvaluationSpec = EvaluationSpec()
+    sweep: SweepSpec | None = None
+    runs: RunsSpec = RunsSpec()
+    output: OutputSpec = OutputSpec()
+    controller: ControllerSpec | None = Field(None, description="None: the spiking networks")
+
+    @model_serializer(mode="wrap")
+    def _drop_default_controller(self, handler):
+        # no controller section is left out, so specs from before the field dump the same
+        data = handler(self)
+        if isinstance(data, dict) and data.get("controller") is None:
+            data.pop("controller", None)
+        return data
+
+    @property
+    def learner(self) -> str:
+        """The learning controller's kind: snn or an RL agent's."""
+        return "snn" if self.controller is None else self.controller.kind
+
+    @model_validator(mode="before")
+    @classmethod
+    def _loop_rules(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "network" not in data:
+            data = {**data, "network": {}}
+        return move_loop_keys(data)
+
+    @model_validator(mode="after")
+    def _sweep_fits_robot(self) -> ExperimentSpec:
+        if self.sweep is not None and self.robot.kind == "ur5" and max(self.sweep.dof) > UR5_DOF:
+            raise ValueError(f"sweep.dof {max(self.sweep.dof)} exceeds the ur5's {UR5_DOF} joints")
+        return self
+
+    @model_validator(mode="after")
+    def _perturbations_fit_arm(self) -> ExperimentSpec:
+        dof = self.robot.dof
+        for i, phase in enumerate(self.schedule):
+            for k, p in enumerate(phase.perturb):
+                bad = [j for j in p.joints if j >= dof]
+                if bad:
+                    raise ValueError(f"schedule[{i}].perturb[{k}].joints: joint {bad[0]} is not "
+                                     f"driven; allowed: 0-{dof - 1} (robot.dof {dof}, 0-based)")
+        link = next((i for i, p in enumerate(self.schedule) if any(q.kind == "link" for q in p.perturb)),
+                    None)
+        if link is not None and self.robot.stepping == "dynamic":
+            raise ValueError(f"schedule[{link}].perturb: link changes the kinematic model the loop "
+                             "scores; pybullet's dynamic arm keeps its lengths (use stepping: kinematic)")
+        first = next((i for i, p in enumerate(self.schedule) if p.perturb), None)
+        if self.sweep is not None and first is not None:
+            raise ValueError(f"schedule[{first}].perturb: not offered in a sweep (run the spec "
+                             "with dreach run)")
+        if self.learner != "snn" and first is not None:
+            raise ValueError(f"schedule[{first}].perturb: not offered for an RL agent's run "
+                             f"(controller.kind {self.learner}); drop the controller section")
+        return self
+
+    @property
+    def perturbed(self) -> bool:
+        """Whether any phase of the schedule changes the arm."""
+        return any(p.perturb for p in self.schedule)
+
+
