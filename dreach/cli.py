@@ -433,8 +433,9 @@ def rl_compare(
     """The SNN beside RL agents (stable-baselines3) and the IK controller on the same test targets:
     one table (comparison.csv) and plot of the paper's metrics against environment steps to learn."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
-    from .agents.rl_compare import load_comparison, run_comparison
+    from .agents.rl_compare import run_comparison
     from .runs.experiment import summary_table
+    from .spec import load_comparison
 
     _check_flags(resume, overwrite)
     spec_obj, _ = load_comparison(spec)

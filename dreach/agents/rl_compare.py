@@ -40,120 +40,27 @@ import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Literal
 
 import numpy as np
 import pandas as pd
 import yaml
-from pydantic import Field, ValidationError, field_validator, model_validator
 
-from ..exceptions import SpecError
-from ..files.io import atomic_open, read_input, write_json_atomic, write_text_atomic
+from ..files.io import write_json_atomic, write_text_atomic
 from ..files.outdir import OutputDir
 from ..loop import eval_phase
 from ..loop.build import input_files, load_targets, make_arms
 from ..loop.results import TARGET_COLUMNS, csv_header, write_csv
 from ..runs import experiment
 from ..runs.experiment import MemorySink, Stage, run_stages
-from ..spec import (
-    CHAIN_MAX_DOF,
-    ExperimentSpec,
-    HyperValue,
-    SpecModel,
-    TargetCount,
-    format_validation_error,
-    load_spec,
-    parse_yaml,
-    resolved_yaml,
-)
+from ..runs.plots import plot_comparison
+from ..spec import AgentPlan, ComparisonSpec, ExperimentSpec, load_comparison, resolved_yaml, spec_with
 from .rl import deterministic_torch, learn, load_agent, require_sb3, resolved_hyper, score_agent
-
-
-class AgentPlan(SpecModel):
-    """One RL agent of a comparison: learns up to max(budgets) steps, scored at each budget."""
-
-    kind: Literal["sac", "ppo", "td3"]
-    budgets: list[int] = Field(..., min_length=1, max_length=64)
-    n_envs: int | None = Field(None, ge=1, le=256)
-    reward: Literal["towards", "dense"] = "dense"
-    hyper: dict[str, HyperValue] = Field(default_factory=dict)
-
-    @field_validator("budgets")
-    @classmethod
-    def _ascending(cls, v: list[int]) -> list[int]:
-        if any(b < 1 or b > 10**9 for b in v) or sorted(set(v)) != v:
-            raise ValueError("budgets must be distinct step counts 1-1e9 in ascending order")
-        return v
-
-
-class ComparisonSpec(SpecModel):
-    """What ``dreach rl-compare`` runs (see the module docstring)."""
-
-    dof: list[Annotated[int, Field(ge=1, le=CHAIN_MAX_DOF)]] = Field(..., min_length=1, max_length=64)
-    snn_train_targets: list[TargetCount] = Field(default_factory=lambda: [1, 3, 10], max_length=64)
-    agents: list[AgentPlan] = Field(default_factory=list, max_length=16)
-    seeds: list[int] = Field(default_factory=lambda: [0], min_length=1, max_length=64,
-                             description="the agents' seeds: each agent learns once per seed")
-    seed: int | None = Field(None, ge=0, le=2**31 - 1, description="short for seeds: [seed]")
-    workers: int = Field(0, ge=0, le=256, description="processes training agents at once (0: one "
-                         "per core; 1: in this process)")
-    baseline: bool = Field(True, description="score the IK controller too")
-    goal_reached_pct: float = Field(95.0, gt=0.0, le=100.0, description="the share reached whose "
-                                    "environment steps the ratio compares")
-
-    @field_validator("seeds")
-    @classmethod
-    def _distinct_seeds(cls, v: list[int]) -> list[int]:
-        if any(s < 0 or s > 2**31 - 1 for s in v) or len(set(v)) != len(v):
-            raise ValueError("seeds must be distinct integers 0-2147483647")
-        return v
-
-    @model_validator(mode="after")
-    def _seed_is_short_for_seeds(self) -> ComparisonSpec:
-        if self.seed is None:
-            return self
-        if "seeds" in self.model_fields_set:
-            raise ValueError("seed and seeds both given; give one (seed: N is short for seeds: [N])")
-        return self.model_copy(update={"seeds": [self.seed], "seed": None})
-
-    def sha_json(self) -> str:
-        """The fields that decide the rows (not ``workers``; ``seed`` is folded into ``seeds``)."""
-        return self.model_dump_json(exclude={"seed", "workers"})
-
 
 CELL_COLUMNS = ["controller", "dof", "train_targets", "budget_steps", "runs", "targets", "reached_pct",
                 "reached_pct_sd", "mean_dist_deg", "sigma_deg", "ee_pos_median_mm", "ee_pos_median_mm_sd",
                 "ee_pos_p90_mm", "steps_to_reach", "env_steps", "env_steps_sd", "cpu_s"]
 SD_COLUMNS = ("reached_pct", "ee_pos_median_mm", "env_steps")  # each with a <name>_sd over seeds
 EXTRA_COLUMNS = ["train_targets", "budget_steps", "env_steps", "cpu_s"]
-
-
-def load_comparison(path: str | Path) -> tuple[ExperimentSpec, ComparisonSpec]:
-    """The experiment spec and its ``comparison`` section from a YAML file (one-line SpecError
-    naming the field for bad input)."""
-    path = Path(path)
-    data = parse_yaml(read_input(path, "spec", 1 << 20, SpecError).decode("utf-8", "replace"), str(path))
-    if not isinstance(data, dict):
-        raise SpecError(f"{path}: (top level): expected a mapping of keys")
-    if "comparison" not in data:
-        raise SpecError(f"{path}: comparison: missing; rl-compare needs a comparison section "
-                        "(dof, snn_train_targets, agents)")
-    data = dict(data)
-    raw = data.pop("comparison")
-    try:
-        comp = ComparisonSpec.model_validate(raw)
-    except ValidationError as exc:
-        raise SpecError(format_validation_error(str(path), exc, ("comparison",))) from None
-    spec = load_spec(data, base_dir=path.parent)
-    if spec.robot.kind == "ur5" and max(comp.dof) > 6:
-        raise SpecError(f"{path}: comparison.dof: {max(comp.dof)} exceeds the ur5's 6 joints")
-    for i, dof in enumerate(comp.dof):  # each DoF a spec of its own: its errors name this field
-        try:
-            _with(spec, robot={"dof": int(dof)})
-        except SpecError as exc:
-            why = str(exc).split(": ", 1)[1] if str(exc).startswith("<dict>: ") else str(exc)
-            raise SpecError(f"{path}: comparison.dof[{i}]: {dof}: {why}") from None
-    return spec, comp
 
 
 class Clock:
@@ -171,18 +78,6 @@ class Clock:
 
 
 # ------------------------------------------------------------------------------------ cells
-def _with(spec: ExperimentSpec, **top) -> ExperimentSpec:
-    data = spec.model_dump(mode="json")
-    for key, value in top.items():
-        if value is None:
-            data.pop(key, None)
-        elif isinstance(value, dict) and isinstance(data.get(key), dict):
-            data[key] = {**data[key], **value}
-        else:
-            data[key] = value
-    return load_spec(data)
-
-
 def _learn_steps(train_rows: pd.DataFrame, timeout: int) -> pd.Series:
     """Per seed, the cycles of a training stage: each target's steps to reach, or the timeout."""
     steps = train_rows["steps_to_reach"].fillna(float(timeout))
@@ -208,7 +103,7 @@ def snn_cell(spec: ExperimentSpec, k: int) -> pd.DataFrame:
     """The SNN learns from the first ``k`` training targets (towards reward), then is scored
     frozen; env steps = its training cycles, CPU seconds = process time of its training (numba
     compiled beforehand), both means over the spec's seeds (each row keeps its own seed's)."""
-    s = _with(spec, controller=None, schedule=[{"reward": "towards", "targets": int(k)}],
+    s = spec_with(spec, controller=None, schedule=[{"reward": "towards", "targets": int(k)}],
               evaluation={"learning": "frozen", "baseline": False},
               output={"steps_csv": False, "plots": False})
     clock = Clock()
@@ -224,7 +119,7 @@ def snn_cell(spec: ExperimentSpec, k: int) -> pd.DataFrame:
 
 
 def _agent_spec(spec: ExperimentSpec, plan: AgentPlan, seed: int, budget: int) -> ExperimentSpec:
-    return _with(spec, controller={"kind": plan.kind, "budget_steps": int(budget), "seed": int(seed),
+    return spec_with(spec, controller={"kind": plan.kind, "budget_steps": int(budget), "seed": int(seed),
                                    "n_envs": plan.n_envs, "reward": plan.reward, "hyper": plan.hyper})
 
 
@@ -396,47 +291,6 @@ def headline(table: pd.DataFrame, comp: ComparisonSpec) -> str:
             f"{snn / rl:.3g}")
 
 
-def plot(table: pd.DataFrame, path: Path) -> None:
-    """Reached share and EE error median against environment steps, per controller and DoF."""
-    # deferred: matplotlib is heavy and only the plot needs it
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    styles = {"snn": "o-", "sac": "s-", "ppo": "^-", "td3": "d-"}
-
-    def style(name: str) -> str:  # "snn graded", a labelled variant of a controller: dashed line
-        kind, _, variant = name.partition(" ")
-        fmt = styles.get(kind, "x-")
-        return fmt[0] + "--" if variant else fmt
-    dofs = sorted(table["dof"].unique())
-    colors = dict(zip(dofs, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
-    for (name, dof), grp in table[table["controller"] != "ik"].groupby(["controller", "dof"]):
-        grp = grp.sort_values("env_steps")
-        x = grp["env_steps"].clip(lower=1)
-        for ax, col in zip(axes, ("reached_pct", "ee_pos_median_mm")):  # mean ± SD over seeds
-            ax.errorbar(x, grp[col], yerr=grp[f"{col}_sd"].fillna(0.0), xerr=grp["env_steps_sd"].fillna(0.0),
-                        fmt=style(name), color=colors[dof], capsize=2, elinewidth=0.8,
-                        label=f"{name} {dof} DoF")
-    for _, r in table[table["controller"] == "ik"].iterrows():
-        axes[0].axhline(r["reached_pct"], color=colors[r["dof"]], ls=":", lw=0.8)
-    axes[0].set_ylabel("reached (%), paper's rule")
-    axes[1].set_ylabel("end-effector error, median (mm)")
-    axes[1].set_yscale("log", nonpositive="clip")
-    for ax in axes:
-        ax.set_xscale("log", nonpositive="clip")
-        ax.set_xlabel("environment steps used to learn (150 ms cycles)")
-        ax.grid(True, which="both", alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=2)
-    fig.suptitle("same test targets, learning frozen; mean ± SD over seeds (dotted: IK controller)")
-    fig.tight_layout()
-    with atomic_open(path, "wb") as fh:
-        fig.savefig(fh, dpi=110, format="png")
-    plt.close(fig)
-
-
 # ------------------------------------------------------------------------------------ command
 def timing_report(wall_s: float, cpu_s: float, workers: int, parts: dict[str, list[float]],
                   jobs: list[dict], agent_wall_s: float) -> dict:
@@ -479,7 +333,7 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
         require_sb3()
     for plan in comp.agents:  # every hyper-parameter checked before anything runs, at every DoF
         for dof in comp.dof:
-            resolved_hyper(_with(spec, robot={"dof": int(dof)}, controller={
+            resolved_hyper(spec_with(spec, robot={"dof": int(dof)}, controller={
                 "kind": plan.kind, "n_envs": plan.n_envs, "hyper": plan.hyper}))
     sha = hashlib.sha256((resolved_yaml(spec) + comp.sha_json()).encode()).hexdigest()
     out = OutputDir.claim(out_dir, "rl-compare", sha, resume=resume, overwrite=overwrite,
@@ -515,7 +369,7 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
 
         names, jobs = [], []
         for dof in comp.dof:
-            s = _with(spec, robot={"dof": int(dof)})
+            s = spec_with(spec, robot={"dof": int(dof)})
             test = load_targets(s, "test", s.evaluation.targets)
             train = load_targets(s, "train")
             log(f"{dof} DoF ({len(test)} test targets)")
@@ -527,7 +381,7 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
             snn_names = [cell_name(dof, "snn", k) for k in comp.snn_train_targets]
             names += snn_names
             if not all(have(n) for n in snn_names):  # numba compiles outside the timed training
-                snn_cell(_with(s, evaluation={"targets": 1}, metrics={"timeout_steps": 20}), 1)
+                snn_cell(spec_with(s, evaluation={"targets": 1}, metrics={"timeout_steps": 20}), 1)
             for k, name in zip(comp.snn_train_targets, snn_names):
                 if not have(name):
                     save(name, timed("snn", lambda s=s, k=k: snn_cell(s, k)))
@@ -563,7 +417,7 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
         write_csv(rows, out.path("targets.csv"))
         table = cell_table(rows)
         write_csv(table, out.path("comparison.csv"))
-        plot(table, out.path("comparison.png"))
+        plot_comparison(table, out.path("comparison.png"))
         line = headline(table, comp)
         wall_s = clock.wall_s()
         cpu_s = clock.cpu_s() + (sum(j["cpu_s"] for j in job_times) if workers > 1 else 0.0)

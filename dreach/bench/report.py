@@ -23,6 +23,7 @@ from ..files.io import (
     write_text_atomic,
 )
 from ..files.outdir import OutputDir
+from ..runs.plots import plot_realtime_factor
 from ..spec import NetworkSpec
 from .rows import EDGE_SHARE, ROW_FIELDS, empty_row, fill_limits, fill_sizes
 from .summary import PAPER_REALTIME_DOF, row_series, summarize
@@ -86,52 +87,23 @@ def _csv_cell(value):
     return f"{value:.6g}" if isinstance(value, float) else value
 
 
-def plot_rtf(rows: list[dict], path: Path) -> None:
-    """Real-time factor against DoF, log-log, one line per series; rtf = 1 and the paper marked."""
-
-    # deferred: matplotlib is heavy and only the plot needs it
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7.5, 4.8))
-    names = sorted({row_series(r) for r in rows})
-    for i, name in enumerate(names):
+def rtf_series(rows: list[dict]) -> dict[str, tuple[list[tuple[int, float, str]], list[str]]]:
+    """Per series (sorted by name): its measured (dof, rtf, status) points by DoF (status ok or
+    over_bound) and, for a series with none, the statuses of its rows (the legend says why)."""
+    out = {}
+    for name in sorted({row_series(r) for r in rows}):
         mine = sorted((r for r in rows if row_series(r) == name
                        and r["status"] in ("ok", "over_bound") and _clean(r["rtf"]) is not None),
                       key=lambda r: r["dof"])
-        if not mine:  # nothing measured: say why in the legend
-            status = sorted({r["status"] for r in rows if row_series(r) == name})
-            ax.plot([], [], " ", label=f"{name}: {', '.join(status)} (no figure)")
-            continue
-        color = f"C{i}"
-        style = "-" if name.startswith("numba") else "--"
-        ok = [r for r in mine if r["status"] == "ok"]
-        ax.plot([r["dof"] for r in mine], [r["rtf"] for r in mine], style, color=color, label=name)
-        ax.plot([r["dof"] for r in ok], [r["rtf"] for r in ok], "o", color=color, ms=4)
-        over = [r for r in mine if r["status"] == "over_bound"]
-        ax.plot([r["dof"] for r in over], [r["rtf"] for r in over], "x", color=color, ms=7)
-    ax.axhline(1.0, color="k", lw=1)
-    ax.text(0.99, 1.08, "real time (rtf = 1)", fontsize=8, ha="right",
-            transform=ax.get_yaxis_transform())
-    ax.axvline(PAPER_REALTIME_DOF, color="r", lw=0.8, ls="-.")
-    ax.text(PAPER_REALTIME_DOF * 1.05, 0.02, "paper: 13 DoF", color="r", fontsize=8,
-            transform=ax.get_xaxis_transform())
-    ax.set_xscale("log", base=2)
-    ax.set_yscale("log")
+        out[name] = ([(r["dof"], r["rtf"], r["status"]) for r in mine],
+                     [] if mine else sorted({r["status"] for r in rows if row_series(r) == name}))
+    return out
+
+
+def plot_rtf(rows: list[dict], path: Path) -> None:
+    """Real-time factor against DoF, log-log, one line per series; rtf = 1 and the paper marked."""
     dofs = sorted({r["dof"] for r in rows if r["dof"] & (r["dof"] - 1) == 0})  # powers of 2
-    ax.set_xticks(dofs, [str(d) for d in dofs], fontsize=7)
-    ax.set_xlabel("degrees of freedom (one network per joint)")
-    ax.set_ylabel("real-time factor (150 ms / wall s per cycle)")
-    ax.set_title("Real-time factor against DoF (cf. paper Fig. 10); x: stopped over the bound")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
-    try:  # the encoder's error leaves the old file; the new one gets open()'s mode, not 0600
-        with atomic_open(path, "wb") as handle:
-            fig.savefig(handle, dpi=110, bbox_inches="tight", format="png")
-    finally:
-        plt.close(fig)
+    plot_realtime_factor(rtf_series(rows), dofs, PAPER_REALTIME_DOF, path)
 
 
 def _fmt(value, spec: str) -> str:

@@ -1,4 +1,6 @@
-"""PNG plots of a run (paper Fig. 9 panels) and of a sweep (Fig. 8). Files are written atomically."""
+"""Every plot dreach draws, as PNG written atomically: a run (paper Fig. 9 panels), a sweep
+(Fig. 8), bench-realtime (the real-time factor, cf. Fig. 10) and rl-compare (reached share and
+EE error against environment steps). The callers compute the numbers; this module only draws."""
 
 from __future__ import annotations
 
@@ -155,6 +157,7 @@ def plot_adaptation(targets: pd.DataFrame, path: Path, phases: list[str], window
     """A perturbed schedule target by target: (a) share reached over a trailing window of
     ``window`` targets, (b) the EE position error (median over seeds, log scale), one line per
     controller; the phases that change the arm shaded and labelled with their change."""
+    plt = _pyplot()
     rows = targets[targets["phase"].isin(phases)]
     fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
     for controller, group in rows.groupby("controller", sort=False):
@@ -194,3 +197,78 @@ def plot_adaptation(targets: pd.DataFrame, path: Path, phases: list[str], window
     axes[1].set_xlabel("target of the schedule (shaded: the arm changed)")
     fig.suptitle("The arm changes: reach and end-effector error across each change", y=0.995)
     _save(fig, path)
+
+
+def plot_realtime_factor(series: dict[str, tuple[list[tuple[int, float, str]], list[str]]],
+                         dofs: list[int], paper_dof: int, path: Path) -> None:
+    """bench-realtime's plot: the real-time factor against DoF, log-log, one line per series
+    (``{name: ((dof, rtf, status) points, statuses when none)}``), rtf = 1 and the paper's DoF
+    marked; x: a series stopped over its bound."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    for i, (name, (mine, status)) in enumerate(series.items()):
+        if not mine:  # nothing measured: say why in the legend
+            ax.plot([], [], " ", label=f"{name}: {', '.join(status)} (no figure)")
+            continue
+        color = f"C{i}"
+        style = "-" if name.startswith("numba") else "--"
+        ok = [p for p in mine if p[2] == "ok"]
+        ax.plot([p[0] for p in mine], [p[1] for p in mine], style, color=color, label=name)
+        ax.plot([p[0] for p in ok], [p[1] for p in ok], "o", color=color, ms=4)
+        over = [p for p in mine if p[2] == "over_bound"]
+        ax.plot([p[0] for p in over], [p[1] for p in over], "x", color=color, ms=7)
+    ax.axhline(1.0, color="k", lw=1)
+    ax.text(0.99, 1.08, "real time (rtf = 1)", fontsize=8, ha="right",
+            transform=ax.get_yaxis_transform())
+    ax.axvline(paper_dof, color="r", lw=0.8, ls="-.")
+    ax.text(paper_dof * 1.05, 0.02, "paper: 13 DoF", color="r", fontsize=8,
+            transform=ax.get_xaxis_transform())
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xticks(dofs, [str(d) for d in dofs], fontsize=7)
+    ax.set_xlabel("degrees of freedom (one network per joint)")
+    ax.set_ylabel("real-time factor (150 ms / wall s per cycle)")
+    ax.set_title("Real-time factor against DoF (cf. paper Fig. 10); x: stopped over the bound")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    try:  # the encoder's error leaves the old file; the new one gets open()'s mode, not 0600
+        with atomic_open(path, "wb") as handle:
+            fig.savefig(handle, dpi=110, bbox_inches="tight", format="png")
+    finally:
+        plt.close(fig)
+
+
+def plot_comparison(table: pd.DataFrame, path: Path) -> None:
+    """rl-compare's plot: the reached share and EE error median against environment steps, per controller and DoF."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    styles = {"snn": "o-", "sac": "s-", "ppo": "^-", "td3": "d-"}
+
+    def style(name: str) -> str:  # "snn graded", a labelled variant of a controller: dashed line
+        kind, _, variant = name.partition(" ")
+        fmt = styles.get(kind, "x-")
+        return fmt[0] + "--" if variant else fmt
+    dofs = sorted(table["dof"].unique())
+    colors = dict(zip(dofs, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
+    for (name, dof), grp in table[table["controller"] != "ik"].groupby(["controller", "dof"]):
+        grp = grp.sort_values("env_steps")
+        x = grp["env_steps"].clip(lower=1)
+        for ax, col in zip(axes, ("reached_pct", "ee_pos_median_mm")):  # mean ± SD over seeds
+            ax.errorbar(x, grp[col], yerr=grp[f"{col}_sd"].fillna(0.0), xerr=grp["env_steps_sd"].fillna(0.0),
+                        fmt=style(name), color=colors[dof], capsize=2, elinewidth=0.8,
+                        label=f"{name} {dof} DoF")
+    for _, r in table[table["controller"] == "ik"].iterrows():
+        axes[0].axhline(r["reached_pct"], color=colors[r["dof"]], ls=":", lw=0.8)
+    axes[0].set_ylabel("reached (%), paper's rule")
+    axes[1].set_ylabel("end-effector error, median (mm)")
+    axes[1].set_yscale("log", nonpositive="clip")
+    for ax in axes:
+        ax.set_xscale("log", nonpositive="clip")
+        ax.set_xlabel("environment steps used to learn (150 ms cycles)")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=2)
+    fig.suptitle("same test targets, learning frozen; mean ± SD over seeds (dotted: IK controller)")
+    fig.tight_layout()
+    with atomic_open(path, "wb") as fh:
+        fig.savefig(fh, dpi=110, format="png")
+    plt.close(fig)

@@ -15,6 +15,7 @@ functions callers use are re-exported here: ``from dreach.spec import Experiment
 from __future__ import annotations
 
 from .base import CHAIN_MAX_DOF, MAX_POPULATION, MAX_RUNS, MAX_SEED, MAX_STEPS, MAX_TARGETS, UR5_DOF, SpecModel
+from .comparison import AgentPlan, ComparisonSpec, load_comparison
 from .controller import RL_KINDS, ControllerSpec, HyperValue
 from .dataset import DatasetSpec, DatasetSplitSpec, IKSpec
 from .evaluation import EvaluationSpec, MetricsSpec
@@ -28,6 +29,7 @@ from .load import (
     resolve_input_paths,
     resolved_yaml,
     spec_from_dict,
+    spec_with,
 )
 from .loop import LoopSpec
 from .network import (
@@ -50,8 +52,9 @@ __all__ = [
     "CHAIN_MAX_DOF", "MAX_POPULATION", "MAX_RUNS", "MAX_SEED", "MAX_STEPS", "MAX_TARGETS", "UR5_DOF",
     "SpecModel", "RL_KINDS", "ControllerSpec", "HyperValue", "DatasetSpec", "DatasetSplitSpec", "IKSpec",
     "EvaluationSpec", "MetricsSpec", "ExperimentSpec", "MAX_SPEC_BYTES", "format_validation_error",
-    "load_spec", "parse_yaml", "read_spec_file", "resolve_input_paths", "resolved_yaml", "spec_from_dict",
+    "load_spec", "parse_yaml", "read_spec_file", "resolve_input_paths", "resolved_yaml", "spec_from_dict", "spec_with",
     "LoopSpec", "LOOP_PRESETS", "NETWORK_PRESETS", "GradedStateSpec", "NetworkSpec", "NeuronSpec",
     "PoissonDrive", "PopulationSizes", "SubtractSpec", "SynapseSpec", "OutputSpec", "RobotSpec",
     "RunsSpec", "SweepSpec", "PhaseSpec", "PERTURB_KINDS", "PERTURB_VALUES", "PerturbSpec",
+    "AgentPlan", "ComparisonSpec", "load_comparison",
 ]

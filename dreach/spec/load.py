@@ -199,3 +199,17 @@ def resolve_input_paths(data: Any, base: Path) -> Any:
 def resolved_yaml(spec: ExperimentSpec) -> str:
     """The spec with every default filled in, as YAML (stable key order)."""
     return yaml.safe_dump(spec.model_dump(mode="json"), sort_keys=False, default_flow_style=None)
+
+
+def spec_with(spec: ExperimentSpec, **top) -> ExperimentSpec:
+    """``spec`` with top-level sections replaced (a dict is merged into a section, None drops it),
+    validated again."""
+    data = spec.model_dump(mode="json")
+    for key, value in top.items():
+        if value is None:
+            data.pop(key, None)
+        elif isinstance(value, dict) and isinstance(data.get(key), dict):
+            data[key] = {**data[key], **value}
+        else:
+            data[key] = value
+    return load_spec(data)

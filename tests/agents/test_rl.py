@@ -164,7 +164,7 @@ def test_rl_compare_tiny_gives_one_table_for_every_controller(tmp_path):
 
 
 def test_rl_vs_snn_experiment_parses():
-    from dreach.agents.rl_compare import load_comparison
+    from dreach.spec import load_comparison
 
     spec, comp = load_comparison(ROOT / "experiments/rl_vs_snn.yaml")
     assert comp.dof == [1, 3, 6] and comp.snn_train_targets == [1, 3, 10]
@@ -198,7 +198,7 @@ def comparison_spec(tmp_path, name="c.yaml", **comparison):
 
 
 def test_comparison_seeds_seed_and_workers_are_checked_in_one_line(tmp_path, cli):
-    from dreach.agents.rl_compare import load_comparison
+    from dreach.spec import load_comparison
 
     assert load_comparison(comparison_spec(tmp_path))[1].seeds == [0, 1]
     short = load_comparison(comparison_spec(tmp_path, seeds=None, seed=3))[1]

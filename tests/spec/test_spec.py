@@ -41,7 +41,7 @@ def test_every_committed_spec_validates():
     assert specs, "experiments/ holds no spec"
     for path in specs:
         if "comparison" in yaml.safe_load(path.read_text()):  # dreach rl-compare's specs
-            from dreach.agents.rl_compare import load_comparison
+            from dreach.spec import load_comparison
 
             load_comparison(path)
         else:
