@@ -17,7 +17,7 @@ import numpy as np
 
 from ..jit import kernel
 from ..snn import kernels as K
-from ..snn.network import aligned_zeros
+from ..snn.memory import aligned_zeros
 from ..spec import NetworkSpec
 from .plan import SUBTRACT_NEURONS, network_sizes, poisson_sources
 

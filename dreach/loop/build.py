@@ -16,8 +16,9 @@ from ..arms.sim.arm import Arm
 from ..exceptions import DatasetError, SpecError, WeightsError
 from ..files.io import read_npz, write_npz_atomic
 from ..snn.batch import RunNetworks
+from ..snn.checkpoint import check_checkpoint, check_weight_values
+from ..snn.memory import check_network_memory
 from ..snn.nest_backend import NestJointNetworks
-from ..snn.network import check_checkpoint, check_network_memory, check_weight_values
 from ..spec import ExperimentSpec
 
 

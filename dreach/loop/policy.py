@@ -21,7 +21,7 @@ import numpy as np
 from ..exceptions import DreachError, WeightsError
 from ..files.io import MAX_JSON_DEPTH, json_depth, read_npz
 from ..snn.batch import RunNetworks, split_state
-from ..snn.network import LOOP_RULE_FIELDS
+from ..snn.checkpoint import LOOP_RULE_FIELDS
 from ..spec import NetworkSpec
 from .build import load_weight_arrays
 

@@ -25,24 +25,16 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 
 from ..exceptions import DreachError, WeightsError
-from ..files.io import atomic_open
 from ..jit import kernel
 from ..spec import NetworkSpec, NeuronSpec
 from . import rng
-from .network import (
-    JointNetworks,
-    StepResult,
-    check_checkpoint,
-    decode,
-    output_magnitude,
-    pathway_means,
-    spec_fingerprint,
-)
+from .checkpoint import check_checkpoint, spec_fingerprint
+from .coding import StepResult, decode, output_magnitude
+from .network import JointNetworks, pathway_means
 
 NEST_MAX_NETWORKS = 200  # each VT needs its own stdp_dopamine_synapse copy (NEST: 511 models)
 STICK_NEST_TAU_M_MS = 1.0e300  # exp(-0.1 / 1e300) == 1.0 in double precision: no leak at all
@@ -469,11 +461,6 @@ class NestJointNetworks:
             _syn_set(c, [{"weight": x} for x in w[g][q, p].tolist()])
         self._w = np.ascontiguousarray(w.copy())
         self._w_stale[:] = False
-
-    def save(self, path) -> None:
-        """Write :meth:`state_dict` to an .npz (atomically)."""
-        with atomic_open(Path(path), "wb") as fh:
-            np.savez(fh, **self.state_dict())
 
     def close(self) -> None:
         """Nothing to end: every cycle closes its own Prepare/Run/Cleanup."""

@@ -10,69 +10,42 @@ computes sign(angle - target) from this cycle's angles; the sensory population l
 *previous* cycle's sign (or, in the first cycle, by the sign of the initial angles) receives the
 Poisson state drive; spikes of the action populations are counted and decoded.
 
-Over 500 lines: the engine's whole Python side (spec -> parameters, the state layout, the
-per-cycle inputs, checkpoints) is one class; the compiled side is split by phase in kernels/.
+Over 500 lines: the engine's Python side (spec -> parameters, the state, the per-cycle inputs)
+is one class. The numbers it takes from the spec (propagators, the subtract block's wiring, the
+interval code) are :mod:`.coding`; its memory layout and the bytes a spec implies :mod:`.memory`;
+the checkpoint's format and checks :mod:`.checkpoint`; the compiled side, by phase, kernels/.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NamedTuple
 
 import numba
 import numpy as np
 
 from ..exceptions import DreachError, SpecError, WeightsError
-from ..files.io import MAX_JSON_DEPTH, atomic_open, json_depth
-from ..spec import NetworkSpec, NeuronSpec
+from ..spec import NetworkSpec
 from . import kernels as K
 from . import rng  # (importing kernels configures numba: flags, threading layer, cache)
+from .checkpoint import (
+    CHECKPOINT_VERSION,
+    NETWORK_ARRAYS,
+    STATE_ARRAYS,
+    check_checkpoint,
+    checkpoint_version,
+    spec_fingerprint,
+)
+from .coding import StepResult, decode, encode_steps, iaf_propagators, output_magnitude, stick_wiring
+from .memory import aligned_zeros, check_network_memory, lane_layout, row_length
 
 # STICK neuron constants the subtract block does not depend on (it uses V-synapses only).
 STICK_TAU_M_MS = 100.0
 STICK_TAU_F_MS = 20.0
-# Checkpoint formats: 2 (the state arrays per network, whatever the blocking in memory), 3 (2
-# without the all-zero array "hl", which is then ignored); 1 (the engine before blocks, other
-# arrays) never loaded into this engine and is refused by its number.
-CHECKPOINT_VERSION = 3
-READABLE_VERSIONS = (2, 3)
 PARALLEL_MIN_NETWORKS = 16  # fewer networks than this run on one thread
-# Per-network state arrays (checkpoints hold them in this layout whatever the blocking);
-# "st" (G, 4, n_iaf) and "ring" (G, d, 2, n_iaf) are the iaf state, kept in blocks in memory.
-STATE_ARRAYS = (
-    "st", "ring", "sv", "sring", "scount", "kplus", "kminus",
-    "w", "ct", "pring", "pcount", "dring", "n_vt", "sign_latched",
-)
-NETWORK_ARRAYS = STATE_ARRAYS[2:]
 # Every value below this many e-foldings of decay is flushed before it can turn subnormal.
 _ZERO_EFOLDS = 230.0
-
-
-def lane_layout(n_networks: int, n_iaf: int) -> tuple[int, int]:
-    """(blocks, lanes): the fewest blocks of at most ``MAX_LANES`` lanes, lanes as even as can be
-    (``n_iaf`` is not needed: the rows are padded instead, :func:`row_length`)."""
-    blocks = -(-n_networks // K.MAX_LANES)
-    return blocks, -(-n_networks // blocks)
-
-
-def row_length(n_iaf: int, lanes: int) -> int:
-    """Entries of one row of a block's state (``n_iaf`` neurons x ``lanes``), rounded up to whole
-    64-byte lines so that every row starts on a line: padding columns, not padding lanes (a
-    padding lane costs a network's work at every step; a padding column nothing)."""
-    return -(-n_iaf * lanes // 8) * 8
-
-
-def aligned_zeros(shape: tuple, dtype=np.float64, align: int = 64) -> np.ndarray:
-    """np.zeros(shape, dtype) whose first byte is on an ``align``-byte boundary, so that SIMD loads
-    and stores do not straddle cache lines (timed alone, the neuron update runs ~1.6x faster on
-    aligned rows; inside the whole kernel the gain is within the noise, docs/engine.md)."""
-    n = int(np.prod(shape)) * np.dtype(dtype).itemsize
-    buf = np.zeros(n + align, dtype=np.uint8)
-    start = (-buf.ctypes.data) % align
-    return buf[start:start + n].view(dtype).reshape(shape)
 
 
 def _pad(x: np.ndarray, n: int, fill) -> np.ndarray:
@@ -82,199 +55,6 @@ def _pad(x: np.ndarray, n: int, fill) -> np.ndarray:
     out = np.full((n, *x.shape[1:]), fill, dtype=x.dtype)
     out[: x.shape[0]] = x
     return out
-
-
-class StepResult(NamedTuple):
-    """What one control cycle returns (arrays shaped (n_batch, n_joints[, 2]))."""
-
-    s_up: np.ndarray
-    s_down: np.ndarray
-    delta_deg: np.ndarray
-    sign: np.ndarray
-    dopamine: np.ndarray
-
-
-def decode(net: NetworkSpec, n_batch: int, n_joints: int, s_up, s_down, sign, dopa) -> StepResult:
-    """The cycle's result from flat per-network counts: dtheta = gain * (S_up - S_down) (eq. 1)."""
-    shape = (n_batch, n_joints)
-    s_up, s_down = s_up.reshape(shape), s_down.reshape(shape)
-    delta = net.gain_deg_per_spike * (s_up - s_down).astype(np.float64)
-    return StepResult(s_up, s_down, delta, sign.reshape(shape).astype(np.int8),
-                      dopa.reshape(n_batch, n_joints, 2))
-
-
-def iaf_propagators(nrn: NeuronSpec, h: float) -> tuple[np.ndarray, int]:
-    """NEST iaf_psc_exp propagators [P22, P21ex, P21in, P11ex, P11in, P20 I_e, theta, V_reset]."""
-    p22 = math.exp(-h / nrn.tau_m_ms)
-
-    def p21(tau_syn: float) -> float:
-        # NEST's IAFPropagatorExp::evaluate with the tau_m == tau_syn fallback
-        if tau_syn == nrn.tau_m_ms:
-            return h / nrn.c_m_pf * math.exp(-h / nrn.tau_m_ms)
-        inv_beta = (nrn.tau_m_ms - tau_syn) / (tau_syn * nrn.tau_m_ms)
-        gamma = tau_syn * nrn.tau_m_ms / (nrn.tau_m_ms - tau_syn) / nrn.c_m_pf
-        val = gamma * math.exp(-h / tau_syn) * math.expm1(h * inv_beta)
-        if math.isfinite(val) and val > 0 and abs(val) >= np.finfo(float).tiny:
-            return val
-        return h / nrn.c_m_pf * math.exp(-h / nrn.tau_m_ms)
-
-    p20 = nrn.tau_m_ms / nrn.c_m_pf * (1.0 - p22)
-    row = np.array([
-        p22, p21(nrn.tau_syn_ex_ms), p21(nrn.tau_syn_in_ms), math.exp(-h / nrn.tau_syn_ex_ms),
-        math.exp(-h / nrn.tau_syn_in_ms), p20 * nrn.i_e_pa, nrn.v_th_mv - nrn.e_l_mv,
-        nrn.v_reset_mv - nrn.e_l_mv,
-    ])
-    return row, int(round(nrn.t_ref_ms / h))
-
-
-def stick_wiring(net: NetworkSpec) -> tuple[np.ndarray, np.ndarray]:
-    """The subtract block's V-synapses as (n, 4) [pre, post, delay_steps, channel] and weights."""
-    s, h = net.subtract, net.resolution_ms
-    we, wi = s.v_t_mv, -s.v_t_mv
-    ts, tn, tmin = s.t_syn_ms, s.t_neu_ms, s.t_min_ms
-    d = 3 * ts + 2 * tn
-    a1, a2, s1, s2, b1, b2, op, om, z = range(9)
-    table = [
-        (a1, s1, 0.5 * we, ts), (a2, s2, 0.5 * we, ts),
-        (s1, b1, we, ts), (s1, b2, wi, ts), (s1, op, we, tmin + d), (s1, om, we, d),
-        (s1, z, 0.5 * we, tn), (s1, z, 0.5 * wi, 2 * tn),
-        (s2, b2, we, ts), (s2, b1, wi, ts), (s2, om, we, tmin + d), (s2, op, we, d),
-        (s2, z, 0.5 * we, tn), (s2, z, 0.5 * wi, 2 * tn),
-        (z, z, we, tn), (z, b2, wi, tn), (z, om, 2 * wi, tn),
-        (b1, op, 2 * wi, ts), (b2, om, 2 * wi, ts), (op, b2, 0.5 * we, ts), (om, b1, 0.5 * we, ts),
-    ]
-    conn = np.array([(a, b, max(1, int(round(dl / h))), K.CH_V) for a, b, _, dl in table],
-                    dtype=np.int64)
-    return conn, np.array([x[2] for x in table])
-
-
-def output_magnitude(in_steps: np.ndarray) -> np.ndarray:
-    """(G,) magnitude the subtract block outputs for these inputs, in grid steps: the interval
-    between its two output spikes is T_min + |n1 - n2| steps (exact on the grid,
-    ``docs/models.md``; the engine's recorded output spikes are checked against it in
-    tests/snn/test_graded.py)."""
-    return np.abs(in_steps[:, 0, 1] - in_steps[:, 1, 1]).astype(np.int64)
-
-
-def encode_steps(net: NetworkSpec, angle_deg: np.ndarray) -> np.ndarray:
-    """Grid steps between the two interval-code spikes: round((T_min + x T_cod) / h)."""
-    s = net.subtract
-    x = np.clip((angle_deg - s.angle_min_deg) / (s.angle_max_deg - s.angle_min_deg), 0.0, 1.0)
-    return np.rint((s.t_min_ms + x * s.t_cod_ms) / net.resolution_ms).astype(np.int64)
-
-
-# Fields of the closed loop's learning rules, not of the network: weights trained under one
-# setting are the same network's weights under another.
-LOOP_RULE_FIELDS = ("backend", "preset", "reward_scale_deg", "rest_after_hold_steps")
-
-
-def spec_fingerprint(net: NetworkSpec) -> str:
-    """The spec fields the engine's state depends on (all but LOOP_RULE_FIELDS), as JSON."""
-    d = net.model_dump(mode="json")
-    for key in LOOP_RULE_FIELDS:
-        d.pop(key, None)
-    if d.get("graded_state") is None:  # (the fingerprint of checkpoints written before it)
-        d.pop("graded_state", None)
-    return json.dumps(d, sort_keys=True)
-
-
-def _network_fields(fingerprint: str) -> dict | None:
-    """A stored fingerprint's fields without LOOP_RULE_FIELDS (checkpoints written before they
-    were left out still hold some of them); None if it is no JSON object."""
-    if json_depth(fingerprint) > MAX_JSON_DEPTH:
-        return None  # not a fingerprint dreach wrote (and json.loads would recurse too deep)
-    try:
-        d = json.loads(fingerprint)
-    except (ValueError, RecursionError):
-        return None
-    if not isinstance(d, dict):
-        return None
-    return {k: v for k, v in d.items()
-            if k not in LOOP_RULE_FIELDS and not (k == "graded_state" and v is None)}
-
-
-def check_checkpoint(d, arrays, n_batch: int, n_joints: int, net: NetworkSpec) -> None:
-    """WeightsError unless checkpoint ``d`` has ``arrays``, a format version this engine reads
-    (if it has one) and fits this shape and spec."""
-    checkpoint_version(d, required=False)
-    missing = [k for k in (*arrays, "shape", "spec") if k not in d]
-    if missing:
-        raise WeightsError(f"checkpoint: missing arrays {missing}")
-    shape = tuple(int(x) for x in np.asarray(d["shape"]))
-    if shape != (n_batch, n_joints):
-        raise WeightsError(f"checkpoint: shape (n_batch, n_joints) {shape} does not match "
-                           f"{(n_batch, n_joints)}")
-    if _network_fields(str(np.asarray(d["spec"]))) != json.loads(spec_fingerprint(net)):
-        raise WeightsError("checkpoint: its network spec differs from this network's spec")
-    check_weight_values(d, net)
-
-
-def check_weight_values(d, net: NetworkSpec) -> None:
-    """WeightsError unless every float array of checkpoint ``d`` is finite and its weights ``w``
-    lie in the spec's [w_min, w_max]: the one check of weights wherever they come in (a file, a
-    result's arrays in memory, a policy's)."""
-    for key, value in d.items():
-        arr = np.asarray(value)
-        if arr.dtype.kind in "fc" and not np.all(np.isfinite(arr)):
-            raise WeightsError(f"checkpoint: array {key} holds NaN or inf; allowed: finite values")
-    w = np.asarray(d.get("w", np.zeros(0)))
-    syn = net.synapse
-    if w.dtype.kind != "f" or (w.size and (w.min() < syn.w_min or w.max() > syn.w_max)):
-        raise WeightsError(f"checkpoint: array w must be float weights in [w_min, w_max] = "
-                           f"[{syn.w_min}, {syn.w_max}]")
-
-
-def checkpoint_version(d, required: bool = True) -> int | None:
-    """The format version of checkpoint ``d`` (None if it has none and ``required`` is False, as
-    a NEST backend's weights); WeightsError unless it is one of READABLE_VERSIONS (version 2 also
-    holds an all-zero array ``hl``, which is not read)."""
-    if "version" not in d:
-        if not required:
-            return None
-        raise WeightsError("checkpoint: no format version (not written by JointNetworks.save)")
-    try:
-        v = int(np.asarray(d["version"]))
-    except (TypeError, ValueError):
-        raise WeightsError(f"checkpoint: format version {np.asarray(d['version'])!r} is not an "
-                           "integer") from None
-    if v not in READABLE_VERSIONS:
-        raise WeightsError(f"checkpoint: format version {v} is not one this engine reads "
-                           f"{READABLE_VERSIONS}")
-    return v
-
-
-MAX_NETWORK_BYTES = 4 << 30  # a sixth of the 24 GiB a 2-core machine of this project has
-
-
-def network_bytes(net: NetworkSpec, n_batch: int, n_joints: int) -> int:
-    """Bytes the numba engine holds for ``n_batch`` runs of ``n_joints`` joints at its peak while
-    building. The per-synapse float64 arrays dominate: weights and eligibility traces of every
-    network and padding lane, the initial weights drawn, and two transient copies; measured with
-    tracemalloc: within 11 % for 6 to 30 networks; for one network an upper bound (its peak is 3
-    to 5 of its synapse arrays)."""
-    pops = net.populations
-    n_pre, n_post = 2 * pops.sensory, 2 * pops.action
-    n_iaf = n_pre + n_post + 2 * pops.reward
-    G = int(n_batch) * int(n_joints)
-    blocks, lanes = lane_layout(G, n_iaf)
-    gp = blocks * lanes
-    d = int(round(net.synapse.delay_ms / net.resolution_ms))
-    per_net = (G + 2 * gp + 2) * n_pre * n_post + gp * (d + 1) * n_post + gp * n_pre
-    rows = blocks * (4 + 2 * d + 2) * row_length(n_iaf, lanes)
-    return 8 * (per_net + rows)
-
-
-def check_network_memory(net: NetworkSpec, n_batch: int, n_joints: int) -> None:
-    """SpecError, with the figure, when the networks of ``n_batch`` runs x ``n_joints`` joints
-    would need more than :data:`MAX_NETWORK_BYTES` (checked before anything is allocated)."""
-    need = network_bytes(net, n_batch, n_joints)
-    if need > MAX_NETWORK_BYTES:
-        pops = net.populations
-        raise SpecError(f"network.populations: sensory {pops.sensory}, action {pops.action} for "
-                        f"{n_batch} run{'s' if n_batch != 1 else ''} x {n_joints} joint"
-                        f"{'s' if n_joints != 1 else ''} need {need / 2**30:.2f} GiB (2 x sensory x "
-                        f"2 x action synapses per joint, 8 bytes each, several arrays); allowed: at "
-                        f"most {MAX_NETWORK_BYTES / 2**30:.0f} GiB: fewer neurons, joints or runs")
 
 
 class JointNetworks:
@@ -765,14 +545,9 @@ class JointNetworks:
         self._seeds_g[:G] = np.repeat(self.seeds, self.n_joints)
         self._source_keys()
 
-    def save(self, path) -> None:
-        """Write the state to an .npz checkpoint (atomically)."""
-        with atomic_open(Path(path), "wb") as fh:
-            np.savez(fh, **self.state_dict())
-
     @classmethod
     def load(cls, path, net: NetworkSpec) -> JointNetworks:
-        """A network restored from an .npz checkpoint written by :meth:`save`."""
+        """A network restored from an .npz checkpoint (:func:`dreach.loop.build.save_weights` writes them)."""
         try:
             with np.load(Path(path), allow_pickle=False) as z:
                 d = {k: z[k] for k in z.files}

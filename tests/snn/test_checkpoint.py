@@ -10,7 +10,9 @@ import pytest
 from committed import assert_same_within_ulps
 
 from dreach.exceptions import WeightsError
-from dreach.snn.network import CHECKPOINT_VERSION, JointNetworks, spec_fingerprint
+from dreach.loop.build import save_weights
+from dreach.snn.checkpoint import CHECKPOINT_VERSION, spec_fingerprint
+from dreach.snn.network import JointNetworks
 from dreach.spec import NetworkSpec
 
 # Written by the engine at commit a91c5d9 (checkpoint version 2) by
@@ -43,7 +45,7 @@ def test_version_3_is_written_without_hl(tmp_path):
     eng = JointNetworks(NET, 2, 2, [3, 4])
     assert CHECKPOINT_VERSION == 3
     assert not hasattr(eng.state, "hl")
-    eng.save(tmp_path / "ck.npz")
+    save_weights(eng, tmp_path / "ck.npz")
     with np.load(tmp_path / "ck.npz") as z:
         assert int(z["version"]) == 3 and "hl" not in z.files
 

@@ -8,8 +8,10 @@ import json
 import numpy as np
 import pytest
 
+from dreach.loop.build import save_weights
 from dreach.snn import kernels as K
-from dreach.snn.network import JointNetworks, spec_fingerprint
+from dreach.snn.checkpoint import spec_fingerprint
+from dreach.snn.network import JointNetworks
 from dreach.spec import NetworkSpec
 
 GRADED = NetworkSpec(preset="graded")
@@ -130,7 +132,7 @@ def test_checkpoint_keeps_the_latched_magnitude(tmp_path):
     for _ in range(3):
         res = eng.step(ang, tgt, np.zeros((2, 2)), np.zeros((2, 2)), np.ones(2, dtype=bool))
         ang = ang + res.delta_deg
-    eng.save(tmp_path / "c.npz")
+    save_weights(eng, tmp_path / "c.npz")
     back = JointNetworks.load(tmp_path / "c.npz", GRADED)
     np.testing.assert_array_equal(back.mag_latched, eng.mag_latched)
     a = eng.step(ang, tgt, np.zeros((2, 2)), np.zeros((2, 2)), np.ones(2, dtype=bool))

@@ -9,9 +9,10 @@ import pytest
 
 from dreach.snn import kernels as K
 from dreach.snn import rng
+from dreach.snn.coding import iaf_propagators
 from dreach.snn.kernels import layout, neurons, spikes, stick
 from dreach.snn.kernels import rng as krng
-from dreach.snn.network import JointNetworks, iaf_propagators
+from dreach.snn.network import JointNetworks
 from dreach.snn.reference import neuron_trace, subtract
 from dreach.spec import NetworkSpec, NeuronSpec
 

@@ -7,6 +7,7 @@ import pytest
 
 pytest.importorskip("nest", reason="NEST is not installed (the dev extra installs it; CI runs these tests)")
 
+from dreach.loop.build import save_weights
 from dreach.snn.nest_backend import NestJointNetworks  # noqa: E402
 from dreach.snn.network import JointNetworks  # noqa: E402
 from dreach.spec import NetworkSpec  # noqa: E402
@@ -86,7 +87,7 @@ def test_nest_takes_the_engine_checkpoint_weights(tmp_path):
     nst.load_state_dict(eng.state_dict())
     np.testing.assert_array_equal(nst.weights(), eng.weights())
     path = tmp_path / "nest.npz"
-    nst.save(path)
+    save_weights(nst, path)
     assert dict(np.load(path))["w"].shape == eng.w.shape
 
 

@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 
 from dreach.exceptions import DreachError, WeightsError
+from dreach.loop.build import save_weights
 from dreach.snn import network as network_module
-from dreach.snn.network import PARALLEL_MIN_NETWORKS, JointNetworks, aligned_zeros, lane_layout, row_length
+from dreach.snn.memory import aligned_zeros, lane_layout, row_length
+from dreach.snn.network import PARALLEL_MIN_NETWORKS, JointNetworks
 from dreach.spec import NetworkSpec
 
 
@@ -169,7 +171,7 @@ def test_a_network_without_traces_cannot_learn_again(tmp_path):
         eng.step(z, z + 30.0, z, z, np.array([True, False]))
     eng.step(z, z + 30.0, z, z, np.array([False, True]))  # run 1 kept its traces
     path = tmp_path / "ck.npz"
-    eng.save(path)
+    save_weights(eng, path)
     back = JointNetworks.load(path, NetworkSpec())
     np.testing.assert_array_equal(back.traces_kept, [False, True])
     with pytest.raises(DreachError, match="eligibility traces are not kept"):
@@ -186,7 +188,7 @@ def test_checkpoint_restore_then_continue_is_bit_identical(tmp_path):
     part = JointNetworks(net, 2, 3, [7, 8])
     _drive(part, 6)
     path = tmp_path / "ck.npz"
-    part.save(path)
+    save_weights(part, path)
     restored = JointNetworks.load(path, net)
     res_b = _drive(restored, 6, seed=1)
     for a, b in zip(res_ref[6:], res_b):
@@ -201,7 +203,7 @@ def test_checkpoint_of_other_network_is_rejected(tmp_path):
     """Wrong shape or other spec -> WeightsError (one line)."""
     eng = JointNetworks(NetworkSpec(), 1, 2, [0])
     path = tmp_path / "ck.npz"
-    eng.save(path)
+    save_weights(eng, path)
     with pytest.raises(WeightsError, match="shape"):
         JointNetworks(NetworkSpec(), 1, 3, [0]).load_state_dict(dict(np.load(path)))
     with pytest.raises(WeightsError, match="spec"):
@@ -216,7 +218,7 @@ def test_checkpoint_ignores_the_loops_learning_rules(tmp_path):
     written while the network held them still load; the dopamine baseline b belongs to the
     network and does not."""
     path = tmp_path / "ck.npz"
-    JointNetworks(_net(synapse={"b": 0.05}), 1, 2, [0]).save(path)
+    save_weights(JointNetworks(_net(synapse={"b": 0.05}), 1, 2, [0]), path)
     assert "reward_scale_deg" not in NetworkSpec.model_fields
     other_rules = _net(synapse={"b": 0.05})
     np.testing.assert_array_equal(JointNetworks.load(path, other_rules).weights(),

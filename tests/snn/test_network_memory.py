@@ -11,7 +11,8 @@ from tiny import run_cli, tiny_spec, write_spec
 
 import dreach as dr
 from dreach.exceptions import SpecError
-from dreach.snn.network import MAX_NETWORK_BYTES, JointNetworks, network_bytes
+from dreach.snn.memory import MAX_NETWORK_BYTES, network_bytes
+from dreach.snn.network import JointNetworks
 from dreach.spec import NetworkSpec
 
 
