@@ -41,7 +41,8 @@ from .exceptions import DreachError, OutputError
 from .files.io import atomic_open, check_regular, excerpt, remove_stale_temporaries, temp_beside
 from .files.outdir import OutputDir
 from .spec import load_spec
-from .urdf.describe import builtin_robot, chain_robot, describe
+from .urdf.chain import chain_robot
+from .urdf.describe import builtin_robot, describe
 
 FORMATS = (".gif", ".mp4")
 MAX_IDS = 1_000_000
@@ -89,10 +90,10 @@ class Replay:
     dof: int
     panels: list[list[Visit]]
     poses: dict[tuple[str, int], TargetPose]
-    robot: object = None  # the robot description (dreach.urdf.describe.Robot); None: from kind, n_joints
+    robot: object = None  # the robot description (dreach.urdf.robot.Robot); None: from kind, n_joints
 
     def description(self):
-        """The robot description (:class:`dreach.urdf.describe.Robot`)."""
+        """The robot description (:class:`dreach.urdf.robot.Robot`)."""
         if self.robot is None:
             self.robot = chain_robot(self.n_joints) if self.kind == "chain" else builtin_robot(self.kind)
         return self.robot

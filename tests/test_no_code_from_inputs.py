@@ -266,7 +266,7 @@ def test_a_dataset_csv_or_sidecar_holding_a_payload_is_refused_and_nothing_runs(
 
 
 def test_a_urdf_with_entities_or_a_payload_is_refused_and_nothing_runs(tmp_path):
-    from dreach.urdf.describe import load_urdf_robot
+    from dreach.urdf.read import load_urdf_robot
 
     marker = tmp_path / "ran"
     secret = tmp_path / "secret.txt"

@@ -202,7 +202,7 @@ def test_an_output_dir_never_writes_over_a_datasets_sidecar(tmp_path, capsys):
 # ----------------------------------------------------------------------------- robots, sweeps, benches
 def test_a_fifo_as_urdf_is_one_line(tmp_path):
     from dreach.exceptions import RobotError
-    from dreach.urdf.describe import load_urdf_robot
+    from dreach.urdf.read import load_urdf_robot
 
     with pytest.raises(RobotError, match="is a FIFO"):
         load_urdf_robot(fifo(tmp_path / "arm.urdf"), "tool")

@@ -18,7 +18,9 @@ from dreach.cli import main
 from dreach.exceptions import RobotError
 from dreach.geometry import pose_errors, pose_to_matrix
 from dreach.spec import DatasetSpec, RobotSpec
-from dreach.urdf.describe import BUILTIN, builtin_robot, load_urdf_robot, robot_data_share, robots_table
+from dreach.urdf.describe import BUILTIN, builtin_robot, robots_table
+from dreach.urdf.files import robot_data_share
+from dreach.urdf.read import load_urdf_robot
 
 NAMES = list(BUILTIN)
 PB_PLACO_TOL_M = 1e-6  # pybullet keeps poses in float32-ish precision (measured worst ~6e-8 m)

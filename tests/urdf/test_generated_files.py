@@ -31,7 +31,7 @@ def test_processes_share_one_folder_and_leave_nothing_else(tmp_path):
 
 
 def test_unchanged_files_are_not_rewritten_and_changed_ones_are(tmp_path):
-    from dreach.urdf.describe import write_generated
+    from dreach.urdf.files import write_generated
 
     path = tmp_path / "x.urdf"
     write_generated(path, "<robot/>")

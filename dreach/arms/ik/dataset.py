@@ -7,7 +7,7 @@ the spec's tolerances. The IK restarts of sampled pose i draw from
 ``default_rng([seed, i])``, so the same seed gives the same rows, whatever the machine load.
 
 Other arms with 6 or more joints: the same, with the box from the robot's sampled FK workspace
-(:meth:`dreach.urdf.describe.Robot.reach`, unless the spec sets ``position_box_m``), the ``paper``
+(:meth:`dreach.urdf.robot.Robot.reach`, unless the spec sets ``position_box_m``), the ``paper``
 orientation drawn around the tool's orientation at the home pose (R = R_rpy R_home), IK seeded
 from the home pose and moved toward it (:func:`~dreach.arms.ik.solver.toward_home`: whole turns taken
 out, and for redundant arms the self-motion followed toward home within the limits). Arms with
@@ -57,7 +57,8 @@ from ...files.io import (
 )
 from ...geometry import matrix_to_quat_xyzw, pose_errors, pose_to_matrix, rpy_to_matrix
 from ...spec import CHAIN_MAX_DOF, UR5_DOF, DatasetSpec, ExperimentSpec, RobotSpec
-from ...urdf.describe import BUILTIN, Robot, describe
+from ...urdf.describe import BUILTIN, describe
+from ...urdf.robot import Robot
 from ..sim.arm import PYBULLET_MAX_LINK_INDEX, Arm
 from ..sim.chain import chain_fk_matrix
 from .solver import load_robot_model, solve_ik
@@ -109,7 +110,7 @@ def sidecar_path(csv_path: str | Path) -> Path:
 
 def dataset_box_m(robot: Robot, dataset: DatasetSpec) -> np.ndarray:
     """The position box (3, 2) in m: the spec's ``position_box_m`` if set, else the robot's
-    default (:meth:`dreach.urdf.describe.Robot.reach`; the UR5's is the paper's [-0.6, 0.6] m)."""
+    default (:meth:`dreach.urdf.robot.Robot.reach`; the UR5's is the paper's [-0.6, 0.6] m)."""
     if dataset.position_box_m is not None:
         return np.array([dataset.position_box_m] * 3, dtype=float)
     return robot.reach()["box_m"]

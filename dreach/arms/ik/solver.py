@@ -37,7 +37,9 @@ from numba import njit
 
 from ...exceptions import GoalError, RobotError
 from ...geometry import pose_errors, pose_to_matrix
-from ...urdf.describe import Robot, builtin_robot, chain_robot
+from ...urdf.chain import chain_robot
+from ...urdf.describe import builtin_robot
+from ...urdf.robot import Robot
 from .kernel import dls_solve
 
 NUMBA_FLAGS = {"cache": True, "fastmath": False}  # the goal checks (they call no other compiled code)
@@ -60,7 +62,7 @@ class IKResult(NamedTuple):
 class RobotModel:
     """A robot for IK: placo's RobotWrapper plus the chain arrays the kernel needs.
 
-    Attributes: ``robot`` (the :class:`~dreach.urdf.describe.Robot`), ``kind``, ``n_joints``,
+    Attributes: ``robot`` (the :class:`~dreach.urdf.robot.Robot`), ``kind``, ``n_joints``,
     ``joint_names``, ``lower_deg``/``upper_deg``, ``home_deg``, ``tool_frame``, ``urdf_path``,
     ``placo_robot``.
     """
@@ -201,7 +203,7 @@ _MODELS: dict[str, RobotModel] = {}
 
 
 def load_robot_model(robot: Robot | str = "ur5", n_joints: int | None = None) -> RobotModel:
-    """The (cached per robot) IK model of a :class:`~dreach.urdf.describe.Robot`, or of ``"ur5"``, a
+    """The (cached per robot) IK model of a :class:`~dreach.urdf.robot.Robot`, or of ``"ur5"``, a
     built-in name, or ``"chain"`` with ``n_joints``."""
     robot = _as_robot(robot, n_joints)
     if robot.key not in _MODELS:
@@ -466,7 +468,7 @@ def solve_position(
     """Joint angles (deg) that put the tool point at ``pos_m`` (x, y, z in m), orientation free.
 
     ``robot``: a built-in name (``"ur5"``, ``"panda"``, ... see ``dreach robots``), a
-    :class:`~dreach.urdf.describe.Robot` or a loaded :class:`RobotModel`. ``pos_m`` is in the caller's
+    :class:`~dreach.urdf.robot.Robot` or a loaded :class:`RobotModel`. ``pos_m`` is in the caller's
     world frame; ``base``: the robot base's pose in that frame, ``tool``: the tool point in the
     robot's tool link (each a position (3,) m, (pos_m, quat_xyzw) or 4x4; default identity).
     Seeded from the robot's home pose unless ``q_seed_deg``. Returns :class:`IKResult`

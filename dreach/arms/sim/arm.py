@@ -21,7 +21,9 @@ import numpy as np
 from ...exceptions import RobotError
 from ...geometry import matrix_to_quat_xyzw
 from ...spec import RobotSpec
-from ...urdf.describe import Robot, builtin_robot, chain_robot, describe
+from ...urdf.chain import chain_robot
+from ...urdf.describe import builtin_robot, describe
+from ...urdf.robot import Robot
 from .chain import chain_fk
 from .quiet import quiet_fds
 from .scene import (
@@ -311,7 +313,7 @@ class Arm:
                 self._sync()
 
     def numpy_fk_deg(self, q_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`fk_deg` from the robot description's numpy FK (:meth:`dreach.urdf.describe.Robot.
+        """:meth:`fk_deg` from the robot description's numpy FK (:meth:`dreach.urdf.robot.Robot.
         fk_matrix`; the chain's :func:`~dreach.arms.sim.chain.chain_fk`), never from pybullet: the two
         agree within 1e-7 m (tested for every built-in arm). The arm's state is not touched."""
         q = np.clip(self._check_shape(q_deg), self.lower_deg, self.upper_deg)

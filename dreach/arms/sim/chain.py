@@ -1,9 +1,9 @@
 """The generated serial chain's fast forward kinematics (its description: :mod:`dreach.urdf.describe`).
 
-Geometry (:func:`dreach.urdf.describe.chain_urdf_text`): joint ``j{i}`` about z for even i and about y for
+Geometry (:func:`dreach.urdf.chain.chain_urdf_text`): joint ``j{i}`` about z for even i and about y for
 odd i, 0.1 m links, the fixed ``tool0`` frame 0.1 m past the last joint. pybullet's getLinkState
 fails for link indices above 126, so the chain's FK is this module's numpy product of rotations
-(cheaper than the general :meth:`dreach.urdf.describe.Robot.fk_matrix` for 4096 joints); pybullet's own FK
+(cheaper than the general :meth:`dreach.urdf.robot.Robot.fk_matrix` for 4096 joints); pybullet's own FK
 is checked against it for N <= 126.
 """
 
@@ -12,16 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from ...geometry import matrix_to_quat_xyzw, quat_xyzw_to_matrix
-from ...urdf.describe import (
-    CHAIN_EFFORT_NM,
-    CHAIN_LIMIT_DEG,
-    CHAIN_LINK_M,
-    CHAIN_LINK_MASS_KG,
-    chain_axes,
-    chain_joint_names,
-    chain_urdf_text,
-    write_chain_urdf,
-)
+from ...urdf.chain import chain_axes, chain_joint_names, chain_urdf_text, write_chain_urdf
+from ...urdf.robot import CHAIN_EFFORT_NM, CHAIN_LIMIT_DEG, CHAIN_LINK_M, CHAIN_LINK_MASS_KG
 
 __all__ = [
     "CHAIN_EFFORT_NM", "CHAIN_LIMIT_DEG", "CHAIN_LINK_M", "CHAIN_LINK_MASS_KG", "chain_axes",

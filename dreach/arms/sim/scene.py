@@ -22,7 +22,10 @@ import numpy as np
 
 from ...exceptions import DreachError
 from ...geometry import axis_angle_matrix
-from ...urdf.describe import Robot, builtin_robot, chain_robot, generated_dir, write_generated
+from ...urdf.chain import chain_robot
+from ...urdf.describe import builtin_robot
+from ...urdf.files import generated_dir, write_generated
+from ...urdf.robot import Robot
 from .chain import CHAIN_LINK_M, chain_axes, chain_urdf_text
 from .quiet import import_pybullet, quiet_fds
 
