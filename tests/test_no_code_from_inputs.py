@@ -108,7 +108,7 @@ def test_a_stable_baselines3_save_with_payloads_everywhere_is_refused_and_nothin
     assert len(planted) >= 4 and "data:observation_space" in planted and "policy.pth" in planted
     path = tmp_path / "evil_agent.zip"
     path.write_bytes(raw)
-    from dreach.agents.rl import load_agent
+    from dreach.agents.agent_file import load_agent
 
     with pytest.raises(WeightsError) as err:
         load_agent(spec, path)
@@ -151,7 +151,7 @@ def dreach_agent_zip(members: dict[str, bytes]) -> bytes:
 @needs_sb3
 def test_a_dreach_agent_file_is_read_as_tensors_only(trained, tmp_path):
     spec, model = trained
-    from dreach.agents.rl import agent_bytes, load_agent
+    from dreach.agents.agent_file import agent_bytes, load_agent
 
     good = agent_bytes(model, spec)
     assert agent_bytes(model, spec) == good  # same parameters, same bytes
@@ -199,7 +199,7 @@ def test_a_dreach_agent_file_is_read_as_tensors_only(trained, tmp_path):
 @needs_sb3
 def test_an_agent_member_that_inflates_past_its_bound_is_refused_before_inflating(trained, monkeypatch):
     spec, model = trained
-    from dreach.agents import rl
+    from dreach.agents import agent_file as rl
 
     good = rl.agent_bytes(model, spec)
     members = {n: zipfile.ZipFile(io.BytesIO(good)).read(n) for n in ("agent.json", "policy.pth")}

@@ -15,282 +15,38 @@ thread and ``torch.use_deterministic_algorithms(True)``. "Environment steps used
 every arm's cycles; CPU seconds are ``time.process_time()`` of the learning process.
 
 Needs the ``rl`` extra (``pip install 'dreach[rl]'``); without it a one-line error says so.
+
+The agent and its training envs are :mod:`.learn`; an agent's file :mod:`.agent_file`; this
+module learns, scores an agent as a controller and runs the commands.
 """
 
 from __future__ import annotations
 
 import io
-import json
 import time
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from ..exceptions import DreachError, SpecError, WeightsError
+from ..exceptions import SpecError, WeightsError
 from ..files.io import (
     atomic_open,
-    excerpt,
     package_versions,
-    parse_json,
-    read_input,
-    read_upto,
     write_json_atomic,
     write_text_atomic,
 )
 from ..files.outdir import OutputDir
 from ..files.signals import StopFlag
 from ..loop import eval_phase
-from ..loop.actions import ReachCore
 from ..loop.build import command_targets, input_files, make_arms
 from ..loop.controllers import StepOut
 from ..loop.results import TARGET_COLUMNS, csv_header, csv_rows, summarize_targets, write_csv
 from ..runs.experiment import ExperimentResult, MemorySink, Stage, run_stages, spec_sha256
-from ..spec import RL_KINDS, ExperimentSpec, resolved_yaml
-
-AGENT_FILE = "agent.zip"
-
-# Defaults, chosen by measuring on the training split (docs/rl.md, "How the defaults were chosen").
-DEFAULTS: dict[str, dict] = {
-    "sac": {"n_envs": 4, "hyper": {"learning_rate": 1e-3, "buffer_size": 200_000, "learning_starts": 1000,
-                                   "batch_size": 256, "tau": 0.005, "gamma": 0.98, "train_freq": 1,
-                                   "gradient_steps": 4, "ent_coef": "auto", "net_arch": [64, 64]}},
-    "td3": {"n_envs": 4, "hyper": {"learning_rate": 1e-3, "buffer_size": 200_000, "learning_starts": 1000,
-                                   "batch_size": 256, "tau": 0.005, "gamma": 0.98, "train_freq": 1,
-                                   "gradient_steps": 4, "action_noise_std": 0.1, "net_arch": [64, 64]}},
-    "ppo": {"n_envs": 8, "hyper": {"learning_rate": 3e-4, "n_steps": 256, "batch_size": 256, "n_epochs": 10,
-                                   "gamma": 0.98, "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0,
-                                   "vf_coef": 0.5, "max_grad_norm": 0.5, "log_std_init": -1.0,
-                                   "net_arch": [64, 64]}},
-}
-_INTS = {"buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps", "n_steps",
-         "n_epochs"}
-
-
-def require_sb3():
-    """(stable_baselines3, torch), or a one-line DreachError saying how to install them."""
-    try:
-        # deferred: stable-baselines3 and torch are the optional rl extra
-        import stable_baselines3
-        import torch
-    except ImportError:
-        raise DreachError("controller.kind: an RL agent needs stable-baselines3 and torch; install "
-                          "the extra: pip install 'dreach[rl]'") from None
-    return stable_baselines3, torch
-
-
-def resolved_hyper(spec: ExperimentSpec) -> tuple[int, dict]:
-    """(n_envs, hyper-parameters) of the spec's agent: the kind's defaults with the spec's over
-    them; SpecError naming the key for an unknown one or a value of the wrong type."""
-    ctl = spec.controller
-    if ctl is None or ctl.kind not in RL_KINDS:
-        raise SpecError(f"controller.kind: {spec.learner}; allowed for an agent: {', '.join(RL_KINDS)}")
-    base = DEFAULTS[ctl.kind]
-    hyper = dict(base["hyper"])
-    for key, value in ctl.hyper.items():
-        if key not in hyper:
-            raise SpecError(f"controller.hyper.{key}: unknown for {ctl.kind}; allowed: "
-                            f"{', '.join(sorted(hyper))}")
-        want = hyper[key]
-        if key == "net_arch":
-            ok = isinstance(value, list) and value and all(isinstance(v, int) and 1 <= v <= 4096
-                                                           for v in value)
-            what = "a list of layer widths 1-4096"
-        elif key == "ent_coef" and ctl.kind == "sac":
-            ok = value == "auto" or (isinstance(value, (int, float)) and not isinstance(value, bool)
-                                     and value >= 0)
-            what = "auto or a number >= 0"
-        elif key in _INTS:
-            ok = isinstance(value, int) and not isinstance(value, bool) and value >= (0 if key ==
-                                                                                    "learning_starts" else 1)
-            what = "an integer >= 1" if key != "learning_starts" else "an integer >= 0"
-        else:
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
-            ok = ok and (value > 0 if key in ("learning_rate", "clip_range", "action_noise_std") else
-                         0 <= value <= 1 if key in ("gamma", "gae_lambda", "tau") else True)
-            what = "a finite number" + (" > 0" if key in ("learning_rate", "clip_range",
-                                                           "action_noise_std") else
-                                        " in 0-1" if key in ("gamma", "gae_lambda", "tau") else "")
-        if not ok:
-            raise SpecError(f"controller.hyper.{key}: {value!r}; allowed: {what} (default {want!r})")
-        hyper[key] = value
-    n_envs = ctl.n_envs if ctl.n_envs is not None else base["n_envs"]
-    _check_buffer_memory(ctl.kind, hyper, n_envs, spec.robot.dof)
-    if ctl.kind == "ppo" and (hyper["n_steps"] * n_envs) % hyper["batch_size"]:
-        raise SpecError(f"controller.hyper.batch_size: {hyper['batch_size']} does not divide n_steps x "
-                        f"n_envs = {hyper['n_steps'] * n_envs}; allowed: a divisor of it")
-    return n_envs, hyper
-
-
-MAX_BUFFER_BYTES = 8 << 30  # a third of the 24 GiB a 2-core machine of this project has
-MAX_LAYERS = 16
-
-
-def buffer_bytes(kind: str, hyper: dict, n_envs: int, dof: int) -> int:
-    """Bytes of the agent's replay buffer (SAC, TD3: ``buffer_size`` transitions of observation
-    and next observation in float64, action, reward, done and timeout in float32) or rollout buffer
-    (PPO: ``n_steps`` x ``n_envs`` steps of observation and action in float64, six float32 per
-    step); as stable-baselines3 allocates them (measured: 48 and 228 bytes a transition at 1 and 6
-    DoF)."""
-    obs = 2 * dof
-    if kind == "ppo":
-        return int(hyper["n_steps"]) * int(n_envs) * (8 * (obs + dof) + 24)
-    return int(hyper["buffer_size"]) * (16 * obs + 4 * dof + 12)
-
-
-def _check_buffer_memory(kind: str, hyper: dict, n_envs: int, dof: int) -> None:
-    """SpecError, with the figure, before an agent's buffer over :data:`MAX_BUFFER_BYTES` (or a
-    network deeper than :data:`MAX_LAYERS`) is allocated."""
-    if len(hyper["net_arch"]) > MAX_LAYERS:
-        raise SpecError(f"controller.hyper.net_arch: {len(hyper['net_arch'])} layers; allowed: 1-"
-                        f"{MAX_LAYERS} layer widths")
-    need = buffer_bytes(kind, hyper, n_envs, dof)
-    if need > MAX_BUFFER_BYTES:
-        key = "n_steps" if kind == "ppo" else "buffer_size"
-        per = need // (int(hyper[key]) * (n_envs if kind == "ppo" else 1))
-        most = MAX_BUFFER_BYTES // (per * (n_envs if kind == "ppo" else 1))
-        raise SpecError(f"controller.hyper.{key}: {hyper[key]} needs a {need / 2**30:.1f} GiB "
-                        f"{'rollout' if kind == 'ppo' else 'replay'} buffer ({per} bytes a "
-                        f"{'step' if kind == 'ppo' else 'transition'} at {dof} DoF); allowed: at most "
-                        f"{MAX_BUFFER_BYTES / 2**30:.0f} GiB, a {key} up to {most}")
-    if kind != "ppo" and hyper["batch_size"] > hyper["buffer_size"]:
-        raise SpecError(f"controller.hyper.batch_size: {hyper['batch_size']} is larger than "
-                        f"buffer_size {hyper['buffer_size']}; allowed: up to buffer_size")
-
-
-def deterministic_torch(torch) -> None:
-    """One CPU thread and deterministic kernels: the same spec and seed give the same agent."""
-    torch.set_num_threads(1)
-    torch.use_deterministic_algorithms(True)
-
-
-# ----------------------------------------------------------------------------------- learning
-def _vec_env_base():
-    # deferred: stable-baselines3 and torch are the optional rl extra
-    from stable_baselines3.common.vec_env import VecEnv
-
-    return VecEnv
-
-
-def make_train_env(spec: ExperimentSpec, targets, n_envs: int, seed: int, reward: str):
-    """The SB3 vector env of ``n_envs`` arms on ``targets`` (see :class:`TrainVecEnv`)."""
-    cls = _train_env_class()
-    return cls(spec, targets, n_envs, seed, reward)
-
-
-_TRAIN_ENV = None
-
-
-def _train_env_class():
-    global _TRAIN_ENV
-    if _TRAIN_ENV is not None:
-        return _TRAIN_ENV
-    VecEnv = _vec_env_base()
-
-    class TrainVecEnv(VecEnv):
-        """``n`` arms of dreach/Reach-v0 as an SB3 VecEnv, stepped in one numpy pass (one
-        ReachLoop of n runs). SB3's conventions: an ended episode's last observation is in
-        ``info["terminal_observation"]`` and a timeout is ``TimeLimit.truncated``; the arm starts
-        its next target at once, where it is (``keep_pose``). Each ended episode's targets.csv row
-        is kept in :attr:`rows`."""
-
-        def __init__(self, spec, targets, n, seed, reward):
-            self.core = ReachCore(spec, n, "train", reward, None, None, targets)
-            self.render_mode = None
-            super().__init__(n, self.core.observation_space, self.core.action_space)
-            self._rng = np.random.default_rng(seed)
-            self._actions = np.zeros((n, self.core.dof))
-            self.rows: list[dict] = []
-            self.env_steps = 0
-
-        def _draw(self) -> int:
-            return int(self._rng.integers(len(self.core.targets)))
-
-        def reset(self):
-            for b in range(self.num_envs):
-                self.core.start(b, self._draw(), False)
-            return self.core.obs().astype(np.float32)
-
-        def step_async(self, actions):
-            self._actions = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1),
-                                    -1.0, 1.0)
-
-        def step_wait(self):
-            obs, reward, terminated, truncated, rows = self.core.advance(self._actions, with_info=False)
-            self.env_steps += self.num_envs
-            done = terminated | truncated
-            infos = [{} for _ in range(self.num_envs)]
-            obs = obs.astype(np.float32)
-            for b in np.flatnonzero(done):
-                infos[b]["terminal_observation"] = obs[b].copy()
-                infos[b]["TimeLimit.truncated"] = bool(truncated[b] and not terminated[b])
-                if rows[b] is not None:
-                    self.rows.append(rows[b])
-                self.core.start(int(b), self._draw(), True)
-            if done.any():
-                obs = self.core.obs().astype(np.float32)
-            return obs, reward.astype(np.float32), done, infos
-
-        def close(self):
-            self.core.close()
-
-        def get_attr(self, attr_name, indices=None):
-            return [getattr(self, attr_name)] * len(self._ix(indices))
-
-        def set_attr(self, attr_name, value, indices=None):
-            setattr(self, attr_name, value)
-
-        def env_method(self, method_name, *args, indices=None, **kwargs):
-            return [getattr(self, method_name)(*args, **kwargs)] * len(self._ix(indices))
-
-        def env_is_wrapped(self, wrapper_class, indices=None):
-            return [False] * len(self._ix(indices))
-
-        def _ix(self, indices):
-            if indices is None:
-                return list(range(self.num_envs))
-            return [indices] if isinstance(indices, int) else list(indices)
-
-    _TRAIN_ENV = TrainVecEnv
-    return TrainVecEnv
-
-
-def make_model(spec: ExperimentSpec, env, for_loading: bool = False):
-    """A fresh SB3 agent of the spec's kind and hyper-parameters on ``env`` (CPU, seeded);
-    ``for_loading``: with a one-transition replay buffer (a frozen agent never learns)."""
-    sb3, torch = require_sb3()
-    deterministic_torch(torch)
-    # deferred: stable-baselines3 and torch are the optional rl extra
-    from stable_baselines3.common.logger import Logger
-
-    kind, seed = spec.controller.kind, spec.controller.seed
-    _, hyper = resolved_hyper(spec)
-    hyper = dict(hyper)
-    policy_kwargs = {"net_arch": list(hyper.pop("net_arch"))}
-    if for_loading and "buffer_size" in hyper:
-        hyper["buffer_size"], hyper["learning_starts"] = 1, 0
-    if kind == "ppo":
-        policy_kwargs["log_std_init"] = float(hyper.pop("log_std_init"))
-        model = sb3.PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
-                        policy_kwargs=policy_kwargs, **hyper)
-    elif kind == "td3":
-        # deferred: stable-baselines3 and torch are the optional rl extra
-        from stable_baselines3.common.noise import NormalActionNoise
-
-        std = float(hyper.pop("action_noise_std"))
-        dof = env.action_space.shape[0]
-        hyper["action_noise"] = NormalActionNoise(np.zeros(dof), std * np.ones(dof))
-        model = sb3.TD3("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
-                        policy_kwargs=policy_kwargs, **hyper)
-    else:
-        model = sb3.SAC("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
-                        policy_kwargs=policy_kwargs, **hyper)
-    # a logger with no outputs: without one, learn() calls SB3's configure(folder=None), which
-    # makes an empty tempdir/SB3-<date> folder every time (verbose 0 writes nothing into it)
-    model.set_logger(Logger(folder=None, output_formats=[]))
-    return model
+from ..spec import ExperimentSpec, resolved_yaml
+from .agent_file import AGENT_FILE, agent_bytes, check_agent_fits, load_agent
+from .learn import make_model, make_train_env, require_sb3, resolved_hyper
 
 
 @dataclass
@@ -355,159 +111,6 @@ def learn(spec: ExperimentSpec, train_targets, snapshots: tuple[int, ...] = (), 
                        interrupted=bool(stop) or model.num_timesteps < ctl.budget_steps)
 
 
-# ----------------------------------------------------------------------------------- agent files
-# An agent file is a zip of exactly two members: AGENT_JSON (dreach's settings: kind, DoF, layer
-# widths) and POLICY_PTH (the policy's parameters: a dict of tensors, torch.save's format). It is
-# read by ``torch.load(weights_only=True)``, whose unpickler builds tensors and plain containers
-# only; the policy is rebuilt from the spec. stable-baselines3's own save is never loaded: its
-# ``data`` member holds cloudpickle entries, which run code when read.
-AGENT_FORMAT = "dreach-agent"
-AGENT_FORMAT_VERSION = 1
-AGENT_JSON = "agent.json"
-POLICY_PTH = "policy.pth"
-MAX_AGENT_BYTES = 1 << 30  # a 4096-wide, 6-DoF SAC policy is ~0.5 GiB of float32
-MAX_AGENT_JSON_BYTES = 1 << 16
-
-
-def agent_bytes(model, spec: ExperimentSpec) -> bytes:
-    """The agent file of ``model`` (a learned agent of ``spec``): its settings and its policy's
-    parameters, same bytes for the same parameters."""
-    _, torch = require_sb3()
-    _, hyper = resolved_hyper(spec)
-    settings = {"format": AGENT_FORMAT, "format_version": AGENT_FORMAT_VERSION,
-                "kind": spec.controller.kind, "dof": spec.robot.dof,
-                "net_arch": list(hyper["net_arch"])}
-    state = {k: v.detach().cpu().contiguous().clone() for k, v in model.policy.state_dict().items()}
-    pth = io.BytesIO()
-    torch.save(state, pth)
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as zf:
-        for name, data in ((AGENT_JSON, (json.dumps(settings, indent=2, sort_keys=True) + "\n").encode()),
-                           (POLICY_PTH, pth.getvalue())):
-            info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
-            info.external_attr = 0o644 << 16
-            zf.writestr(info, data)
-    return buf.getvalue()
-
-
-def _agent_members(raw: bytes, name: str, kind: str) -> dict[str, bytes]:
-    """The two members of an agent file, each read within its bound (a member's stated size is not
-    trusted: at most the bound plus one byte is inflated); WeightsError naming the file if it holds
-    anything else."""
-    give = f"give the {AGENT_FILE} of a `dreach train` with controller.kind {kind}"
-    try:
-        zf = zipfile.ZipFile(io.BytesIO(raw))
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError):
-        raise WeightsError(f"{name}: not a dreach {kind} agent (not a zip file); {give}") from None
-    with zf:
-        names = zf.namelist()
-        other = [n for n in names if n not in (AGENT_JSON, POLICY_PTH)]
-        if other or len(names) != len(set(names)) or set(names) != {AGENT_JSON, POLICY_PTH}:
-            what = (f"holds {excerpt(other[0])}" if other else
-                    f"holds {', '.join(map(excerpt, names)) or 'nothing'}")
-            raise WeightsError(f"{name}: not a dreach {kind} agent ({what}; a dreach agent file "
-                               f"holds only {AGENT_JSON} and {POLICY_PTH}, and dreach never loads "
-                               f"a stable-baselines3 save, whose data can run code); {give}")
-        out = {}
-        for member, limit in ((AGENT_JSON, MAX_AGENT_JSON_BYTES), (POLICY_PTH, MAX_AGENT_BYTES)):
-            try:
-                with zf.open(member) as fh:  # the stated size only sizes the first read
-                    data = read_upto(fh, limit + 1, zf.getinfo(member).file_size + 1)
-            except Exception as exc:  # noqa: BLE001 - a damaged member (bad CRC, method, ...)
-                raise WeightsError(f"{name}: {member}: unreadable ({excerpt(str(exc) or type(exc).__name__, 80)}); "
-                                   f"{give}") from None
-            if len(data) > limit:
-                raise WeightsError(f"{name}: {member}: inflates to more than {limit} bytes; a dreach "
-                                   f"agent's {member} holds at most {limit}")
-            out[member] = data
-    return out
-
-
-def load_agent(spec: ExperimentSpec, source: str | Path | bytes):
-    """The agent of ``spec`` (its kind, DoF and layer widths) rebuilt from an agent file (a path
-    or its bytes), on the CPU; WeightsError naming the file if it is not one of that agent. Nothing
-    in the file is unpickled but tensors (``torch.load(weights_only=True)``)."""
-    sb3, torch = require_sb3()
-    deterministic_torch(torch)
-    kind, dof = spec.controller.kind, spec.robot.dof
-    _, hyper = resolved_hyper(spec)
-    name = "agent" if isinstance(source, bytes) else str(source)
-    if not isinstance(source, bytes):
-        source = read_input(source, "agent", MAX_AGENT_BYTES, WeightsError)
-    members = _agent_members(source, name, kind)
-    settings = parse_json(members[AGENT_JSON], f"{name}: {AGENT_JSON}", WeightsError)
-    if not isinstance(settings, dict) or settings.get("format") != AGENT_FORMAT \
-            or settings.get("format_version") != AGENT_FORMAT_VERSION:
-        raise WeightsError(f"{name}: {AGENT_JSON}: not a dreach agent's settings (format: "
-                           f"{AGENT_FORMAT}, format_version: {AGENT_FORMAT_VERSION})")
-    for key, want, field_ in (("kind", kind, "controller.kind"), ("dof", dof, "robot.dof"),
-                              ("net_arch", list(hyper["net_arch"]), "controller.hyper.net_arch")):
-        if settings.get(key) != want:
-            raise WeightsError(f"{name}: an agent with {key} {excerpt(settings.get(key))}; the spec's "
-                               f"{field_} is {want!r}")
-    try:
-        state = torch.load(io.BytesIO(members[POLICY_PTH]), map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - whatever the restricted unpickler refuses
-        first = (str(exc).splitlines() or [type(exc).__name__])[0]
-        raise WeightsError(f"{name}: {POLICY_PTH}: not a dict of tensors ({excerpt(first, 100)}); "
-                           "dreach reads tensors only") from None
-    if not isinstance(state, dict) or not all(isinstance(k, str) and isinstance(v, torch.Tensor)
-                                              for k, v in state.items()):
-        raise WeightsError(f"{name}: {POLICY_PTH}: not a dict of named tensors")
-    bad = next((k for k, v in state.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())),
-               None)
-    if bad is not None:
-        raise WeightsError(f"{name}: {POLICY_PTH}: {excerpt(bad)} holds NaN or inf; allowed: finite "
-                           "parameters")
-    model = make_model(spec, _spaces_env(spec), for_loading=True)
-    try:
-        model.policy.load_state_dict(state, strict=True)
-    except (RuntimeError, ValueError, TypeError) as exc:
-        first = (str(exc).splitlines() or [""])[0] + " " + (str(exc).splitlines()[1:2] or [""])[0]
-        raise WeightsError(f"{name}: {POLICY_PTH}: its parameters do not fit the spec's {kind} "
-                           f"policy ({excerpt(first.strip(), 120)})") from None
-    return model
-
-
-def _spaces_env(spec: ExperimentSpec):
-    """An SB3 vector env of one arm with the spaces of the spec's (never stepped): what an agent
-    is rebuilt on."""
-    # deferred: gymnasium's and stable-baselines3's env wrappers are needed only for agents
-    import gymnasium as gym
-    from gymnasium import spaces
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    arm = make_arms(spec.model_copy(update={"robot": spec.robot.model_copy(update={"gui": False})}), 1)[0]
-    try:
-        lo, hi = arm.lower_deg[:spec.robot.dof] / 180.0, arm.upper_deg[:spec.robot.dof] / 180.0
-    finally:
-        arm.close()
-    obs = spaces.Box(np.concatenate([lo, lo]), np.concatenate([hi, hi]), dtype=np.float64)
-    act = spaces.Box(-1.0, 1.0, (spec.robot.dof,), dtype=np.float64)
-
-    class Spaces(gym.Env):
-        observation_space, action_space = obs, act
-
-        def reset(self, *, seed=None, options=None):  # pragma: no cover - never stepped
-            return obs.low.copy(), {}
-
-        def step(self, action):  # pragma: no cover - never stepped
-            raise DreachError("a rebuilt agent's env is not stepped")
-
-    return DummyVecEnv([Spaces])
-
-
-def check_agent_fits(model, spec: ExperimentSpec, name: str) -> None:
-    """WeightsError unless the agent's spaces are those of the spec's arm and DoF."""
-    dof = spec.robot.dof
-    got_obs = tuple(model.observation_space.shape)
-    got_act = tuple(model.action_space.shape)
-    if got_obs != (2 * dof,) or got_act != (dof,):
-        raise WeightsError(f"{name}: an agent for {got_act[0] if got_act else '?'} joints; the spec "
-                           f"drives {dof} (robot.dof)")
-
-
-# ----------------------------------------------------------------------------------- scoring
 class AgentController:
     """A frozen SB3 agent as a loop controller: the observation of dreach/Reach-v0 built from the
     loop's angles and targets, ``predict(obs, deterministic=True)``, Δθ = action · speed limit."""
@@ -567,7 +170,6 @@ def score_agent(spec: ExperimentSpec, model, test_targets) -> pd.DataFrame:
     return sink.targets["test"].reset_index(drop=True)
 
 
-# ----------------------------------------------------------------------------------- commands
 def execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights=None,
             learning: str | None = None, resume: bool = False, overwrite: bool = False,
             make_datasets: bool = False, **_ignored):

@@ -54,7 +54,9 @@ from ..runs import experiment
 from ..runs.experiment import MemorySink, Stage, run_stages
 from ..runs.plots import plot_comparison
 from ..spec import AgentPlan, ComparisonSpec, ExperimentSpec, load_comparison, resolved_yaml, spec_with
-from .rl import deterministic_torch, learn, load_agent, require_sb3, resolved_hyper, score_agent
+from .agent_file import load_agent
+from .learn import deterministic_torch, require_sb3, resolved_hyper
+from .rl import learn, score_agent
 
 CELL_COLUMNS = ["controller", "dof", "train_targets", "budget_steps", "runs", "targets", "reached_pct",
                 "reached_pct_sd", "mean_dist_deg", "sigma_deg", "ee_pos_median_mm", "ee_pos_median_mm_sd",

@@ -18,7 +18,7 @@ class ControllerSpec(SpecModel):
     """Which controller learns: the paper's spiking networks (``snn``, the default) or a
     stable-baselines3 agent on ``dreach/Reach-v0`` (``sac``, ``ppo``, ``td3``; the ``rl`` extra).
     An agent learns for ``budget_steps`` environment steps on the training split and is scored
-    frozen on the test targets; defaults: :data:`dreach.agents.rl.DEFAULTS` (docs/rl.md)."""
+    frozen on the test targets; defaults: :data:`dreach.agents.learn.DEFAULTS` (docs/rl.md)."""
 
     kind: Literal["snn", "sac", "ppo", "td3"] = "snn"
     budget_steps: int = Field(20000, ge=1, le=10**9, description="environment steps to learn for")

@@ -10,7 +10,7 @@ import pytest
 from tiny import tiny_spec
 
 import dreach as dr
-from dreach.agents.rl import MAX_BUFFER_BYTES, buffer_bytes, resolved_hyper
+from dreach.agents.learn import MAX_BUFFER_BYTES, buffer_bytes, resolved_hyper
 from dreach.exceptions import SpecError
 
 
@@ -47,7 +47,8 @@ def test_a_buffer_size_of_1e12_is_refused_with_the_figure_before_allocating():
                                                     ("ppo", {"n_steps": 512, "batch_size": 64}, 6)])
 def test_the_estimate_is_what_stable_baselines3_allocates(kind, hyper, dof):
     pytest.importorskip("stable_baselines3")
-    from dreach.agents.rl import _spaces_env, make_model
+    from dreach.agents.agent_file import _spaces_env
+    from dreach.agents.learn import make_model
 
     s = spec(kind, dof, **hyper)
     model = make_model(s, _spaces_env(s))

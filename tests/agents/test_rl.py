@@ -46,7 +46,7 @@ def sac_spec(**controller) -> dict:
 def test_controller_section_is_checked_and_left_out_of_snn_specs():
     plain = dr.load_spec(tiny_spec())
     assert plain.learner == "snn" and "controller" not in dr.spec.resolved_yaml(plain)
-    from dreach.agents.rl import resolved_hyper
+    from dreach.agents.learn import resolved_hyper
 
     n_envs, hyper = resolved_hyper(dr.load_spec(sac_spec()))
     assert n_envs == 2 and hyper["batch_size"] == 32 and hyper["gamma"] == 0.98
