@@ -159,7 +159,7 @@ def check_dataset_cmd(
 ) -> None:
     """Load a dataset (columns, values, sha256) and re-check every row with pybullet FK."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
-    from .arms.ik.dataset import check_dataset
+    from .arms.ik.datafile import check_dataset
 
     _check_robot_option("check-dataset", robot, chain=True)
     res = check_dataset(csv, robot=robot, dof=dof)

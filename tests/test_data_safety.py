@@ -181,7 +181,7 @@ def _rewrite_dataset(tmp_path, edit):
 
 
 def test_datasets_are_checked_for_joint_limits_and_unique_ids(tmp_path):
-    from dreach.arms.ik.dataset import load_dataset
+    from dreach.arms.ik.datafile import load_dataset
 
     def beyond(lines):
         f = lines[1].split(",")

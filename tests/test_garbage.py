@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from tiny import ROOT, tiny_spec
 
-from dreach.arms.ik.dataset import load_dataset
+from dreach.arms.ik.datafile import load_dataset
 from dreach.exceptions import DatasetError, DreachError, WeightsError
 from dreach.loop import build
 from dreach.runs import experiment

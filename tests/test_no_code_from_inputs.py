@@ -249,7 +249,7 @@ def test_a_pickled_weights_file_or_checkpoint_is_refused_and_nothing_runs(tmp_pa
 
 
 def test_a_dataset_csv_or_sidecar_holding_a_payload_is_refused_and_nothing_runs(tmp_path):
-    from dreach.arms.ik.dataset import load_dataset, sidecar_path
+    from dreach.arms.ik.datafile import load_dataset, sidecar_path
 
     marker = tmp_path / "ran"
     csv = tmp_path / "d.csv"

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..arms.ik.dataset import generate_spec_datasets, load_dataset, sidecar_path
+from ..arms.ik.datafile import load_dataset, sidecar_path
+from ..arms.ik.dataset import generate_spec_datasets
 from ..arms.ik.targets import TargetSet
 from ..arms.sim.arm import Arm
 from ..exceptions import DatasetError, SpecError, WeightsError

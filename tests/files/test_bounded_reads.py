@@ -112,7 +112,7 @@ def test_a_fifo_dataset_is_named_as_a_fifo(tmp_path, capsys):
 
 
 def test_a_dataset_with_a_byte_order_mark_loads(tmp_path):
-    from dreach.arms.ik.dataset import load_dataset
+    from dreach.arms.ik.datafile import load_dataset
 
     frame = load_dataset(dataset_copy(tmp_path, prefix=b"\xef\xbb\xbf"), 6, "ur5")
     assert len(frame) == 100 and frame["id"].iloc[0] == 0
@@ -134,7 +134,7 @@ def test_a_zero_quaternion_is_one_line_in_check_dataset(tmp_path, capsys):
 
 
 def test_an_id_beyond_the_exact_integers_is_one_line(tmp_path):
-    from dreach.arms.ik.dataset import load_dataset
+    from dreach.arms.ik.datafile import load_dataset
 
     csv = dataset_copy(tmp_path, edit=_row_edit("id", str(2**63 + 10)))
     with pytest.raises(DatasetError, match="line 2 is beyond"):
@@ -142,7 +142,7 @@ def test_an_id_beyond_the_exact_integers_is_one_line(tmp_path):
 
 
 def test_an_overflowing_position_is_one_line(tmp_path):
-    from dreach.arms.ik.dataset import load_dataset
+    from dreach.arms.ik.datafile import load_dataset
 
     csv = dataset_copy(tmp_path, edit=_row_edit("x_m", "1e300"))
     with pytest.raises(DatasetError, match="x_m on line 2"):

@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dreach.arms.ik.dataset import check_dataset, generate_dataset, load_dataset
+from dreach.arms.ik.datafile import check_dataset, load_dataset
+from dreach.arms.ik.dataset import generate_dataset
 from dreach.arms.ik.solver import load_robot_model
 from dreach.arms.sim import Arm
 from dreach.cli import main

@@ -25,7 +25,7 @@ class TargetSet:
     @classmethod
     def from_frame(cls, frame, n_joints: int, limit: int | None = None) -> TargetSet:
         """Build from a dataset DataFrame (columns id, x_m, ..., q1_deg ... qN_deg); position_only
-        from ``frame.attrs["goal"]`` (set by :func:`~dreach.arms.ik.dataset.load_dataset`)."""
+        from ``frame.attrs["goal"]`` (set by :func:`~dreach.arms.ik.datafile.load_dataset`)."""
         position_only = frame.attrs.get("goal") == "position"
         frame = frame.iloc[:limit] if limit else frame
         q_cols = [f"q{i + 1}_deg" for i in range(n_joints)]

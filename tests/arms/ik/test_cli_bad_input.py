@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from dreach.arms.ik.dataset import generate_dataset, sidecar_path
+from dreach.arms.ik.datafile import sidecar_path
+from dreach.arms.ik.dataset import generate_dataset
 from dreach.cli import main
 from dreach.files.io import sha256_file
 from dreach.spec import DatasetSpec

@@ -9,13 +9,8 @@ import numpy as np
 import pytest
 from committed import assert_dataset_matches_committed
 
-from dreach.arms.ik.dataset import (
-    dataset_columns,
-    generate_dataset,
-    generate_spec_datasets,
-    load_dataset,
-    sidecar_path,
-)
+from dreach.arms.ik.datafile import dataset_columns, load_dataset, sidecar_path
+from dreach.arms.ik.dataset import generate_dataset, generate_spec_datasets
 from dreach.arms.ik.solver import pose_errors, pose_to_matrix
 from dreach.arms.sim import Arm
 from dreach.exceptions import DatasetError

@@ -13,14 +13,8 @@ import pytest
 import yaml
 from committed import assert_dataset_matches_committed
 
-from dreach.arms.ik.dataset import (
-    POSE_COLUMNS,
-    dataset_columns,
-    generate_dataset,
-    generate_spec_datasets,
-    load_dataset,
-    sidecar_path,
-)
+from dreach.arms.ik.datafile import POSE_COLUMNS, dataset_columns, load_dataset, sidecar_path
+from dreach.arms.ik.dataset import generate_dataset, generate_spec_datasets
 from dreach.arms.ik.targets import TargetSet
 from dreach.arms.sim import Arm
 from dreach.cli import main
