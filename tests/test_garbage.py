@@ -20,6 +20,7 @@ from dreach.arms.ik.datafile import load_dataset
 from dreach.exceptions import DatasetError, DreachError, WeightsError
 from dreach.loop import build
 from dreach.runs import experiment
+from dreach.runs import journal as journal_mod
 from dreach.spec import ExperimentSpec, load_spec
 
 SETTINGS = settings(max_examples=int(__import__("os").environ.get("DREACH_FUZZ_EXAMPLES", 100)), deadline=None,
@@ -212,20 +213,20 @@ def resume_dir(tmp_path_factory):
     from dreach.files.outdir import OutputDir
 
     out = OutputDir.claim(d / "o", "run", "sha")
-    journal = experiment.Journal(out, [5], True)
+    journal = journal_mod.Journal(out, [5], True)
     nets = build.make_networks(spec, [5])
-    experiment.checkpoint(out, journal, nets, "sha", 0, None)
-    return out, journal, nets, (d / "o" / experiment.CHECKPOINT).read_bytes()
+    journal_mod.checkpoint(out, journal, nets, "sha", 0, None)
+    return out, journal, nets, (d / "o" / journal_mod.CHECKPOINT).read_bytes()
 
 
 @SETTINGS
 @given(changes=edits)
 def test_mutated_resume_checkpoint(resume_dir, changes):
     out, journal, nets, raw = resume_dir
-    (out.root / experiment.CHECKPOINT).write_bytes(_mutate(raw, changes))
+    (out.root / journal_mod.CHECKPOINT).write_bytes(_mutate(raw, changes))
     out.resumed = True
     try:
-        stage, _ = experiment.restore(out, journal, nets, "sha")
+        stage, _ = journal_mod.restore(out, journal, nets, "sha")
     except DreachError as exc:
         _one_line(exc)
         return

@@ -43,7 +43,8 @@ from ..loop import eval_phase
 from ..loop.build import command_targets, input_files, make_arms
 from ..loop.controllers import StepOut
 from ..loop.results import TARGET_COLUMNS, csv_header, csv_rows, summarize_targets, write_csv
-from ..runs.experiment import ExperimentResult, MemorySink, Stage, run_stages, spec_sha256
+from ..runs.experiment import ExperimentResult, spec_sha256
+from ..runs.stages import MemorySink, Stage, run_stages
 from ..spec import ExperimentSpec, resolved_yaml
 from .agent_file import AGENT_FILE, agent_bytes, check_agent_fits, load_agent
 from .learn import make_model, make_train_env, require_sb3, resolved_hyper

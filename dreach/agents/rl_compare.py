@@ -51,8 +51,8 @@ from ..loop import eval_phase
 from ..loop.build import input_files, load_targets, make_arms
 from ..loop.results import TARGET_COLUMNS, csv_header, write_csv
 from ..runs import experiment
-from ..runs.experiment import MemorySink, Stage, run_stages
 from ..runs.plots import plot_comparison
+from ..runs.stages import MemorySink, Stage, run_stages
 from ..spec import AgentPlan, ComparisonSpec, ExperimentSpec, load_comparison, resolved_yaml, spec_with
 from .agent_file import load_agent
 from .learn import deterministic_torch, require_sb3, resolved_hyper

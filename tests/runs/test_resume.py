@@ -38,7 +38,8 @@ def _prelude(func: str, nth: int, where: str, when: str = "True") -> str:
         heads = [_prelude(f, nth, where, when) for f in func.split()]
         return heads[0] + "".join(h.split("calls = [0]\n", 1)[1] for h in heads[1:])
     owner, _, name = func.rpartition(".")
-    target = owner if owner in ("journal", "build") else (f"experiment.{owner}" if owner else "experiment")
+    target = owner if owner in ("journal", "build") else (
+        f"experiment.{owner}" if owner else "stages" if name == "checkpoint" else "experiment")
     tag = f"{owner}_{name}".replace(".", "_")
     body = {
         "after": "res = orig(*a, **k)\n        if calls[0] == NTH and " + when + ":\n"
@@ -50,7 +51,7 @@ def _prelude(func: str, nth: int, where: str, when: str = "True") -> str:
                   "            tmp.write_bytes(b'PK partial'); os.kill(os.getpid(), signal.SIGKILL)\n"
                   "        return orig(*a, **k)",
     }[where]
-    return ("import os, signal\nfrom dreach.loop import build\nfrom dreach.runs import experiment, journal\n"
+    return ("import os, signal\nfrom dreach.loop import build\nfrom dreach.runs import experiment, journal, stages\n"
             f"NTH = {nth}\ncalls = [0]\n"
             f"orig_{tag} = {target}.{name}\n"
             f"def patched_{tag}(*a, **k):\n        orig = orig_{tag}\n        calls[0] += bool({when})\n"
@@ -117,10 +118,10 @@ def test_signal_stops_with_one_line_and_resumes(reference, tmp_path, sig):
     spec, ref = reference
     out_dir = tmp_path / "out"
     # the signal arrives while the loop runs (from inside, at the 3rd checkpoint: deterministic)
-    prelude = ("import os, signal\nfrom dreach.runs import experiment\norig = experiment.checkpoint\n"
+    prelude = ("import os, signal\nfrom dreach.runs import stages\norig = stages.checkpoint\n"
                "calls = [0]\ndef patched(*a, **k):\n    calls[0] += 1\n    orig(*a, **k)\n"
                f"    if calls[0] == 3: os.kill(os.getpid(), {int(sig)})\n"
-               "experiment.checkpoint = patched\n")
+               "stages.checkpoint = patched\n")
     stopped = dreach("run", str(spec), "--out", str(out_dir), "--no-progress", prelude=prelude)
     assert stopped.returncode == 128 + sig, stopped.stderr
     lines = stopped.stderr.strip().splitlines()
