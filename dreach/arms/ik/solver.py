@@ -23,8 +23,9 @@ Joint limits are the robot description's (:mod:`dreach.urdf.describe`); a joint 
 range spans a full turn is wrapped by 2 pi back into its range instead of clipped. An
 unreachable target returns ``converged=False``; nothing here raises for it.
 
-One module (~530 lines): the goal's checks and frames, the two methods and their shared restart
-loop are one solve path that each public function runs whole; the kernel it calls lives apart.
+The two methods and their shared restart loop are one solve path that each public function runs
+whole; the goal's frames are parsed and checked by :mod:`.frames`, and the kernel it calls lives
+apart (:mod:`.kernel`).
 """
 
 from __future__ import annotations
@@ -33,16 +34,15 @@ import time
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from ...exceptions import GoalError, RobotError
-from ...geometry import pose_errors, pose_to_matrix
+from ...geometry import pose_errors
 from ...urdf.chain import chain_robot
 from ...urdf.describe import builtin_robot
 from ...urdf.robot import Robot
+from .frames import finite_array, parse_frame, rigid_inverse
 from .kernel import dls_solve
 
-NUMBA_FLAGS = {"cache": True, "fastmath": False}  # the goal checks (they call no other compiled code)
 RESTARTS_PER_BATCH = 4
 
 
@@ -58,7 +58,6 @@ class IKResult(NamedTuple):
     time_ms: float
 
 
-# ------------------------------------------------------------------------------------- model
 class RobotModel:
     """A robot for IK: placo's RobotWrapper plus the chain arrays the kernel needs.
 
@@ -211,97 +210,13 @@ def load_robot_model(robot: Robot | str = "ur5", n_joints: int | None = None) ->
     return _MODELS[robot.key]
 
 
-# ------------------------------------------------------------------------------------ frames
-ROT_ORTHO_TOL = 1e-6  # a 4x4 goal's rotation must be orthonormal to this
-QUAT_MIN_NORM = 1e-9  # a quaternion shorter than this has no direction (normalised otherwise)
-_FRAME_FORMS = "a position (3,) in m, (pos_m (3,), quat_xyzw (4,)) or a 4x4 transform"
-
-
-@njit(**NUMBA_FLAGS)
-def _all_finite(flat) -> bool:
-    for v in flat:
-        if not np.isfinite(v):
-            return False
-    return True
-
-
-@njit(**NUMBA_FLAGS)
-def _is_rigid(t, tol) -> bool:
-    """A 4x4 with last row (0, 0, 0, 1) and a rotation orthonormal to ``tol`` with det > 0 (numba:
-    numpy's small-array calls took longer than the solve itself)."""
-    if t[3, 0] != 0.0 or t[3, 1] != 0.0 or t[3, 2] != 0.0 or t[3, 3] != 1.0:
-        return False
-    for i in range(3):
-        for j in range(3):
-            d = t[i, 0] * t[j, 0] + t[i, 1] * t[j, 1] + t[i, 2] * t[j, 2] - (1.0 if i == j else 0.0)
-            if abs(d) > tol:
-                return False
-    det = (t[0, 0] * (t[1, 1] * t[2, 2] - t[1, 2] * t[2, 1])
-           - t[0, 1] * (t[1, 0] * t[2, 2] - t[1, 2] * t[2, 0])
-           + t[0, 2] * (t[1, 0] * t[2, 1] - t[1, 1] * t[2, 0]))  # fmt: skip
-    return det > 0.0
-
-
-def _finite(value, name: str, what: str) -> np.ndarray:
-    """``value`` as a float array; GoalError naming ``name`` if it is not numbers or not finite."""
-    try:
-        a = np.ascontiguousarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise GoalError(f"{name}: {what} must be numbers, got {type(value).__name__}") from None
-    if not _all_finite(a.reshape(-1)):
-        raise GoalError(f"{name}: {what} holds NaN or inf; allowed: finite numbers")
-    return a
-
-
-def _quat_matrix(quat, name: str) -> np.ndarray:
-    q = _finite(quat, name, "quat_xyzw")
-    if q.shape != (4,):
-        raise GoalError(f"{name}: quat_xyzw has shape {q.shape}; allowed: 4 numbers (x, y, z, w)")
-    if not np.linalg.norm(q) > QUAT_MIN_NORM:
-        raise GoalError(f"{name}: quat_xyzw is zero; allowed: a nonzero quaternion (normalised here)")
-    return pose_to_matrix(np.zeros(3), q)[:3, :3]
-
-
-def parse_frame(value, name: str) -> tuple[np.ndarray, bool]:
-    """(4x4 transform, has_rotation) of ``value``: a position (3,) m (rotation: identity, and
-    ``has_rotation`` False), a (pos_m, quat_xyzw) pair or a 4x4 transform.
-
-    GoalError (one line naming ``name``) for a wrong shape, NaN/inf, a zero quaternion or a
-    4x4 whose rotation is not orthonormal (1e-6) or whose last row is not (0, 0, 0, 1).
-    """
-    if isinstance(value, tuple | list) and len(value) == 2 and np.ndim(value[0]) >= 1:
-        pos = _finite(value[0], name, "pos_m")
-        if pos.shape != (3,):
-            raise GoalError(f"{name}: pos_m has shape {pos.shape}; allowed: 3 numbers (x, y, z) in m")
-        out = np.eye(4)
-        out[:3, :3], out[:3, 3] = _quat_matrix(value[1], name), pos
-        return out, True
-    a = _finite(value, name, "the frame")
-    if a.shape == (3,):
-        out = np.eye(4)
-        out[:3, 3] = a
-        return out, False
-    if a.shape == (4, 4):
-        if not _is_rigid(a, ROT_ORTHO_TOL):
-            raise GoalError(f"{name}: the 4x4 is not a rigid transform (rotation orthonormal to "
-                            f"{ROT_ORTHO_TOL}, last row 0 0 0 1)")
-        return a.copy(), True
-    raise GoalError(f"{name}: shape {a.shape}; allowed: {_FRAME_FORMS}")
-
-
-def _rigid_inverse(t: np.ndarray) -> np.ndarray:
-    out = np.eye(4)
-    out[:3, :3] = t[:3, :3].T
-    out[:3, 3] = -t[:3, :3].T @ t[:3, 3]
-    return out
-
 
 def fk_world(robot: RobotModel | Robot | str, q_deg: np.ndarray, base=None, tool=None) -> np.ndarray:
     """Pose (4, 4) of the tool point in the caller's world frame: ``base`` @ FK(q) @ ``tool``
     (placo FK of the tool link, angles in deg; ``robot`` as in :func:`solve_position`; ``base``,
     ``tool`` as in :func:`solve_ik`, default identity)."""
     m = robot if isinstance(robot, RobotModel) else load_robot_model(robot)
-    q = _finite(q_deg, "q_deg", "the joint angles")
+    q = finite_array(q_deg, "q_deg", "the joint angles")
     if q.shape != (m.n_joints,):
         raise GoalError(f"q_deg: shape {q.shape}; allowed: ({m.n_joints},) angles in deg for {m.kind}")
     t = m.fk(q)
@@ -312,7 +227,6 @@ def fk_world(robot: RobotModel | Robot | str, q_deg: np.ndarray, base=None, tool
     return t
 
 
-# ------------------------------------------------------------------------------------- solve
 def solve_ik(
     robot_model: RobotModel,
     target,
@@ -376,7 +290,7 @@ def solve_ik(
     if method == "placo" and w != 1.0:
         raise GoalError("method: 'placo' solves full poses only (rot_weight 1); use 'dls'")
     if base is not None:
-        goal = _rigid_inverse(parse_frame(base, "base")[0]) @ goal
+        goal = rigid_inverse(parse_frame(base, "base")[0]) @ goal
     tool_t = None if tool is None else parse_frame(tool, "tool")[0]
     if tool_t is None:
         k_tool_r, k_tool_p = m.tool_r, m.tool_p
@@ -384,7 +298,7 @@ def solve_ik(
         k_tool_r = np.ascontiguousarray(m.tool_r @ tool_t[:3, :3])
         k_tool_p = np.ascontiguousarray(m.tool_p + m.tool_r @ tool_t[:3, 3])
     t_r, t_p = np.ascontiguousarray(goal[:3, :3]), np.ascontiguousarray(goal[:3, 3])
-    link_goal = goal if tool_t is None else goal @ _rigid_inverse(tool_t)  # placo's QP target
+    link_goal = goal if tool_t is None else goal @ rigid_inverse(tool_t)  # placo's QP target
     rng = np.random.default_rng(0) if rng is None else rng
     seed = 0.5 * (m.lo_rad + m.hi_rad) if q_seed_deg is None else np.deg2rad(q_seed_deg)
     n_starts = 1 + int(restarts)

@@ -11,10 +11,10 @@ from committed import assert_dataset_matches_committed
 
 from dreach.arms.ik.datafile import dataset_columns, load_dataset, sidecar_path
 from dreach.arms.ik.dataset import generate_dataset, generate_spec_datasets
-from dreach.arms.ik.solver import pose_errors, pose_to_matrix
 from dreach.arms.sim import Arm
 from dreach.exceptions import DatasetError
 from dreach.files.io import sha256_file
+from dreach.geometry import pose_errors, pose_to_matrix
 from dreach.spec import DatasetSpec, RobotSpec, load_spec
 
 REPO = Path(__file__).resolve().parents[3]

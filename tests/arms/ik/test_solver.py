@@ -8,14 +8,10 @@ import pytest
 
 from dreach.arms.ik.bench import run_bench_ik
 from dreach.arms.ik.kernel import _fk_jac, _log3
-from dreach.arms.ik.solver import (
-    load_robot_model,
-    pose_errors,
-    pose_to_matrix,
-    solve_ik,
-)
+from dreach.arms.ik.solver import load_robot_model, solve_ik
 from dreach.arms.sim import Arm
 from dreach.arms.sim.chain import matrix_to_quat_xyzw
+from dreach.geometry import pose_errors, pose_to_matrix
 from dreach.spec import RobotSpec
 
 PYBULLET_TOL = 1e-4  # pybullet keeps float32-ish link states; pinocchio is double
