@@ -51,7 +51,7 @@ from ..loop.results import (
 )
 from ..spec import ExperimentSpec, resolved_yaml
 from .journal import CHECKPOINT, RESUME_DIR, Journal, drop_journal, restore
-from .plots import plot_run
+from .plots import plot_adaptation, plot_run
 from .stages import FileSink, MemorySink, command_stages, run_stages
 
 OUTPUT_FILES = ("targets.csv", "steps.csv", "target_poses.csv", "weights.npz", "spec.resolved.yaml",
@@ -288,8 +288,6 @@ def _write_outputs(out: OutputDir, spec: ExperimentSpec, journal: Journal, n_sta
         try:
             plot_run(out.root, targets, steps, spec)
             if spec.perturbed:
-                from .plots import plot_adaptation
-
                 plot_adaptation(targets, out.path("adaptation.png"), [p.name for p in train_phases(spec)])
         except OutputError:
             raise  # a file of the dir's own at stake: the run stops
