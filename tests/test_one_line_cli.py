@@ -6,8 +6,7 @@ import json
 import warnings
 
 import pytest
-from test_overwrite_safety import refused
-from tiny import tiny_spec, write_spec
+from tiny import refused, tiny_spec, write_spec
 
 
 @pytest.mark.parametrize("args,option", [

@@ -12,8 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_overwrite_safety import cli_lines, refused
-from tiny import ROOT, tiny_spec
+from tiny import ROOT, cli_lines, refused, tiny_spec
 
 from dreach import render
 from dreach.exceptions import OutputError

@@ -63,3 +63,15 @@ def run_cli(capsys, *args: str) -> tuple[int, str, str]:
             signal.signal(sig, handler)
     out = capsys.readouterr()
     return code, out.out, out.err
+
+
+def cli_lines(capsys, *args: str) -> tuple[int, list[str], list[str]]:
+    """``dreach ARGS`` in this process: (exit code, stdout lines, stderr lines)."""
+    code, out, err = run_cli(capsys, *args)
+    return code, out.splitlines(), err.strip().splitlines()
+
+
+def refused(capsys, *args: str, match: str) -> str:
+    code, _, err = cli_lines(capsys, *args)
+    assert code == 2 and len(err) == 1 and match in err[0], (code, err)
+    return err[0]

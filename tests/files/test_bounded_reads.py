@@ -10,8 +10,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from test_overwrite_safety import cli_lines, refused
-from tiny import ROOT, tiny_spec, write_spec
+from tiny import ROOT, cli_lines, refused, tiny_spec, write_spec
 
 from dreach.exceptions import DatasetError, OutputError, SpecError
 from dreach.files.io import json_depth, parse_json

@@ -10,23 +10,11 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from tiny import run_cli, tiny_spec, write_spec
+from tiny import cli_lines, refused, tiny_spec, write_spec
 
 from dreach.exceptions import OutputError
 from dreach.files.io import write_text_atomic
 from dreach.files.outdir import MANIFEST, MANIFEST_FORMAT, OutputDir
-
-
-def cli_lines(capsys, *args: str) -> tuple[int, list[str], list[str]]:
-    """``dreach ARGS`` in this process: (exit code, stdout lines, stderr lines)."""
-    code, out, err = run_cli(capsys, *args)
-    return code, out.splitlines(), err.strip().splitlines()
-
-
-def refused(capsys, *args: str, match: str) -> str:
-    code, _, err = cli_lines(capsys, *args)
-    assert code == 2 and len(err) == 1 and match in err[0], (code, err)
-    return err[0]
 
 
 def foreign_dir(path: Path) -> Path:
