@@ -13,7 +13,7 @@ from tiny import run_cli, tiny_spec, write_spec
 
 import dreach as dr
 from dreach.exceptions import OutputError
-from dreach.runs import experiment, journal
+from dreach.runs import journal, stages
 
 
 def interrupted_run(tmp_path: Path, monkeypatch, after: int = 2) -> tuple[Path, Path]:
@@ -31,7 +31,7 @@ def interrupted_run(tmp_path: Path, monkeypatch, after: int = 2) -> tuple[Path, 
             os.kill(os.getpid(), signal.SIGINT)
 
     with monkeypatch.context() as m:
-        m.setattr(experiment, "checkpoint", stop_after)
+        m.setattr(stages, "checkpoint", stop_after)
         res = dr.run(dr.load_spec(spec_path), out)
     assert res.interrupted
     assert list((out / ".resume").glob("*.targets.csv")), "no journal to resume from"
@@ -153,7 +153,7 @@ def test_a_run_whose_files_vanish_midway_stops_with_one_line(tmp_path, monkeypat
                 if p.is_file():
                     p.unlink()
 
-    monkeypatch.setattr(experiment, "checkpoint", then_remove_everything)
+    monkeypatch.setattr(stages, "checkpoint", then_remove_everything)
     code, _, err = run_cli(capsys, "run", str(spec_path), "--out", str(out), "--no-progress")
     refused(code, err, "gone or changed while this run was writing it; the run stops")
     assert not (out / "targets.csv").exists()

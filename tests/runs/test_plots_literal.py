@@ -9,7 +9,7 @@ import pandas as pd
 from tiny import tiny_spec
 
 import dreach as dr
-from dreach.runs import plots
+from dreach.runs import experiment, plots
 
 NAME = r"run $\frac{1$ of $x^2$"  # an unbalanced mathtext: a ParseSyntaxException if parsed
 
@@ -38,7 +38,7 @@ def test_a_plot_that_fails_leaves_the_data_and_says_so_in_the_manifest(tmp_path,
     def broken(*a, **k):
         raise RuntimeError("the renderer broke\nsecond line")
 
-    monkeypatch.setattr(plots, "plot_run", broken)
+    monkeypatch.setattr(experiment, "plot_run", broken)  # the name the run calls
     spec = dr.load_spec(tiny_spec(seeds=[5], output={"plots": True}))
     res = dr.run(spec, tmp_path / "out")
     manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
