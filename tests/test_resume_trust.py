@@ -232,7 +232,7 @@ def test_a_kill_between_the_manifest_and_the_rename_is_completed_on_resume(tmp_p
     out.path("targets.csv")
     tmp = out.root / ".targets.csv.dreach-abc123.tmp"
     tmp.write_text("target_id\n1\n")
-    out._will_replace("targets.csv", tmp)  # the manifest has the digest; the rename never came
+    out.will_replace("targets.csv", tmp)  # the manifest has the digest; the rename never came
     out.release()
     assert not (out.root / "targets.csv").exists()
     again = OutputDir.claim(tmp_path / "o", "run", "0" * 64, resume=True)
