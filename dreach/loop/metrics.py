@@ -361,6 +361,39 @@ def share_within(pos_err_mm: np.ndarray, threshold_mm: float, last: int | None =
     return float(np.mean(err <= threshold_mm))
 
 
+HOLD_THRESHOLDS_MM = (1.0, 2.0, 5.0)
+HOLD_COLUMNS = ["controller", "seed", "phase", "target_id", "steps", "last_steps", "ee_mm_end",
+                "ee_mm_max_last", *[f"share_{t:g}mm" for t in HOLD_THRESHOLDS_MM]]
+
+
+def hold_shares(steps, poses, fk_matrix, last: int):
+    """hold.csv: per target, the share of its last ``last`` steps (all, if fewer) whose EE was
+    within 1 / 2 / 5 mm of the target, the largest EE error among them and the error at the end.
+
+    ``steps``, ``poses``: steps.csv and target_poses.csv as tables; ``fk_matrix``: angles (..., n)
+    in deg -> tool poses (..., 4, 4) in the base frame (the robot description's FK, the loop's
+    own); joints the network does not drive sit at the target's IK angle, as in the loop."""
+    import pandas as pd  # deferred: the loop's metrics do not need pandas otherwise
+
+    qcols = [c for c in poses.columns if c.startswith("q") and c.endswith("_deg")]
+    pose = {(str(r.phase), int(r.target_id)): r for r in poses.itertuples(index=False)}
+    rows = []
+    keys = ["controller", "seed", "phase", "target_id"]
+    for (ctrl, seed, phase, tid), d in steps.groupby(keys, sort=False):
+        p = pose[(str(phase), int(tid))]
+        q = d.pivot(index="step", columns="joint", values="angle_deg").sort_index()
+        full = np.tile(np.array([getattr(p, c) for c in qcols], dtype=float), (len(q), 1))
+        full[:, q.columns.to_numpy(dtype=int)] = q.to_numpy()
+        tail = full[-int(last):]
+        err = np.linalg.norm(fk_matrix(tail)[:, :3, 3] - np.array([p.x_m, p.y_m, p.z_m]), axis=1)
+        err *= 1000.0
+        rows.append({"controller": ctrl, "seed": seed, "phase": phase, "target_id": tid,
+                     "steps": len(q), "last_steps": len(tail), "ee_mm_end": float(err[-1]),
+                     "ee_mm_max_last": float(err.max()),
+                     **{f"share_{t:g}mm": share_within(err, t) for t in HOLD_THRESHOLDS_MM}})
+    return pd.DataFrame(rows, columns=HOLD_COLUMNS)
+
+
 def reach_rule_label(metrics: MetricsSpec) -> str:
     """The reach rule a run was scored by, e.g. ``d<5deg hold 100`` (the paper's default)."""
     return f"d<{metrics.reach_deg:g}deg hold {metrics.hold_steps}"

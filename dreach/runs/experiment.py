@@ -39,7 +39,7 @@ from ..loop.build import (
     make_arms,
     make_networks,
 )
-from ..loop.metrics import adaptation, reach_rule_label
+from ..loop.metrics import adaptation, hold_shares, reach_rule_label
 from ..loop.results import (
     STEPS_CSV_COLUMNS,
     TARGET_COLUMNS,
@@ -50,12 +50,13 @@ from ..loop.results import (
     write_csv,
 )
 from ..spec import ExperimentSpec, resolved_yaml
+from ..urdf.describe import describe
 from .journal import CHECKPOINT, RESUME_DIR, Journal, drop_journal, restore
 from .plots import plot_adaptation, plot_run
 from .stages import FileSink, MemorySink, command_stages, run_stages
 
 OUTPUT_FILES = ("targets.csv", "steps.csv", "target_poses.csv", "weights.npz", "spec.resolved.yaml",
-                "reached.png", "fig9_joint0.png", "adaptation.csv", "adaptation.png")
+                "reached.png", "fig9_joint0.png", "adaptation.csv", "adaptation.png", "hold.csv")
 
 
 @dataclass
@@ -278,6 +279,12 @@ def _write_outputs(out: OutputDir, spec: ExperimentSpec, journal: Journal, n_sta
         out.update(status="interrupted", **info)
         return
     targets = pd.read_csv(out.root / "targets.csv")
+    if spec.metrics.hold_report_steps is not None and spec.output.steps_csv and not targets.empty:
+        # how still each target was held (docs/precision.md)
+        hold = hold_shares(pd.read_csv(out.root / "steps.csv"),
+                           pd.read_csv(out.root / "target_poses.csv"),
+                           describe(spec.robot).fk_matrix, spec.metrics.hold_report_steps)
+        write_csv(hold, out.path("hold.csv"))
     if spec.perturbed and not targets.empty:  # the metrics of adaptation (docs/adaptation.md)
         table = adaptation(targets, [p.name for p in train_phases(spec)], spec.metrics.reach_deg)
         write_csv(table, out.path("adaptation.csv"))

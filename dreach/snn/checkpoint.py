@@ -24,6 +24,9 @@ STATE_ARRAYS = (
     "w", "ct", "pring", "pcount", "dring", "n_vt", "sign_latched",
 )
 NETWORK_ARRAYS = STATE_ARRAYS[2:]
+# The fine subtract block's state (``subtract.fine_range_deg``), saved as "fine/<name>".
+FINE_ARRAYS = ("fine_sv", "fine_sring", "fine_scount", "fine_mag", "fine_sign", "coarse_sign",
+               "delta_deg")
 # Fields of the closed loop's learning rules, not of the network: weights trained under one
 # setting are the same network's weights under another.
 LOOP_RULE_FIELDS = ("backend", "preset", "reward_scale_deg", "rest_after_hold_steps")

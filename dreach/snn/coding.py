@@ -92,3 +92,26 @@ def encode_steps(net: NetworkSpec, angle_deg: np.ndarray) -> np.ndarray:
     return np.rint((s.t_min_ms + x * s.t_cod_ms) / net.resolution_ms).astype(np.int64)
 
 
+def encode_fine_steps(net: NetworkSpec, angle_deg: np.ndarray) -> np.ndarray:
+    """The fine block's interval code: round((T_min + x T_cod) / h) with x the angle's place in
+    its ``fine_range_deg`` (the angle modulo the range, from ``angle_min_deg``; the engine computes
+    it in one compiled call, ``kernels.fine_input_steps``, tested equal)."""
+    s = net.subtract
+    x = np.mod(angle_deg - s.angle_min_deg, s.fine_range_deg) / s.fine_range_deg
+    return np.rint((s.t_min_ms + x * s.t_cod_ms) / net.resolution_ms).astype(np.int64)
+
+
+def combine_fine(coarse_deg: np.ndarray, coarse_sign: np.ndarray, fine_raw_deg: np.ndarray,
+                 fine_sign: np.ndarray, fine_range_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """(|delta| in deg, sign) the state drive follows with two blocks: the coarse block's reading,
+    or near the target (coarse |delta| <= fine_range / 4) the fine block's. The fine block sees
+    the angles modulo its range, so a reading above half the range means angle and target lie on
+    either side of a wrap: the difference is then range - reading, of the opposite sign."""
+    out_deg = np.empty(np.shape(coarse_deg))
+    out_sign = np.empty(np.shape(coarse_deg), dtype=np.int64)
+    K.combine_arrays(np.ascontiguousarray(coarse_deg, dtype=np.float64),
+                     np.ascontiguousarray(coarse_sign, dtype=np.int64),
+                     np.ascontiguousarray(fine_raw_deg, dtype=np.float64),
+                     np.ascontiguousarray(fine_sign, dtype=np.int64), float(fine_range_deg),
+                     out_deg, out_sign)
+    return out_deg, out_sign

@@ -127,6 +127,25 @@ def nest_dopamine_trace(n0: np.ndarray, arrivals: np.ndarray, first_step: int, t
     return n
 
 
+def _block_output(gg, ii, times, loc_plus: int, loc_minus: int, n_networks: int, mag: np.ndarray,
+                  h: float, t_min_steps: int) -> np.ndarray:
+    """(G,) sign of a subtract block's first output spike per network (output+ wins a tie, the
+    engine's order; 0: none) from its spikes (network ``gg``, local index ``ii``, ``times``);
+    writes the magnitude (interval between the answering output's two spikes - T_min, in steps)
+    into ``mag`` where it answered."""
+    first = np.full((2, n_networks), np.inf)
+    for k, loc in enumerate((loc_plus, loc_minus)):
+        m = ii == loc
+        np.minimum.at(first[k], gg[m], times[m])
+    sign = np.where(np.isfinite(first[0]) & (first[0] <= first[1]), 1,
+                    np.where(np.isfinite(first[1]) & (first[1] < first[0]), -1, 0))
+    for g in np.flatnonzero(sign != 0):
+        t = np.sort(times[(gg == g) & (ii == (loc_plus if sign[g] > 0 else loc_minus))])
+        if t.size >= 2:
+            mag[g] = int(round((t[1] - t[0]) / h)) - t_min_steps
+    return sign
+
+
 class NestJointNetworks:
     """NEST twin of :class:`~dreach.snn.network.JointNetworks` (same constructor, step, weights).
 
@@ -164,6 +183,10 @@ class NestJointNetworks:
         self.n_frozen = np.zeros((self.G, 2))  # NEST's n of each VT, carried while frozen
         self.last_run_s = math.nan  # wall seconds of the last nest.Run alone
         self.last_counts = np.zeros((self.G, self.aux.n_iaf + 9), dtype=np.int64)
+        # the fine subtract block (``subtract.fine_range_deg``): its latched sign and magnitude
+        self.fine = self.aux.fine
+        self.fine_sign = np.zeros(self.G, dtype=np.int64)
+        self.fine_mag = np.zeros(self.G, dtype=np.int64)
         self._build(threads)
 
     # ------------------------------------------------------------------ build
@@ -183,7 +206,7 @@ class NestJointNetworks:
                         "tau_m": STICK_NEST_TAU_M_MS, "t_ref": 0.0, "I_e": 0.0}
         pop_w = np.repeat(a.pop_w, a.pop_sizes)
         self.iaf, self.stick, self.vts, self.syn_models = [], [], [], []
-        gen_ids, in_gen_ids = [], []
+        gen_ids, in_gen_ids, fine_blocks, fine_gen_ids = [], [], [], []
         for g in range(self.G):
             sens = nest.Create("iaf_psc_exp", a.n_pre, params=_iaf_params(net.sensory_neuron))
             act = nest.Create("iaf_psc_exp", a.n_post, params=act_params)
@@ -197,6 +220,15 @@ class NestJointNetworks:
             for (pre, post, dl, _), wt in zip(a.stick_conn, a.stick_w):
                 nest.Connect(stick[int(pre)], stick[int(post)], "one_to_one",
                              {"weight": float(wt), "delay": float(dl) * a.h})
+            if self.fine:  # the second block: the same neurons and wiring, its own inputs
+                fine = nest.Create("iaf_psc_delta", 9, params=stick_params)
+                f_gens = nest.Create("spike_generator", 2)
+                nest.Connect(f_gens, fine[0:2], "one_to_one", {"weight": s.v_t_mv, "delay": d})
+                for (pre, post, dl, _), wt in zip(a.stick_conn, a.stick_w):
+                    nest.Connect(fine[int(pre)], fine[int(post)], "one_to_one",
+                                 {"weight": float(wt), "delay": float(dl) * a.h})
+                fine_blocks.append(fine)
+                fine_gen_ids.append(np.array(f_gens.tolist()))
             vts = nest.Create("volume_transmitter", 2)
             nest.Connect(rew[: a.n_r], vts[0], "all_to_all", {"delay": d})
             nest.Connect(rew[a.n_r :], vts[1], "all_to_all", {"delay": d})
@@ -244,6 +276,19 @@ class NestJointNetworks:
             lut[np.array(self.iaf[g].tolist()) - self.id_min] = g * n_loc + np.arange(a.n_iaf)
             lut[np.array(self.stick[g].tolist()) - self.id_min] = g * n_loc + a.n_iaf + np.arange(9)
         self.lut = lut
+        if self.fine:
+            self.fine_gen_ids = np.stack(fine_gen_ids)  # (G, 2)
+            all_fine = fine_blocks[0]
+            for g in range(1, self.G):
+                all_fine = all_fine + fine_blocks[g]
+            self.rec_fine = nest.Create("spike_recorder")
+            nest.Connect(all_fine, self.rec_fine)
+            f_ids = np.array(all_fine.tolist())
+            self.fine_id_min = int(f_ids.min())
+            self.fine_lut = np.full(int(f_ids.max()) - self.fine_id_min + 1, -1, dtype=np.int64)
+            for g in range(self.G):
+                self.fine_lut[np.array(fine_blocks[g].tolist()) - self.fine_id_min] = (
+                    g * 9 + np.arange(9))
         # volume transmitters update all their synapses every 1 ms, as in the paper's setup
         min_delay = nest.GetKernelStatus("min_delay")
         min_delay_steps = int(round(min_delay / a.h))
@@ -288,17 +333,26 @@ class NestJointNetworks:
         ang, tgt, r_up, r_dn, pl = a._check_inputs(angle_deg, target_deg, reward_up, reward_down,
                                                    plastic)
         in_steps = a.input_steps(ang, tgt)
+        fin_steps = a.input_steps(ang, tgt, fine=True) if self.fine else None
         if not self.started:
             self.sign_latched[:] = np.where(in_steps[:, 0, 1] >= in_steps[:, 1, 1], 1, -1)
             self.mag_latched[:] = output_magnitude(in_steps)
+            if self.fine:
+                self.fine_sign[:] = np.where(fin_steps[:, 0, 1] >= fin_steps[:, 1, 1], 1, -1)
+                self.fine_mag[:] = output_magnitude(fin_steps)
             self.started = True
         a.sign_latched[:] = self.sign_latched
         a.mag_latched[:] = self.mag_latched
+        if self.fine:  # the drive follows the fine block near the target (as the engine's)
+            a.coarse_sign[:] = self.sign_latched
+            a.fine_sign[:] = self.fine_sign
+            a.fine_mag[:] = self.fine_mag
+            a._combine_fine(np.ones(self.G, dtype=bool))
         a.cycle = self.cycle
         lam = a.source_lambdas(r_up, r_dn, pl)
         counts = rng.draw_source_counts(a.seeds, a.n_joints, self.cycle, a.n_steps, lam,
                                         a.pop_sizes)
-        self._set_generators(counts, in_steps)
+        self._set_generators(counts, in_steps, fin_steps)
         self._set_frozen(~pl)  # (G,): per joint network
         nest.Prepare()
         t0 = time.perf_counter()
@@ -311,10 +365,19 @@ class NestJointNetworks:
         senders = np.asarray(ev["senders"], dtype=np.int64)
         times = np.asarray(ev["times"], dtype=np.float64)
         self.rec.n_events = 0
+        if self.fine:
+            ev = self.rec_fine.get("events")
+            f_flat = self.fine_lut[np.asarray(ev["senders"], dtype=np.int64) - self.fine_id_min]
+            self.rec_fine.n_events = 0
+            sign = _block_output(f_flat // 9, f_flat % 9, np.asarray(ev["times"], dtype=np.float64),
+                                 OUT_PLUS, OUT_MINUS, self.G, self.fine_mag, a.h,
+                                 int(round(self.net.subtract.t_min_ms / a.h)))
+            self.fine_sign[sign != 0] = sign[sign != 0]
         self._w_stale |= ~self.frozen
         return self._read_cycle(senders, times)
 
-    def _set_generators(self, counts: np.ndarray, in_steps: np.ndarray) -> None:
+    def _set_generators(self, counts: np.ndarray, in_steps: np.ndarray,
+                        fin_steps: np.ndarray | None = None) -> None:
         """One SetStatus for every generator that fires this cycle (the others' times are past)."""
         a = self.aux
         h, d = a.h, a.d_steps
@@ -330,6 +393,10 @@ class NestJointNetworks:
         in_t = np.round((g0 + in_steps - d + 1) * h, 9)  # (G, 2 inputs, 2 spikes)
         ids += list(self.in_gen_ids.reshape(-1))
         params += [{"spike_times": in_t[g, k].tolist()} for g in range(self.G) for k in range(2)]
+        if fin_steps is not None:
+            f_t = np.round((g0 + fin_steps - d + 1) * h, 9)
+            ids += list(self.fine_gen_ids.reshape(-1))
+            params += [{"spike_times": f_t[g, k].tolist()} for g in range(self.G) for k in range(2)]
         order = np.argsort(ids, kind="stable")
         nodes = self.nest.NodeCollection([int(ids[i]) for i in order])
         nodes.set([params[i] for i in order])
@@ -360,22 +427,9 @@ class NestJointNetworks:
         s_up = counts[:, a.n_pre : a.n_pre + a.n_a].sum(axis=1)
         s_dn = counts[:, a.n_pre + a.n_a : a.n_pre + a.n_post].sum(axis=1)
         gg, ii = flat // n_loc, flat % n_loc
-        first = np.full((2, self.G), np.inf)
-        for k, loc in enumerate((a.n_iaf + OUT_PLUS, a.n_iaf + OUT_MINUS)):
-            m = ii == loc
-            np.minimum.at(first[k], gg[m], times[m])
-        # the first output spike gives the sign; output+ wins a tie (the engine's order)
-        sign = np.where(np.isfinite(first[0]) & (first[0] <= first[1]), 1,
-                        np.where(np.isfinite(first[1]) & (first[1] < first[0]), -1, 0))
+        sign = _block_output(gg, ii, times, a.n_iaf + OUT_PLUS, a.n_iaf + OUT_MINUS, self.G,
+                             self.mag_latched, a.h, int(round(self.net.subtract.t_min_ms / a.h)))
         self.sign_latched[sign != 0] = sign[sign != 0]
-        # the magnitude: the interval between the answering output neuron's two spikes, - T_min
-        t_out = [[np.sort(times[(gg == g) & (ii == a.n_iaf + loc)]) for g in range(self.G)]
-                 for loc in (OUT_PLUS, OUT_MINUS)]
-        t_min_steps = int(round(self.net.subtract.t_min_ms / a.h))
-        for g in np.flatnonzero(sign != 0):
-            t = t_out[0 if sign[g] > 0 else 1][g]
-            if t.size >= 2:
-                self.mag_latched[g] = int(round((t[1] - t[0]) / a.h)) - t_min_steps
         dopa = self._dopamine(gg, ii, times)
         self.cycle += 1
         return decode(self.net, self.n_batch, self.n_joints, s_up, s_dn, sign, dopa)

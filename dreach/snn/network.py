@@ -31,13 +31,22 @@ from . import kernels as K
 from . import rng  # (importing kernels configures numba: flags, threading layer, cache)
 from .checkpoint import (
     CHECKPOINT_VERSION,
+    FINE_ARRAYS,
     NETWORK_ARRAYS,
     STATE_ARRAYS,
     check_checkpoint,
     checkpoint_version,
     spec_fingerprint,
 )
-from .coding import StepResult, decode, encode_steps, iaf_propagators, output_magnitude, stick_wiring
+from .coding import (
+    StepResult,
+    combine_fine,
+    decode,
+    encode_steps,
+    iaf_propagators,
+    output_magnitude,
+    stick_wiring,
+)
 from .memory import aligned_zeros, check_network_memory, lane_layout, row_length
 
 # STICK neuron constants the subtract block does not depend on (it uses V-synapses only).
@@ -93,6 +102,21 @@ class JointNetworks:
         self.mag_latched = np.zeros(n_batch * n_joints, dtype=np.int64)
         s = net.subtract
         self.deg_per_step = (s.angle_max_deg - s.angle_min_deg) * self.h / s.t_cod_ms
+        # a second, fine subtract block (``subtract.fine_range_deg``): its state per network, its
+        # latched output (magnitude in its grid steps, sign), the first block's latched sign, and
+        # the |delta| in deg and sign the drive follows (:func:`combine_fine`)
+        self.fine = s.fine_range_deg is not None
+        if self.fine:
+            G, r = n_batch * n_joints, self.r_stick
+            self.deg_per_step_fine = s.fine_range_deg * self.h / s.t_cod_ms
+            self.fine_sv = np.zeros((G, 4, K.N_STICK))
+            self.fine_sring = np.zeros((G, r, 4, K.N_STICK))
+            self.fine_scount = np.zeros((G, r), dtype=np.int64)
+            self.fine_mag = np.zeros(G, dtype=np.int64)
+            self.fine_sign = np.zeros(G, dtype=np.int64)
+            self.coarse_sign = np.zeros(G, dtype=np.int64)
+            self.delta_deg = np.zeros(G)
+            self.last_counts_fine = np.zeros((G, K.N_STICK), dtype=np.int64)
         # spikes of every neuron in the last cycle: (G, n_iaf + 9), iaf first, then the STICK block
         self.last_counts = np.zeros((n_batch * n_joints, self.n_iaf + K.N_STICK), dtype=np.int64)
 
@@ -274,9 +298,19 @@ class JointNetworks:
         out.append(np.ascontiguousarray(pl.astype(np.bool_).reshape(-1)))
         return out
 
-    def input_steps(self, angle_deg: np.ndarray, target_deg: np.ndarray) -> np.ndarray:
-        """(G, 2, 2) arrival steps of the input neurons' kicks (input1 = angle, input2 = target)."""
+    def input_steps(self, angle_deg: np.ndarray, target_deg: np.ndarray,
+                    fine: bool = False) -> np.ndarray:
+        """(G, 2, 2) arrival steps of the input neurons' kicks (input1 = angle, input2 = target)
+        onto the subtract block, or with ``fine`` onto the fine block."""
         g = self.n_batch * self.n_joints
+        if fine:  # (encode_fine_steps in one compiled call)
+            s = self.net.subtract
+            st = np.empty((g, 2, 2), dtype=np.int64)
+            K.fine_input_steps(np.ascontiguousarray(angle_deg, dtype=np.float64).reshape(g),
+                               np.ascontiguousarray(target_deg, dtype=np.float64).reshape(g),
+                               s.angle_min_deg, s.fine_range_deg, s.t_min_ms, s.t_cod_ms, self.h,
+                               self.d_steps, st)
+            return st
         n1 = encode_steps(self.net, angle_deg).reshape(g)
         n2 = encode_steps(self.net, target_deg).reshape(g)
         st = np.empty((g, 2, 2), dtype=np.int64)
@@ -285,10 +319,15 @@ class JointNetworks:
         st[:, 1, 1] = self.d_steps + n2
         return st
 
+    def latched_delta_deg(self) -> np.ndarray:
+        """(G,) the latched |angle - target| the drive follows, in deg: the subtract block's
+        magnitude, or with a fine block :func:`combine_fine`'s."""
+        return self.delta_deg if self.fine else self.mag_latched * self.deg_per_step
+
     def graded_fraction(self) -> np.ndarray:
         """(G,) min(1, |delta| / full_deg) of the latched subtract-block magnitude (needs
         ``graded_state``)."""
-        return np.minimum(1.0, self.mag_latched * self.deg_per_step / self.net.graded_state.full_deg)
+        return np.minimum(1.0, self.latched_delta_deg() / self.net.graded_state.full_deg)
 
     def state_rates_hz(self) -> np.ndarray:
         """(G,) rate of the state drive onto the latched sensory population: the paper's fixed
@@ -299,7 +338,8 @@ class JointNetworks:
         if gs is None:
             return np.full(self.n_batch * self.n_joints, full)
         lo = min(gs.min_rate_hz, full)
-        return np.where(self.mag_latched > 0, lo + (full - lo) * self.graded_fraction(), 0.0)
+        return np.where(self.latched_delta_deg() > 0, lo + (full - lo) * self.graded_fraction(),
+                        0.0)
 
     def source_lambdas(self, reward_up: np.ndarray, reward_down: np.ndarray,
                        plastic: np.ndarray | None = None) -> np.ndarray:
@@ -370,6 +410,12 @@ class JointNetworks:
         first = np.repeat(act & ~self.run_started, J)
         self.sign_latched[first] = np.where(in_steps[first, 0, 1] >= in_steps[first, 1, 1], 1, -1)
         self.mag_latched[first] = output_magnitude(in_steps[first])
+        if self.fine:
+            fin_steps = self.input_steps(ang, tgt, fine=True)
+            self.coarse_sign[first] = self.sign_latched[first]
+            self.fine_sign[first] = np.where(fin_steps[first, 0, 1] >= fin_steps[first, 1, 1], 1, -1)
+            self.fine_mag[first] = output_magnitude(fin_steps[first])
+            self._combine_fine(first)
         self.run_started |= act
         latched_before = self.sign_latched.copy()
         mag_before = self.mag_latched.copy()
@@ -415,9 +461,33 @@ class JointNetworks:
         new = on & (out.sign[:g] != 0)
         self.mag_latched[new] = output_magnitude(in_steps[new])
         self.last_counts[on] = out.nspk[:g][on]
+        if self.fine:
+            self._fine_cycle(fin_steps, on, out.sign[:g])
         self.run_cycles[act] += 1
         self.traces_kept &= keep_g
         return decode(self.net, B, J, out.s_up[:g], out.s_down[:g], out.sign[:g], out.dopa[:g])
+
+    def _fine_cycle(self, fin_steps: np.ndarray, on: np.ndarray, out_sign: np.ndarray) -> None:
+        """One cycle of the fine block of every network ``on`` (before its cycle counter moves);
+        each block's output latched where it answered (``out_sign``: the main kernel's), and the
+        |delta| and sign the drive follows, in one compiled call (its spikes in
+        ``last_counts_fine``)."""
+        self.last_counts_fine[on] = 0
+        step0 = np.repeat(self.run_cycles, self.n_joints) * self.n_steps
+        K.fine_cycle(self.fine_sv, self.fine_sring, self.fine_scount, fin_steps, self.stick_prm,
+                     self.stick_conn, self.stick_w, np.ascontiguousarray(on), step0,
+                     int(self.n_steps), np.ascontiguousarray(out_sign), self.mag_latched,
+                     self.coarse_sign, self.fine_mag, self.fine_sign, self.delta_deg,
+                     self.state.sign_latched, self.deg_per_step, self.deg_per_step_fine,
+                     float(self.net.subtract.fine_range_deg), self.last_counts_fine)
+
+    def _combine_fine(self, idx: np.ndarray) -> None:
+        """The |delta| and sign the drive follows for networks ``idx`` (:func:`combine_fine`)."""
+        d, sg = combine_fine(self.mag_latched[idx] * self.deg_per_step, self.coarse_sign[idx],
+                             self.fine_mag[idx] * self.deg_per_step_fine, self.fine_sign[idx],
+                             self.net.subtract.fine_range_deg)
+        self.delta_deg[idx] = d
+        self.sign_latched[idx] = sg
 
     def _save_networks(self, idx: np.ndarray) -> list:
         """Copies of networks ``idx``'s whole state (for :meth:`_restore_networks`)."""
@@ -493,6 +563,9 @@ class JointNetworks:
             d["per_run/started"] = self.run_started.copy()
         d["traces_kept"] = self.traces_kept.copy()
         d["mag_latched"] = self.mag_latched.copy()
+        if self.fine:
+            for k in FINE_ARRAYS:
+                d[f"fine/{k}"] = getattr(self, k).copy()
         d["seeds"] = self.seeds.copy()
         d["shape"] = np.array([self.n_batch, self.n_joints], dtype=np.int64)
         d["spec"] = np.array(spec_fingerprint(self.net))
@@ -510,6 +583,12 @@ class JointNetworks:
         for k in NETWORK_ARRAYS:
             cur = getattr(self, k)
             expect[k] = (cur.shape, cur.dtype)
+        if self.fine:
+            for k in FINE_ARRAYS:
+                if f"fine/{k}" not in d:
+                    raise WeightsError(f"checkpoint: missing array fine/{k} (the fine block)")
+                cur = getattr(self, k)
+                expect[f"fine/{k}"] = (cur.shape, cur.dtype)
         for k, (shape, dtype) in expect.items():
             new = np.asarray(d[k])
             if new.shape != shape or new.dtype != dtype:
@@ -541,6 +620,9 @@ class JointNetworks:
         self.run_started[:] = started
         self.traces_kept[:] = kept
         self.mag_latched[:] = mag
+        if self.fine:
+            for k in FINE_ARRAYS:
+                getattr(self, k)[...] = np.asarray(d[f"fine/{k}"])
         self.seeds = np.ascontiguousarray(np.asarray(d["seeds"], dtype=np.uint64))
         self._seeds_g[:G] = np.repeat(self.seeds, self.n_joints)
         self._source_keys()

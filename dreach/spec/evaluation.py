@@ -20,6 +20,9 @@ class MetricsSpec(SpecModel):
     hold_steps: StepCount = Field(100, description="steps at target to count as reached")
     miss_reset_steps: StepCount = Field(50, description="consecutive misses that reset the count")
     timeout_steps: StepCount = Field(1000, description="give up on a target after this many")
+    hold_report_steps: StepCount | None = Field(
+        None, description="write hold.csv: per target, the share of its last this many steps "
+        "with the EE within 1 / 2 / 5 mm (needs output.steps_csv); None: not written")
 
 
 class EvaluationSpec(SpecModel):

@@ -89,11 +89,19 @@ class SubtractSpec(SpecModel):
     t_syn_ms: PositiveMs = 1.0
     t_neu_ms: PositiveMs = Field(0.1, description="STICK's T_neu, rounded up to the 0.1 ms grid")
     v_t_mv: float = Field(10.0, gt=0.0)
+    fine_range_deg: float | None = Field(
+        None, gt=0.0, description="a second subtract block whose interval code spans this range, "
+        "the angle taken modulo it (finer steps); near the target (the first block's |delta| "
+        "below a quarter of it) the state drive follows this block (docs/precision.md); None: "
+        "one block")
 
     @model_validator(mode="after")
     def _range_ordered(self) -> SubtractSpec:
         if not self.angle_min_deg < self.angle_max_deg:
             raise ValueError("angle_min_deg must be below angle_max_deg")
+        if (self.fine_range_deg is not None
+                and self.fine_range_deg >= self.angle_max_deg - self.angle_min_deg):
+            raise ValueError("fine_range_deg must be below angle_max_deg - angle_min_deg")
         return self
 
 
@@ -127,6 +135,13 @@ NETWORK_PRESETS["graded_fine"] = {**NETWORK_PRESETS["graded"], "resolution_ms": 
                                   "subtract": {"t_neu_ms": 0.05},  # one grid step, as on 0.1 ms
                                   "graded_state": {"full_deg": 30.0, "min_rate_hz": 850.0,
                                                    "exploration": True, "learning_floor": 1.0}}
+# graded_precise: graded with a second subtract block on the angle modulo 180 deg (0.18 deg per
+# step of its interval code, on graded's 0.1 ms grid), which the drive follows near the target,
+# and the lower floor of graded_fine so that the smallest move fits in that step; about graded's
+# simulation cost (docs/precision.md).
+NETWORK_PRESETS["graded_precise"] = {**NETWORK_PRESETS["graded"], "subtract": {"fine_range_deg": 180.0},
+                                     "graded_state": {"full_deg": 30.0, "min_rate_hz": 850.0,
+                                                      "exploration": True, "learning_floor": 1.0}}
 # The same presets' rules of the closed loop (the ``loop`` section; see the comment above).
 LOOP_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
@@ -134,6 +149,7 @@ LOOP_PRESETS: dict[str, dict[str, Any]] = {
 }
 LOOP_PRESETS["graded"] = dict(LOOP_PRESETS["dreach"])
 LOOP_PRESETS["graded_fine"] = dict(LOOP_PRESETS["dreach"])
+LOOP_PRESETS["graded_precise"] = dict(LOOP_PRESETS["dreach"])
 # Keys that sat in ``network`` before the ``loop`` section existed: still read there, and moved.
 LOOP_KEYS_ONCE_IN_NETWORK = ("reward_scale_deg", "rest_after_hold_steps")
 
@@ -173,11 +189,12 @@ class NetworkSpec(SpecModel):
     """The per-joint network (paper Fig. 2) and how it is simulated."""
 
     backend: Literal["numba", "nest"] = Field("numba", description="simulator")
-    preset: Literal["paper", "dreach", "graded", "graded_fine"] = Field(
+    preset: Literal["paper", "dreach", "graded", "graded_fine", "graded_precise"] = Field(
         "paper",
         description="parameter preset for every field not given: paper (section III as printed), "
         "dreach (our tuned departures), graded (dreach with a state drive graded by the "
-        "subtract block's output magnitude) or graded_fine (graded on a 0.05 ms grid), "
+        "subtract block's output magnitude), graded_fine (graded on a 0.05 ms grid) or "
+        "graded_precise (graded with a second, finer subtract block near the target), "
         "docs/presets.md",
     )
 

@@ -49,6 +49,12 @@ class RobotSpec(SpecModel):
     max_speed_deg_s: float = Field(
         180.0, gt=0.0, description="joint speed limit (UR5: 180 deg/s; a URDF's own lower limits apply too)"
     )
+    position_gain: float | None = Field(
+        None, gt=0.0, le=1.0, description="dynamic: pybullet POSITION_CONTROL's positionGain "
+        "(None: pybullet's default, 0.1); higher holds a pose closer against gravity")
+    velocity_gain: float | None = Field(
+        None, gt=0.0, le=1.0, description="dynamic: pybullet POSITION_CONTROL's velocityGain "
+        "(None: pybullet's default, 1.0)")
     gui: bool = Field(False, description="open the pybullet GUI (needs a display)")
 
     @model_validator(mode="before")

@@ -164,3 +164,46 @@ def test_targets_csv_carries_the_threshold_steps_of_the_loop(tmp_path):
         assert (t.loc[inside, col] <= t.loc[inside, "steps_to_reach"].fillna(120)).all()
     assert set(res.summary["rule"]) == {"d<5deg hold 20"}
     assert {"ee_pos_median_mm", "within_5mm_pct", "ee_within_5mm_step_median"} <= set(res.summary)
+
+
+def test_hold_csv_shares_from_an_independent_fk(tmp_path):
+    """metrics.hold_report_steps: hold.csv's per-target shares of the last N steps within 1 / 2 / 5
+    mm, recomputed here from steps.csv and target_poses.csv with the UR5's DH table (an FK
+    independent of the loop's); its end error is targets.csv's."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from tiny import tiny_spec
+
+    from dreach.loop.metrics import HOLD_COLUMNS
+    from dreach.runs import experiment
+    from dreach.spec import ExperimentSpec
+
+    data = tiny_spec(seeds=(0,), robot={"kind": "ur5", "dof": 3},
+                     network={"preset": "graded_precise"},
+                     metrics={"reach_deg": 5.0, "hold_steps": 30, "miss_reset_steps": 5,
+                              "timeout_steps": 150, "hold_report_steps": 25},
+                     evaluation={"targets": 2, "baseline": True})
+    out = tmp_path / "out"
+    res = experiment.run(ExperimentSpec.model_validate(data), out, show_progress=False)
+    hold = pd.read_csv(out / "hold.csv")
+    assert list(hold.columns) == HOLD_COLUMNS
+    steps, poses = pd.read_csv(out / "steps.csv"), pd.read_csv(out / "target_poses.csv")
+    t = res.targets.set_index(["controller", "seed", "phase", "target_id"])
+    assert len(hold) == len(t)
+    qcols = [f"q{i}_deg" for i in range(1, 7)]
+    for r in hold.itertuples(index=False):
+        d = steps[(steps.controller == r.controller) & (steps.phase == r.phase)
+                  & (steps.target_id == r.target_id)]
+        q = d.pivot(index="step", columns="joint", values="angle_deg").sort_index().to_numpy()
+        p = poses[(poses.phase == r.phase) & (poses.target_id == r.target_id)].iloc[0]
+        full = np.tile(p[qcols].to_numpy(dtype=float), (len(q), 1))
+        full[:, :3] = q
+        err = np.array([np.linalg.norm(ur5_dh_fk(x)[:3, 3] - p[["x_m", "y_m", "z_m"]].to_numpy(
+            dtype=float)) * 1000.0 for x in full[-25:]])
+        assert r.last_steps == min(25, len(q)) and r.steps == len(q)
+        for thr in (1, 2, 5):
+            assert getattr(r, f"share_{thr}mm") == pytest.approx(np.mean(err <= thr))
+        assert r.ee_mm_max_last == pytest.approx(err.max(), abs=1e-6)
+        # (target_poses.csv holds positions to 1e-6 m: 2e-3 mm of rounding over three axes)
+        assert r.ee_mm_end == pytest.approx(
+            t.loc[(r.controller, r.seed, r.phase, r.target_id), "ee_pos_err_mm"], abs=2e-3)
+    assert (hold[hold.controller == "ik"].share_1mm == 1.0).all()

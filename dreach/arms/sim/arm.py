@@ -273,6 +273,11 @@ class Arm:
 
         self._sync()
         c, target = self._client, np.deg2rad(q_cmd_deg)
+        gains = {}  # (pybullet's defaults unless the spec sets them)
+        if self.robot.position_gain is not None:
+            gains["positionGain"] = float(self.robot.position_gain)
+        if self.robot.velocity_gain is not None:
+            gains["velocityGain"] = float(self.robot.velocity_gain)
         for j, q_t, f, v_max in zip(self._joint_idx, target, self._effort, np.deg2rad(self.speed_deg_s)):
             c.setJointMotorControl2(
                 self._body,
@@ -281,6 +286,7 @@ class Arm:
                 targetPosition=float(q_t),
                 force=f,
                 maxVelocity=float(v_max),
+                **gains,
             )
         for _ in range(int(round(self.step_ms / 1000.0 / DYNAMIC_TIMESTEP_S))):
             c.stepSimulation()

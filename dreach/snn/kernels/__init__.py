@@ -54,11 +54,13 @@ from .layout import (
 from .neurons import iaf_step
 from .rng import uniform_block
 from .sources import draw_counts, source_hash, source_keys, source_pop, source_thresholds, threshold_u32
+from .stick import combine_arrays, fine_cycle, fine_input_steps, stick_block_cycle
 
 __all__ = [
     "run_cycle", "run_cycle_serial", "CH_V", "DEP", "EXP_M_C", "EXP_P_C", "EXP_P_MINUS", "EXP_P_PLUS",
     "FAC", "I_EX", "I_IN", "MAX_LANES", "N_DECAY", "N_GAIN", "N_STICK", "N_THRESH", "OUT_MINUS",
     "OUT_PLUS", "STREAM_EXPLORE", "STREAM_WEIGHTS", "CycleIn", "CycleOut", "Params", "State", "V",
     "iaf_step", "uniform_block", "draw_counts", "source_hash", "source_keys", "source_pop",
-    "source_thresholds", "threshold_u32",
+    "source_thresholds", "threshold_u32", "combine_arrays", "fine_cycle", "fine_input_steps",
+    "stick_block_cycle",
 ]

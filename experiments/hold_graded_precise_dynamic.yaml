@@ -1,0 +1,21 @@
+# hold_graded_precise.yaml with pybullet's dynamics (position-controlled joints, gravity on) and
+# position_gain 1.0 (pybullet's default 0.1 lets the arm sag; docs/precision.md, "Under physics").
+name: hold_graded_precise_dynamic
+robot:
+  kind: ur5
+  dof: 6
+  stepping: dynamic
+  position_gain: 1.0
+dataset:
+  train: {n: 100, seed: 1, path: ../data/ur5_train.csv}
+  test: {n: 100, seed: 2, path: ../data/ur5_test.csv}
+network:
+  preset: graded_precise
+schedule:
+  - {reward: towards, targets: 3}
+evaluation: {learning: frozen, targets: 25, baseline: true}
+runs:
+  seeds: [0]
+output:
+  dir: results/hold_graded_precise_dynamic
+metrics: {hold_steps: 1000, timeout_steps: 2000, hold_report_steps: 100}

@@ -1,0 +1,20 @@
+# panda_graded.yaml with preset graded_precise and pybullet's dynamics: position-controlled joints,
+# gravity on, position_gain 1.0 (pybullet's default 0.1 lets the arm sag; docs/precision.md).
+name: panda_graded_precise_dynamic
+robot:
+  kind: urdf
+  name: panda
+  stepping: dynamic
+  position_gain: 1.0
+dataset:
+  train: {n: 10, seed: 1, path: ../data/panda_train.csv}
+  test: {n: 25, seed: 2, path: ../data/panda_test.csv}
+network:
+  preset: graded_precise
+schedule:
+  - {reward: towards, targets: 3}
+evaluation: {learning: frozen, targets: 25, baseline: true}
+runs:
+  seeds: [0]
+output:
+  dir: results/panda_graded_precise_dynamic
