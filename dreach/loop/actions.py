@@ -85,7 +85,9 @@ class ReachCore:
     def obs(self) -> np.ndarray:
         st = self.loop.state
         lo, hi = self.observation_space.low, self.observation_space.high
-        raw = np.concatenate([st.q[:, :self.dof], st.target_full[:, :self.dof]], axis=1) / 180.0
+        # the joint angles as the loop's sensors read them (the true ones unless a phase changes
+        # the arm), so an agent meets the same arm as every other controller
+        raw = np.concatenate([self.loop.sensed(), st.target_full[:, :self.dof]], axis=1) / 180.0
         return np.clip(raw, lo, hi)
 
     def start(self, b: int, target_ix: int, keep_pose: bool) -> None:
