@@ -153,6 +153,9 @@ ADAPT_STYLE = {"snn": ("tab:blue", "-", "SNN, learning online"),
                "ik": ("tab:green", ":", "IK controller, nominal model")}
 
 
+EE_FLOOR_MM = 0.5  # the adaptation plot's lowest EE error
+
+
 def plot_adaptation(targets: pd.DataFrame, path: Path, phases: list[str], window: int = 10) -> None:
     """A perturbed schedule target by target: (a) share reached over a trailing window of
     ``window`` targets, (b) the EE position error (median over seeds, log scale), one line per
@@ -172,7 +175,9 @@ def plot_adaptation(targets: pd.DataFrame, path: Path, phases: list[str], window
         x = np.arange(1, n + 1)
         axes[0].plot(x, 100 * np.mean([s[:n] for s in shares], axis=0), color=colour, ls=ls,
                      lw=1.2, label=label)
-        axes[1].plot(x, np.median([e[:n] for e in errors], axis=0), color=colour, ls=ls, lw=0.9)
+        # the IK controller's errors are the dataset's rounding (~1e-4 mm): drawn at the floor
+        ee = np.maximum(np.median([e[:n] for e in errors], axis=0), EE_FLOOR_MM)
+        axes[1].plot(x, ee, color=colour, ls=ls, lw=0.9)
     first = rows[(rows["controller"] == rows["controller"].iloc[0])
                  & (rows["seed"] == rows["seed"].iloc[0])]
     first = first.iloc[np.argsort([phases.index(p) for p in first["phase"]], kind="stable")]
@@ -191,9 +196,9 @@ def plot_adaptation(targets: pd.DataFrame, path: Path, phases: list[str], window
         start = end
     axes[0].set_ylabel(f"reached, last {window} targets (%)")
     axes[0].set_ylim(-3, 112)
-    axes[0].legend(loc="lower left", fontsize=8)
+    axes[0].legend(loc="lower center", fontsize=8)
     axes[1].set_yscale("log")
-    axes[1].set_ylabel("EE position error (mm)")
+    axes[1].set_ylabel(f"EE position error (mm, floor {EE_FLOOR_MM:g})")
     axes[1].set_xlabel("target of the schedule (shaded: the arm changed)")
     fig.suptitle("The arm changes: reach and end-effector error across each change", y=0.995)
     _save(fig, path)
