@@ -1,4 +1,4 @@
-"""The ``dreach`` command line: a thin typer layer over spec, runner and io.
+"""The ``dreach`` command line: a thin typer layer over the API (api.py), the spec and the files.
 
 Every :class:`~dreach.exceptions.DreachError` becomes one line on stderr and exit code 2.
 

@@ -35,7 +35,7 @@ LAYERS = [
     {"agents"},
     {"envs", "render"},
     {"bench", "sweep"},
-    {"api"},
+    {"api", "policy_probe"},
     {"cli"},
     {"__init__"},
 ]
@@ -200,3 +200,16 @@ def test_public_functions_keep_their_names_after_every_module_is_imported():
         assert callable(getattr(dreach, name)) and not isinstance(getattr(dreach, name), type(dreach)), name
     assert "ur5" in dreach.robots() or "panda" in dreach.robots()
     assert dreach.robot("chain3").n_joints == 3
+
+
+@pytest.mark.parametrize("module", ["dreach.policy_probe", "dreach.sweep.claims", "dreach.sweep.projection"])
+def test_the_python_m_commands_the_docs_name_still_start(module):
+    """Each ``python -m`` entry point the docs name starts: ``--help`` gives its usage, or (claims,
+    which reads a sweep's dir) its one-line error, never an ImportError's traceback."""
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, timeout=120)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode in (0, 2) and "Traceback" not in text, text[-2000:]
+    assert "usage" in text.lower() or text.strip().startswith("error:"), text[-2000:]

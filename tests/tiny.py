@@ -1,4 +1,4 @@
-"""A tiny spec (1 DoF, 3 targets per stage, 40-step timeout) and a CLI runner for end-to-end tests."""
+"""A tiny spec (1 DoF, 3 targets per stage, 40-step timeout) and the CLI run in this process for end-to-end tests."""
 
 from __future__ import annotations
 

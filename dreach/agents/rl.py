@@ -3,7 +3,7 @@ as controllers by the same loop and row builder as the spiking networks.
 
 An agent learns on the spec's training split: each episode one target drawn uniformly from it,
 the arm starting where the last episode left it (a run's consecutive targets do so in the test),
-``controller.n_envs`` arms stepped together in one numpy pass (:class:`TrainVecEnv`). It is then
+``controller.n_envs`` arms stepped together in one numpy pass (:class:`~dreach.agents.learn.TrainVecEnv`). It is then
 frozen and drives a :class:`~dreach.loop.ReachLoop` on the test targets through
 :class:`AgentController`: its deterministic action (a share of the speed limit per cycle) times
 the limit is each joint's Δθ, so its ``targets.csv`` rows come from the very code that scores the

@@ -191,7 +191,7 @@ def _time_snn(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) ->
 
 
 def _time_full(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) -> None:
-    """Time whole cycles of the runner's closed loop (encode, network, decode, arm, reward, log)."""
+    """Time whole cycles of the closed loop (ReachLoop) (encode, network, decode, arm, reward, log)."""
     q_t = _targets_deg(rng, arm.n_joints)
     pos, quat = arm.fk_deg(q_t)
     targets = TargetSet(np.zeros(1, dtype=np.int64), q_t[None], pos[None], quat[None])

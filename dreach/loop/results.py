@@ -45,7 +45,7 @@ FLOAT_FORMAT = "%.6f"
 
 
 class StepLog:
-    """The step recorder the runner attaches: per-step, per-joint rows and per-target rows.
+    """The step recorder the closed loop (ReachLoop) fills: per-step, per-joint rows and per-target rows.
 
     Step rows are stored as column chunks (one chunk per step) until :meth:`frame` or
     :meth:`take` turns them into a table; target rows as dicts.

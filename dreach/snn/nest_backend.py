@@ -152,7 +152,7 @@ class NestJointNetworks:
     Only one instance can live in a process (building one resets the NEST kernel).
     """
 
-    # The runner's step log takes the weight means every this many cycles on this backend:
+    # The closed loop's step log takes the weight means every this many cycles on this backend:
     # reading NEST's weights costs ~3 us per synapse, a fifth of a cycle's simulation.
     weights_every = 10
 
