@@ -20,7 +20,7 @@ from dreach import render
 from dreach.arms.sim.chain import chain_fk
 from dreach.arms.sim.scene import Camera, Scene, chain_link_positions
 from dreach.runs import experiment
-from dreach.snn.network import pathway_means
+from dreach.snn.coding import pathway_means
 from dreach.spec import ExperimentSpec
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -19,7 +19,7 @@ from ..exceptions import DreachError
 from ..loop import ReachLoop, SNNController, closed_loop, train_phases
 from ..loop.build import fresh_with_weights, load_targets, make_arms, make_networks
 from ..loop.results import StepLog
-from ..snn.network import pathway_means
+from ..snn.coding import pathway_means
 from ..spec import ExperimentSpec, load_spec
 
 PROBE_OFFSET_DEG = 200.0

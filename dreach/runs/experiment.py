@@ -31,6 +31,7 @@ from ..loop import (
     Pacer,
     train_phases,
 )
+from ..loop.adaptation import adaptation
 from ..loop.build import (
     command_targets,
     input_files,
@@ -39,7 +40,7 @@ from ..loop.build import (
     make_arms,
     make_networks,
 )
-from ..loop.metrics import adaptation, hold_shares, reach_rule_label
+from ..loop.metrics import hold_shares, reach_rule_label
 from ..loop.results import (
     STEPS_CSV_COLUMNS,
     TARGET_COLUMNS,

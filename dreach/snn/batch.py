@@ -16,8 +16,8 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..exceptions import WeightsError
-from .coding import StepResult
-from .network import JointNetworks, pathway_means
+from .coding import StepResult, pathway_means
+from .network import JointNetworks
 
 HEADER_KEYS = ("seeds", "shape", "cycle", "run_cycles")
 PER_RUN = "per_run/"  # prefix of engine values that differ between runs and have no network axis

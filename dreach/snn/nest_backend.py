@@ -29,121 +29,16 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..exceptions import DreachError, WeightsError
-from ..jit import kernel
-from ..spec import NetworkSpec, NeuronSpec
+from ..spec import NetworkSpec
 from . import rng
 from .checkpoint import check_checkpoint, spec_fingerprint
-from .coding import StepResult, decode, output_magnitude
-from .network import JointNetworks, pathway_means
+from .coding import StepResult, decode, output_magnitude, pathway_means
+from .nest_support import block_output, iaf_params, nest_dopamine_trace, syn_set, syn_values, vt_step_means
+from .network import JointNetworks
 
 NEST_MAX_NETWORKS = 200  # each VT needs its own stdp_dopamine_synapse copy (NEST: 511 models)
 STICK_NEST_TAU_M_MS = 1.0e300  # exp(-0.1 / 1e300) == 1.0 in double precision: no leak at all
 OUT_PLUS, OUT_MINUS = 6, 7  # subtract-block neurons whose first spike gives the sign
-
-
-def _iaf_params(nrn: NeuronSpec) -> dict:
-    return {
-        "C_m": nrn.c_m_pf, "tau_m": nrn.tau_m_ms, "E_L": nrn.e_l_mv, "V_th": nrn.v_th_mv,
-        "V_reset": nrn.v_reset_mv, "t_ref": nrn.t_ref_ms, "tau_syn_ex": nrn.tau_syn_ex_ms,
-        "tau_syn_in": nrn.tau_syn_in_ms, "I_e": nrn.i_e_pa, "V_m": nrn.e_l_mv,
-    }
-
-
-def _syn_values(conns, key: str) -> np.ndarray:
-    """``conns.get(key)`` as an array. SynapseCollection.get and .set first query the whole
-    kernel status, whose cost grows with the simulated time (~0.1 s after 300 cycles here);
-    the low-level call they wrap does not."""
-    # deferred: nest is optional (the package works without it); it loads when a NEST engine is used
-    from nest import nestkernel_api
-
-    return np.array([st[key] for st in nestkernel_api.llapi_get_connection_status(conns._datum)])
-
-
-def _syn_set(conns, params) -> None:
-    """``conns.set(params)`` (one dict for all, or one per connection) without that query."""
-    # deferred: nest is optional (the package works without it); it loads when a NEST engine is used
-    from nest import nestkernel_api
-
-    nestkernel_api.llapi_set_connection_status(conns._datum, params)
-
-
-@kernel
-def _vt_step_means(n0, arr, decay, inv_tau_n, n_steps):
-    """Each VT's n after every step of the cycle (decay, then arrivals / tau_n); (n_end, mean)."""
-    n_end = np.empty_like(n0)
-    mean = np.empty_like(n0)
-    for g in range(n0.shape[0]):
-        for v in range(2):
-            x = n0[g, v]
-            acc = 0.0
-            for j in range(n_steps):
-                x = x * decay + arr[g, v, j] * inv_tau_n
-                acc += x
-            n_end[g, v] = x
-            mean[g, v] = acc / n_steps
-    return n_end, mean
-
-
-def nest_dopamine_trace(n0: np.ndarray, arrivals: np.ndarray, first_step: int, trig_steps: int,
-                        tau_n_ms: float, tics_per_step: int, ms_per_tic: float) -> np.ndarray:
-    """The n of NEST's stdp_dopamine_synapse at the end of a cycle, from n0 at its start.
-
-    ``arrivals[..., j]`` is the dopamine multiplicity reaching the VT at the end of step j of the
-    cycle (global step ``first_step + j + 1``); the VT triggers its synapses every ``trig_steps``.
-    NEST's sequence, with times in ms as NEST computes them (tics * ms_per_tic): per spike at s
-    after the previous spike or trigger p, ``n <- n exp((p - s)/tau_n) + m/tau_n``; per trigger
-    at T, ``n <- n exp((p - T)/tau_n)``. Every synapse of a VT holds this same n.
-    """
-    n = np.array(n0, dtype=np.float64, copy=True)
-    flat_n = n.reshape(-1)
-    flat_a = arrivals.reshape(flat_n.size, arrivals.shape[-1])
-    n_steps = arrivals.shape[-1]
-    if n_steps % trig_steps:
-        raise DreachError(f"NEST backend: {n_steps} steps per cycle are not a whole number of "
-                          f"volume-transmitter intervals ({trig_steps} steps)")
-    n_int = n_steps // trig_steps
-    hits = flat_a.reshape(flat_n.size, n_int, trig_steps) != 0
-
-    def ms(step: int) -> float:
-        return float(step * tics_per_step) * ms_per_tic
-
-    any_hit = hits.any(axis=(0, 2))
-    for k in range(n_int):
-        lo = k * trig_steps
-        t_prev, t_trig = ms(first_step + lo), ms(first_step + lo + trig_steps)
-        quiet = math.exp((t_prev - t_trig) / tau_n_ms)
-        if not any_hit[k]:
-            flat_n *= quiet
-            continue
-        rows = hits[:, k].any(axis=1)
-        flat_n[~rows] *= quiet
-        for r in np.flatnonzero(rows):
-            x, p = float(flat_n[r]), t_prev
-            for j in np.flatnonzero(hits[r, k]):
-                s = ms(first_step + lo + int(j) + 1)
-                x = x * math.exp((p - s) / tau_n_ms) + float(flat_a[r, lo + j]) / tau_n_ms
-                p = s
-            flat_n[r] = x * math.exp((p - t_trig) / tau_n_ms)
-    return n
-
-
-def _block_output(gg, ii, times, loc_plus: int, loc_minus: int, n_networks: int, mag: np.ndarray,
-                  h: float, t_min_steps: int) -> np.ndarray:
-    """(G,) sign of a subtract block's first output spike per network (output+ wins a tie, the
-    engine's order; 0: none) from its spikes (network ``gg``, local index ``ii``, ``times``);
-    writes the magnitude (interval between the answering output's two spikes - T_min, in steps)
-    into ``mag`` where it answered."""
-    first = np.full((2, n_networks), np.inf)
-    for k, loc in enumerate((loc_plus, loc_minus)):
-        m = ii == loc
-        np.minimum.at(first[k], gg[m], times[m])
-    sign = np.where(np.isfinite(first[0]) & (first[0] <= first[1]), 1,
-                    np.where(np.isfinite(first[1]) & (first[1] < first[0]), -1, 0))
-    for g in np.flatnonzero(sign != 0):
-        t = np.sort(times[(gg == g) & (ii == (loc_plus if sign[g] > 0 else loc_minus))])
-        if t.size >= 2:
-            mag[g] = int(round((t[1] - t[0]) / h)) - t_min_steps
-    return sign
 
 
 class NestJointNetworks:
@@ -200,7 +95,7 @@ class NestJointNetworks:
         sy = net.synapse
         w0 = rng.initial_weights(a.seeds, a.n_joints, a.n_pre, a.n_post, sy.w_init_min,
                                  sy.w_init_max).reshape(self.G, a.n_pre, a.n_post)
-        act_params = {**_iaf_params(net.action_neuron), "tau_minus": sy.tau_minus_ms}
+        act_params = {**iaf_params(net.action_neuron), "tau_minus": sy.tau_minus_ms}
         s = net.subtract
         stick_params = {"E_L": 0.0, "V_th": s.v_t_mv, "V_reset": 0.0, "V_m": 0.0, "C_m": 1.0,
                         "tau_m": STICK_NEST_TAU_M_MS, "t_ref": 0.0, "I_e": 0.0}
@@ -208,9 +103,9 @@ class NestJointNetworks:
         self.iaf, self.stick, self.vts, self.syn_models = [], [], [], []
         gen_ids, in_gen_ids, fine_blocks, fine_gen_ids = [], [], [], []
         for g in range(self.G):
-            sens = nest.Create("iaf_psc_exp", a.n_pre, params=_iaf_params(net.sensory_neuron))
+            sens = nest.Create("iaf_psc_exp", a.n_pre, params=iaf_params(net.sensory_neuron))
             act = nest.Create("iaf_psc_exp", a.n_post, params=act_params)
-            rew = nest.Create("iaf_psc_exp", 2 * a.n_r, params=_iaf_params(net.reward_neuron))
+            rew = nest.Create("iaf_psc_exp", 2 * a.n_r, params=iaf_params(net.reward_neuron))
             iaf = sens + act + rew
             stick = nest.Create("iaf_psc_delta", 9, params=stick_params)
             gens = nest.Create("spike_generator", a.n_iaf)
@@ -369,7 +264,7 @@ class NestJointNetworks:
             ev = self.rec_fine.get("events")
             f_flat = self.fine_lut[np.asarray(ev["senders"], dtype=np.int64) - self.fine_id_min]
             self.rec_fine.n_events = 0
-            sign = _block_output(f_flat // 9, f_flat % 9, np.asarray(ev["times"], dtype=np.float64),
+            sign = block_output(f_flat // 9, f_flat % 9, np.asarray(ev["times"], dtype=np.float64),
                                  OUT_PLUS, OUT_MINUS, self.G, self.fine_mag, a.h,
                                  int(round(self.net.subtract.t_min_ms / a.h)))
             self.fine_sign[sign != 0] = sign[sign != 0]
@@ -407,15 +302,15 @@ class NestJointNetworks:
         for g in np.flatnonzero(frozen & ~self.frozen):
             for v in range(2):
                 conns = self.syn_vt[g][v]
-                self.n_frozen[g, v] = float(_syn_values(conns[0], "n")[0])
+                self.n_frozen[g, v] = float(syn_values(conns[0], "n")[0])
                 nest.SetDefaults(self.syn_models[2 * g + v],
                                  {"volume_transmitter": self.vt_silent, "b": 0.0})
-                _syn_set(conns, {"n": 0.0})
+                syn_set(conns, {"n": 0.0})
         for g in np.flatnonzero(~frozen & self.frozen):
             for v in range(2):
                 nest.SetDefaults(self.syn_models[2 * g + v],
                                  {"volume_transmitter": self.vts[g][v], "b": self.net.synapse.b})
-                _syn_set(self.syn_vt[g][v], {"n": float(self.n_frozen[g, v])})
+                syn_set(self.syn_vt[g][v], {"n": float(self.n_frozen[g, v])})
         self.frozen[:] = frozen
 
     def _read_cycle(self, senders: np.ndarray, times: np.ndarray) -> StepResult:
@@ -427,7 +322,7 @@ class NestJointNetworks:
         s_up = counts[:, a.n_pre : a.n_pre + a.n_a].sum(axis=1)
         s_dn = counts[:, a.n_pre + a.n_a : a.n_pre + a.n_post].sum(axis=1)
         gg, ii = flat // n_loc, flat % n_loc
-        sign = _block_output(gg, ii, times, a.n_iaf + OUT_PLUS, a.n_iaf + OUT_MINUS, self.G,
+        sign = block_output(gg, ii, times, a.n_iaf + OUT_PLUS, a.n_iaf + OUT_MINUS, self.G,
                              self.mag_latched, a.h, int(round(self.net.subtract.t_min_ms / a.h)))
         self.sign_latched[sign != 0] = sign[sign != 0]
         dopa = self._dopamine(gg, ii, times)
@@ -450,7 +345,7 @@ class NestJointNetworks:
         vt = (ii[m] - rw0) // a.n_r
         np.add.at(arr, (gg[m], vt, stamp_step + d - 1), 1.0)  # arrives at stamp + d = end of step
         tau_n = self.net.synapse.tau_n_ms
-        self.n_vt, mean = _vt_step_means(self.n_vt, arr, math.exp(-h / tau_n), 1.0 / tau_n, S)
+        self.n_vt, mean = vt_step_means(self.n_vt, arr, math.exp(-h / tau_n), 1.0 / tau_n, S)
         if self.frozen.any():
             f = np.flatnonzero(self.frozen)
             self.n_frozen[f] = nest_dopamine_trace(
@@ -468,7 +363,7 @@ class NestJointNetworks:
         """(G, n_post, n_pre) weights, reading NEST only for the networks that learned since."""
         for g in np.flatnonzero(self._w_stale):
             c, q, p = self.syn[g]
-            self._w[g, q, p] = _syn_values(c, "weight").astype(np.float64)
+            self._w[g, q, p] = syn_values(c, "weight").astype(np.float64)
         self._w_stale[:] = False
         return self._w
 
@@ -512,7 +407,7 @@ class NestJointNetworks:
                                f"{(self.G, a.n_post, a.n_pre)}")
         for g in range(self.G):
             c, q, p = self.syn[g]
-            _syn_set(c, [{"weight": x} for x in w[g][q, p].tolist()])
+            syn_set(c, [{"weight": x} for x in w[g][q, p].tolist()])
         self._w = np.ascontiguousarray(w.copy())
         self._w_stale[:] = False
 

@@ -643,12 +643,3 @@ class JointNetworks:
         obj = cls(net, n_batch, n_joints, [int(s) for s in d["seeds"]])
         obj.load_state_dict(d)
         return obj
-
-
-def pathway_means(weights: np.ndarray) -> np.ndarray:
-    """Mean weight of each sensory->action pathway, (B, J, 4) as (smaller->up, smaller->down,
-    greater->up, greater->down), from ``weights`` (B, J, 2 N_s, 2 N_a) [pre: smaller, greater;
-    post: up, down]."""
-    b, j, n_pre, n_post = weights.shape
-    w = weights.reshape(b, j, 2, n_pre // 2, 2, n_post // 2)
-    return w.mean(axis=(3, 5)).reshape(b, j, 4)

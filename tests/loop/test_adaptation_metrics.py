@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dreach.loop.metrics import adaptation, adaptation_summary, cycles_to_recover
+from dreach.loop.adaptation import adaptation, adaptation_summary, cycles_to_recover
 
 
 def test_recovery_needs_ten_reached_in_a_row_and_counts_the_cycles_up_to_them():

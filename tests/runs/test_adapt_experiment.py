@@ -8,7 +8,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from dreach.loop.metrics import ADAPTATION_COLUMNS
+from dreach.loop.adaptation import ADAPTATION_COLUMNS
 from dreach.loop.results import ADAPT_COLUMNS, TARGET_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[2]
