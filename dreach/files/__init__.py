@@ -1,2 +1,3 @@
 """The files dreach writes and reads: the one atomic writer and bounded reads (io), owned output
-directories with their manifest (outdir), and the signals that stop a run cleanly (signals)."""
+directories with their manifest (outdir), the signals that stop a run cleanly (signals), and the
+per-user cache folder with the default datasets (cache)."""

@@ -33,6 +33,7 @@ from .load import (
 )
 from .loop import LoopSpec
 from .network import (
+    DEFAULT_PRESET,
     LOOP_PRESETS,
     NETWORK_PRESETS,
     GradedStateSpec,
@@ -53,7 +54,7 @@ __all__ = [
     "SpecModel", "RL_KINDS", "ControllerSpec", "HyperValue", "DatasetSpec", "DatasetSplitSpec", "IKSpec",
     "EvaluationSpec", "MetricsSpec", "ExperimentSpec", "MAX_SPEC_BYTES", "format_validation_error",
     "load_spec", "parse_yaml", "read_spec_file", "resolve_input_paths", "resolved_yaml", "spec_from_dict", "spec_with",
-    "LoopSpec", "LOOP_PRESETS", "NETWORK_PRESETS", "GradedStateSpec", "NetworkSpec", "NeuronSpec",
+    "LoopSpec", "DEFAULT_PRESET", "LOOP_PRESETS", "NETWORK_PRESETS", "GradedStateSpec", "NetworkSpec", "NeuronSpec",
     "PoissonDrive", "PopulationSizes", "SubtractSpec", "SynapseSpec", "OutputSpec", "RobotSpec",
     "RunsSpec", "SweepSpec", "PhaseSpec", "PERTURB_KINDS", "PERTURB_VALUES", "PerturbSpec",
     "AgentPlan", "ComparisonSpec", "load_comparison",

@@ -1,16 +1,21 @@
 """What every section of the spec shares: the frozen, strict base model (no unknown key, no NaN, no
-boolean for a number), the size limits and the field types."""
+boolean for a number), the size limits, the field types and the one-line form of a validation
+error."""
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Any, get_args
 
 from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    ValidationError,
     field_validator,
 )
+
+from ..files.io import excerpt
 
 UR5_DOF = 6
 CHAIN_MAX_DOF = 4096
@@ -57,3 +62,40 @@ class SpecModel(BaseModel):
         return value
 
 
+# ------------------------------------------------------------------------- one-line errors
+def _format_loc(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif isinstance(part, str) and part.startswith(("function-", "literal[", "tagged")):
+            continue
+        else:
+            text = str(part)
+            out += ("." if out else "") + (text if text.isidentifier() else repr(text))
+    return out or "(top level)"
+
+
+_FIELD_PATH = re.compile(r"[A-Za-z_]\w*(\[\d+\])*(\.[A-Za-z_]\w*(\[\d+\])*)+")
+
+
+def format_validation_error(source: str, exc: ValidationError, within: tuple[str, ...] = ()) -> str:
+    """The first error of ``exc`` as one line: file, field path, value given, what is allowed
+    (``within``: the path of the validated section in its file, for a section validated alone)."""
+    err = exc.errors(include_url=False)[0]
+    path = _format_loc((*within, *err.get("loc", ())))
+    msg = err.get("msg", "invalid").replace("Value error, ", "")
+    head = msg.split(": ", 1)
+    if len(head) == 2 and path.endswith("(top level)") and _FIELD_PATH.fullmatch(head[0]):
+        # a check across sections names the field it found wrong: that is the path
+        path, msg = head[0], head[1]
+    elif len(head) == 2 and head[0] == "value" and ".perturb[" in path:
+        path, msg = f"{path}.{head[0]}", head[1]  # a PerturbSpec check naming its field
+    if err.get("type") == "extra_forbidden":
+        msg = "unknown key (misspelt?)"
+    given = err.get("input")
+    given_txt = "" if isinstance(given, dict) or err.get("type") == "missing" else \
+        f" (got {excerpt(given)})"
+    more = len(exc.errors()) - 1
+    tail = f" [+{more} more]" if more > 0 else ""
+    return " ".join(f"{source}: {path}: {msg}{given_txt}{tail}".splitlines())  # one line, always

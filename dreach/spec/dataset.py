@@ -11,6 +11,7 @@ from pydantic import (
     model_validator,
 )
 
+from ..files.cache import default_dataset_path
 from .base import MAX_SEED, SpecModel, TargetCount
 
 
@@ -34,8 +35,9 @@ class DatasetSplitSpec(SpecModel):
 class DatasetSpec(SpecModel):
     """How target poses are sampled (paper section IV-A) and which files hold them."""
 
-    train: DatasetSplitSpec = DatasetSplitSpec(n=100, seed=1, path="data/ur5_train.csv")
-    test: DatasetSplitSpec = DatasetSplitSpec(n=100, seed=2, path="data/ur5_test.csv")
+    # a spec without a split gets its robot's default dataset (ExperimentSpec, dreach/files/cache.py)
+    train: DatasetSplitSpec = DatasetSplitSpec(n=100, seed=1, path=default_dataset_path("ur5", "train"))
+    test: DatasetSplitSpec = DatasetSplitSpec(n=100, seed=2, path=default_dataset_path("ur5", "test"))
     position_box_m: tuple[float, float] | None = Field(
         None, description="x, y and z drawn uniformly in this range; default: the UR5's [-0.6, 0.6] "
         "(the paper's), other arms their sampled workspace box (dreach robots)"

@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+from contextvars import ContextVar
 from typing import Any
 
 from pydantic import (
+    BaseModel,
     Field,
+    ValidationError,
     model_serializer,
     model_validator,
 )
 
-from .base import UR5_DOF, SpecModel
+from ..exceptions import SpecError
+from ..files.cache import SPLIT_N, SPLIT_SEEDS, default_dataset_path, robot_key
+from .base import UR5_DOF, SpecModel, format_validation_error
 from .controller import ControllerSpec
 from .dataset import DatasetSpec
 from .evaluation import EvaluationSpec, MetricsSpec
@@ -58,7 +63,7 @@ class ExperimentSpec(SpecModel):
     def _loop_rules(cls, data: Any) -> Any:
         if isinstance(data, dict) and "network" not in data:
             data = {**data, "network": {}}
-        return move_loop_keys(data)
+        return move_loop_keys(_default_datasets(data))
 
     @model_validator(mode="after")
     def _sweep_fits_robot(self) -> ExperimentSpec:
@@ -93,5 +98,40 @@ class ExperimentSpec(SpecModel):
     def perturbed(self) -> bool:
         """Whether any phase of the schedule changes the arm."""
         return any(p.perturb for p in self.schedule)
+
+    def __init__(self, **data: Any) -> None:
+        # built in code (ExperimentSpec(robot=...)) or read (spec_from_dict, which names the
+        # source): the one-line SpecError, never pydantic's many-line ValidationError
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise SpecError(format_validation_error(SPEC_SOURCE.get(), exc)) from None
+
+
+# the source a spec is being read from (spec_from_dict sets it): named by ExperimentSpec's errors
+SPEC_SOURCE: ContextVar[str] = ContextVar("spec_source", default="ExperimentSpec")
+
+
+def _default_datasets(data: Any) -> Any:
+    """A spec mapping whose missing dataset splits are its robot's default datasets
+    (:mod:`dreach.files.cache`: the committed ones, else a per-user cache file; never the working
+    directory)."""
+    if not isinstance(data, dict):
+        return data
+    ds = data.get("dataset", {})
+    if not isinstance(ds, dict) or ("train" in ds and "test" in ds):
+        return data
+    robot = data.get("robot", {})
+    robot = robot.model_dump() if isinstance(robot, BaseModel) else robot
+    if not isinstance(robot, dict):
+        return data
+    generation = {k: v for k, v in ds.items() if k not in ("train", "test")} or None
+    key = robot_key(robot)
+    ds = dict(ds)
+    for split in ("train", "test"):
+        if split not in ds:
+            ds[split] = {"n": SPLIT_N, "seed": SPLIT_SEEDS[split],
+                         "path": default_dataset_path(key, split, generation)}
+    return {**data, "dataset": ds}
 
 

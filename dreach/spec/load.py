@@ -5,7 +5,6 @@ made absolute once; the resolved spec written back as YAML."""
 from __future__ import annotations
 
 import os
-import re
 from pathlib import Path
 from typing import Any
 
@@ -15,46 +14,9 @@ from pydantic import (
 )
 
 from ..exceptions import SpecError
-from ..files.io import excerpt, read_input
-from .experiment import ExperimentSpec
-
-
-def _format_loc(loc: tuple[Any, ...]) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        elif isinstance(part, str) and part.startswith(("function-", "literal[", "tagged")):
-            continue
-        else:
-            text = str(part)
-            out += ("." if out else "") + (text if text.isidentifier() else repr(text))
-    return out or "(top level)"
-
-
-_FIELD_PATH = re.compile(r"[A-Za-z_]\w*(\[\d+\])*(\.[A-Za-z_]\w*(\[\d+\])*)+")
-
-
-def format_validation_error(source: str, exc: ValidationError, within: tuple[str, ...] = ()) -> str:
-    """The first error of ``exc`` as one line: file, field path, value given, what is allowed
-    (``within``: the path of the validated section in its file, for a section validated alone)."""
-    err = exc.errors(include_url=False)[0]
-    path = _format_loc((*within, *err.get("loc", ())))
-    msg = err.get("msg", "invalid").replace("Value error, ", "")
-    head = msg.split(": ", 1)
-    if len(head) == 2 and path.endswith("(top level)") and _FIELD_PATH.fullmatch(head[0]):
-        # a check across sections names the field it found wrong: that is the path
-        path, msg = head[0], head[1]
-    elif len(head) == 2 and head[0] == "value" and ".perturb[" in path:
-        path, msg = f"{path}.{head[0]}", head[1]  # a PerturbSpec check naming its field
-    if err.get("type") == "extra_forbidden":
-        msg = "unknown key (misspelt?)"
-    given = err.get("input")
-    given_txt = "" if isinstance(given, dict) or err.get("type") == "missing" else \
-        f" (got {excerpt(given)})"
-    more = len(exc.errors()) - 1
-    tail = f" [+{more} more]" if more > 0 else ""
-    return " ".join(f"{source}: {path}: {msg}{given_txt}{tail}".splitlines())  # one line, always
+from ..files.io import read_input
+from .base import format_validation_error
+from .experiment import SPEC_SOURCE, ExperimentSpec
 
 
 def spec_from_dict(data: Any, source: str = "<spec>") -> ExperimentSpec:
@@ -63,10 +25,13 @@ def spec_from_dict(data: Any, source: str = "<spec>") -> ExperimentSpec:
         data = {}
     if not isinstance(data, dict):
         raise SpecError(f"{source}: (top level): expected a mapping of keys, got {type(data).__name__}")
+    token = SPEC_SOURCE.set(source)
     try:
         return ExperimentSpec.model_validate(data)
     except ValidationError as exc:
         raise SpecError(format_validation_error(source, exc)) from None
+    finally:
+        SPEC_SOURCE.reset(token)
 
 
 MAX_YAML_NODES = 100_000  # a spec has hundreds; an alias bomb of 1 KB expands to billions
@@ -158,6 +123,9 @@ def load_spec(source: str | Path | dict[str, Any] | ExperimentSpec, *,
     """
     if isinstance(source, ExperimentSpec):
         return source
+    if base_dir is not None and (not isinstance(base_dir, (str, Path)) or str(base_dir) == ""):
+        shown = type(base_dir).__name__ if not isinstance(base_dir, (str, int, float)) else repr(base_dir)
+        raise SpecError(f"base_dir: {shown}; allowed: a folder path, or None (the working directory)")
     if isinstance(source, dict):
         return spec_from_dict(resolve_input_paths(source, Path(base_dir or ".")), "<dict>")
     if isinstance(source, str) and "\n" in source:

@@ -10,7 +10,7 @@ from pydantic import (
 )
 
 from .base import SpecModel, StepCount
-from .network import LOOP_KEYS_ONCE_IN_NETWORK, LOOP_PRESETS, deep_merge
+from .network import DEFAULT_PRESET, LOOP_KEYS_ONCE_IN_NETWORK, LOOP_PRESETS, deep_merge
 
 
 class LoopSpec(SpecModel):
@@ -48,7 +48,7 @@ def move_loop_keys(data: Any) -> Any:
                 raise ValueError(f"network.{key} and loop.{key} both given; {key} is a loop rule "
                                  f"now: give it once, as loop.{key}")
             loop[key] = net.pop(key)
-    preset = net.get("preset", "paper")
+    preset = net.get("preset", DEFAULT_PRESET)
     if isinstance(preset, str) and preset in LOOP_PRESETS:
         loop = deep_merge(LOOP_PRESETS[preset], loop)
     return {**data, "network": net, "loop": loop}

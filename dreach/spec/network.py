@@ -142,6 +142,12 @@ NETWORK_PRESETS["graded_fine"] = {**NETWORK_PRESETS["graded"], "resolution_ms": 
 NETWORK_PRESETS["graded_precise"] = {**NETWORK_PRESETS["graded"], "subtract": {"fine_range_deg": 180.0},
                                      "graded_state": {"full_deg": 30.0, "min_rate_hz": 850.0,
                                                       "exploration": True, "learning_floor": 1.0}}
+# A network section without ``preset`` gets the one a user should use, the most precise at about
+# graded's cost: graded leaves 0.2-0.7 deg per joint (its interval code's 0.72 deg step), several
+# mm on the UR5 (4 own joint targets after 3 training targets: EE median 5.1-6.2 mm over seeds
+# 0-2; graded_fine 1.4-2.0 mm at twice the cost; graded_precise 0.7-1.1 mm). The reproduction
+# specs (experiments/) name theirs.
+DEFAULT_PRESET = "graded_precise"
 # The same presets' rules of the closed loop (the ``loop`` section; see the comment above).
 LOOP_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
@@ -190,19 +196,22 @@ class NetworkSpec(SpecModel):
 
     backend: Literal["numba", "nest"] = Field("numba", description="simulator")
     preset: Literal["paper", "dreach", "graded", "graded_fine", "graded_precise"] = Field(
-        "paper",
-        description="parameter preset for every field not given: paper (section III as printed), "
-        "dreach (our tuned departures), graded (dreach with a state drive graded by the "
-        "subtract block's output magnitude), graded_fine (graded on a 0.05 ms grid) or "
-        "graded_precise (graded with a second, finer subtract block near the target), "
-        "docs/presets.md",
+        DEFAULT_PRESET,
+        description="parameter preset for every field not given: graded_precise (the default, "
+        "the one to use: graded with a second, finer subtract block near the target, the most "
+        "precise), graded (dreach with a state drive graded by the subtract block's output "
+        "magnitude), graded_fine (graded on a 0.05 ms grid, twice the cost), paper (section III "
+        "as printed: the paper's model) or dreach (our tuned departures, which reproduce the "
+        "paper's figures), docs/presets.md",
     )
 
     @model_validator(mode="before")
     @classmethod
     def _apply_preset(cls, data: Any) -> Any:
-        if isinstance(data, dict) and data.get("preset") in NETWORK_PRESETS:
-            return deep_merge(NETWORK_PRESETS[data["preset"]], data)
+        if isinstance(data, dict):
+            preset = data.get("preset", DEFAULT_PRESET)
+            if preset in NETWORK_PRESETS:
+                return deep_merge(NETWORK_PRESETS[preset], data)
         return data
     resolution_ms: PositiveMs = Field(0.1, description="integration step")
     step_ms: PositiveMs = Field(150.0, description="one control cycle")
@@ -227,6 +236,9 @@ class NetworkSpec(SpecModel):
 
     @model_validator(mode="after")
     def _grid(self) -> NetworkSpec:
+        if self.backend == "nest" and self.graded_state is not None:
+            raise ValueError("graded_state: the NEST backend has no graded state drive; with "
+                             "backend: nest give preset: paper or dreach (or graded_state: null)")
         # The engine tabulates e^{t/tau} over one cycle: beyond e^700 float64 overflows.
         floor_ms = self.step_ms / 700.0
         for name in ("tau_plus_ms", "tau_minus_ms", "tau_c_ms", "tau_n_ms"):
