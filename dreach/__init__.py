@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 from .exceptions import (
     DatasetError,
     DreachError,
+    GoalError,
     IKDidNotConverge,
     OutputError,
     RobotError,
@@ -42,7 +43,8 @@ _LAZY = {
 }
 
 __all__ = [
-    "DatasetError", "DreachError", "ExperimentResult", "ExperimentSpec", "IKDidNotConverge",
+    "DatasetError", "DreachError", "ExperimentResult", "ExperimentSpec", "GoalError",
+    "IKDidNotConverge",
     "OutputError", "ReachEnv", "ReachLoop", "ReachVectorEnv", "RobotError", "SNNPolicy",
     "SpecError", "TargetSet", "Weights", "WeightsError", "__version__", "closed_loop", "evaluate",
     "fk_world", "load_spec", "load_weights", "robot", "robots", "run", "solve_ik", "solve_position",

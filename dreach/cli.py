@@ -20,6 +20,8 @@ from .exceptions import DreachError, OutputError, RobotError
 
 MAX_TARGETS = 10_000_000
 MAX_SEED = 2**63 - 1
+# the network presets (dreach.spec.NETWORK_PRESETS; named here so `--help` needs no pydantic)
+NETWORK_PRESET_NAMES = ("paper", "dreach", "graded", "graded_fine", "graded_precise")
 
 app = typer.Typer(
     add_completion=False,
@@ -31,11 +33,36 @@ app = typer.Typer(
 
 @app.command()
 def validate(spec: Path = typer.Argument(..., help="experiment spec (YAML)")) -> None:
-    """Check a spec and print it resolved with every default."""
+    """Check a spec (an experiment, a sweep, or an rl-compare comparison) and print it resolved
+    with every default."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
-    from .spec import load_spec, resolved_yaml
+    import yaml
 
+    from .spec import load_comparison, load_spec, resolved_yaml
+
+    if _is_comparison(spec):
+        spec_obj, comp = load_comparison(spec)
+        typer.echo(resolved_yaml(spec_obj) + yaml.safe_dump(
+            {"comparison": comp.model_dump(mode="json")}, sort_keys=False, default_flow_style=None),
+            nl=False)
+        return
     typer.echo(resolved_yaml(load_spec(spec)), nl=False)
+
+
+def _is_comparison(path: Path) -> bool:
+    """Whether a spec file has a ``comparison`` section (an ``rl-compare`` spec); its problems,
+    if any, are left to the loaders' one-line errors."""
+    # deferred: the spec reader (pydantic) loads only for the commands that read a spec
+    from .exceptions import SpecError
+    from .files.io import read_input
+    from .spec import MAX_SPEC_BYTES, parse_yaml
+
+    try:
+        data = parse_yaml(read_input(Path(path), "spec", MAX_SPEC_BYTES, SpecError)
+                          .decode("utf-8", "replace"), str(path))
+    except DreachError:
+        return False
+    return isinstance(data, dict) and "comparison" in data
 
 
 @app.command()
@@ -154,14 +181,16 @@ def bench_ik(
 @app.command("check-dataset")
 def check_dataset_cmd(
     csv: Path = typer.Argument(..., help="dataset CSV (its .json sidecar beside it)"),
-    robot: str = typer.Option("ur5", help="ur5, chain or a built-in robot (dreach robots)"),
+    robot: str | None = typer.Option(None, help="ur5, chain or a built-in robot (dreach robots); "
+                                     "default: the one the sidecar names"),
     dof: int | None = typer.Option(None, help="joints of a chain robot (1-4096)"),
 ) -> None:
     """Load a dataset (columns, values, sha256) and re-check every row with pybullet FK."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     from .arms.ik.datafile import check_dataset
 
-    _check_robot_option("check-dataset", robot, chain=True)
+    if robot is not None:
+        _check_robot_option("check-dataset", robot, chain=True)
     res = check_dataset(csv, robot=robot, dof=dof)
     typer.echo(
         f"{res['csv']}: {res['rows']} rows OK (max {res['fk_by']} FK error "
@@ -181,7 +210,8 @@ def bench_realtime(
     max_cycle_s: float = typer.Option(2.0, help="stop a row whose cycle takes longer (over_bound)"),
     max_build_s: float = typer.Option(120.0, help="do not build a DoF predicted to take longer"),
     seed: int = typer.Option(0, help="network and target seed"),
-    preset: str = typer.Option("paper", help="comma list of network presets: paper, dreach"),
+    preset: str = typer.Option("paper", help="comma list of network presets: "
+                               + ", ".join(NETWORK_PRESET_NAMES)),
     breakdown: bool = typer.Option(False, help="also split each numba snn row's cycle into "
                                    "phases (neurons, sources, delivery, plasticity)"),
     floor: bool = typer.Option(True, help="also time the kernel's neuron update and Poisson draw "
@@ -325,9 +355,18 @@ def run(
     overwrite: bool = _OVERWRITE_OPT,
     make_datasets: bool = _MAKE_OPT,
 ) -> None:
-    """The whole spec: every run seed, train then evaluate, plots and a summary table."""
+    """The whole spec: every run seed, train then evaluate, plots and a summary table (a spec
+    with a comparison section: what rl-compare runs)."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     from .api import command
+
+    if _is_comparison(spec):
+        for flag, given in (("--realtime", realtime), ("--gui", gui), ("--make-datasets", make_datasets)):
+            if given:
+                raise DreachError(f"run: {flag}: not for a comparison spec ({spec}: comparison:); "
+                                  "drop it (or run one cell's spec)")
+        rl_compare(spec, out, resume, overwrite, progress)
+        return
 
     spec_obj, opts = _start("run", spec, out, resume, overwrite, make_datasets)
     if gui:
@@ -396,19 +435,21 @@ def render(
 @app.command("bench-env")
 def bench_env(
     n: int = typer.Option(64, help="arms of the vector env"),
+    batch: int = typer.Option(16, help="arms of the vector env driven by one batched SNN policy"),
     dof: int = typer.Option(6, help="UR5 joints driven (1-6)"),
     cycles: int = typer.Option(200, help="cycles timed per repeat"),
     repeats: int = typer.Option(3, help="repeats (the best is kept)"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON object as the last line"),
 ) -> None:
     """The Gymnasium interface's cost: an env cycle with the SNN policy against the same cycle in
-    the loop, and the steps per second of N arms in one vector env against one env."""
+    the loop, the steps per second of N arms in one vector env against one env, and a batched
+    SNN policy's cost per arm-step against one arm's policy."""
     # deferred: the command's code loads only when it runs, so `dreach --help` starts on typer alone
     import json
 
-    from .bench.env import env_vs_loop, vector_speedup
+    from .bench.env import batched_policy, env_vs_loop, vector_speedup
 
-    for name, value, lo, hi in (("--n", n, 1, 4096), ("--dof", dof, 1, 6),
+    for name, value, lo, hi in (("--n", n, 1, 4096), ("--batch", batch, 1, 4096), ("--dof", dof, 1, 6),
                                 ("--cycles", cycles, 10, 100_000), ("--repeats", repeats, 1, 100)):
         if isinstance(value, bool) or not lo <= value <= hi:
             raise DreachError(f"bench-env: {name}: allowed {lo}-{hi}, got {value}")
@@ -419,8 +460,15 @@ def bench_env(
     typer.echo(f"bench-env: IK policy: one env {vec['one_env_steps_per_s']:.0f} steps/s, {n} arms in "
                f"one vector env {vec['vector_env_steps_per_s']:.0f} steps/s: {vec['speedup']:.1f}x "
                "on one core")
+    bat = batched_policy(n=batch, dof=dof, cycles=cycles, repeats=repeats)
+    typer.echo(f"bench-env: SNN policy (preset {bat['preset']}, frozen): one arm's "
+               f"{1000 * bat['one_policy_s_per_step']:.3f} ms per step, {batch} arms in one batched "
+               f"policy {1000 * bat['batched_policy_s_per_arm_step']:.3f} ms per arm-step: "
+               f"{bat['ratio']:.3f}x (vector env with it: {1000 * bat['vector_s_per_arm_step']:.3f} "
+               "ms per arm-step)")
     if json_out:
-        typer.echo(json.dumps({"env_vs_loop": cost, "vector": vec}, sort_keys=True))
+        typer.echo(json.dumps({"env_vs_loop": cost, "vector": vec, "batched_policy": bat},
+                              sort_keys=True))
 
 
 @app.command("rl-compare")
@@ -429,6 +477,7 @@ def rl_compare(
     out: Path | None = typer.Option(None, help="output directory (default: spec output.dir)"),
     resume: bool = _RESUME_OPT,
     overwrite: bool = _OVERWRITE_OPT,
+    progress: bool = typer.Option(True, help="report each cell and job on stderr as it ends"),
 ) -> None:
     """The SNN beside RL agents (stable-baselines3) and the IK controller on the same test targets:
     one table (comparison.csv) and plot of the paper's metrics against environment steps to learn."""
@@ -442,7 +491,7 @@ def rl_compare(
     out_dir = _out_dir(spec_obj, out)
     _RESUME["command"] = f"dreach rl-compare {spec} --out {out_dir} --resume"
     table, line = run_comparison(spec, out_dir, resume=resume, overwrite=overwrite,
-                                 log=lambda m: typer.echo(m, err=True))
+                                 log=(lambda m: typer.echo(m, err=True)) if progress else (lambda m: None))
     typer.echo(summary_table(table))
     typer.echo(line)
     typer.echo(f"wrote {out_dir}")

@@ -29,6 +29,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+from . import checks
 from .arms.ik.targets import TargetSet
 from .arms.sim.scene import Camera, Scene
 from .exceptions import DreachError, EnvError
@@ -76,7 +77,9 @@ class ReachEnv(gym.Env):
     Args:
         spec: an ExperimentSpec, a path, a dict or YAML text (default: the built-in defaults,
             UR5 with 6 DoF and the committed datasets). robot / dof: override the spec's arm
-            (``ur5``, a built-in name such as ``panda``, or ``chainN`` for an N-joint chain).
+            (``ur5``, a built-in name such as ``panda``, ``chain`` with ``dof`` or ``chainN``
+            for an N-joint chain; its default datasets, as a spec without ``dataset:``).
+        targets: a :class:`~dreach.TargetSet` of one's own instead of the split's.
         split: which dataset split the targets come from. reward: ``towards`` or ``dense``.
         render_mode: None or ``rgb_array``.
 
@@ -90,8 +93,7 @@ class ReachEnv(gym.Env):
     def __init__(self, spec=None, *, robot: str | None = None, dof: int | None = None,
                  split: str = "train", reward: str = "towards", render_mode: str | None = None,
                  targets: TargetSet | None = None) -> None:
-        if render_mode not in (None, "rgb_array"):
-            raise DreachError(f"render_mode: {render_mode!r}; allowed: None, rgb_array")
+        checks.choice(render_mode, "render_mode", (None, "rgb_array"))
         self.core = ReachCore(spec, 1, split, reward, robot, dof, targets)
         self.observation_space, self.action_space = self.core.observation_space, self.core.action_space
         self.render_mode = render_mode
@@ -146,17 +148,22 @@ class ReachEnv(gym.Env):
 class ReachVectorEnv(VectorEnv):
     """``num_envs`` arms of ``dreach/Reach-v0`` stepped in one numpy pass (one ReachLoop of that
     many runs). Autoreset is next-step: after a sub-env's episode ends, its next ``step`` starts
-    a new episode (its action ignored, reward 0)."""
+    a new episode (its action ignored, reward 0).
+
+    Arguments as :class:`ReachEnv`'s (``targets``: a :class:`~dreach.TargetSet` of one's own).
+    ``reset(options=...)``: ``target_index`` (one row for every arm, or one per arm; default a
+    uniform draw per arm; autoresets draw), ``keep_pose``. ``info``: :class:`ReachEnv`'s keys as
+    arrays of ``num_envs`` (``ee_pos_err_mm``, ``mean_dist_deg``, ...; not the angles, which are
+    the observation), ``target_row`` where ``_target_row`` is True (the episodes that ended).
+    """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int, spec=None, *, robot: str | None = None,
-                 dof: int | None = None, split: str = "train", reward: str = "towards") -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
-                or not 1 <= num_envs <= MAX_NUM_ENVS:
-            raise EnvError(f"num_envs: {excerpt(num_envs)}; allowed: an integer in 1-{MAX_NUM_ENVS}")
-        num_envs = int(num_envs)
-        self.core = ReachCore(spec, num_envs, split, reward, robot, dof, None)
+                 dof: int | None = None, split: str = "train", reward: str = "towards",
+                 targets: TargetSet | None = None) -> None:
+        num_envs = checks.integer(num_envs, "num_envs", 1, MAX_NUM_ENVS, EnvError)
+        self.core = ReachCore(spec, num_envs, split, reward, robot, dof, targets)
         self.num_envs = num_envs
         self.single_observation_space = self.core.observation_space
         self.single_action_space = self.core.action_space
@@ -167,28 +174,52 @@ class ReachVectorEnv(VectorEnv):
         self._ended = np.zeros(num_envs, dtype=bool)
         self._rng = np.random.default_rng()
 
+    @property
+    def max_step_deg(self) -> np.ndarray:
+        """(dof,) the speed limit per cycle [deg]: the Δθ of action 1 (every arm's)."""
+        return self.core.max_step_deg
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        if options:  # none are documented for the vector env: never silently ignored
-            raise EnvError(f"options: {excerpt(options)}; ReachVectorEnv.reset takes none (each arm "
-                           "draws its targets from the seed)")
         if seed is not None:
             self._rng = np.random.default_rng(seed)
+        if options is not None and not isinstance(options, dict):
+            raise EnvError(f"options: a {type(options).__name__}; allowed: a dict with target_index, "
+                           "keep_pose")
+        rest = dict(options or {})
+        ix = self._target_rows(rest.pop("target_index", None))
+        keep = check_options(rest, len(self.core.targets)).get("keep_pose", False)
         for b in range(self.num_envs):
-            self.core.start(b, int(self._rng.integers(len(self.core.targets))), False)
+            self.core.start(b, int(ix[b]), keep)
         self._ended[:] = False
-        return self.core.obs(), {}
+        st = self.core.loop.state
+        return self.core.obs(), self.core.infos(st.target_ix.copy(), [None] * self.num_envs)
+
+    def _target_rows(self, ix) -> np.ndarray:
+        n, b = len(self.core.targets), self.num_envs
+        if ix is None:
+            return self._rng.integers(n, size=b)
+        arr = np.asarray(ix)
+        if arr.ndim == 0:
+            arr = np.full(b, ix)
+        ok = arr.shape == (b,) and arr.dtype.kind in "iu" and np.all((arr >= 0) & (arr < n))
+        if not ok or isinstance(ix, bool):
+            raise EnvError(f"options.target_index: {checks.shown(ix)}; allowed: an integer in "
+                           f"0-{n - 1}, or {b} of them (one per arm)")
+        return arr.astype(np.int64)
 
     def step(self, actions):
         actions = real_action(actions).copy()
         ended = np.flatnonzero(self._ended)
         for b in ended:  # next-step autoreset
             self.core.start(int(b), int(self._rng.integers(len(self.core.targets))), False)
-        actions[ended] = 0.0
-        obs, reward, terminated, truncated, _ = self.core.advance(actions, with_info=False)
+        if actions.shape == (self.num_envs, self.core.dof):
+            actions[ended] = 0.0
+        target_ix = self.core.loop.state.target_ix.copy()
+        obs, reward, terminated, truncated, rows = self.core.advance(actions, with_info=False)
         reward[ended] = 0.0
         terminated[ended] = truncated[ended] = False
         self._ended = terminated | truncated
-        return obs, reward, terminated, truncated, {}
+        return obs, reward, terminated, truncated, self.core.infos(target_ix, rows)
 
     def close_extras(self, **kwargs):
         self.core.close()

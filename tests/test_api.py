@@ -102,7 +102,7 @@ def test_weights_load_without_a_spec_and_refuse_the_wrong_network(tiny_runs, tmp
     spec, _, _, out = tiny_runs
     w = dreach.load_weights(out / "weights.npz")
     assert (w.n_runs, w.n_joints, w.seeds) == (3, 1, [5, 6, 7])
-    assert w.network == spec.network.model_copy(update={"preset": "paper", "backend": "numba"})
+    assert w.network == spec.network.model_copy(update={"backend": "numba"})  # preset as it ran
     with pytest.raises(dreach.DreachError, match="run: 3 is not a run"):
         w.run(3)
     bad = tmp_path / "bad.npz"
@@ -112,3 +112,77 @@ def test_weights_load_without_a_spec_and_refuse_the_wrong_network(tiny_runs, tmp
     other = dreach.load_spec(tiny_spec(network={"populations": {"sensory": 10}}))
     with pytest.raises(dreach.WeightsError, match="network spec differs"):
         dreach.evaluate(other, out / "weights.npz")
+
+
+def test_robots_stays_callable_after_its_module_loads():
+    """Importing a submodule sets it on its package: ``dreach.robots`` (the function) was then
+    the module ``dreach.robots`` (now ``dreach.urdf.describe``; no submodule takes the name of a
+    public function)."""
+    import subprocess
+    import sys
+
+    code = ("import dreach; dreach.robot('ur5'); dreach.train; import dreach.envs, "
+            "dreach.urdf.describe, dreach.runs.experiment; "
+            "assert dreach.robots() == dreach.api.robots(), dreach.robots(); print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+    assert "ur5" in dreach.robots() and "panda" in dreach.robots()
+
+
+def test_goal_error_is_public():
+    from dreach.exceptions import GoalError
+
+    assert dreach.GoalError is GoalError and "GoalError" in dreach.__all__
+    with pytest.raises(dreach.GoalError, match="q_deg: shape"):
+        dreach.fk_world("ur5", np.zeros(5))
+
+
+def test_solve_ik_takes_a_name_or_a_robot_as_solve_position_and_fk_world_do():
+    q = np.array([10.0, -40.0, 60.0, -20.0, 30.0, 5.0])
+    goal = dreach.fk_world("ur5", q)
+    for robot in ("ur5", dreach.robot("ur5")):
+        res = dreach.solve_ik(robot, goal)
+        assert res.converged
+        # independent check: the pose of the answer, by the robot description's numpy FK
+        np.testing.assert_allclose(dreach.robot("ur5").fk_matrix(res.q_deg), goal, atol=2e-5)
+    chain = dreach.solve_position("chain3", dreach.fk_world("chain3", [10.0, 20.0, 30.0])[:3, 3])
+    assert chain.converged
+    with pytest.raises(dreach.RobotError, match="unknown robot 'nope'"):
+        dreach.solve_ik("nope", goal)
+
+
+def test_a_spec_without_dataset_takes_its_robots_data_from_any_working_dir(tmp_path, monkeypatch):
+    """Not the working dir's data/ (a spec elsewhere failed with data/ur5_train.csv: not found),
+    and a Panda's are the Panda's (it had the UR5's 6 joint columns)."""
+    from dreach.loop.build import load_targets
+
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "other").mkdir()
+    path = tmp_path / "elsewhere" / "e.yaml"
+    for robot, n_joints in (({"kind": "ur5", "dof": 2}, 6), ({"kind": "urdf", "name": "panda"}, 7)):
+        path.write_text(yaml.safe_dump({"robot": robot}))
+        monkeypatch.chdir(tmp_path / "other")
+        spec = dreach.load_spec("../elsewhere/e.yaml")
+        name = robot.get("name", "ur5")
+        assert spec.dataset.train.path == str(ROOT / "data" / f"{name}_train.csv")
+        assert spec.dataset.test.path == str(ROOT / "data" / f"{name}_test.csv")
+        assert load_targets(spec, "train").q_deg.shape[1] == n_joints
+    # sampling fields of its own: a cached file of its own, never the committed one
+    own = dreach.load_spec({"dataset": {"goal": "position"}})
+    assert "/dreach/datasets/ur5-" in own.dataset.train.path
+
+
+def test_weights_say_which_preset_ran():
+    for preset in ("dreach", "graded"):
+        res = dreach.train(tiny_spec(seeds=[5], network={"preset": preset}))
+        w = dreach.Weights(res.weights)
+        assert w.network.preset == preset
+        assert w.network == dreach.load_spec(tiny_spec(network={"preset": preset})).network
+    # a file written before the preset was stored: the preset whose values it holds
+    import json
+
+    old = dict(res.weights)
+    fields = json.loads(str(old["spec"]))
+    del fields["preset"]
+    old["spec"] = np.array(json.dumps(fields, sort_keys=True))
+    assert dreach.Weights(old).network.preset == "graded"

@@ -32,3 +32,52 @@ def test_bad_spec_exit_2_one_line_no_traceback(tmp_path):
 def test_unknown_command_is_usage_error():
     out = _dreach("no-such-command")
     assert out.returncode == 2 and "Traceback" not in out.stderr
+
+
+def test_validate_accepts_every_spec_the_project_ships():
+    """Comparison specs too (they were refused: comparison: unknown key)."""
+    specs = sorted((ROOT / "experiments").glob("*.yaml"))
+    comparisons = 0
+    for path in specs:
+        out = _dreach("validate", str(path.relative_to(ROOT)))
+        assert out.returncode == 0, f"{path.name}: {out.stderr}"
+        assert "network:" in out.stdout
+        comparisons += "\ncomparison:" in out.stdout
+    assert comparisons == 3  # rl_vs_snn, rl_vs_snn_graded, rl_vs_snn_small
+
+
+def test_claims_help_is_help():
+    out = subprocess.run([sys.executable, "-m", "dreach.sweep.claims", "--help"],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0 and out.stdout.startswith("usage: python -m dreach.sweep.claims")
+    assert "fig8.csv" in out.stdout and out.stderr == ""
+    bad = subprocess.run([sys.executable, "-m", "dreach.sweep.claims", "--nope", "x"],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert bad.returncode == 2 and "--nope: unknown option" in bad.stderr
+
+
+def test_bench_realtime_help_and_docs_name_every_preset():
+    from dreach.cli import NETWORK_PRESET_NAMES
+    from dreach.spec import NETWORK_PRESETS
+
+    assert NETWORK_PRESET_NAMES == tuple(NETWORK_PRESETS)
+    out = _dreach("bench-realtime", "--help")
+    text = " ".join(out.stdout.replace("│", " ").split())
+    assert "comma list of network presets: " + ", ".join(NETWORK_PRESETS) in text
+    row = next(line for line in (ROOT / "docs/benchmarks.md").read_text().splitlines()
+               if line.startswith("| `--preset`"))
+    assert all(f"`{p}`" in row for p in NETWORK_PRESETS), row
+
+
+def test_check_dataset_takes_the_robot_its_sidecar_names(tmp_path):
+    import json
+
+    csv = tmp_path / "p3.csv"
+    made = _dreach("gen-dataset", "--robot", "panda", "--n", "3", "--seed", "1", "--out", str(csv))
+    assert made.returncode == 0, made.stderr
+    out = _dreach("check-dataset", str(csv))
+    assert out.returncode == 0, out.stderr
+    assert "3 rows OK" in out.stdout
+    side = json.loads(csv.with_suffix(".json").read_text())
+    assert side["robot"] == "panda" and "ur5" not in json.dumps(side["dataset_spec"])
+    assert "train" not in side["dataset_spec"] and "test" not in side["dataset_spec"]

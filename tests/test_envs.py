@@ -189,8 +189,11 @@ def test_actions_must_be_real_numbers_and_options_their_documented_types():
     with pytest.raises(EnvError, match=r"^num_envs: 1000000; allowed: an integer in 1-4096$"):
         dreach.ReachVectorEnv(10**6, tiny_spec(seeds=[0]))
     vec = dreach.ReachVectorEnv(2, tiny_spec(seeds=[0]))
-    with pytest.raises(EnvError, match=r"^options: \{'keep_pose': True\}; ReachVectorEnv.reset takes none"):
-        vec.reset(options={"keep_pose": True})
+    # the vector env's options are ReachEnv's (target_index also one per arm), checked alike
+    with pytest.raises(EnvError, match=r"^options.keep_pose: 'no'; allowed: true or false"):
+        vec.reset(options={"keep_pose": "no"})
+    with pytest.raises(EnvError, match=r"^options: a str; allowed: a dict"):
+        vec.reset(options="target_index")
     vec.reset(seed=0, options={})
     with pytest.raises(EnvError, match=r"^action: complex128 values"):
         vec.step(np.zeros((2, 1), dtype=complex))
@@ -203,3 +206,66 @@ def test_render_rgb_array_shows_the_arm():
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.shape == (240, 320, 3) and frame.std() > 5
     env.close()
+
+
+def test_chain_is_made_as_on_the_command_line_robot_chain_with_dof():
+    env = gym.make("dreach/Reach-v0", robot="chain", dof=4)
+    named = ReachEnv(robot="chain4")
+    assert env.observation_space.shape == named.observation_space.shape == (8,)
+    assert env.unwrapped.core.spec.robot == named.core.spec.robot
+    env.close()
+    named.close()
+    with pytest.raises(dreach.DreachError, match="dof: required with robot='chain'"):
+        ReachEnv(robot="chain")
+
+
+def test_an_env_never_writes_into_the_working_dir(tmp_path, monkeypatch):
+    """No spec: the UR5's committed datasets; a robot without committed ones: its datasets are
+    generated into the per-user cache ($XDG_CACHE_HOME/dreach without platformdirs), once."""
+    import sys
+
+    work, cache = tmp_path / "work", tmp_path / "cache"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(cache))
+    monkeypatch.setitem(sys.modules, "platformdirs", None)  # the fallback rule
+    ReachEnv().close()
+    gym.make("dreach/Reach-v0", robot="chain", dof=3).close()
+    assert list(work.iterdir()) == []
+    made = sorted(p.name for p in (cache / "dreach" / "datasets").iterdir())
+    assert made == ["chain3_test.csv", "chain3_test.json", "chain3_train.csv", "chain3_train.json"]
+
+
+def test_vector_env_takes_target_index_targets_and_reports_ee_errors():
+    mine = TargetSet.from_joints("ur5", [[20.0, -30, 40, 0, 0, 0], [-10.0, 10, 0, 0, 0, 0],
+                                         [0.0, 0, 0, 0, 0, 0]])
+    vec = ReachVectorEnv(3, targets=mine)
+    one = ReachEnv(targets=mine)
+    assert np.array_equal(vec.max_step_deg, one.max_step_deg)
+    obs, info = vec.reset(seed=0, options={"target_index": 1})
+    assert info["target_id"].tolist() == [1, 1, 1]
+    _, one_info = one.reset(options={"target_index": 1})
+    assert info["ee_pos_err_mm"] == pytest.approx([one_info["ee_pos_err_mm"]] * 3, abs=1e-9)
+    obs, info = vec.reset(options={"target_index": [2, 0, 1]})
+    assert info["target_id"].tolist() == [2, 0, 1]
+    assert np.allclose(split_observation(obs)[1], mine.q_deg[[2, 0, 1]])
+    # at its target the arm's EE error is 0 (target 2 is the start pose)
+    assert info["ee_pos_err_mm"][0] == pytest.approx(0.0, abs=1e-6)
+    # a step's info: every key of ReachEnv's but the angles, one value per arm
+    angle, target = split_observation(obs)
+    act = np.clip((target - angle) / vec.max_step_deg, -1, 1)
+    obs, _, _, _, info = vec.step(act)
+    _, one_info = one.reset(options={"target_index": 1})
+    _, _, _, _, one_info = one.step(act[2])
+    for key in ("mean_dist_deg", "sigma_deg", "hold", "steps", "ee_pos_err_mm", "ee_rot_err_deg",
+                "target_id"):
+        assert info[key].shape == (3,), key
+        assert info[key][2] == pytest.approx(one_info[key], abs=1e-9), key
+    assert not info["_target_row"].any()
+    for bad in (3, -1, [0, 1], 1.5, "x"):
+        with pytest.raises(dreach.DreachError, match="options.target_index"):
+            vec.reset(options={"target_index": bad})
+    with pytest.raises(dreach.DreachError, match="unknown key"):
+        vec.reset(options={"target": 1})
+    vec.close()
+    one.close()

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import time
 
+import numba
 import numpy as np
 
 from ..envs import ReachEnv, ReachVectorEnv, split_observation
@@ -89,3 +90,50 @@ def vector_speedup(n: int = 64, dof: int = 6, steps: int = 300, repeats: int = 3
         vec.close()
     return {"n": n, "dof": dof, "steps": steps, "one_env_steps_per_s": max(one_rate),
             "vector_env_steps_per_s": max(vec_rate), "speedup": max(vec_rate) / max(one_rate)}
+
+
+def batched_policy(n: int = 16, dof: int = 6, cycles: int = 200, repeats: int = 3) -> dict:
+    """The SNN policy's cost per arm-step in a vector env of ``n`` arms: one :class:`SNNPolicy`
+    with ``batch=n`` (one engine call per cycle) against ``n`` one-arm policies (one call per arm),
+    both on the same observations each cycle (the copies' seeds are the one-arm policies', so
+    both give the same Δθ: the same spikes, the same work). The default preset, learning frozen,
+    one thread (the cost per core: on a shared machine a parallel region waits for every thread),
+    best of ``repeats``; ``vector_s_per_arm_step``: the whole cycle of the vector env with the
+    batched policy, per arm."""
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        return _batched_policy(n, dof, cycles, repeats)
+    finally:
+        numba.set_num_threads(threads)
+
+
+def _batched_policy(n: int, dof: int, cycles: int, repeats: int) -> dict:
+    spec = load_spec({"robot": {"kind": "ur5", "dof": dof},
+                      "metrics": {"timeout_steps": 1_000_000, "hold_steps": 1_000_000}})
+    one_s, batch_s, vec_s, same = [], [], [], True
+    for _ in range(repeats):
+        singles = [SNNPolicy.from_spec(spec, seed=b, learning=False) for b in range(n)]
+        many = SNNPolicy.from_spec(spec, seed=0, learning=False, batch=n)
+        vec = ReachVectorEnv(n, spec, split="test")
+        obs, _ = vec.reset(seed=0, options={"target_index": np.arange(n) % len(vec.core.targets)})
+        t_one = t_many = t_env = 0.0
+        for cycle in range(cycles + 1):  # cycle 0 compiles and warms up
+            angle, target = split_observation(obs)
+            t0 = time.perf_counter()
+            delta = many(angle, target)
+            t1 = time.perf_counter()
+            each = np.stack([p(angle[b], target[b]) for b, p in enumerate(singles)])
+            t2 = time.perf_counter()
+            same &= bool(np.array_equal(each, delta))
+            obs, *_ = vec.step(np.clip(delta / vec.max_step_deg, -1, 1))
+            if cycle:
+                t_many, t_one, t_env = t_many + t1 - t0, t_one + t2 - t1, t_env + time.perf_counter() - t2
+        vec.close()
+        one_s.append(t_one / (cycles * n))
+        batch_s.append(t_many / (cycles * n))
+        vec_s.append((t_many + t_env) / (cycles * n))
+    return {"n": n, "dof": dof, "cycles": cycles, "preset": spec.network.preset,
+            "one_policy_s_per_step": min(one_s), "batched_policy_s_per_arm_step": min(batch_s),
+            "vector_s_per_arm_step": min(vec_s), "ratio": min(batch_s) / min(one_s),
+            "same_actions": same}

@@ -9,17 +9,16 @@ distance shrank) or ``dense`` (−mean distance / 180). The envs add only Gymnas
 
 from __future__ import annotations
 
-import tempfile
-from pathlib import Path
-
 import numpy as np
 from gymnasium import spaces
 
-from ..arms.ik.targets import TargetSet
+from .. import checks
+from ..arms.ik.targets import TargetSet, as_targets
 from ..exceptions import DreachError, EnvError
+from ..files.cache import robot_key
 from ..files.io import excerpt
 from ..geometry import matrix_to_quat_xyzw
-from ..spec import ExperimentSpec, load_spec
+from ..spec import CHAIN_MAX_DOF, ExperimentSpec, load_spec
 from .build import load_targets, make_arms
 from .controllers import ActionController
 from .loop import ReachLoop
@@ -60,10 +59,10 @@ class ReachCore:
         spec = _spec_of(spec if spec is not None else {})
         if robot is not None or dof is not None:
             spec = _with_robot(spec, robot, dof)
-        if reward not in REWARDS:
-            raise DreachError(f"reward: {reward!r}; allowed: {', '.join(REWARDS)}")
-        if split not in ("train", "test"):
-            raise DreachError(f"split: {split!r}; allowed: train, test")
+        if targets is not None:
+            targets = as_targets(targets, spec.robot.n_joints)
+        checks.choice(reward, "reward", REWARDS)
+        checks.choice(split, "split", ("train", "test"))
         self.spec, self.n, self.reward_kind = spec, int(n), reward
         self.dof = spec.robot.dof
         self.targets = targets if targets is not None else load_targets(
@@ -125,6 +124,31 @@ class ReachCore:
         infos = [self.info(b, dist[b], int(target_ix[b]), rows.get(b)) for b in range(self.n)]
         return self.obs(), reward, terminated, truncated, infos
 
+    def infos(self, target_ix: np.ndarray, rows: list) -> dict:
+        """Every run's info (:meth:`info`'s keys but the angles) as arrays of ``n``, the tool
+        pose errors of all runs in one FK pass; ``target_row`` (object, None for runs whose
+        episode goes on) with its mask ``_target_row``."""
+        st, dof, arm = self.loop.state, self.dof, self.arms[0]
+        dist = np.abs(st.q[:, :dof] - st.target_full[:, :dof])
+        tool = arm.description.fk_matrix(np.clip(st.q, arm.lower_deg, arm.upper_deg))
+        pos_err_mm = 1000.0 * np.linalg.norm(tool[:, :3, 3] - self.targets.pos_m[target_ix], axis=1)
+        rot_err_deg = np.array([ee_errors(tool[b, :3, 3], matrix_to_quat_xyzw(tool[b, :3, :3]),
+                                          self.targets.pos_m[target_ix[b]],
+                                          self.targets.quat_xyzw[target_ix[b]])[1]
+                                for b in range(self.n)])
+        steps = st.schedule.step_in_target.astype(np.int64).copy()
+        for b, row in enumerate(rows):
+            if row is not None:
+                steps[b] = int(row["steps_to_reach"]) if row["reached"] else int(self.spec.metrics.timeout_steps)
+        ended = np.array([row is not None for row in rows])
+        target_row = np.empty(self.n, dtype=object)
+        target_row[:] = rows
+        return {"mean_dist_deg": mean_over_joints(dist), "sigma_deg": sigma_over_joints(dist),
+                "hold": st.tracker.hold.astype(np.int64).copy(), "steps": steps,
+                "ee_pos_err_mm": pos_err_mm, "ee_rot_err_deg": rot_err_deg,
+                "target_id": self.targets.ids[target_ix].copy(),
+                "target_row": target_row, "_target_row": ended}
+
     def info(self, b: int, dist: np.ndarray | None = None, target_ix: int | None = None,
              row: dict | None = None) -> dict:
         st = self.loop.state
@@ -155,30 +179,29 @@ class ReachCore:
 
 
 def _with_robot(spec: ExperimentSpec, robot: str | None, dof: int | None) -> ExperimentSpec:
-    """The spec with another built-in robot (and its committed datasets, if any) or DoF."""
+    """The spec with another robot (``ur5``, a built-in name, ``chain`` with ``dof`` or
+    ``chainN``; its default datasets, as a spec without ``dataset:`` has) or DoF."""
+    if robot is not None and not isinstance(robot, str):
+        raise DreachError(f"robot: got {type(robot).__name__}; allowed: ur5, a built-in name "
+                          "(dreach robots), chain (with dof) or chainN")
+    if dof is not None:
+        checks.integer(dof, "dof", 1, CHAIN_MAX_DOF)
     data = spec.model_dump(mode="json")
     if robot is not None:
-        data["robot"] = {"kind": "ur5"} if robot == "ur5" else (
-            {"kind": "chain", "dof": int(robot.removeprefix("chain"))} if robot.startswith("chain")
-            else {"kind": "urdf", "name": robot})
-        if robot != "ur5":
-            data.pop("dataset", None)
-            data["dataset"] = _default_datasets(robot)
+        if robot == "chain":
+            if dof is None:
+                raise DreachError("dof: required with robot='chain' (its number of joints); or "
+                                  "give robot='chainN'")
+            section = {"kind": "chain", "dof": int(dof)}
+        elif robot.startswith("chain") and robot[5:].isdigit():
+            section = {"kind": "chain", "dof": int(robot[5:])}
+        elif robot == "ur5":
+            section = {"kind": "ur5"}
+        else:
+            section = {"kind": "urdf", "name": robot}
+        if robot_key(section) != robot_key(data["robot"]):
+            data.pop("dataset", None)  # the robot's own default datasets
+        data["robot"] = section
     if dof is not None:
         data["robot"]["dof"] = int(dof)
     return load_spec(data)
-
-
-def _default_datasets(robot: str) -> dict:
-    """The committed datasets of a built-in robot when there are any, else paths under the temp
-    dir that ``make_datasets`` fills (generated once, the same for the same robot; the folder is
-    made by the dataset writer, not here)."""
-    root = Path(__file__).resolve().parents[2] / "data"
-    out = {}
-    for split, seed in (("train", 1), ("test", 2)):
-        path = root / f"{robot}_{split}.csv"
-        if not path.exists():
-            path = Path(tempfile.gettempdir()) / "dreach-env-datasets" / f"{robot}_{split}.csv"
-        out[split] = {"n": 100, "seed": seed, "path": str(path)}
-    return out
-

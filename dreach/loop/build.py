@@ -51,13 +51,14 @@ def load_targets(spec: ExperimentSpec, split: str, limit: int | None = None,
     return TargetSet.from_frame(frame, spec.robot.n_joints, limit)
 
 
-def command_targets(spec: ExperimentSpec, command: str, make_datasets: bool = False) -> dict[str, TargetSet]:
+def command_targets(spec: ExperimentSpec, command: str, make_datasets: bool = False,
+                    skip: tuple[str, ...] = ()) -> dict[str, TargetSet]:
     """The splits a command reads: ``train`` for train and run, ``test`` (its first
-    ``evaluation.targets``) for evaluate and run."""
+    ``evaluation.targets``) for evaluate and run; none of ``skip``."""
     out = {}
-    if command in ("train", "run"):
+    if command in ("train", "run") and "train" not in skip:
         out["train"] = load_targets(spec, "train", make_datasets=make_datasets)
-    if command in ("evaluate", "run"):
+    if command in ("evaluate", "run") and "test" not in skip:
         out["test"] = load_targets(spec, "test", spec.evaluation.targets, make_datasets)
     return out
 

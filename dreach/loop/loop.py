@@ -10,16 +10,18 @@ pacing, signals), which is what ``train``, ``evaluate``, ``run``, sweeps and the
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..arms.ik.targets import TargetSet
+from .. import checks
+from ..arms.ik.targets import TargetSet, as_targets
 from ..arms.sim.arm import command_arms
-from ..exceptions import DreachError
+from ..exceptions import DreachError, WeightsError
 from ..files.signals import Interrupted
 from ..geometry import matrix_to_quat_xyzw
-from ..spec import LoopSpec, MetricsSpec
+from ..spec import LoopSpec, MetricsSpec, load_spec
 from .build import load_targets, load_weight_arrays, load_weights, make_arms, make_networks
 from .controllers import IKController, SNNController
 from .metrics import (
@@ -93,20 +95,28 @@ class ReachLoop:
 
     @classmethod
     def from_spec(cls, spec, *, weights=None, split: str = "test", controller: str = "snn",
-                  record_steps: bool = False) -> ReachLoop:
+                  record_steps: bool = False, targets: TargetSet | None = None) -> ReachLoop:
         """A loop built as ``dreach evaluate`` builds its stages: the spec's arms (one per seed),
         its ``split`` targets and, for ``controller="snn"``, its networks holding ``weights`` (a
         ``weights.npz`` path or the ``weights`` of a result; None: untrained). The phases: the
         evaluation phase on ``test`` (learning as ``evaluation.learning``), the spec's schedule
-        on ``train``. Call :meth:`reset`, then :meth:`step` until :attr:`finished`;
-        :meth:`close` frees the arms.
+        on ``train``. ``targets``: a :class:`~dreach.arms.ik.targets.TargetSet` of one's own instead
+        of the split's (every one of them scored on ``test``). Call :meth:`reset`, then
+        :meth:`step` until :attr:`finished`; :meth:`close` frees the arms.
         """
-        if split not in ("train", "test"):
-            raise DreachError(f"split: {split!r}; allowed: train, test")
-        if controller not in ("snn", "ik"):
-            raise DreachError(f"controller: {controller!r}; allowed: snn, ik")
+        spec = load_spec(spec)
+        checks.choice(split, "split", ("train", "test"))
+        checks.choice(controller, "controller", ("snn", "ik"))
+        if not isinstance(record_steps, bool):
+            raise DreachError(f"record_steps: {checks.shown(record_steps)}; allowed: True or False")
+        if weights is not None and not isinstance(weights, (dict, str, os.PathLike)):
+            raise WeightsError(f"weights: {checks.shown(weights)}; allowed: a weights.npz path or "
+                               "the weights of a result (result.weights)")
         seeds = list(spec.runs.seeds)
-        targets = load_targets(spec, split, spec.evaluation.targets if split == "test" else None)
+        if targets is not None:
+            targets = as_targets(targets, spec.robot.n_joints)
+        else:
+            targets = load_targets(spec, split, spec.evaluation.targets if split == "test" else None)
         arms = make_arms(spec, len(seeds))
         if controller == "snn":
             nets = make_networks(spec, seeds)
@@ -344,6 +354,13 @@ def closed_loop(loop: ReachLoop, *, on_step=None, pacer: Pacer | None = None, st
     on_step: ``(n_done, step)`` after every cycle (progress). pacer: holds cycles to the clock.
     on_boundary: ``(state)`` after every cycle in which a run ended a target (checkpoints).
     """
+    if not isinstance(loop, ReachLoop):
+        raise DreachError(f"loop: {checks.shown(loop)}; allowed: a ReachLoop (ReachLoop.from_spec)")
+    if loop.state is None:
+        raise DreachError("loop: not reset; call loop.reset() first")
+    for name, fn in (("on_step", on_step), ("on_boundary", on_boundary)):
+        if fn is not None and not callable(fn):
+            raise DreachError(f"{name}: {checks.shown(fn)}; allowed: a function, or None")
     result = LoopResult(state=loop.state)
     try:
         while not loop.finished and not stop:

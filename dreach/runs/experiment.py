@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..arms.ik.targets import as_targets
 from ..exceptions import DreachError, OutputError, SpecError
 from ..files.io import excerpt, package_versions, sha256_file, write_text_atomic
 from ..files.outdir import OutputDir
@@ -122,8 +123,12 @@ def run(spec: ExperimentSpec, out_dir: Path | None = None, show_progress: bool =
 def execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: Path | dict | None = None,
             learning: str | None = None, show_progress: bool = True, realtime: bool = False,
             resume: bool = False, overwrite: bool = False, make_datasets: bool = False,
-            resume_hint: str = "") -> ExperimentResult:
-    """Check the inputs, claim ``out_dir``, run (or continue) the stages, write the outputs."""
+            resume_hint: str = "", targets=None) -> ExperimentResult:
+    """Check the inputs, claim ``out_dir``, run (or continue) the stages, write the outputs.
+
+    ``targets``: one's own :class:`~dreach.arms.ik.targets.TargetSet` instead of the split the
+    command reads (train's for ``train``, test's for ``evaluate`` and ``run``; a dict
+    ``{"train": ..., "test": ...}`` for either)."""
     if spec.learner != "snn":
         raise SpecError(f"controller.kind: {spec.learner}: an RL agent's spec runs through "
                         "dreach.train / evaluate / run (dreach.api.command), not the SNN's stages")
@@ -137,7 +142,11 @@ def execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: P
         raise SpecError("robot.stepping: --resume needs kinematic stepping (pybullet's dynamic "
                         "state cannot be checkpointed)")
     # Every input is checked before the output dir is touched or a step simulated.
-    split_targets = command_targets(spec, command, make_datasets)
+    own = _own_targets(targets, command, spec.robot.n_joints)
+    if own and resume:
+        raise SpecError("targets: a run on own targets is not resumable (its targets are no file "
+                        "the output dir could check); run it again instead")
+    split_targets = {**command_targets(spec, command, make_datasets, skip=tuple(own)), **own}
     networks = make_networks(spec, seeds)
     if isinstance(weights, dict):
         load_weight_arrays(networks, weights)
@@ -160,6 +169,20 @@ def execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: P
         raise
     finally:
         out.release()
+
+
+def _own_targets(targets, command: str, n_joints: int) -> dict:
+    """The splits replaced by one's own targets (see :func:`execute`), each checked."""
+    if targets is None:
+        return {}
+    if not isinstance(targets, dict):
+        targets = {"train" if command == "train" else "test": targets}
+    allowed = {"train": ("train",), "evaluate": ("test",), "run": ("train", "test")}[command]
+    bad = [k for k in targets if k not in allowed]
+    if bad:
+        raise SpecError(f"targets: split {bad[0]!r} is not read by {command}; allowed: "
+                        f"{', '.join(allowed)}")
+    return {k: as_targets(v, n_joints, f"targets[{k!r}]") for k, v in targets.items()}
 
 
 def _run_in_dir(out: OutputDir, spec: ExperimentSpec, command: str, networks, split_targets: dict,

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..exceptions import WeightsError
 from ..files.io import MAX_JSON_DEPTH, json_depth
-from ..spec import NetworkSpec
+from ..spec import NETWORK_PRESETS, NetworkSpec
 
 # Checkpoint formats: 2 (the state arrays per network, whatever the blocking in memory), 3 (2
 # without the all-zero array "hl", which is then ignored); 1 (the engine before blocks, other
@@ -40,6 +40,26 @@ def spec_fingerprint(net: NetworkSpec) -> str:
     if d.get("graded_state") is None:  # (the fingerprint of checkpoints written before it)
         d.pop("graded_state", None)
     return json.dumps(d, sort_keys=True)
+
+
+def stored_spec(net: NetworkSpec) -> str:
+    """The network spec a checkpoint stores: the fingerprint's fields and the preset that ran
+    (left out of every comparison: it names defaults, the fields say what they were)."""
+    return json.dumps({**json.loads(spec_fingerprint(net)), "preset": net.preset}, sort_keys=True)
+
+
+def stored_preset(fields: dict) -> str:
+    """The preset of a stored network spec: the one it names, else (checkpoints written before it
+    was stored) the preset whose fields differ from the stored ones in the fewest places."""
+    if fields.get("preset") in NETWORK_PRESETS:
+        return str(fields["preset"])
+    mine = {k: v for k, v in fields.items() if k not in LOOP_RULE_FIELDS}
+
+    def misses(preset: str) -> int:
+        theirs = json.loads(spec_fingerprint(NetworkSpec(preset=preset)))
+        return sum(mine.get(k) != theirs.get(k) for k in set(mine) | set(theirs))
+
+    return min(NETWORK_PRESETS, key=misses)
 
 
 def _network_fields(fingerprint: str) -> dict | None:

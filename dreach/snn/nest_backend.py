@@ -31,7 +31,7 @@ import numpy as np
 from ..exceptions import DreachError, WeightsError
 from ..spec import NetworkSpec
 from . import rng
-from .checkpoint import check_checkpoint, spec_fingerprint
+from .checkpoint import check_checkpoint, stored_spec
 from .coding import StepResult, decode, output_magnitude, pathway_means
 from .nest_support import block_output, iaf_params, nest_dopamine_trace, syn_set, syn_values, vt_step_means
 from .network import JointNetworks
@@ -395,7 +395,7 @@ class NestJointNetworks:
         return {"w": self._weights_post_major().copy(),
                 "shape": np.array([self.n_batch, self.n_joints]),
                 "seeds": self.seeds.copy(), "cycle": np.array(self.cycle),
-                "spec": np.array(spec_fingerprint(self.net)), "backend": np.array("nest")}
+                "spec": np.array(stored_spec(self.net)), "backend": np.array("nest")}
 
     def load_state_dict(self, d) -> None:
         """Set the weights from an engine or NEST checkpoint; WeightsError if it does not fit."""

@@ -36,7 +36,7 @@ from .checkpoint import (
     STATE_ARRAYS,
     check_checkpoint,
     checkpoint_version,
-    spec_fingerprint,
+    stored_spec,
 )
 from .coding import (
     StepResult,
@@ -568,7 +568,7 @@ class JointNetworks:
                 d[f"fine/{k}"] = getattr(self, k).copy()
         d["seeds"] = self.seeds.copy()
         d["shape"] = np.array([self.n_batch, self.n_joints], dtype=np.int64)
-        d["spec"] = np.array(spec_fingerprint(self.net))
+        d["spec"] = np.array(stored_spec(self.net))
         d["version"] = np.array(CHECKPOINT_VERSION)
         return d
 

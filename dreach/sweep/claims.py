@@ -155,12 +155,25 @@ def markdown_tables(fig8: pd.DataFrame, goal_pct: float = 95.0) -> str:
     return "\n".join(out)
 
 
+USAGE = ("usage: python -m dreach.sweep.claims RESULTS_DIR [--tables]\n\n"
+         "Check the paper's Fig. 8 claims against a sweep's output (RESULTS_DIR/fig8.csv):\n"
+         "one line per claim (holds, does not hold, not testable) with its numbers.\n\n"
+         "  --tables    print the Markdown tables of the cells first\n"
+         "  -h, --help  show this help")
+
+
 def main(argv: list[str]) -> int:
+    if "-h" in argv or "--help" in argv:
+        print(USAGE)
+        return 0
     tables = "--tables" in argv
     argv = [a for a in argv if a != "--tables"]
+    unknown = [a for a in argv if a.startswith("-")]
+    if unknown:
+        print(f"error: {unknown[0]}: unknown option; allowed: --tables, --help", file=sys.stderr)
+        return 2
     if len(argv) != 1:
-        print("usage: python -m dreach.sweep.claims RESULTS_DIR [--tables] (a sweep's output, "
-              "with fig8.csv)", file=sys.stderr)
+        print(USAGE.splitlines()[0], file=sys.stderr)
         return 2
     path = Path(argv[0]) / "fig8.csv"
     if not path.is_file():

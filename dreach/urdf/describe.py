@@ -122,7 +122,9 @@ def robot(name: str) -> Robot:
     """A built-in arm's description (:class:`Robot`): ``urdf_path`` (a loadable URDF, meshes
     resolved), ``joint_names``, ``lower_deg`` / ``upper_deg``, ``speed_limit_deg_s``,
     ``home_deg``, ``tool_link``; ``chainN`` for an N-joint generated chain."""
-    if isinstance(name, str) and name.startswith("chain") and name[5:].isdigit():
+    if not isinstance(name, str):
+        raise RobotError(f"robot: got {type(name).__name__}; allowed: {', '.join(BUILTIN)} or chainN")
+    if name.startswith("chain") and name[5:].isdigit():
         return chain_robot(int(name[5:]))
     return builtin_robot(name)
 

@@ -36,7 +36,7 @@ def test_interleaved_order_schema_and_missing_backend(clock):
     assert all(list(r) == br.ROW_FIELDS for r in rows)
     assert [r["status"] for r in rows] == ["ok", "missing"] * 8
     assert all("simulated absence" in r["note"] for r in rows if r["backend"] == "nest")
-    net = NetworkSpec()
+    net = NetworkSpec(preset="paper")
     for r in rows[::2]:
         dof = r["dof"]
         assert r["n_cycles"] == 3

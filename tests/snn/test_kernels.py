@@ -53,7 +53,7 @@ def _kernel_trace(nrn: NeuronSpec, times_ms, weights_pa, t_stop_ms, two_ch, h=0.
 def test_iaf_update_equals_reference_neuron_trace(seed, kind):
     """V_m within 1e-9 mV and identical spike times on random mixed-sign input trains: the summed
     current (tau_syn_ex == tau_syn_in, every preset) and two currents (tau_syn_in 5 ms)."""
-    net = NetworkSpec()
+    net = NetworkSpec(preset="paper")
     nrn = net.sensory_neuron if kind == "sensory" else net.action_neuron
     if kind == "two_currents":
         nrn = nrn.model_copy(update={"tau_syn_in_ms": 5.0})
@@ -91,7 +91,7 @@ def test_stick_update_charges_linearly_with_ge():
                                           (359.0, -359.0), (1.0, 0.0)])
 def test_subtract_block_sign_matches_reference_subtract(angle, target):
     """The engine's subtract block sign (+1 greater, -1 smaller) is reference.subtract's sign."""
-    net = NetworkSpec()
+    net = NetworkSpec(preset="paper")
     eng = JointNetworks(net, 1, 1, [0])
     z = np.zeros((1, 1))
     res = eng.step(z + angle, z + target, z, z, np.ones(1, bool))
@@ -129,7 +129,7 @@ def test_poisson_counts_mean_and_variance(lam):
 
 def test_shared_draws_equal_in_kernel_draws():
     """rng.draw_source_counts (what the NEST backend gets) equals the engine's in-kernel draws."""
-    net = NetworkSpec()
+    net = NetworkSpec(preset="paper")
     eng = JointNetworks(net, 2, 3, [5, 6])
     z = np.zeros((2, 3))
     for c in range(2):

@@ -23,7 +23,7 @@ W_ATOL_PA = 1e-7
 
 
 def _run_pair(n_batch, n_joints, seeds, n_cycles, rng_seed, net=None):
-    net = net or NetworkSpec()
+    net = net or NetworkSpec(preset="paper")
     eng = JointNetworks(net, n_batch, n_joints, seeds)
     nst = NestJointNetworks(net, n_batch, n_joints, seeds)
     rs = np.random.default_rng(rng_seed)
@@ -78,7 +78,7 @@ def test_baseline_b_nonzero_matches_nest():
 
 def test_nest_takes_the_engine_checkpoint_weights(tmp_path):
     """An engine checkpoint's weights load into the NEST backend (and come back out equal)."""
-    net = NetworkSpec()
+    net = NetworkSpec(preset="paper")
     eng = JointNetworks(net, 1, 2, [5])
     z = np.zeros((1, 2))
     for _ in range(5):
@@ -94,8 +94,8 @@ def test_nest_takes_the_engine_checkpoint_weights(tmp_path):
 def test_nest_two_threads_gives_the_same_counts_as_numba():
     """NEST with 2 threads delivers its spike-recorder events per thread, not in time order; a
     frozen block in the middle (cycles 4-8) keeps its weights exactly on 2 threads too."""
-    nest_net = NestJointNetworks(NetworkSpec(), 1, 2, [5], threads=2)
-    numba_net = JointNetworks(NetworkSpec(), 1, 2, [5])
+    nest_net = NestJointNetworks(NetworkSpec(preset="paper"), 1, 2, [5], threads=2)
+    numba_net = JointNetworks(NetworkSpec(preset="paper"), 1, 2, [5])
     angle, target = np.zeros((1, 2)), np.array([[40.0, -30.0]])
     zero = np.zeros((1, 2))
     for cycle in range(12):

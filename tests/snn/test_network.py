@@ -58,7 +58,7 @@ def test_spike_reaches_targets_exactly_one_delay_later():
 
 def test_zero_dopamine_leaves_weights_unchanged():
     """No reward ever: n stays 0, so no weight moves (bit for bit), though STDP traces do."""
-    eng = JointNetworks(NetworkSpec(), 2, 2, [0, 1])
+    eng = JointNetworks(NetworkSpec(preset="paper"), 2, 2, [0, 1])
     w0 = eng.weights()
     _drive(eng, 20, reward=0.0)
     np.testing.assert_array_equal(eng.weights(), w0)
@@ -67,8 +67,8 @@ def test_zero_dopamine_leaves_weights_unchanged():
 
 def test_plastic_false_freezes_weights_bit_for_bit():
     """plastic=False with reward on: weights identical; the plastic twin's weights do move."""
-    frozen = JointNetworks(NetworkSpec(), 1, 2, [3])
-    learning = JointNetworks(NetworkSpec(), 1, 2, [3])
+    frozen = JointNetworks(NetworkSpec(preset="paper"), 1, 2, [3])
+    learning = JointNetworks(NetworkSpec(preset="paper"), 1, 2, [3])
     w0 = frozen.weights()
     _drive(frozen, 20, plastic=False)
     _drive(learning, 20, plastic=True)
@@ -164,7 +164,7 @@ def test_frozen_without_traces_gives_the_same_spikes_and_weights(preset, net_kw)
 def test_a_network_without_traces_cannot_learn_again(tmp_path):
     """After a cycle with keep_traces False, a plastic step raises (also after a checkpoint
     round trip); its batch-mates that kept their traces still learn."""
-    eng = JointNetworks(NetworkSpec(), 2, 1, [0, 1])
+    eng = JointNetworks(NetworkSpec(preset="paper"), 2, 1, [0, 1])
     z = np.zeros((2, 1))
     eng.step(z, z + 30.0, z, z, np.zeros(2, bool), keep_traces=np.array([False, True]))
     with pytest.raises(DreachError, match="run 0 joint 0 is plastic"):
@@ -172,7 +172,7 @@ def test_a_network_without_traces_cannot_learn_again(tmp_path):
     eng.step(z, z + 30.0, z, z, np.array([False, True]))  # run 1 kept its traces
     path = tmp_path / "ck.npz"
     save_weights(eng, path)
-    back = JointNetworks.load(path, NetworkSpec())
+    back = JointNetworks.load(path, NetworkSpec(preset="paper"))
     np.testing.assert_array_equal(back.traces_kept, [False, True])
     with pytest.raises(DreachError, match="eligibility traces are not kept"):
         back.step(z, z + 30.0, z, z, np.array([True, True]))
@@ -182,7 +182,7 @@ def test_a_network_without_traces_cannot_learn_again(tmp_path):
 
 def test_checkpoint_restore_then_continue_is_bit_identical(tmp_path):
     """save after 6 cycles, load, run 6 more == 12 uninterrupted cycles, bit for bit."""
-    net = NetworkSpec()
+    net = NetworkSpec(preset="paper")
     ref = JointNetworks(net, 2, 3, [7, 8])
     res_ref = _drive(ref, 6) + _drive(ref, 6, seed=1)
     part = JointNetworks(net, 2, 3, [7, 8])
@@ -201,15 +201,15 @@ def test_checkpoint_restore_then_continue_is_bit_identical(tmp_path):
 
 def test_checkpoint_of_other_network_is_rejected(tmp_path):
     """Wrong shape or other spec -> WeightsError (one line)."""
-    eng = JointNetworks(NetworkSpec(), 1, 2, [0])
+    eng = JointNetworks(NetworkSpec(preset="paper"), 1, 2, [0])
     path = tmp_path / "ck.npz"
     save_weights(eng, path)
     with pytest.raises(WeightsError, match="shape"):
-        JointNetworks(NetworkSpec(), 1, 3, [0]).load_state_dict(dict(np.load(path)))
+        JointNetworks(NetworkSpec(preset="paper"), 1, 3, [0]).load_state_dict(dict(np.load(path)))
     with pytest.raises(WeightsError, match="spec"):
         JointNetworks.load(path, _net(populations={"sensory": 10}))
     with pytest.raises(WeightsError, match="not found"):
-        JointNetworks.load(tmp_path / "missing.npz", NetworkSpec())
+        JointNetworks.load(tmp_path / "missing.npz", NetworkSpec(preset="paper"))
 
 
 def test_checkpoint_ignores_the_loops_learning_rules(tmp_path):
@@ -240,7 +240,7 @@ def test_one_and_two_threads_give_identical_runs():
     out = []
     for threads in (1, 2):
         numba.set_num_threads(threads)
-        eng = JointNetworks(NetworkSpec(), 2, 9, [1, 2])
+        eng = JointNetworks(NetworkSpec(preset="paper"), 2, 9, [1, 2])
         assert eng.n_batch * eng.n_joints >= PARALLEL_MIN_NETWORKS
         res = _drive(eng, 5)
         out.append((np.stack([r.s_up for r in res]), np.stack([r.s_down for r in res]),
@@ -249,15 +249,15 @@ def test_one_and_two_threads_give_identical_runs():
     for a, b in zip(*out):
         np.testing.assert_array_equal(a, b)
     # the serial kernel (used for small batches) gives the same networks the same spikes
-    big = np.stack([r.s_up for r in _drive(JointNetworks(NetworkSpec(), 2, 9, [1, 2]), 5, 0.0)])
-    small = np.stack([r.s_up for r in _drive(JointNetworks(NetworkSpec(), 1, 9, [1]), 5, 0.0)])
+    big = np.stack([r.s_up for r in _drive(JointNetworks(NetworkSpec(preset="paper"), 2, 9, [1, 2]), 5, 0.0)])
+    small = np.stack([r.s_up for r in _drive(JointNetworks(NetworkSpec(preset="paper"), 1, 9, [1]), 5, 0.0)])
     np.testing.assert_array_equal(small[:, 0], big[:, 0])
 
 
 def test_same_seed_same_run_whatever_the_batch_position():
     """Seeds [5, 9] and [9, 5]: the runs are swapped copies of each other; seed 5 twice: equal."""
-    a = JointNetworks(NetworkSpec(), 2, 2, [5, 9])
-    b = JointNetworks(NetworkSpec(), 2, 2, [9, 5])
+    a = JointNetworks(NetworkSpec(preset="paper"), 2, 2, [5, 9])
+    b = JointNetworks(NetworkSpec(preset="paper"), 2, 2, [9, 5])
     ra, rb = _drive(a, 5, reward=0.0), _drive(b, 5, reward=0.0)
     for x, y in zip(ra, rb):
         np.testing.assert_array_equal(x.s_up[0], y.s_up[1])
@@ -274,7 +274,7 @@ def test_lane_layout_pads_rows_not_lanes():
     assert lane_layout(1, 100) == (1, 1) and lane_layout(2048, 100) == (128, 16)
     assert row_length(100, 13) == 1304 and row_length(100, 16) == 1600 and row_length(101, 1) == 104
     for n in (13, 60):
-        eng = JointNetworks(NetworkSpec(), 1, n, [0])
+        eng = JointNetworks(NetworkSpec(preset="paper"), 1, n, [0])
         for x in (eng.state.S, eng.state.ring, eng.state.src_key, eng.state.src_key_big):
             assert x.ctypes.data % 64 == 0 and (x.shape[-1] * x.itemsize) % 64 == 0
             assert x.shape[-1] == row_length(eng.n_iaf, eng.lanes)
@@ -306,7 +306,7 @@ def test_padding_lanes_and_columns_change_no_spike(monkeypatch):
 
 def test_decoder_and_first_cycle_sign():
     """delta = gain (S_up - S_down); the first cycle drives the population of sign(angle-target)."""
-    net = NetworkSpec()
+    net = NetworkSpec(preset="paper")
     eng = JointNetworks(net, 1, 2, [0])
     angle = np.array([[50.0, -50.0]])
     res = eng.step(angle, np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)), np.ones(1, bool))
@@ -320,7 +320,7 @@ def test_decoder_and_first_cycle_sign():
 @pytest.mark.parametrize("bad", ["shape", "nan", "reward", "plastic"])
 def test_bad_step_input_is_rejected(bad):
     """Wrong shapes, NaN, rewards outside [0, 1] and a wrong plastic shape raise DreachError."""
-    eng = JointNetworks(NetworkSpec(), 2, 3, [0, 1])
+    eng = JointNetworks(NetworkSpec(preset="paper"), 2, 3, [0, 1])
     z = np.zeros((2, 3))
     args = [z, z, z, z, np.ones(2, bool)]
     if bad == "shape":
@@ -338,6 +338,6 @@ def test_bad_step_input_is_rejected(bad):
 def test_constructor_rejects_bad_sizes():
     """Seeds count must equal n_batch; sizes >= 1."""
     with pytest.raises(DreachError, match="seeds"):
-        JointNetworks(NetworkSpec(), 2, 1, [0])
+        JointNetworks(NetworkSpec(preset="paper"), 2, 1, [0])
     with pytest.raises(DreachError):
-        JointNetworks(NetworkSpec(), 1, 0, [0])
+        JointNetworks(NetworkSpec(preset="paper"), 1, 0, [0])

@@ -1,4 +1,5 @@
-"""The experiment spec: defaults are the paper's, bad input is one line naming file and field."""
+"""The experiment spec: the default preset is the precise one, `paper` the paper's values; bad input is one
+line naming file and field."""
 
 from pathlib import Path
 
@@ -6,7 +7,7 @@ import pytest
 import yaml
 
 from dreach.exceptions import SpecError
-from dreach.spec import ExperimentSpec, load_spec, resolved_yaml
+from dreach.spec import ExperimentSpec, NetworkSpec, load_spec, resolved_yaml
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -17,8 +18,27 @@ def _write(tmp_path: Path, data) -> Path:
     return path
 
 
-def test_defaults_are_the_papers_values():
+def test_a_spec_without_network_gets_graded_precise_and_its_loop_rules():
     spec = ExperimentSpec()
+    assert spec.network.preset == "graded_precise"
+    assert spec.network == NetworkSpec(preset="graded_precise")
+    assert (spec.network.resolution_ms, spec.network.subtract.fine_range_deg, spec.network.synapse.b) == (
+        0.1, 180.0, 0.05)
+    assert spec.network.graded_state is not None and spec.network.graded_state.min_rate_hz == 850.0
+    assert (spec.loop.reward_scale_deg, spec.loop.rest_after_hold_steps) == (3.0, 50)
+    # a network section without preset is graded_precise's too; a value given wins
+    net = ExperimentSpec.model_validate({"network": {"synapse": {"b": 0.1}}}).network
+    assert (net.preset, net.subtract.fine_range_deg, net.synapse.b) == ("graded_precise", 180.0, 0.1)
+
+
+def test_the_nest_backend_refuses_a_graded_state_drive():
+    with pytest.raises(ValueError, match="NEST backend has no graded state drive"):
+        NetworkSpec(backend="nest")
+    assert NetworkSpec(backend="nest", preset="dreach").graded_state is None
+
+
+def test_paper_preset_is_the_papers_values():
+    spec = ExperimentSpec.model_validate({"network": {"preset": "paper"}})
     net = spec.network
     for nrn in (net.sensory_neuron, net.action_neuron, net.reward_neuron):
         assert (nrn.e_l_mv, nrn.t_ref_ms, nrn.v_th_mv, nrn.v_reset_mv) == (-70.0, 2.0, -55.0, -70.0)

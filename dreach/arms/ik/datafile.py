@@ -213,12 +213,32 @@ def load_dataset(path: str | Path, n_joints: int, robot: RobotSpec | str | None 
     return frame
 
 
-def check_dataset(path: str | Path, robot: str | RobotSpec = "ur5", dof: int | None = None) -> dict:
-    """Load a dataset and re-check every row with the Arm's FK (pybullet for the UR5).
+def sidecar_robot(csv_path: str | Path) -> tuple[str, int | None] | None:
+    """(robot name, chain joints or None) that a dataset's sidecar names; None without a
+    readable one (the loader then reports what is wrong)."""
+    try:
+        meta = read_json(sidecar_path(csv_path), "dataset sidecar", MAX_SIDECAR_BYTES, DatasetError)
+    except DreachError:
+        return None
+    name = meta.get("robot") if isinstance(meta, dict) else None
+    if not isinstance(name, str):
+        return None
+    if name == "chain":
+        n = meta.get("n_joints")
+        return (name, n) if isinstance(n, int) and not isinstance(n, bool) else None
+    return name, None
+
+
+def check_dataset(path: str | Path, robot: str | RobotSpec | None = None, dof: int | None = None) -> dict:
+    """Load a dataset and re-check every row with the Arm's FK (pybullet for the UR5);
+    ``robot`` (and a chain's ``dof``) default to the ones its sidecar names, else the UR5.
 
     Raises DatasetError for a damaged file or a row whose FK misses its pose by more than
     1e-4 m / 1e-4 rad; returns rows and the largest FK discrepancies.
     """
+    if robot is None:
+        robot, side_dof = sidecar_robot(path) or ("ur5", None)
+        dof = side_dof if dof is None else dof
     robot_spec = check_args(robot, dof, 1)
     n_joints = robot_spec.n_joints
     frame = load_dataset(path, n_joints, robot_spec)

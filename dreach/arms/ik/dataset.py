@@ -36,6 +36,7 @@ The files' format and reading them back are :mod:`.datafile`.
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -127,6 +128,16 @@ def _sampling_text(robot: Robot, dataset: DatasetSpec) -> str:
 def _pose_key(t: np.ndarray) -> tuple[str, ...]:
     """The pose as written in the CSV (used to keep train and test disjoint)."""
     return tuple(POSE_FMT.format(v) for v in (*t[:3, 3], *matrix_to_quat_xyzw(t[:3, :3])))
+
+
+def _section_of(dataset: DatasetSpec, out: Path) -> dict:
+    """The dataset section as a sidecar records it: its splits only if ``out`` is one of them."""
+    data = dataset.model_dump(mode="json")
+    paths = {os.path.realpath(getattr(dataset, s).path) for s in ("train", "test")}
+    if os.path.realpath(out) not in paths:
+        data.pop("train", None)
+        data.pop("test", None)
+    return data
 
 
 def generate_dataset(
@@ -251,7 +262,8 @@ def generate_dataset(
         "rejected_duplicates": duplicates,
         "rejected_fk_check": fk_rejected,
         "sampling": _sampling_text(desc, dataset),
-        "dataset_spec": {**dataset.model_dump(mode="json"),
+        # the section that made it; a file made alone (gen-dataset --out) is neither of its splits
+        "dataset_spec": {**_section_of(dataset, out),
                          "position_box_m": dataset_box_m(desc, dataset).tolist()
                          if box is not None else list(dataset_box_m(desc, dataset)[0])},
         "joint_lower_deg": [float(v) for v in lower],

@@ -30,11 +30,13 @@ apart (:mod:`.kernel`).
 
 from __future__ import annotations
 
+import math
 import time
 from typing import NamedTuple
 
 import numpy as np
 
+from ... import checks
 from ...exceptions import GoalError, RobotError
 from ...geometry import pose_errors
 from ...urdf.chain import chain_robot
@@ -191,11 +193,21 @@ class RobotModel:
 def _as_robot(robot: Robot | str, n_joints: int | None) -> Robot:
     if isinstance(robot, Robot):
         return robot
+    if not isinstance(robot, str):
+        raise RobotError(f"robot: got {type(robot).__name__}; allowed: a built-in name (dreach "
+                         "robots), chainN, a dreach.robot(...) description or a RobotModel")
+    if robot.startswith("chain") and robot[5:].isdigit():
+        robot, n_joints = "chain", int(robot[5:])
     if robot == "chain":
         if n_joints is None:
             raise RobotError("chain: a dof (number of joints) is required")
         return chain_robot(n_joints)
     return builtin_robot(robot)
+
+
+def _model(robot: RobotModel | Robot | str) -> RobotModel:
+    """A loaded IK model from what the public functions take: a model, a description or a name."""
+    return robot if isinstance(robot, RobotModel) else load_robot_model(robot)
 
 
 _MODELS: dict[str, RobotModel] = {}
@@ -215,7 +227,7 @@ def fk_world(robot: RobotModel | Robot | str, q_deg: np.ndarray, base=None, tool
     """Pose (4, 4) of the tool point in the caller's world frame: ``base`` @ FK(q) @ ``tool``
     (placo FK of the tool link, angles in deg; ``robot`` as in :func:`solve_position`; ``base``,
     ``tool`` as in :func:`solve_ik`, default identity)."""
-    m = robot if isinstance(robot, RobotModel) else load_robot_model(robot)
+    m = _model(robot)
     q = finite_array(q_deg, "q_deg", "the joint angles")
     if q.shape != (m.n_joints,):
         raise GoalError(f"q_deg: shape {q.shape}; allowed: ({m.n_joints},) angles in deg for {m.kind}")
@@ -228,7 +240,7 @@ def fk_world(robot: RobotModel | Robot | str, q_deg: np.ndarray, base=None, tool
 
 
 def solve_ik(
-    robot_model: RobotModel,
+    robot_model: RobotModel | Robot | str,
     target,
     q_seed_deg: np.ndarray | None = None,
     pos_tol_m: float = 1e-5,
@@ -245,7 +257,8 @@ def solve_ik(
     base=None,
     tool=None,
 ) -> IKResult:
-    """Joint angles that put the tool point at ``target``.
+    """Joint angles that put the tool point at ``target``; ``robot_model`` as in
+    :func:`solve_position` (a name, a :class:`~dreach.urdf.robot.Robot` or a loaded model).
 
     ``target``: a 4x4 pose, (pos_m, quat_xyzw), or a position (3,) in m (a position goal: the
     orientation is free and ``rot_err_rad`` is NaN). ``rot_weight`` in [0, 1] (default 1 for a
@@ -269,8 +282,27 @@ def solve_ik(
     target (:func:`toward_home`). ``clock`` measures ``time_ms`` and the budget (default wall
     time; ``time.thread_time`` counts only this thread's CPU time, immune to other processes).
     """
+    if not callable(clock):
+        raise GoalError(f"clock: got {type(clock).__name__}; allowed: a function returning seconds")
     t0 = clock()
-    m = robot_model
+    m = _model(robot_model)
+    pos_tol_m = _number(pos_tol_m, "pos_tol_m", "a tolerance in m")
+    rot_tol_rad = _number(rot_tol_rad, "rot_tol_rad", "a tolerance in rad")
+    restarts = _count(restarts, "restarts", 0, 100_000)
+    max_iters = _count(max_iters, "max_iters", 1, 1_000_000)
+    placo_steps = _count(placo_steps, "placo_steps", 0, 10_000)
+    if timeout_ms is not None:
+        timeout_ms = _number(timeout_ms, "timeout_ms", "a budget in ms, or None")
+    if rng is not None and not isinstance(rng, np.random.Generator):
+        raise GoalError(f"rng: got {type(rng).__name__}; allowed: a numpy Generator "
+                        "(np.random.default_rng(seed)) or None")
+    if not isinstance(nearest_home, (bool, np.bool_)):
+        raise GoalError(f"nearest_home: got {type(nearest_home).__name__}; allowed: True or False")
+    if q_seed_deg is not None:
+        q_seed_deg = finite_array(q_seed_deg, "q_seed_deg", "the seed angles")
+        if q_seed_deg.shape != (m.n_joints,):
+            raise GoalError(f"q_seed_deg: shape {q_seed_deg.shape}; allowed: ({m.n_joints},) "
+                            f"angles in deg for {m.kind}")
     goal, has_rot = parse_frame(target, "target")
     if rot_weight is None:
         w = 1.0 if has_rot else 0.0
@@ -278,15 +310,15 @@ def solve_ik(
         try:
             w = float(rot_weight)
         except (TypeError, ValueError):
-            raise GoalError(f"rot_weight: {rot_weight!r}; allowed: one number from 0 to 1") from None
+            raise GoalError(f"rot_weight: {checks.shown(rot_weight)}; allowed: one number from 0 to 1") from None
         if not np.isfinite(w):
             raise GoalError(f"rot_weight: {w} is NaN or inf; allowed: 0 (orientation free) to 1")
         if not 0.0 <= w <= 1.0:
             raise GoalError(f"rot_weight: {rot_weight}; allowed: 0 (orientation free) to 1 (full pose)")
         if w > 0.0 and not has_rot:
             raise GoalError(f"rot_weight: {rot_weight} for a position goal (no orientation); allowed: 0")
-    if method not in ("dls", "placo"):
-        raise ValueError(f"method must be 'dls' or 'placo', got {method!r}")
+    if not isinstance(method, str) or method not in ("dls", "placo"):
+        raise GoalError(f"method: {checks.shown(method)}; allowed: 'dls', 'placo'")
     if method == "placo" and w != 1.0:
         raise GoalError("method: 'placo' solves full poses only (rot_weight 1); use 'dls'")
     if base is not None:
@@ -367,6 +399,19 @@ def solve_ik(
     )
 
 
+def _number(value, name: str, what: str) -> float:
+    """A finite number > 0 (not a bool); GoalError naming ``name`` otherwise."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(value) or value <= 0:
+        raise GoalError(f"{name}: {checks.shown(value)}; allowed: {what}, a finite number > 0")
+    return float(value)
+
+
+def _count(value, name: str, lo: int, hi: int) -> int:
+    """An integer in [lo, hi] (not a bool); GoalError naming ``name`` otherwise."""
+    return checks.integer(value, name, lo, hi, GoalError)
+
+
 def solve_position(
     robot: RobotModel | Robot | str,
     pos_m,
@@ -390,7 +435,7 @@ def solve_position(
     :func:`solve_ik`. An unreachable position gives ``converged=False``; bad input raises
     :class:`~dreach.exceptions.GoalError`.
     """
-    m = robot if isinstance(robot, RobotModel) else load_robot_model(robot)
+    m = _model(robot)
     seed = m.home_deg if q_seed_deg is None else q_seed_deg
     return solve_ik(m, pos_m, seed, pos_tol_m=pos_tol_m, restarts=restarts, rng=rng,
                     nearest_home=nearest_home, base=base, tool=tool, rot_weight=0.0, **kwargs)
