@@ -236,9 +236,6 @@ class NetworkSpec(SpecModel):
 
     @model_validator(mode="after")
     def _grid(self) -> NetworkSpec:
-        if self.backend == "nest" and self.graded_state is not None:
-            raise ValueError("graded_state: the NEST backend has no graded state drive; with "
-                             "backend: nest give preset: paper or dreach (or graded_state: null)")
         # The engine tabulates e^{t/tau} over one cycle: beyond e^700 float64 overflows.
         floor_ms = self.step_ms / 700.0
         for name in ("tau_plus_ms", "tau_minus_ms", "tau_c_ms", "tau_n_ms"):

@@ -31,9 +31,12 @@ def test_a_spec_without_network_gets_graded_precise_and_its_loop_rules():
     assert (net.preset, net.subtract.fine_range_deg, net.synapse.b) == ("graded_precise", 180.0, 0.1)
 
 
-def test_the_nest_backend_refuses_a_graded_state_drive():
-    with pytest.raises(ValueError, match="NEST backend has no graded state drive"):
-        NetworkSpec(backend="nest")
+def test_the_nest_backend_takes_the_graded_presets():
+    """The NEST backend runs the graded drive and graded_precise's fine block (same rows as the
+    engine: tests/snn/test_graded.py), so a spec may name it with any preset."""
+    net = NetworkSpec(backend="nest")
+    assert net.preset == "graded_precise" and net.subtract.fine_range_deg == 180.0
+    assert NetworkSpec(backend="nest", preset="graded").graded_state is not None
     assert NetworkSpec(backend="nest", preset="dreach").graded_state is None
 
 
