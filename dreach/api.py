@@ -8,10 +8,11 @@ the CSV files of a run into a dir hold) and the trained weights as arrays.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from .agents import rl
-from .exceptions import SpecError, WeightsError
+from .exceptions import DreachError, SpecError, WeightsError
 from .files.io import excerpt
 from .runs import experiment
 from .spec import ExperimentSpec, load_spec
@@ -29,7 +30,7 @@ def train(spec, out_dir: str | Path | None = None, *, make_datasets: bool = Fals
     DataFrames, ``steps`` (in memory) and ``weights`` (in memory; with ``out_dir`` they are in
     ``out_dir/weights.npz``). ``opts``: ``resume``, ``overwrite`` (with an ``out_dir``).
     """
-    return command(load_spec(spec), "train", _dir(out_dir), show_progress=show_progress,
+    return _in_python(load_spec(spec), "train", _dir(out_dir), show_progress=show_progress,
                    make_datasets=make_datasets, targets=targets,
                    **_opts(opts, make_datasets=make_datasets, show_progress=show_progress))
 
@@ -49,7 +50,7 @@ def evaluate(spec, weights, out_dir: str | Path | None = None, *, learning: str 
     else:
         raise WeightsError(f"weights: got {_shown(weights)}; allowed: a weights.npz path or the "
                            "weights of a result (result.weights)")
-    return command(load_spec(spec), "evaluate", _dir(out_dir), weights=w, learning=learning,
+    return _in_python(load_spec(spec), "evaluate", _dir(out_dir), weights=w, learning=learning,
                    show_progress=show_progress, make_datasets=make_datasets, targets=targets,
                    **_opts(opts, make_datasets=make_datasets, show_progress=show_progress))
 
@@ -59,7 +60,7 @@ def run(spec, out_dir: str | Path | None = None, *, make_datasets: bool = False,
     """Train, then evaluate every seed beside the IK baseline (``dreach run`` without a sweep);
     ``targets``: own test targets (a :class:`~dreach.TargetSet`), or a dict of own ``train``
     and/or ``test`` targets."""
-    return command(load_spec(spec), "run", _dir(out_dir), show_progress=show_progress,
+    return _in_python(load_spec(spec), "run", _dir(out_dir), show_progress=show_progress,
                    make_datasets=make_datasets, targets=targets,
                    **_opts(opts, make_datasets=make_datasets, show_progress=show_progress))
 
@@ -85,6 +86,41 @@ def command(spec: ExperimentSpec, name: str, out_dir: Path | None, *, realtime: 
     """``train``, ``evaluate`` or ``run`` of a loaded spec: a spec whose ``controller.kind`` names
     an RL agent goes to :func:`dreach.agents.rl.execute`, every other to the spiking networks'
     :func:`dreach.runs.experiment.execute` (the one place the two meet)."""
+    return _command(spec, name, out_dir, realtime=realtime, show_progress=show_progress,
+                    targets=targets, **opts)
+
+
+def _in_python(spec: ExperimentSpec, name: str, out_dir: Path | None, **kw):
+    """:func:`command` for the Python API: its messages name the CLI's flags (``--resume``,
+    ``--overwrite``, ...), which here are arguments (``resume=True``, ...)."""
+    try:
+        return command(spec, name, out_dir, **kw)
+    except DreachError as exc:
+        text = python_terms(str(exc))
+        if text == str(exc):
+            raise
+        try:
+            new = type(exc)(text)
+        except TypeError:
+            raise exc from None
+        raise new from None
+
+
+# the CLI's flags as the Python API's arguments, for messages shared by both
+_FLAG_WORDS = {"--resume": "resume=True", "--overwrite": "overwrite=True",
+               "--make-datasets": "make_datasets=True", "--realtime": "realtime=True",
+               "--out": "out_dir"}
+
+
+def python_terms(message: str) -> str:
+    """``message`` with the CLI's flags (``--resume``, ``--overwrite``, ...) named as the Python
+    API's arguments."""
+    return re.sub(r"--(resume|overwrite|make-datasets|realtime|out)\b(?!-)",
+                  lambda m: _FLAG_WORDS[m.group(0)], message)
+
+
+def _command(spec: ExperimentSpec, name: str, out_dir: Path | None, *, realtime: bool = False,
+             show_progress: bool = False, targets=None, **opts):
     if spec.learner != "snn":
         if realtime:
             raise SpecError(f"controller.kind: {spec.learner}: --realtime paces the spiking "

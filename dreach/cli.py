@@ -86,7 +86,8 @@ def robots(json_out: bool = typer.Option(False, "--json", help="print one JSON o
 
 @app.command("gen-dataset")
 def gen_dataset(
-    robot: str = typer.Option("ur5", help="ur5, chain or a built-in robot (dreach robots)"),
+    robot: str | None = typer.Option(None, help="ur5 (default), chain or a built-in robot (dreach "
+                                     "robots); not with --spec, whose robot section says"),
     dof: int | None = typer.Option(None, help="joints of a chain robot (1-4096)"),
     n: int = typer.Option(100, help="number of targets to keep"),
     seed: int = typer.Option(0, help="sampling seed"),
@@ -109,6 +110,11 @@ def gen_dataset(
         raise DreachError(f"gen-dataset: --goal: got {goal!r}; allowed: pose, position")
     if spec is not None and goal is not None:
         raise DreachError("gen-dataset: --goal: not with --spec (set dataset.goal in the spec)")
+    for flag, given in (("--robot", robot), ("--dof", dof)):
+        if spec is not None and given is not None:
+            raise DreachError(f"gen-dataset: {flag}: not with --spec (its robot section says which "
+                              "arm; edit the spec, or give --out instead of --spec)")
+    robot = "ur5" if robot is None else robot
     if spec is not None:
         for meta in generate_spec_datasets(load_spec(spec), force=force):
             typer.echo(_dataset_summary(meta))
@@ -327,7 +333,8 @@ def evaluate(
     weights: Path = typer.Option(..., help="weights checkpoint (weights.npz from train; agent.zip "
                                  "for an RL controller; read only)"),
     out: Path | None = typer.Option(None, help="output directory (default: spec output.dir)"),
-    learning: str | None = typer.Option(None, help="frozen (default) or online"),
+    learning: str | None = typer.Option(None, help="frozen or online (default: the spec's "
+                                        "evaluation.learning, frozen unless it says online)"),
     progress: bool = typer.Option(True, help="show a progress bar"),
     resume: bool = _RESUME_OPT,
     overwrite: bool = _OVERWRITE_OPT,

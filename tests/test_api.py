@@ -186,3 +186,24 @@ def test_weights_say_which_preset_ran():
     del fields["preset"]
     old["spec"] = np.array(json.dumps(fields, sort_keys=True))
     assert dreach.Weights(old).network.preset == "graded"
+
+
+def test_python_errors_name_arguments_not_flags(tmp_path):
+    spec = tiny_spec(seeds=[5])
+    dreach.train(spec, tmp_path / "r")
+    with pytest.raises(dreach.OutputError) as info:
+        dreach.train(spec, tmp_path / "r")
+    text = str(info.value)
+    assert "resume=True" in text and "overwrite=True" in text and "out_dir" in text
+    assert "--" not in text
+    assert dreach.api.python_terms("pass --resume or --overwrite, or another --out; --output-x") == \
+        "pass resume=True or overwrite=True, or another out_dir; --output-x"
+
+
+def test_counts_in_tables_print_as_integers():
+    from dreach.runs.experiment import summary_table
+
+    table = pd.DataFrame({"controller": ["snn", "sac"], "train_targets": [1.0, np.nan],
+                          "budget_steps": [np.nan, 300.0], "reached_pct": [100.0, 50.0]})
+    lines = summary_table(table, wide=True).splitlines()
+    assert lines[1].split() == ["snn", "1", "100.00"] and lines[2].split() == ["sac", "300", "50.00"]

@@ -81,3 +81,10 @@ def test_check_dataset_takes_the_robot_its_sidecar_names(tmp_path):
     side = json.loads(csv.with_suffix(".json").read_text())
     assert side["robot"] == "panda" and "ur5" not in json.dumps(side["dataset_spec"])
     assert "train" not in side["dataset_spec"] and "test" not in side["dataset_spec"]
+
+
+def test_gen_dataset_refuses_robot_or_dof_with_spec():
+    out = _dreach("gen-dataset", "--spec", "experiments/quickstart.yaml", "--robot", "panda")
+    assert out.returncode == 2 and "--robot: not with --spec" in out.stderr
+    out = _dreach("evaluate", "--help")
+    assert "the spec's" in " ".join(out.stdout.replace("│", " ").split())

@@ -362,8 +362,13 @@ def summary_table(summary: pd.DataFrame, wide: bool = False) -> str:
         fmt = fmt[keep].rename(columns=TERMINAL_COLUMNS)
     for col in fmt.columns:
         if pd.api.types.is_float_dtype(fmt[col]):
-            fmt[col] = fmt[col].map(lambda v: "" if pd.isna(v) else f"{v:.2f}")
+            whole = col in COUNT_COLUMNS and bool((fmt[col].dropna() % 1 == 0).all())
+            fmt[col] = fmt[col].map(lambda v, w=whole: "" if pd.isna(v) else (f"{v:.0f}" if w else f"{v:.2f}"))
     return head + fmt.to_string(index=False)
+
+
+# counts a table may hold as floats (NaN where they do not apply, as rl-compare's): printed whole
+COUNT_COLUMNS = {"dof", "train_targets", "budget_steps", "env_steps", "runs", "targets"}
 
 
 # summary columns left out of the terminal table (still in the DataFrame and the docs)
