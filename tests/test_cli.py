@@ -88,3 +88,12 @@ def test_gen_dataset_refuses_robot_or_dof_with_spec():
     assert out.returncode == 2 and "--robot: not with --spec" in out.stderr
     out = _dreach("evaluate", "--help")
     assert "the spec's" in " ".join(out.stdout.replace("│", " ").split())
+
+
+def test_nest_banner_goes_to_stderr():
+    """stdout is the command's output; NEST's start-up banner is not."""
+    code = ("from dreach.snn.nest_backend import import_nest; import_nest(); "
+            "import nest; print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok" and "N E S T" in out.stderr

@@ -20,7 +20,7 @@ from ..exceptions import DreachError
 from ..loop import Phase, ReachLoop, SNNController, closed_loop
 from ..loop.results import StepLog
 from ..loop.reward import compute_reward
-from ..snn.nest_backend import NestJointNetworks
+from ..snn.nest_backend import NestJointNetworks, import_nest
 from ..snn.network import JointNetworks
 from ..spec import LOOP_PRESETS, LoopSpec, MetricsSpec, NetworkSpec
 from . import machine
@@ -38,8 +38,7 @@ def load_engine(backend: str) -> type:
     """The engine class of ``backend``; raises BackendMissing when it cannot be imported."""
     try:
         if backend == "nest":
-            # deferred: nest is optional; a simulator that fails to import is reported (BackendMissing)
-            import nest  # noqa: F401  (the backend imports it lazily, at build time)
+            import_nest()  # nest is optional: one that fails to import is reported (BackendMissing)
 
     except ImportError as exc:  # the simulator is not installed
         raise BackendMissing(f"{backend}: {exc}") from None
@@ -75,10 +74,7 @@ def _engine_threads(backend: str, networks, requested: int, n_networks: int) -> 
     if not type(networks).__module__.startswith("dreach.snn"):
         return requested
     if backend == "nest":
-        # deferred: nest is optional
-        import nest
-
-        return int(nest.GetKernelStatus("local_num_threads"))
+        return int(import_nest().GetKernelStatus("local_num_threads"))
     return 1 if n_networks < _parallel_min_networks(type(networks)) else requested
 
 

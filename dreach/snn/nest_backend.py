@@ -23,6 +23,8 @@ synapses when learning resumes.
 from __future__ import annotations
 
 import math
+import os
+import sys
 import time
 from collections.abc import Sequence
 
@@ -35,6 +37,25 @@ from .checkpoint import check_checkpoint, stored_spec
 from .coding import StepResult, decode, output_magnitude, pathway_means
 from .nest_support import block_output, iaf_params, nest_dopamine_trace, syn_set, syn_values, vt_step_means
 from .network import JointNetworks
+
+
+def import_nest():
+    """The nest module, imported with its start-up banner on stderr: stdout is the command's
+    output (a table, a JSON line), the banner is not (its C++ and Python prints both move)."""
+    if "nest" in sys.modules:
+        return sys.modules["nest"]
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        # deferred: nest is optional (the package works without it); it loads when a NEST engine is used
+        import nest
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+    return nest
+
 
 NEST_MAX_NETWORKS = 200  # each VT needs its own stdp_dopamine_synapse copy (NEST: 511 models)
 STICK_NEST_TAU_M_MS = 1.0e300  # exp(-0.1 / 1e300) == 1.0 in double precision: no leak at all
@@ -53,8 +74,7 @@ class NestJointNetworks:
 
     def __init__(self, net: NetworkSpec, n_batch: int, n_joints: int, seeds: Sequence[int],
                  threads: int = 1):
-        # deferred: nest is optional (the package works without it); it loads when a NEST engine is used
-        import nest
+        nest = import_nest()
 
         if n_batch * n_joints > NEST_MAX_NETWORKS:
             raise DreachError(
