@@ -42,7 +42,7 @@ from .network import JointNetworks
 def import_nest():
     """The nest module, imported with its start-up banner on stderr: stdout is the command's
     output (a table, a JSON line), the banner is not (its C++ and Python prints both move)."""
-    if "nest" in sys.modules:
+    if sys.modules.get("nest") is not None:  # (None there: blocked, the import below raises)
         return sys.modules["nest"]
     sys.stdout.flush()
     saved = os.dup(1)
