@@ -8,7 +8,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import yaml
+
+from dreach.arms.ik.targets import TargetSet
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -75,3 +78,13 @@ def refused(capsys, *args: str, match: str) -> str:
     code, _, err = cli_lines(capsys, *args)
     assert code == 2 and len(err) == 1 and match in err[0], (code, err)
     return err[0]
+
+
+def joint_targets(q_rows):
+    """A TargetSet of joint targets (degrees, rows shorter than 6 joints padded with 0), ids from
+    10, no poses: for loop tests that score joint distances only."""
+    q = np.zeros((len(q_rows), 6))
+    for i, row in enumerate(q_rows):
+        q[i, : len(row)] = row
+    n = len(q_rows)
+    return TargetSet(np.arange(10, 10 + n), q, np.zeros((n, 3)), np.tile([0, 0, 0, 1.0], (n, 1)))

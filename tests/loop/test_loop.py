@@ -1,6 +1,7 @@
 """The closed loop on controllers whose behaviour is known: the IK baseline and a frozen arm."""
 
 import numpy as np
+from tiny import joint_targets
 
 from dreach.arms.ik.targets import TargetSet
 from dreach.arms.sim.arm import Arm
@@ -17,14 +18,6 @@ def _run(controller, arms, dof, targets, phases, metrics, seeds, recorder, *, st
                      learns_after=learns_after)
     loop.reset(state=state)
     return closed_loop(loop, **driver)
-
-
-def _targets(q_rows):
-    q = np.zeros((len(q_rows), 6))
-    for i, row in enumerate(q_rows):
-        q[i, : len(row)] = row
-    n = len(q_rows)
-    return TargetSet(np.arange(10, 10 + n), q, np.zeros((n, 3)), np.tile([0, 0, 0, 1.0], (n, 1)))
 
 
 class Frozen:
@@ -45,7 +38,7 @@ def test_ik_baseline_reaches_at_the_hand_computed_step():
     arms = _arms(2)
     max_step = arms[0].max_step_deg  # 180 deg/s * 0.15 s = 27 deg
     assert max_step == 27.0
-    targets = _targets([[54.0], [-27.0]])
+    targets = joint_targets([[54.0], [-27.0]])
     log = StepLog()
     res = _run(IKController(max_step), arms, 1, targets, [Phase("p", "none", "towards", 2)],
                       MetricsSpec(), [0, 1], log)
@@ -90,7 +83,7 @@ def test_schedule_count_steps_against_a_per_run_count():
 def test_runs_side_by_side_score_as_each_run_alone():
     """Runs that end their targets and phases at different cycles (a phase cut by its step
     count, timeouts, the last phase ending early for some) give the rows each gives alone."""
-    targets = _targets([[54.0], [-27.0], [130.0], [5.0], [-80.0]])
+    targets = joint_targets([[54.0], [-27.0], [130.0], [5.0], [-80.0]])
     phases = [Phase("a", "none", "towards", targets=2), Phase("b", "none", "away", steps=150),
               Phase("c", "none", "towards", targets=2)]
     metrics = MetricsSpec(timeout_steps=120)
@@ -124,7 +117,7 @@ def test_runs_side_by_side_score_as_each_run_alone():
 
 def test_timeout_and_phase_cut_by_steps():
     arms = _arms(1)
-    targets = _targets([[90.0], [10.0]])
+    targets = joint_targets([[90.0], [10.0]])
     metrics = MetricsSpec(timeout_steps=30)
     phases = [Phase("a", "none", "towards", steps=45), Phase("b", "none", "away", targets=1)]
     res = _run(Frozen(), arms, 1, targets, phases, metrics, [0], StepLog(enabled=False))
@@ -139,7 +132,7 @@ def test_timeout_and_phase_cut_by_steps():
 
 def test_away_goal_reached_by_staying_far():
     arms = _arms(1)
-    targets = _targets([[150.0]])
+    targets = joint_targets([[150.0]])
     res = _run(Frozen(), arms, 1, targets, [Phase("x", "none", "away", 1)], MetricsSpec(),
                       [3], StepLog(enabled=False))
     assert res.target_rows[0]["reached"] == 1 and res.target_rows[0]["steps_to_reach"] == 100
@@ -148,7 +141,7 @@ def test_away_goal_reached_by_staying_far():
 
 def test_interrupt_keeps_every_finished_target():
     arms = _arms(1)
-    targets = _targets([[27.0], [54.0], [81.0]])
+    targets = joint_targets([[27.0], [54.0], [81.0]])
 
     def stop_after(n_done, step):
         if step == 150:  # the first target is done (step 100), the second is under way
@@ -197,7 +190,7 @@ def _rest_flags(phases, q_targets, rest_after_hold_steps=100, metrics=None):
     """The plastic flags of a 2-joint arm that never moves, its targets given from its start."""
     arms = _arms(1, dof=2)
     start = arms[0].reset()
-    targets = _targets([[start[0] + a, start[1] + b] for a, b in q_targets])
+    targets = joint_targets([[start[0] + a, start[1] + b] for a, b in q_targets])
     ctrl = Recording()
     res = _run(ctrl, arms, 2, targets, phases, metrics or MetricsSpec(), [0],
                       StepLog(enabled=False), rest_after_hold_steps=rest_after_hold_steps)
@@ -239,7 +232,7 @@ def test_rest_after_fewer_held_steps_than_the_reach_and_through_misses():
     its target (a joint 4.9 deg off for 40 steps, then 30 deg off: the arm never moves)."""
     arms = _arms(1, dof=2)
     start = arms[0].reset()
-    targets = _targets([[start[0] + 4.9, start[1] + 30.0], [start[0] + 40, start[1] + 4.0]])
+    targets = joint_targets([[start[0] + 4.9, start[1] + 30.0], [start[0] + 40, start[1] + 4.0]])
     ctrl = Recording()
     _run(ctrl, arms, 2, targets, [Phase("p", "towards", "towards", targets=2)],
                 MetricsSpec(timeout_steps=60), [0], StepLog(enabled=False),
@@ -256,7 +249,7 @@ def test_loop_state_round_trip_keeps_the_joint_trackers_and_rest_flags():
     from dreach.loop import LoopState
 
     arms = _arms(2, dof=2)
-    targets = _targets([[10.0, 20.0], [30.0, 40.0]])
+    targets = joint_targets([[10.0, 20.0], [30.0, 40.0]])
     phases = [Phase("p", "towards", "towards", targets=2)]
     st = LoopState.start(arms, 2, targets, phases, MetricsSpec())
     st.joint_tracker.update(np.array([1.0, 9.0, 2.0, 3.0]))
@@ -290,7 +283,7 @@ def test_traces_are_dropped_only_once_no_remaining_phase_learns():
     np.testing.assert_array_equal(sched.learns_from_now(), [True, False])
     for learns_after, expect in ((False, [True] * 15 + [False] * 5), (True, [None] * 20)):
         ctrl = KeepRecording()
-        _run(ctrl, _arms(1), 1, _targets([[10.0]]), phases, MetricsSpec(), [0],
+        _run(ctrl, _arms(1), 1, joint_targets([[10.0]]), phases, MetricsSpec(), [0],
                     StepLog(enabled=False), learns_after=learns_after)
         assert [None if k is None else bool(k[0]) for k in ctrl.keep] == expect
 
@@ -309,7 +302,7 @@ def test_frozen_evaluation_without_traces_scores_the_same_rows():
         nets = RunNetworks(NetworkSpec(preset="dreach"), 3, 1, [5, 6, 7])
         arms = _arms(3)
         start = arms[0].reset()[0]
-        targets = _targets([[start + 30.0], [start - 30.0], [start + 10.0]])
+        targets = joint_targets([[start + 30.0], [start - 30.0], [start + 10.0]])
         _run(SNNController(nets), arms, 1, targets, [Phase("t", "towards", "towards", steps=30)],
                     metrics, [5, 6, 7], StepLog(enabled=False))
         res = _run(SNNController(nets), arms, 1, targets,

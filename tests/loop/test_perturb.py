@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from tiny import joint_targets
 
 from dreach.arms.ik.targets import TargetSet
 from dreach.arms.sim.arm import Arm
@@ -28,17 +29,9 @@ from dreach.runs.experiment import run
 from dreach.spec import LoopSpec, MetricsSpec, RobotSpec, resolve_input_paths, spec_from_dict
 
 
-def _targets(q_rows):
-    q = np.zeros((len(q_rows), 6))
-    for i, row in enumerate(q_rows):
-        q[i, : len(row)] = row
-    n = len(q_rows)
-    return TargetSet(np.arange(10, 10 + n), q, np.zeros((n, 3)), np.tile([0, 0, 0, 1.0], (n, 1)))
-
-
 def _loop(controller, dof, phases, targets=None, seeds=(0,), log=None):
     arms = [Arm(RobotSpec(kind="ur5", dof=dof)) for _ in seeds]
-    targets = targets or _targets([[90.0] * dof])
+    targets = targets or joint_targets([[90.0] * dof])
     loop = ReachLoop(controller, arms, dof, targets, phases, MetricsSpec(), list(seeds),
                      log or StepLog(), LoopSpec())
     loop.reset()
@@ -113,7 +106,7 @@ def test_offset_is_seen_by_the_controller_and_scored_on_the_true_angle():
     """IK controller, offset +10 deg on joint 0, target 30 deg: it drives the reading to 30, so
     the true angle stops at 20 and the row scores the 10 deg it implies (not reached)."""
     phase = Phase("p", "towards", "towards", steps=50, perturb=(Perturbation("offset", (0,), 10.0),))
-    loop = _loop(IKController(27.0), 1, [phase], targets=_targets([[30.0]]))
+    loop = _loop(IKController(27.0), 1, [phase], targets=joint_targets([[30.0]]))
     rows = closed_loop(loop).target_rows
     assert loop.state.q[0, 0] == pytest.approx(20.0)
     assert rows[0]["mean_dist_deg"] == pytest.approx(10.0)
@@ -144,7 +137,7 @@ def test_noise_is_gaussian_and_keyed_by_the_run_seed():
 def test_a_neutral_change_gives_the_nominal_rows():
     """gain 1 goes through the perturbed path (sensing, actuation, reward from readings); its
     rows equal the nominal arm's in every column the nominal rows have."""
-    targets = _targets([[54.0, -20.0], [-27.0, 10.0]])
+    targets = joint_targets([[54.0, -20.0], [-27.0, 10.0]])
     plain = [Phase("p", "towards", "towards", 2)]
     neutral = [Phase("p", "towards", "towards", 2, perturb=(Perturbation("gain", (0, 1), 1.0),))]
     logs = [StepLog(), StepLog()]
@@ -169,7 +162,7 @@ def test_delay_state_survives_a_checkpoint():
     assert state["loop/cmd_hist"].shape == (1, 1, 3)
     rest = StepLog()
     arms = [Arm(RobotSpec(kind="ur5", dof=1))]
-    loop = ReachLoop(ctrl, arms, 1, _targets([[90.0]]), [phase], MetricsSpec(), [0], rest, LoopSpec())
+    loop = ReachLoop(ctrl, arms, 1, joint_targets([[90.0]]), [phase], MetricsSpec(), [0], rest, LoopSpec())
     loop.reset(state=LoopState.from_state(state, arms, 1, loop.targets, [phase], MetricsSpec()))
     closed_loop(loop)
     np.testing.assert_allclose(_angles(rest, 0), _angles(whole, 0)[4:])
