@@ -37,12 +37,20 @@ def plot_run(out_dir: Path, targets: pd.DataFrame, steps: pd.DataFrame, spec) ->
     plt = _pyplot()
     written = []
     fig, ax = plt.subplots(figsize=(7, 3.2))
-    summary = targets.groupby(["controller", "phase"], sort=False)["reached"].mean() * 100
+    grouped = targets.groupby(["controller", "phase"], sort=False)["reached"]
+    summary, counts = grouped.mean() * 100, grouped.size()
     labels = [f"{c}\n{p}" for c, p in summary.index]
-    ax.bar(range(len(summary)), summary.to_numpy(), color="tab:blue")
+    controllers = list(dict.fromkeys(c for c, _ in summary.index))
+    colours = dict(zip(controllers, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
+    bars = ax.bar(range(len(summary)), summary.to_numpy(),
+                  color=[colours[c] for c, _ in summary.index])
+    # each bar says its share and of how many targets (equal bars are no longer a guess)
+    ax.bar_label(bars, [f"{v:.0f} % of {n}" for v, n in zip(summary.to_numpy(), counts.to_numpy())],
+                 fontsize=8, padding=2)
     ax.set_xticks(range(len(summary)), labels, fontsize=8, parse_math=False)  # user text: literal
+    ax.set_xlabel("controller and phase")
     ax.set_ylabel("targets reached (%)")
-    ax.set_ylim(0, 105)
+    ax.set_ylim(0, 115)
     ax.set_title(f"{spec.name}: reached share per phase", parse_math=False)  # a $ stays a $
     path = Path(out_dir) / "reached.png"
     _save(fig, path)
@@ -74,7 +82,8 @@ def plot_fig9(rows: pd.DataFrame, path: Path) -> list[tuple[float, float, float,
     axes[0].plot(t, rows["angle_deg"], lw=0.8, label="joint angle")
     axes[0].plot(t, rows["target_deg"], lw=0.8, ls="--", label="target")
     axes[0].set_ylabel("angle (deg)")
-    axes[0].legend(loc="upper right", fontsize=8)
+    outside = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "fontsize": 8, "borderaxespad": 0.0}
+    axes[0].legend(**outside)  # beside the panel, never over the data
     if all(col in rows for col, _ in PATHWAYS):
         for (col, label), colour in zip(PATHWAYS, ("tab:blue", "tab:cyan", "tab:red", "tab:orange")):
             axes[1].plot(t, rows[col], lw=0.9, color=colour, label=label)
@@ -83,13 +92,19 @@ def plot_fig9(rows: pd.DataFrame, path: Path) -> list[tuple[float, float, float,
         axes[1].plot(t, rows["w_mean_up"], lw=0.8, label="mean weight onto up")
         axes[1].plot(t, rows["w_mean_down"], lw=0.8, label="mean weight onto down")
         axes[1].set_ylabel("weight (pA)")
-    axes[1].legend(loc="upper right", fontsize=8, ncol=2)
+    axes[1].legend(**outside)
     axes[2].plot(t, rows["dist_deg"], lw=0.8, color="k", label="distance to target")
     axes[2].set_ylabel("distance (deg)")
     ax2 = axes[2].twinx()
     ax2.fill_between(t, 0, rows["dopamine"], color="tab:red", alpha=0.4, step="mid",
                      label="dopamine")
-    ax2.set_ylabel("dopamine n (1/ms)")
+    # the volume transmitter's trace n (NEST's stdp_dopamine_synapse), the cycle's mean summed over
+    # the two reward pathways; not the reward level in [0, 1] that drives the reward populations
+    ax2.set_ylabel("dopamine trace n (1/ms)")
+    lines = axes[2].get_legend_handles_labels()
+    twin = ax2.get_legend_handles_labels()
+    # past the twin axis's ticks and label
+    axes[2].legend(lines[0] + twin[0], lines[1] + twin[1], **{**outside, "bbox_to_anchor": (1.1, 1.0)})
     axes[2].set_xlabel("control step (150 ms)")
     phases = rows["phase"].to_numpy()
     edges = [0] + [i for i in range(1, len(phases)) if phases[i] != phases[i - 1]] + [len(phases)]
@@ -247,23 +262,24 @@ def plot_comparison(table: pd.DataFrame, path: Path) -> None:
     """rl-compare's plot: the reached share and EE error median against environment steps, per controller and DoF."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    styles = {"snn": "o-", "sac": "s-", "ppo": "^-", "td3": "d-"}
-
-    def style(name: str) -> str:  # "snn graded", a labelled variant of a controller: dashed line
-        kind, _, variant = name.partition(" ")
-        fmt = styles.get(kind, "x-")
-        return fmt[0] + "--" if variant else fmt
+    # a colour per controller (its legend entry), a marker per DoF; a labelled variant of a
+    # controller ("snn graded") is dashed
     dofs = sorted(table["dof"].unique())
-    colors = dict(zip(dofs, plt.rcParams["axes.prop_cycle"].by_key()["color"]))
+    markers = dict(zip(dofs, "os^dvP*X"))
+    names = sorted(table.loc[table["controller"] != "ik", "controller"].unique())
+    colors = dict(zip(names, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 3))
+
+    def style(name: str, dof: int) -> str:
+        return markers.get(dof, "x") + ("--" if " " in name else "-")
     for (name, dof), grp in table[table["controller"] != "ik"].groupby(["controller", "dof"]):
         grp = grp.sort_values("env_steps")
         x = grp["env_steps"].clip(lower=1)
         for ax, col in zip(axes, ("reached_pct", "ee_pos_median_mm")):  # mean ± SD over seeds
             ax.errorbar(x, grp[col], yerr=grp[f"{col}_sd"].fillna(0.0), xerr=grp["env_steps_sd"].fillna(0.0),
-                        fmt=style(name), color=colors[dof], capsize=2, elinewidth=0.8,
+                        fmt=style(name, dof), color=colors[name], capsize=2, elinewidth=0.8,
                         label=f"{name} {dof} DoF")
     for _, r in table[table["controller"] == "ik"].iterrows():
-        axes[0].axhline(r["reached_pct"], color=colors[r["dof"]], ls=":", lw=0.8)
+        axes[0].axhline(r["reached_pct"], color="grey", ls=":", lw=0.8)
     axes[0].set_ylabel("reached (%), paper's rule")
     axes[1].set_ylabel("end-effector error, median (mm)")
     axes[1].set_yscale("log", nonpositive="clip")
