@@ -337,14 +337,13 @@ def _result(out: OutputDir, start: float, pacer: Pacer | None, signum: int | Non
                             time.perf_counter() - start, pacer.stats() if pacer else None, signum)
 
 
-# What the terminal shows of a summary (every column is in the DataFrame): the paper's, then the
-# end-effector error a robotics user reads, under short names.
-TERMINAL_COLUMNS = {
-    "controller": "controller", "phase": "phase", "reward": "reward", "targets": "targets",
-    "reached_pct": "reached_%", "mean_dist_deg": "dist_deg", "sigma_deg": "sigma_deg",
-    "steps_to_reach": "steps", "ee_pos_median_mm": "ee_med_mm", "ee_pos_p90_mm": "ee_p90_mm",
-    "ee_rot_median_deg": "rot_med_deg", "within_10mm_pct": "in_1cm_%", "within_5mm_pct": "in_5mm_%",
-}
+# What the terminal shows of a summary (every column is in the DataFrame), under the names the
+# DataFrame and summary.csv give them: the paper's, then the end-effector error a robotics user reads.
+TERMINAL_COLUMNS = (
+    "controller", "phase", "reward", "targets", "reached_pct", "mean_dist_deg", "sigma_deg",
+    "steps_to_reach", "ee_pos_median_mm", "ee_pos_p90_mm", "ee_rot_median_deg", "within_10mm_pct",
+    "within_5mm_pct",
+)
 
 
 def summary_table(summary: pd.DataFrame, wide: bool = False) -> str:
@@ -359,7 +358,7 @@ def summary_table(summary: pd.DataFrame, wide: bool = False) -> str:
             head = f"reach rule: {fmt['rule'].iloc[0]}\n"
             fmt = fmt.drop(columns="rule")
         keep = [c for c in fmt.columns if c in TERMINAL_COLUMNS or c not in _SUMMARY_DETAIL]
-        fmt = fmt[keep].rename(columns=TERMINAL_COLUMNS)
+        fmt = fmt[keep]
     for col in fmt.columns:
         if pd.api.types.is_float_dtype(fmt[col]):
             whole = col in COUNT_COLUMNS and bool((fmt[col].dropna() % 1 == 0).all())
