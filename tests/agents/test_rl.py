@@ -345,9 +345,10 @@ def test_a_signal_stops_learning_keeps_no_agent_and_says_to_start_again(tmp_path
 
 
 def test_an_agent_run_refuses_realtime_pacing_in_one_line(tmp_path):
-    """--realtime paces the networks' cycles; an agent's run says so instead of ignoring it."""
+    """realtime=True (--realtime) paces the networks' cycles; an agent's run says so instead of
+    ignoring it, in the Python API's words."""
     spec = dr.load_spec(sac_spec())
-    with pytest.raises(SpecError, match="controller.kind: sac: --realtime .*drop --realtime"):
+    with pytest.raises(SpecError, match=r"controller.kind: sac: realtime=True .*drop realtime=True\)"):
         dr.run(spec, tmp_path / "out", realtime=True)
     assert not (tmp_path / "out").exists()
 

@@ -10,7 +10,7 @@ from .fakes import run_cli
 @pytest.mark.parametrize(("args", "line"), [
     (("--backend", "numba,brian"), "bench-realtime: --backend: unknown ['brian']; allowed: numba, nest"),
     (("--preset", "paper,fast"),
-     "bench-realtime: --preset: unknown ['fast']; allowed: paper, dreach, graded, graded_fine"),
+     "bench-realtime: --preset: unknown ['fast']; allowed: paper, dreach, graded, graded_fine, graded_precise"),
     (("--dof", "1,1"), "bench-realtime: --dof: a value appears twice in [1, 1]"),
     (("--dof", "1,x"), "bench-realtime: --dof: expected a comma list of int, got '1,x'"),
     (("--replot", "no/such/bench.json"), "no/such/bench.json: --replot bench.json file not found")])
