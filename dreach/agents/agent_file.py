@@ -18,8 +18,9 @@ from ..files.io import (
     read_upto,
 )
 from ..loop.build import make_arms
-from ..spec import ExperimentSpec
-from .learn import deterministic_torch, make_model, require_sb3, resolved_hyper
+from ..spec import GOAL_KINDS, JOINT_KINDS, ExperimentSpec
+from .goal import goal_spaces
+from .learn import agent_box, deterministic_torch, make_model, require_sb3, resolved_hyper
 
 AGENT_FILE = "agent.zip"
 # An agent file is a zip of exactly two members: AGENT_JSON (dreach's settings: kind, DoF, layer
@@ -42,7 +43,8 @@ def agent_bytes(model, spec: ExperimentSpec) -> bytes:
     _, hyper = resolved_hyper(spec)
     settings = {"format": AGENT_FORMAT, "format_version": AGENT_FORMAT_VERSION,
                 "kind": spec.controller.kind, "dof": spec.robot.dof,
-                "net_arch": list(hyper["net_arch"])}
+                "net_arch": list(hyper["net_arch"]),
+                "observe_error": bool(spec.controller.observe_error)}
     state = {k: v.detach().cpu().contiguous().clone() for k, v in model.policy.state_dict().items()}
     pth = io.BytesIO()
     torch.save(state, pth)
@@ -107,7 +109,9 @@ def load_agent(spec: ExperimentSpec, source: str | Path | bytes):
         raise WeightsError(f"{name}: {AGENT_JSON}: not a dreach agent's settings (format: "
                            f"{AGENT_FORMAT}, format_version: {AGENT_FORMAT_VERSION})")
     for key, want, field_ in (("kind", kind, "controller.kind"), ("dof", dof, "robot.dof"),
-                              ("net_arch", list(hyper["net_arch"]), "controller.hyper.net_arch")):
+                              ("net_arch", list(hyper["net_arch"]), "controller.hyper.net_arch"),
+                              ("observe_error", bool(spec.controller.observe_error),
+                               "controller.observe_error")):
         if settings.get(key) != want:
             raise WeightsError(f"{name}: an agent with {key} {excerpt(settings.get(key))}; the spec's "
                                f"{field_} is {want!r}")
@@ -140,7 +144,6 @@ def _spaces_env(spec: ExperimentSpec):
     is rebuilt on."""
     # deferred: gymnasium's and stable-baselines3's env wrappers are needed only for agents
     import gymnasium as gym
-    from gymnasium import spaces
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     arm = make_arms(spec.model_copy(update={"robot": spec.robot.model_copy(update={"gui": False})}), 1)[0]
@@ -148,8 +151,7 @@ def _spaces_env(spec: ExperimentSpec):
         lo, hi = arm.lower_deg[:spec.robot.dof] / 180.0, arm.upper_deg[:spec.robot.dof] / 180.0
     finally:
         arm.close()
-    obs = spaces.Box(np.concatenate([lo, lo]), np.concatenate([hi, hi]), dtype=np.float64)
-    act = spaces.Box(-1.0, 1.0, (spec.robot.dof,), dtype=np.float64)
+    obs, act = agent_spaces(spec, 180.0 * lo, 180.0 * hi)
 
     class Spaces(gym.Env):
         observation_space, action_space = obs, act
@@ -163,12 +165,30 @@ def _spaces_env(spec: ExperimentSpec):
     return DummyVecEnv([Spaces])
 
 
+def agent_spaces(spec: ExperimentSpec, lower_deg: np.ndarray, upper_deg: np.ndarray):
+    """(observation space, action space) of the spec's agent for joints with these limits."""
+    kind = spec.controller.kind
+    if kind in GOAL_KINDS:
+        return goal_spaces(lower_deg, upper_deg, kind in JOINT_KINDS)
+    # deferred: gymnasium's spaces are needed only for agents
+    from gymnasium import spaces
+
+    return (agent_box(lower_deg, upper_deg, spec.controller.observe_error),
+            spaces.Box(-1.0, 1.0, (len(lower_deg),), dtype=np.float64))
+
+
+def _shapes(space) -> object:
+    if hasattr(space, "spaces"):
+        return {k: tuple(v.shape) for k, v in space.spaces.items()}
+    return tuple(space.shape)
+
+
 def check_agent_fits(model, spec: ExperimentSpec, name: str) -> None:
     """WeightsError unless the agent's spaces are those of the spec's arm and DoF."""
     dof = spec.robot.dof
-    got_obs = tuple(model.observation_space.shape)
+    want_obs, want_act = agent_spaces(spec, np.zeros(dof), np.ones(dof))
     got_act = tuple(model.action_space.shape)
-    if got_obs != (2 * dof,) or got_act != (dof,):
+    if _shapes(model.observation_space) != _shapes(want_obs) or got_act != tuple(want_act.shape):
         raise WeightsError(f"{name}: an agent for {got_act[0] if got_act else '?'} joints; the spec "
                            f"drives {dof} (robot.dof)")
 

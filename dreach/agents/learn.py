@@ -8,7 +8,8 @@ import numpy as np
 
 from ..exceptions import DreachError, SpecError
 from ..loop.actions import ReachCore
-from ..spec import RL_KINDS, ExperimentSpec
+from ..spec import GOAL_KINDS, JOINT_KINDS, RL_KINDS, ExperimentSpec
+from .goal import make_goal_env
 
 # Defaults, chosen by measuring on the training split (docs/rl.md, "How the defaults were chosen").
 DEFAULTS: dict[str, dict] = {
@@ -23,8 +24,20 @@ DEFAULTS: dict[str, dict] = {
                                    "vf_coef": 0.5, "max_grad_norm": 0.5, "log_std_init": -1.0,
                                    "net_arch": [64, 64]}},
 }
+# Goal-conditioned kinds (HER, future strategy): rl-baselines3-zoo's published FetchReach settings
+# (docs/rl.md): one env, buffer 10^6, batch 256, gamma 0.95, lr 1e-3, 1000 random steps first,
+# one gradient step per env step, 4 relabelled goals per transition, net [64, 64].
+_HER = {"learning_rate": 1e-3, "buffer_size": 1_000_000, "learning_starts": 1000, "batch_size": 256,
+        "tau": 0.005, "gamma": 0.95, "train_freq": 1, "gradient_steps": 1, "n_sampled_goal": 4,
+        "net_arch": [64, 64]}
+DEFAULTS["sac_her"] = {"n_envs": 1, "hyper": {**_HER, "ent_coef": "auto"}}
+DEFAULTS["td3_her"] = {"n_envs": 1, "hyper": {**_HER, "action_noise_std": 0.1}}
+DEFAULTS["tqc_her"] = {"n_envs": 1, "hyper": {**_HER, "ent_coef": "auto", "n_critics": 2,
+                                              "n_quantiles": 25, "top_quantiles_to_drop_per_net": 2}}
+for _kind in ("sac", "td3", "tqc"):
+    DEFAULTS[f"{_kind}_her_joint"] = DEFAULTS[f"{_kind}_her"]
 _INTS = {"buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps", "n_steps",
-         "n_epochs"}
+         "n_epochs", "n_sampled_goal", "n_critics", "n_quantiles", "top_quantiles_to_drop_per_net"}
 
 
 def require_sb3():
@@ -56,7 +69,8 @@ def resolved_hyper(spec: ExperimentSpec) -> tuple[int, dict]:
             ok = isinstance(value, list) and value and all(isinstance(v, int) and 1 <= v <= 4096
                                                            for v in value)
             what = "a list of layer widths 1-4096"
-        elif key == "ent_coef" and ctl.kind == "sac":
+        elif key == "ent_coef" and ctl.kind in ("sac", "sac_her", "tqc_her", "sac_her_joint",
+                                                "tqc_her_joint"):
             ok = value == "auto" or (isinstance(value, (int, float)) and not isinstance(value, bool)
                                      and value >= 0)
             what = "auto or a number >= 0"
@@ -93,6 +107,9 @@ def buffer_bytes(kind: str, hyper: dict, n_envs: int, dof: int) -> int:
     step); as stable-baselines3 allocates them (measured: 48 and 228 bytes a transition at 1 and 6
     DoF)."""
     obs = 2 * dof
+    if kind in GOAL_KINDS:  # observation, achieved and desired goal; one joint per joint
+        dof = 1 if kind in JOINT_KINDS else dof
+        obs = 3 * dof
     if kind == "ppo":
         return int(hyper["n_steps"]) * int(n_envs) * (8 * (obs + dof) + 24)
     return int(hyper["buffer_size"]) * (16 * obs + 4 * dof + 12)
@@ -131,8 +148,33 @@ def _vec_env_base():
     return VecEnv
 
 
+def agent_box(lower_deg: np.ndarray, upper_deg: np.ndarray, observe_error: bool):
+    """The observation space of sac, ppo and td3 for joints with these limits [deg]: angles and
+    targets / 180 (dreach/Reach-v0's), then with ``observe_error`` each joint's error (target −
+    angle) / 180."""
+    # deferred: gymnasium's spaces are needed only for agents
+    from gymnasium import spaces
+
+    lo, hi = np.asarray(lower_deg, dtype=np.float64) / 180.0, np.asarray(upper_deg, dtype=np.float64) / 180.0
+    low, high = [lo, lo], [hi, hi]
+    if observe_error:
+        low.append(lo - hi)
+        high.append(hi - lo)
+    return spaces.Box(np.concatenate(low), np.concatenate(high), dtype=np.float64)
+
+
+def box_observation(angle_deg: np.ndarray, target_deg: np.ndarray, low: np.ndarray, high: np.ndarray,
+                    observe_error: bool) -> np.ndarray:
+    """(B, 2n or 3n) float32 observations of (B, n) angles and targets [deg] (see :func:`agent_box`)."""
+    parts = [angle_deg, target_deg] + ([target_deg - angle_deg] if observe_error else [])
+    return np.clip(np.concatenate(parts, axis=1) / 180.0, low, high).astype(np.float32)
+
+
 def make_train_env(spec: ExperimentSpec, targets, n_envs: int, seed: int, reward: str):
-    """The SB3 vector env of ``n_envs`` arms on ``targets`` (see :class:`TrainVecEnv`)."""
+    """The SB3 vector env of ``n_envs`` arms on ``targets`` (see :class:`TrainVecEnv`; the goal
+    view for the goal-conditioned kinds, :mod:`.goal`)."""
+    if spec.controller.kind in GOAL_KINDS:
+        return make_goal_env(spec, targets, n_envs, seed)
     cls = _train_env_class()
     return cls(spec, targets, n_envs, seed, reward)
 
@@ -156,7 +198,10 @@ def _train_env_class():
         def __init__(self, spec, targets, n, seed, reward):
             self.core = ReachCore(spec, n, "train", reward, None, None, targets)
             self.render_mode = None
-            super().__init__(n, self.core.observation_space, self.core.action_space)
+            dof, space = self.core.dof, self.core.observation_space
+            self._err = spec.controller.observe_error
+            self._space = agent_box(180.0 * space.low[:dof], 180.0 * space.high[:dof], self._err)
+            super().__init__(n, self._space, self.core.action_space)
             self._rng = np.random.default_rng(seed)
             self._actions = np.zeros((n, self.core.dof))
             self.rows: list[dict] = []
@@ -168,18 +213,23 @@ def _train_env_class():
         def reset(self):
             for b in range(self.num_envs):
                 self.core.start(b, self._draw(), False)
-            return self.core.obs().astype(np.float32)
+            return self._obs()
+
+        def _obs(self) -> np.ndarray:
+            st, dof = self.core.loop.state, self.core.dof
+            return box_observation(st.q[:, :dof], st.target_full[:, :dof], self._space.low,
+                                   self._space.high, self._err)
 
         def step_async(self, actions):
             self._actions = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1),
                                     -1.0, 1.0)
 
         def step_wait(self):
-            obs, reward, terminated, truncated, rows = self.core.advance(self._actions, with_info=False)
+            _, reward, terminated, truncated, rows = self.core.advance(self._actions, with_info=False)
             self.env_steps += self.num_envs
             done = terminated | truncated
             infos = [{} for _ in range(self.num_envs)]
-            obs = obs.astype(np.float32)
+            obs = self._obs()
             for b in np.flatnonzero(done):
                 infos[b]["terminal_observation"] = obs[b].copy()
                 infos[b]["TimeLimit.truncated"] = bool(truncated[b] and not terminated[b])
@@ -187,7 +237,7 @@ def _train_env_class():
                     self.rows.append(rows[b])
                 self.core.start(int(b), self._draw(), True)
             if done.any():
-                obs = self.core.obs().astype(np.float32)
+                obs = self._obs()
             return obs, reward.astype(np.float32), done, infos
 
         def close(self):
@@ -228,6 +278,8 @@ def make_model(spec: ExperimentSpec, env, for_loading: bool = False):
     policy_kwargs = {"net_arch": list(hyper.pop("net_arch"))}
     if for_loading and "buffer_size" in hyper:
         hyper["buffer_size"], hyper["learning_starts"] = 1, 0
+    if kind in GOAL_KINDS:
+        return _goal_model(spec, env, hyper, policy_kwargs, for_loading)
     if kind == "ppo":
         policy_kwargs["log_std_init"] = float(hyper.pop("log_std_init"))
         model = sb3.PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
@@ -250,3 +302,47 @@ def make_model(spec: ExperimentSpec, env, for_loading: bool = False):
     return model
 
 
+
+
+def _goal_model(spec: ExperimentSpec, env, hyper: dict, policy_kwargs: dict, for_loading: bool):
+    """A goal-conditioned agent (SAC, TD3 or TQC on the Dict observation) learning through HER's
+    replay buffer (future strategy); ``for_loading``: a plain one-transition buffer instead."""
+    sb3, _ = require_sb3()
+    # deferred: stable-baselines3 and torch are the optional rl extra
+    from stable_baselines3 import HerReplayBuffer
+    from stable_baselines3.common.logger import Logger
+
+    algo = spec.controller.kind.split("_")[0]
+    k = int(hyper.pop("n_sampled_goal"))
+    if not for_loading:
+        hyper["replay_buffer_class"] = HerReplayBuffer
+        hyper["replay_buffer_kwargs"] = {"n_sampled_goal": k, "goal_selection_strategy": "future"}
+    if algo == "td3":
+        # deferred: stable-baselines3 and torch are the optional rl extra
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        std = float(hyper.pop("action_noise_std"))
+        n = env.action_space.shape[0]
+        hyper["action_noise"] = NormalActionNoise(np.zeros(n), std * np.ones(n))
+        cls = sb3.TD3
+    elif algo == "tqc":
+        cls = require_contrib().TQC
+        policy_kwargs["n_critics"] = int(hyper.pop("n_critics"))
+        policy_kwargs["n_quantiles"] = int(hyper.pop("n_quantiles"))
+    else:
+        cls = sb3.SAC
+    model = cls("MultiInputPolicy", env, seed=spec.controller.seed, device="cpu", verbose=0,
+                policy_kwargs=policy_kwargs, **hyper)
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
+
+
+def require_contrib():
+    """sb3_contrib (TQC), or a one-line DreachError saying how to install it."""
+    try:
+        # deferred: sb3-contrib is the optional rl extra
+        import sb3_contrib
+    except ImportError:
+        raise DreachError("controller.kind: a tqc agent needs sb3-contrib; install the extra: pip "
+                          "install 'dreach[rl]'") from None
+    return sb3_contrib

@@ -45,9 +45,10 @@ from ..loop.controllers import StepOut
 from ..loop.results import TARGET_COLUMNS, csv_header, csv_rows, summarize_targets, write_csv
 from ..runs.experiment import ExperimentResult, spec_sha256
 from ..runs.stages import MemorySink, Stage, run_stages
-from ..spec import ExperimentSpec, resolved_yaml
+from ..spec import GOAL_KINDS, JOINT_KINDS, ExperimentSpec, resolved_yaml
 from .agent_file import AGENT_FILE, agent_bytes, check_agent_fits, load_agent
-from .learn import make_model, make_train_env, require_sb3, resolved_hyper
+from .goal import goal_observation, goal_spaces
+from .learn import agent_box, box_observation, make_model, make_train_env, require_sb3, resolved_hyper
 
 
 @dataclass
@@ -113,42 +114,60 @@ def learn(spec: ExperimentSpec, train_targets, snapshots: tuple[int, ...] = (), 
 
 
 class AgentController:
-    """A frozen SB3 agent as a loop controller: the observation of dreach/Reach-v0 built from the
-    loop's angles and targets, ``predict(obs, deterministic=True)``, Δθ = action · speed limit."""
+    """A frozen SB3 agent as a loop controller: the observation of dreach/Reach-v0 (or of its
+    goal view, :mod:`.goal`) built from the loop's angles and targets, the policy's deterministic
+    action, Δθ = action · speed limit. A per-joint agent's one policy is applied to every joint,
+    each seeing only its own angle and target."""
 
     def __init__(self, model, name: str, max_step_deg: np.ndarray, obs_low: np.ndarray,
-                 obs_high: np.ndarray) -> None:
+                 obs_high: np.ndarray, goal: bool = False, per_joint: bool = False,
+                 observe_error: bool = False) -> None:
         self.model, self.name = model, name
         model.policy.set_training_mode(False)
         self.max_step_deg = np.asarray(max_step_deg, dtype=np.float64)
         self.low, self.high = obs_low, obs_high
+        self.goal, self.per_joint, self.observe_error = goal, per_joint, observe_error
 
     @classmethod
     def for_spec(cls, model, spec: ExperimentSpec, arm) -> AgentController:
-        dof = spec.robot.dof
-        lo, hi = arm.lower_deg[:dof] / 180.0, arm.upper_deg[:dof] / 180.0
-        return cls(model, spec.controller.kind, np.asarray(arm.joint_step_deg, dtype=np.float64)[:dof],
-                   np.concatenate([lo, lo]), np.concatenate([hi, hi]))
+        dof, ctl = spec.robot.dof, spec.controller
+        step = np.asarray(arm.joint_step_deg, dtype=np.float64)[:dof]
+        if ctl.kind in GOAL_KINDS:
+            obs_space, _ = goal_spaces(arm.lower_deg[:dof], arm.upper_deg[:dof], ctl.kind in JOINT_KINDS)
+            box = obs_space["observation"]
+            return cls(model, ctl.kind, step, box.low, box.high, goal=True,
+                       per_joint=ctl.kind in JOINT_KINDS)
+        space = agent_box(arm.lower_deg[:dof], arm.upper_deg[:dof], ctl.observe_error)
+        return cls(model, ctl.kind, step, space.low, space.high, observe_error=ctl.observe_error)
 
-    def observation(self, angle_deg: np.ndarray, target_deg: np.ndarray) -> np.ndarray:
-        raw = np.concatenate([angle_deg, target_deg], axis=1) / 180.0
-        return np.clip(raw, self.low, self.high).astype(np.float32)
+    def observation(self, angle_deg: np.ndarray, target_deg: np.ndarray):
+        if self.goal:
+            if self.per_joint:  # every (run, joint) one row of the shared policy's batch
+                angle_deg, target_deg = angle_deg.reshape(-1, 1), target_deg.reshape(-1, 1)
+            return goal_observation(angle_deg, target_deg, self.low, self.high)
+        return box_observation(angle_deg, target_deg, self.low, self.high, self.observe_error)
 
-    def action(self, obs: np.ndarray) -> np.ndarray:
-        """(B, dof) actions in [-1, 1]: ``model.predict(obs, deterministic=True)`` without its
+    def action(self, obs) -> np.ndarray:
+        """(B, n) actions in [-1, 1]: ``model.predict(obs, deterministic=True)`` without its
         per-call overhead (the policy's own forward pass, then the same clip to the action box;
         the box is [-1, 1], so a squashed policy's unscaling is the identity)."""
         # deferred: stable-baselines3 and torch are the optional rl extra
         import torch
 
         with torch.no_grad():
-            act = self.model.policy._predict(torch.as_tensor(obs), deterministic=True)
-        return np.clip(act.cpu().numpy().astype(np.float64).reshape(obs.shape[0], -1), -1.0, 1.0)
+            if isinstance(obs, dict):
+                tensor = {k: torch.as_tensor(v) for k, v in obs.items()}
+                n = next(iter(obs.values())).shape[0]
+            else:
+                tensor, n = torch.as_tensor(obs), obs.shape[0]
+            act = self.model.policy._predict(tensor, deterministic=True)
+        return np.clip(act.cpu().numpy().astype(np.float64).reshape(n, -1), -1.0, 1.0)
 
     def step(self, active, angle_deg, target_deg, reward_up, reward_down, plastic,
              keep_traces=None) -> StepOut:
         """The agent's move for every active run (no learning)."""
-        delta = self.action(self.observation(angle_deg, target_deg)) * self.max_step_deg
+        act = self.action(self.observation(angle_deg, target_deg))
+        delta = act.reshape(angle_deg.shape) * self.max_step_deg
         delta = np.where(np.asarray(active, dtype=bool)[:, None], delta, 0.0)
         zeros = np.zeros_like(delta)
         return StepOut(delta, zeros.astype(np.int64), zeros.astype(np.int64), zeros, zeros, zeros)

@@ -19,10 +19,11 @@ from .load import format_validation_error, load_spec, parse_yaml, spec_with
 class AgentPlan(SpecModel):
     """One RL agent of a comparison: learns up to max(budgets) steps, scored at each budget."""
 
-    kind: Literal["sac", "ppo", "td3"]
+    kind: Literal["sac", "ppo", "td3", "sac_her", "td3_her", "tqc_her", "sac_her_joint",
+                  "td3_her_joint", "tqc_her_joint"]
     budgets: list[int] = Field(..., min_length=1, max_length=64)
     n_envs: int | None = Field(None, ge=1, le=256)
-    reward: Literal["towards", "dense"] = "dense"
+    reward: Literal["towards", "dense", "sparse"] | None = None  # None: the kind's default
     hyper: dict[str, HyperValue] = Field(default_factory=dict)
 
     @field_validator("budgets")
