@@ -20,7 +20,7 @@ from ..files.io import (
 from ..loop.build import make_arms
 from ..spec import GOAL_KINDS, JOINT_KINDS, ExperimentSpec
 from .goal import goal_spaces
-from .learn import agent_box, deterministic_torch, make_model, require_sb3, resolved_hyper
+from .learn import agent_box, deterministic_torch, make_model, obs_norm, require_sb3, resolved_hyper
 
 AGENT_FILE = "agent.zip"
 # An agent file is a zip of exactly two members: AGENT_JSON (dreach's settings: kind, DoF, layer
@@ -32,6 +32,7 @@ AGENT_FORMAT = "dreach-agent"
 AGENT_FORMAT_VERSION = 1
 AGENT_JSON = "agent.json"
 POLICY_PTH = "policy.pth"
+NORM_MEAN, NORM_VAR = "obs_norm.mean", "obs_norm.var"  # a normalised agent's statistics
 MAX_AGENT_BYTES = 1 << 30  # a 4096-wide, 6-DoF SAC policy is ~0.5 GiB of float32
 MAX_AGENT_JSON_BYTES = 1 << 16
 
@@ -44,8 +45,15 @@ def agent_bytes(model, spec: ExperimentSpec) -> bytes:
     settings = {"format": AGENT_FORMAT, "format_version": AGENT_FORMAT_VERSION,
                 "kind": spec.controller.kind, "dof": spec.robot.dof,
                 "net_arch": list(hyper["net_arch"]),
-                "observe_error": bool(spec.controller.observe_error)}
+                "observe_error": bool(spec.controller.observe_error),
+                "normalize": bool(hyper.get("normalize", False))}
     state = {k: v.detach().cpu().contiguous().clone() for k, v in model.policy.state_dict().items()}
+    norm = obs_norm(model)
+    if settings["normalize"]:
+        if norm is None:
+            raise WeightsError(f"controller.kind {spec.controller.kind}: an agent without its "
+                               "observation statistics (hyper.normalize) cannot be written")
+        state[NORM_MEAN], state[NORM_VAR] = (torch.as_tensor(np.asarray(x, dtype=np.float64)) for x in norm)
     pth = io.BytesIO()
     torch.save(state, pth)
     buf = io.BytesIO()
@@ -111,7 +119,9 @@ def load_agent(spec: ExperimentSpec, source: str | Path | bytes):
     for key, want, field_ in (("kind", kind, "controller.kind"), ("dof", dof, "robot.dof"),
                               ("net_arch", list(hyper["net_arch"]), "controller.hyper.net_arch"),
                               ("observe_error", bool(spec.controller.observe_error),
-                               "controller.observe_error")):
+                               "controller.observe_error"),
+                              ("normalize", bool(hyper.get("normalize", False)),
+                               "controller.hyper.normalize")):
         if settings.get(key) != want:
             raise WeightsError(f"{name}: an agent with {key} {excerpt(settings.get(key))}; the spec's "
                                f"{field_} is {want!r}")
@@ -129,7 +139,17 @@ def load_agent(spec: ExperimentSpec, source: str | Path | bytes):
     if bad is not None:
         raise WeightsError(f"{name}: {POLICY_PTH}: {excerpt(bad)} holds NaN or inf; allowed: finite "
                            "parameters")
+    norm = None
+    if hyper.get("normalize"):
+        mean, var = state.pop(NORM_MEAN, None), state.pop(NORM_VAR, None)
+        n = int(np.prod(_shapes(agent_spaces(spec, np.zeros(dof), np.ones(dof))[0])))
+        if mean is None or var is None or tuple(mean.shape) != (n,) or tuple(var.shape) != (n,) \
+                or bool((var < 0).any()):
+            raise WeightsError(f"{name}: {POLICY_PTH}: no observation statistics ({NORM_MEAN}, "
+                               f"{NORM_VAR}: {n} values each, variance >= 0) for a normalised agent")
+        norm = (mean.double().numpy().copy(), var.double().numpy().copy())
     model = make_model(spec, _spaces_env(spec), for_loading=True)
+    model.dreach_obs_norm = norm
     try:
         model.policy.load_state_dict(state, strict=True)
     except (RuntimeError, ValueError, TypeError) as exc:

@@ -22,7 +22,7 @@ DEFAULTS: dict[str, dict] = {
     "ppo": {"n_envs": 8, "hyper": {"learning_rate": 3e-4, "n_steps": 256, "batch_size": 256, "n_epochs": 10,
                                    "gamma": 0.98, "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0,
                                    "vf_coef": 0.5, "max_grad_norm": 0.5, "log_std_init": -1.0,
-                                   "net_arch": [64, 64]}},
+                                   "normalize": True, "net_arch": [64, 64]}},
 }
 # Goal-conditioned kinds (HER, future strategy): rl-baselines3-zoo's published FetchReach settings
 # (docs/rl.md): one env, buffer 10^6, batch 256, gamma 0.95, lr 1e-3, 1000 random steps first,
@@ -74,6 +74,8 @@ def resolved_hyper(spec: ExperimentSpec) -> tuple[int, dict]:
             ok = value == "auto" or (isinstance(value, (int, float)) and not isinstance(value, bool)
                                      and value >= 0)
             what = "auto or a number >= 0"
+        elif isinstance(want, bool):
+            ok, what = isinstance(value, bool), "true or false"
         elif key in _INTS:
             ok = isinstance(value, int) and not isinstance(value, bool) and value >= (0 if key ==
                                                                                     "learning_starts" else 1)
@@ -264,6 +266,41 @@ def _train_env_class():
     return TrainVecEnv
 
 
+OBS_CLIP = 10.0  # VecNormalize's defaults: a normalised observation is clipped to +-10
+OBS_EPS = 1e-8
+
+
+def normalized_env(spec: ExperimentSpec, env):
+    """``env`` behind SB3's running normalisation of observations and rewards (PPO with
+    ``hyper.normalize``, the default), else ``env`` itself."""
+    _, hyper = resolved_hyper(spec)
+    if not hyper.get("normalize"):
+        return env
+    # deferred: stable-baselines3 is the optional rl extra
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    return VecNormalize(env, norm_obs=True, norm_reward=True, clip_obs=OBS_CLIP, gamma=hyper["gamma"],
+                        epsilon=OBS_EPS)
+
+
+def obs_norm(model) -> tuple[np.ndarray, np.ndarray] | None:
+    """(mean, variance) of the observation normalisation an agent learned with (its
+    VecNormalize's running statistics, or those read from its agent file), or None."""
+    env = model.get_env() if hasattr(model, "get_env") else None
+    rms = getattr(env, "obs_rms", None)
+    if rms is not None:
+        return np.asarray(rms.mean, dtype=np.float64), np.asarray(rms.var, dtype=np.float64)
+    return getattr(model, "dreach_obs_norm", None)
+
+
+def normalize_obs(obs: np.ndarray, norm: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+    """VecNormalize's transform of an observation batch (identity without statistics)."""
+    if norm is None:
+        return obs
+    mean, var = norm
+    return np.clip((obs - mean) / np.sqrt(var + OBS_EPS), -OBS_CLIP, OBS_CLIP).astype(np.float32)
+
+
 def make_model(spec: ExperimentSpec, env, for_loading: bool = False):
     """A fresh SB3 agent of the spec's kind and hyper-parameters on ``env`` (CPU, seeded);
     ``for_loading``: with a one-transition replay buffer (a frozen agent never learns)."""
@@ -282,6 +319,7 @@ def make_model(spec: ExperimentSpec, env, for_loading: bool = False):
         return _goal_model(spec, env, hyper, policy_kwargs, for_loading)
     if kind == "ppo":
         policy_kwargs["log_std_init"] = float(hyper.pop("log_std_init"))
+        hyper.pop("normalize")
         model = sb3.PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0,
                         policy_kwargs=policy_kwargs, **hyper)
     elif kind == "td3":

@@ -48,7 +48,17 @@ from ..runs.stages import MemorySink, Stage, run_stages
 from ..spec import GOAL_KINDS, JOINT_KINDS, ExperimentSpec, resolved_yaml
 from .agent_file import AGENT_FILE, agent_bytes, check_agent_fits, load_agent
 from .goal import goal_observation, goal_spaces
-from .learn import agent_box, box_observation, make_model, make_train_env, require_sb3, resolved_hyper
+from .learn import (
+    agent_box,
+    box_observation,
+    make_model,
+    make_train_env,
+    normalize_obs,
+    normalized_env,
+    obs_norm,
+    require_sb3,
+    resolved_hyper,
+)
 
 
 @dataclass
@@ -85,7 +95,8 @@ def learn(spec: ExperimentSpec, train_targets, snapshots: tuple[int, ...] = (), 
 
     n_envs, _ = resolved_hyper(spec)
     ctl = spec.controller
-    env = make_train_env(spec, train_targets, n_envs, ctl.seed, ctl.reward)
+    raw_env = make_train_env(spec, train_targets, n_envs, ctl.seed, ctl.reward)
+    env = normalized_env(spec, raw_env)
     model = make_model(spec, env)
     want = sorted(int(s) for s in snapshots if 0 < s <= ctl.budget_steps)
     taken: list[Snapshot] = []
@@ -104,7 +115,7 @@ def learn(spec: ExperimentSpec, train_targets, snapshots: tuple[int, ...] = (), 
     finally:
         env.close()
     cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
-    rows = pd.DataFrame(env.rows)
+    rows = pd.DataFrame(raw_env.rows)
     if not rows.empty:
         rows["controller"], rows["seed"], rows["phase"] = ctl.kind, ctl.seed, "train"
         rows["reward"] = ctl.reward
@@ -127,6 +138,7 @@ class AgentController:
         self.max_step_deg = np.asarray(max_step_deg, dtype=np.float64)
         self.low, self.high = obs_low, obs_high
         self.goal, self.per_joint, self.observe_error = goal, per_joint, observe_error
+        self.norm = obs_norm(model)  # PPO's observation normalisation, as it learned with it
 
     @classmethod
     def for_spec(cls, model, spec: ExperimentSpec, arm) -> AgentController:
@@ -145,7 +157,8 @@ class AgentController:
             if self.per_joint:  # every (run, joint) one row of the shared policy's batch
                 angle_deg, target_deg = angle_deg.reshape(-1, 1), target_deg.reshape(-1, 1)
             return goal_observation(angle_deg, target_deg, self.low, self.high)
-        return box_observation(angle_deg, target_deg, self.low, self.high, self.observe_error)
+        return normalize_obs(box_observation(angle_deg, target_deg, self.low, self.high,
+                                             self.observe_error), self.norm)
 
     def action(self, obs) -> np.ndarray:
         """(B, n) actions in [-1, 1]: ``model.predict(obs, deterministic=True)`` without its

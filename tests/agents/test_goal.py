@@ -189,3 +189,35 @@ def test_one_her_agent_learns_one_joint_to_95_percent_under_the_papers_rule():
     test = run.targets[(run.targets["controller"] == "sac_her") & (run.targets["phase"] == "test")]
     assert len(test) == 20 and test["reached"].mean() >= 0.95, test["reached"].mean()
     assert test["ee_pos_err_mm"].median() < 20.0
+
+
+@needs_sb3
+def test_ppo_learns_on_normalised_observations_and_its_file_carries_the_statistics():
+    from dreach.agents.agent_file import agent_bytes, load_agent
+    from dreach.agents.rl import AgentController, learn
+    from dreach.loop.build import command_targets, make_arms
+
+    spec = dr.load_spec(tiny_spec(seeds=[0], robot={"kind": "ur5", "dof": 2}, controller={
+        "kind": "ppo", "budget_steps": 128, "n_envs": 2, "hyper": {"n_steps": 32, "batch_size": 32,
+                                                                   "net_arch": [8]}}))
+    res = learn(spec, command_targets(spec, "train", False)["train"])
+    rms = res.model.get_env().obs_rms
+    assert rms.count > 100 and not np.allclose(rms.var, 1.0)  # statistics were gathered
+    again = load_agent(spec, agent_bytes(res.model, spec))
+    np.testing.assert_array_equal(again.dreach_obs_norm[0], rms.mean)
+    arm = make_arms(spec, 1)[0]
+    try:
+        ctl = AgentController.for_spec(again, spec, arm)
+        angle, target = np.array([[10.0, -30.0]]), np.array([[50.0, 20.0]])
+        raw = np.concatenate([angle, target], axis=1) / 180.0
+        want = np.clip((raw - rms.mean) / np.sqrt(rms.var + 1e-8), -10, 10).astype(np.float32)
+        np.testing.assert_allclose(ctl.observation(angle, target), want, rtol=1e-6)
+        with torch.no_grad():
+            direct = res.model.policy._predict(torch.as_tensor(want), deterministic=True).numpy()
+        np.testing.assert_allclose(ctl.action(ctl.observation(angle, target)), np.clip(direct, -1, 1))
+    finally:
+        arm.close()
+    with pytest.raises(SpecError, match=r"controller.hyper.normalize: 1; allowed: true or false"):
+        from dreach.agents.learn import resolved_hyper
+
+        resolved_hyper(dr.load_spec(tiny_spec(controller={"kind": "ppo", "hyper": {"normalize": 1}})))
