@@ -36,6 +36,7 @@ import hashlib
 import io
 import multiprocessing as mp
 import os
+import re
 import signal
 import time
 from dataclasses import dataclass
@@ -125,20 +126,75 @@ def _agent_spec(spec: ExperimentSpec, plan: AgentPlan, seed: int, budget: int) -
                                    "n_envs": plan.n_envs, "reward": plan.reward, "hyper": plan.hyper})
 
 
+def search_budgets(grid: list[int], rounds: int) -> list[int]:
+    """The budgets a bisection of ``rounds`` rounds may score between consecutive ``grid``
+    budgets: 2**rounds - 1 evenly spaced steps inside each interval (not the grid's own)."""
+    out: set[int] = set()
+    parts = 2 ** rounds
+    for lo, hi in zip(grid, grid[1:]):
+        out.update(int(round(lo + (hi - lo) * i / parts)) for i in range(1, parts))
+    return sorted(out - set(grid))
+
+
 def agent_cells(spec: ExperimentSpec, plan: AgentPlan, seed: int, test_targets, train_targets,
-                done: set[int], on_cell) -> None:
+                done: set[int], on_cell, goal_pct: float = 95.0) -> None:
     """Learn once up to the largest budget not in ``done``; score the snapshot at each budget
-    (``on_cell(budget, rows)``)."""
+    (``on_cell(budget, rows)``). With ``plan.search_steps`` (and every budget scored here), also
+    bisect between the last budget under ``goal_pct`` % reached and the first at or over it,
+    scoring the snapshot at each midpoint (the same learning run: snapshots are kept at every
+    budget the bisection may need)."""
     todo = [b for b in plan.budgets if b not in done]
     if not todo:
         return
+    grid = [b for b in plan.budgets if b <= max(todo)]
+    search = plan.search_steps > 0 and set(grid) <= set(todo)
+    extra = search_budgets(grid, plan.search_steps) if search else []
+    want = sorted(set(todo) | set(extra))
     s = _agent_spec(spec, plan, seed, max(todo))
-    res = learn(s, train_targets, snapshots=tuple(todo))
-    for snap, budget in zip(res.snapshots, todo):
+    res = learn(s, train_targets, snapshots=tuple(want))
+    snaps = dict(zip(want, res.snapshots))
+    reached: dict[int, float] = {}
+
+    def score(budget: int) -> None:
+        snap = snaps[budget]
         rows = score_agent(s, load_agent(s, snap.agent), test_targets)
         rows["train_targets"], rows["budget_steps"] = np.nan, budget
         rows["env_steps"], rows["cpu_s"] = snap.env_steps, snap.cpu_s
+        reached[budget] = 100.0 * float(rows["reached"].mean())
         on_cell(budget, rows)
+
+    for budget in todo:
+        score(budget)
+    hit = next((b for b in grid if reached[b] >= goal_pct), None) if search else None
+    if hit is None or hit == grid[0]:
+        return
+    lo, hi = grid[grid.index(hit) - 1], hit
+    inside = [b for b in extra if lo < b < hi]
+    while inside:  # the curve taken as rising: the smallest scored budget at the goal
+        mid = inside[len(inside) // 2]
+        score(mid)
+        inside = [b for b in inside if b < mid] if reached[mid] >= goal_pct else [b for b in inside if b > mid]
+
+
+def budget_to_goal(rows: pd.DataFrame, goal_pct: float) -> pd.DataFrame:
+    """Per agent and DoF: each seed's smallest scored budget reaching ``goal_pct`` % (inf: none),
+    then their mean and SD over the seeds (``seeds_at_goal``: how many got there)."""
+    agents = rows[rows["budget_steps"].notna()]
+    out = []
+    for (name, dof), grp in agents.groupby(["controller", "dof"], sort=False):
+        per_seed = []
+        for _, one in grp.groupby("seed"):
+            pct = one.groupby("budget_steps")["reached"].mean() * 100.0
+            ok = pct[pct >= goal_pct]
+            per_seed.append(float(ok.index.min()) if len(ok) else float("inf"))
+        got = [b for b in per_seed if np.isfinite(b)]
+        all_in = len(got) == len(per_seed)
+        out.append({"controller": name, "dof": int(dof), "seeds": len(per_seed), "seeds_at_goal": len(got),
+                    "budget_mean": float(np.mean(got)) if all_in else float("inf"),
+                    "budget_sd": float(np.std(got, ddof=1)) if all_in and len(got) > 1 else np.nan,
+                    "budget_max_scored": float(grp["budget_steps"].max())})
+    return pd.DataFrame(out, columns=["controller", "dof", "seeds", "seeds_at_goal", "budget_mean",
+                                      "budget_sd", "budget_max_scored"])
 
 
 @dataclass
@@ -153,6 +209,7 @@ class AgentJob:
     todo: list[int]
     test_targets: object
     train_targets: object
+    goal_pct: float = 95.0
 
     @property
     def label(self) -> str:
@@ -179,7 +236,8 @@ def run_agent_job(job: AgentJob) -> dict:
     clock = Clock()
     cells: list[tuple[int, pd.DataFrame]] = []
     agent_cells(job.spec, job.plan, job.seed, job.test_targets, job.train_targets,
-                set(job.plan.budgets) - set(job.todo), lambda budget, rows: cells.append((budget, rows)))
+                set(job.plan.budgets) - set(job.todo), lambda budget, rows: cells.append((budget, rows)),
+                job.goal_pct)
     return {"cells": cells, "wall_s": clock.wall_s(), "cpu_s": clock.cpu_s()}
 
 
@@ -268,11 +326,18 @@ def steps_to_goal(table: pd.DataFrame, dof: int, goal_pct: float) -> dict[str, f
     return out
 
 
-def headline(table: pd.DataFrame, comp: ComparisonSpec) -> str:
-    """The SNN's environment steps to the goal share at the largest DoF against the best agent's."""
+def headline(table: pd.DataFrame, comp: ComparisonSpec, to_goal: pd.DataFrame | None = None) -> str:
+    """The SNN's environment steps to the goal share at the largest DoF against the best agent's
+    (an agent's: the mean over its seeds of each seed's smallest budget at the goal, when
+    ``to_goal`` is given, with the SD)."""
     dof = max(comp.dof)
     need = steps_to_goal(table, dof, comp.goal_reached_pct)
     snn = need.pop("snn", float("inf"))
+    sd: dict[str, float] = {}
+    if to_goal is not None:
+        for _, r in to_goal[to_goal["dof"] == dof].iterrows():
+            if r["controller"] in need:
+                need[r["controller"]], sd[r["controller"]] = float(r["budget_mean"]), float(r["budget_sd"])
     if not need:
         return f"{dof} DoF: no RL agent in the comparison"
     best = min(need, key=need.get)
@@ -289,8 +354,9 @@ def headline(table: pd.DataFrame, comp: ComparisonSpec) -> str:
                 f"budget ({closest}): ratio SNN/{best} < {snn / top:.2g}")
     if np.isinf(snn):
         return f"{dof} DoF: {goal}: not the SNN; {best} after {rl:.0f} steps"
-    return (f"{dof} DoF: {goal}: SNN {snn:.0f} environment steps, {best} {rl:.0f}; ratio SNN/{best} = "
-            f"{snn / rl:.3g}")
+    spread = f" ± {sd[best]:.0f}" if np.isfinite(sd.get(best, np.nan)) else ""
+    return (f"{dof} DoF: {goal}: SNN {snn:.0f} environment steps, {best} {rl:.0f}{spread}; ratio "
+            f"SNN/{best} = {snn / rl:.3g}")
 
 
 # ------------------------------------------------------------------------------------ command
@@ -340,7 +406,7 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
     sha = hashlib.sha256((resolved_yaml(spec) + comp.sha_json()).encode()).hexdigest()
     out = OutputDir.claim(out_dir, "rl-compare", sha, resume=resume, overwrite=overwrite,
                           planned=("targets.csv", "comparison.csv", "comparison.png", "spec.resolved.yaml",
-                                   "timing.json"),
+                                   "timing.json", "budget_to_goal.csv"),
                           inputs=(str(path), *input_files(spec)), rebuildable=("cells/",))
     columns = TARGET_COLUMNS + EXTRA_COLUMNS
     parts = {"snn": [0.0, 0.0], "ik": [0.0, 0.0]}  # wall, CPU seconds of the cells run here
@@ -393,7 +459,13 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
                     names += list(plan_names.values())
                     todo = [b for b, n in plan_names.items() if not have(n)]
                     if todo:
-                        jobs.append(AgentJob(s, plan, int(dof), int(seed), todo, test, train))
+                        jobs.append(AgentJob(s, plan, int(dof), int(seed), todo, test, train,
+                                             comp.goal_reached_pct))
+                    if plan.search_steps and out.resumed:  # a bisection's cells of an earlier run
+                        pattern = re.compile(rf"cells/dof{dof}_{re.escape(plan.kind)}_(\d+)_s{seed}\.csv")
+                        names += sorted((n for n in out.manifest["files"] if pattern.fullmatch(n)
+                                         and int(pattern.fullmatch(n).group(1)) not in plan.budgets
+                                         and have(n) and not todo), key=lambda n: int(pattern.fullmatch(n).group(1)))
         jobs.sort(key=AgentJob.cost, reverse=True)  # longest first (stable: spec order otherwise)
         workers = resolve_workers(comp.workers, len(jobs)) if jobs else 0
         if jobs:
@@ -403,7 +475,10 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
 
         def done(job: AgentJob, res: dict) -> None:
             for budget, rows in res["cells"]:
-                save(cell_name(job.dof, job.plan.kind, budget, job.seed), rows)
+                name = cell_name(job.dof, job.plan.kind, budget, job.seed)
+                save(name, rows)
+                if budget not in job.plan.budgets:  # a bisection's
+                    names.append(name)
             log(f"  job {job.label}: learned {max(job.todo)} env steps, scored at {len(job.todo)} "
                 f"budget{'s' if len(job.todo) > 1 else ''}: wall {res['wall_s']:.1f} s, CPU "
                 f"{res['cpu_s']:.1f} s")
@@ -419,8 +494,10 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
         write_csv(rows, out.path("targets.csv"))
         table = cell_table(rows)
         write_csv(table, out.path("comparison.csv"))
+        to_goal = budget_to_goal(rows, comp.goal_reached_pct)
+        write_csv(to_goal, out.path("budget_to_goal.csv"))
         plot_comparison(table, out.path("comparison.png"))
-        line = headline(table, comp)
+        line = headline(table, comp, to_goal)
         wall_s = clock.wall_s()
         cpu_s = clock.cpu_s() + (sum(j["cpu_s"] for j in job_times) if workers > 1 else 0.0)
         timing = timing_report(wall_s, cpu_s, workers, parts, job_times, agent_wall)

@@ -25,6 +25,9 @@ class AgentPlan(SpecModel):
     n_envs: int | None = Field(None, ge=1, le=256)
     reward: Literal["towards", "dense", "sparse"] | None = None  # None: the kind's default
     hyper: dict[str, HyperValue] = Field(default_factory=dict)
+    search_steps: int = Field(0, ge=0, le=6, description="bisection rounds, per seed, between the "
+                              "last budget under comparison.goal_reached_pct and the first at or "
+                              "over it (0: the budgets only)")
 
     @field_validator("budgets")
     @classmethod

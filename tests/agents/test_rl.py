@@ -184,6 +184,19 @@ def test_rl_vs_snn_experiment_parses():
     assert (graded_comp.dof, graded_comp.snn_train_targets) == (full_comp.dof, full_comp.snn_train_targets)
 
 
+def test_the_her_comparison_parses_with_a_budget_search_for_every_agent():
+    from dreach.spec import load_comparison
+
+    spec, comp = load_comparison(ROOT / "experiments/rl_vs_snn_her.yaml")
+    full, full_comp = load_comparison(ROOT / "experiments/rl_vs_snn.yaml")
+    assert [p.kind for p in comp.agents] == ["sac_her", "tqc_her", "sac_her_joint", "ppo"]
+    assert all(p.search_steps >= 2 for p in comp.agents) and comp.goal_reached_pct == 95
+    for field in ("dataset", "evaluation", "runs", "robot"):  # the very targets of the first run
+        assert getattr(spec, field) == getattr(full, field), field
+    assert (comp.dof, comp.snn_train_targets, comp.seeds) == (full_comp.dof, full_comp.snn_train_targets,
+                                                              full_comp.seeds)
+
+
 def comparison_spec(tmp_path, name="c.yaml", **comparison):
     data = tiny_spec(seeds=[0, 1])
     data["evaluation"] = {**data["evaluation"], "targets": 2}
@@ -427,3 +440,54 @@ def test_a_signal_to_a_parallel_comparison_ends_its_workers(tmp_path):
     for pid in alive:  # (so that a failure leaves nothing behind either)
         os.kill(pid, signal.SIGKILL)
     assert not alive, f"workers {sorted(alive)} still running after the command exited"
+
+
+def test_the_budget_search_bisects_between_the_bracketing_budgets_of_one_learning_run(monkeypatch):
+    """A stand-in agent reaches every target from step ``first`` on: the bisection scores the
+    grid, then midpoints of the bracket, and each seed's budget to the goal is the smallest
+    scored at it; their mean and SD over the seeds."""
+    from dreach.agents import rl_compare
+    from dreach.agents.rl import LearnResult, Snapshot
+    from dreach.spec import AgentPlan
+
+    learned = []
+
+    def fake_learn(spec, train, snapshots=()):
+        learned.append(tuple(snapshots))
+        return LearnResult(None, max(snapshots), 0.0, 0.0, pd.DataFrame(),
+                           [Snapshot(b, b / 1000.0, str(b).encode()) for b in snapshots])
+
+    first = {0: 170, 1: 260}
+    seed_now = {}
+
+    def fake_score(spec, model, test):
+        b = int(model)
+        return pd.DataFrame({"reached": [b >= first[seed_now["s"]]] * 4, "seed": seed_now["s"],
+                             "controller": "sac", "dof": 1})
+
+    monkeypatch.setattr(rl_compare, "learn", fake_learn)
+    monkeypatch.setattr(rl_compare, "score_agent", fake_score)
+    monkeypatch.setattr(rl_compare, "load_agent", lambda spec, raw: raw.decode())
+    spec = dr.load_spec(sac_spec())
+    plan = AgentPlan(kind="sac", budgets=[100, 300, 500], search_steps=2)
+    assert rl_compare.search_budgets(plan.budgets, 2) == [150, 200, 250, 350, 400, 450]
+    frames = []
+    for seed in (0, 1):
+        seed_now["s"] = seed
+        got = []
+        rl_compare.agent_cells(spec, plan, seed, None, None, set(),
+                               lambda b, rows, got=got: (got.append(b), frames.append(rows.assign(budget_steps=b))),
+                               goal_pct=95.0)
+        # the grid, then the bracket (100, 300): 200, then 150 (seed 0) or 250 (seed 1)
+        assert got == ([100, 300, 500, 200, 150] if seed == 0 else [100, 300, 500, 200, 250])
+    assert learned[0] == (100, 150, 200, 250, 300, 350, 400, 450, 500)  # one learning run each
+    res = rl_compare.budget_to_goal(pd.concat(frames), 95.0)
+    assert res["budget_mean"].item() == pytest.approx((200 + 300) / 2)  # seed 1: 250 failed, 300 reached
+    assert res["budget_sd"].item() == pytest.approx(np.std([200, 300], ddof=1))
+    assert res["seeds_at_goal"].item() == 2
+    # without a search (search_steps 0) only the grid is scored
+    seed_now["s"] = 0
+    got = []
+    rl_compare.agent_cells(spec, AgentPlan(kind="sac", budgets=[100, 300]), 0, None, None, set(),
+                           lambda b, rows: got.append(b))
+    assert got == [100, 300]
