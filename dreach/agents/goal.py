@@ -110,7 +110,8 @@ def _goal_env_class():
 
         def _obs(self) -> dict[str, np.ndarray]:
             st = self.core.loop.state
-            angle, target = st.q[:, :self.dof], st.target_full[:, :self.dof]
+            # the angles as the loop's sensors read them, as dreach/Reach-v0 observes them
+            angle, target = self.core.loop.sensed(), st.target_full[:, :self.dof]
             if self.per_joint:
                 rows = np.arange(self.num_envs)
                 angle, target = angle[rows, self._joint][:, None], target[rows, self._joint][:, None]

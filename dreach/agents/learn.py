@@ -218,8 +218,9 @@ def _train_env_class():
             return self._obs()
 
         def _obs(self) -> np.ndarray:
+            # the angles as the loop's sensors read them, as dreach/Reach-v0 observes them
             st, dof = self.core.loop.state, self.core.dof
-            return box_observation(st.q[:, :dof], st.target_full[:, :dof], self._space.low,
+            return box_observation(self.core.loop.sensed(), st.target_full[:, :dof], self._space.low,
                                    self._space.high, self._err)
 
         def step_async(self, actions):
