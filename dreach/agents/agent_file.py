@@ -27,7 +27,7 @@ AGENT_FILE = "agent.zip"
 # widths) and POLICY_PTH (the policy's parameters: a dict of tensors, torch.save's format). It is
 # read by ``torch.load(weights_only=True)``, whose unpickler builds tensors and plain containers
 # only; the policy is rebuilt from the spec. stable-baselines3's own save is never loaded: its
-# ``data`` member holds cloudpickle entries, which run code when read.
+# ``data`` member holds serialized Python objects, which run code when read.
 AGENT_FORMAT = "dreach-agent"
 AGENT_FORMAT_VERSION = 1
 AGENT_JSON = "agent.json"

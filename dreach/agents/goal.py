@@ -25,6 +25,7 @@ from gymnasium import spaces
 
 from ..loop.actions import ReachCore
 from ..spec import JOINT_KINDS, ExperimentSpec
+from .vec import CoreVecEnvMethods
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 
@@ -75,7 +76,7 @@ def _goal_env_class():
     # deferred: stable-baselines3 is the optional rl extra
     from stable_baselines3.common.vec_env import VecEnv
 
-    class GoalVecEnv(VecEnv):
+    class GoalVecEnv(CoreVecEnvMethods, VecEnv):
         """``n`` arms of the goal view as an SB3 VecEnv, stepped in one numpy pass (one ReachLoop
         of n runs). An episode is ``controller.episode_steps`` cycles, then a truncation (its
         last observation in ``info["terminal_observation"]``, bootstrapped); the next target is
@@ -155,26 +156,6 @@ def _goal_env_class():
             if done.any():
                 obs = self._obs()
             return obs, reward, done, infos
-
-        def close(self):
-            self.core.close()
-
-        def get_attr(self, attr_name, indices=None):
-            return [getattr(self, attr_name)] * len(self._ix(indices))
-
-        def set_attr(self, attr_name, value, indices=None):
-            setattr(self, attr_name, value)
-
-        def env_method(self, method_name, *args, indices=None, **kwargs):
-            return [getattr(self, method_name)(*args, **kwargs)] * len(self._ix(indices))
-
-        def env_is_wrapped(self, wrapper_class, indices=None):
-            return [False] * len(self._ix(indices))
-
-        def _ix(self, indices):
-            if indices is None:
-                return list(range(self.num_envs))
-            return [indices] if isinstance(indices, int) else list(indices)
 
     _GOAL_ENV = GoalVecEnv
     return GoalVecEnv

@@ -10,6 +10,7 @@ from ..exceptions import DreachError, SpecError
 from ..loop.actions import ReachCore
 from ..spec import GOAL_KINDS, JOINT_KINDS, RL_KINDS, ExperimentSpec
 from .goal import make_goal_env
+from .vec import CoreVecEnvMethods
 
 # Defaults, chosen by measuring on the training split (docs/rl.md, "How the defaults were chosen").
 DEFAULTS: dict[str, dict] = {
@@ -190,7 +191,7 @@ def _train_env_class():
         return _TRAIN_ENV
     VecEnv = _vec_env_base()
 
-    class TrainVecEnv(VecEnv):
+    class TrainVecEnv(CoreVecEnvMethods, VecEnv):
         """``n`` arms of dreach/Reach-v0 as an SB3 VecEnv, stepped in one numpy pass (one
         ReachLoop of n runs). SB3's conventions: an ended episode's last observation is in
         ``info["terminal_observation"]`` and a timeout is ``TimeLimit.truncated``; the arm starts
@@ -242,26 +243,6 @@ def _train_env_class():
             if done.any():
                 obs = self._obs()
             return obs, reward.astype(np.float32), done, infos
-
-        def close(self):
-            self.core.close()
-
-        def get_attr(self, attr_name, indices=None):
-            return [getattr(self, attr_name)] * len(self._ix(indices))
-
-        def set_attr(self, attr_name, value, indices=None):
-            setattr(self, attr_name, value)
-
-        def env_method(self, method_name, *args, indices=None, **kwargs):
-            return [getattr(self, method_name)(*args, **kwargs)] * len(self._ix(indices))
-
-        def env_is_wrapped(self, wrapper_class, indices=None):
-            return [False] * len(self._ix(indices))
-
-        def _ix(self, indices):
-            if indices is None:
-                return list(range(self.num_envs))
-            return [indices] if isinstance(indices, int) else list(indices)
 
     _TRAIN_ENV = TrainVecEnv
     return TrainVecEnv
