@@ -289,6 +289,19 @@ class OutputDir:
         self._known.pop(name, None)
         self._hashers.pop(name, None)
 
+    def discard_all(self, names: list[str]) -> None:
+        """Remove outputs ``names`` and their manifest entries, safe against a kill at any point:
+        the manifest first marks them ``discarding`` (a resume then takes one that is gone as
+        removed by dreach, not by someone else), then the files go, then the entries."""
+        if not names:
+            return
+        self.update(discarding=sorted(names))
+        for name in names:
+            self.discard(name)
+        gone = set(names)
+        self.manifest.pop("discarding", None)
+        self.update(files=[n for n in self.manifest["files"] if n not in gone])
+
     def forget(self, name: str) -> None:
         """Drop the running digest of an appended file (it was cut back or rewritten)."""
         self._hashers.pop(name, None)
@@ -338,8 +351,10 @@ class OutputDir:
             st = os.lstat(p)
         except FileNotFoundError:
             if not known or any(d["bytes"] == 0 for d in known) or self._finish_rename(name) \
-                    or rebuildable:
-                return  # dreach had not written it yet (or had written nothing), or computes it again
+                    or rebuildable or name in self.manifest.get("discarding", ()):
+                # dreach had not written it yet (or had written nothing), computes it again, or
+                # was removing it when the run was killed (discard_all)
+                return
             raise OutputError(f"{p}: gone: the manifest lists it with {known[0]['bytes']} bytes; "
                               "--resume refused, nothing changed: pass --overwrite to start over, or "
                               "give another --out") from None

@@ -125,9 +125,7 @@ class Journal:
 
 def drop_journal(out: OutputDir) -> None:
     """Remove the journals and checkpoint of a complete run (and their manifest entries)."""
-    for name in [n for n in out.manifest["files"] if n.startswith(f"{RESUME_DIR}/")]:
-        out.discard(name)
-    out.update(files=[n for n in out.manifest["files"] if not n.startswith(f"{RESUME_DIR}/")])
+    out.discard_all([n for n in out.manifest["files"] if n.startswith(f"{RESUME_DIR}/")])
     if (out.root / RESUME_DIR).is_dir() and not any((out.root / RESUME_DIR).iterdir()):
         (out.root / RESUME_DIR).rmdir()
 

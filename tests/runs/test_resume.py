@@ -91,7 +91,8 @@ def test_sigkill_then_resume_gives_the_uninterrupted_bytes(reference, tmp_path, 
 
 
 def test_sigkill_at_a_wall_clock_moment_then_resume(reference, tmp_path):
-    """A kill from outside, at whatever the run is doing 0.5 s after its first checkpoint."""
+    """A kill from outside, at whatever the run is doing 0.1 s after its first checkpoint (on an
+    idle machine that may already be the final clean-up, which a resume must also survive)."""
     spec, ref = reference
     out_dir = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "dreach.cli", "run", str(spec), "--out",
@@ -101,14 +102,35 @@ def test_sigkill_at_a_wall_clock_moment_then_resume(reference, tmp_path):
     while not (out_dir / ".resume/state.npz").exists() and proc.poll() is None:
         assert time.monotonic() < deadline
         time.sleep(0.01)
-    time.sleep(0.5)
+    time.sleep(0.1)
     proc.send_signal(signal.SIGKILL)
     proc.wait(60)
-    # killed mid-run, not after it ended: the kill's exit status, the resume state left behind
+    # killed before it ended: the kill's exit status (the resume state may be left, or be in the
+    # middle of its removal)
     assert proc.returncode == -signal.SIGKILL, ("the run ended before the kill", proc.returncode)
-    assert (out_dir / ".resume/state.npz").exists()
     resumed = dreach("run", str(spec), "--out", str(out_dir), "--no-progress", "--resume")
     assert resumed.returncode == 0, resumed.stderr
+    for name in OUTPUTS:
+        assert (out_dir / name).read_bytes() == ref[name], name
+
+
+def test_sigkill_while_the_journals_are_removed_then_resume(reference, tmp_path):
+    """A kill after the run is complete, between removing its first and second journal file (the
+    manifest still listing both): the resume takes the gone one as dreach's own removal, finishes
+    the clean-up, and the outputs are the uninterrupted run's."""
+    spec, ref = reference
+    out_dir = tmp_path / "out"
+    prelude = ("import os, signal\nfrom dreach.files.outdir import OutputDir\norig = OutputDir.discard\n"
+               "calls = [0]\ndef patched(self, name):\n    orig(self, name)\n    calls[0] += 1\n"
+               "    if calls[0] == 1: os.kill(os.getpid(), signal.SIGKILL)\n"
+               "OutputDir.discard = patched\n")
+    killed = dreach("run", str(spec), "--out", str(out_dir), "--no-progress", prelude=prelude)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    left = sorted(p.name for p in (out_dir / ".resume").iterdir())
+    assert left, "the kill came before any journal was left"
+    resumed = dreach("run", str(spec), "--out", str(out_dir), "--no-progress", "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    assert not (out_dir / ".resume").exists()
     for name in OUTPUTS:
         assert (out_dir / name).read_bytes() == ref[name], name
 
