@@ -10,21 +10,14 @@ import zipfile
 import numpy as np
 import pandas as pd
 import pytest
+from rl_extra import HAVE_SB3, needs_sb3  # noqa: F401
 from tiny import tiny_spec
 
 import dreach as dr
 from dreach.exceptions import SpecError
 
-try:
-    import sb3_contrib  # noqa: F401
-    import stable_baselines3  # noqa: F401
+if HAVE_SB3:
     import torch
-
-    HAVE_SB3 = True
-except ImportError:
-    HAVE_SB3 = False
-needs_sb3 = pytest.mark.skipif(not HAVE_SB3, reason="the rl extra is not installed (stable-baselines3, "
-                                "sb3-contrib and torch: pip install 'dreach[rl]')")
 
 SMALL = {"learning_starts": 60, "batch_size": 32, "net_arch": [16, 16], "buffer_size": 5000}
 

@@ -10,20 +10,11 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
+from rl_extra import HAVE_SB3, needs_sb3  # noqa: F401
 from tiny import ROOT, dreach, tiny_spec, write_spec
 
 import dreach as dr
 from dreach.exceptions import SpecError
-
-try:
-    import stable_baselines3  # noqa: F401
-    import torch  # noqa: F401
-
-    HAVE_SB3 = True
-except ImportError:
-    HAVE_SB3 = False
-needs_sb3 = pytest.mark.skipif(not HAVE_SB3, reason="the rl extra is not installed (stable-baselines3 "
-                                "and torch: pip install 'dreach[rl]')")
 
 
 def test_without_the_extra_an_agent_spec_is_one_line_naming_the_extra(monkeypatch):

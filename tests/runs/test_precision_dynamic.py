@@ -24,21 +24,12 @@ def _test_rows(name: str, out: Path):
 
 
 @pytest.mark.slow
-def test_ur5_dynamic_ends_within_2mm(tmp_path):
-    """UR5, 25 test targets frozen: all reached, EE median <= 1.5 mm, >= 23 of 25 within 2 mm
-    (measured: 0.93 mm, 25 of 25)."""
-    t = _test_rows("quickstart_graded_precise_dynamic.yaml", tmp_path / "ur5")
-    assert len(t) == 25 and t["reached"].all()
-    err = t["ee_pos_err_mm"].to_numpy()
-    assert np.median(err) <= 1.5
-    assert (err <= 2.0).sum() >= 23
-
-
-@pytest.mark.slow
-def test_panda_dynamic_ends_within_2mm(tmp_path):
-    """Panda, 25 test targets frozen: all reached, EE median <= 1.5 mm, >= 23 of 25 within 2 mm
-    (measured: 1.05 mm, 24 of 25)."""
-    t = _test_rows("panda_graded_precise_dynamic.yaml", tmp_path / "panda")
+@pytest.mark.parametrize("spec_file", ["quickstart_graded_precise_dynamic.yaml",  # UR5: 0.93 mm, 25/25
+                                       "panda_graded_precise_dynamic.yaml"])      # Panda: 1.05 mm, 24/25
+def test_dynamic_arm_ends_within_2mm(spec_file, tmp_path):
+    """Under pybullet's dynamics (gravity on), 25 test targets frozen: all reached, EE median
+    <= 1.5 mm, >= 23 of 25 within 2 mm (measured figures beside each spec)."""
+    t = _test_rows(spec_file, tmp_path / "out")
     assert len(t) == 25 and t["reached"].all()
     err = t["ee_pos_err_mm"].to_numpy()
     assert np.median(err) <= 1.5
