@@ -55,6 +55,7 @@ from ..runs import experiment
 from ..runs.plots import plot_comparison
 from ..runs.stages import MemorySink, Stage, run_stages
 from ..spec import AgentPlan, ComparisonSpec, ExperimentSpec, load_comparison, resolved_yaml, spec_with
+from ..spec.comparison import snn_specs
 from .agent_file import load_agent
 from .learn import deterministic_torch, require_sb3, resolved_hyper
 from .rl import learn, score_agent
@@ -102,7 +103,7 @@ def ik_cell(spec: ExperimentSpec, test_targets) -> pd.DataFrame:
     return rows
 
 
-def snn_cell(spec: ExperimentSpec, k: int) -> pd.DataFrame:
+def snn_cell(spec: ExperimentSpec, k: int, label: str = "snn") -> pd.DataFrame:
     """The SNN learns from the first ``k`` training targets (towards reward), then is scored
     frozen; env steps = its training cycles, CPU seconds = process time of its training (numba
     compiled beforehand), both means over the spec's seeds (each row keeps its own seed's)."""
@@ -115,6 +116,7 @@ def snn_cell(spec: ExperimentSpec, k: int) -> pd.DataFrame:
     tested = experiment.evaluate(s, trained.weights, None, show_progress=False)
     per_seed = _learn_steps(trained.targets, s.metrics.timeout_steps)
     rows = tested.targets.copy()
+    rows["controller"] = label
     rows["train_targets"], rows["budget_steps"] = k, np.nan
     rows["env_steps"] = rows["seed"].map(per_seed).astype(float)
     rows["cpu_s"] = cpu_s / len(s.runs.seeds)  # the seeds learn in one engine: CPU shared evenly
@@ -122,8 +124,7 @@ def snn_cell(spec: ExperimentSpec, k: int) -> pd.DataFrame:
 
 
 def _agent_spec(spec: ExperimentSpec, plan: AgentPlan, seed: int, budget: int) -> ExperimentSpec:
-    return spec_with(spec, controller={"kind": plan.kind, "budget_steps": int(budget), "seed": int(seed),
-                                   "n_envs": plan.n_envs, "reward": plan.reward, "hyper": plan.hyper})
+    return spec_with(spec, controller={**plan.controller(), "budget_steps": int(budget), "seed": int(seed)})
 
 
 def search_budgets(grid: list[int], rounds: int) -> list[int]:
@@ -329,34 +330,42 @@ def steps_to_goal(table: pd.DataFrame, dof: int, goal_pct: float) -> dict[str, f
 def headline(table: pd.DataFrame, comp: ComparisonSpec, to_goal: pd.DataFrame | None = None) -> str:
     """The SNN's environment steps to the goal share at the largest DoF against the best agent's
     (an agent's: the mean over its seeds of each seed's smallest budget at the goal, when
-    ``to_goal`` is given, with the SD)."""
+    ``to_goal`` is given, with the SD); one clause per SNN (``snn`` or ``snn_<preset>``)."""
     dof = max(comp.dof)
     need = steps_to_goal(table, dof, comp.goal_reached_pct)
-    snn = need.pop("snn", float("inf"))
+    snns = {name: need.pop(name) for name in list(need) if name == "snn" or name.startswith("snn_")}
+    clauses = [_headline_one(table, comp, dof, name, steps, dict(need), to_goal)
+               for name, steps in (snns or {"snn": float("inf")}).items()]
+    return f"{dof} DoF: " + "; ".join(clauses)
+
+
+def _headline_one(table, comp, dof, snn_name, snn, need, to_goal) -> str:
     sd: dict[str, float] = {}
     if to_goal is not None:
         for _, r in to_goal[to_goal["dof"] == dof].iterrows():
             if r["controller"] in need:
                 need[r["controller"]], sd[r["controller"]] = float(r["budget_mean"]), float(r["budget_sd"])
     if not need:
-        return f"{dof} DoF: no RL agent in the comparison"
+        return "no RL agent in the comparison"
     best = min(need, key=need.get)
     rl, goal = need[best], f">= {comp.goal_reached_pct:g} % reached"
+    who = "the SNN" if snn_name == "snn" else snn_name
     at_dof = table[(table["dof"] == dof) & table["controller"].isin(list(need))]
     if np.isinf(rl):  # no agent got there: the one that came closest, at its largest budget
         last = at_dof.sort_values(["reached_pct", "env_steps"]).iloc[-1]
         best, top = last["controller"], float(at_dof[at_dof["controller"] == last["controller"]]["env_steps"].max())
         closest = f"best {best}: {last['reached_pct']:.0f} % after {last['env_steps']:.0f} steps"
     if np.isinf(snn) and np.isinf(rl):
-        return f"{dof} DoF: neither the SNN nor any agent got {goal} ({closest})"
+        return f"neither {who} nor any agent got {goal} ({closest})"
     if np.isinf(rl):
-        return (f"{dof} DoF: {goal}: the SNN after {snn:.0f} environment steps; no agent within its "
-                f"budget ({closest}): ratio SNN/{best} < {snn / top:.2g}")
+        return (f"{goal}: {who} after {snn:.0f} environment steps; no agent within its "
+                f"budget ({closest}): ratio {snn_name}/{best} < {snn / top:.2g}")
     if np.isinf(snn):
-        return f"{dof} DoF: {goal}: not the SNN; {best} after {rl:.0f} steps"
+        return f"{goal}: not {who}; {best} after {rl:.0f} steps"
     spread = f" ± {sd[best]:.0f}" if np.isfinite(sd.get(best, np.nan)) else ""
-    return (f"{dof} DoF: {goal}: SNN {snn:.0f} environment steps, {best} {rl:.0f}{spread}; ratio "
-            f"SNN/{best} = {snn / rl:.3g}")
+    label = "SNN" if snn_name == "snn" else snn_name
+    return (f"{goal}: {label} {snn:.0f} environment steps, {best} {rl:.0f}{spread}; ratio "
+            f"{snn_name}/{best} = {snn / rl:.3g}")
 
 
 # ------------------------------------------------------------------------------------ command
@@ -399,10 +408,10 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
     spec, comp = load_comparison(path)
     if comp.agents:
         require_sb3()
-    for plan in comp.agents:  # every hyper-parameter checked before anything runs, at every DoF
-        for dof in comp.dof:
-            resolved_hyper(spec_with(spec, robot={"dof": int(dof)}, controller={
-                "kind": plan.kind, "n_envs": plan.n_envs, "hyper": plan.hyper}))
+    for dof in comp.dof:  # every hyper-parameter checked before anything runs, at every DoF
+        for plan in comp.plans_at(dof):
+            resolved_hyper(spec_with(spec, robot={"dof": int(dof)}, controller=plan.controller()))
+    snns = snn_specs(spec, comp)
     sha = hashlib.sha256((resolved_yaml(spec) + comp.sha_json()).encode()).hexdigest()
     out = OutputDir.claim(out_dir, "rl-compare", sha, resume=resume, overwrite=overwrite,
                           planned=("targets.csv", "comparison.csv", "comparison.png", "spec.resolved.yaml",
@@ -446,14 +455,16 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
                 names.append(name)
                 if not have(name):
                     save(name, timed("ik", lambda s=s, test=test: ik_cell(s, test)))
-            snn_names = [cell_name(dof, "snn", k) for k in comp.snn_train_targets]
-            names += snn_names
-            if not all(have(n) for n in snn_names):  # numba compiles outside the timed training
-                snn_cell(spec_with(s, evaluation={"targets": 1}, metrics={"timeout_steps": 20}), 1)
-            for k, name in zip(comp.snn_train_targets, snn_names):
-                if not have(name):
-                    save(name, timed("snn", lambda s=s, k=k: snn_cell(s, k)))
-            for plan in comp.agents:
+            for label, snn in snns.items():
+                s_snn = spec_with(snn, robot={"dof": int(dof)})
+                snn_names = [cell_name(dof, label, k) for k in comp.snn_train_targets]
+                names += snn_names
+                if not all(have(n) for n in snn_names):  # numba compiles outside the timed training
+                    snn_cell(spec_with(s_snn, evaluation={"targets": 1}, metrics={"timeout_steps": 20}), 1)
+                for k, name in zip(comp.snn_train_targets, snn_names):
+                    if not have(name):
+                        save(name, timed("snn", lambda s_snn=s_snn, k=k, label=label: snn_cell(s_snn, k, label)))
+            for plan in comp.plans_at(dof):
                 for seed in comp.seeds:
                     plan_names = {b: cell_name(dof, plan.kind, b, seed) for b in plan.budgets}
                     names += list(plan_names.values())

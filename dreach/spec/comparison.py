@@ -14,6 +14,9 @@ from .base import CHAIN_MAX_DOF, SpecModel, TargetCount
 from .controller import HyperValue
 from .experiment import ExperimentSpec
 from .load import format_validation_error, load_spec, parse_yaml, spec_with
+from .network import NETWORK_PRESETS
+
+NetworkPreset = Literal[tuple(NETWORK_PRESETS)]  # type: ignore[valid-type]
 
 
 class AgentPlan(SpecModel):
@@ -28,6 +31,21 @@ class AgentPlan(SpecModel):
     search_steps: int = Field(0, ge=0, le=6, description="bisection rounds, per seed, between the "
                               "last budget under comparison.goal_reached_pct and the first at or "
                               "over it (0: the budgets only)")
+    dof: list[Annotated[int, Field(ge=1, le=CHAIN_MAX_DOF)]] | None = Field(
+        None, min_length=1, max_length=64, description="the DoFs of comparison.dof this agent runs at "
+        "(None: every one); a kind may appear in several plans at distinct DoFs")
+    episode_steps: int | None = Field(None, ge=1, le=10**6, description="controller.episode_steps "
+                                      "(goal-conditioned kinds; None: its default)")
+    observe_error: bool | None = Field(None, description="controller.observe_error (plain kinds; "
+                                       "None: its default)")
+
+    def controller(self) -> dict:
+        """The ``controller`` section this plan sets (budget and seed apart)."""
+        out = {"kind": self.kind, "n_envs": self.n_envs, "reward": self.reward, "hyper": self.hyper}
+        for key in ("episode_steps", "observe_error"):
+            if getattr(self, key) is not None:
+                out[key] = getattr(self, key)
+        return out
 
     @field_validator("budgets")
     @classmethod
@@ -52,6 +70,21 @@ class ComparisonSpec(SpecModel):
     baseline: bool = Field(True, description="score the IK controller too")
     goal_reached_pct: float = Field(95.0, gt=0.0, le=100.0, description="the share reached whose "
                                     "environment steps the ratio compares")
+    snn_presets: list[NetworkPreset] | None = Field(
+        None, min_length=1, max_length=8, description="the SNN once per network preset (controller "
+        "snn_<preset>; the spec's network section may then name only its preset); None: the spec's "
+        "network, controller snn")
+
+    @field_validator("snn_presets")
+    @classmethod
+    def _distinct_presets(cls, v: list[str] | None) -> list[str] | None:
+        if v is not None and len(set(v)) != len(v):
+            raise ValueError("snn_presets must be distinct presets")
+        return v
+
+    def plans_at(self, dof: int) -> list[AgentPlan]:
+        """The agent plans that run at ``dof``."""
+        return [p for p in self.agents if p.dof is None or dof in p.dof]
 
     @field_validator("seeds")
     @classmethod
@@ -89,7 +122,12 @@ def load_comparison(path: str | Path) -> tuple[ExperimentSpec, ComparisonSpec]:
         comp = ComparisonSpec.model_validate(raw)
     except ValidationError as exc:
         raise SpecError(format_validation_error(str(path), exc, ("comparison",))) from None
+    _check_plans(path, comp)
     spec = load_spec(data, base_dir=path.parent)
+    try:
+        snn_specs(spec, comp)
+    except SpecError as exc:
+        raise SpecError(f"{path}: {exc}") from None
     if spec.robot.kind == "ur5" and max(comp.dof) > 6:
         raise SpecError(f"{path}: comparison.dof: {max(comp.dof)} exceeds the ur5's 6 joints")
     for i, dof in enumerate(comp.dof):  # each DoF a spec of its own: its errors name this field
@@ -99,3 +137,36 @@ def load_comparison(path: str | Path) -> tuple[ExperimentSpec, ComparisonSpec]:
             why = str(exc).split(": ", 1)[1] if str(exc).startswith("<dict>: ") else str(exc)
             raise SpecError(f"{path}: comparison.dof[{i}]: {dof}: {why}") from None
     return spec, comp
+
+
+def _check_plans(path: Path, comp: ComparisonSpec) -> None:
+    """Each plan's DoFs among comparison.dof, one plan per kind and DoF (the cells' names)."""
+    seen: set[tuple[str, int]] = set()
+    for i, plan in enumerate(comp.agents):
+        dofs = plan.dof if plan.dof is not None else comp.dof
+        extra = sorted(set(dofs) - set(comp.dof))
+        if extra:
+            raise SpecError(f"{path}: comparison.agents[{i}].dof: {extra} not in comparison.dof {comp.dof}")
+        twice = sorted(d for d in dofs if (plan.kind, d) in seen)
+        if twice:
+            raise SpecError(f"{path}: comparison.agents[{i}]: {plan.kind} at {twice} DoF twice; allowed: "
+                            "one plan per kind and DoF")
+        seen.update((plan.kind, d) for d in dofs)
+
+
+def snn_specs(spec: ExperimentSpec, comp: ComparisonSpec) -> dict[str, ExperimentSpec]:
+    """The SNN's controller label -> its spec: ``{"snn": spec}``, or with ``comp.snn_presets`` one
+    spec per preset (``snn_<preset>``), each the spec with that preset's network and loop. A
+    network or loop section setting more than its preset is refused then (a field set for one
+    preset is not one to carry into another)."""
+    if comp.snn_presets is None:
+        return {"snn": spec}
+    data = spec.model_dump(mode="json")
+    data.pop("loop", None)
+    bare = load_spec({**data, "network": {"preset": spec.network.preset}})
+    for section in ("network", "loop"):
+        if getattr(bare, section) != getattr(spec, section):
+            raise SpecError(f"comparison.snn_presets: the spec's {section} section sets fields beyond "
+                            f"its preset; allowed with snn_presets: network: {{preset: NAME}} and no "
+                            f"{section} fields (one spec per network otherwise)")
+    return {f"snn_{p}": load_spec({**data, "network": {"preset": p}}) for p in comp.snn_presets}

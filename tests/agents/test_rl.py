@@ -154,6 +154,28 @@ def test_rl_compare_tiny_gives_one_table_for_every_controller(tmp_path):
     assert bad.stderr.count("\n") == 1
 
 
+@pytest.mark.slow
+def test_rl_compare_scores_the_snn_once_per_preset(tmp_path):
+    """snn_presets: one SNN cell set per preset, labelled snn_<preset>, each the preset's own
+    network (graded's rows differ from dreach's), and a headline clause per SNN."""
+    data = tiny_spec(seeds=[0])
+    data["evaluation"] = {**data["evaluation"], "targets": 2}
+    data["comparison"] = {"dof": [1], "snn_train_targets": [1], "snn_presets": ["dreach", "graded"],
+                          "baseline": False, "agents": []}
+    spec_path = tmp_path / "c.yaml"
+    spec_path.write_text(yaml.safe_dump(data))
+    out = tmp_path / "cmp"
+    res = dreach("rl-compare", str(spec_path), "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    table = pd.read_csv(out / "comparison.csv")
+    assert table["controller"].tolist() == ["snn_dreach", "snn_graded"]
+    assert (out / "cells/dof1_snn_graded_1.csv").exists() and (out / "cells/dof1_snn_dreach_1.csv").exists()
+    rows = pd.read_csv(out / "targets.csv")
+    a, b = (rows[rows.controller == c]["mean_dist_deg"].to_numpy() for c in ("snn_dreach", "snn_graded"))
+    assert len(a) == len(b) == 2 and not np.allclose(a, b)
+    assert res.stdout.splitlines()[-2].count("no RL agent in the comparison") == 2
+
+
 def test_rl_vs_snn_experiment_parses():
     from dreach.spec import load_comparison
 
@@ -180,8 +202,11 @@ def test_the_her_comparison_parses_with_a_budget_search_for_every_agent():
 
     spec, comp = load_comparison(ROOT / "experiments/rl_vs_snn_her.yaml")
     full, full_comp = load_comparison(ROOT / "experiments/rl_vs_snn.yaml")
-    assert [p.kind for p in comp.agents] == ["sac_her", "tqc_her", "sac_her_joint", "ppo"]
+    assert {p.kind for p in comp.agents} >= {"sac_her", "tqc_her", "td3_her", "sac_her_joint"}
     assert all(p.search_steps >= 2 for p in comp.agents) and comp.goal_reached_pct == 95
+    assert comp.snn_presets == ["dreach", "graded_precise"]  # the paper's reproduction and the default
+    for kind in ("sac_her", "sac_her_joint"):  # the best of each kind at every DoF
+        assert sorted(d for p in comp.agents if p.kind == kind for d in p.dof) == comp.dof
     for field in ("dataset", "evaluation", "runs", "robot"):  # the very targets of the first run
         assert getattr(spec, field) == getattr(full, field), field
     assert (comp.dof, comp.snn_train_targets, comp.seeds) == (full_comp.dof, full_comp.snn_train_targets,
