@@ -15,8 +15,8 @@
 # at 95 % by 3000): each grid's largest budget is one the agent was seen to reach 95 % at, or
 # above it; an agent that does not reach 95 % at its largest budget is reported as not reached
 # there, never as "none within budget" (that needs >= 1e6 steps or 3 h of CPU). About 1.9 h of
-# CPU in all (SNN and IK ~3 min); two worker processes. PPO (10^6 steps a seed, ~6 min CPU
-# each) is left out of this run.
+# CPU in all (SNN and IK ~3 min), PPO at 6 DoF (10^6 steps a seed, ~0.35 ms a step) another
+# ~0.4 h; two worker processes.
 name: rl_vs_snn_her
 robot: {kind: ur5, dof: 6}
 dataset:
@@ -43,3 +43,4 @@ comparison:
     - {kind: sac_her_joint, dof: [1, 3], budgets: [1000, 2500, 5000], search_steps: 3}
     - {kind: sac_her_joint, dof: [6], budgets: [2500, 5000], search_steps: 3}
     - {kind: td3_her_joint, dof: [6], budgets: [2500, 5000, 10000], search_steps: 3}
+    - {kind: ppo, dof: [6], budgets: [100000, 1000000], search_steps: 2}
