@@ -41,10 +41,8 @@ from .checkpoint import (
 from .coding import (
     StepResult,
     combine_fine,
-    decode,
     encode_steps,
     iaf_propagators,
-    output_magnitude,
     stick_wiring,
 )
 from .memory import aligned_zeros, check_network_memory, lane_layout, row_length
@@ -55,15 +53,6 @@ STICK_TAU_F_MS = 20.0
 PARALLEL_MIN_NETWORKS = 16  # fewer networks than this run on one thread
 # Every value below this many e-foldings of decay is flushed before it can turn subnormal.
 _ZERO_EFOLDS = 230.0
-
-
-def _pad(x: np.ndarray, n: int, fill) -> np.ndarray:
-    """x with its first axis padded to n rows of ``fill`` (contiguous; x itself if it has n)."""
-    if x.shape[0] == n:
-        return np.ascontiguousarray(x)
-    out = np.full((n, *x.shape[1:]), fill, dtype=x.dtype)
-    out[: x.shape[0]] = x
-    return out
 
 
 class JointNetworks:
@@ -119,6 +108,7 @@ class JointNetworks:
             self.last_counts_fine = np.zeros((G, K.N_STICK), dtype=np.int64)
         # spikes of every neuron in the last cycle: (G, n_iaf + 9), iaf first, then the STICK block
         self.last_counts = np.zeros((n_batch * n_joints, self.n_iaf + K.N_STICK), dtype=np.int64)
+        self._step_buffers()
 
     @property
     def cycle(self) -> int:
@@ -243,6 +233,58 @@ class JointNetworks:
         self._joints_g[:G] = np.tile(np.arange(self.n_joints), self.n_batch)
         self._source_keys()
 
+    def _step_buffers(self) -> None:
+        """The compiled step's constants, bookkeeping views and per-cycle input and output arrays
+        (kept across cycles: a cycle allocates only its result). Called again whenever an array
+        it refers to is replaced (``load_state_dict``'s seeds)."""
+        net, s, gs = self.net, self.net.subtract, self.net.graded_state
+        G, gp = self.n_batch * self.n_joints, self.n_blocks * self.lanes
+        full = net.state_drive.rate_hz
+        self._const = K.StepConst(
+            n_batch=self.n_batch, n_joints=self.n_joints, n_steps=int(self.n_steps),
+            d_steps=int(self.d_steps), h=float(self.h), angle_min_deg=float(s.angle_min_deg),
+            angle_max_deg=float(s.angle_max_deg), t_min_ms=float(s.t_min_ms),
+            t_cod_ms=float(s.t_cod_ms), deg_per_step=float(self.deg_per_step), fine=self.fine,
+            fine_range_deg=float(s.fine_range_deg or 0.0),
+            deg_per_step_fine=float(self.deg_per_step_fine) if self.fine else 0.0,
+            graded=gs is not None, full_deg=float(gs.full_deg) if gs else 1.0,
+            min_rate_hz=float(min(gs.min_rate_hz, full)) if gs else 0.0,
+            graded_exploration=bool(gs is not None and gs.exploration),
+            learning_floor=float(gs.learning_floor) if gs else 0.0, state_rate_hz=float(full),
+            explore_rate_hz=float(net.exploration.rate_hz),
+            reward_rate_hz=float(net.reward_drive.rate_hz),
+            gain_deg_per_spike=float(net.gain_deg_per_spike), steps_apart_ok=self.steps_apart_ok,
+            parallel_min_networks=PARALLEL_MIN_NETWORKS)
+        r = self.r_stick
+        none = {"fin_steps": np.zeros((0, 2, 2), dtype=np.int64),
+                "fine_sv": np.zeros((0, 4, K.N_STICK)), "fine_sring": np.zeros((0, r, 4, K.N_STICK)),
+                "fine_scount": np.zeros((0, r), dtype=np.int64),
+                "fine_mag": np.zeros(0, dtype=np.int64), "fine_sign": np.zeros(0, dtype=np.int64),
+                "coarse_sign": np.zeros(0, dtype=np.int64), "delta_deg": np.zeros(0),
+                "last_counts_fine": np.zeros((0, K.N_STICK), dtype=np.int64)}
+        if self.fine and not hasattr(self, "_fin_steps"):
+            self._fin_steps = np.zeros((G, 2, 2), dtype=np.int64)
+        fine = {k: (getattr(self, k) if k != "fin_steps" else self._fin_steps) if self.fine
+                else v for k, v in none.items()}
+        self._bk = K.StepState(
+            seeds=self.seeds, run_cycles=self.run_cycles, run_started=self.run_started,
+            traces_kept=self.traces_kept, mag_latched=self.mag_latched,
+            last_counts=self.last_counts, sign_before=np.zeros(G, dtype=np.int64),
+            mag_before=np.zeros(G, dtype=np.int64), **fine)
+        if not hasattr(self, "_cin"):
+            in_steps = np.full((gp, 2, 2), -1, dtype=np.int64)
+            self._cin = K.CycleIn(
+                cycles=np.zeros(gp, dtype=np.int64), block_on=np.zeros(self.n_blocks, dtype=bool),
+                seeds=self._seeds_g, joints=self._joints_g, plastic=np.zeros(gp, dtype=bool),
+                keep_traces=np.ones(gp, dtype=bool), lam=np.zeros((gp, 6)), in_steps=in_steps)
+            self._cout = K.CycleOut(
+                s_up=np.zeros(gp, dtype=np.int64), s_down=np.zeros(gp, dtype=np.int64),
+                sign=np.zeros(gp, dtype=np.int64), dopa=np.zeros((gp, 2)),
+                nspk=np.zeros((gp, self.n_iaf + K.N_STICK), dtype=np.int64),
+                rec=np.zeros((gp, 0, 0), dtype=np.int32),
+                rec_spk=np.zeros((gp, 0, 0), dtype=np.bool_))
+            self._all_runs = np.ones(self.n_batch, dtype=bool)
+
     def _source_keys(self) -> None:
         """Each neuron's Poisson-source stream keys (seed, joint, neuron), in the block layout."""
         G, L = self.n_batch * self.n_joints, self.lanes
@@ -366,9 +408,42 @@ class JointNetworks:
         return lam
 
     # ------------------------------------------------------------------ step
+    def _input(self, name: str, a) -> np.ndarray:
+        """``a`` as a writable C-contiguous float64 (n_batch, n_joints) array (the shape checked
+        here, the values in the compiled step)."""
+        arr = np.ascontiguousarray(a, dtype=np.float64)
+        if arr.shape != (self.n_batch, self.n_joints):
+            raise DreachError(f"JointNetworks.step: {name} must have shape "
+                              f"{(self.n_batch, self.n_joints)}, got {arr.shape}")
+        return arr if arr.flags.writeable else arr.copy()
+
+    def _flags(self, name: str, a) -> np.ndarray:
+        arr = np.ascontiguousarray(a, dtype=np.bool_)
+        if arr.shape != (self.n_batch,):
+            raise DreachError(f"JointNetworks.step: {name} must have shape ({self.n_batch},), "
+                              f"got {arr.shape}")
+        return arr if arr.flags.writeable else arr.copy()
+
+    def _step_error(self, code: int, index: int) -> DreachError:
+        """The message of the compiled step's error ``code`` (:mod:`.kernels.step`)."""
+        names = ("angle_deg", "target_deg", "reward_up", "reward_down")
+        if code == K.ERR_NONFINITE:
+            return DreachError(f"JointNetworks.step: {names[index]} contains NaN or inf")
+        if code == K.ERR_REWARD_RANGE:
+            return DreachError(f"JointNetworks.step: {names[index]} must lie in [0, 1]")
+        if code == K.ERR_STALE:
+            b, j = divmod(index, self.n_joints)
+            return DreachError(f"JointNetworks.step: run {b} joint {j} is plastic, but its "
+                               "eligibility traces are not kept (keep_traces False now or in an "
+                               "earlier cycle); a network frozen for good cannot learn again")
+        return DreachError(
+            f"JointNetworks.step: runs at different cycles need n_steps ({self.n_steps}) even "
+            f"and a multiple of the delay ({self.d_steps} steps); use one engine per run")
+
     def step(self, angle_deg, target_deg, reward_up, reward_down, plastic, active=None, *,
              keep_traces=None, record_inputs: bool = False) -> StepResult:
-        """Advance every (active) network by one cycle; see the module docstring for the order.
+        """Advance every (active) network by one cycle, in one compiled call
+        (:func:`dreach.snn.kernels.step.engine_step`); see the module docstring for the order.
 
         Args:
             angle_deg, target_deg, reward_up, reward_down: float (n_batch, n_joints); rewards
@@ -384,102 +459,40 @@ class JointNetworks:
                 a network may not be stepped plastic afterwards (DreachError).
             record_inputs: keep the drawn source counts and subtract-block kicks in ``last_inputs``.
         """
-        ang, tgt, r_up, r_dn, pl = self._check_inputs(angle_deg, target_deg, reward_up, reward_down,
-                                                      plastic)
         B, J = self.n_batch, self.n_joints
-        g = B * J
-        act = np.ones(B, dtype=bool) if active is None else np.asarray(active, dtype=bool)
-        if act.shape != (B,):
-            raise DreachError(f"JointNetworks.step: active must have shape ({B},), got {act.shape}")
-        keep = np.ones(B, dtype=bool) if keep_traces is None else np.asarray(keep_traces, dtype=bool)
-        if keep.shape != (B,):
-            raise DreachError(f"JointNetworks.step: keep_traces must have shape ({B},), got {keep.shape}")
-        keep_g = np.repeat(keep | ~act, J)
-        stale = np.flatnonzero(pl & np.repeat(act, J) & ~(self.traces_kept & keep_g))
-        if stale.size:
-            b, j = divmod(int(stale[0]), J)
-            raise DreachError(f"JointNetworks.step: run {b} joint {j} is plastic, but its "
-                              "eligibility traces are not kept (keep_traces False now or in an "
-                              "earlier cycle); a network frozen for good cannot learn again")
-        cyc = self.run_cycles[act]
-        if cyc.size and cyc.min() != cyc.max() and not self.steps_apart_ok:
-            raise DreachError(
-                f"JointNetworks.step: runs at different cycles need n_steps ({self.n_steps}) even "
-                f"and a multiple of the delay ({self.d_steps} steps); use one engine per run")
-        in_steps = self.input_steps(ang, tgt)
-        first = np.repeat(act & ~self.run_started, J)
-        self.sign_latched[first] = np.where(in_steps[first, 0, 1] >= in_steps[first, 1, 1], 1, -1)
-        self.mag_latched[first] = output_magnitude(in_steps[first])
-        if self.fine:
-            fin_steps = self.input_steps(ang, tgt, fine=True)
-            self.coarse_sign[first] = self.sign_latched[first]
-            self.fine_sign[first] = np.where(fin_steps[first, 0, 1] >= fin_steps[first, 1, 1], 1, -1)
-            self.fine_mag[first] = output_magnitude(fin_steps[first])
-            self._combine_fine(first)
-        self.run_started |= act
-        latched_before = self.sign_latched.copy()
-        mag_before = self.mag_latched.copy()
-        lam = self.source_lambdas(r_up, r_dn, pl)
-        gp, L = self.n_blocks * self.lanes, self.lanes
-        net_on = _pad(np.repeat(act, J), gp, False)
-        block_on = np.ascontiguousarray(net_on.reshape(self.n_blocks, L).any(axis=1))
-        # waiting networks that share a block with active ones are computed, then put back
-        all_on = active is None or bool(act.all())
-        idle = np.zeros(0, dtype=np.int64) if all_on else np.flatnonzero(
-            ~net_on[:g] & block_on[np.arange(g) // L])
-        saved = self._save_networks(idle)
-        cycles_g = _pad(np.repeat(self.run_cycles, J), gp, 0)
-        if cyc.size:
-            cycles_g[~net_on] = cyc[0]  # (the shared slot and parity are those of active runs)
-        rec = (np.zeros((gp, self.n_iaf, self.n_steps), dtype=np.int32) if record_inputs
-               else np.zeros((gp, 0, 0), dtype=np.int32))
-        rec_spk = (np.zeros((gp, self.n_iaf + K.N_STICK, self.n_steps), dtype=np.bool_)
-                   if record_inputs else np.zeros((gp, 0, 0), dtype=np.bool_))
-        out = K.CycleOut(
-            s_up=np.zeros(gp, dtype=np.int64), s_down=np.zeros(gp, dtype=np.int64),
-            sign=np.zeros(gp, dtype=np.int64), dopa=np.zeros((gp, 2)),
-            nspk=np.zeros((gp, self.n_iaf + K.N_STICK), dtype=np.int64), rec=rec, rec_spk=rec_spk)
-        cin = K.CycleIn(cycles=cycles_g, block_on=block_on, seeds=self._seeds_g,
-                        joints=self._joints_g,
-                        plastic=_pad(pl, gp, False), keep_traces=_pad(keep_g, gp, True),
-                        lam=_pad(lam, gp, 0.0), in_steps=_pad(in_steps, gp, -1))
-        # threads only pay off with several networks per thread; a parallel region also waits for
-        # every thread, which costs scheduler time slices on a loaded machine
-        kernel = K.run_cycle if int(net_on.sum()) >= PARALLEL_MIN_NETWORKS \
-            and numba.get_num_threads() > 1 else K.run_cycle_serial
-        kernel(self.params, self.state, cin, out)
-        self._restore_networks(idle, saved)
-        if not all_on or gp > g:
-            for a in (out.s_up, out.s_down, out.sign, out.dopa, out.nspk):
-                a[~net_on] = 0
+        ang = self._input("angle_deg", angle_deg)
+        tgt = self._input("target_deg", target_deg)
+        r_up = self._input("reward_up", reward_up)
+        r_dn = self._input("reward_down", reward_down)
+        pl = np.asarray(plastic, dtype=np.bool_)
+        if pl.shape == (B,):
+            pl = pl.reshape(B, 1)
+        elif pl.shape != (B, J):
+            raise DreachError(f"JointNetworks.step: plastic must have shape ({B},) or {(B, J)}, "
+                              f"got {pl.shape}")
+        pl = np.array(pl, order="C")  # (a copy: the caller's array is never a buffer of ours)
+        act = self._all_runs if active is None else self._flags("active", active)
+        keep = self._all_runs if keep_traces is None else self._flags("keep_traces", keep_traces)
+        out = self._cout
         if record_inputs:
-            self.last_inputs = {"counts": rec[:g], "spikes": rec_spk[:g], "in_steps": in_steps.copy(),
-                                "lam": lam.copy(), "sign_latched": latched_before,
-                                "mag_latched": mag_before, "cycle": self.cycle}
-        on = net_on[:g]
-        # the block answered (an output spike): latch its magnitude beside the sign
-        new = on & (out.sign[:g] != 0)
-        self.mag_latched[new] = output_magnitude(in_steps[new])
-        self.last_counts[on] = out.nspk[:g][on]
-        if self.fine:
-            self._fine_cycle(fin_steps, on, out.sign[:g])
-        self.run_cycles[act] += 1
-        self.traces_kept &= keep_g
-        return decode(self.net, B, J, out.s_up[:g], out.s_down[:g], out.sign[:g], out.dopa[:g])
+            gp, cycle = out.s_up.shape[0], self.cycle
+            out = out._replace(rec=np.zeros((gp, self.n_iaf, self.n_steps), dtype=np.int32),
+                               rec_spk=np.zeros((gp, self.n_iaf + K.N_STICK, self.n_steps),
+                                                dtype=np.bool_))
+        err, index, s_up, s_down, delta, sign, dopa = K.engine_step(
+            self.params, self.state, self._cin, out, self._const, self._bk, ang, tgt, r_up, r_dn,
+            pl, act, keep, numba.get_num_threads())
+        if err:
+            raise self._step_error(err, index)
+        if record_inputs:
+            g, bk = B * J, self._bk
+            self.last_inputs = {"counts": out.rec[:g], "spikes": out.rec_spk[:g],
+                                "in_steps": self._cin.in_steps[:g].copy(),
+                                "lam": self._cin.lam[:g].copy(),
+                                "sign_latched": bk.sign_before.copy(),
+                                "mag_latched": bk.mag_before.copy(), "cycle": cycle}
+        return StepResult(s_up, s_down, delta, sign, dopa)
 
-    def _fine_cycle(self, fin_steps: np.ndarray, on: np.ndarray, out_sign: np.ndarray) -> None:
-        """One cycle of the fine block of every network ``on`` (before its cycle counter moves);
-        each block's output latched where it answered (``out_sign``: the main kernel's), and the
-        |delta| and sign the drive follows, in one compiled call (its spikes in
-        ``last_counts_fine``)."""
-        self.last_counts_fine[on] = 0
-        step0 = np.repeat(self.run_cycles, self.n_joints) * self.n_steps
-        K.fine_cycle(self.fine_sv, self.fine_sring, self.fine_scount, fin_steps, self.stick_prm,
-                     self.stick_conn, self.stick_w, np.ascontiguousarray(on), step0,
-                     int(self.n_steps), np.ascontiguousarray(out_sign), self.mag_latched,
-                     self.coarse_sign, self.fine_mag, self.fine_sign, self.delta_deg,
-                     self.state.sign_latched, self.deg_per_step, self.deg_per_step_fine,
-                     float(self.net.subtract.fine_range_deg), self.last_counts_fine)
 
     def _combine_fine(self, idx: np.ndarray) -> None:
         """The |delta| and sign the drive follows for networks ``idx`` (:func:`combine_fine`)."""
@@ -488,29 +501,6 @@ class JointNetworks:
                              self.net.subtract.fine_range_deg)
         self.delta_deg[idx] = d
         self.sign_latched[idx] = sg
-
-    def _save_networks(self, idx: np.ndarray) -> list:
-        """Copies of networks ``idx``'s whole state (for :meth:`_restore_networks`)."""
-        if idx.size == 0:
-            return []
-        L, n_k = self.lanes, self.n_iaf * self.lanes
-        saved = [getattr(self.state, k)[idx].copy() for k in NETWORK_ARRAYS]
-        for g in idx:
-            blk, lane = divmod(int(g), L)
-            saved.append((self.state.S[blk, :, lane:n_k:L].copy(),
-                          self.state.ring[blk, :, :, lane:n_k:L].copy()))
-        return saved
-
-    def _restore_networks(self, idx: np.ndarray, saved: list) -> None:
-        if idx.size == 0:
-            return
-        L, n, n_k = self.lanes, len(NETWORK_ARRAYS), self.n_iaf * self.lanes
-        for k, arr in zip(NETWORK_ARRAYS, saved[:n], strict=True):
-            getattr(self.state, k)[idx] = arr
-        for g, (s_lanes, ring_lanes) in zip(idx, saved[n:], strict=True):
-            blk, lane = divmod(int(g), L)
-            self.state.S[blk, :, lane:n_k:L] = s_lanes
-            self.state.ring[blk, :, :, lane:n_k:L] = ring_lanes
 
     @property
     def v(self) -> np.ndarray:
@@ -626,6 +616,7 @@ class JointNetworks:
         self.seeds = np.ascontiguousarray(np.asarray(d["seeds"], dtype=np.uint64))
         self._seeds_g[:G] = np.repeat(self.seeds, self.n_joints)
         self._source_keys()
+        self._step_buffers()
 
     @classmethod
     def load(cls, path, net: NetworkSpec) -> JointNetworks:

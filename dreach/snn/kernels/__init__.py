@@ -17,6 +17,7 @@ they run and holds the block's cycle and the entry points :func:`run_cycle` and
 | :mod:`.stick` | phase 4: the STICK subtract block |
 | :mod:`.sources` | phase 10: Poisson sources |
 | :mod:`.cycle` | the phases in order, a block's cycle, the entry points |
+| :mod:`.step` | the whole cycle of every run: inputs, every block's cycle, outputs (one call) |
 
 The names the engine's other modules use (:mod:`dreach.snn.network`, :mod:`dreach.snn.rng`,
 the floor of the bench) are re-exported here (``from dreach.snn import kernels as K``), nothing
@@ -54,6 +55,15 @@ from .layout import (
 from .neurons import iaf_step
 from .rng import uniform_block
 from .sources import draw_counts, source_hash, source_keys, source_pop, source_thresholds, threshold_u32
+from .step import (
+    ERR_CYCLES_APART,
+    ERR_NONFINITE,
+    ERR_REWARD_RANGE,
+    ERR_STALE,
+    StepConst,
+    StepState,
+    engine_step,
+)
 from .stick import combine_arrays, fine_cycle, fine_input_steps, stick_block_cycle
 
 __all__ = [
@@ -62,5 +72,6 @@ __all__ = [
     "OUT_PLUS", "STREAM_EXPLORE", "STREAM_WEIGHTS", "CycleIn", "CycleOut", "Params", "State", "V",
     "iaf_step", "uniform_block", "draw_counts", "source_hash", "source_keys", "source_pop",
     "source_thresholds", "threshold_u32", "combine_arrays", "fine_cycle", "fine_input_steps",
-    "stick_block_cycle",
+    "stick_block_cycle", "ERR_CYCLES_APART", "ERR_NONFINITE", "ERR_REWARD_RANGE", "ERR_STALE",
+    "StepConst", "StepState", "engine_step",
 ]
