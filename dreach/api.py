@@ -11,7 +11,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from .agents import rl
+from .agents import online, rl
 from .exceptions import DreachError, SpecError, WeightsError
 from .files.io import excerpt
 from .runs import experiment
@@ -129,8 +129,12 @@ def _command(spec: ExperimentSpec, name: str, out_dir: Path | None, *, realtime:
             raise SpecError(f"targets: own targets drive the spiking networks; controller.kind "
                             f"{spec.learner} reads the spec's datasets")
         return rl.execute(spec, out_dir, name, **opts)
+    extra = None
+    if spec.agents and name == "run":  # RL agents beside the network through the changed arm
+        online.check_agents(spec)
+        extra = online.agent_stages(spec)
     return experiment.execute(spec, out_dir, name, show_progress=show_progress, realtime=realtime,
-                              targets=targets, **opts)
+                              targets=targets, extra_stages=extra, **opts)
 
 
 def _dir(out_dir: str | Path | None) -> Path | None:

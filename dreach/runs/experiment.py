@@ -123,15 +123,19 @@ def run(spec: ExperimentSpec, out_dir: Path | None = None, show_progress: bool =
 def execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: Path | dict | None = None,
             learning: str | None = None, show_progress: bool = True, realtime: bool = False,
             resume: bool = False, overwrite: bool = False, make_datasets: bool = False,
-            resume_hint: str = "", targets=None) -> ExperimentResult:
+            resume_hint: str = "", targets=None, extra_stages: list | None = None) -> ExperimentResult:
     """Check the inputs, claim ``out_dir``, run (or continue) the stages, write the outputs.
 
     ``targets``: one's own :class:`~dreach.arms.ik.targets.TargetSet` instead of the split the
     command reads (train's for ``train``, test's for ``evaluate`` and ``run``; a dict
-    ``{"train": ..., "test": ...}`` for either)."""
+    ``{"train": ..., "test": ...}`` for either). ``extra_stages``: the stages of the spec's
+    ``agents`` (:func:`dreach.agents.online.agent_stages`), which ``run`` appends."""
     if spec.learner != "snn":
         raise SpecError(f"controller.kind: {spec.learner}: an RL agent's spec runs through "
                         "dreach.train / evaluate / run (dreach.api.command), not the SNN's stages")
+    if spec.agents and command == "run" and extra_stages is None:
+        raise SpecError("agents: an agent's stages run through dreach.run (dreach.api.command), "
+                        "not the SNN's stages alone")
     start = time.perf_counter()
     seeds = list(spec.runs.seeds)
     sha = spec_sha256(spec)
@@ -156,14 +160,15 @@ def execute(spec: ExperimentSpec, out_dir: Path | None, command: str, weights: P
     if out_dir is None:
         with StopFlag() as stop:
             sink = run_in_memory(spec, split_targets, seeds, command=command, learning=learning,
-                                 networks=networks, log_steps=spec.output.steps_csv, stop=stop)
+                                 networks=networks, log_steps=spec.output.steps_csv, stop=stop,
+                                 extra_stages=extra_stages)
         return _memory_result(spec, command, sink, stop, start)
     inputs = (weights, *input_files(spec))
     out = OutputDir.claim(out_dir, command, sha, resume=resume, overwrite=overwrite,
                           planned=(*OUTPUT_FILES, RESUME_DIR), inputs=inputs, resume_hint=resume_hint)
     try:
         return _run_in_dir(out, spec, command, networks, split_targets, weights, learning,
-                           show_progress, realtime, start)
+                           show_progress, realtime, start, extra_stages)
     except DreachError:  # a user error after the claim (a display that cannot open, ...)
         out.update(status="failed")
         raise
@@ -187,7 +192,7 @@ def _own_targets(targets, command: str, n_joints: int) -> dict:
 
 def _run_in_dir(out: OutputDir, spec: ExperimentSpec, command: str, networks, split_targets: dict,
                 weights: Path | None, learning: str | None, show_progress: bool, realtime: bool,
-                start: float) -> ExperimentResult:
+                start: float, extra_stages: list | None = None) -> ExperimentResult:
     """The stages of ``command`` in the claimed ``out`` (continued from its checkpoint if resumed)."""
     seeds, sha = list(spec.runs.seeds), out.manifest["spec_sha256"]
     do_train = command in ("train", "run")
@@ -203,7 +208,7 @@ def _run_in_dir(out: OutputDir, spec: ExperimentSpec, command: str, networks, sp
     if out.resumed and out.manifest.get("status") == "complete":
         drop_journal(out)  # a kill may have come between "complete" and this clean-up
         return _result(out, start, None, None, reach_rule_label(spec.metrics))
-    stages = command_stages(spec, command, len(split_targets.get("test", ())), learning)
+    stages = command_stages(spec, command, len(split_targets.get("test", ())), learning, extra_stages)
     journal = Journal(out, seeds, spec.output.steps_csv, [split_targets[s.split] for s in stages],
                       target_columns(spec.perturbed))
     first, state = restore(out, journal, networks, sha)
@@ -237,7 +242,7 @@ def _run_in_dir(out: OutputDir, spec: ExperimentSpec, command: str, networks, sp
 def run_in_memory(spec: ExperimentSpec, split_targets: dict, seeds: list[int],
                   names: tuple[str, ...] | None = None, *, command: str = "run",
                   learning: str | None = None, networks=None, keep_state: bool = False,
-                  log_steps: bool = False, stop=None) -> MemorySink:
+                  log_steps: bool = False, stop=None, extra_stages: list | None = None) -> MemorySink:
     """The one in-memory entry point (the API without an output dir, a sweep task on a worker):
     the stages of ``command`` (only those in ``names``: train, test, ik; None: all) for ``seeds``,
     from targets already loaded, with fresh arms (and fresh networks unless given); nothing is
@@ -247,7 +252,8 @@ def run_in_memory(spec: ExperimentSpec, split_targets: dict, seeds: list[int],
     ``keep_state`` each run's engine state after training, and where a truthy ``stop`` ended the
     loop (``interrupted_in``, ``res``).
     """
-    stages = [s for s in command_stages(spec, command, len(split_targets.get("test", ())), learning)
+    stages = [s for s in command_stages(spec, command, len(split_targets.get("test", ())), learning,
+                                        extra_stages)
               if names is None or s.name in names]
     sink = MemorySink(stages, keep_state=keep_state, seeds=seeds, dof=spec.robot.dof)
     if networks is None and any(s.controller == "snn" for s in stages):

@@ -168,6 +168,23 @@ ADAPT_STYLE = {"snn": ("tab:blue", "-", "SNN, learning online"),
                "ik": ("tab:green", ":", "IK controller, nominal model")}
 
 
+AGENT_COLOURS = ("tab:red", "tab:brown", "tab:olive", "tab:cyan", "tab:pink", "tab:gray")
+
+
+def adapt_style(controller: str, agent_kinds: list[str]) -> tuple[str, str, str]:
+    """(colour, line style, label) of a controller in the adaptation plot: the network's and the
+    IK controller's fixed, an RL agent's (``{kind}_frozen`` dashed, ``{kind}_online`` solid) a
+    colour per kind in ``agent_kinds`` order."""
+    if controller in ADAPT_STYLE:
+        return ADAPT_STYLE[controller]
+    kind, _, mode = controller.rpartition("_")
+    if mode in ("frozen", "online") and kind in agent_kinds:
+        colour = AGENT_COLOURS[agent_kinds.index(kind) % len(AGENT_COLOURS)]
+        return (colour, "--" if mode == "frozen" else "-",
+                f"{kind}, {'frozen' if mode == 'frozen' else 'learning online from the first change'}")
+    return "grey", "-", controller
+
+
 EE_FLOOR_MM = 0.5  # the adaptation plot's lowest EE error
 
 
@@ -178,8 +195,10 @@ def plot_adaptation(targets: pd.DataFrame, path: Path, phases: list[str], window
     plt = _pyplot()
     rows = targets[targets["phase"].isin(phases)]
     fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    kinds = list(dict.fromkeys(c.rpartition("_")[0] for c in rows["controller"].unique()
+                               if c not in ADAPT_STYLE and c.endswith(("_frozen", "_online"))))
     for controller, group in rows.groupby("controller", sort=False):
-        colour, ls, label = ADAPT_STYLE.get(controller, ("grey", "-", controller))
+        colour, ls, label = adapt_style(str(controller), kinds)
         shares, errors = [], []
         for _, run in group.groupby("seed"):
             order = np.argsort([phases.index(p) for p in run["phase"]], kind="stable")
@@ -211,7 +230,7 @@ def plot_adaptation(targets: pd.DataFrame, path: Path, phases: list[str], window
         start = end
     axes[0].set_ylabel(f"reached, last {window} targets (%)")
     axes[0].set_ylim(-3, 112)
-    axes[0].legend(loc="lower center", fontsize=8)
+    axes[0].legend(loc="lower center", fontsize=8, ncol=1 if len(kinds) == 0 else 2)
     axes[1].set_yscale("log")
     axes[1].set_ylabel(f"EE position error (mm, floor {EE_FLOOR_MM:g})")
     axes[1].set_xlabel("target of the schedule (shaded: the arm changed)")

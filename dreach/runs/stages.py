@@ -50,10 +50,16 @@ class Stage:
     split: str  # train or test
     phases: list[Phase] = field(default_factory=list)
     agent: object | None = None  # the controller of an RL agent's stage (dreach.agents.rl.AgentController)
+    # a stage that drives its own loops (an RL agent learning beside the network,
+    # dreach.agents.online): ``drive(arms, targets, recorder, stop) -> LoopResult``; never
+    # checkpointed inside, so a resume runs it again from its start (the same rows)
+    drive: Callable | None = None
 
 
-def command_stages(spec: ExperimentSpec, command: str, n_test: int, learning: str | None) -> list[Stage]:
-    """The stages of ``train``, ``evaluate`` or ``run``, in order."""
+def command_stages(spec: ExperimentSpec, command: str, n_test: int, learning: str | None,
+                   extra: list[Stage] | None = None) -> list[Stage]:
+    """The stages of ``train``, ``evaluate`` or ``run``, in order (``extra``: stages built above
+    this layer that ``run`` appends, the RL agents beside a perturbed schedule)."""
     stages = []
     if command in ("train", "run"):
         stages.append(Stage("train", "snn", "train", train_phases(spec)))
@@ -66,6 +72,8 @@ def command_stages(spec: ExperimentSpec, command: str, n_test: int, learning: st
         stages.append(Stage("frozen", "snn", "train", frozen_phases(spec)))
         if spec.evaluation.baseline:
             stages.append(Stage("ik_schedule", "ik", "train", train_phases(spec)))
+    if command == "run":
+        stages += list(extra or [])
     return stages
 
 
@@ -186,6 +194,18 @@ def run_stages(spec: ExperimentSpec, stages: list[Stage], networks, arms: list, 
     for i in range(first, len(stages)):
         stage = stages[i]
         recorder = StepLog(enabled=log_steps, target_columns=target_columns(spec.perturbed))
+        if stage.drive is not None:
+            try:
+                res = stage.drive(arms, split_targets[stage.split], recorder, stop)
+            finally:
+                sink.stage_rows(i, stage, recorder)
+            if res.interrupted:  # nothing to checkpoint inside: the stage runs again on resume
+                res.clean = False
+                sink.interrupted(i, stage, networks, res)
+                return networks, res
+            sink.stage_done(i, stage, networks)
+            sink.next_stage(i + 1, networks)
+            continue
         if stage.name == "frozen" and not (i == first and state is not None):
             networks = _fresh_networks(spec, seeds, networks)  # from the initial weights again
         controller = SNNController(networks, log_weights=recorder.enabled) \

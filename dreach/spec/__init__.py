@@ -14,6 +14,7 @@ functions callers use are re-exported here: ``from dreach.spec import Experiment
 
 from __future__ import annotations
 
+from .agents import AGENT_MODES, AgentSpec
 from .base import CHAIN_MAX_DOF, MAX_POPULATION, MAX_RUNS, MAX_SEED, MAX_STEPS, MAX_TARGETS, UR5_DOF, SpecModel
 from .comparison import AgentPlan, ComparisonSpec, load_comparison
 from .controller import GOAL_KINDS, HER_KINDS, JOINT_KINDS, RL_KINDS, ControllerSpec, HyperValue
@@ -51,7 +52,8 @@ from .schedule import PERTURB_KINDS, PERTURB_VALUES, PerturbSpec, PhaseSpec
 
 __all__ = [
     "CHAIN_MAX_DOF", "MAX_POPULATION", "MAX_RUNS", "MAX_SEED", "MAX_STEPS", "MAX_TARGETS", "UR5_DOF",
-    "SpecModel", "RL_KINDS", "GOAL_KINDS", "HER_KINDS", "JOINT_KINDS", "ControllerSpec", "HyperValue",
+    "SpecModel", "AGENT_MODES", "AgentSpec",
+    "RL_KINDS", "GOAL_KINDS", "HER_KINDS", "JOINT_KINDS", "ControllerSpec", "HyperValue",
     "DatasetSpec", "DatasetSplitSpec", "IKSpec",
     "EvaluationSpec", "MetricsSpec", "ExperimentSpec", "MAX_SPEC_BYTES", "format_validation_error",
     "load_spec", "parse_yaml", "read_spec_file", "resolve_input_paths", "resolved_yaml", "spec_from_dict", "spec_with",

@@ -76,6 +76,8 @@ def _format_loc(loc: tuple[Any, ...]) -> str:
     return out or "(top level)"
 
 
+_AGENT_FIELD = re.compile(r"reward|observe_error|modes|n_envs")
+_AGENT_SECTION = re.compile(r"(^|\.)(agents\[\d+\]|controller)$")
 _FIELD_PATH = re.compile(r"[A-Za-z_]\w*(\[\d+\])*(\.[A-Za-z_]\w*(\[\d+\])*)+")
 
 
@@ -91,6 +93,8 @@ def format_validation_error(source: str, exc: ValidationError, within: tuple[str
         path, msg = head[0], head[1]
     elif len(head) == 2 and head[0] == "value" and ".perturb[" in path:
         path, msg = f"{path}.{head[0]}", head[1]  # a PerturbSpec check naming its field
+    elif len(head) == 2 and _AGENT_FIELD.fullmatch(head[0]) and _AGENT_SECTION.search(path):
+        path, msg = f"{path}.{head[0]}", head[1]  # an agent's check naming its field
     if err.get("type") == "extra_forbidden":
         msg = "unknown key (misspelt?)"
     given = err.get("input")

@@ -57,14 +57,19 @@ class ControllerSpec(SpecModel):
 
     @model_validator(mode="after")
     def _kind_fits(self) -> ControllerSpec:
-        goal = self.kind in GOAL_KINDS
-        if goal and self.reward not in ("sparse", "dense"):
-            raise ValueError(f"reward: {self.reward} for {self.kind}; allowed: sparse, dense (a goal "
-                             "reward HER can recompute for a relabelled goal)")
-        if not goal and self.reward == "sparse":
-            raise ValueError(f"reward: sparse for {self.kind}; allowed: towards, dense (sparse is for "
-                             f"the goal-conditioned kinds: {', '.join(GOAL_KINDS)})")
-        if goal and self.observe_error:
-            raise ValueError(f"observe_error: true for {self.kind}; allowed: false (a relabelled goal "
-                             "would leave the observed error stale; the policy sees the goal itself)")
+        check_kind_fits(self.kind, self.reward, self.observe_error)
         return self
+
+
+def check_kind_fits(kind: str, reward: str, observe_error: bool) -> None:
+    """ValueError naming the field if an agent's reward or observation does not fit its kind."""
+    goal = kind in GOAL_KINDS
+    if goal and reward not in ("sparse", "dense"):
+        raise ValueError(f"reward: {reward} for {kind}; allowed: sparse, dense (a goal "
+                         "reward HER can recompute for a relabelled goal)")
+    if not goal and reward == "sparse":
+        raise ValueError(f"reward: sparse for {kind}; allowed: towards, dense (sparse is for "
+                         f"the goal-conditioned kinds: {', '.join(GOAL_KINDS)})")
+    if goal and observe_error:
+        raise ValueError(f"observe_error: true for {kind}; allowed: false (a relabelled goal "
+                         "would leave the observed error stale; the policy sees the goal itself)")

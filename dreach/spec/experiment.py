@@ -15,6 +15,7 @@ from pydantic import (
 
 from ..exceptions import SpecError
 from ..files.cache import SPLIT_N, SPLIT_SEEDS, default_dataset_path, robot_key
+from .agents import AgentSpec
 from .base import UR5_DOF, SpecModel, format_validation_error
 from .controller import ControllerSpec
 from .dataset import DatasetSpec
@@ -44,13 +45,18 @@ class ExperimentSpec(SpecModel):
     runs: RunsSpec = RunsSpec()
     output: OutputSpec = OutputSpec()
     controller: ControllerSpec | None = Field(None, description="None: the spiking networks")
+    agents: list[AgentSpec] = Field(default_factory=list, description="RL agents beside the "
+                                    "network through a schedule that changes the arm "
+                                    "(docs/adaptation.md)")
 
     @model_serializer(mode="wrap")
     def _drop_default_controller(self, handler):
-        # no controller section is left out, so specs from before the field dump the same
+        # no controller section (no agents) is left out, so specs from before the field dump the same
         data = handler(self)
         if isinstance(data, dict) and data.get("controller") is None:
             data.pop("controller", None)
+        if isinstance(data, dict) and not data.get("agents"):
+            data.pop("agents", None)
         return data
 
     @property
@@ -93,6 +99,38 @@ class ExperimentSpec(SpecModel):
             raise ValueError(f"schedule[{first}].perturb: not offered for an RL agent's run "
                              f"(controller.kind {self.learner}); drop the controller section")
         return self
+
+    @model_validator(mode="after")
+    def _agents_fit(self) -> ExperimentSpec:
+        if not self.agents:
+            return self
+        if self.learner != "snn":
+            raise ValueError(f"agents: beside the spiking networks only (controller.kind "
+                             f"{self.learner}); drop the agents or the controller section")
+        if not self.perturbed:
+            raise ValueError("agents: offered beside a schedule that changes the arm (a phase "
+                             "with perturb); allowed: none without one")
+        kinds = [a.kind for a in self.agents]
+        twice = next((k for k in kinds if kinds.count(k) > 1), None)
+        if twice is not None:
+            raise ValueError(f"agents: kind {twice} is given twice; allowed: each kind once (give "
+                             "it several seeds)")
+        for i, agent in enumerate(self.agents):
+            seeds = self.agent_seeds(agent)
+            other = [s for s in seeds if s not in self.runs.seeds]
+            if other:
+                raise ValueError(f"agents[{i}].seeds: {other[0]} is not a run seed; allowed: "
+                                 f"seeds of runs.seeds ({', '.join(map(str, self.runs.seeds))}), "
+                                 "whose rows the agent's sit beside")
+            big = [s for s in seeds if s > 2**31 - 1]
+            if big:
+                raise ValueError(f"agents[{i}].seeds: {big[0]}; an agent's seed is 0-2147483647 "
+                                 "(give seeds)")
+        return self
+
+    def agent_seeds(self, agent: AgentSpec) -> list[int]:
+        """The seeds an agent runs with: its own, else ``runs.seeds``."""
+        return list(agent.seeds) if agent.seeds is not None else list(self.runs.seeds)
 
     @property
     def perturbed(self) -> bool:

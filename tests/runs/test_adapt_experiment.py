@@ -38,3 +38,25 @@ def test_adapt_small_runs_end_to_end(tmp_path):
         assert arm.loc[(controller, "reverse"), "reached_first"] == 0.0
     assert arm["cycles_to_recover"].loc[(slice(None), "reverse")].isna().all()
     assert (arm.loc[(slice(None), "reverse"), "change"] == "reverse @1").all()
+
+
+@pytest.mark.slow
+def test_adapt_rl_small_runs_the_agents_beside_the_network(tmp_path):
+    """experiments/adapt_rl_small.yaml: SAC + HER and PPO, frozen and online, through the same
+    schedule and changes as the network, in targets.csv and adaptation.csv."""
+    pytest.importorskip("stable_baselines3")  # the rl extra, which CI installs
+    out = tmp_path / "adapt_rl"
+    proc = subprocess.run([sys.executable, "-m", "dreach.cli", "run",
+                           str(ROOT / "experiments" / "adapt_rl_small.yaml"), "--out", str(out),
+                           "--no-progress"], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    t = pd.read_csv(out / "targets.csv", keep_default_na=False)
+    sizes = t.groupby(["controller", "phase"]).size().to_dict()
+    agents = [f"{k}_{m}" for k in ("sac_her", "ppo") for m in ("frozen", "online")]
+    for controller in ("snn", "snn_frozen", "ik", *agents):
+        assert (sizes[(controller, "learn")], sizes[(controller, "reverse")],
+                sizes[(controller, "nominal")]) == (4, 6, 4), controller
+    assert set(t[(t.phase == "reverse")]["perturb_kind"]) == {"reverse"}
+    a = pd.read_csv(out / "adaptation.csv")
+    assert set(a.controller) == {"snn", "snn_frozen", "ik", *agents}
+    assert len(a) == 7 * 3 * 3  # controllers x schedule phases x (arm + 2 joints)
