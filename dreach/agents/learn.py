@@ -39,6 +39,7 @@ for _kind in ("sac", "td3", "tqc"):
     DEFAULTS[f"{_kind}_her_joint"] = DEFAULTS[f"{_kind}_her"]
 _INTS = {"buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps", "n_steps",
          "n_epochs", "n_sampled_goal", "n_critics", "n_quantiles", "top_quantiles_to_drop_per_net"}
+_ZERO_OK = {"learning_starts", "top_quantiles_to_drop_per_net"}  # 0: learn at once; TQC drops none
 
 
 def require_sb3():
@@ -78,9 +79,9 @@ def resolved_hyper(spec: ExperimentSpec) -> tuple[int, dict]:
         elif isinstance(want, bool):
             ok, what = isinstance(value, bool), "true or false"
         elif key in _INTS:
-            ok = isinstance(value, int) and not isinstance(value, bool) and value >= (0 if key ==
-                                                                                    "learning_starts" else 1)
-            what = "an integer >= 1" if key != "learning_starts" else "an integer >= 0"
+            least = 0 if key in _ZERO_OK else 1
+            ok = isinstance(value, int) and not isinstance(value, bool) and value >= least
+            what = f"an integer >= {least}"
         else:
             ok = isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
             ok = ok and (value > 0 if key in ("learning_rate", "clip_range", "action_noise_std") else
@@ -91,6 +92,10 @@ def resolved_hyper(spec: ExperimentSpec) -> tuple[int, dict]:
         if not ok:
             raise SpecError(f"controller.hyper.{key}: {value!r}; allowed: {what} (default {want!r})")
         hyper[key] = value
+    if "n_quantiles" in hyper and hyper["top_quantiles_to_drop_per_net"] >= hyper["n_quantiles"]:
+        raise SpecError(f"controller.hyper.top_quantiles_to_drop_per_net: "
+                        f"{hyper['top_quantiles_to_drop_per_net']}; allowed: 0-{hyper['n_quantiles'] - 1} "
+                        f"(fewer than n_quantiles {hyper['n_quantiles']}: TQC keeps at least one)")
     n_envs = ctl.n_envs if ctl.n_envs is not None else base["n_envs"]
     _check_buffer_memory(ctl.kind, hyper, n_envs, spec.robot.dof)
     if ctl.kind == "ppo" and (hyper["n_steps"] * n_envs) % hyper["batch_size"]:
@@ -103,19 +108,26 @@ MAX_BUFFER_BYTES = 8 << 30  # a third of the 24 GiB a 2-core machine of this pro
 MAX_LAYERS = 16
 
 
+EMPTY_DICT_BYTES = 64  # sys.getsizeof({}) on CPython 3.9-3.13: HER keeps one per transition
+
+
 def buffer_bytes(kind: str, hyper: dict, n_envs: int, dof: int) -> int:
     """Bytes of the agent's replay buffer (SAC, TD3: ``buffer_size`` transitions of observation
     and next observation in float64, action, reward, done and timeout in float32) or rollout buffer
     (PPO: ``n_steps`` x ``n_envs`` steps of observation and action in float64, six float32 per
     step); as stable-baselines3 allocates them (measured: 48 and 228 bytes a transition at 1 and 6
-    DoF)."""
+    DoF). HER's buffer holds three goal-view parts per observation and, per transition, its
+    episode's start and length (int64) and an info dict (a pointer and an empty dict)."""
     obs = 2 * dof
     if kind in GOAL_KINDS:  # observation, achieved and desired goal; one joint per joint
         dof = 1 if kind in JOINT_KINDS else dof
         obs = 3 * dof
     if kind == "ppo":
         return int(hyper["n_steps"]) * int(n_envs) * (8 * (obs + dof) + 24)
-    return int(hyper["buffer_size"]) * (16 * obs + 4 * dof + 12)
+    per = 16 * obs + 4 * dof + 12
+    if kind in GOAL_KINDS:
+        return int(hyper["buffer_size"]) * (per + 16 + 8 + EMPTY_DICT_BYTES) + 8 * int(n_envs)
+    return int(hyper["buffer_size"]) * per
 
 
 def _check_buffer_memory(kind: str, hyper: dict, n_envs: int, dof: int) -> None:
@@ -127,7 +139,7 @@ def _check_buffer_memory(kind: str, hyper: dict, n_envs: int, dof: int) -> None:
     need = buffer_bytes(kind, hyper, n_envs, dof)
     if need > MAX_BUFFER_BYTES:
         key = "n_steps" if kind == "ppo" else "buffer_size"
-        per = need // (int(hyper[key]) * (n_envs if kind == "ppo" else 1))
+        per = need // (int(hyper[key]) * (n_envs if kind == "ppo" else 1))  # (HER's 8 n_envs: rounded off)
         most = MAX_BUFFER_BYTES // (per * (n_envs if kind == "ppo" else 1))
         raise SpecError(f"controller.hyper.{key}: {hyper[key]} needs a {need / 2**30:.1f} GiB "
                         f"{'rollout' if kind == 'ppo' else 'replay'} buffer ({per} bytes a "

@@ -44,15 +44,50 @@ def test_a_buffer_size_of_1e12_is_refused_with_the_figure_before_allocating():
 
 @pytest.mark.parametrize(("kind", "hyper", "dof"), [("sac", {"buffer_size": 5000}, 1),
                                                     ("td3", {"buffer_size": 5000}, 6),
-                                                    ("ppo", {"n_steps": 512, "batch_size": 64}, 6)])
+                                                    ("ppo", {"n_steps": 512, "batch_size": 64}, 6),
+                                                    ("sac_her", {"buffer_size": 5000}, 6),
+                                                    ("tqc_her_joint", {"buffer_size": 5000}, 3)])
 def test_the_estimate_is_what_stable_baselines3_allocates(kind, hyper, dof):
+    """Every array of the buffer (a HER buffer's observation dicts too) and, for HER, the empty
+    info dict it keeps per transition."""
     pytest.importorskip("stable_baselines3")
+    import sys
+
+    import numpy as np
+
     from dreach.agents.agent_file import _spaces_env
     from dreach.agents.learn import make_model
 
     s = spec(kind, dof, **hyper)
     model = make_model(s, _spaces_env(s))
     buf = getattr(model, "replay_buffer", None) or model.rollout_buffer
-    got = sum(v.nbytes for v in vars(buf).values() if hasattr(v, "nbytes"))
+    got = 0
+    for v in vars(buf).values():
+        if isinstance(v, dict):  # a Dict observation's parts
+            got += sum(x.nbytes for x in v.values() if hasattr(x, "nbytes"))
+        elif isinstance(v, np.ndarray) and v.dtype == object:  # HER's infos: pointers and dicts
+            got += v.nbytes + sum(sys.getsizeof(x) for x in v.flat)
+        elif hasattr(v, "nbytes"):
+            got += v.nbytes
     _, resolved = resolved_hyper(s)
     assert buffer_bytes(kind, resolved, 1, dof) == got
+
+
+def test_tqc_may_drop_no_quantile_but_must_keep_one():
+    """top_quantiles_to_drop_per_net 0 is TQC without truncation (valid, once refused as < 1);
+    dropping n_quantiles or more per net would leave no target quantile."""
+    pytest.importorskip("sb3_contrib")
+    from dreach.agents.agent_file import _spaces_env
+    from dreach.agents.learn import make_model
+
+    s = spec("tqc_her", 2, buffer_size=1000, top_quantiles_to_drop_per_net=0)
+    assert resolved_hyper(s)[1]["top_quantiles_to_drop_per_net"] == 0
+    assert make_model(s, _spaces_env(s)).top_quantiles_to_drop_per_net == 0
+    with pytest.raises(SpecError, match=r"^controller.hyper.top_quantiles_to_drop_per_net: 25; allowed: 0-24 "
+                       r"\(fewer than n_quantiles 25: TQC keeps at least one\)$"):
+        resolved_hyper(spec("tqc_her", 2, top_quantiles_to_drop_per_net=25))
+    with pytest.raises(SpecError, match=r"^controller.hyper.top_quantiles_to_drop_per_net: -1; allowed: an "
+                       r"integer >= 0 \(default 2\)$"):
+        resolved_hyper(spec("tqc_her", 2, top_quantiles_to_drop_per_net=-1))
+    with pytest.raises(SpecError, match=r"^controller.hyper.n_quantiles: 0; allowed: an integer >= 1"):
+        resolved_hyper(spec("tqc_her", 2, n_quantiles=0))
