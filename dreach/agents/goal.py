@@ -81,7 +81,7 @@ def _goal_env_class():
         of n runs). An episode is ``controller.episode_steps`` cycles, then a truncation (its
         last observation in ``info["terminal_observation"]``, bootstrapped); the next target is
         drawn and the arm starts where it is. Per joint: each episode drives one drawn joint,
-        the others keep still."""
+        the others keep still. Each ended episode's targets.csv row is kept in :attr:`rows`."""
 
         def __init__(self, spec: ExperimentSpec, targets, n: int, seed: int) -> None:
             ctl = spec.controller
@@ -99,7 +99,7 @@ def _goal_env_class():
             self._joint = np.zeros(n, dtype=np.int64)
             self._t = np.zeros(n, dtype=np.int64)
             self._actions = np.zeros((n, act_space.shape[0]))
-            self.rows: list[dict] = []  # episodes are cut short, never scored: no targets.csv rows
+            self.rows: list[dict] = []  # each ended episode's targets.csv row (phase train)
             self.episodes = 0
             self.successes = 0
 
@@ -137,7 +137,7 @@ def _goal_env_class():
                 full[np.arange(self.num_envs), self._joint] = self._actions[:, 0]
             else:
                 full = self._actions
-            _, _, terminated, truncated, _ = self.core.advance(full, with_info=False)
+            _, _, terminated, truncated, ended = self.core.advance(full, with_info=False)
             self._t += 1
             obs = self._obs()
             reward = self.compute_reward(obs["achieved_goal"], obs["desired_goal"], None)
@@ -150,6 +150,9 @@ def _goal_env_class():
             for b in np.flatnonzero(done):
                 infos[b]["terminal_observation"] = {k: v[b].copy() for k, v in obs.items()}
                 infos[b]["TimeLimit.truncated"] = True
+                # the loop's own row if it ended the target, else the episode's cut short (not
+                # reached by the full rule, whatever is_success says: no hold was asked for)
+                self.rows.append(ended[b] if ended[b] is not None else self.core.loop.target_row_now(int(b)))
                 self.episodes += 1
                 self.successes += int(success[b])
                 self._start(int(b), True)

@@ -271,20 +271,28 @@ class ReachLoop:
                                graded=scale is not None, graded_scale_deg=scale or 1.0)
             st.reward_up[rows], st.reward_down[rows] = r.reward_up, r.reward_down
 
-    def _end_target(self, b: int, target_done: bool, phase_over: bool) -> dict:
-        """Score run ``b``'s target, then move it on (next target, next phase, or finished)."""
-        st, sched, tracker, q, targets = self.state, self.state.schedule, self.state.tracker, \
-            self.state.q, self.targets
+    def target_row_now(self, b: int, target_done: bool = False) -> dict:
+        """Run ``b``'s targets.csv row of its target as it stands (``target_done``: the tracker
+        ended it, reached or not; else cut short: not reached, no steps to reach); the loop is
+        left as it is."""
+        st, tracker, targets = self.state, self.state.tracker, self.targets
         tix = st.target_ix[b]
-        row = target_row(self.controller.name, int(self.seeds[b]), sched.phase(b),
+        row = target_row(self.controller.name, int(self.seeds[b]), st.schedule.phase(b),
                          int(targets.ids[tix]), self.dof, target_done and bool(tracker.reached[b]),
                          float(tracker.steps_to_reach[b]) if target_done else float("nan"),
-                         q[b], st.target_full[b], self._tool_pose(b),
+                         st.q[b], st.target_full[b], self._tool_pose(b),
                          (targets.pos_m[tix], targets.quat_xyzw[tix]), st.ee_tracker.columns(b))
         if targets.position_only:  # the orientation was free: its error measures nothing
             row["ee_rot_err_deg"] = float("nan")
         if self._adapt_rows:
             row.update(self._adapt_fields(b))
+        return row
+
+    def _end_target(self, b: int, target_done: bool, phase_over: bool) -> dict:
+        """Score run ``b``'s target, then move it on (next target, next phase, or finished)."""
+        st, sched, tracker, q, targets = self.state, self.state.schedule, self.state.tracker, \
+            self.state.q, self.targets
+        row = self.target_row_now(b, target_done)
         self.recorder.add_target(row)
         sched.seq[b] += 1
         before = int(sched.phase_ix[b])

@@ -214,3 +214,49 @@ def test_ppo_learns_on_normalised_observations_and_its_file_carries_the_statisti
         from dreach.agents.learn import resolved_hyper
 
         resolved_hyper(dr.load_spec(tiny_spec(controller={"kind": "ppo", "hyper": {"normalize": 1}})))
+
+
+@needs_sb3
+@pytest.mark.parametrize("kind", ["sac_her", "sac_her_joint"])
+def test_her_training_episodes_give_targets_csv_rows_from_the_loop(kind):
+    """Each ended training episode is one phase-train row of the loop's row builder: cut short at
+    episode_steps (not reached by the full rule: no hold was asked for), its distance the one the
+    goal view observed at the episode's last cycle; learn() returns them as for the plain kinds."""
+    from dreach.agents.goal import make_goal_env
+    from dreach.agents.rl import learn
+    from dreach.loop.build import command_targets
+
+    strict = {"reach_deg": 0.01, "hold_steps": 100, "timeout_steps": 1000}  # no reach in 10 cycles
+    spec = dr.load_spec({**goal_spec(kind, dof=2, budget=200), "metrics": strict})
+    train = command_targets(spec, "train", False)["train"]
+    env = make_goal_env(spec, train, 1, 0)
+    try:
+        obs = env.reset()
+        for _ in range(spec.controller.episode_steps):
+            obs, _, done, infos = env.step(np.zeros((1, env.action_space.shape[0])))
+        assert done[0] and len(env.rows) == 1
+        end = infos[0]["terminal_observation"]
+        row = env.rows[0]
+        assert not row["reached"] and np.isnan(row["steps_to_reach"]) and row["dof"] == 2
+        if kind == "sac_her":  # the whole arm: the row's mean distance is the observed one
+            seen = 180.0 * np.abs(end["achieved_goal"].astype(np.float64) - end["desired_goal"]).mean()
+            assert row["mean_dist_deg"] == pytest.approx(seen, abs=1e-4)
+        assert row["target_id"] in set(train.ids.tolist())
+    finally:
+        env.close()
+    # the tiny spec's loose rule (20 deg held 3 cycles): the loop ends the target itself, its row
+    loose = dr.load_spec(goal_spec(kind, dof=2, budget=200))
+    env = make_goal_env(loose, train, 1, 0)
+    try:
+        env.reset()
+        for _ in range(3):
+            _, _, done, _ = env.step(np.zeros((1, env.action_space.shape[0])))
+        assert done[0] and env.rows[0]["reached"] and env.rows[0]["steps_to_reach"] == 3
+    finally:
+        env.close()
+    res = learn(spec, train)
+    rows = res.train_rows
+    assert len(rows) == 200 // spec.controller.episode_steps
+    assert set(rows["phase"]) == {"train"} and set(rows["controller"]) == {kind}
+    assert set(rows["reward"]) == {"sparse"} and not rows["reached"].any()
+    assert rows["ee_pos_err_mm"].notna().all() and (rows["ee_pos_err_mm"] >= 0).all()
