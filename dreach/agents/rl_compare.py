@@ -21,13 +21,16 @@ atomic writes): ``targets.csv`` (every row, with ``train_targets``, ``budget_ste
 ``env_steps`` and ``cpu_s`` columns), ``comparison.csv`` (one row per cell: the mean over seeds
 of each seed's metrics, with the SD over seeds of reached %, EE median and env steps),
 ``comparison.png`` (reached share and EE error against environment steps, mean ± SD),
-``timing.json`` (wall and CPU seconds of every job and each part's share of the wall time) and
+``budget_to_goal.csv`` (each agent's budget to the goal share, mean and SD over seeds),
+``goal_table.csv`` (every learner at the goal share: steps, CPU seconds, EE error, held shares),
+``ratios.csv`` (SNN / best agent per DoF, whole arm and per joint, with SD), ``timing.json``
+(wall and CPU seconds of every job and each part's share of the wall time) and
 ``spec.resolved.yaml``. Finished cells are kept in ``cells/`` (an agent's per seed): ``--resume``
 skips them.
 
-One module (~540 lines) because its sections (the ``comparison`` schema, the cells, the jobs, the
-table and plot) are the stages of this one command, each used only by the next; the agents
-themselves are :mod:`dreach.agents.rl`.
+Its sections (the cells, the jobs, the table and the command) are the stages of this one command;
+the budget search and the table at the goal share are :mod:`dreach.agents.budget_search`, the
+agents themselves :mod:`dreach.agents.rl`.
 """
 
 from __future__ import annotations
@@ -56,9 +59,8 @@ from ..runs.plots import plot_comparison
 from ..runs.stages import MemorySink, Stage, run_stages
 from ..spec import AgentPlan, ComparisonSpec, ExperimentSpec, load_comparison, resolved_yaml, spec_with
 from ..spec.comparison import snn_specs
-from .agent_file import load_agent
+from .budget_search import agent_cells, agent_spec, budget_to_goal, goal_table, ratio_table
 from .learn import deterministic_torch, require_sb3, resolved_hyper
-from .rl import learn, score_agent
 
 CELL_COLUMNS = ["controller", "dof", "train_targets", "budget_steps", "runs", "targets", "reached_pct",
                 "reached_pct_sd", "mean_dist_deg", "sigma_deg", "ee_pos_median_mm", "ee_pos_median_mm_sd",
@@ -123,81 +125,6 @@ def snn_cell(spec: ExperimentSpec, k: int, label: str = "snn") -> pd.DataFrame:
     return rows
 
 
-def _agent_spec(spec: ExperimentSpec, plan: AgentPlan, seed: int, budget: int) -> ExperimentSpec:
-    return spec_with(spec, controller={**plan.controller(), "budget_steps": int(budget), "seed": int(seed)})
-
-
-def search_budgets(grid: list[int], rounds: int) -> list[int]:
-    """The budgets a bisection of ``rounds`` rounds may score between consecutive ``grid``
-    budgets: 2**rounds - 1 evenly spaced steps inside each interval (not the grid's own)."""
-    out: set[int] = set()
-    parts = 2 ** rounds
-    for lo, hi in zip(grid, grid[1:]):
-        out.update(int(round(lo + (hi - lo) * i / parts)) for i in range(1, parts))
-    return sorted(out - set(grid))
-
-
-def agent_cells(spec: ExperimentSpec, plan: AgentPlan, seed: int, test_targets, train_targets,
-                done: set[int], on_cell, goal_pct: float = 95.0) -> None:
-    """Learn once up to the largest budget not in ``done``; score the snapshot at each budget
-    (``on_cell(budget, rows)``). With ``plan.search_steps`` (and every budget scored here), also
-    bisect between the last budget under ``goal_pct`` % reached and the first at or over it,
-    scoring the snapshot at each midpoint (the same learning run: snapshots are kept at every
-    budget the bisection may need)."""
-    todo = [b for b in plan.budgets if b not in done]
-    if not todo:
-        return
-    grid = [b for b in plan.budgets if b <= max(todo)]
-    search = plan.search_steps > 0 and set(grid) <= set(todo)
-    extra = search_budgets(grid, plan.search_steps) if search else []
-    want = sorted(set(todo) | set(extra))
-    s = _agent_spec(spec, plan, seed, max(todo))
-    res = learn(s, train_targets, snapshots=tuple(want))
-    snaps = dict(zip(want, res.snapshots))
-    reached: dict[int, float] = {}
-
-    def score(budget: int) -> None:
-        snap = snaps[budget]
-        rows = score_agent(s, load_agent(s, snap.agent), test_targets)
-        rows["train_targets"], rows["budget_steps"] = np.nan, budget
-        rows["env_steps"], rows["cpu_s"] = snap.env_steps, snap.cpu_s
-        reached[budget] = 100.0 * float(rows["reached"].mean())
-        on_cell(budget, rows)
-
-    for budget in todo:
-        score(budget)
-    hit = next((b for b in grid if reached[b] >= goal_pct), None) if search else None
-    if hit is None or hit == grid[0]:
-        return
-    lo, hi = grid[grid.index(hit) - 1], hit
-    inside = [b for b in extra if lo < b < hi]
-    while inside:  # the curve taken as rising: the smallest scored budget at the goal
-        mid = inside[len(inside) // 2]
-        score(mid)
-        inside = [b for b in inside if b < mid] if reached[mid] >= goal_pct else [b for b in inside if b > mid]
-
-
-def budget_to_goal(rows: pd.DataFrame, goal_pct: float) -> pd.DataFrame:
-    """Per agent and DoF: each seed's smallest scored budget reaching ``goal_pct`` % (inf: none),
-    then their mean and SD over the seeds (``seeds_at_goal``: how many got there)."""
-    agents = rows[rows["budget_steps"].notna()]
-    out = []
-    for (name, dof), grp in agents.groupby(["controller", "dof"], sort=False):
-        per_seed = []
-        for _, one in grp.groupby("seed"):
-            pct = one.groupby("budget_steps")["reached"].mean() * 100.0
-            ok = pct[pct >= goal_pct]
-            per_seed.append(float(ok.index.min()) if len(ok) else float("inf"))
-        got = [b for b in per_seed if np.isfinite(b)]
-        all_in = len(got) == len(per_seed)
-        out.append({"controller": name, "dof": int(dof), "seeds": len(per_seed), "seeds_at_goal": len(got),
-                    "budget_mean": float(np.mean(got)) if all_in else float("inf"),
-                    "budget_sd": float(np.std(got, ddof=1)) if all_in and len(got) > 1 else np.nan,
-                    "budget_max_scored": float(grp["budget_steps"].max())})
-    return pd.DataFrame(out, columns=["controller", "dof", "seeds", "seeds_at_goal", "budget_mean",
-                                      "budget_sd", "budget_max_scored"])
-
-
 @dataclass
 class AgentJob:
     """One agent's training for one (kind, DoF, seed), scored at each budget of ``todo``; the
@@ -221,7 +148,7 @@ class AgentJob:
         plus ~9 ms per gradient step of batch 256 (SAC, TD3) or ~0.03 ms per env step and epoch
         (PPO): docs/rl.md's measurements. Scoring: ~1 ms a cycle, half the test targets taken to
         time out at each budget."""
-        n_envs, hyper = resolved_hyper(_agent_spec(self.spec, self.plan, self.seed, max(self.todo)))
+        n_envs, hyper = resolved_hyper(agent_spec(self.spec, self.plan, self.seed, max(self.todo)))
         if self.plan.kind == "ppo":
             per_step = 2e-4 + 3e-5 * hyper["n_epochs"]
         else:
@@ -415,7 +342,7 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
     sha = hashlib.sha256((resolved_yaml(spec) + comp.sha_json()).encode()).hexdigest()
     out = OutputDir.claim(out_dir, "rl-compare", sha, resume=resume, overwrite=overwrite,
                           planned=("targets.csv", "comparison.csv", "comparison.png", "spec.resolved.yaml",
-                                   "timing.json", "budget_to_goal.csv"),
+                                   "timing.json", "budget_to_goal.csv", "goal_table.csv", "ratios.csv"),
                           inputs=(str(path), *input_files(spec)), rebuildable=("cells/",))
     columns = TARGET_COLUMNS + EXTRA_COLUMNS
     parts = {"snn": [0.0, 0.0], "ik": [0.0, 0.0]}  # wall, CPU seconds of the cells run here
@@ -507,6 +434,9 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
         write_csv(table, out.path("comparison.csv"))
         to_goal = budget_to_goal(rows, comp.goal_reached_pct)
         write_csv(to_goal, out.path("budget_to_goal.csv"))
+        at_goal = goal_table(rows, comp.goal_reached_pct)
+        write_csv(at_goal, out.path("goal_table.csv"))
+        write_csv(ratio_table(at_goal), out.path("ratios.csv"))
         plot_comparison(table, out.path("comparison.png"))
         line = headline(table, comp, to_goal)
         wall_s = clock.wall_s()

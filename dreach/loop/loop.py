@@ -290,8 +290,7 @@ class ReachLoop:
 
     def _end_target(self, b: int, target_done: bool, phase_over: bool) -> dict:
         """Score run ``b``'s target, then move it on (next target, next phase, or finished)."""
-        st, sched, tracker, q, targets = self.state, self.state.schedule, self.state.tracker, \
-            self.state.q, self.targets
+        st, sched, targets = self.state, self.state.schedule, self.targets
         row = self.target_row_now(b, target_done)
         self.recorder.add_target(row)
         sched.seq[b] += 1

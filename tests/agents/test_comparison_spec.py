@@ -47,7 +47,7 @@ def test_snn_presets_give_each_preset_its_own_network_and_plans_set_the_controll
     loop, nothing of the other's); a plan's episode_steps and observe_error reach the controller
     section, and plans_at picks a plan's DoFs."""
     from dreach import load_spec
-    from dreach.agents.rl_compare import _agent_spec
+    from dreach.agents.budget_search import agent_spec
     from dreach.spec.comparison import snn_specs
 
     data = tiny_spec(seeds=[0])
@@ -62,8 +62,8 @@ def test_snn_presets_give_each_preset_its_own_network_and_plans_set_the_controll
     want = load_spec({**alone, "network": {"preset": "graded_precise"}}, base_dir=tmp_path)
     assert specs["snn_graded_precise"] == want and want.network.graded_state is not None
     assert [p.kind for p in comp.plans_at(1)] == ["sac"] and [p.kind for p in comp.plans_at(2)] == ["sac_her", "sac"]
-    her = _agent_spec(spec, comp.agents[0], 3, 10).controller
+    her = agent_spec(spec, comp.agents[0], 3, 10).controller
     assert (her.kind, her.episode_steps, her.seed, her.budget_steps) == ("sac_her", 20, 3, 10)
-    assert _agent_spec(spec, comp.agents[1], 0, 10).controller.observe_error is True
-    assert _agent_spec(spec, comp.agents[0], 0, 10).controller.observe_error is False  # the default
+    assert agent_spec(spec, comp.agents[1], 0, 10).controller.observe_error is True
+    assert agent_spec(spec, comp.agents[0], 0, 10).controller.observe_error is False  # the default
     assert snn_specs(spec, comp.model_copy(update={"snn_presets": None})) == {"snn": spec}

@@ -140,6 +140,9 @@ def test_rl_compare_tiny_gives_one_table_for_every_controller(tmp_path):
     snn = pd.read_csv(out / "targets.csv")
     assert (snn[snn.controller == "snn"]["env_steps"] > 0).all()
     assert (out / "comparison.png").stat().st_size > 1000
+    at_goal = pd.read_csv(out / "goal_table.csv")  # every learner, each seed's cheapest cell at 95 %
+    assert at_goal["controller"].tolist() == ["snn", "sac", "ppo"] and (at_goal["seeds"] == 2).all()
+    assert list(pd.read_csv(out / "ratios.csv").columns)[:4] == ["dof", "snn", "agent", "form"]
     assert "1 DoF" in res.stdout.splitlines()[-2]
     again = dreach("rl-compare", str(spec_path), "--out", str(out))
     assert again.returncode == 2 and "--resume" in again.stderr
@@ -462,7 +465,7 @@ def test_the_budget_search_bisects_between_the_bracketing_budgets_of_one_learnin
     """A stand-in agent reaches every target from step ``first`` on: the bisection scores the
     grid, then midpoints of the bracket, and each seed's budget to the goal is the smallest
     scored at it; their mean and SD over the seeds."""
-    from dreach.agents import rl_compare
+    from dreach.agents import budget_search
     from dreach.agents.rl import LearnResult, Snapshot
     from dreach.spec import AgentPlan
 
@@ -481,29 +484,29 @@ def test_the_budget_search_bisects_between_the_bracketing_budgets_of_one_learnin
         return pd.DataFrame({"reached": [b >= first[seed_now["s"]]] * 4, "seed": seed_now["s"],
                              "controller": "sac", "dof": 1})
 
-    monkeypatch.setattr(rl_compare, "learn", fake_learn)
-    monkeypatch.setattr(rl_compare, "score_agent", fake_score)
-    monkeypatch.setattr(rl_compare, "load_agent", lambda spec, raw: raw.decode())
+    monkeypatch.setattr(budget_search, "learn", fake_learn)
+    monkeypatch.setattr(budget_search, "score_agent", fake_score)
+    monkeypatch.setattr(budget_search, "load_agent", lambda spec, raw: raw.decode())
     spec = dr.load_spec(sac_spec())
     plan = AgentPlan(kind="sac", budgets=[100, 300, 500], search_steps=2)
-    assert rl_compare.search_budgets(plan.budgets, 2) == [150, 200, 250, 350, 400, 450]
+    assert budget_search.search_budgets(plan.budgets, 2) == [150, 200, 250, 350, 400, 450]
     frames = []
     for seed in (0, 1):
         seed_now["s"] = seed
         got = []
-        rl_compare.agent_cells(spec, plan, seed, None, None, set(),
+        budget_search.agent_cells(spec, plan, seed, None, None, set(),
                                lambda b, rows, got=got: (got.append(b), frames.append(rows.assign(budget_steps=b))),
                                goal_pct=95.0)
         # the grid, then the bracket (100, 300): 200, then 150 (seed 0) or 250 (seed 1)
         assert got == ([100, 300, 500, 200, 150] if seed == 0 else [100, 300, 500, 200, 250])
     assert learned[0] == (100, 150, 200, 250, 300, 350, 400, 450, 500)  # one learning run each
-    res = rl_compare.budget_to_goal(pd.concat(frames), 95.0)
+    res = budget_search.budget_to_goal(pd.concat(frames), 95.0)
     assert res["budget_mean"].item() == pytest.approx((200 + 300) / 2)  # seed 1: 250 failed, 300 reached
     assert res["budget_sd"].item() == pytest.approx(np.std([200, 300], ddof=1))
     assert res["seeds_at_goal"].item() == 2
     # without a search (search_steps 0) only the grid is scored
     seed_now["s"] = 0
     got = []
-    rl_compare.agent_cells(spec, AgentPlan(kind="sac", budgets=[100, 300]), 0, None, None, set(),
+    budget_search.agent_cells(spec, AgentPlan(kind="sac", budgets=[100, 300]), 0, None, None, set(),
                            lambda b, rows: got.append(b))
     assert got == [100, 300]

@@ -1,0 +1,176 @@
+"""The budget search of ``dreach rl-compare``: one learning run per agent, DoF and seed, its
+snapshots scored at the plan's budgets and then, by bisection, between the last budget under the
+goal share reached and the first at it; each seed's smallest budget at the goal, and the
+comparison's table at the goal (every learner's steps, CPU seconds and precision there, the
+ratios SNN / best agent per DoF), all from the rows of ``targets.csv``."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from ..spec import AgentPlan, ExperimentSpec, spec_with
+from .agent_file import load_agent
+from .rl import learn, score_agent
+
+
+def agent_spec(spec: ExperimentSpec, plan: AgentPlan, seed: int, budget: int) -> ExperimentSpec:
+    return spec_with(spec, controller={**plan.controller(), "budget_steps": int(budget), "seed": int(seed)})
+
+
+def search_budgets(grid: list[int], rounds: int) -> list[int]:
+    """The budgets a bisection of ``rounds`` rounds may score between consecutive ``grid``
+    budgets: 2**rounds - 1 evenly spaced steps inside each interval (not the grid's own)."""
+    out: set[int] = set()
+    parts = 2 ** rounds
+    for lo, hi in zip(grid, grid[1:]):
+        out.update(int(round(lo + (hi - lo) * i / parts)) for i in range(1, parts))
+    return sorted(out - set(grid))
+
+
+def agent_cells(spec: ExperimentSpec, plan: AgentPlan, seed: int, test_targets, train_targets,
+                done: set[int], on_cell, goal_pct: float = 95.0) -> None:
+    """Learn once up to the largest budget not in ``done``; score the snapshot at each budget
+    (``on_cell(budget, rows)``). With ``plan.search_steps`` (and every budget scored here), also
+    bisect between the last budget under ``goal_pct`` % reached and the first at or over it,
+    scoring the snapshot at each midpoint (the same learning run: snapshots are kept at every
+    budget the bisection may need)."""
+    todo = [b for b in plan.budgets if b not in done]
+    if not todo:
+        return
+    grid = [b for b in plan.budgets if b <= max(todo)]
+    search = plan.search_steps > 0 and set(grid) <= set(todo)
+    extra = search_budgets(grid, plan.search_steps) if search else []
+    want = sorted(set(todo) | set(extra))
+    s = agent_spec(spec, plan, seed, max(todo))
+    res = learn(s, train_targets, snapshots=tuple(want))
+    snaps = dict(zip(want, res.snapshots))
+    reached: dict[int, float] = {}
+
+    def score(budget: int) -> None:
+        snap = snaps[budget]
+        rows = score_agent(s, load_agent(s, snap.agent), test_targets)
+        rows["train_targets"], rows["budget_steps"] = np.nan, budget
+        rows["env_steps"], rows["cpu_s"] = snap.env_steps, snap.cpu_s
+        reached[budget] = 100.0 * float(rows["reached"].mean())
+        on_cell(budget, rows)
+
+    for budget in todo:
+        score(budget)
+    hit = next((b for b in grid if reached[b] >= goal_pct), None) if search else None
+    if hit is None or hit == grid[0]:
+        return
+    lo, hi = grid[grid.index(hit) - 1], hit
+    inside = [b for b in extra if lo < b < hi]
+    while inside:  # the curve taken as rising: the smallest scored budget at the goal
+        mid = inside[len(inside) // 2]
+        score(mid)
+        inside = [b for b in inside if b < mid] if reached[mid] >= goal_pct else [b for b in inside if b > mid]
+
+
+def budget_to_goal(rows: pd.DataFrame, goal_pct: float) -> pd.DataFrame:
+    """Per agent and DoF: each seed's smallest scored budget reaching ``goal_pct`` % (inf: none),
+    then their mean and SD over the seeds (``seeds_at_goal``: how many got there)."""
+    agents = rows[rows["budget_steps"].notna()]
+    out = []
+    for (name, dof), grp in agents.groupby(["controller", "dof"], sort=False):
+        per_seed = []
+        for _, one in grp.groupby("seed"):
+            pct = one.groupby("budget_steps")["reached"].mean() * 100.0
+            ok = pct[pct >= goal_pct]
+            per_seed.append(float(ok.index.min()) if len(ok) else float("inf"))
+        got = [b for b in per_seed if np.isfinite(b)]
+        all_in = len(got) == len(per_seed)
+        out.append({"controller": name, "dof": int(dof), "seeds": len(per_seed), "seeds_at_goal": len(got),
+                    "budget_mean": float(np.mean(got)) if all_in else float("inf"),
+                    "budget_sd": float(np.std(got, ddof=1)) if all_in and len(got) > 1 else np.nan,
+                    "budget_max_scored": float(grp["budget_steps"].max())})
+    return pd.DataFrame(out, columns=["controller", "dof", "seeds", "seeds_at_goal", "budget_mean",
+                                      "budget_sd", "budget_max_scored"])
+
+
+GOAL_COLUMNS = ["controller", "dof", "seeds", "seeds_at_goal", "env_steps", "env_steps_sd", "cpu_s", "cpu_s_sd",
+                "reached_pct", "ee_pos_median_mm", "ee_pos_median_mm_sd", "ee_pos_p90_mm", "steps_to_reach",
+                "held_5mm_pct", "held_10mm_pct", "largest_env_steps", "reached_pct_at_largest"]
+
+
+def _per_seed_cells(rows: pd.DataFrame) -> pd.DataFrame:
+    """One row per (controller, dof, cell, seed): the cell's env steps, CPU seconds and the paper's
+    metrics of that seed's test rows. A cell is an agent's budget or the SNN's training-target
+    count; ``held_<x>mm_pct``: the share of targets whose EE came within x mm and stayed there to
+    the target's last cycle (``ee_within_<x>mm_step`` set)."""
+    frame = rows[rows["controller"] != "ik"].copy()
+    frame["cell"] = frame["budget_steps"].fillna(-frame["train_targets"].fillna(0))
+    return frame.groupby(["controller", "dof", "cell", "seed"], sort=False).agg(
+        env_steps=("env_steps", "mean"), cpu_s=("cpu_s", "mean"),
+        reached_pct=("reached", lambda r: 100.0 * float(np.mean(r))),
+        ee_pos_median_mm=("ee_pos_err_mm", "median"),
+        ee_pos_p90_mm=("ee_pos_err_mm", lambda e: float(np.quantile(e, 0.9))),
+        steps_to_reach=("steps_to_reach", "mean"),
+        held_5mm_pct=("ee_within_5mm_step", lambda s: 100.0 * float(s.notna().mean())),
+        held_10mm_pct=("ee_within_10mm_step", lambda s: 100.0 * float(s.notna().mean()))).reset_index()
+
+
+def goal_table(rows: pd.DataFrame, goal_pct: float) -> pd.DataFrame:
+    """Per learner (SNN or agent) and DoF, at the goal: each seed's cell with the fewest
+    environment steps that reached ``goal_pct`` % of the test targets, then the mean over the
+    seeds of that cell's env steps, CPU seconds to learn, reached share, EE median and p90 [mm],
+    steps to reach and held shares (``*_sd``: SD over seeds, ddof 1). Blank metrics when a seed
+    got to no goal (``seeds_at_goal`` < ``seeds``); ``largest_env_steps`` and
+    ``reached_pct_at_largest``: the mean over seeds at each seed's largest cell, the budget's
+    reach (a claim of "none within budget" needs it large)."""
+    per = _per_seed_cells(rows)
+    metrics = ["env_steps", "cpu_s", "reached_pct", "ee_pos_median_mm", "ee_pos_p90_mm", "steps_to_reach",
+               "held_5mm_pct", "held_10mm_pct"]
+    out = []
+    for (name, dof), grp in per.groupby(["controller", "dof"], sort=False):
+        at, largest = [], []
+        for _, one in grp.groupby("seed"):
+            ok = one[one["reached_pct"] >= goal_pct]
+            if len(ok):
+                at.append(ok.sort_values("env_steps").iloc[0])
+            largest.append(one.sort_values("env_steps").iloc[-1])
+        row = {"controller": name, "dof": int(dof), "seeds": len(largest), "seeds_at_goal": len(at),
+               "largest_env_steps": float(np.mean([r["env_steps"] for r in largest])),
+               "reached_pct_at_largest": float(np.mean([r["reached_pct"] for r in largest]))}
+        every = len(at) == len(largest)
+        for m in metrics:
+            vals = [float(r[m]) for r in at]
+            row[m] = float(np.nanmean(vals)) if every and not np.all(np.isnan(vals)) else np.nan
+        for m in ("env_steps", "cpu_s", "ee_pos_median_mm"):
+            row[f"{m}_sd"] = float(np.std([float(r[m]) for r in at], ddof=1)) if every and len(at) > 1 else np.nan
+        out.append(row)
+    return pd.DataFrame(out, columns=GOAL_COLUMNS)
+
+
+RATIO_COLUMNS = ["dof", "snn", "agent", "form", "snn_env_steps", "agent_env_steps", "agent_env_steps_sd",
+                 "ratio", "ratio_sd", "snn_cpu_s", "agent_cpu_s", "cpu_ratio"]
+
+
+def ratio_table(goal: pd.DataFrame) -> pd.DataFrame:
+    """Per DoF and SNN (``snn`` or ``snn_<preset>``), its env steps to the goal over the best
+    agent's, for the best whole-arm agent and the best per-joint one (``_joint`` kinds; the fewest
+    mean steps among those whose every seed got there). ``ratio_sd``: the SD of the ratio from both
+    sides' SDs over seeds (first order: ratio x sqrt((sd_a/a)^2 + (sd_b/b)^2)); ``cpu_ratio``: the
+    same for CPU seconds to learn."""
+    ok = goal[goal["seeds_at_goal"] == goal["seeds"]]
+    out = []
+    for dof, grp in ok.groupby("dof", sort=True):
+        snns = grp[grp["controller"].str.fullmatch(r"snn(_.+)?")]
+        agents = grp.drop(snns.index)
+        for form, pick in (("whole arm", ~agents["controller"].str.endswith("_joint")),
+                           ("per joint", agents["controller"].str.endswith("_joint"))):
+            cand = agents[pick]
+            if cand.empty:
+                continue
+            best = cand.sort_values("env_steps").iloc[0]
+            for _, snn in snns.iterrows():
+                r = snn["env_steps"] / best["env_steps"]
+                rel = np.hypot(np.nan_to_num(snn["env_steps_sd"]) / snn["env_steps"],
+                               np.nan_to_num(best["env_steps_sd"]) / best["env_steps"])
+                out.append({"dof": int(dof), "snn": snn["controller"], "agent": best["controller"], "form": form,
+                            "snn_env_steps": snn["env_steps"], "agent_env_steps": best["env_steps"],
+                            "agent_env_steps_sd": best["env_steps_sd"], "ratio": r, "ratio_sd": r * rel,
+                            "snn_cpu_s": snn["cpu_s"], "agent_cpu_s": best["cpu_s"],
+                            "cpu_ratio": snn["cpu_s"] / best["cpu_s"]})
+    return pd.DataFrame(out, columns=RATIO_COLUMNS)

@@ -1,0 +1,85 @@
+"""The table at the goal share (goal_table) and the ratios SNN / best agent (ratio_table), on rows
+built by hand: each seed's cheapest cell at the goal, the mean and SD over seeds computed here."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from dreach.agents.budget_search import goal_table, ratio_table
+
+
+def cell(controller, seed, reached, ee_mm, *, budget=np.nan, k=np.nan, env_steps, cpu_s, dof=6):
+    n = len(reached)
+    return pd.DataFrame({
+        "controller": controller, "dof": dof, "seed": seed, "phase": "test", "train_targets": k,
+        "budget_steps": budget, "env_steps": float(env_steps), "cpu_s": float(cpu_s),
+        "reached": reached, "ee_pos_err_mm": ee_mm,
+        "steps_to_reach": [120.0 if r else np.nan for r in reached],
+        "ee_within_5mm_step": [30.0 if e <= 5 else np.nan for e in ee_mm],
+        "ee_within_10mm_step": [20.0 if e <= 10 else np.nan for e in ee_mm]}, index=range(n))
+
+
+def rows():
+    yes, three = [True] * 4, [True, True, True, False]
+    return pd.concat([
+        cell("ik", 0, yes, [1.0] * 4, env_steps=0, cpu_s=0),
+        cell("snn", 0, yes, [2.0, 4.0, 6.0, 8.0], k=1, env_steps=170, cpu_s=0.5),
+        cell("snn", 0, yes, [1.0] * 4, k=3, env_steps=460, cpu_s=1.5),
+        cell("snn", 1, three, [2.0] * 4, k=1, env_steps=180, cpu_s=0.5),
+        cell("snn", 1, yes, [3.0, 3.0, 12.0, 20.0], k=3, env_steps=450, cpu_s=1.4),
+        cell("sac_her", 0, [True, False] * 2, [50.0] * 4, budget=100, env_steps=100, cpu_s=10),
+        cell("sac_her", 0, yes, [4.0, 6.0, 9.0, 30.0], budget=200, env_steps=200, cpu_s=20),
+        cell("sac_her", 1, yes, [10.0] * 4, budget=100, env_steps=100, cpu_s=12),
+        cell("sac_her", 1, yes, [9.0] * 4, budget=200, env_steps=200, cpu_s=22),
+        cell("sac_her_joint", 0, yes, [1.0] * 4, budget=50, env_steps=50, cpu_s=5),
+        cell("sac_her_joint", 1, three, [1.0] * 4, budget=50, env_steps=50, cpu_s=5),
+    ], ignore_index=True)
+
+
+def test_goal_table_takes_each_seeds_cheapest_cell_at_the_goal():
+    goal = goal_table(rows(), 95.0).set_index("controller")
+    assert "ik" not in goal.index
+    snn = goal.loc["snn"]  # seed 0 at k=1 (170 steps), seed 1 only at k=3 (450)
+    assert (snn["seeds"], snn["seeds_at_goal"]) == (2, 2)
+    assert snn["env_steps"] == pytest.approx(310.0)
+    assert snn["env_steps_sd"] == pytest.approx(np.std([170, 450], ddof=1))
+    assert snn["cpu_s"] == pytest.approx((0.5 + 1.4) / 2)
+    assert snn["ee_pos_median_mm"] == pytest.approx((5.0 + 7.5) / 2)
+    p90 = (np.quantile([2, 4, 6, 8], 0.9) + np.quantile([3, 3, 12, 20], 0.9)) / 2
+    assert snn["ee_pos_p90_mm"] == pytest.approx(p90)
+    assert snn["held_5mm_pct"] == pytest.approx((50.0 + 50.0) / 2)
+    assert snn["held_10mm_pct"] == pytest.approx((100.0 + 50.0) / 2)
+    assert snn["steps_to_reach"] == pytest.approx(120.0)
+    sac = goal.loc["sac_her"]  # seed 0 at 200, seed 1 at 100
+    assert sac["env_steps"] == pytest.approx(150.0) and sac["cpu_s"] == pytest.approx((20 + 12) / 2)
+    assert sac["ee_pos_median_mm"] == pytest.approx((7.5 + 10.0) / 2)
+    assert sac["ee_pos_median_mm_sd"] == pytest.approx(np.std([7.5, 10.0], ddof=1))
+    assert (sac["largest_env_steps"], sac["reached_pct_at_largest"]) == (200.0, 100.0)
+    joint = goal.loc["sac_her_joint"]  # seed 1 never got there: no figure at the goal
+    assert (joint["seeds_at_goal"], joint["reached_pct_at_largest"]) == (1, 87.5)
+    assert np.isnan(joint["env_steps"]) and np.isnan(joint["ee_pos_median_mm"])
+
+
+def test_ratios_are_against_the_best_agent_of_each_form_with_the_sd_of_both_sides():
+    goal = goal_table(rows(), 95.0)
+    ratios = ratio_table(goal)
+    assert ratios["form"].tolist() == ["whole arm"]  # the per-joint agent missed with one seed
+    r = ratios.iloc[0]
+    assert (r["snn"], r["agent"]) == ("snn", "sac_her")
+    assert r["ratio"] == pytest.approx(310.0 / 150.0)
+    sd_snn, sd_sac = np.std([170, 450], ddof=1), np.std([200, 100], ddof=1)
+    assert r["ratio_sd"] == pytest.approx(310.0 / 150.0 * np.hypot(sd_snn / 310.0, sd_sac / 150.0))
+    assert r["cpu_ratio"] == pytest.approx(0.95 / 16.0)
+    # with the per-joint agent at the goal for both seeds, it is the per-joint row's best
+    fixed = rows()
+    fixed.loc[fixed["controller"] == "sac_her_joint", "reached"] = True
+    both = ratio_table(goal_table(fixed, 95.0))
+    assert both["form"].tolist() == ["whole arm", "per joint"]
+    assert both.iloc[1]["ratio"] == pytest.approx(310.0 / 50.0)
+    # two SNN presets: one row each
+    two = pd.concat([fixed, fixed[fixed["controller"] == "snn"].assign(controller="snn_graded")])
+    named = pd.concat([two[two["controller"] != "snn"], fixed[fixed["controller"] == "snn"].assign(
+        controller="snn_dreach")])
+    assert sorted(ratio_table(goal_table(named, 95.0))["snn"].unique()) == ["snn_dreach", "snn_graded"]
