@@ -16,14 +16,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import checks
+from ..arms.fk import BatchFK
 from ..arms.ik.targets import TargetSet, as_targets
-from ..arms.sim.arm import command_arms
+from ..arms.sim.arm import command_arms, hold_angles, stepped_together
 from ..exceptions import DreachError, WeightsError
 from ..files.signals import Interrupted
 from ..geometry import matrix_to_quat_xyzw
 from ..spec import LoopSpec, MetricsSpec, load_spec
 from .build import load_targets, load_weight_arrays, load_weights, make_arms, make_networks
 from .controllers import IKController, SNNController
+from .cycle import after_move
 from .metrics import (
     EE_THRESHOLD_COLUMNS,
     dist_deg,
@@ -34,7 +36,7 @@ from .metrics import (
 from .pacing import Pacer
 from .perturb import ArmChanges
 from .results import ADAPT_COLUMNS, PATHWAY_COLUMNS, StepLog
-from .reward import compute_reward
+from .reward import REWARD_CODE, compute_reward
 from .schedule import LoopState, Phase, Schedule, eval_phase, train_phases
 
 
@@ -86,12 +88,17 @@ class ReachLoop:
         # one description for every run's arm: the loop's arms are one robot
         self._robot = arms[0].description
         self._lower_deg, self._upper_deg = arms[0].lower_deg, arms[0].upper_deg
+        self._fk = BatchFK(self._robot)  # the EE tracker's forward kinematics, all arms at once
         # the changes of the arm per phase; every controller senses and moves through them
         self.changes = ArmChanges(phases, dof)
         self._seeds = np.asarray(self.seeds, dtype=np.int64)
         # targets.csv rows with the adaptation columns: a loop that changes the arm, or one whose
         # rows join a perturbed run's table (its evaluation on the nominal arm)
         self._adapt_rows = self.changes.any or ADAPT_COLUMNS[0] in self.recorder.target_columns
+        self._compiled = not self.changes.any and stepped_together(arms)
+        a0 = arms[0]
+        self._stepping = tuple(np.ascontiguousarray(x, dtype=np.float64) for x in (
+            a0.lower_deg, a0.upper_deg, a0.joint_step_deg))
 
     @classmethod
     def from_spec(cls, spec, *, weights=None, split: str = "test", controller: str = "snn",
@@ -187,21 +194,69 @@ class ReachLoop:
         (timeout, or a phase that ended mid-target); info: ``target_rows`` (the targets.csv rows
         of the targets that ended), ``active`` (B,) the runs stepped, ``dist_deg`` (B, dof).
         """
-        st, dof, arms = self.state, self.dof, self.arms
-        sched, tracker, q = st.schedule, st.tracker, st.q
+        st, dof = self.state, self.dof
+        sched = st.schedule
         active = ~sched.finished
-        kinds = sched.rewards()
+        codes = sched.reward_codes()
         target = st.target_full[:, :dof]
-        plastic = active & (kinds != "none")
+        plastic = active & (codes != REWARD_CODE["none"])
         if self.rules.rest_after_hold_steps is not None:  # per joint: a rested joint keeps its weights
             plastic = plastic[:, None] & ~st.rested
         keep = None if self.learns_after else sched.learns_from_now()
         changed = self.changes.any
-        seen = self.sensed() if changed else q[:, :dof]
+        seen = self.sensed() if changed else st.q[:, :dof]
         if changed:  # the reward compares what the sensors read before and after the move
             st.prev_dist[:] = dist_deg(seen, target)
         out = self.controller.step(active, seen, target, st.reward_up, st.reward_down, plastic,
                                    keep_traces=keep)
+        # the step rows' labels and step numbers as they are before the counters move
+        meta = self._step_meta(active) if self.recorder.enabled else None
+        if self.compiled:
+            dist, done, over, reward = self._after_move_compiled(out, active, codes)
+        else:
+            dist, done, over = self._after_move(out, active, target)
+        if meta is not None:
+            self._record(meta, out, active, target, dist)
+        reached = active & done & st.tracker.reached
+        ended = active & (done | over)  # reached or timed out, or cut by its phase
+        rows = [self._end_target(b, bool(done[b]), bool(over[b])) for b in np.flatnonzero(ended)]
+        st.step += 1
+        if not self.compiled:
+            reward = np.where(active, (st.reward_up + st.reward_down).mean(axis=1), 0.0)
+        info = {"target_rows": rows, "active": active, "dist_deg": dist}
+        return self.observation(), reward, reached, ended & ~reached, info
+
+    @property
+    def compiled(self) -> bool:
+        """Whether a cycle's work after the controller is one compiled call
+        (:func:`dreach.loop.cycle.after_move`): every arm stepped together kinematically
+        (headless) and no phase changes the arm. Otherwise the same rules run one by one."""
+        return self._compiled
+
+    def _after_move_compiled(self, out, active: np.ndarray, codes: np.ndarray):
+        """:func:`~dreach.loop.cycle.after_move` on the loop's arrays; (dist, done, over, reward)."""
+        st, n = self.state, len(self.arms)
+        dist, done = np.empty((n, self.dof)), np.empty(n, dtype=bool)
+        over, reward = np.empty(n, dtype=bool), np.empty(n)
+        ee, sched, scale = st.ee_tracker, st.schedule, self.rules.reward_scale_deg
+        rest = self.rules.rest_after_hold_steps
+        after_move(active, np.ascontiguousarray(out.delta_deg, dtype=np.float64), st.q,
+                   st.target_full, *self._stepping, codes, scale is not None, float(scale or 1.0),
+                   np.ascontiguousarray(out.s_up), np.ascontiguousarray(out.s_down),
+                   st.prev_dist, st.reward_up, st.reward_down, dist, st.tracker.arrays(),
+                   st.joint_tracker.arrays(), st.tracker.rules(), st.rested,
+                   -1 if rest is None else int(rest), st.target_ix, self.targets.pos_m,
+                   self._fk.chain(), ee.thresholds_mm, ee.steps, ee.settled_step, ee.last_err_mm,
+                   sched.counters(), done, over, reward)
+        hold_angles(self.arms, st.q, np.flatnonzero(active))
+        return dist, done, over, reward
+
+    def _after_move(self, out, active: np.ndarray, target: np.ndarray):
+        """The arms moved, the rewards, the trackers and the counters, rule by rule (any arm,
+        any change of the arm); (dist, done, over)."""
+        st, dof, arms = self.state, self.dof, self.arms
+        sched, tracker, q = st.schedule, st.tracker, st.q
+        changed = self.changes.any
         cmd = q[active]
         move = out.delta_deg[active]
         if changed:
@@ -209,10 +264,8 @@ class ReachLoop:
         cmd[:, :dof] += move
         q[active] = command_arms([arms[b] for b in np.flatnonzero(active)], cmd)
         dist = dist_deg(q[:, :dof], target)  # scored on the true angles
-        if self.recorder.enabled:
-            self._record(out, active, target, dist)
         felt = dist_deg(self.sensed(after_step=True), target) if changed else dist
-        self._rewards(kinds, active, felt, out)
+        self._rewards(sched.rewards(), active, felt, out)
         st.prev_dist[:] = felt
         done = tracker.update(mean_over_joints(dist), sigma_over_joints(dist))
         self._track_ee(active)
@@ -221,21 +274,20 @@ class ReachLoop:
         if self.rules.rest_after_hold_steps is not None:
             st.rested |= (jt.reached | (jt.hold >= self.rules.rest_after_hold_steps)).reshape(st.rested.shape)
         over = sched.count_steps(active, done)
-        reached = active & done & tracker.reached
-        ended = active & (done | over)  # reached or timed out, or cut by its phase
-        rows = [self._end_target(b, bool(done[b]), bool(over[b])) for b in np.flatnonzero(ended)]
-        st.step += 1
-        reward = np.where(active, (st.reward_up + st.reward_down).mean(axis=1), 0.0)
-        info = {"target_rows": rows, "active": active, "dist_deg": dist}
-        return self.observation(), reward, reached, ended & ~reached, info
+        return dist, done, over
 
-    def _record(self, out, active: np.ndarray, target: np.ndarray, dist: np.ndarray) -> None:
+    def _step_meta(self, active: np.ndarray) -> dict:
+        st = self.state
+        return _step_meta(self.controller.name, self.seeds, st.schedule,
+                          self.targets.ids[st.target_ix], active)
+
+    def _record(self, meta: dict, out, active: np.ndarray, target: np.ndarray,
+                dist: np.ndarray) -> None:
         st, dof = self.state, self.dof
         read = getattr(self.controller, "pathway_means", None)
         pathways = read(active) if read is not None else np.zeros((len(active), dof, 4))
         self.recorder.add(
-            _step_meta(self.controller.name, self.seeds, st.schedule,
-                       self.targets.ids[st.target_ix], active),
+            meta,
             {"angle_deg": st.q[active, :dof], "target_deg": target[active], "dist_deg": dist[active],
              "dopamine": out.dopamine[active], "s_up": out.s_up[active], "s_down": out.s_down[active],
              "w_mean_up": out.w_mean_up[active], "w_mean_down": out.w_mean_down[active],
@@ -244,10 +296,10 @@ class ReachLoop:
     def _track_ee(self, active: np.ndarray) -> None:
         """Count the step in each active run's EE threshold tracker (its position error now).
 
-        The tool positions come from the robot description's numpy FK, all active runs in one
-        batched pass (one pybullet query per arm and cycle cost more than a 6-joint network's
-        cycle in a vector env); it agrees with pybullet's to ~1e-8 m, far inside the 5 mm
-        resolution of the thresholds. The rows' final errors stay pybullet's (``fk_deg``)."""
+        The tool positions come from the robot description's chain, every active run in one
+        compiled call (:class:`dreach.arms.fk.BatchFK`; one pybullet query per arm and cycle cost
+        more than a 6-joint network's cycle); it agrees with the description's numpy FK to
+        ~1e-15 m and with pybullet's to 1e-7 m (tested), far inside the thresholds' resolution."""
         st, targets = self.state, self.targets
         err = np.full(len(active), np.nan)
         rows = np.flatnonzero(active)
@@ -257,8 +309,7 @@ class ReachLoop:
                 pos_m = robot.fk_matrix(np.clip(st.q[b], self._lower_deg, self._upper_deg))[:3, 3]
                 err[b] = 1000.0 * np.linalg.norm(pos_m - targets.pos_m[st.target_ix[b]])
         elif rows.size:
-            pos_m = self._robot.fk_matrix(np.clip(st.q[rows], self._lower_deg, self._upper_deg))[:, :3, 3]
-            err[rows] = 1000.0 * np.linalg.norm(pos_m - targets.pos_m[st.target_ix[rows]], axis=1)
+            err = self._fk.position_errors_mm(st.q, active, targets.pos_m[st.target_ix])
         st.ee_tracker.update(err, live=active)
 
     def _rewards(self, kinds: np.ndarray, active: np.ndarray, dist: np.ndarray, out) -> None:

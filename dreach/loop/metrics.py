@@ -10,6 +10,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from ..exceptions import SpecError
+from ..jit import kernel
 from ..spec import MetricsSpec
 
 GOALS = ("towards", "away")
@@ -42,6 +43,88 @@ def sigma_over_joints(distance_deg: np.ndarray) -> np.ndarray:
     if d.shape[-1] < 2:
         return np.zeros(d.shape[:-1])
     return d.std(axis=-1, ddof=1)
+
+
+@kernel
+def _block_sum(a, lo: int, n: int) -> float:
+    """numpy's pairwise sum of a[lo:lo + n] for n <= 128: a plain loop under 8 terms, else
+    eight running sums, combined pairwise, then the remainder."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - n % 8:
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@kernel
+def pairwise_sum(a, lo: int, n: int) -> float:
+    """Sum of a[lo:lo + n] in numpy's own order (its pairwise summation: blocks of up to 128
+    terms, halves, each a multiple of 8 long, beyond), so compiled means equal numpy's bit for
+    bit. numpy recurses; this walks the same tree with a stack (a recursive function does not
+    survive numba's cache when another compiled function calls it)."""
+    if n <= 128:
+        return _block_sum(a, lo, n)
+    frame_lo = np.empty(64, dtype=np.int64)  # 64 halvings: more terms than memory holds
+    frame_n = np.empty(64, dtype=np.int64)
+    frame_stage = np.empty(64, dtype=np.int64)  # 0: new, 1: left half summed, 2: both
+    values = np.empty(64)
+    top, n_values = 0, 0
+    frame_lo[0], frame_n[0], frame_stage[0] = lo, n, 0
+    while top >= 0:
+        f_lo, f_n = frame_lo[top], frame_n[top]
+        if f_n <= 128:
+            values[n_values] = _block_sum(a, f_lo, f_n)
+            n_values += 1
+            top -= 1
+            continue
+        half = f_n // 2
+        half -= half % 8
+        if frame_stage[top] == 0:
+            frame_stage[top] = 1
+            top += 1
+            frame_lo[top], frame_n[top], frame_stage[top] = f_lo, half, 0
+        elif frame_stage[top] == 1:
+            frame_stage[top] = 2
+            top += 1
+            frame_lo[top], frame_n[top], frame_stage[top] = f_lo + half, f_n - half, 0
+        else:
+            n_values -= 1
+            values[n_values - 1] = values[n_values - 1] + values[n_values]
+            top -= 1
+    return values[0]
+
+
+@kernel
+def joint_mean_sigma(d, scratch) -> tuple[float, float]:
+    """(mean, sigma) of one run's per-joint distances ``d`` (J,): equations 4 and 5 as
+    :func:`mean_over_joints` and :func:`sigma_over_joints` compute them, bit for bit (N-1,
+    sigma 0.0 for one joint); ``scratch`` (J,) receives the squared deviations."""
+    n = d.shape[0]
+    mean = pairwise_sum(d, 0, n) / n
+    if n < 2:
+        return mean, 0.0
+    for i in range(n):
+        x = d[i] - mean
+        scratch[i] = x * x
+    return mean, np.sqrt(pairwise_sum(scratch, 0, n) / (n - 1))
 
 
 def d_total(angle_deg: np.ndarray, target_deg: np.ndarray) -> np.ndarray:
@@ -103,6 +186,46 @@ def at_target(d_total_deg: np.ndarray, away: np.ndarray | bool, metrics: Metrics
     return np.where(away, d > metrics.away_deg, d < metrics.reach_deg)
 
 
+@kernel
+def reach_step(b: int, d: float, s: float, with_sigma: bool, t, rules) -> None:
+    """One control step of run ``b`` by the rules of :class:`ReachTracker` (its docstring is the
+    specification) on its arrays ``t`` (:meth:`ReachTracker.arrays`), with the mean distance
+    ``d`` and sigma ``s`` [deg]; a done run is left as it is."""
+    away, hold, misses, steps, done, reached = t[0], t[1], t[2], t[3], t[4], t[5]
+    last_at, to_reach, final_d, final_s, sum_d, sum_s = t[7], t[8], t[9], t[10], t[11], t[12]
+    reach_deg, away_deg, miss_reset, hold_steps, timeout = rules
+    if done[b]:
+        return
+    at = d > away_deg if away[b] else d < reach_deg  # strict; NaN is never at target
+    steps[b] += 1
+    if at:
+        hold[b] += 1
+        misses[b] = 0
+        if hold[b] >= hold_steps:
+            reached[b] = True
+            to_reach[b] = steps[b]
+            done[b] = True
+    else:
+        misses[b] += 1
+        if misses[b] >= miss_reset:
+            hold[b] = 0
+    if steps[b] >= timeout:
+        done[b] = True
+    last_at[b] = at
+    final_d[b] = d
+    sum_d[b] += d
+    if with_sigma:
+        final_s[b] = s
+        sum_s[b] += s
+
+
+@kernel
+def reach_update(d, s, with_sigma: bool, t, rules) -> None:
+    """:func:`reach_step` of every run: ``d``, ``s`` (B,) [deg]."""
+    for b in range(d.shape[0]):
+        reach_step(b, d[b], s[b], with_sigma, t, rules)
+
+
 class ReachTracker:
     """The reach rules of section IV-B for one target, for B independent runs at once.
 
@@ -156,27 +279,22 @@ class ReachTracker:
             d_total_deg: this step's mean distance to target per run in [deg], shape (B,).
             sigma_deg: optional sigma per run in [deg], shape (B,), for the per-target summary.
         """
-        m = self.metrics
         d = self._check(d_total_deg, "d_total_deg")
-        live = ~self.done
-        at = at_target(d, self.away, m) & live
-        miss = live & ~at
-        self.steps += live
-        self.hold += at
-        self.misses = np.where(at, 0, self.misses + miss)
-        self.hold[miss & (self.misses >= m.miss_reset_steps)] = 0
-        new_reach = at & (self.hold >= m.hold_steps)
-        self.reached |= new_reach
-        self.steps_to_reach[new_reach] = self.steps[new_reach]
-        self.done |= new_reach | (live & (self.steps >= m.timeout_steps))
-        self.last_at_target = np.where(live, at, self.last_at_target)
-        self.final_dist_deg[live] = d[live]
-        self._sum_dist_deg[live] += d[live]
-        if sigma_deg is not None:
-            s = self._check(sigma_deg, "sigma_deg")
-            self.final_sigma_deg[live] = s[live]
-            self._sum_sigma_deg[live] += s[live]
+        s = d if sigma_deg is None else self._check(sigma_deg, "sigma_deg")
+        reach_update(d, s, sigma_deg is not None, self.arrays(), self.rules())
         return self.done.copy()
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """The per-run arrays in :data:`TRACKER_ARRAYS` order (the compiled update's state; the
+        arrays themselves, updated in place)."""
+        return tuple(getattr(self, k) for k in TRACKER_ARRAYS)
+
+    def rules(self) -> tuple[float, float, int, int, int]:
+        """The reach rules as the compiled update takes them: (reach_deg, away_deg,
+        miss_reset_steps, hold_steps, timeout_steps)."""
+        m = self.metrics
+        return (float(m.reach_deg), float(m.away_deg), int(m.miss_reset_steps), int(m.hold_steps),
+                int(m.timeout_steps))
 
     def truncate(self) -> np.ndarray:
         """End the target now for runs not done (a phase that ends after a number of steps).
@@ -290,6 +408,29 @@ def ee_threshold_column(threshold_mm: float) -> str:
 EE_THRESHOLD_COLUMNS = [ee_threshold_column(t) for t in EE_THRESHOLDS_MM]
 
 
+@kernel
+def ee_step(b: int, err_mm: float, thresholds_mm, steps, settled_step, last_err_mm) -> None:
+    """One control step of run ``b`` in :class:`EEThresholdTracker` (its arrays) with its EE
+    position error [mm]: the step counted; per threshold, the stretch within it goes on (or
+    starts at this step), or ends (NaN) when the error is outside (a NaN error is outside)."""
+    steps[b] += 1
+    for k in range(thresholds_mm.shape[0]):
+        if err_mm <= thresholds_mm[k]:
+            if np.isnan(settled_step[k, b]):
+                settled_step[k, b] = steps[b]
+        else:
+            settled_step[k, b] = np.nan
+    last_err_mm[b] = err_mm
+
+
+@kernel
+def ee_update(err_mm, live, thresholds_mm, steps, settled_step, last_err_mm) -> None:
+    """:func:`ee_step` of every run in ``live`` (B,) bool with its error ``err_mm`` (B,)."""
+    for b in range(err_mm.shape[0]):
+        if live[b]:
+            ee_step(b, err_mm[b], thresholds_mm, steps, settled_step, last_err_mm)
+
+
 class EEThresholdTracker:
     """For B runs at once, per end-effector position threshold: the first step of a target from
     which the EE stays within the threshold to the target's last step.
@@ -321,12 +462,7 @@ class EEThresholdTracker:
         if err.shape != (self.n_runs,):
             raise ValueError(f"pos_err_mm must have shape ({self.n_runs},), got {err.shape}")
         live = np.ones(self.n_runs, dtype=bool) if live is None else np.asarray(live, dtype=bool)
-        self.steps += live
-        within = err[None, :] <= self.thresholds_mm[:, None]  # NaN: never within
-        start = np.where(np.isnan(self.settled_step), self.steps[None, :], self.settled_step)
-        self.settled_step = np.where(live[None, :], np.where(within, start, np.nan),
-                                     self.settled_step)
-        self.last_err_mm = np.where(live, err, self.last_err_mm)
+        ee_update(err, live, self.thresholds_mm, self.steps, self.settled_step, self.last_err_mm)
 
     def restart(self, mask: np.ndarray) -> None:
         """A new target for the runs in ``mask`` (B,) bool: they count from step 1 again."""

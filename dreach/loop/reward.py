@@ -8,6 +8,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from ..exceptions import SpecError
+from ..jit import kernel
 
 RewardKind = Literal["towards", "away", "none"]
 
@@ -18,6 +19,9 @@ _IMPROVES: dict[str, Callable[[np.ndarray, float], np.ndarray] | None] = {
     "none": None,  # no dopamine at all: learning frozen
 }
 REWARD_KINDS: tuple[str, ...] = tuple(_IMPROVES)
+# each reward function's number in the compiled loop (reward_step)
+REWARD_CODE = {kind: i for i, kind in enumerate(REWARD_KINDS)}
+TOL_DEG = 1e-9  # a change of distance within +-this is no change (float noise)
 
 
 class RewardOut(NamedTuple):
@@ -46,7 +50,7 @@ def compute_reward(
     level: float = 1.0,
     graded: bool = False,
     graded_scale_deg: float = 1.0,
-    tol_deg: float = 1e-9,
+    tol_deg: float = TOL_DEG,
 ) -> RewardOut:
     """Reward of the move made in the last cycle, joint by joint.
 
@@ -93,3 +97,23 @@ def compute_reward(
     reward_up = np.where(rewarded & up_won, amount, 0.0)
     reward_down = np.where(rewarded & down_won, amount, 0.0)
     return RewardOut(reward_up, reward_down, rewarded, np.ones(prev.shape[:-1], dtype=bool))
+
+
+@kernel
+def reward_step(b: int, code: int, prev_dist_deg, dist_deg, s_up, s_down, graded: bool,
+                scale_deg: float, reward_up, reward_down) -> None:
+    """:func:`compute_reward` for run ``b`` (level 1, tolerance :data:`TOL_DEG`) into its rows of
+    ``reward_up`` and ``reward_down`` (B, J), compiled: ``code`` is :data:`REWARD_CODE` of its
+    reward function; the same numbers as :func:`compute_reward`, bit for bit."""
+    for j in range(dist_deg.shape[1]):
+        change = dist_deg[b, j] - prev_dist_deg[b, j]
+        up, down = s_up[b, j], s_down[b, j]
+        if code == 0:
+            better = change < -TOL_DEG
+        elif code == 1:
+            better = change > TOL_DEG
+        else:
+            better = False
+        amount = min(1.0, abs(change) / scale_deg) if graded else 1.0
+        reward_up[b, j] = amount if better and up > down else 0.0
+        reward_down[b, j] = amount if better and down > up else 0.0

@@ -8,9 +8,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..arms.ik.targets import TargetSet
+from ..jit import kernel
 from ..spec import ExperimentSpec, MetricsSpec
 from .metrics import EEThresholdTracker, ReachTracker
 from .perturb import Perturbation, phase_changes
+from .reward import REWARD_CODE
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,32 @@ def eval_phase(spec: ExperimentSpec, n_targets: int, learning: str | None = None
     return Phase("test", "none" if learning == "frozen" else "towards", "towards", n_targets)
 
 
+@kernel
+def count_step(b: int, target_done: bool, step_in_target, steps_in_phase, done_in_phase, ptr,
+               phase_ix, phase_targets, phase_steps) -> bool:
+    """Count one step of run ``b`` (and its target, if ``target_done``) in :class:`Schedule`'s
+    counters; whether its phase is used up (its targets or its steps; a length of -1 is not
+    measured that way)."""
+    step_in_target[b] += 1
+    steps_in_phase[b] += 1
+    if target_done:
+        done_in_phase[b] += 1
+        ptr[b] += 1
+    p = min(phase_ix[b], phase_targets.shape[0] - 1)
+    return ((phase_targets[p] >= 0 and done_in_phase[b] >= phase_targets[p])
+            or (phase_steps[p] >= 0 and steps_in_phase[b] >= phase_steps[p]))
+
+
+@kernel
+def count_steps(rows, target_done, over, step_in_target, steps_in_phase, done_in_phase, ptr,
+                phase_ix, phase_targets, phase_steps) -> None:
+    """:func:`count_step` of every run in ``rows`` (B,) bool into ``over`` (B,) bool."""
+    for b in range(rows.shape[0]):
+        if rows[b]:
+            over[b] = count_step(b, target_done[b], step_in_target, steps_in_phase, done_in_phase,
+                                 ptr, phase_ix, phase_targets, phase_steps)
+
+
 class Schedule:
     """Where each run is in its phases: phase, target pointer and counters, all (B,) arrays.
 
@@ -69,6 +97,7 @@ class Schedule:
         # each phase's length in targets or in steps (-1: not measured that way)
         self._targets = np.array([-1 if p.targets is None else p.targets for p in phases], dtype=np.int64)
         self._steps = np.array([-1 if p.steps is None else p.steps for p in phases], dtype=np.int64)
+        self._reward_code = np.array([REWARD_CODE[p.reward] for p in phases], dtype=np.int64)
         # per phase: whether it or a later phase learns (a reward other than none)
         self._learns_later = np.logical_or.accumulate((self._reward != "none")[::-1])[::-1]
 
@@ -92,15 +121,20 @@ class Schedule:
     def count_steps(self, rows: np.ndarray, target_done: np.ndarray) -> np.ndarray:
         """Count one step of every run in ``rows`` (and its target where ``target_done``), both
         (B,) bools; returns (B,) bools: the runs whose phase is used up."""
-        done = rows & target_done
-        self.step_in_target[rows] += 1
-        self.steps_in_phase[rows] += 1
-        self.done_in_phase[done] += 1
-        self.ptr[done] += 1
-        live = np.minimum(self.phase_ix, len(self.phases) - 1)
-        n_targets, n_steps = self._targets[live], self._steps[live]
-        return rows & (((n_targets >= 0) & (self.done_in_phase >= n_targets))
-                       | ((n_steps >= 0) & (self.steps_in_phase >= n_steps)))
+        over = np.zeros(len(self.finished), dtype=bool)
+        count_steps(np.asarray(rows, dtype=bool), np.asarray(target_done, dtype=bool), over,
+                    *self.counters())
+        return over
+
+    def counters(self) -> tuple[np.ndarray, ...]:
+        """What :func:`count_step` takes after the run and its target's end: the counters
+        (updated in place) and each phase's length in targets and in steps."""
+        return (self.step_in_target, self.steps_in_phase, self.done_in_phase, self.ptr,
+                self.phase_ix, self._targets, self._steps)
+
+    def reward_codes(self) -> np.ndarray:
+        """(B,) :data:`~dreach.loop.reward.REWARD_CODE` of every run's current phase's reward."""
+        return self._reward_code[np.minimum(self.phase_ix, len(self.phases) - 1)]
 
     def next_phase(self, b: int) -> bool:
         """Move run ``b`` to its next phase; False (and finished) when there is none."""

@@ -25,6 +25,7 @@ from ...urdf.chain import chain_robot
 from ...urdf.describe import builtin_robot, describe
 from ...urdf.robot import Robot
 from .chain import chain_fk
+from .kinematic import kinematic_rows
 from .quiet import quiet_fds
 from .scene import (
     add_target_marker,
@@ -372,17 +373,31 @@ def command_arms(arms: list, q_cmd_deg: np.ndarray) -> np.ndarray:
     reached, the numbers of ``arm.command`` on each. When every arm is headless and kinematic
     with the same limits and speeds they are stepped in one numpy pass, otherwise one by one."""
     q_cmd_deg = np.asarray(q_cmd_deg, dtype=float)
-    key = getattr(arms[0], "_batch_key", None) if arms else None
-    if (key is None or q_cmd_deg.shape != (len(arms), arms[0].n_joints)
-            or any(getattr(a, "_batch_key", None) != key for a in arms)):
+    if not stepped_together(arms) or q_cmd_deg.shape != (len(arms), arms[0].n_joints):
         return np.array([a.command(c) for a, c in zip(arms, q_cmd_deg, strict=True)],
                         dtype=float).reshape(q_cmd_deg.shape)
     a0 = arms[0]
-    q_cmd = np.clip(q_cmd_deg, a0.lower_deg, a0.upper_deg)
     q_now = np.array([a._q_deg for a in arms])
-    move = np.clip(q_cmd - q_now, -a0.joint_step_deg, a0.joint_step_deg)
-    q_new = np.clip(q_now + move, a0.lower_deg, a0.upper_deg)
-    for a, row in zip(arms, q_new, strict=True):
-        a._q_deg = row.copy()
-        a._synced = False
+    q_new = np.empty_like(q_now)
+    kinematic_rows(q_now, np.ascontiguousarray(q_cmd_deg), a0.lower_deg, a0.upper_deg,
+                   a0.joint_step_deg, q_new)
+    hold_angles(arms, q_new, range(len(arms)))
     return q_new
+
+
+def stepped_together(arms: list) -> bool:
+    """Whether one kinematic pass steps all ``arms`` (headless, kinematic, the same limits and
+    speeds): then :func:`command_arms` (or a compiled loop calling
+    :func:`~dreach.arms.sim.kinematic.kinematic_joint`) gives each the numbers of its own
+    ``command``."""
+    key = getattr(arms[0], "_batch_key", None) if arms else None
+    return key is not None and all(getattr(a, "_batch_key", None) == key for a in arms)
+
+
+def hold_angles(arms: list, q_deg: np.ndarray, rows) -> None:
+    """Arm ``b`` holds ``q_deg[b]`` for each b in ``rows``: the result of a kinematic step
+    computed for arms :func:`stepped_together` steps (no clipping: the step kept the limits)."""
+    for b in rows:
+        arm = arms[b]
+        arm._q_deg = q_deg[b].copy()
+        arm._synced = False
