@@ -198,6 +198,7 @@ class LoopState:
         self.target_full[b] = targets.q_deg[tix]
         self.q[b, dof:] = self.target_full[b, dof:]
         arms[b].set_joint_angles_deg(self.q[b])
+        self.q[b] = arms[b].joint_angles_deg()  # as the arm holds them (within its limits)
         arms[b].show_target(targets.pos_m[tix], targets.quat_xyzw[tix])  # GUI marker (else no-op)
         self.prev_dist[b] = np.abs(self.q[b, :dof] - self.target_full[b, :dof])
         self.reward_up[b] = self.reward_down[b] = 0.0
