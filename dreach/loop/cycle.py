@@ -3,24 +3,26 @@ the distances, the rewards for the next cycle, the reach rules per arm and per j
 end-effector tracker (forward kinematics of every arm in the same pass) and the schedule's
 counters.
 
-:func:`after_move` runs, in :meth:`dreach.loop.loop.ReachLoop.step`'s order, the same compiled
-rules the loop's other path calls one by one (:func:`~dreach.arms.sim.kinematic.kinematic_joint`,
-:func:`~dreach.loop.reward.reward_step`, :func:`~dreach.loop.metrics.reach_step`,
-:func:`~dreach.loop.metrics.ee_step`, :func:`~dreach.loop.schedule.count_step`), so both give
-the same numbers bit for bit. It applies when the arms are stepped together kinematically and no
-phase changes the arm (:attr:`ReachLoop.compiled`); the other path covers the rest.
+:func:`after_move` runs, in :meth:`dreach.loop.loop.ReachLoop.step`'s order, compiled passes
+over the runs: the rules the loop's other path calls one by one too
+(:func:`~dreach.arms.sim.kinematic.kinematic_joint`, :func:`~dreach.loop.metrics.reach_update`,
+:func:`~dreach.loop.metrics.ee_update`, :func:`~dreach.arms.sim.fk.position_errors_mm`,
+:func:`~dreach.loop.schedule.count_steps`), and :func:`~dreach.loop.reward.reward_rows`, which
+gives :func:`~dreach.loop.reward.compute_reward`'s numbers; both paths agree bit for bit. It
+applies when the arms are stepped together kinematically and no phase changes the arm
+(:attr:`ReachLoop.compiled`); the other path covers the rest.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..arms.fk import chain_pose
-from ..arms.sim.kinematic import kinematic_joint
+from ..arms.sim.fk import position_errors_mm
+from ..arms.sim.kinematic import kinematic_moves
 from ..jit import kernel
-from .metrics import ee_step, joint_mean_sigma, pairwise_sum, reach_step
-from .reward import reward_step
-from .schedule import count_step
+from .metrics import ee_update, mean_sigma_rows, pairwise_sum, reach_update
+from .reward import reward_rows
+from .schedule import count_steps
 
 
 @kernel
@@ -31,7 +33,7 @@ def after_move(active, delta_deg, q, target_full, joint_lower, joint_upper, join
                reward_mean) -> None:
     """One cycle after the controller's move ``delta_deg`` (B, dof) [deg], for every run
     (the ``active`` ones move and count; every run's distance and reach rules are updated, as
-    the loop's numpy path did).
+    the loop's rule-by-rule path does).
 
     In order: each active arm steps kinematically towards ``q + delta`` (q (B, n) [deg] in
     place; the joints past ``dof`` are commanded to stay); ``dist`` (B, dof) = |q - target|;
@@ -39,7 +41,7 @@ def after_move(active, delta_deg, q, target_full, joint_lower, joint_upper, join
     function (``codes``, :data:`~dreach.loop.reward.REWARD_CODE`; zeros elsewhere);
     ``prev_dist`` = dist; the arm ``tracker`` on the mean distance and sigma; the EE tracker
     on each active arm's tool distance [mm] from ``target_pos_m[target_ix[b]]``
-    (``chain``: :meth:`dreach.arms.fk.BatchFK.chain`); the ``joint_tracker`` on each joint's
+    (``chain``: :meth:`dreach.arms.sim.fk.BatchFK.chain`); the ``joint_tracker`` on each joint's
     distance (run b joint j at b * dof + j); ``rested`` |= a joint reached or held
     ``rest_steps`` (-1: never); the schedule's ``counters``
     (:meth:`~dreach.loop.schedule.Schedule.counters`); ``done`` (B,) the arm tracker's done,
@@ -47,51 +49,38 @@ def after_move(active, delta_deg, q, target_full, joint_lower, joint_upper, join
     delivered next cycle (0 for a run not active or whose target ended).
     """
     n_runs, dof = dist.shape
-    n = q.shape[1]
-    scratch = np.empty(max(dof, 1))
-    pos = np.empty(3)
-    rot = np.empty((3, 3))
-    tmp = np.empty((3, 3))
-    lower, upper, place_r, place_p, axes, tool_r, tool_p = chain
+    kinematic_moves(q, delta_deg, active, joint_lower, joint_upper, joint_step)
     for b in range(n_runs):
-        if active[b]:
-            for j in range(n):
-                cmd = q[b, j] + delta_deg[b, j] if j < dof else q[b, j]
-                q[b, j] = kinematic_joint(q[b, j], cmd, joint_lower[j], joint_upper[j],
-                                          joint_step[j])
         for j in range(dof):
             dist[b, j] = abs(q[b, j] - target_full[b, j])
-        if active[b]:
-            reward_step(b, codes[b], prev_dist, dist, s_up, s_down, graded, scale_deg,
-                        reward_up, reward_down)
-        else:
-            reward_up[b, :] = 0.0
-            reward_down[b, :] = 0.0
-        prev_dist[b, :] = dist[b, :]
-        mean, sigma = joint_mean_sigma(dist[b], scratch)
-        reach_step(b, mean, sigma, True, tracker, rules)
-        done[b] = tracker[4][b]
-        if active[b]:
-            chain_pose(q[b], lower, upper, place_r, place_p, axes, tool_r, tool_p, rot, pos, tmp)
-            t = target_ix[b]
-            dx = pos[0] - target_pos_m[t, 0]
-            dy = pos[1] - target_pos_m[t, 1]
-            dz = pos[2] - target_pos_m[t, 2]
-            ee_step(b, 1000.0 * np.sqrt(dx * dx + dy * dy + dz * dz), thresholds_mm, ee_steps,
-                    ee_settled, ee_last_err)
-        for j in range(dof):
-            g = b * dof + j
-            reach_step(g, dist[b, j], 0.0, False, joint_tracker, rules)
-            if rest_steps >= 0 and (joint_tracker[5][g] or joint_tracker[1][g] >= rest_steps):
-                rested[b, j] = True
-        over[b] = False
+    reward_rows(active, codes, prev_dist, dist, s_up, s_down, graded, scale_deg, reward_up,
+                reward_down)
+    prev_dist[:, :] = dist
+    mean, sigma, scratch = np.empty(n_runs), np.empty(n_runs), np.empty(max(dof, 1))
+    mean_sigma_rows(dist, mean, sigma, scratch)
+    reach_update(mean, sigma, True, tracker, rules)
+    err = np.empty(n_runs)
+    lower, upper, place_r, place_p, axes, tool_r, tool_p = chain
+    position_errors_mm(q, active, target_pos_m, target_ix, lower, upper, place_r, place_p, axes,
+                       tool_r, tool_p, err)
+    ee_update(err, active, thresholds_mm, ee_steps, ee_settled, ee_last_err)
+    flat = dist.reshape(n_runs * dof)
+    reach_update(flat, flat, False, joint_tracker, rules)
+    if rest_steps >= 0:
+        jt_hold, jt_reached = joint_tracker[1], joint_tracker[5]
+        for b in range(n_runs):
+            for j in range(dof):
+                g = b * dof + j
+                if jt_reached[g] or jt_hold[g] >= rest_steps:
+                    rested[b, j] = True
+    done[:] = tracker[4]
+    over[:] = False
+    step_in_target, steps_in_phase, done_in_phase, ptr, phase_ix, p_targets, p_steps = counters
+    count_steps(active, done, over, step_in_target, steps_in_phase, done_in_phase, ptr, phase_ix,
+                p_targets, p_steps)
+    for b in range(n_runs):
         reward_mean[b] = 0.0
-        if active[b]:
-            step_in_target, steps_in_phase, done_in_phase, ptr, phase_ix, p_targets, p_steps = \
-                counters
-            over[b] = count_step(b, done[b], step_in_target, steps_in_phase, done_in_phase, ptr,
-                                 phase_ix, p_targets, p_steps)
-            if not (done[b] or over[b]):  # an ended target's reward is dropped (its next starts at 0)
-                for j in range(dof):
-                    scratch[j] = reward_up[b, j] + reward_down[b, j]
-                reward_mean[b] = pairwise_sum(scratch, 0, dof) / dof
+        if active[b] and not (done[b] or over[b]):  # an ended target's reward is dropped
+            for j in range(dof):
+                scratch[j] = reward_up[b, j] + reward_down[b, j]
+            reward_mean[b] = pairwise_sum(scratch, 0, dof) / dof

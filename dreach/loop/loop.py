@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import checks
-from ..arms.fk import BatchFK
 from ..arms.ik.targets import TargetSet, as_targets
 from ..arms.sim.arm import command_arms, hold_angles, stepped_together
+from ..arms.sim.fk import BatchFK
 from ..exceptions import DreachError, WeightsError
 from ..files.signals import Interrupted
 from ..geometry import matrix_to_quat_xyzw
@@ -297,7 +297,7 @@ class ReachLoop:
         """Count the step in each active run's EE threshold tracker (its position error now).
 
         The tool positions come from the robot description's chain, every active run in one
-        compiled call (:class:`dreach.arms.fk.BatchFK`; one pybullet query per arm and cycle cost
+        compiled call (:class:`dreach.arms.sim.fk.BatchFK`; one pybullet query per arm and cycle cost
         more than a 6-joint network's cycle); it agrees with the description's numpy FK to
         ~1e-15 m and with pybullet's to 1e-7 m (tested), far inside the thresholds' resolution."""
         st, targets = self.state, self.targets
@@ -309,7 +309,7 @@ class ReachLoop:
                 pos_m = robot.fk_matrix(np.clip(st.q[b], self._lower_deg, self._upper_deg))[:3, 3]
                 err[b] = 1000.0 * np.linalg.norm(pos_m - targets.pos_m[st.target_ix[b]])
         elif rows.size:
-            err = self._fk.position_errors_mm(st.q, active, targets.pos_m[st.target_ix])
+            err = self._fk.position_errors_mm(st.q, active, targets.pos_m, st.target_ix)
         st.ee_tracker.update(err, live=active)
 
     def _rewards(self, kinds: np.ndarray, active: np.ndarray, dist: np.ndarray, out) -> None:

@@ -127,6 +127,13 @@ def joint_mean_sigma(d, scratch) -> tuple[float, float]:
     return mean, np.sqrt(pairwise_sum(scratch, 0, n) / (n - 1))
 
 
+@kernel
+def mean_sigma_rows(d, mean, sigma, scratch) -> None:
+    """:func:`joint_mean_sigma` of every row of ``d`` (B, J) into ``mean`` and ``sigma`` (B,)."""
+    for b in range(d.shape[0]):
+        mean[b], sigma[b] = joint_mean_sigma(d[b], scratch)
+
+
 def d_total(angle_deg: np.ndarray, target_deg: np.ndarray) -> np.ndarray:
     """Mean distance to target over joints (equation 4) in [deg]: (..., J) -> (...,)."""
     return mean_over_joints(dist_deg(angle_deg, target_deg))
@@ -187,43 +194,41 @@ def at_target(d_total_deg: np.ndarray, away: np.ndarray | bool, metrics: Metrics
 
 
 @kernel
-def reach_step(b: int, d: float, s: float, with_sigma: bool, t, rules) -> None:
-    """One control step of run ``b`` by the rules of :class:`ReachTracker` (its docstring is the
-    specification) on its arrays ``t`` (:meth:`ReachTracker.arrays`), with the mean distance
-    ``d`` and sigma ``s`` [deg]; a done run is left as it is."""
+def reach_update(d, s, with_sigma: bool, t, rules) -> None:
+    """One control step of every run by the rules of :class:`ReachTracker` (its docstring is
+    the specification) on its arrays ``t`` (:meth:`ReachTracker.arrays`), with each run's mean
+    distance ``d`` and sigma ``s`` (B,) [deg]; a done run is left as it is.
+
+    (The rules are this one loop over the runs, not a function per run: numba counts the
+    references of every array passed to a call, ~200 ns per call for the tracker's 13.)"""
     away, hold, misses, steps, done, reached = t[0], t[1], t[2], t[3], t[4], t[5]
     last_at, to_reach, final_d, final_s, sum_d, sum_s = t[7], t[8], t[9], t[10], t[11], t[12]
     reach_deg, away_deg, miss_reset, hold_steps, timeout = rules
-    if done[b]:
-        return
-    at = d > away_deg if away[b] else d < reach_deg  # strict; NaN is never at target
-    steps[b] += 1
-    if at:
-        hold[b] += 1
-        misses[b] = 0
-        if hold[b] >= hold_steps:
-            reached[b] = True
-            to_reach[b] = steps[b]
-            done[b] = True
-    else:
-        misses[b] += 1
-        if misses[b] >= miss_reset:
-            hold[b] = 0
-    if steps[b] >= timeout:
-        done[b] = True
-    last_at[b] = at
-    final_d[b] = d
-    sum_d[b] += d
-    if with_sigma:
-        final_s[b] = s
-        sum_s[b] += s
-
-
-@kernel
-def reach_update(d, s, with_sigma: bool, t, rules) -> None:
-    """:func:`reach_step` of every run: ``d``, ``s`` (B,) [deg]."""
     for b in range(d.shape[0]):
-        reach_step(b, d[b], s[b], with_sigma, t, rules)
+        if done[b]:
+            continue
+        x = d[b]
+        at = x > away_deg if away[b] else x < reach_deg  # strict; NaN is never at target
+        steps[b] += 1
+        if at:
+            hold[b] += 1
+            misses[b] = 0
+            if hold[b] >= hold_steps:
+                reached[b] = True
+                to_reach[b] = steps[b]
+                done[b] = True
+        else:
+            misses[b] += 1
+            if misses[b] >= miss_reset:
+                hold[b] = 0
+        if steps[b] >= timeout:
+            done[b] = True
+        last_at[b] = at
+        final_d[b] = x
+        sum_d[b] += x
+        if with_sigma:
+            final_s[b] = s[b]
+            sum_s[b] += s[b]
 
 
 class ReachTracker:
@@ -409,26 +414,22 @@ EE_THRESHOLD_COLUMNS = [ee_threshold_column(t) for t in EE_THRESHOLDS_MM]
 
 
 @kernel
-def ee_step(b: int, err_mm: float, thresholds_mm, steps, settled_step, last_err_mm) -> None:
-    """One control step of run ``b`` in :class:`EEThresholdTracker` (its arrays) with its EE
-    position error [mm]: the step counted; per threshold, the stretch within it goes on (or
-    starts at this step), or ends (NaN) when the error is outside (a NaN error is outside)."""
-    steps[b] += 1
-    for k in range(thresholds_mm.shape[0]):
-        if err_mm <= thresholds_mm[k]:
-            if np.isnan(settled_step[k, b]):
-                settled_step[k, b] = steps[b]
-        else:
-            settled_step[k, b] = np.nan
-    last_err_mm[b] = err_mm
-
-
-@kernel
 def ee_update(err_mm, live, thresholds_mm, steps, settled_step, last_err_mm) -> None:
-    """:func:`ee_step` of every run in ``live`` (B,) bool with its error ``err_mm`` (B,)."""
+    """One control step of every run in ``live`` (B,) bool in :class:`EEThresholdTracker` (its
+    arrays) with its EE position error ``err_mm`` (B,) [mm]: the step counted; per threshold,
+    the stretch within it goes on (or starts at this step), or ends (NaN) when the error is
+    outside (a NaN error is outside)."""
     for b in range(err_mm.shape[0]):
-        if live[b]:
-            ee_step(b, err_mm[b], thresholds_mm, steps, settled_step, last_err_mm)
+        if not live[b]:
+            continue
+        steps[b] += 1
+        for k in range(thresholds_mm.shape[0]):
+            if err_mm[b] <= thresholds_mm[k]:
+                if np.isnan(settled_step[k, b]):
+                    settled_step[k, b] = steps[b]
+            else:
+                settled_step[k, b] = np.nan
+        last_err_mm[b] = err_mm[b]
 
 
 class EEThresholdTracker:

@@ -100,20 +100,25 @@ def compute_reward(
 
 
 @kernel
-def reward_step(b: int, code: int, prev_dist_deg, dist_deg, s_up, s_down, graded: bool,
+def reward_rows(active, codes, prev_dist_deg, dist_deg, s_up, s_down, graded: bool,
                 scale_deg: float, reward_up, reward_down) -> None:
-    """:func:`compute_reward` for run ``b`` (level 1, tolerance :data:`TOL_DEG`) into its rows of
-    ``reward_up`` and ``reward_down`` (B, J), compiled: ``code`` is :data:`REWARD_CODE` of its
-    reward function; the same numbers as :func:`compute_reward`, bit for bit."""
-    for j in range(dist_deg.shape[1]):
-        change = dist_deg[b, j] - prev_dist_deg[b, j]
-        up, down = s_up[b, j], s_down[b, j]
-        if code == 0:
-            better = change < -TOL_DEG
-        elif code == 1:
-            better = change > TOL_DEG
-        else:
-            better = False
-        amount = min(1.0, abs(change) / scale_deg) if graded else 1.0
-        reward_up[b, j] = amount if better and up > down else 0.0
-        reward_down[b, j] = amount if better and down > up else 0.0
+    """:func:`compute_reward` (level 1, tolerance :data:`TOL_DEG`) of every run in ``active``
+    (B,) bool by its reward function ``codes`` (B,) (:data:`REWARD_CODE`) into its rows of
+    ``reward_up`` and ``reward_down`` (B, J), zeros for the other runs, compiled: the same
+    numbers as :func:`compute_reward`, bit for bit."""
+    for b in range(dist_deg.shape[0]):
+        code = codes[b]
+        for j in range(dist_deg.shape[1]):
+            change = dist_deg[b, j] - prev_dist_deg[b, j]
+            up, down = s_up[b, j], s_down[b, j]
+            if not active[b]:
+                better = False
+            elif code == 0:
+                better = change < -TOL_DEG
+            elif code == 1:
+                better = change > TOL_DEG
+            else:
+                better = False
+            amount = min(1.0, abs(change) / scale_deg) if graded else 1.0
+            reward_up[b, j] = amount if better and up > down else 0.0
+            reward_down[b, j] = amount if better and down > up else 0.0

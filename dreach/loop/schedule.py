@@ -51,29 +51,22 @@ def eval_phase(spec: ExperimentSpec, n_targets: int, learning: str | None = None
 
 
 @kernel
-def count_step(b: int, target_done: bool, step_in_target, steps_in_phase, done_in_phase, ptr,
-               phase_ix, phase_targets, phase_steps) -> bool:
-    """Count one step of run ``b`` (and its target, if ``target_done``) in :class:`Schedule`'s
-    counters; whether its phase is used up (its targets or its steps; a length of -1 is not
-    measured that way)."""
-    step_in_target[b] += 1
-    steps_in_phase[b] += 1
-    if target_done:
-        done_in_phase[b] += 1
-        ptr[b] += 1
-    p = min(phase_ix[b], phase_targets.shape[0] - 1)
-    return ((phase_targets[p] >= 0 and done_in_phase[b] >= phase_targets[p])
-            or (phase_steps[p] >= 0 and steps_in_phase[b] >= phase_steps[p]))
-
-
-@kernel
 def count_steps(rows, target_done, over, step_in_target, steps_in_phase, done_in_phase, ptr,
                 phase_ix, phase_targets, phase_steps) -> None:
-    """:func:`count_step` of every run in ``rows`` (B,) bool into ``over`` (B,) bool."""
+    """Count one step of every run in ``rows`` (B,) bool (and its target, where
+    ``target_done``) in :class:`Schedule`'s counters; ``over`` (B,) bool: whether its phase is
+    used up (its targets or its steps; a length of -1 is not measured that way)."""
     for b in range(rows.shape[0]):
-        if rows[b]:
-            over[b] = count_step(b, target_done[b], step_in_target, steps_in_phase, done_in_phase,
-                                 ptr, phase_ix, phase_targets, phase_steps)
+        if not rows[b]:
+            continue
+        step_in_target[b] += 1
+        steps_in_phase[b] += 1
+        if target_done[b]:
+            done_in_phase[b] += 1
+            ptr[b] += 1
+        p = min(phase_ix[b], phase_targets.shape[0] - 1)
+        over[b] = ((phase_targets[p] >= 0 and done_in_phase[b] >= phase_targets[p])
+                   or (phase_steps[p] >= 0 and steps_in_phase[b] >= phase_steps[p]))
 
 
 class Schedule:
@@ -127,8 +120,8 @@ class Schedule:
         return over
 
     def counters(self) -> tuple[np.ndarray, ...]:
-        """What :func:`count_step` takes after the run and its target's end: the counters
-        (updated in place) and each phase's length in targets and in steps."""
+        """What :func:`count_steps` takes after the runs, their targets' ends and ``over``: the
+        counters (updated in place) and each phase's length in targets and in steps."""
         return (self.step_in_target, self.steps_in_phase, self.done_in_phase, self.ptr,
                 self.phase_ix, self._targets, self._steps)
 

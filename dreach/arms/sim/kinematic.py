@@ -23,3 +23,16 @@ def kinematic_rows(q_now, q_cmd, lower, upper, step, out) -> None:
     for r in range(q_now.shape[0]):
         for j in range(q_now.shape[1]):
             out[r, j] = kinematic_joint(q_now[r, j], q_cmd[r, j], lower[j], upper[j], step[j])
+
+
+@kernel
+def kinematic_moves(q, delta_deg, active, lower, upper, step) -> None:
+    """One cycle of every arm in ``active`` (R,) bool commanded to move its first joints by
+    ``delta_deg`` (R, dof) [deg] and to hold the others: ``q`` (R, n) [deg] in place."""
+    dof = delta_deg.shape[1]
+    for r in range(q.shape[0]):
+        if not active[r]:
+            continue
+        for j in range(q.shape[1]):
+            cmd = q[r, j] + delta_deg[r, j] if j < dof else q[r, j]
+            q[r, j] = kinematic_joint(q[r, j], cmd, lower[j], upper[j], step[j])
