@@ -83,3 +83,35 @@ def test_ratios_are_against_the_best_agent_of_each_form_with_the_sd_of_both_side
     named = pd.concat([two[two["controller"] != "snn"], fixed[fixed["controller"] == "snn"].assign(
         controller="snn_dreach")])
     assert sorted(ratio_table(goal_table(named, 95.0))["snn"].unique()) == ["snn_dreach", "snn_graded"]
+
+
+def test_agent_jobs_run_the_largest_dof_first_in_the_specs_agent_order(tmp_path, monkeypatch):
+    """A run stopped early on a busy machine holds the headline's DoF and the agents listed first."""
+    import yaml
+    from tiny import tiny_spec
+
+    from dreach.agents import rl_compare
+
+    data = tiny_spec(seeds=[0])
+    data["comparison"] = {"dof": [1, 2], "snn_train_targets": [], "baseline": False, "seeds": [0, 1],
+                          "agents": [{"kind": "sac_her", "budgets": [10]},
+                                     {"kind": "ppo", "budgets": [10, 20], "dof": [2]},
+                                     {"kind": "sac_her_joint", "budgets": [10]}]}
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(data))
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def record(jobs, workers, on_done):
+        seen.extend((j.dof, j.plan.kind, j.seed) for j in jobs)
+        raise Stop
+
+    monkeypatch.setattr(rl_compare, "run_agent_jobs", record)
+    monkeypatch.setattr(rl_compare, "require_sb3", lambda: None)
+    with pytest.raises(Stop):
+        rl_compare.run_comparison(path, tmp_path / "out", log=lambda m: None)
+    assert seen == [(2, "sac_her", 0), (2, "sac_her", 1), (2, "ppo", 0), (2, "ppo", 1), (2, "sac_her_joint", 0),
+                    (2, "sac_her_joint", 1), (1, "sac_her", 0), (1, "sac_her", 1), (1, "sac_her_joint", 0),
+                    (1, "sac_her_joint", 1)]
