@@ -15,8 +15,8 @@ The spec is an experiment spec with one more section, ``comparison``::
 Every cell (DoF x controller x budget x seed) is scored on the first ``evaluation.targets`` test
 targets by the spec's reach rules with learning frozen, through the same loop and row builder as
 ``dreach evaluate``. The SNN's cells use the spec's ``runs.seeds``. An agent's (kind, DoF, seed)
-training is one job; the jobs run in ``workers`` processes (the largest DoF first, then in the
-spec's agent order), each seeded, so the
+training is one job; the jobs run in ``workers`` processes (the largest DoF first, the cheapest
+first within it), each seeded, so the
 rows do not depend on the worker count (only ``cpu_s`` does). Outputs (an owned output dir,
 atomic writes): ``targets.csv`` (every row, with ``train_targets``, ``budget_steps``,
 ``env_steps`` and ``cpu_s`` columns), ``comparison.csv`` (one row per cell: the mean over seeds
@@ -60,7 +60,7 @@ from ..runs.plots import plot_comparison
 from ..runs.stages import MemorySink, Stage, run_stages
 from ..spec import AgentPlan, ComparisonSpec, ExperimentSpec, load_comparison, resolved_yaml, spec_with
 from ..spec.comparison import snn_specs
-from .budget_search import agent_cells, budget_to_goal, goal_table, ratio_table
+from .budget_search import agent_cells, agent_spec, budget_to_goal, goal_table, ratio_table
 from .learn import deterministic_torch, require_sb3, resolved_hyper
 
 CELL_COLUMNS = ["controller", "dof", "train_targets", "budget_steps", "runs", "targets", "reached_pct",
@@ -143,6 +143,21 @@ class AgentJob:
     @property
     def label(self) -> str:
         return f"{self.plan.kind} {self.dof} DoF seed {self.seed}"
+
+    def cost(self) -> float:
+        """Estimated CPU seconds. Learning: ~0.2 ms an env step, plus ~9 ms per gradient step of
+        batch 256 (SAC, TD3; TQC's critics about three times that) or ~0.03 ms per env step and
+        epoch (PPO): docs/rl.md's measurements. Scoring: ~1 ms a cycle, half the test targets
+        taken to time out at each budget."""
+        n_envs, hyper = resolved_hyper(agent_spec(self.spec, self.plan, self.seed, max(self.todo)))
+        if self.plan.kind == "ppo":
+            per_step = 2e-4 + 3e-5 * hyper["n_epochs"]
+        else:
+            grad = 9e-3 * (3.0 if self.plan.kind.startswith("tqc") else 1.0)
+            per_step = 2e-4 + grad * hyper["gradient_steps"] / (hyper["train_freq"] * n_envs) * \
+                hyper["batch_size"] / 256
+        scoring = len(self.todo) * self.spec.evaluation.targets * self.spec.metrics.timeout_steps * 0.5e-3
+        return max(self.todo) * per_step + scoring
 
 
 def run_agent_job(job: AgentJob) -> dict:
@@ -391,15 +406,16 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
                         names += sorted((n for n in out.manifest["files"] if pattern.fullmatch(n)
                                          and int(pattern.fullmatch(n).group(1)) not in plan.budgets
                                          and have(n) and not todo), key=lambda n: int(pattern.fullmatch(n).group(1)))
-        # the largest DoF first (the headline's), then the spec's agent order, seed by seed: a run
-        # stopped on a busy machine has its most wanted cells (longest first once shortened the
-        # tail, but left the spec's first agents for last)
-        jobs.sort(key=lambda job: -job.dof)
+        # the largest DoF first (the headline's), the cheapest first within it (estimated; the
+        # spec's order between equals): a run stopped early on a busy machine holds the
+        # headline's DoF for as many agents as fitted (longest first shortened the tail, but
+        # left the headline's cheap agents for last)
+        jobs.sort(key=lambda job: (-job.dof, job.cost()))
         workers = resolve_workers(comp.workers, len(jobs)) if jobs else 0
         if jobs:
             log(f"{len(jobs)} agent trainings in {workers} process{'es' if workers > 1 else ''} "
-                f"({'spawned workers' if workers > 1 else 'this one'}), the largest DoF first, in the spec's "
-                "agent order")
+                f"({'spawned workers' if workers > 1 else 'this one'}), the largest DoF first, the cheapest "
+                "first within it")
         job_times: list[dict] = []
 
         def done(job: AgentJob, res: dict) -> None:

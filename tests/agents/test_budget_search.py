@@ -85,8 +85,10 @@ def test_ratios_are_against_the_best_agent_of_each_form_with_the_sd_of_both_side
     assert sorted(ratio_table(goal_table(named, 95.0))["snn"].unique()) == ["snn_dreach", "snn_graded"]
 
 
-def test_agent_jobs_run_the_largest_dof_first_in_the_specs_agent_order(tmp_path, monkeypatch):
-    """A run stopped early on a busy machine holds the headline's DoF and the agents listed first."""
+def test_agent_jobs_run_the_largest_dof_first_the_cheapest_first_within_it(tmp_path, monkeypatch):
+    """A run stopped early on a busy machine holds the headline's DoF for as many agents as fit:
+    PPO to 2e5 steps (~0.5 ms a step) after SAC + HER to 1e4 (~9 ms) and the per-joint one to 5e3, SAC + HER's
+    1e4 ahead of TQC's 1e4 (three times the gradient cost); seeds in order."""
     import yaml
     from tiny import tiny_spec
 
@@ -94,9 +96,10 @@ def test_agent_jobs_run_the_largest_dof_first_in_the_specs_agent_order(tmp_path,
 
     data = tiny_spec(seeds=[0])
     data["comparison"] = {"dof": [1, 2], "snn_train_targets": [], "baseline": False, "seeds": [0, 1],
-                          "agents": [{"kind": "sac_her", "budgets": [10]},
-                                     {"kind": "ppo", "budgets": [10, 20], "dof": [2]},
-                                     {"kind": "sac_her_joint", "budgets": [10]}]}
+                          "agents": [{"kind": "ppo", "budgets": [200000], "dof": [2]},
+                                     {"kind": "tqc_her", "budgets": [10000]},
+                                     {"kind": "sac_her", "budgets": [10000]},
+                                     {"kind": "sac_her_joint", "budgets": [2500, 5000], "dof": [2]}]}
     path = tmp_path / "c.yaml"
     path.write_text(yaml.safe_dump(data))
     seen = []
@@ -112,6 +115,6 @@ def test_agent_jobs_run_the_largest_dof_first_in_the_specs_agent_order(tmp_path,
     monkeypatch.setattr(rl_compare, "require_sb3", lambda: None)
     with pytest.raises(Stop):
         rl_compare.run_comparison(path, tmp_path / "out", log=lambda m: None)
-    assert seen == [(2, "sac_her", 0), (2, "sac_her", 1), (2, "ppo", 0), (2, "ppo", 1), (2, "sac_her_joint", 0),
-                    (2, "sac_her_joint", 1), (1, "sac_her", 0), (1, "sac_her", 1), (1, "sac_her_joint", 0),
-                    (1, "sac_her_joint", 1)]
+    assert seen == [(2, "sac_her_joint", 0), (2, "sac_her_joint", 1), (2, "sac_her", 0), (2, "sac_her", 1),
+                    (2, "ppo", 0), (2, "ppo", 1), (2, "tqc_her", 0), (2, "tqc_her", 1),
+                    (1, "sac_her", 0), (1, "sac_her", 1), (1, "tqc_her", 0), (1, "tqc_her", 1)]
