@@ -89,8 +89,8 @@ def budget_to_goal(rows: pd.DataFrame, goal_pct: float) -> pd.DataFrame:
                                       "budget_sd", "budget_max_scored"])
 
 
-GOAL_COLUMNS = ["controller", "dof", "seeds", "seeds_at_goal", "env_steps", "env_steps_sd", "cpu_s", "cpu_s_sd",
-                "reached_pct", "ee_pos_median_mm", "ee_pos_median_mm_sd", "ee_pos_p90_mm", "steps_to_reach",
+GOAL_COLUMNS = ["controller", "dof", "seeds", "seeds_at_goal", "seeds_at_smallest", "env_steps", "env_steps_sd",
+                "cpu_s", "cpu_s_sd", "reached_pct", "ee_pos_median_mm", "ee_pos_median_mm_sd", "ee_pos_p90_mm", "steps_to_reach",
                 "held_5mm_pct", "held_10mm_pct", "largest_env_steps", "reached_pct_at_largest"]
 
 
@@ -118,19 +118,24 @@ def goal_table(rows: pd.DataFrame, goal_pct: float) -> pd.DataFrame:
     steps to reach and held shares (``*_sd``: SD over seeds, ddof 1). Blank metrics when a seed
     got to no goal (``seeds_at_goal`` < ``seeds``); ``largest_env_steps`` and
     ``reached_pct_at_largest``: the mean over seeds at each seed's largest cell, the budget's
-    reach (a claim of "none within budget" needs it large)."""
+    reach (a claim of "none within budget" needs it large). ``seeds_at_smallest``: the seeds at
+    the goal already at their smallest cell, whose figure is an upper bound for an agent (its
+    budget to the goal may be smaller; for the SNN one training target is the least it learns
+    from)."""
     per = _per_seed_cells(rows)
     metrics = ["env_steps", "cpu_s", "reached_pct", "ee_pos_median_mm", "ee_pos_p90_mm", "steps_to_reach",
                "held_5mm_pct", "held_10mm_pct"]
     out = []
     for (name, dof), grp in per.groupby(["controller", "dof"], sort=False):
-        at, largest = [], []
+        at, largest, smallest = [], [], 0
         for _, one in grp.groupby("seed"):
             ok = one[one["reached_pct"] >= goal_pct]
             if len(ok):
                 at.append(ok.sort_values("env_steps").iloc[0])
+                smallest += int(at[-1]["env_steps"] == one["env_steps"].min())
             largest.append(one.sort_values("env_steps").iloc[-1])
         row = {"controller": name, "dof": int(dof), "seeds": len(largest), "seeds_at_goal": len(at),
+               "seeds_at_smallest": smallest,
                "largest_env_steps": float(np.mean([r["env_steps"] for r in largest])),
                "reached_pct_at_largest": float(np.mean([r["reached_pct"] for r in largest]))}
         every = len(at) == len(largest)

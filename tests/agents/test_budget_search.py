@@ -42,7 +42,7 @@ def test_goal_table_takes_each_seeds_cheapest_cell_at_the_goal():
     goal = goal_table(rows(), 95.0).set_index("controller")
     assert "ik" not in goal.index
     snn = goal.loc["snn"]  # seed 0 at k=1 (170 steps), seed 1 only at k=3 (450)
-    assert (snn["seeds"], snn["seeds_at_goal"]) == (2, 2)
+    assert (snn["seeds"], snn["seeds_at_goal"], snn["seeds_at_smallest"]) == (2, 2, 1)
     assert snn["env_steps"] == pytest.approx(310.0)
     assert snn["env_steps_sd"] == pytest.approx(np.std([170, 450], ddof=1))
     assert snn["cpu_s"] == pytest.approx((0.5 + 1.4) / 2)
@@ -52,7 +52,8 @@ def test_goal_table_takes_each_seeds_cheapest_cell_at_the_goal():
     assert snn["held_5mm_pct"] == pytest.approx((50.0 + 50.0) / 2)
     assert snn["held_10mm_pct"] == pytest.approx((100.0 + 50.0) / 2)
     assert snn["steps_to_reach"] == pytest.approx(120.0)
-    sac = goal.loc["sac_her"]  # seed 0 at 200, seed 1 at 100
+    sac = goal.loc["sac_her"]  # seed 0 at 200, seed 1 at 100 (its smallest: an upper bound)
+    assert sac["seeds_at_smallest"] == 1
     assert sac["env_steps"] == pytest.approx(150.0) and sac["cpu_s"] == pytest.approx((20 + 12) / 2)
     assert sac["ee_pos_median_mm"] == pytest.approx((7.5 + 10.0) / 2)
     assert sac["ee_pos_median_mm_sd"] == pytest.approx(np.std([7.5, 10.0], ddof=1))
