@@ -90,8 +90,8 @@ def budget_to_goal(rows: pd.DataFrame, goal_pct: float) -> pd.DataFrame:
 
 
 GOAL_COLUMNS = ["controller", "dof", "seeds", "seeds_at_goal", "seeds_at_smallest", "env_steps", "env_steps_sd",
-                "cpu_s", "cpu_s_sd", "reached_pct", "ee_pos_median_mm", "ee_pos_median_mm_sd", "ee_pos_p90_mm", "steps_to_reach",
-                "held_5mm_pct", "held_10mm_pct", "largest_env_steps", "reached_pct_at_largest"]
+                "cpu_s", "cpu_s_sd", "reached_pct", "ee_pos_median_mm", "ee_pos_median_mm_sd", "ee_pos_p90_mm",
+                "steps_to_reach", "held_5mm_pct", "held_10mm_pct", "largest_env_steps", "reached_pct_at_largest"]
 
 
 def _per_seed_cells(rows: pd.DataFrame) -> pd.DataFrame:
