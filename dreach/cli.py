@@ -222,6 +222,8 @@ def bench_realtime(
                                    "phases (neurons, sources, delivery, plasticity)"),
     floor: bool = typer.Option(True, help="also time the kernel's neuron update and Poisson draw "
                                "alone: the floor under a joint-cycle"),
+    policy: bool = typer.Option(True, help="also time calls of a 7-joint SNNPolicy (default "
+                                "preset, frozen) against the floor"),
     replot: Path | None = typer.Option(None, help="measure nothing: write the outputs again from "
                                        "this earlier bench.json (options above ignored)"),
     out: Path = typer.Option(Path("results/bench_realtime"), help="output directory"),
@@ -252,6 +254,7 @@ def bench_realtime(
         threads=br.parse_list(threads, "--threads", int), loops=br.parse_list(loop, "--loop"),
         cycles=cycles, warmup=warmup, max_cycle_s=max_cycle_s, max_build_s=max_build_s, seed=seed,
         presets=br.parse_list(preset, "--preset"), breakdown=breakdown, floor=floor,
+        policy=policy,
     ).check()
     owned = br.claim_out_dir(out, config, overwrite=overwrite)
     result = br.run_bench(config, on_row=lambda row: typer.echo(br.format_row(row)))

@@ -26,6 +26,7 @@ from ..spec import LOOP_PRESETS, LoopSpec, MetricsSpec, NetworkSpec
 from . import machine
 from .floor import measure_floor
 from .plan import BenchConfig, plan, robot_for
+from .policy_call import measure_policy_call
 from .rows import empty_row, fill_breakdown, fill_sizes, fill_times
 from .summary import summarize
 
@@ -350,6 +351,12 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
             floor = measure_floor(clock["mhz"])
         except Exception as exc:  # a failing floor must not lose the rows
             floor = {"error": f"{type(exc).__name__}: {exc}"[:300]}
+    policy = None
+    if config.policy and engines.get("numba") is JointNetworks:  # (not a test double)
+        try:  # one SNNPolicy call as a user makes it, to set against the floor
+            policy = measure_policy_call(config.seed)
+        except Exception as exc:  # a failing measurement must not lose the rows
+            policy = {"error": f"{type(exc).__name__}: {exc}"[:300]}
     stopped: dict[tuple, tuple[str, str]] = {}  # series -> (status, why its larger DoF do not run)
     last_row: dict[tuple, dict] = {}  # series -> its last measured row (for the predictions)
     rows: list[dict] = []
@@ -388,7 +395,7 @@ def run_bench(config: BenchConfig, loader: Callable[[str], type] = load_engine,
         if on_row is not None:
             on_row(row)
     _restore_numba_threads()
-    summary = summarize(rows, clock, floor)
+    summary = summarize(rows, clock, floor, policy)
     summary["jit_warmup_s"] = jit_s
     summary["interrupted"] = interrupted
     # other work on the machine skews the figures: keep the 1-minute load average around the run

@@ -22,6 +22,7 @@ class BenchConfig:
     ``breakdown``: also time each numba ``snn`` row's network with parts switched off (sources
     silent, sources drawn but without effect, learning frozen) to split its cycle into phases.
     ``floor``: also time the kernel's neuron update and Poisson draw alone (:mod:`.floor`).
+    ``policy``: also time calls of a 7-joint ``SNNPolicy`` against that floor (:mod:`.policy_call`).
     """
 
     dofs: tuple[int, ...] = (1, 2, 4, 6, 8, 13, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096)
@@ -36,6 +37,7 @@ class BenchConfig:
     presets: tuple[str, ...] = ("paper",)
     breakdown: bool = False
     floor: bool = True
+    policy: bool = True
 
     def check(self) -> BenchConfig:
         """Raise DreachError naming the option when a value is out of range."""

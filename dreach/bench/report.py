@@ -221,6 +221,30 @@ def _floor_line(summary: dict) -> str | None:
     return text
 
 
+def _over_floor_lines(summary: dict) -> list[str]:
+    """The numba rows' cost per joint-cycle over the floor, and the policy call's."""
+    lines = []
+    fr = summary.get("floor_ratios") or []
+    if fr:
+        lines.append("over the floor (CPU seconds per joint-cycle / the floor's; median cycle, "
+                     "fastest in brackets): " + ", ".join(
+                         f"{x['dof']} DoF {x['threads']}t"
+                         + ("" if x["preset"] == "paper" else f" {x['preset']}")
+                         + f" {x['median']:.2f}x ({_fmt(x['best'], '.2f')}x)" for x in fr))
+    p, r = summary.get("policy_call"), summary.get("policy_over_floor")
+    if p and "error" in p:
+        lines.append(f"policy call: not measured ({p['error']})")
+    elif p:
+        text = (f"policy call: one {p['joints']}-joint SNNPolicy ({p['preset']}, frozen, 1 thread) "
+                f"{1e3 * p['cpu_s_median']:.3g} ms CPU (fastest {1e3 * p['cpu_s_best']:.3g} ms, "
+                f"wall {1e3 * p['wall_s_median']:.3g} ms) over {p['calls']} calls")
+        if r:
+            text += (f": {r['median']:.2f}x ({r['best']:.2f}x) {p['joints']} x the floor per "
+                     f"joint-cycle ({1e3 * r['floor_s']:.3g} ms)")
+        lines.append(text)
+    return lines
+
+
 def format_summary(summary: dict) -> str:
     """Largest real-time DoF per series, slopes, limits, ratios, goals, and the paper's figure."""
     lines = ["series          real-time up to DoF (median / best cycle)   s per joint-cycle (R^2)"]
@@ -239,6 +263,7 @@ def format_summary(summary: dict) -> str:
     floor = _floor_line(summary)
     if floor:
         lines.append(floor)
+    lines += _over_floor_lines(summary)
     if summary["speed_ratio"]:
         lines.append("NEST / numba seconds per cycle: " + ", ".join(
             f"{x['dof']} DoF {x['threads']}t {x['loop']}"
@@ -324,6 +349,7 @@ def markdown_table(result: dict) -> str:
     floor = _floor_line(summary)
     if floor:
         lines.append(f"- {floor}")
+    lines += [f"- {x}" for x in _over_floor_lines(summary)]
     lines += ["", "| goal | need | measured | result |", "|---|---|---:|---|"]
     for g in summary["goals"]:
         mark = {True: "pass", False: "FAIL", None: "not measured"}[g["passed"]]
@@ -379,7 +405,7 @@ def load_result(path: Path) -> dict:
         except (KeyError, TypeError, ValueError) as exc:
             raise DreachError(f"{path}: --replot: row {i}: {type(exc).__name__}: {exc}") from None
         rows.append(row)
-    summary = summarize(rows, clock)
+    summary = summarize(rows, clock, old_summary.get("floor"), old_summary.get("policy_call"))
     for key in ("jit_warmup_s", "interrupted", "load_avg_1min", "config"):
         if key in old_summary:
             summary[key] = old_summary[key]

@@ -23,7 +23,7 @@ ROW_FIELDS = [
     "engine_threads", "cpu_mhz", "sec_per_joint_cycle", "neuron_updates_per_joint_cycle",
     "synapse_events_per_joint_cycle", "random_draws_per_joint_cycle", "core_cycles_per_joint_cycle",
     "cycles_per_neuron_update", "cycles_per_random_draw", "cycles_per_synapse_event",
-    "cpu_sec_per_cycle", "cpu_cycles_per_joint_cycle",
+    "cpu_sec_per_cycle", "cpu_min_s", "cpu_cycles_per_joint_cycle",
     # --breakdown (numba, --loop snn): shares of the cycle and CPU cycles per item of each phase
     "breakdown_cpu_s", "t_neurons_frac", "t_sources_frac", "t_delivery_frac", "t_plasticity_frac",
     "neuron_phase_cycles_per_update", "source_phase_cycles_per_draw",
@@ -73,6 +73,7 @@ def fill_times(row: dict, net: NetworkSpec, secs, snn_s, counts, run_s=(), cpu_s
     cpu_s = np.asarray(cpu_s, dtype=float)
     if cpu_s.size == secs.size and np.isfinite(cpu_s).all():
         row["cpu_sec_per_cycle"] = float(np.median(cpu_s))
+        row["cpu_min_s"] = float(cpu_s.min())  # the fastest cycle, as the floor is timed
     sec = float(np.median(secs))
     edge = max(1, int(round(EDGE_SHARE * len(secs))))
     run_s = np.asarray(run_s, dtype=float)

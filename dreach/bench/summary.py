@@ -9,10 +9,14 @@ from collections.abc import Sequence
 import numpy as np
 
 from .floor import floor_per_joint_cycle
+from .policy_call import POLICY_JOINTS, policy_over_floor
 
 PAPER_REALTIME_DOF = 13  # paper section IV-C / Fig. 10: NEST 2 on a 2014 desktop (docs/benchmarks.md)
 GOAL_MS_PER_JOINT_CYCLE = 0.07  # the engine's cost goal (paper preset, 13 DoF, 1 thread)
 SMALL_ARMS_FROM_DOF = 8  # from here up a DoF's cost per joint-cycle should be the fit's slope
+FLOOR_GOAL_DOFS = (13, 64)  # per joint-cycle over the run's floor, paper preset, 1 thread
+FLOOR_GOAL = 1.3
+POLICY_GOAL = 1.5  # one POLICY_JOINTS-joint SNNPolicy call over POLICY_JOINTS x the floor
 
 
 def fit_line(dofs: Sequence[float], secs: Sequence[float]) -> dict | None:
@@ -99,11 +103,31 @@ def goal_budget(mhz: float | None, rows: list[dict]) -> dict | None:
             "cycles_per_item": cycles / (nu + draws + events)}
 
 
-def summarize(rows: list[dict], clock: dict | None = None, floor: dict | None = None) -> dict:
-    """Largest real-time DoF, cost slope and limits per series, numba/NEST ratio per DoF, goals.
+def floor_ratios(rows: list[dict], floor_jc: dict | None) -> list[dict]:
+    """Per numba ``snn`` row: its process CPU seconds per joint-cycle (median cycle, and the
+    fastest, as the floor is timed) over the run's floor of one joint-cycle (empty without it)."""
+    if not floor_jc:
+        return []
+    out = []
+    for r in rows:
+        if (r["status"], r["backend"], r["loop"]) != ("ok", "numba", "snn") \
+                or not _finite(r.get("cpu_sec_per_cycle")):
+            continue
+        best = r.get("cpu_min_s")
+        out.append({"dof": r["dof"], "threads": r["threads"], "preset": r.get("preset", "paper"),
+                    "median": r["cpu_sec_per_cycle"] / r["dof"] / floor_jc["s"],
+                    "best": best / r["dof"] / floor_jc["s"] if _finite(best) else None})
+    return out
+
+
+def summarize(rows: list[dict], clock: dict | None = None, floor: dict | None = None,
+              policy: dict | None = None) -> dict:
+    """Largest real-time DoF, cost slope and limits per series, numba/NEST ratio per DoF, the
+    cost against the floor, goals.
 
     ``clock``: :func:`dreach.bench.machine.cpu_clock` of the run (None: unknown). ``floor``:
-    :func:`dreach.bench.floor.measure_floor` of the run (None: not measured)."""
+    :func:`dreach.bench.floor.measure_floor` of the run (None: not measured). ``policy``:
+    :func:`dreach.bench.policy_call.measure_policy_call` of the run (None: not measured)."""
     clock = clock or {"mhz": None, "source": "unknown"}
     ok = [r for r in rows if r["status"] == "ok"]
     series: dict[str, dict] = {}
@@ -129,16 +153,23 @@ def summarize(rows: list[dict], clock: dict | None = None, floor: dict | None = 
         if backend == "numba" and other is not None:
             ratios.append({"dof": dof, "threads": threads, "loop": loop, "preset": preset,
                            "nest_over_numba": other["sec_per_cycle"] / r["sec_per_cycle"]})
-    return {"series": series, "speed_ratio": ratios, "goals": goals(rows, series, ratios),
+    floor_jc = floor_per_joint_cycle(floor)
+    over_floor = floor_ratios(rows, floor_jc)
+    policy_ratio = policy_over_floor(policy, floor_jc)
+    return {"series": series, "speed_ratio": ratios,
+            "goals": goals(rows, series, ratios, over_floor, policy_ratio),
             "cpu_clock": clock, "goal_budget": goal_budget(clock["mhz"], rows), "floor": floor,
-            "floor_per_joint_cycle": floor_per_joint_cycle(floor),
+            "floor_per_joint_cycle": floor_jc, "floor_ratios": over_floor,
+            "policy_call": policy, "policy_over_floor": policy_ratio,
             "paper_realtime_dof": PAPER_REALTIME_DOF}
 
 
-def goals(rows: list[dict], series: dict, ratios: list[dict]) -> list[dict]:
+def goals(rows: list[dict], series: dict, ratios: list[dict], over_floor: list[dict] | None = None,
+          policy_ratio: dict | None = None) -> list[dict]:
     """The engine's goals, measured where this run has the rows (``passed`` None: not measured).
 
-    All on numba ``--loop snn`` rows of preset ``paper`` unless a goal names another."""
+    All on numba ``--loop snn`` rows of preset ``paper`` unless a goal names another;
+    ``over_floor``: :func:`floor_ratios`; ``policy_ratio``: :func:`.policy_call.policy_over_floor`."""
     ok = [r for r in rows if r["status"] == "ok"]
 
     def find(dof, backend, threads, loop, preset="paper"):
@@ -196,6 +227,14 @@ def goals(rows: list[dict], series: dict, ratios: list[dict]) -> list[dict]:
                 "slope (max over the rows)",
                 max(r["sec_per_cycle"] / r["dof"] for r in small) / s1["s_per_joint_cycle"]
                 if s1 and small and s1["s_per_joint_cycle"] > 0 else None, "<=", 1.2))
+    for dof in FLOOR_GOAL_DOFS:
+        x = next((f for f in over_floor or [] if (f["dof"], f["threads"], f["preset"])
+                  == (dof, 1, "paper")), None)
+        out.append((f"paper preset, {dof} DoF, 1 thread: CPU seconds per joint-cycle (median "
+                    "cycle) over the run's floor", x and x["median"], "<=", FLOOR_GOAL))
+    out.append((f"one {POLICY_JOINTS}-joint SNNPolicy call (default preset, frozen, 1 thread): CPU "
+                f"seconds (median call) over {POLICY_JOINTS} x the run's floor per joint-cycle",
+                policy_ratio and policy_ratio["median"], "<=", POLICY_GOAL))
     r2 = [s["fit"]["r2"] for n, s in series.items() if n.startswith("numba/") and s["fit"]]
     out.append(("cost linear in DoF: R^2 of the fit (min over numba series)",
                 min(r2) if r2 else None, ">=", 0.98))

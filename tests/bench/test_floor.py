@@ -64,3 +64,16 @@ def test_floor_is_measured_on_the_real_kernels_and_can_be_switched_off(clock):
     assert br.run_bench(off, loader=lambda b: FakeNetworks)["summary"]["floor"] is None
     nest = br.BenchConfig(dofs=(1,), backends=("nest",), threads=(1,), cycles=1, warmup=0)
     assert br.run_bench(nest, loader=lambda b: FakeNetworks)["summary"]["floor"] is None
+
+
+def test_policy_call_is_timed_on_the_public_policy():
+    """The policy measurement calls the real SNNPolicy (a frozen policy's first moves) and gives
+    positive CPU and wall seconds; its ratio is the call over joints x the floor."""
+    from dreach.bench.policy_call import measure_policy_call, policy_over_floor
+    p = measure_policy_call(seed=1, calls=3, warmup=1, n_joints=2)
+    assert p["joints"] == 2 and p["calls"] == 3 and p["preset"] == "graded_precise"
+    assert 0 < p["cpu_s_best"] <= p["cpu_s_median"] and p["wall_s_median"] > 0
+    r = policy_over_floor(p, {"s": 1e-4})
+    assert r["median"] == pytest.approx(p["cpu_s_median"] / 2e-4)
+    assert policy_over_floor({"error": "X"}, {"s": 1e-4}) is None
+    assert policy_over_floor(p, None) is None

@@ -52,7 +52,7 @@ def test_goals_pass_fail_and_not_measured():
     assert goals["full/snn seconds per cycle at 6 DoF"]["passed"] is False
     assert goals["cost linear in DoF: R^2 of the fit"]["passed"] is not None
     only_small = br.summarize([_row(6, "numba", 1, "snn", 0.002)])["goals"]
-    assert [g["passed"] for g in only_small] == [None] * len(only_small) and len(only_small) == 10
+    assert [g["passed"] for g in only_small] == [None] * len(only_small) and len(only_small) == 13
     nest_full = _row(1, "nest", 1, "full", 0.06)
     nest_full.update(start_over_run=1.12, end_over_run=1.4)
     loop = _goals([nest_full])["NEST closed-loop cycle over nest.Run alone"]
@@ -87,3 +87,37 @@ def test_small_arms_goal_is_the_worst_dof_from_8_over_the_slope():
     assert goal["passed"] is True
     assert _goals([_row(4, "numba", 1, "snn", 0.003)])[
         "every DoF >= 8, 1 thread: s per joint-cycle over the fit's slope"]["passed"] is None
+
+
+def test_cost_over_the_floor_and_the_policy_call():
+    """Per numba snn row, CPU seconds per joint-cycle over the run's floor (median and fastest
+    cycle); the 13 and 64 DoF goals at 1.3 and the policy call's at 1.5 x 7 floors; the lines."""
+    from dreach.bench import report
+    floor = {"lanes": 16, "neurons_per_lane": 100, "drawn_sources_per_lane": 80,
+             **{f"{u}_per_{k}": x for k, x in (("neuron_update", 2e-10), ("source_draw", 3e-10),
+                                               ("source_hash", 4e-11), ("source_compare", 2e-10))
+                for u, x in (("s", x), ("cycles", None))}}
+    fjc = 150_000 * 2e-10 + 120_000 * 3e-10  # 6.6e-5 s per joint-cycle
+    rows = [_row(13, "numba", 1, "snn", 0.002), _row(64, "numba", 1, "snn", 0.01),
+            _row(13, "nest", 1, "snn", 0.5)]
+    rows[0].update(cpu_sec_per_cycle=13 * 1.2 * fjc, cpu_min_s=13 * 1.1 * fjc)
+    rows[1].update(cpu_sec_per_cycle=64 * 1.5 * fjc, cpu_min_s=64 * 1.25 * fjc)
+    rows[2].update(cpu_sec_per_cycle=0.5, cpu_min_s=0.5)
+    policy = {"joints": 7, "preset": "graded_precise", "calls": 40,
+              "cpu_s_median": 7 * 1.4 * fjc, "cpu_s_best": 7 * 1.3 * fjc, "wall_s_median": 1e-3}
+    s = br.summarize(rows, None, floor, policy)
+    assert [(x["dof"], round(x["median"], 9), round(x["best"], 9)) for x in s["floor_ratios"]] \
+        == [(13, 1.2, 1.1), (64, 1.5, 1.25)]
+    goals = {g["goal"].split(":")[0]: g for g in s["goals"]}
+    assert goals["paper preset, 13 DoF, 1 thread"]["passed"] is True
+    g64 = goals["paper preset, 64 DoF, 1 thread"]
+    assert g64["measured"] == pytest.approx(1.5) and g64["passed"] is False
+    pol = goals["one 7-joint SNNPolicy call (default preset, frozen, 1 thread)"]
+    assert pol["measured"] == pytest.approx(1.4) and pol["passed"] is True
+    text = br.format_summary(s)
+    assert "13 DoF 1t 1.20x (1.10x), 64 DoF 1t 1.50x (1.25x)" in text
+    assert "1.40x (1.30x) 7 x the floor per joint-cycle" in text
+    assert "policy call: not measured (X: y)" in "\n".join(report._over_floor_lines(
+        {"policy_call": {"error": "X: y"}}))
+    none = br.summarize(rows, None, None, None)
+    assert none["floor_ratios"] == [] and none["policy_over_floor"] is None
