@@ -106,6 +106,9 @@ class SNNPolicy:
         checks.integer(seed, "seed", 0, MAX_SEED)
         self.network, self.n_joints, self._learning = network, int(n_joints), bool(learning)
         self.batch = None if batch is None else int(batch)
+        # the shape a call takes and the engine's (runs, joints)
+        self._shapes = ((self.n_joints,) if self.batch is None else (self.batch, self.n_joints),
+                        (self._n, self.n_joints))
         self.period_ms = network.step_ms
         self._seed = int(seed)
         self._build(self._tiled(weights) if weights is not None else None, source)
@@ -201,17 +204,20 @@ class SNNPolicy:
         With ``learning`` the dopamine levels in [0, 1] earned by the previous move go to the
         reward populations of up and of down (None: none); frozen, rewards must be None.
         """
-        shape = (self.n_joints,) if self.batch is None else (self.batch, self.n_joints)
-        angle = _joint_array("angle_deg", angle_deg, shape).reshape(self._n, self.n_joints)
-        target = _joint_array("target_deg", target_deg, shape).reshape(self._n, self.n_joints)
-        if not self.learning and (reward_up is not None or reward_down is not None):
+        shape, flat = self._shapes
+        angle = _joint_array("angle_deg", angle_deg, shape).reshape(flat)
+        target = _joint_array("target_deg", target_deg, shape).reshape(flat)
+        if self.learning:
+            r_up = _reward("reward_up", reward_up, shape).reshape(flat)
+            r_down = _reward("reward_down", reward_down, shape).reshape(flat)
+            res = self.networks.step(angle, target, r_up, r_down, np.ones(self._n, dtype=bool))
+        elif reward_up is not None or reward_down is not None:
             raise DreachError("reward_up, reward_down: a frozen policy takes no reward; build it "
                               "with learning=True to learn")
-        r_up = _reward("reward_up", reward_up, shape).reshape(self._n, self.n_joints)
-        r_down = _reward("reward_down", reward_down, shape).reshape(self._n, self.n_joints)
-        plastic = np.full(self._n, self.learning)
-        res = self.networks.step(angle, target, r_up, r_down, plastic,
-                                 keep_traces=None if self.learning else np.zeros(self._n, dtype=bool))
+        else:  # no dopamine, weights frozen, traces dropped (the same spikes, less work)
+            res = self.networks.step(angle, target, np.zeros(flat), np.zeros(flat),
+                                     np.zeros(self._n, dtype=bool),
+                                     keep_traces=np.zeros(self._n, dtype=bool))
         return res.delta_deg[0].copy() if self.batch is None else res.delta_deg.copy()
 
 
@@ -229,7 +235,7 @@ def _joint_array(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
     if arr.shape != shape:
         raise DreachError(f"{name}: shape {arr.shape}; allowed: {shape}, one angle [deg] per joint"
                           + (" and arm" if len(shape) == 2 else ""))
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise DreachError(f"{name}: holds NaN or inf; allowed: finite angles [deg]")
     return arr
 

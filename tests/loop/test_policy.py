@@ -63,3 +63,18 @@ def test_bad_input_is_one_line_dreach_errors(trained):
     with pytest.raises(dreach.WeightsError, match="network spec differs"):
         bigger = dreach.load_spec(tiny_spec(network={"populations": {"sensory": 10}}))
         dreach.SNNPolicy(bigger.network, 2, weights=w.run(0))
+
+
+def test_a_frozen_call_is_one_engine_cycle_without_dopamine_or_traces(trained):
+    """Δθ of a frozen call equals the same-seed networks stepped directly: no reward, weights
+    frozen, traces dropped; NaN or inf among the angles is refused."""
+    _, w = trained
+    a, b = dreach.SNNPolicy.from_weights(w, seed=9), dreach.SNNPolicy.from_weights(w, seed=9)
+    for _ in range(3):
+        want = b.networks.step(np.array([[1.0, -2.0]]), np.array([[20.0, 10.0]]), np.zeros((1, 2)),
+                               np.zeros((1, 2)), np.zeros(1, dtype=bool),
+                               keep_traces=np.zeros(1, dtype=bool)).delta_deg[0]
+        np.testing.assert_array_equal(a([1.0, -2.0], [20.0, 10.0]), want)
+    for bad in ([1e308, np.inf], [np.nan, 1.0]):
+        with pytest.raises(dreach.DreachError, match="angle_deg: holds NaN or inf"):
+            a(bad, [0.0, 0.0])
