@@ -85,6 +85,7 @@ class ReachLoop:
         self.rules = rules or LoopSpec()
         self.learns_after = learns_after
         self.state: LoopState | None = None
+        self._pathways: tuple[bytes, np.ndarray] | None = None
         # one description for every run's arm: the loop's arms are one robot
         self._robot = arms[0].description
         self._lower_deg, self._upper_deg = arms[0].lower_deg, arms[0].upper_deg
@@ -152,6 +153,8 @@ class ReachLoop:
         """Arms at their start pose and every run on its first target, or the loop as a
         checkpoint's ``state`` (:meth:`LoopState.state_dict`) left it. ``seed`` is accepted for
         Gymnasium's signature: the runs' random numbers are keyed by their own seeds."""
+        # the step rows' pathway means of the last read (weights frozen since: the same numbers)
+        self._pathways: tuple[bytes, np.ndarray] | None = None
         if isinstance(state, LoopState):
             self.state = state
         elif state is not None:
@@ -216,7 +219,7 @@ class ReachLoop:
         else:
             dist, done, over = self._after_move(out, active, target)
         if meta is not None:
-            self._record(meta, out, active, target, dist)
+            self._record(meta, out, active, target, dist, bool(np.any(plastic)))
         reached = active & done & st.tracker.reached
         ended = active & (done | over)  # reached or timed out, or cut by its phase
         rows = [self._end_target(b, bool(done[b]), bool(over[b])) for b in np.flatnonzero(ended)]
@@ -282,10 +285,16 @@ class ReachLoop:
                           self.targets.ids[st.target_ix], active)
 
     def _record(self, meta: dict, out, active: np.ndarray, target: np.ndarray,
-                dist: np.ndarray) -> None:
+                dist: np.ndarray, learned: bool) -> None:
         st, dof = self.state, self.dof
         read = getattr(self.controller, "pathway_means", None)
-        pathways = read(active) if read is not None else np.zeros((len(active), dof, 4))
+        if read is None:
+            pathways = np.zeros((len(active), dof, 4))
+        else:  # read again only after a cycle that could change the weights (or other runs)
+            key = active.tobytes()
+            if learned or self._pathways is None or self._pathways[0] != key:
+                self._pathways = (key, read(active))
+            pathways = self._pathways[1]
         self.recorder.add(
             meta,
             {"angle_deg": st.q[active, :dof], "target_deg": target[active], "dist_deg": dist[active],

@@ -232,3 +232,34 @@ def test_a_dynamic_arm_or_a_changed_arm_takes_the_rule_by_rule_path() -> None:
         assert len(res.target_rows) == 1
     finally:
         arms[0].close()
+
+
+def test_frozen_step_rows_read_the_pathway_means_once_per_set_of_runs() -> None:
+    """Weights frozen (no run plastic): the step rows' pathway means are read again only when
+    the runs stepped change, with the same rows as reading them every cycle."""
+    metrics = MetricsSpec(reach_deg=6.0, hold_steps=3, miss_reset_steps=2, timeout_steps=25)
+    phases = [Phase("test", "none", "towards", targets=2)]
+    frames, reads = [], []
+    for every_cycle in (False, True):
+        arms = [Arm(RobotSpec(kind="ur5", dof=2)) for _ in range(3)]
+        start = arms[0].reset()[:2]
+        targets = joint_targets([list(start + [20.0, -5.0]), list(start + [-8.0, 12.0])])
+        nets = RunNetworks(NetworkSpec(preset="dreach"), 3, 2, [5, 6, 7])
+        ctrl = SNNController(nets)
+        calls = []
+        read = ctrl.pathway_means
+        ctrl.pathway_means = lambda active, read=read, calls=calls: calls.append(1) or read(active)
+        log = StepLog()
+        loop = ReachLoop(ctrl, arms, 2, targets, phases, metrics, [5, 6, 7], log)
+        if every_cycle:
+            record = loop._record
+            loop._record = lambda *a, record=record: record(*a[:-1], True)
+        loop.reset()
+        cycles = 0
+        while not loop.finished:
+            loop.step()
+            cycles += 1
+        frames.append(log.frame())
+        reads.append((len(calls), cycles))
+    pd.testing.assert_frame_equal(frames[0], frames[1])
+    assert reads[1][0] == reads[1][1] and 1 <= reads[0][0] <= 4  # first cycle, then as runs finish
