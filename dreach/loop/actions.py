@@ -14,6 +14,7 @@ from gymnasium import spaces
 
 from .. import checks
 from ..arms.ik.targets import TargetSet, as_targets
+from ..arms.sim.fk import BatchFK
 from ..exceptions import DreachError, EnvError
 from ..files.cache import robot_key
 from ..files.io import excerpt
@@ -70,6 +71,7 @@ class ReachCore:
         self.arms = make_arms(spec.model_copy(update={"robot": spec.robot.model_copy(
             update={"gui": False})}), self.n)
         a0 = self.arms[0]
+        self._fk = BatchFK(a0.description)  # the tool poses of the infos, every arm in one call
         self.max_step_deg = np.asarray(a0.joint_step_deg, dtype=np.float64)[:self.dof]
         lo, hi = a0.lower_deg[:self.dof] / 180.0, a0.upper_deg[:self.dof] / 180.0
         self.observation_space = spaces.Box(np.concatenate([lo, lo]), np.concatenate([hi, hi]),
@@ -128,11 +130,11 @@ class ReachCore:
         """Every run's info (:meth:`info`'s keys but the angles) as arrays of ``n``, the tool
         pose errors of all runs in one FK pass; ``target_row`` (object, None for runs whose
         episode goes on) with its mask ``_target_row``."""
-        st, dof, arm = self.loop.state, self.dof, self.arms[0]
+        st, dof = self.loop.state, self.dof
         dist = np.abs(st.q[:, :dof] - st.target_full[:, :dof])
-        tool = arm.description.fk_matrix(np.clip(st.q, arm.lower_deg, arm.upper_deg))
-        pos_err_mm = 1000.0 * np.linalg.norm(tool[:, :3, 3] - self.targets.pos_m[target_ix], axis=1)
-        rot_err_deg = np.array([ee_errors(tool[b, :3, 3], matrix_to_quat_xyzw(tool[b, :3, :3]),
+        rot, pos = self._fk.poses(st.q)
+        pos_err_mm = 1000.0 * np.linalg.norm(pos - self.targets.pos_m[target_ix], axis=1)
+        rot_err_deg = np.array([ee_errors(pos[b], matrix_to_quat_xyzw(rot[b]),
                                           self.targets.pos_m[target_ix[b]],
                                           self.targets.quat_xyzw[target_ix[b]])[1]
                                 for b in range(self.n)])
@@ -154,9 +156,8 @@ class ReachCore:
         st = self.loop.state
         tix = int(st.target_ix[b] if target_ix is None else target_ix)
         dist = np.abs(st.q[b, :self.dof] - st.target_full[b, :self.dof]) if dist is None else dist
-        arm = self.arms[b]
-        tool = arm.description.fk_matrix(np.clip(st.q[b], arm.lower_deg, arm.upper_deg))
-        pos_err_mm, rot_err_deg = ee_errors(tool[:3, 3], matrix_to_quat_xyzw(tool[:3, :3]),
+        rot, pos = self._fk.poses(st.q[b:b + 1])
+        pos_err_mm, rot_err_deg = ee_errors(pos[0], matrix_to_quat_xyzw(rot[0]),
                                             self.targets.pos_m[tix], self.targets.quat_xyzw[tix])
         if row is None:  # mid-episode: the cycles on this target so far
             steps = int(st.schedule.step_in_target[b])

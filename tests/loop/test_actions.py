@@ -1,0 +1,42 @@
+"""ReachCore's infos: the tool errors from the batch FK equal those of the robot description's
+numpy FK (the one targets.csv rows use)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dreach.geometry import matrix_to_quat_xyzw
+from dreach.loop.actions import ReachCore
+from dreach.loop.metrics import ee_errors
+
+POS_TOL_MM = 1e-9  # the same chain multiplied in another order: ~1e-12 mm
+ROT_TOL_DEG = 1e-5  # 2 acos |<qa, qb>| near 0 turns 1e-16 of round-off into ~1e-6 deg
+
+
+def _numpy_errors(core: ReachCore, b: int, tix: int) -> tuple[float, float]:
+    arm = core.arms[b]
+    m = arm.description.fk_matrix(np.clip(core.loop.state.q[b], arm.lower_deg, arm.upper_deg))
+    return ee_errors(m[:3, 3], matrix_to_quat_xyzw(m[:3, :3]), core.targets.pos_m[tix],
+                     core.targets.quat_xyzw[tix])
+
+
+def test_infos_tool_errors_equal_the_numpy_fks() -> None:
+    core = ReachCore({"robot": {"kind": "ur5", "dof": 6}}, 4, "test", "towards", None, None, None)
+    rng = np.random.default_rng(0)
+    try:
+        for b in range(4):
+            core.start(b, b, keep_pose=False)
+        for _ in range(5):
+            tix = core.loop.state.target_ix.copy()
+            core.advance(rng.uniform(-1, 1, (4, 6)), with_info=False)
+            batch = core.infos(tix, [None] * 4)
+            for b in range(4):
+                want = _numpy_errors(core, b, int(tix[b]))
+                one = core.info(b, target_ix=int(tix[b]))
+                assert abs(batch["ee_pos_err_mm"][b] - want[0]) < POS_TOL_MM
+                assert abs(one["ee_pos_err_mm"] - want[0]) < POS_TOL_MM
+                assert abs(batch["ee_rot_err_deg"][b] - want[1]) < ROT_TOL_DEG
+                assert abs(one["ee_rot_err_deg"] - want[1]) < ROT_TOL_DEG
+                assert want[0] > 1.0  # the arms are away from their targets: errors measured
+    finally:
+        core.close()
