@@ -47,28 +47,27 @@ FLOAT_FORMAT = "%.6f"
 class StepLog:
     """The step recorder the closed loop (ReachLoop) fills: per-step, per-joint rows and per-target rows.
 
-    Step rows are stored as column chunks (one chunk per step) until :meth:`frame` or
-    :meth:`take` turns them into a table; target rows as dicts.
+    Step rows are stored as each step gave them (per-run and per-joint arrays) until
+    :meth:`frame` or :meth:`take` turns them into a table; target rows as dicts.
     """
 
     def __init__(self, enabled: bool = True, target_columns: list[str] | None = None) -> None:
         self.enabled = enabled
         self.target_columns = list(target_columns or TARGET_COLUMNS)
-        self._chunks: list[dict[str, np.ndarray]] = []
+        self._chunks: list[tuple[dict[str, np.ndarray], dict[str, np.ndarray]]] = []
         self.targets: list[dict] = []
 
     def add(self, meta: dict[str, np.ndarray], per_joint: dict[str, np.ndarray]) -> None:
-        """Add one step for R runs: ``meta`` columns have shape (R,), ``per_joint`` (R, J)."""
+        """Add one step for R runs: ``meta`` columns have shape (R,), ``per_joint`` (R, J);
+        the arrays are kept, not copied (pass arrays nothing writes to afterwards)."""
         if not self.enabled:
             return
-        n_runs, n_joints = next(iter(per_joint.values())).shape
+        n_runs = next(iter(per_joint.values())).shape[0]
         if n_runs == 0:
             return
-        chunk = {k: np.repeat(np.asarray(v), n_joints) for k, v in meta.items()}
-        chunk["joint"] = np.tile(np.arange(n_joints), n_runs)
-        for k, v in per_joint.items():
-            chunk[k] = np.asarray(v).reshape(-1)
-        self._chunks.append(chunk)
+        # kept as given (the loop hands over arrays of its own); a row per run and joint only
+        # when the table is made: the per-step cost of recording is one append
+        self._chunks.append((meta, per_joint))
 
     def add_target(self, row: dict) -> None:
         """Add one finished target (a targets.csv row)."""
@@ -79,7 +78,8 @@ class StepLog:
         if not self._chunks:
             return pd.DataFrame({c: [] for c in STEPS_CSV_COLUMNS})
         names = STEPS_CSV_COLUMNS + ["_seq"]
-        cols = {c: np.concatenate([ch[c] for ch in self._chunks]) for c in names}
+        chunks = [_rows(meta, per_joint) for meta, per_joint in self._chunks]
+        cols = {c: np.concatenate([ch[c] for ch in chunks]) for c in names}
         return sort_steps(pd.DataFrame(cols)[names])
 
     def take(self) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -88,6 +88,17 @@ class StepLog:
         steps = self.frame()
         self._chunks, self.targets = [], []
         return targets, steps
+
+
+def _rows(meta: dict[str, np.ndarray], per_joint: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """One step's columns, a row per run and joint: ``meta`` (R,) repeated per joint,
+    ``per_joint`` (R, J) flattened, ``joint`` 0..J-1 per run."""
+    n_runs, n_joints = np.shape(next(iter(per_joint.values())))
+    chunk = {k: np.repeat(np.asarray(v), n_joints) for k, v in meta.items()}
+    chunk["joint"] = np.tile(np.arange(n_joints), n_runs)
+    for k, v in per_joint.items():
+        chunk[k] = np.asarray(v).reshape(-1)
+    return chunk
 
 
 # ---------------------------------------------------------------- what a replay (dreach render) needs
