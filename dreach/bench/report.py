@@ -25,6 +25,8 @@ from ..files.io import (
 from ..files.outdir import OutputDir
 from ..runs.plots import plot_realtime_factor
 from ..spec import NetworkSpec
+from .floor import floor_per_joint_cycle
+from .policy_call import policy_over_floor
 from .rows import EDGE_SHARE, ROW_FIELDS, empty_row, fill_limits, fill_sizes
 from .summary import PAPER_REALTIME_DOF, row_series, summarize
 
@@ -368,6 +370,26 @@ def claim_out_dir(out_dir: Path, config, overwrite: bool = False):
 MAX_BENCH_JSON_BYTES = 64_000_000
 
 
+def _old_part(path: Path, old_summary: dict, key: str) -> dict | None:
+    """A replotted file's ``summary.floor`` or ``summary.policy_call`` (None: absent), checked by
+    computing and formatting what the outputs take from it; DreachError naming the field."""
+    value = old_summary.get(key)
+    if value is None:
+        return None
+    try:
+        if not isinstance(value, dict):
+            raise TypeError(f"a {type(value).__name__}, not an object")
+        if key == "floor":
+            _floor_line({"floor": value, "floor_per_joint_cycle": floor_per_joint_cycle(value)})
+        else:
+            _over_floor_lines({"policy_call": value,
+                               "policy_over_floor": policy_over_floor(value, {"s": 1.0})})
+    except (KeyError, TypeError, ValueError, ZeroDivisionError) as exc:
+        raise DreachError(f"{path}: --replot: summary.{key}: not as bench-realtime writes it "
+                          f"({type(exc).__name__}: {exc})") from None
+    return value
+
+
 def load_result(path: Path) -> dict:
     """An earlier run's ``bench.json`` as ``{rows, summary}`` in today's row schema, the summary
     recomputed from its rows (for ``--replot``). Columns an older file lacks are derived from its
@@ -405,7 +427,8 @@ def load_result(path: Path) -> dict:
         except (KeyError, TypeError, ValueError) as exc:
             raise DreachError(f"{path}: --replot: row {i}: {type(exc).__name__}: {exc}") from None
         rows.append(row)
-    summary = summarize(rows, clock, old_summary.get("floor"), old_summary.get("policy_call"))
+    summary = summarize(rows, clock, _old_part(path, old_summary, "floor"),
+                        _old_part(path, old_summary, "policy_call"))
     for key in ("jit_warmup_s", "interrupted", "load_avg_1min", "config"):
         if key in old_summary:
             summary[key] = old_summary[key]

@@ -72,3 +72,17 @@ def test_outputs_cite_only_the_run_and_the_paper(clock, tmp_path):
     finally:
         plt.Figure.savefig = real_savefig
     assert seen == ["numba/1t/snn"]
+
+
+@pytest.mark.parametrize("key", ["floor", "policy_call"])
+@pytest.mark.parametrize("value", [{"joints": 7}, [1, 2], "fast", {"s_per_neuron_update": "x"}])
+def test_replot_damaged_floor_or_policy_call_is_one_line(tmp_path, clock, key, value):
+    """A replotted file whose summary.floor or summary.policy_call is not what bench-realtime
+    writes: one DreachError naming the file and the field, no traceback."""
+    config = br.BenchConfig(dofs=(1, 2), backends=("numba",), threads=(1,), cycles=2, warmup=0)
+    old = br.jsonable(br.run_bench(config, loader=lambda b: FakeNetworks))
+    old["summary"][key] = value
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(old))
+    with pytest.raises(DreachError, match=rf"old.json: --replot: summary.{key}: "):
+        br.load_result(path)
