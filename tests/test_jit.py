@@ -99,9 +99,9 @@ def test_the_loops_compiled_cycle_and_the_batch_fk_use_the_stamped_cache_and_the
     cache and the one set of flags, like the engine's."""
     from dreach.arms.sim import fk, kinematic
     from dreach.loop import cycle as loop_cycle
-    from dreach.loop import metrics, reward, schedule
+    from dreach.loop import joint_sums, metrics, reward, schedule
 
-    mods = (fk, kinematic, loop_cycle, metrics, reward, schedule)
+    mods = (fk, kinematic, loop_cycle, joint_sums, metrics, reward, schedule)
     funcs = list({id(f): f for m in mods for f in vars(m).values() if hasattr(f, "py_func")}.values())
     assert len(funcs) >= 14
     for f in funcs:

@@ -20,7 +20,8 @@ import numpy as np
 from ..arms.sim.fk import position_errors_mm
 from ..arms.sim.kinematic import kinematic_moves
 from ..jit import kernel
-from .metrics import ee_update, mean_sigma_rows, pairwise_sum, reach_update
+from .joint_sums import mean_sigma_rows, pairwise_sum
+from .metrics import ee_update, reach_update
 from .reward import reward_rows
 from .schedule import count_steps
 

@@ -11,13 +11,12 @@ from tiny import joint_targets
 from dreach.arms.sim import Arm
 from dreach.arms.sim.kinematic import kinematic_rows
 from dreach.loop import IKController, Phase, ReachLoop, SNNController, closed_loop
+from dreach.loop.joint_sums import joint_mean_sigma, pairwise_sum
 from dreach.loop.metrics import (
     EEThresholdTracker,
     ReachTracker,
     at_target,
-    joint_mean_sigma,
     mean_over_joints,
-    pairwise_sum,
     sigma_over_joints,
 )
 from dreach.loop.results import StepLog
