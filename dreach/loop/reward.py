@@ -19,8 +19,9 @@ _IMPROVES: dict[str, Callable[[np.ndarray, float], np.ndarray] | None] = {
     "none": None,  # no dopamine at all: learning frozen
 }
 REWARD_KINDS: tuple[str, ...] = tuple(_IMPROVES)
-# each reward function's number in the compiled loop (reward_step)
+# each reward function's number in the compiled loop (reward_rows)
 REWARD_CODE = {kind: i for i, kind in enumerate(REWARD_KINDS)}
+_TOWARDS, _AWAY = REWARD_CODE["towards"], REWARD_CODE["away"]  # (constants to the compiler)
 TOL_DEG = 1e-9  # a change of distance within +-this is no change (float noise)
 
 
@@ -113,9 +114,9 @@ def reward_rows(active, codes, prev_dist_deg, dist_deg, s_up, s_down, graded: bo
             up, down = s_up[b, j], s_down[b, j]
             if not active[b]:
                 better = False
-            elif code == 0:
+            elif code == _TOWARDS:
                 better = change < -TOL_DEG
-            elif code == 1:
+            elif code == _AWAY:
                 better = change > TOL_DEG
             else:
                 better = False
