@@ -62,6 +62,13 @@ def test_compiled_inputs_equal_the_numpy_formulation(preset):
                 np.testing.assert_array_equal(eng.delta_deg[first], ref.delta_deg[first])
             np.testing.assert_array_equal(li["sign_latched"][first], sign[first])
             np.testing.assert_array_equal(li["mag_latched"][first], mag[first])
+        if not eng.fine:  # every run's means, a first cycle's too, from the state it latched
+            ref = JointNetworks(NetworkSpec(preset=preset), b, j, [5, 6, 7])
+            ref.run_cycles[:] = eng.run_cycles - active
+            ref.sign_latched[:] = li["sign_latched"]
+            ref.mag_latched[:] = li["mag_latched"]
+            np.testing.assert_array_equal(li["lam"], ref.source_lambdas(r_up, r_dn,
+                                                                        plastic.reshape(-1)))
 
 
 def test_a_bad_value_raises_and_changes_nothing():
