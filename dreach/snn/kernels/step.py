@@ -11,7 +11,7 @@ kernel, in this order:
    population (graded by the latched |delta|), the exploration of up and down (one uniform per
    run, joint and population from the run's own cycle), the reward drive;
 4. the networks to advance (those of active runs) and their blocks; waiting networks that share
-   a block with active ones are copied, computed and put back (:func:`save_networks`);
+   a block with active ones are copied, computed and put back (:func:`run_blocks_keeping`);
 5. every block's cycle (:func:`.cycle.run_cycle`, threads from ``PARALLEL_MIN_NETWORKS``
    networks on, else :func:`.cycle.run_cycle_serial`);
 6. the outputs: the magnitude latched where the block answered, the spike counts kept, the fine
