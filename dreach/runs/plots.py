@@ -230,7 +230,10 @@ def plot_adaptation(targets: pd.DataFrame, path: Path, phases: list[str], window
         start = end
     axes[0].set_ylabel(f"reached, last {window} targets (%)")
     axes[0].set_ylim(-3, 112)
-    axes[0].legend(loc="lower center", fontsize=8, ncol=1 if len(kinds) == 0 else 2)
+    if kinds:  # agents beside the network: the legend beside the panel, clear of the curves
+        axes[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    else:
+        axes[0].legend(loc="lower center", fontsize=8)
     axes[1].set_yscale("log")
     axes[1].set_ylabel(f"EE position error (mm, floor {EE_FLOOR_MM:g})")
     axes[1].set_xlabel("target of the schedule (shaded: the arm changed)")

@@ -82,3 +82,18 @@ def test_comparison_colours_one_per_controller(tmp_path, monkeypatch):
     for c in ("snn", "sac", "ppo"):
         assert by_label[f"{c} 1 DoF"] == by_label[f"{c} 3 DoF"]
     assert len({by_label[f"{c} 1 DoF"] for c in ("snn", "sac", "ppo")}) == 3
+
+
+def test_adaptation_plot_tells_the_agents_apart():
+    """Each agent kind its own colour, frozen dashed and online solid, the network's and the IK
+    controller's styles kept (they were all grey once)."""
+    from dreach.runs.plots import ADAPT_STYLE, adapt_style
+
+    kinds = ["sac_her", "ppo"]
+    styles = {c: adapt_style(c, kinds) for c in ("sac_her_frozen", "sac_her_online", "ppo_frozen",
+                                                 "ppo_online")}
+    assert styles["sac_her_frozen"][0] == styles["sac_her_online"][0] != styles["ppo_online"][0]
+    assert [styles[c][1] for c in styles] == ["--", "-", "--", "-"]
+    assert len({s[2] for s in styles.values()}) == 4
+    assert "grey" not in {s[0] for s in styles.values()}
+    assert adapt_style("snn", kinds) == ADAPT_STYLE["snn"]
