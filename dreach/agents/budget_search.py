@@ -149,7 +149,7 @@ def goal_table(rows: pd.DataFrame, goal_pct: float) -> pd.DataFrame:
 
 
 RATIO_COLUMNS = ["dof", "snn", "agent", "form", "snn_env_steps", "agent_env_steps", "agent_env_steps_sd",
-                 "ratio", "ratio_sd", "snn_cpu_s", "agent_cpu_s", "cpu_ratio"]
+                 "agent_upper_bound", "ratio", "ratio_sd", "snn_cpu_s", "agent_cpu_s", "cpu_ratio"]
 
 
 def ratio_table(goal: pd.DataFrame) -> pd.DataFrame:
@@ -157,7 +157,8 @@ def ratio_table(goal: pd.DataFrame) -> pd.DataFrame:
     agent's, for the best whole-arm agent and the best per-joint one (``_joint`` kinds; the fewest
     mean steps among those whose every seed got there). ``ratio_sd``: the SD of the ratio from both
     sides' SDs over seeds (first order: ratio x sqrt((sd_a/a)^2 + (sd_b/b)^2)); ``cpu_ratio``: the
-    same for CPU seconds to learn."""
+    same for CPU seconds to learn; ``agent_upper_bound``: some of the agent's seeds were at the
+    goal at their smallest budget, so its steps are an upper bound and the ratio a lower one."""
     ok = goal[goal["seeds_at_goal"] == goal["seeds"]]
     out = []
     for dof, grp in ok.groupby("dof", sort=True):
@@ -175,7 +176,8 @@ def ratio_table(goal: pd.DataFrame) -> pd.DataFrame:
                                np.nan_to_num(best["env_steps_sd"]) / best["env_steps"])
                 out.append({"dof": int(dof), "snn": snn["controller"], "agent": best["controller"], "form": form,
                             "snn_env_steps": snn["env_steps"], "agent_env_steps": best["env_steps"],
-                            "agent_env_steps_sd": best["env_steps_sd"], "ratio": r, "ratio_sd": r * rel,
+                            "agent_env_steps_sd": best["env_steps_sd"],
+                            "agent_upper_bound": bool(best["seeds_at_smallest"] > 0), "ratio": r, "ratio_sd": r * rel,
                             "snn_cpu_s": snn["cpu_s"], "agent_cpu_s": best["cpu_s"],
                             "cpu_ratio": snn["cpu_s"] / best["cpu_s"]})
     return pd.DataFrame(out, columns=RATIO_COLUMNS)

@@ -73,6 +73,7 @@ def test_ratios_are_against_the_best_agent_of_each_form_with_the_sd_of_both_side
     sd_snn, sd_sac = np.std([170, 450], ddof=1), np.std([200, 100], ddof=1)
     assert r["ratio_sd"] == pytest.approx(310.0 / 150.0 * np.hypot(sd_snn / 310.0, sd_sac / 150.0))
     assert r["cpu_ratio"] == pytest.approx(0.95 / 16.0)
+    assert r["agent_upper_bound"]  # sac_her's seed 1 was at the goal at its smallest budget
     # with the per-joint agent at the goal for both seeds, it is the per-joint row's best
     fixed = rows()
     fixed.loc[fixed["controller"] == "sac_her_joint", "reached"] = True
