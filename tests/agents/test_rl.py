@@ -141,7 +141,8 @@ def test_rl_compare_tiny_gives_one_table_for_every_controller(tmp_path):
     assert (snn[snn.controller == "snn"]["env_steps"] > 0).all()
     assert (out / "comparison.png").stat().st_size > 1000
     at_goal = pd.read_csv(out / "goal_table.csv")  # every learner, each seed's cheapest cell at 95 %
-    assert at_goal["controller"].tolist() == ["snn", "sac", "ppo"] and (at_goal["seeds"] == 2).all()
+    assert at_goal["controller"].tolist() == ["snn", "sac", "ppo"]
+    assert at_goal["seeds"].tolist() == [2, 1, 1]  # the SNN's runs.seeds, the agents' comparison seeds
     assert list(pd.read_csv(out / "ratios.csv").columns)[:4] == ["dof", "snn", "agent", "form"]
     assert "1 DoF" in res.stdout.splitlines()[-2]
     again = dreach("rl-compare", str(spec_path), "--out", str(out))
