@@ -217,7 +217,16 @@ def test_a_task_timeout_fails_the_task_in_one_line(tmp_path):
     res = _driver(spec, tmp_path / "out")
     assert res.returncode == 2 and "Traceback" not in res.stderr
     lines = res.stderr.strip().splitlines()
-    assert len(lines) == 7 and all("timed out after 0.001 s (sweep.task_timeout_s)" in x for x in lines[:6])
+    failed, summary = lines[:-1], lines[-1]
+    assert all("timed out after 0.001 s (sweep.task_timeout_s)" in x for x in failed)
+    # every network task (seconds of work) times out; an IK baseline task of this tiny grid may
+    # finish inside 1 ms (its 2 targets reached in 7 cycles each), and a finished task is kept
+    names = [x.split()[1] for x in failed]
+    assert sorted(n for n in names if not n.startswith("ik_")) == ["dof1_k2"] * 2 + ["dof2_k2"] * 2
+    assert summary.startswith(f"error: {len(failed)} of 6 sweep tasks failed")
+    finished_ik = {"ik_dof1", "ik_dof2"} - set(names)
+    kept = sorted(p.name for p in (tmp_path / "out" / ".tasks").glob("*.json"))
+    assert kept == sorted(f"{t}_seed{s}.json" for t in finished_ik for s in (5, 6))
 
 
 # ----------------------------------------------------------------------------- Dask
