@@ -8,9 +8,8 @@ import io
 import zipfile
 
 import numpy as np
-import pandas as pd
 import pytest
-from rl_extra import HAVE_SB3, needs_sb3  # noqa: F401
+from rl_extra import HAVE_SB3, assert_same_target_rows, needs_sb3  # noqa: F401
 from tiny import tiny_spec
 
 import dreach as dr
@@ -115,11 +114,7 @@ def test_the_per_joint_agents_rows_come_from_the_loop_and_equal_the_env_driven_j
                 break
     env.close()
     assert policy is run.agent.policy
-    got = pd.DataFrame(rows)
-    assert got["target_id"].tolist() == want["target_id"].tolist()
-    assert got["reached"].tolist() == want["reached"].tolist()
-    np.testing.assert_allclose(got["mean_dist_deg"], want["mean_dist_deg"], atol=1e-4)
-    np.testing.assert_allclose(got["ee_pos_err_mm"], want["ee_pos_err_mm"], atol=1e-2)
+    assert_same_target_rows(rows, want)
 
 
 @needs_sb3

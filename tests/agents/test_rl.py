@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from rl_extra import HAVE_SB3, needs_sb3  # noqa: F401
+from rl_extra import HAVE_SB3, assert_same_target_rows, needs_sb3  # noqa: F401
 from tiny import ROOT, dreach, tiny_spec, write_spec
 
 import dreach as dr
@@ -71,12 +71,7 @@ def test_agent_rows_come_from_the_loop_and_equal_the_env_driven_by_predict():
                 rows.append(info["target_row"])
                 break
     env.close()
-    got = pd.DataFrame(rows)
-    assert got["target_id"].tolist() == want["target_id"].tolist()
-    assert got["reached"].tolist() == want["reached"].tolist()
-    np.testing.assert_allclose(got["mean_dist_deg"], want["mean_dist_deg"], atol=1e-4)
-    # predict() unscales its float32 action (a no-op on [-1, 1] up to rounding): ~1e-6 deg a step
-    np.testing.assert_allclose(got["ee_pos_err_mm"], want["ee_pos_err_mm"], atol=1e-2)
+    assert_same_target_rows(rows, want)
 
 
 @needs_sb3
