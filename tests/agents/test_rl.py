@@ -51,6 +51,16 @@ def test_controller_section_is_checked_and_left_out_of_snn_specs():
         dr.load_spec(tiny_spec(controller={"kind": "dqn"}))
 
 
+def _rl_compare(tmp_path, data: dict):
+    """``dreach rl-compare`` of ``data`` written to tmp_path/c.yaml, out tmp_path/cmp: (spec path,
+    out dir, the finished process, comparison.csv) after asserting it exited 0."""
+    spec_path = write_spec(tmp_path / "c.yaml", data)
+    out = tmp_path / "cmp"
+    res = dreach("rl-compare", str(spec_path), "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    return spec_path, out, res, pd.read_csv(out / "comparison.csv")
+
+
 @needs_sb3
 def test_agent_rows_come_from_the_loop_and_equal_the_env_driven_by_predict():
     spec = dr.load_spec(sac_spec())
@@ -123,12 +133,7 @@ def test_rl_compare_tiny_gives_one_table_for_every_controller(tmp_path):
                                       "hyper": {"learning_starts": 40, "batch_size": 16, "net_arch": [8]}},
                                      {"kind": "ppo", "budgets": [64, 128], "n_envs": 2,
                                       "hyper": {"n_steps": 32, "batch_size": 32, "net_arch": [8]}}]}
-    spec_path = tmp_path / "c.yaml"
-    spec_path.write_text(yaml.safe_dump(data))
-    out = tmp_path / "cmp"
-    res = dreach("rl-compare", str(spec_path), "--out", str(out))
-    assert res.returncode == 0, res.stderr
-    table = pd.read_csv(out / "comparison.csv")
+    spec_path, out, res, table = _rl_compare(tmp_path, data)
     assert table["controller"].tolist() == ["ik", "snn", "snn", "sac", "sac", "ppo", "ppo"]
     assert table[table.controller == "sac"]["env_steps"].tolist() == [60, 120]
     assert table[table.controller == "ppo"]["env_steps"].tolist() == [64, 128]
@@ -161,12 +166,7 @@ def test_rl_compare_scores_the_snn_once_per_preset(tmp_path):
     data["evaluation"] = {**data["evaluation"], "targets": 2}
     data["comparison"] = {"dof": [1], "snn_train_targets": [1], "snn_presets": ["dreach", "graded"],
                           "baseline": False, "agents": []}
-    spec_path = tmp_path / "c.yaml"
-    spec_path.write_text(yaml.safe_dump(data))
-    out = tmp_path / "cmp"
-    res = dreach("rl-compare", str(spec_path), "--out", str(out))
-    assert res.returncode == 0, res.stderr
-    table = pd.read_csv(out / "comparison.csv")
+    spec_path, out, res, table = _rl_compare(tmp_path, data)
     assert table["controller"].tolist() == ["snn_dreach", "snn_graded"]
     assert (out / "cells/dof1_snn_graded_1.csv").exists() and (out / "cells/dof1_snn_dreach_1.csv").exists()
     rows = pd.read_csv(out / "targets.csv")

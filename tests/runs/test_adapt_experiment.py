@@ -1,25 +1,19 @@
 """experiments/adapt_small.yaml end to end: the committed cut-down adaptation experiment runs,
 writes the perturbed rows and adaptation.csv, and its frozen network does not recover."""
 
-import subprocess
-import sys
-from pathlib import Path
-
 import pandas as pd
 import pytest
+from tiny import ROOT, dreach
 
 from dreach.loop.adaptation import ADAPTATION_COLUMNS
 from dreach.loop.results import ADAPT_COLUMNS, TARGET_COLUMNS
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.slow
 def test_adapt_small_runs_end_to_end(tmp_path):
     out = tmp_path / "adapt"
-    proc = subprocess.run([sys.executable, "-m", "dreach.cli", "run",
-                           str(ROOT / "experiments" / "adapt_small.yaml"), "--out", str(out),
-                           "--no-progress"], capture_output=True, text=True, timeout=900)
+    proc = dreach("run", str(ROOT / "experiments" / "adapt_small.yaml"), "--out", str(out), "--no-progress",
+                  timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     t = pd.read_csv(out / "targets.csv", keep_default_na=False)
     assert list(t.columns) == TARGET_COLUMNS + ADAPT_COLUMNS
@@ -46,9 +40,8 @@ def test_adapt_rl_small_runs_the_agents_beside_the_network(tmp_path):
     schedule and changes as the network, in targets.csv and adaptation.csv."""
     pytest.importorskip("stable_baselines3")  # the rl extra, which CI installs
     out = tmp_path / "adapt_rl"
-    proc = subprocess.run([sys.executable, "-m", "dreach.cli", "run",
-                           str(ROOT / "experiments" / "adapt_rl_small.yaml"), "--out", str(out),
-                           "--no-progress"], capture_output=True, text=True, timeout=900)
+    proc = dreach("run", str(ROOT / "experiments" / "adapt_rl_small.yaml"), "--out", str(out), "--no-progress",
+                  timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     t = pd.read_csv(out / "targets.csv", keep_default_na=False)
     sizes = t.groupby(["controller", "phase"]).size().to_dict()
