@@ -146,9 +146,9 @@ class ReachEnv(gym.Env):
 
 
 class ReachVectorEnv(VectorEnv):
-    """``num_envs`` arms of ``dreach/Reach-v0`` stepped in one numpy pass (one ReachLoop of that
-    many runs). Autoreset is next-step: after a sub-env's episode ends, its next ``step`` starts
-    a new episode (its action ignored, reward 0).
+    """``num_envs`` arms of ``dreach/Reach-v0`` stepped together (one ReachLoop of that many
+    runs, its cycle compiled calls over all of them). Autoreset is next-step: after a sub-env's
+    episode ends, its next ``step`` starts a new episode (its action ignored, reward 0).
 
     Arguments as :class:`ReachEnv`'s (``targets``: a :class:`~dreach.TargetSet` of one's own).
     ``reset(options=...)``: ``target_index`` (one row for every arm, or one per arm; default a

@@ -1,7 +1,8 @@
 """Rotations and poses: quaternions (x, y, z, w), roll-pitch-yaw, 4x4 transforms, pose errors.
 
 One copy, used by the robot descriptions, the arm and the IK. ``log3`` is a numba function so
-the IK kernel can call it; everything else is plain numpy.
+the IK kernel can call it, and the batched rotation errors of the envs' ``info`` are compiled;
+everything else is plain numpy.
 """
 
 from __future__ import annotations
@@ -36,6 +37,57 @@ def matrix_to_quat_xyzw(r: np.ndarray) -> np.ndarray:
         )
     q /= np.linalg.norm(q)
     return -q if q[3] < 0 else q
+
+
+@njit(cache=True, fastmath=False)
+def _quat_of(m: np.ndarray, q: np.ndarray) -> None:
+    """:func:`matrix_to_quat_xyzw` of ``m`` (3, 3) into ``q`` (4,), compiled."""
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0.0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q[0], q[1], q[2], q[3] = (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q[0], q[1], q[2], q[3] = s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q[0], q[1], q[2], q[3] = (m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q[0], q[1], q[2], q[3] = (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s
+    norm = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    sign = -1.0 if q[3] / norm < 0.0 else 1.0
+    for k in range(4):
+        q[k] = sign * (q[k] / norm)
+
+
+@njit(cache=True, fastmath=False)
+def matrices_to_quats_xyzw(r: np.ndarray) -> np.ndarray:
+    """:func:`matrix_to_quat_xyzw` of every rotation of ``r`` (n, 3, 3): (n, 4), compiled (the
+    same branch per matrix and the same formulas; the norm's four squares summed in order)."""
+    out = np.empty((r.shape[0], 4))
+    for b in range(r.shape[0]):
+        _quat_of(r[b], out[b])
+    return out
+
+
+@njit(cache=True, fastmath=False)
+def rotation_errors_deg(r: np.ndarray, target_quat_xyzw: np.ndarray) -> np.ndarray:
+    """(n,) angle of the rotation between each ``r`` (n, 3, 3) and its target quaternion
+    (n, 4) [deg], 2 acos |<q_a, q_b>| as :func:`dreach.loop.metrics.ee_errors` computes it one
+    pose at a time, compiled (within ~1e-6 deg of it: the products are summed in another order,
+    and near 0 deg acos turns 1e-16 into 1e-6 deg; a NaN target, an orientation-free goal,
+    gives 0 as there)."""
+    out = np.empty(r.shape[0])
+    qa = np.empty(4)
+    for b in range(r.shape[0]):
+        _quat_of(r[b], qa)
+        qb = target_quat_xyzw[b]
+        nb = np.sqrt(qb[0] * qb[0] + qb[1] * qb[1] + qb[2] * qb[2] + qb[3] * qb[3])
+        dot = abs(qa[0] * (qb[0] / nb) + qa[1] * (qb[1] / nb) + qa[2] * (qb[2] / nb)
+                  + qa[3] * (qb[3] / nb))
+        out[b] = np.degrees(2.0 * np.arccos(dot if dot < 1.0 else 1.0))
+    return out
 
 
 def quat_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:

@@ -18,12 +18,12 @@ from ..arms.sim.fk import BatchFK
 from ..exceptions import DreachError, EnvError
 from ..files.cache import robot_key
 from ..files.io import excerpt
-from ..geometry import matrix_to_quat_xyzw
+from ..geometry import rotation_errors_deg
 from ..spec import CHAIN_MAX_DOF, ExperimentSpec, load_spec
 from .build import load_targets, make_arms
 from .controllers import ActionController
 from .loop import ReachLoop
-from .metrics import ee_errors, mean_over_joints, sigma_over_joints
+from .metrics import mean_over_joints, sigma_over_joints
 from .schedule import Phase
 
 REWARDS = ("towards", "dense")
@@ -134,10 +134,7 @@ class ReachCore:
         dist = np.abs(st.q[:, :dof] - st.target_full[:, :dof])
         rot, pos = self._fk.poses(st.q)
         pos_err_mm = 1000.0 * np.linalg.norm(pos - self.targets.pos_m[target_ix], axis=1)
-        rot_err_deg = np.array([ee_errors(pos[b], matrix_to_quat_xyzw(rot[b]),
-                                          self.targets.pos_m[target_ix[b]],
-                                          self.targets.quat_xyzw[target_ix[b]])[1]
-                                for b in range(self.n)])
+        rot_err_deg = rotation_errors_deg(rot, self.targets.quat_xyzw[target_ix])
         steps = st.schedule.step_in_target.astype(np.int64).copy()
         for b, row in enumerate(rows):
             if row is not None:
@@ -157,8 +154,8 @@ class ReachCore:
         tix = int(st.target_ix[b] if target_ix is None else target_ix)
         dist = np.abs(st.q[b, :self.dof] - st.target_full[b, :self.dof]) if dist is None else dist
         rot, pos = self._fk.poses(st.q[b:b + 1])
-        pos_err_mm, rot_err_deg = ee_errors(pos[0], matrix_to_quat_xyzw(rot[0]),
-                                            self.targets.pos_m[tix], self.targets.quat_xyzw[tix])
+        pos_err_mm = 1000.0 * np.linalg.norm(pos[0] - self.targets.pos_m[tix])
+        rot_err_deg = rotation_errors_deg(rot, self.targets.quat_xyzw[tix:tix + 1])[0]
         if row is None:  # mid-episode: the cycles on this target so far
             steps = int(st.schedule.step_in_target[b])
         else:  # the episode ended: its steps to reach, as in targets.csv

@@ -40,3 +40,30 @@ def test_infos_tool_errors_equal_the_numpy_fks() -> None:
                 assert want[0] > 1.0  # the arms are away from their targets: errors measured
     finally:
         core.close()
+
+
+def test_the_batched_rotation_errors_equal_the_one_pose_rule_on_every_branch() -> None:
+    """matrices_to_quats_xyzw takes the branch matrix_to_quat_xyzw takes (on the trace, then the
+    largest diagonal element) for every matrix, and rotation_errors_deg equals ee_errors' angle;
+    rotations near 180 deg about x, y, z reach the three branches after the trace's."""
+    from dreach.geometry import axis_angle_matrix, matrices_to_quats_xyzw, rotation_errors_deg
+
+    rng = np.random.default_rng(3)
+    axes = list(rng.normal(size=(200, 3))) + [np.eye(3)[i] for i in range(3)] * 4
+    angles = list(rng.uniform(-np.pi, np.pi, 200)) + [np.pi - 1e-3, -np.pi + 0.2, 2.9, -3.1] * 3
+    rot = np.array([axis_angle_matrix(a, t) for a, t in zip(axes, angles, strict=True)])
+    target = rng.normal(size=(len(rot), 4))
+    target[0] = np.nan  # an orientation-free goal: 0, as ee_errors gives
+    quats = matrices_to_quats_xyzw(rot)
+    errs = rotation_errors_deg(rot, target)
+    branches = set()
+    for b, m in enumerate(rot):
+        one = matrix_to_quat_xyzw(m)
+        assert np.max(np.abs(quats[b] - one)) < 1e-15
+        want = ee_errors(np.zeros(3), one, np.zeros(3), target[b])[1]
+        assert abs(errs[b] - want) < ROT_TOL_DEG
+        tr = np.trace(m)
+        branches.add("w" if tr > 0 else "x" if m[0, 0] > max(m[1, 1], m[2, 2])
+                     else "y" if m[1, 1] > m[2, 2] else "z")
+    assert branches == {"w", "x", "y", "z"}
+    assert errs[0] == 0.0 and np.all(errs[1:] > 0.0)
