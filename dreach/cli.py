@@ -16,7 +16,7 @@ from pathlib import Path
 
 import typer
 
-from .exceptions import DreachError, OutputError, RobotError
+from .exceptions import DreachError, OutputError, RobotError, SpecError
 
 MAX_TARGETS = 10_000_000
 MAX_SEED = 2**63 - 1
@@ -53,7 +53,6 @@ def _is_comparison(path: Path) -> bool:
     """Whether a spec file has a ``comparison`` section (an ``rl-compare`` spec); its problems,
     if any, are left to the loaders' one-line errors."""
     # deferred: the spec reader (pydantic) loads only for the commands that read a spec
-    from .exceptions import SpecError
     from .files.io import read_input
     from .spec import MAX_SPEC_BYTES, parse_yaml
 
@@ -379,6 +378,13 @@ def run(
         return
 
     spec_obj, opts = _start("run", spec, out, resume, overwrite, make_datasets)
+    if spec_obj.agents:  # their hyper-parameters checked here, so the line names the file too
+        from .agents.online import check_agents
+
+        try:
+            check_agents(spec_obj)
+        except SpecError as exc:
+            raise SpecError(f"{spec}: {exc}") from None
     if gui:
         robot = spec_obj.robot.model_copy(update={"gui": True})
         spec_obj = spec_obj.model_copy(update={"robot": robot})

@@ -140,8 +140,7 @@ def test_agents_that_do_not_fit_are_refused_in_one_line(capsys, tmp_path, agents
     path = write_spec(tmp_path / "bad.yaml", data)
     line = refused(capsys, "run", str(path), "--out", str(tmp_path / "out"), "--no-progress",
                    match=match)
-    if "hyper" not in match:
-        assert line.startswith(f"error: {path}: "), line  # the file and the field
+    assert line.startswith(f"error: {path}: "), line  # the file and the field
     assert not (tmp_path / "out").exists()  # refused before the output dir is touched
 
 
