@@ -179,9 +179,9 @@ def _time_snn(networks, arm, dof: int, n_cycles: int, samples: _Samples, rng) ->
         samples.counts.append(_pop_counts(networks, res))
         if samples.over():
             return
-        cmd = q.copy()
-        cmd[:dof] += np.asarray(res.delta_deg)[0]
-        q = arm.command(cmd)
+        move = np.zeros_like(q)
+        move[:dof] = np.asarray(res.delta_deg)[0]
+        q = arm.move(move)  # (robot.still_joints: a still joint may be held)
         dist = np.abs(q[None, :dof] - target)
         r = compute_reward("towards", prev, dist, res.s_up, res.s_down)
         r_up, r_down, prev = r.reward_up, r.reward_down, dist

@@ -60,7 +60,8 @@ def target_row(controller: str, seed: int, phase: Phase, target_id: int, dof: in
 class ReachLoop:
     """B runs of the closed loop, one cycle per :meth:`step`, Gymnasium-style.
 
-    Per cycle: the controller steps the active runs, the arms move (driven joints only), the
+    Per cycle: the controller steps the active runs, the arms move (driven joints only; with
+    ``robot.still_joints: hold`` a still joint, an undriven one too, is held at its setpoint), the
     recorder gets one row per run and joint, each run's reward for the next cycle is computed
     from its phase's function, the trackers count the step, and the schedule moves each run to
     its next target or phase (a phase cut by its step count scores the target it cuts).
@@ -97,6 +98,7 @@ class ReachLoop:
         # rows join a perturbed run's table (its evaluation on the nominal arm)
         self._adapt_rows = self.changes.any or ADAPT_COLUMNS[0] in self.recorder.target_columns
         self._compiled = not self.changes.any and stepped_together(arms)
+        self._holds = any(getattr(a, "holds_still_joints", False) for a in arms)
         a0 = arms[0]
         self._stepping = tuple(np.ascontiguousarray(x, dtype=np.float64) for x in (
             a0.lower_deg, a0.upper_deg, a0.joint_step_deg))
@@ -264,8 +266,14 @@ class ReachLoop:
         move = out.delta_deg[active]
         if changed:
             move = self.changes.actuate(move, sched.phase_ix, st.cmd_hist, active)
-        cmd[:, :dof] += move
-        q[active] = command_arms([arms[b] for b in np.flatnonzero(active)], cmd)
+        if self._holds:  # each arm holds its still joints (robot.still_joints: hold)
+            full = np.zeros_like(cmd)
+            full[:, :dof] = move
+            q[active] = np.array([arms[b].move(m) for b, m in zip(np.flatnonzero(active), full,
+                                                                   strict=True)]).reshape(cmd.shape)
+        else:
+            cmd[:, :dof] += move
+            q[active] = command_arms([arms[b] for b in np.flatnonzero(active)], cmd)
         dist = dist_deg(q[:, :dof], target)  # scored on the true angles
         felt = dist_deg(self.sensed(after_step=True), target) if changed else dist
         self._rewards(sched.rewards(), active, felt, out)

@@ -55,6 +55,11 @@ class RobotSpec(SpecModel):
     velocity_gain: float | None = Field(
         None, gt=0.0, le=1.0, description="dynamic: pybullet POSITION_CONTROL's velocityGain "
         "(None: pybullet's default, 1.0)")
+    still_joints: Literal["follow", "hold"] = Field(
+        "follow", description="dynamic: a joint the controller leaves still (a move of exactly 0) "
+        "is commanded, from its second still cycle on, follow: the angle read (the paper's command; "
+        "under gravity it follows the joint's sag); hold: the angle read when it stopped (a "
+        "position servo's held setpoint); kinematic stepping: the same either way")
     gui: bool = Field(False, description="open the pybullet GUI (needs a display)")
 
     @model_validator(mode="before")

@@ -117,7 +117,9 @@ class Arm:
         joint limits and places the joints; it is pure numpy, and pybullet's state is only
         updated when FK or the GUI needs it. ``dynamic`` stepping runs pybullet POSITION_CONTROL
         (speed limit as maxVelocity, URDF effort limits, gravity -9.81 m/s^2) for ``step_ms`` of
-        simulated time at 240 Hz and reads back the angles.
+        simulated time at 240 Hz and reads back the angles. A controller's move goes through
+        :meth:`move`: added to the angles read, except that with ``robot.still_joints: hold`` a
+        joint left still is held at its setpoint rather than follow its sag.
     Arguments:
         robot: which arm (:func:`dreach.urdf.describe.describe`), stepping mode, speed limit, GUI.
         step_ms: one control cycle.
@@ -164,6 +166,11 @@ class Arm:
         self._batch_key = None if robot.gui or robot.stepping != "kinematic" else (
             self.lower_deg.tobytes(), self.upper_deg.tobytes(), self.joint_step_deg.tobytes())
         self._q_deg = self.home_deg.copy()
+        # still_joints: hold (dynamic stepping): each joint's setpoint and whether its last move
+        # was 0 (a kinematic joint sits where it was commanded: nothing to hold)
+        self._holds = robot.stepping == "dynamic" and robot.still_joints == "hold"
+        self._setpoint_deg = self._q_deg.copy()
+        self._was_still = np.ones(self.n_joints, dtype=bool)
         self._client = None
         self._body = -1
         self._synced = False
@@ -252,9 +259,34 @@ class Arm:
         """Place the joints (no speed limit; clipped to the joint limits)."""
         q = self._check_shape(q_deg)
         self._q_deg = np.clip(q, self.lower_deg, self.upper_deg)
+        self._setpoint_deg = self._q_deg.copy()  # placed at rest: held where placed
+        self._was_still[:] = True
         self._synced = False
         if self.robot.gui or self.robot.stepping == "dynamic":
             self._sync()
+
+    @property
+    def holds_still_joints(self) -> bool:
+        """Whether :meth:`move` holds a still joint at its setpoint (``robot.still_joints: hold``
+        under dynamic stepping)."""
+        return self._holds
+
+    def move(self, move_deg: np.ndarray) -> np.ndarray:
+        """One control cycle moving the joints by ``move_deg`` (n_joints,) [deg]; returns the
+        angles reached.
+
+        The command is the angles read plus the move (the paper's), except with
+        ``still_joints: hold`` under dynamic stepping: a joint whose move is exactly 0 for a second
+        cycle or more is commanded its setpoint, the angle read when it stopped (or where it was
+        placed), so under gravity it does not follow the sag of each cycle."""
+        move = self._check_shape(move_deg)
+        q_cmd = self._q_deg + move
+        if self._holds:
+            still = move == 0.0
+            q_cmd = np.clip(np.where(still & self._was_still, self._setpoint_deg, q_cmd),
+                            self.lower_deg, self.upper_deg)
+            self._setpoint_deg, self._was_still = q_cmd.copy(), still
+        return self.command(q_cmd)
 
     def command(self, q_cmd_deg: np.ndarray) -> np.ndarray:
         """One control cycle towards ``q_cmd_deg`` (n_joints,); returns the angles reached."""
