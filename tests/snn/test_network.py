@@ -161,6 +161,34 @@ def test_frozen_without_traces_gives_the_same_spikes_and_weights(preset, net_kw)
     np.testing.assert_array_equal(skipped.traces_kept, ~g_skip)
 
 
+@pytest.mark.parametrize("preset,frozen", [("dreach", False), ("graded_precise", True)])
+def test_recording_the_inputs_changes_nothing(preset, frozen):
+    """A cycle that records its inputs steps the subtract block at every grid step and draws every
+    source count exactly; one that does not runs the block at its pending steps alone and draws
+    by the thresholds (and only the driven sensory population). Two twins, one recording every
+    other cycle: every output of 12 cycles and every state array equal, bit for bit."""
+    a = JointNetworks(NetworkSpec(preset=preset), 2, 3, [4, 5])
+    b = JointNetworks(NetworkSpec(preset=preset), 2, 3, [4, 5])
+    rs = np.random.default_rng(1)
+    angle = rs.uniform(-60, 60, (2, 3))
+    target = rs.uniform(-60, 60, (2, 3))
+    keep = np.zeros(2, bool) if frozen else None
+    for c in range(12):
+        r_up = 0.0 if frozen else rs.random((2, 3)) * (rs.random((2, 3)) < 0.5)
+        r_dn = 0.0 if frozen else rs.random((2, 3)) * (rs.random((2, 3)) < 0.5)
+        r_up, r_dn = np.broadcast_to(r_up, (2, 3)), np.broadcast_to(r_dn, (2, 3))
+        pl = np.full(2, not frozen)
+        res_a = a.step(angle, target, r_up, r_dn, pl, keep_traces=keep)
+        res_b = b.step(angle, target, r_up, r_dn, pl, keep_traces=keep, record_inputs=c % 2 == 0)
+        for x, y in zip(res_a, res_b, strict=True):
+            np.testing.assert_array_equal(x, y)
+        angle = angle + res_a.delta_deg
+    assert np.abs(a.last_counts).sum() > 0
+    sd_a, sd_b = a.state_dict(), b.state_dict()
+    for k in sd_a:
+        np.testing.assert_array_equal(sd_a[k], sd_b[k], err_msg=k)
+
+
 def test_a_network_without_traces_cannot_learn_again(tmp_path):
     """After a cycle with keep_traces False, a plastic step raises (also after a checkpoint
     round trip); its batch-mates that kept their traces still learn."""
