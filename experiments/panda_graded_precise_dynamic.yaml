@@ -1,11 +1,13 @@
 # panda_graded.yaml with preset graded_precise and pybullet's dynamics: position-controlled joints,
-# gravity on, position_gain 1.0 (pybullet's default 0.1 lets the arm sag; docs/precision.md).
+# gravity on, position_gain 1.0 (pybullet's default 0.1 lets the arm sag) and still_joints hold (a
+# joint the network leaves still holds its setpoint, not following its sag; docs/precision.md).
 name: panda_graded_precise_dynamic
 robot:
   kind: urdf
   name: panda
   stepping: dynamic
   position_gain: 1.0
+  still_joints: hold
 dataset:
   train: {n: 10, seed: 1, path: ../data/panda_train.csv}
   test: {n: 25, seed: 2, path: ../data/panda_test.csv}
