@@ -379,6 +379,7 @@ def run(
 
     spec_obj, opts = _start("run", spec, out, resume, overwrite, make_datasets)
     if spec_obj.agents:  # their hyper-parameters checked here, so the line names the file too
+        # deferred: the agents' code loads only for a spec that has agents
         from .agents.online import check_agents
 
         try:
