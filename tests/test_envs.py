@@ -269,3 +269,23 @@ def test_vector_env_takes_target_index_targets_and_reports_ee_errors():
         vec.reset(options={"target": 1})
     vec.close()
     one.close()
+
+
+def test_an_agent_through_the_env_holds_a_still_arm_with_still_joints_hold():
+    """Dynamic stepping under gravity, zero actions for 30 cycles at the UR5's outstretched home:
+    with robot.still_joints hold the shoulder stays at the first cycle's offset, followed (the
+    default) its sag adds up 30 x (docs/robots.md)."""
+    drift = {}
+    for still in ("follow", "hold"):
+        robot = {"dof": 2, "stepping": "dynamic", "position_gain": 1.0, "still_joints": still}
+        env = ReachEnv(tiny_spec(seeds=[0], robot=robot, metrics={"timeout_steps": 100}))
+        _, info = env.reset(options={"target_index": 0})
+        start = info["angle_deg"].copy()
+        drift[still] = []
+        for _ in range(30):
+            *_, info = env.step(np.zeros(2))
+            drift[still].append(float(np.abs(info["angle_deg"] - start).max()))
+        env.close()
+    assert drift["hold"][0] == drift["follow"][0] > 0.0
+    assert max(drift["hold"]) <= 1.01 * drift["hold"][0]
+    assert drift["follow"][29] == pytest.approx(30 * drift["follow"][0], rel=0.05)
