@@ -3,12 +3,14 @@
 # each followed by 20 targets on the nominal arm again (scope: phase). Beside the network learning
 # online, `dreach run` runs the network frozen from the first change on and the IK controller with
 # the nominal model, through the same changes; adaptation.csv holds the metrics of adaptation.
+# Preset graded_precise (the default): as fast as graded through every change, 1 mm EE before
+# each change where graded leaves 5 mm (docs/adaptation.md).
 name: adapt
 robot: {kind: ur5, dof: 6}
 dataset:
   train: {n: 100, seed: 1, path: ../data/ur5_train.csv}
   test: {n: 100, seed: 2, path: ../data/ur5_test.csv}
-network: {preset: graded}
+network: {preset: graded_precise}
 schedule:
   - {name: learn, reward: towards, targets: 30}
   - {name: reverse, reward: towards, targets: 30, perturb: [{kind: reverse, joints: [2], scope: phase}]}

@@ -1,17 +1,17 @@
 # experiments/adapt.yaml with RL agents beside the network (docs/adaptation.md): the same UR5, six
-# joints, preset graded, schedule, targets and changes. Each agent learns on the nominal arm first
-# (SAC + HER 2*10^4 environment steps, PPO 3*10^5, the per-joint SAC + HER 5000: the budgets at
-# which each reaches the test targets, docs/rl.md), then is driven through the schedule frozen
-# and, SAC + HER and PPO, learning online from the first change on (SB3's learn continued on the
-# schedule's arm). One seed (0) for every controller: the agents' online learning costs ~10^5
-# gradient steps; the network's 3-seed figures are experiments/adapt.yaml's, and its seed 0 rows
-# here are that run's seed 0 rows.
+# joints, preset graded_precise, schedule, targets, changes and seeds. Each agent learns on the
+# nominal arm first (SAC + HER 2*10^4 environment steps, PPO 3*10^5, the per-joint SAC + HER 5000:
+# the budgets at which each reaches the test targets, docs/rl.md), then is driven through the
+# schedule frozen and, SAC + HER and PPO, learning online from the first change on (SB3's learn
+# continued on the schedule's arm). Every controller on seeds 0-2; the network's rows are
+# experiments/adapt.yaml's (a run's rows do not depend on its batch-mates). The agents' online
+# learning costs ~10^5 gradient steps per agent and seed (SAC + HER ~13 CPU min a seed).
 name: adapt_rl
 robot: {kind: ur5, dof: 6}
 dataset:
   train: {n: 100, seed: 1, path: ../data/ur5_train.csv}
   test: {n: 100, seed: 2, path: ../data/ur5_test.csv}
-network: {preset: graded}
+network: {preset: graded_precise}
 schedule:
   - {name: learn, reward: towards, targets: 30}
   - {name: reverse, reward: towards, targets: 30, perturb: [{kind: reverse, joints: [2], scope: phase}]}
@@ -29,7 +29,7 @@ schedule:
   - {name: lock, reward: towards, targets: 30, perturb: [{kind: lock, joints: [5], scope: phase}]}
   - {name: after-lock, reward: towards, targets: 20}
 evaluation: {baseline: true, targets: 10}
-runs: {seeds: [0]}
+runs: {seeds: [0, 1, 2]}
 agents:
   - {kind: sac_her, budget_steps: 20000}
   - {kind: ppo, budget_steps: 300000}
