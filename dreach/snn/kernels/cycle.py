@@ -7,15 +7,11 @@ The phases of one step, in the order :func:`block_cycle` runs them (the engine's
    and every ``Params.zero_every`` steps :func:`.neurons.zero_tiny`;
 2. spikes: :func:`.spikes.collect_spikes`, the flat indices that spiked in the step;
 3. volume transmitters, every lane: :func:`.plasticity.vt_step`, A(T_j), then the dopamine
-   arriving at T_j (before 4: the two share no state); not stepped in a cycle where no lane
-   learns and no dopamine is held, pending or can be made (its reward neurons not updated);
+   arriving at T_j (before 4: the two share no state);
 
-   then lane by lane (the loop skipped in a cycle where no lane can have work in it):
+   then lane by lane:
 
-4. STICK subtract block: :func:`.stick.stick_step`, where input is pending. The block shares no
-   state with the rest of the step (its output only latches a sign at the cycle end), so with
-   V-synapses only and nothing recorded it runs once per cycle instead, before the step loop, at
-   its pending steps alone (:func:`.stick.block_events`);
+4. STICK subtract block: :func:`.stick.stick_step`, where input is pending;
 5. b != 0 only: each VT's synapses flushed at each trigger and dopamine arrival, where NEST clips
    (:func:`.plasticity.integrate_vt`);
 6. post spikes emitted d earlier reach their synapses: :func:`.plasticity.post_arrivals`;
@@ -25,7 +21,7 @@ The phases of one step, in the order :func:`block_cycle` runs them (the engine's
 7. pre spikes at T_j: :func:`.plasticity.pre_spike` (:func:`.plasticity.transmit` where the
    traces are not kept); action and reward spikes counted, reward spikes sent to their VT;
 8. traces after use: K_minus for the post arrivals, K_plus for the pre spikes; the new post
-   spikes queued (they arrive d later); nothing in a cycle where no lane keeps its traces;
+   spikes queued (they arrive d later);
 9. winner-take-all: each action spike inhibits the other population (d later);
 10. Poisson sources emitted this step (arrive d later): :func:`.sources.source_hash`,
     :func:`.sources.source_pop` and the rare exact counts.
@@ -36,7 +32,7 @@ arrays and has a branch around a loop or a call, or in an ``inline="always"`` fu
 arrays. Such atomics at every step once cost ~13 % of a frozen 6-DoF cycle. So the functions
 called inside the step loop are leaves with one loop nest and no branch around it, inlined
 helpers take scalars only, no array view is made inside the loop, and the branches of phases 1,
-3-7 and 10 stay in :func:`block_cycle`, whose own atomics run once per cycle. For the same reason
+4-7 and 10 stay in :func:`block_cycle`, whose own atomics run once per cycle. For the same reason
 every array is taken out of the NamedTuples once, before the step loop. Only :func:`.stick_step`,
 called at the few steps with subtract-block input, keeps some.
 """
@@ -66,10 +62,8 @@ from .layout import (
     P21EX,
     P21IN,
     P22,
-    T_REWARD,
     THETA,
     V_RESET,
-    V_T,
     W_MAX,
     W_MIN,
 )
@@ -86,7 +80,7 @@ from .sources import (
     source_record,
 )
 from .spikes import collect_spikes, spike_scratch
-from .stick import block_events, stick_conductances, stick_step, stick_v_only
+from .stick import stick_conductances, stick_step
 
 
 class Lanes(NamedTuple):
@@ -212,36 +206,6 @@ def block_cycle(blk, P, St, In, Out):
     type_on = types_on(nprm, type_lo, type_hi, L, S, ring, pop_on_all, pop_lo)
     spk, spk_w, fired, nz, w_lo, w_hi = spike_scratch(n_iaf * L, type_on, type_lo, type_hi, L)
     sspk = np.zeros(N_STICK, dtype=np.bool_)
-    # ---- 4, once per cycle: with V-synapses only and nothing recorded, each lane's subtract
-    # block runs here at its pending steps (it shares no state with the rest of the step)
-    stick_events = stick_v_only(stick_conn) and not do_rec
-    if stick_events:
-        pend = np.empty(4 + 2 * r_stick, dtype=np.int64)
-        for lane in range(L):
-            first_sign[lane] = block_events(sv, sring, scount, in_steps, stick_prm[V_T],
-                                            stick_conn, stick_w, g_lo + lane, step0[lane],
-                                            n_steps, pend, sspk, nspk, n_iaf)
-    # the lane loop of phases 4-6 only where some lane can have work in it: phase 4 stepped
-    # here, a flush (b != 0, learning), a post spike pending (queued only where traces are kept)
-    lane_work = not stick_events
-    any_keep = False  # (else phase 8 has nothing to do)
-    for lane in range(L):
-        any_keep = any_keep or keep_traces[lane]
-        if keep_traces[lane] or (flush_each and learn[lane]):
-            lane_work = True
-        for s in range(d):
-            if pcount[g_lo + lane, s] != 0:
-                lane_work = True
-    # phase 3 only where some VT can be read or can move: a lane learns, or holds dopamine, or
-    # some is pending, or the reward neurons (its only source) are updated in this cycle
-    vt_work = type_on[T_REWARD]
-    for lane in range(L):
-        g = g_lo + lane
-        if learn[lane] or nt[0, lane] != 0.0 or nt[1, lane] != 0.0:
-            vt_work = True
-        for s in range(d):
-            if dring[g, s, 0] != 0.0 or dring[g, s, 1] != 0.0:
-                vt_work = True
     par0 = step0[0] & 1
     tcount = 0
     fcount = 0
@@ -255,7 +219,7 @@ def block_cycle(blk, P, St, In, Out):
             slot += 1
             if slot == d:
                 slot = 0
-            for lane in range(0 if stick_events else L):
+            for lane in range(L):
                 sslot_l[lane] += 1
                 if sslot_l[lane] == r_stick:
                     sslot_l[lane] = 0
@@ -286,16 +250,14 @@ def block_cycle(blk, P, St, In, Out):
             if trig:
                 tcount = 0
         # ---- 3. volume transmitters, every lane
-        if vt_work:
-            vt_step(tab, b_inc, inv_tau_n, dring, g_lo, L, j, slot, a_vt, nt, dsum, got)
+        vt_step(tab, b_inc, inv_tau_n, dring, g_lo, L, j, slot, a_vt, nt, dsum, got)
         n_arr = 0
-        for lane in range(L if lane_work else 0):
+        for lane in range(L):
             g = g_lo + lane
             # ---- 4. STICK subtract block (the test for pending input stays here: a call that
             # can allocate costs ~80 cycles even when it returns at once)
             sslot = sslot_l[lane]
-            if not stick_events and (
-                    conductances or scount[g, sslot] != 0 or in_steps[g, 0, 0] == j
+            if (conductances or scount[g, sslot] != 0 or in_steps[g, 0, 0] == j
                     or in_steps[g, 0, 1] == j or in_steps[g, 1, 0] == j or in_steps[g, 1, 1] == j):
                 sg = stick_step(sv, sring, scount, in_steps, stick_prm, stick_conn, stick_w,
                                  conductances, g, j, sslot, sspk, nspk, n_iaf, do_rec, rec_spk)
@@ -350,7 +312,7 @@ def block_cycle(blk, P, St, In, Out):
             for m in range(pcount[g, slot]):
                 kminus[g, pring[g, slot, m]] += tab[j, EXP_P_MINUS]
             pcount[g, slot] = 0
-        for m in range(n_fired if any_keep else 0):
+        for m in range(n_fired):
             k = fired[m]
             i = neuron_of[k]
             lane = lane_of[k]

@@ -104,15 +104,14 @@ def stick_v_only(stick_conn):
 
 
 @kernel
-def block_events(sv, sring, scount, in_steps, v_t, stick_conn, stick_w, g, step0, n_steps,
-                 pend, sspk, nspk, nspk_off):
+def _block_events(sv, sring, scount, in_steps, v_t, stick_conn, stick_w, g, step0, n_steps,
+                  pend, sspk, nspk):
     """One cycle of network g's block when it has V-synapses only (:func:`stick_v_only`):
     stepped only at the grid steps with something pending (its inputs' arrival steps and the
     ring's entries, left by the last cycle or queued by a spike of this one), where phase 4
     would add the arrivals to V, spike at V >= V_t and reset; at every other step (no input, g_e =
     g_f = gate = 0) its step is the identity. Returns the sign of the first output spike (0:
-    none); its spikes are added to ``nspk[g, nspk_off + k]``; ``pend`` is scratch (at least
-    4 + 2 r_stick entries)."""
+    none); ``pend`` is scratch."""
     r_stick = sring.shape[1]
     n = 0
     for k in range(2):
@@ -120,10 +119,7 @@ def block_events(sv, sring, scount, in_steps, v_t, stick_conn, stick_w, g, step0
             pend[n] = in_steps[g, k, i]
             n += 1
     s0 = step0 % r_stick
-    queued = 0  # (usually none: the block's activity ends within a cycle)
-    for j in range(r_stick):
-        queued |= scount[g, j]
-    for j in range(r_stick if queued != 0 else 0):  # arrivals queued by the last cycle
+    for j in range(r_stick):  # arrivals queued by the last cycle
         slot = s0 + j
         if slot >= r_stick:
             slot -= r_stick
@@ -158,7 +154,7 @@ def block_events(sv, sring, scount, in_steps, v_t, stick_conn, stick_w, g, step0
             if fired:
                 v = 0.0
                 any_s = True
-                nspk[g, nspk_off + k] += 1
+                nspk[g, k] += 1
             sv[g, 0, k] = v
         if not any_s:
             continue
@@ -205,8 +201,8 @@ def stick_block_cycle(sv, sring, scount, in_steps, stick_prm, stick_conn, stick_
         if not on[g]:
             continue
         if v_only:
-            sign[g] = block_events(sv, sring, scount, in_steps, stick_prm[V_T], stick_conn,
-                                   stick_w, g, step0[g], n_steps, pend, sspk, nspk, 0)
+            sign[g] = _block_events(sv, sring, scount, in_steps, stick_prm[V_T], stick_conn,
+                                    stick_w, g, step0[g], n_steps, pend, sspk, nspk)
             continue
         sslot = step0[g] % r_stick
         for j in range(n_steps):
