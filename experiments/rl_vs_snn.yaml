@@ -1,3 +1,7 @@
+# The first comparison: plain SAC and PPO (no goal relabelling) on a budget grid. The comparison as
+# an RL practitioner would set it up (HER, whole arm and per joint, a budget search to 95 %) is
+# experiments/rl_vs_snn_her.yaml with its 6-DoF companion rl_vs_snn_her_6dof.yaml (docs/rl.md).
+#
 # The spiking network beside reinforcement-learning agents (stable-baselines3 SAC and PPO) and the
 # IK controller on the same test targets, UR5 with 1, 3 and 6 DoF: `dreach rl-compare
 # experiments/rl_vs_snn.yaml` (needs the rl extra). Every controller is scored frozen on the first

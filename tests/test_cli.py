@@ -43,7 +43,7 @@ def test_validate_accepts_every_spec_the_project_ships():
         assert out.returncode == 0, f"{path.name}: {out.stderr}"
         assert "network:" in out.stdout
         comparisons += "\ncomparison:" in out.stdout
-    assert comparisons == 4  # rl_vs_snn, rl_vs_snn_graded, rl_vs_snn_small, rl_vs_snn_her
+    assert comparisons == 5  # rl_vs_snn, rl_vs_snn_graded, rl_vs_snn_small, rl_vs_snn_her(_6dof)
 
 
 def test_claims_help_is_help():

@@ -212,6 +212,25 @@ def test_the_her_comparison_parses_with_a_budget_search_for_every_agent():
                                                               full_comp.seeds)
 
 
+def test_the_6dof_companion_measures_the_best_agents_on_the_her_comparisons_targets():
+    """Its agents' budgets start under the budget where rl_vs_snn_her.yaml found them at 95 %."""
+    from dreach.spec import load_comparison
+
+    spec, comp = load_comparison(ROOT / "experiments/rl_vs_snn_her_6dof.yaml")
+    her, her_comp = load_comparison(ROOT / "experiments/rl_vs_snn_her.yaml")
+    for field in ("dataset", "evaluation", "runs", "robot", "metrics"):
+        assert getattr(spec, field) == getattr(her, field), field
+    assert comp.dof == [6] and comp.seeds == her_comp.seeds and comp.snn_presets == her_comp.snn_presets
+    assert comp.goal_reached_pct == her_comp.goal_reached_pct == 95
+    plans = {p.kind: p for p in comp.agents}
+    assert set(plans) == {"tqc_her", "td3_her_joint", "tqc_her_joint"}
+    assert all(p.dof == [6] and p.search_steps >= 3 for p in plans.values())
+    before = {p.kind: p.budgets for p in her_comp.plans_at(6)}
+    for kind in ("tqc_her", "td3_her_joint"):  # now below the smallest budget scored there
+        assert plans[kind].budgets[0] < before[kind][0]
+    assert plans["tqc_her_joint"].budgets[0] == 1000  # = learning_starts: no update yet
+
+
 def comparison_spec(tmp_path, name="c.yaml", **comparison):
     data = tiny_spec(seeds=[0, 1])
     data["evaluation"] = {**data["evaluation"], "targets": 2}
