@@ -186,7 +186,8 @@ def test_rl_vs_snn_experiment_parses():
         assert len(plan.budgets) >= 4 and plan.budgets[0] == 1000 and plan.budgets[-1] >= 100 * plan.budgets[0]
     spec, comp = load_comparison(ROOT / "experiments/rl_vs_snn_small.yaml")
     assert comp.dof == [1, 3] and comp.seeds == [0, 1] and spec.evaluation.targets == 10
-    assert {p.kind: p.budgets for p in comp.agents} == {"sac": [1000, 3000], "ppo": [1000, 10000]}
+    assert {p.kind: p.budgets for p in comp.agents} == {"sac": [1000, 3000], "ppo": [1000, 10000],
+                                                        "sac_her": [1000, 3000]}
     # the graded SNN's companion run: the very targets, DoF, training targets and seeds, no agent
     full, full_comp = load_comparison(ROOT / "experiments/rl_vs_snn.yaml")
     graded, graded_comp = load_comparison(ROOT / "experiments/rl_vs_snn_graded.yaml")
@@ -229,6 +230,37 @@ def test_the_6dof_companion_measures_the_best_agents_on_the_her_comparisons_targ
     for kind in ("tqc_her", "td3_her_joint"):  # now below the smallest budget scored there
         assert plans[kind].budgets[0] < before[kind][0]
     assert plans["tqc_her_joint"].budgets[0] == 1000  # = learning_starts: no update yet
+
+
+@needs_sb3
+@pytest.mark.slow
+def test_the_cut_down_comparison_runs_and_her_learns_one_joint_to_95_percent(tmp_path):
+    """experiments/rl_vs_snn_small.yaml as shipped, through the CLI: every cell, the tables at the
+    goal, and SAC + HER learning 1 DoF of the UR5 to >= 95 % of the test targets by the full rule
+    (5 deg held 100 cycles) on both seeds within 3000 environment steps."""
+    out = tmp_path / "small"
+    # ~1 min of wall time on a free machine, several on a shared one
+    res = dreach("rl-compare", str(ROOT / "experiments/rl_vs_snn_small.yaml"), "--out", str(out), timeout=1800)
+    assert res.returncode == 0, res.stderr
+    table = pd.read_csv(out / "comparison.csv")
+    cells = set(zip(table.controller, table.dof, table.budget_steps.fillna(table.train_targets)))
+    for dof in (1, 3):
+        assert {("snn", dof, 1), ("snn", dof, 3), ("ppo", dof, 1000), ("ppo", dof, 10000)} <= cells
+        assert ((table.controller == "ik") & (table.dof == dof)).sum() == 1
+    assert {("sac", 1, 1000), ("sac", 1, 3000), ("sac_her", 1, 1000), ("sac_her", 1, 3000)} <= cells
+    assert (table["runs"][table.controller != "ik"] == 2).all() and (table["targets"] == 10).all()
+    goal = pd.read_csv(out / "goal_table.csv").set_index(["controller", "dof"])
+    her = goal.loc[("sac_her", 1)]
+    assert her["seeds_at_goal"] == her["seeds"] == 2 and her["reached_pct"] >= 95.0
+    assert 1000 < her["env_steps"] <= 3000  # never at 1000 = learning_starts, before any update
+    assert her["ee_pos_median_mm"] < 20.0
+    ratios = pd.read_csv(out / "ratios.csv")
+    one = ratios[(ratios.dof == 1) & (ratios.form == "whole arm")].iloc[0]  # the fewest steps of all
+    assert one["agent_env_steps"] <= her["env_steps"]  # agents at 95 %: SAC + HER or fewer
+    # the CSV holds 6 decimals
+    assert one["ratio"] == pytest.approx(goal.loc[("snn", 1), "env_steps"] / one["agent_env_steps"], rel=1e-4)
+    timing = json.loads((out / "timing.json").read_text())
+    assert {"snn", "ik", "sac", "ppo", "sac_her"} <= set(timing["parts"])
 
 
 def comparison_spec(tmp_path, name="c.yaml", **comparison):
