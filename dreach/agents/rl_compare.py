@@ -401,6 +401,7 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
                     if todo:
                         jobs.append(AgentJob(s, plan, int(dof), int(seed), todo, test, train,
                                              comp.goal_reached_pct))
+                    names.append((dof, plan.kind, seed))  # where this run's bisection cells go
                     if plan.search_steps and out.resumed:  # a bisection's cells of an earlier run
                         pattern = re.compile(rf"cells/dof{dof}_{re.escape(plan.kind)}_(\d+)_s{seed}\.csv")
                         names += sorted((n for n in out.manifest["files"] if pattern.fullmatch(n)
@@ -417,13 +418,14 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
                 f"({'spawned workers' if workers > 1 else 'this one'}), the largest DoF first, the cheapest "
                 "first within it")
         job_times: list[dict] = []
+        searched: dict[tuple, list] = {}  # (dof, kind, seed): [(budget, cell)] of its bisection
 
         def done(job: AgentJob, res: dict) -> None:
             for budget, rows in res["cells"]:
                 name = cell_name(job.dof, job.plan.kind, budget, job.seed)
                 save(name, rows)
                 if budget not in job.plan.budgets:  # a bisection's
-                    names.append(name)
+                    searched.setdefault((job.dof, job.plan.kind, job.seed), []).append((budget, name))
             log(f"  job {job.label}: learned {max(job.todo)} env steps, scored at {len(job.todo)} "
                 f"budget{'s' if len(job.todo) > 1 else ''}: wall {res['wall_s']:.1f} s, CPU "
                 f"{res['cpu_s']:.1f} s")
@@ -433,6 +435,10 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
         agent_clock = Clock()
         run_agent_jobs(jobs, workers, done)
         agent_wall = agent_clock.wall_s()
+        # a bisection's cells after its plan's, by budget, as a resumed run reads them: the rows'
+        # order does not depend on which job finished first
+        names = [n for item in names for n in (
+            [c for _, c in sorted(searched.get(item, []))] if isinstance(item, tuple) else [item])]
         text = csv_header(columns) + "".join(
             out.read_own(n, 1 << 30).decode().split("\n", 1)[1] for n in names)
         rows = pd.read_csv(io.StringIO(text))
