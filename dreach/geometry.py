@@ -1,8 +1,9 @@
 """Rotations and poses: quaternions (x, y, z, w), roll-pitch-yaw, 4x4 transforms, pose errors.
 
 One copy, used by the robot descriptions, the arm and the IK. ``log3`` is a numba function so
-the IK kernel can call it, and the batched rotation errors of the envs' ``info`` are compiled;
-everything else is plain numpy.
+the IK kernel can call it; the matrix-to-quaternion rule is compiled once and serves one pose
+(targets.csv's errors) and the batched rotation errors of the envs' ``info`` alike; everything
+else is plain numpy.
 """
 
 from __future__ import annotations
@@ -11,37 +12,11 @@ import numpy as np
 from numba import njit
 
 
-def matrix_to_quat_xyzw(r: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of a rotation matrix, sign chosen so that w >= 0."""
-    m = np.asarray(r, dtype=float)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0.0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = np.array(
-            [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
-        )
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = np.array(
-            [s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-        )
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = np.array(
-            [(m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-        )
-    else:
-        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = np.array(
-            [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
-        )
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0 else q
-
-
 @njit(cache=True, fastmath=False)
 def _quat_of(m: np.ndarray, q: np.ndarray) -> None:
-    """:func:`matrix_to_quat_xyzw` of ``m`` (3, 3) into ``q`` (4,), compiled."""
+    """Unit quaternion (x, y, z, w) of the rotation ``m`` (3, 3) into ``q`` (4,), w >= 0: the
+    branch on the trace, else on the largest diagonal element; the norm's four squares summed
+    in order (no BLAS, so no CPU-dependent summation order)."""
     tr = m[0, 0] + m[1, 1] + m[2, 2]
     if tr > 0.0:
         s = 2.0 * np.sqrt(tr + 1.0)
@@ -61,10 +36,17 @@ def _quat_of(m: np.ndarray, q: np.ndarray) -> None:
         q[k] = sign * (q[k] / norm)
 
 
+def matrix_to_quat_xyzw(r: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) of a rotation matrix (3, 3), sign chosen so that w >= 0 (the
+    compiled rule the envs' batched errors use, so one pose and a batch agree to the bit)."""
+    q = np.empty(4)
+    _quat_of(np.ascontiguousarray(r, dtype=np.float64), q)
+    return q
+
+
 @njit(cache=True, fastmath=False)
 def matrices_to_quats_xyzw(r: np.ndarray) -> np.ndarray:
-    """:func:`matrix_to_quat_xyzw` of every rotation of ``r`` (n, 3, 3): (n, 4), compiled (the
-    same branch per matrix and the same formulas; the norm's four squares summed in order)."""
+    """:func:`matrix_to_quat_xyzw` of every rotation of ``r`` (n, 3, 3): (n, 4), compiled."""
     out = np.empty((r.shape[0], 4))
     for b in range(r.shape[0]):
         _quat_of(r[b], out[b])

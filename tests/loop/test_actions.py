@@ -43,8 +43,9 @@ def test_infos_tool_errors_equal_the_numpy_fks() -> None:
 
 
 def test_the_batched_rotation_errors_equal_the_one_pose_rule_on_every_branch() -> None:
-    """matrices_to_quats_xyzw takes the branch matrix_to_quat_xyzw takes (on the trace, then the
-    largest diagonal element) for every matrix, and rotation_errors_deg equals ee_errors' angle;
+    """matrices_to_quats_xyzw gives matrix_to_quat_xyzw's quaternion to the bit (one rule, the
+    branch on the trace, then the largest diagonal element) for every matrix, a contiguous one
+    or a 4x4 transform's corner, and rotation_errors_deg equals ee_errors' angle;
     rotations near 180 deg about x, y, z reach the three branches after the trace's."""
     from dreach.geometry import axis_angle_matrix, matrices_to_quats_xyzw, rotation_errors_deg
 
@@ -59,7 +60,10 @@ def test_the_batched_rotation_errors_equal_the_one_pose_rule_on_every_branch() -
     branches = set()
     for b, m in enumerate(rot):
         one = matrix_to_quat_xyzw(m)
-        assert np.max(np.abs(quats[b] - one)) < 1e-15
+        assert quats[b].tobytes() == one.tobytes()
+        corner = np.eye(4)
+        corner[:3, :3] = m
+        assert matrix_to_quat_xyzw(corner[:3, :3]).tobytes() == one.tobytes()
         want = ee_errors(np.zeros(3), one, np.zeros(3), target[b])[1]
         assert abs(errs[b] - want) < ROT_TOL_DEG
         tr = np.trace(m)
