@@ -16,6 +16,7 @@ from .exceptions import DreachError, SpecError, WeightsError
 from .files.io import excerpt
 from .runs import experiment
 from .spec import ExperimentSpec, load_spec
+from .spec.load import source_name
 from .urdf.describe import robot, robots
 
 __all__ = ["evaluate", "load_spec", "robot", "robots", "run", "train"]
@@ -30,9 +31,9 @@ def train(spec, out_dir: str | Path | None = None, *, make_datasets: bool = Fals
     DataFrames, ``steps`` (in memory) and ``weights`` (in memory; with ``out_dir`` they are in
     ``out_dir/weights.npz``). ``opts``: ``resume``, ``overwrite`` (with an ``out_dir``).
     """
-    return _in_python(load_spec(spec), "train", _dir(out_dir), show_progress=show_progress,
-                   make_datasets=make_datasets, targets=targets,
-                   **_opts(opts, make_datasets=make_datasets, show_progress=show_progress))
+    return _in_python(load_spec(spec), "train", _dir(out_dir), source=source_name(spec),
+                      show_progress=show_progress, make_datasets=make_datasets, targets=targets,
+                      **_opts(opts, make_datasets=make_datasets, show_progress=show_progress))
 
 
 def evaluate(spec, weights, out_dir: str | Path | None = None, *, learning: str | None = None,
@@ -50,9 +51,10 @@ def evaluate(spec, weights, out_dir: str | Path | None = None, *, learning: str 
     else:
         raise WeightsError(f"weights: got {_shown(weights)}; allowed: a weights.npz path or the "
                            "weights of a result (result.weights)")
-    return _in_python(load_spec(spec), "evaluate", _dir(out_dir), weights=w, learning=learning,
-                   show_progress=show_progress, make_datasets=make_datasets, targets=targets,
-                   **_opts(opts, make_datasets=make_datasets, show_progress=show_progress))
+    return _in_python(load_spec(spec), "evaluate", _dir(out_dir), source=source_name(spec),
+                      weights=w, learning=learning, show_progress=show_progress,
+                      make_datasets=make_datasets, targets=targets,
+                      **_opts(opts, make_datasets=make_datasets, show_progress=show_progress))
 
 
 def run(spec, out_dir: str | Path | None = None, *, make_datasets: bool = False,
@@ -60,9 +62,9 @@ def run(spec, out_dir: str | Path | None = None, *, make_datasets: bool = False,
     """Train, then evaluate every seed beside the IK baseline (``dreach run`` without a sweep);
     ``targets``: own test targets (a :class:`~dreach.TargetSet`), or a dict of own ``train``
     and/or ``test`` targets."""
-    return _in_python(load_spec(spec), "run", _dir(out_dir), show_progress=show_progress,
-                   make_datasets=make_datasets, targets=targets,
-                   **_opts(opts, make_datasets=make_datasets, show_progress=show_progress))
+    return _in_python(load_spec(spec), "run", _dir(out_dir), source=source_name(spec),
+                      show_progress=show_progress, make_datasets=make_datasets, targets=targets,
+                      **_opts(opts, make_datasets=make_datasets, show_progress=show_progress))
 
 
 OPTIONS = ("resume", "overwrite", "realtime")
@@ -81,13 +83,15 @@ def _opts(opts: dict, **flags) -> dict:
     return opts
 
 
-def command(spec: ExperimentSpec, name: str, out_dir: Path | None, *, realtime: bool = False,
-            show_progress: bool = False, targets=None, **opts):
+def command(spec: ExperimentSpec, name: str, out_dir: Path | None, *, source: str | None = None,
+            realtime: bool = False, show_progress: bool = False, targets=None, **opts):
     """``train``, ``evaluate`` or ``run`` of a loaded spec: a spec whose ``controller.kind`` names
     an RL agent goes to :func:`dreach.agents.rl.execute`, every other to the spiking networks'
-    :func:`dreach.runs.experiment.execute` (the one place the two meet)."""
-    return _command(spec, name, out_dir, realtime=realtime, show_progress=show_progress,
-                    targets=targets, **opts)
+    :func:`dreach.runs.experiment.execute` (the one place the two meet). ``source``: what the
+    spec was read from (its file), named first by the agents' errors, as by the spec's own
+    (default: as :func:`~dreach.spec.load.source_name` names a spec built in code)."""
+    return _command(spec, name, out_dir, source=source or source_name(spec), realtime=realtime,
+                    show_progress=show_progress, targets=targets, **opts)
 
 
 def _in_python(spec: ExperimentSpec, name: str, out_dir: Path | None, **kw):
@@ -119,8 +123,8 @@ def python_terms(message: str) -> str:
                   lambda m: _FLAG_WORDS[m.group(0)], message)
 
 
-def _command(spec: ExperimentSpec, name: str, out_dir: Path | None, *, realtime: bool = False,
-             show_progress: bool = False, targets=None, **opts):
+def _command(spec: ExperimentSpec, name: str, out_dir: Path | None, *, source: str,
+             realtime: bool = False, show_progress: bool = False, targets=None, **opts):
     if spec.learner != "snn":
         if realtime:
             raise SpecError(f"controller.kind: {spec.learner}: --realtime paces the spiking "
@@ -131,7 +135,10 @@ def _command(spec: ExperimentSpec, name: str, out_dir: Path | None, *, realtime:
         return rl.execute(spec, out_dir, name, **opts)
     extra = None
     if spec.agents and name == "run":  # RL agents beside the network through the changed arm
-        online.check_agents(spec)
+        try:  # before anything is written; the line names the file, as the spec's own errors
+            online.check_agents(spec)
+        except SpecError as exc:
+            raise SpecError(f"{source}: {exc}") from None
         extra = online.agent_stages(spec)
     return experiment.execute(spec, out_dir, name, show_progress=show_progress, realtime=realtime,
                               targets=targets, extra_stages=extra, **opts)

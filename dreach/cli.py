@@ -326,7 +326,8 @@ def train(
     from .api import command
 
     spec_obj, opts = _start("train", spec, out, resume, overwrite, make_datasets)
-    _finish(command(spec_obj, "train", _out_dir(spec_obj, out), show_progress=progress, **opts))
+    _finish(command(spec_obj, "train", _out_dir(spec_obj, out), source=str(spec),
+                    show_progress=progress, **opts))
 
 
 @app.command()
@@ -349,8 +350,8 @@ def evaluate(
     if learning not in (None, "frozen", "online"):
         raise DreachError(f"evaluate: --learning: got {learning!r}; allowed: frozen, online")
     spec_obj, opts = _start("evaluate", spec, out, resume, overwrite, make_datasets, weights)
-    _finish(command(spec_obj, "evaluate", _out_dir(spec_obj, out), weights=weights, learning=learning,
-                    show_progress=progress, **opts))
+    _finish(command(spec_obj, "evaluate", _out_dir(spec_obj, out), source=str(spec), weights=weights,
+                    learning=learning, show_progress=progress, **opts))
 
 
 @app.command()
@@ -378,14 +379,6 @@ def run(
         return
 
     spec_obj, opts = _start("run", spec, out, resume, overwrite, make_datasets)
-    if spec_obj.agents:  # their hyper-parameters checked here, so the line names the file too
-        # deferred: the agents' code loads only for a spec that has agents
-        from .agents.online import check_agents
-
-        try:
-            check_agents(spec_obj)
-        except SpecError as exc:
-            raise SpecError(f"{spec}: {exc}") from None
     if gui:
         robot = spec_obj.robot.model_copy(update={"gui": True})
         spec_obj = spec_obj.model_copy(update={"robot": robot})
@@ -399,8 +392,8 @@ def run(
                                   f"unpaced and headless; drop {flag} or run one cell's spec")
         _finish(run_sweep(spec_obj, _out_dir(spec_obj, out), show_progress=progress, **opts))
         return
-    _finish(command(spec_obj, "run", _out_dir(spec_obj, out), show_progress=progress,
-                    realtime=realtime, **opts))
+    _finish(command(spec_obj, "run", _out_dir(spec_obj, out), source=str(spec),
+                    show_progress=progress, realtime=realtime, **opts))
 
 
 def _check_flags(resume: bool, overwrite: bool) -> None:

@@ -113,6 +113,18 @@ def read_spec_file(path: str | Path) -> ExperimentSpec:
     return spec_from_dict(resolve_input_paths(data, p.parent), str(p))
 
 
+def source_name(source: Any) -> str:
+    """What a spec's one-line errors name as its source: the file, ``<yaml text>``, ``<dict>``, or
+    ``ExperimentSpec`` for one built in code (as :func:`load_spec` names them)."""
+    if isinstance(source, ExperimentSpec):
+        return SPEC_SOURCE.get()
+    if isinstance(source, dict):
+        return "<dict>"
+    if isinstance(source, str) and "\n" in source:
+        return "<yaml text>"
+    return str(source)
+
+
 def load_spec(source: str | Path | dict[str, Any] | ExperimentSpec, *,
               base_dir: str | Path | None = None) -> ExperimentSpec:
     """A validated spec from a YAML file (a ``Path``, or a ``str`` without a newline), YAML text
@@ -127,12 +139,13 @@ def load_spec(source: str | Path | dict[str, Any] | ExperimentSpec, *,
         shown = type(base_dir).__name__ if not isinstance(base_dir, (str, int, float)) else repr(base_dir)
         raise SpecError(f"base_dir: {shown}; allowed: a folder path, or None (the working directory)")
     if isinstance(source, dict):
-        return spec_from_dict(resolve_input_paths(source, Path(base_dir or ".")), "<dict>")
+        return spec_from_dict(resolve_input_paths(source, Path(base_dir or ".")), source_name(source))
     if isinstance(source, str) and "\n" in source:
-        data = parse_yaml(source, "<yaml text>")
+        name = source_name(source)
+        data = parse_yaml(source, name)
         if not isinstance(data, dict):
-            raise SpecError("<yaml text>: (top level): expected a mapping of keys")
-        return spec_from_dict(resolve_input_paths(data, Path(base_dir or ".")), "<yaml text>")
+            raise SpecError(f"{name}: (top level): expected a mapping of keys")
+        return spec_from_dict(resolve_input_paths(data, Path(base_dir or ".")), name)
     if isinstance(source, (str, Path)):
         return read_spec_file(source)
     raise SpecError(f"spec: got {type(source).__name__}; allowed: a path, YAML text, a dict or an "

@@ -141,7 +141,26 @@ def test_agents_that_do_not_fit_are_refused_in_one_line(capsys, tmp_path, agents
     line = refused(capsys, "run", str(path), "--out", str(tmp_path / "out"), "--no-progress",
                    match=match)
     assert line.startswith(f"error: {path}: "), line  # the file and the field
+    assert line.count(str(path)) == 1, line  # named once (one check, one prefix)
     assert not (tmp_path / "out").exists()  # refused before the output dir is touched
+
+
+def test_the_python_api_names_the_source_of_agents_that_do_not_fit(tmp_path):
+    """dreach.run refuses an agent's hyper-parameters in the CLI's line: the spec's source (the
+    file, ``<dict>``, ``ExperimentSpec``), the field, the value and what is allowed; nothing
+    written."""
+    from dreach.exceptions import SpecError
+
+    data = agents_spec({"kind": "ppo", "hyper": {"gamma": 2.0}})
+    path = write_spec(tmp_path / "bad.yaml", data)
+    for spec, source in ((path, str(path)), (str(path), str(path)), (data, "<dict>"),
+                         (load_spec(data), "ExperimentSpec")):
+        with pytest.raises(SpecError) as err:
+            api.run(spec, tmp_path / "out")
+        line = str(err.value)
+        assert line.startswith(f"{source}: agents[0].hyper.gamma: 2.0"), line
+        assert "allowed" in line and "\n" not in line and line.count(source) == 1, line
+        assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.slow
