@@ -318,27 +318,23 @@ class JointNetworks:
 
     # ------------------------------------------------------------------ inputs
     def _check_inputs(self, angle_deg, target_deg, reward_up, reward_down, plastic):
-        shape = (self.n_batch, self.n_joints)
-        out = []
-        for name, a in (("angle_deg", angle_deg), ("target_deg", target_deg),
-                        ("reward_up", reward_up), ("reward_down", reward_down)):
-            arr = np.asarray(a, dtype=np.float64)
-            if arr.shape != shape:
-                raise DreachError(
-                    f"JointNetworks.step: {name} must have shape {shape}, got {arr.shape}")
-            if not np.all(np.isfinite(arr)):
-                raise DreachError(f"JointNetworks.step: {name} contains NaN or inf")
-            if name.startswith("reward") and (arr.min() < 0.0 or arr.max() > 1.0):
-                raise DreachError(f"JointNetworks.step: {name} must lie in [0, 1]")
-            out.append(arr)
-        pl = np.asarray(plastic)
-        if pl.shape == (self.n_batch,):
-            pl = np.repeat(pl[:, None], self.n_joints, axis=1)
-        if pl.shape != shape:
-            raise DreachError(f"JointNetworks.step: plastic must have shape ({self.n_batch},) or "
-                              f"{shape}, got {pl.shape}")
-        out.append(np.ascontiguousarray(pl.astype(np.bool_).reshape(-1)))
-        return out
+        """The step's inputs checked in numpy as the compiled step checks them (the NEST
+        backend's): the shapes (:meth:`_shaped_inputs`), then the first non-finite value and the
+        first reward outside [0, 1] in the compiled scan's order (run, joint, then angle,
+        target, reward_up, reward_down), with its message. Returns the four (n_batch, n_joints)
+        float arrays and ``plastic`` as (G,) bool."""
+        ang, tgt, r_up, r_dn, pl = self._shaped_inputs(angle_deg, target_deg, reward_up,
+                                                       reward_down, plastic)
+        vals = np.stack((ang, tgt, r_up, r_dn), axis=-1)  # (B, J, 4): the compiled scan order
+        bad = np.flatnonzero(~np.isfinite(vals))
+        if bad.size:
+            raise self._step_error(K.ERR_NONFINITE, int(bad[0] % 4))
+        rewards = vals[..., 2:]
+        bad = np.flatnonzero((rewards < 0.0) | (rewards > 1.0))
+        if bad.size:
+            raise self._step_error(K.ERR_REWARD_RANGE, 2 + int(bad[0] % 2))
+        pl = np.ascontiguousarray(np.broadcast_to(pl, (self.n_batch, self.n_joints)).reshape(-1))
+        return [ang, tgt, r_up, r_dn, pl]
 
     def input_steps(self, angle_deg: np.ndarray, target_deg: np.ndarray,
                     fine: bool = False) -> np.ndarray:
@@ -411,18 +407,37 @@ class JointNetworks:
     def _input(self, name: str, a) -> np.ndarray:
         """``a`` as a writable C-contiguous float64 (n_batch, n_joints) array (the shape checked
         here, the values in the compiled step)."""
-        arr = np.ascontiguousarray(a, dtype=np.float64)
+        arr = np.asarray(a, dtype=np.float64)  # (before the copy: a scalar keeps its shape ())
         if arr.shape != (self.n_batch, self.n_joints):
             raise DreachError(f"JointNetworks.step: {name} must have shape "
                               f"{(self.n_batch, self.n_joints)}, got {arr.shape}")
+        arr = np.ascontiguousarray(arr)
         return arr if arr.flags.writeable else arr.copy()
 
     def _flags(self, name: str, a) -> np.ndarray:
-        arr = np.ascontiguousarray(a, dtype=np.bool_)
+        arr = np.asarray(a, dtype=np.bool_)
         if arr.shape != (self.n_batch,):
             raise DreachError(f"JointNetworks.step: {name} must have shape ({self.n_batch},), "
                               f"got {arr.shape}")
+        arr = np.ascontiguousarray(arr)
         return arr if arr.flags.writeable else arr.copy()
+
+    def _shaped_inputs(self, angle_deg, target_deg, reward_up, reward_down, plastic):
+        """The step's shape checks, in order (the four inputs, then ``plastic``): the four as
+        (n_batch, n_joints) float64 arrays (:meth:`_input`), ``plastic`` as a fresh C-ordered
+        bool (n_batch, 1) or (n_batch, n_joints) array (never a buffer of the caller's)."""
+        B, J = self.n_batch, self.n_joints
+        ang = self._input("angle_deg", angle_deg)
+        tgt = self._input("target_deg", target_deg)
+        r_up = self._input("reward_up", reward_up)
+        r_dn = self._input("reward_down", reward_down)
+        pl = np.asarray(plastic, dtype=np.bool_)
+        if pl.shape == (B,):
+            pl = pl.reshape(B, 1)
+        elif pl.shape != (B, J):
+            raise DreachError(f"JointNetworks.step: plastic must have shape ({B},) or {(B, J)}, "
+                              f"got {pl.shape}")
+        return ang, tgt, r_up, r_dn, np.array(pl, order="C")
 
     def _step_error(self, code: int, index: int) -> DreachError:
         """The message of the compiled step's error ``code`` (:mod:`.kernels.step`)."""
@@ -460,17 +475,8 @@ class JointNetworks:
             record_inputs: keep the drawn source counts and subtract-block kicks in ``last_inputs``.
         """
         B, J = self.n_batch, self.n_joints
-        ang = self._input("angle_deg", angle_deg)
-        tgt = self._input("target_deg", target_deg)
-        r_up = self._input("reward_up", reward_up)
-        r_dn = self._input("reward_down", reward_down)
-        pl = np.asarray(plastic, dtype=np.bool_)
-        if pl.shape == (B,):
-            pl = pl.reshape(B, 1)
-        elif pl.shape != (B, J):
-            raise DreachError(f"JointNetworks.step: plastic must have shape ({B},) or {(B, J)}, "
-                              f"got {pl.shape}")
-        pl = np.array(pl, order="C")  # (a copy: the caller's array is never a buffer of ours)
+        ang, tgt, r_up, r_dn, pl = self._shaped_inputs(angle_deg, target_deg, reward_up,
+                                                       reward_down, plastic)
         act = self._all_runs if active is None else self._flags("active", active)
         keep = self._all_runs if keep_traces is None else self._flags("keep_traces", keep_traces)
         out = self._cout

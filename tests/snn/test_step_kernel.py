@@ -110,3 +110,98 @@ def test_results_are_fresh_arrays():
         eng.step(ang + 30.0, tgt, z, z, np.ones(1, dtype=bool))
     for a, b in zip(first, kept, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def _outcome(call):
+    """'ok', or the type and message of what ``call`` raised."""
+    try:
+        call()
+    except (DreachError, ValueError, TypeError) as e:
+        return f"{type(e).__name__}: {e}"
+    return "ok"
+
+
+def _check_cases(rng, b, j):
+    """Named inputs (angle, target, reward_up, reward_down, plastic) both checks must judge."""
+    ang, tgt = _inputs(rng, b, j)
+    z, pl = np.zeros((b, j)), np.ones(b, dtype=bool)
+
+    def with_(**kw):
+        args = {"angle_deg": ang, "target_deg": tgt, "reward_up": z, "reward_down": z,
+                "plastic": pl}
+        return {**args, **kw}
+
+    def poke(a, cell, v):
+        a = np.array(a, dtype=float)
+        a[cell] = v
+        return a
+
+    names = ("angle_deg", "target_deg", "reward_up", "reward_down")
+    cases = {"valid": with_(),
+             "angles far outside the coded range": with_(angle_deg=np.full((b, j), 1e300),
+                                                         target_deg=np.full((b, j), -720.0)),
+             "rewards 0 and 1 exactly": with_(reward_up=np.ones((b, j)), reward_down=z),
+             "nested lists, ints": with_(angle_deg=np.rint(ang).astype(int).tolist()),
+             "plastic per joint": with_(plastic=rng.uniform(size=(b, j)) < 0.5),
+             "plastic as 0/1 ints": with_(plastic=np.arange(b) % 2),
+             "a string": with_(target_deg=np.full((b, j), "x")),
+             "plastic (j,)": with_(plastic=np.ones(j, dtype=bool)),
+             "plastic (b, j, 1)": with_(plastic=np.ones((b, j, 1), dtype=bool)),
+             "plastic scalar": with_(plastic=True)}
+    for name in names:
+        for v in (np.nan, np.inf, -np.inf):
+            cases[f"{name} {v} at (1, 2)"] = with_(**{name: poke(with_()[name], (1, 2), v)})
+        for shape in ((b,), (j, b), (), (b, j, 1)):
+            cases[f"{name} shape {shape}"] = with_(**{name: np.zeros(shape)})
+    for name in names[2:]:
+        for v in (-1e-12, 1.0 + 1e-12, -5.0):
+            cases[f"{name} {v}"] = with_(**{name: poke(z, (0, 1), v)})
+    # several bad inputs at once: both must name the same one
+    cases["NaN in angle (1, 2) and target (0, 0)"] = with_(
+        angle_deg=poke(ang, (1, 2), np.nan), target_deg=poke(tgt, (0, 0), np.nan))
+    cases["reward_up 2 at (0, 0), reward_down NaN at (1, 1)"] = with_(
+        reward_up=poke(z, (0, 0), 2.0), reward_down=poke(z, (1, 1), np.nan))
+    cases["NaN angle, target of a wrong shape"] = with_(angle_deg=poke(ang, (0, 0), np.nan),
+                                                        target_deg=np.zeros(j))
+    cases["NaN angle, plastic of a wrong shape"] = with_(angle_deg=poke(ang, (0, 0), np.nan),
+                                                         plastic=np.ones(j, dtype=bool))
+    cases["two wrong shapes"] = with_(reward_down=np.zeros(b), reward_up=np.zeros(j))
+    # random cells poisoned with bad and edge values
+    pool = (np.nan, np.inf, -np.inf, -0.5, 1.5, 0.0, 1.0, -0.0)
+    for k in range(60):
+        args = with_()
+        for name in names:
+            a = np.array(args[name], dtype=float)
+            hit = rng.uniform(size=(b, j)) < 0.15
+            a[hit] = rng.choice(pool, size=int(hit.sum()))
+            args[name] = a
+        cases[f"random {k}"] = args
+    return cases
+
+
+@pytest.mark.parametrize("preset", ("paper", "graded_precise"))
+def test_numpy_and_compiled_checks_agree(preset):
+    """The NEST backend's numpy checks (``_check_inputs``) and the compiled step's (its shape
+    checks, then ``kernels.step.check_inputs``) accept and refuse the same inputs with the same
+    message, several bad inputs at once included (both name the same one)."""
+    rng = np.random.default_rng(11)
+    b, j = 2, 3
+    spec = NetworkSpec(preset=preset)
+    numpy_side = JointNetworks(spec, b, j, [1, 2])
+    compiled = JointNetworks(spec, b, j, [1, 2])
+    cases = _check_cases(rng, b, j)
+    judged = {}
+    for name, args in cases.items():
+        want = _outcome(lambda a=args: numpy_side._check_inputs(**a))
+        got = _outcome(lambda a=args: compiled.step(**a))
+        assert got == want, name
+        judged[name] = want
+    # the cases cover both verdicts of every check (a check that never fires would agree too)
+    verdicts = " | ".join(judged.values())
+    for part in ("contains NaN or inf", "must lie in [0, 1]", "must have shape",
+                 "plastic must have shape", "could not convert"):
+        assert part in verdicts, part
+    assert sum(v == "ok" for v in judged.values()) >= 8
+    assert judged["NaN in angle (1, 2) and target (0, 0)"].endswith(
+        "target_deg contains NaN or inf")
+    assert judged["angle_deg shape ()"].endswith("got ()")
