@@ -27,8 +27,9 @@ def _inputs(rng, b, j):
 @pytest.mark.parametrize("preset", PRESETS)
 def test_compiled_inputs_equal_the_numpy_formulation(preset):
     """Over cycles with runs waiting, learning per joint and rewards, the kicks and Poisson means
-    the compiled step records equal input_steps / source_lambdas computed just before it, and the
-    first cycle's latched sign and magnitude equal the numpy latch of its inputs."""
+    the compiled step records equal input_steps / source_lambdas computed just before it; a
+    first cycle's latched sign and magnitude (and |delta| with a fine block) equal the numpy
+    latch of its inputs, and its means source_lambdas of that latched state."""
     rng = np.random.default_rng(3)
     b, j = 3, 4
     eng = JointNetworks(NetworkSpec(preset=preset), b, j, [5, 6, 7])
@@ -38,6 +39,10 @@ def test_compiled_inputs_equal_the_numpy_formulation(preset):
         active = np.array([True, cycle % 2 == 0, cycle >= 2])
         plastic = rng.uniform(size=(b, j)) < 0.5
         started = eng.run_started.copy()
+        before = {"run_cycles": eng.run_cycles.copy(), "sign_latched": eng.sign_latched.copy(),
+                  "mag_latched": eng.mag_latched.copy()}
+        if eng.fine:
+            before["delta_deg"] = eng.delta_deg.copy()
         want_steps = eng.input_steps(ang, tgt)
         want_lam = eng.source_lambdas(r_up, r_dn, plastic.reshape(-1))
         eng.step(ang, tgt, r_up, r_dn, plastic, active, record_inputs=True)
@@ -47,28 +52,28 @@ def test_compiled_inputs_equal_the_numpy_formulation(preset):
         later = np.repeat(started, j)
         # runs already started: the means follow the state latched by earlier cycles
         np.testing.assert_array_equal(li["lam"][later], want_lam[later])
-        if first.any():
-            sign = np.where(want_steps[:, 0, 1] >= want_steps[:, 1, 1], 1, -1)
-            mag = output_magnitude(want_steps)
-            if eng.fine:
-                fin = eng.input_steps(ang, tgt, fine=True)
-                ref = JointNetworks(NetworkSpec(preset=preset), b, j, [5, 6, 7])
-                ref.mag_latched[:] = mag
-                ref.coarse_sign[:] = sign
-                ref.fine_sign[:] = np.where(fin[:, 0, 1] >= fin[:, 1, 1], 1, -1)
-                ref.fine_mag[:] = output_magnitude(fin)
-                ref._combine_fine(np.ones(b * j, dtype=bool))
-                sign = ref.sign_latched.copy()
-                np.testing.assert_array_equal(eng.delta_deg[first], ref.delta_deg[first])
-            np.testing.assert_array_equal(li["sign_latched"][first], sign[first])
-            np.testing.assert_array_equal(li["mag_latched"][first], mag[first])
-        if not eng.fine:  # every run's means, a first cycle's too, from the state it latched
-            ref = JointNetworks(NetworkSpec(preset=preset), b, j, [5, 6, 7])
-            ref.run_cycles[:] = eng.run_cycles - active
-            ref.sign_latched[:] = li["sign_latched"]
-            ref.mag_latched[:] = li["mag_latched"]
-            np.testing.assert_array_equal(li["lam"], ref.source_lambdas(r_up, r_dn,
-                                                                        plastic.reshape(-1)))
+        # every run's means, a first cycle's too: the state before the step, a first cycle's
+        # networks latched in numpy from this cycle's inputs (and with a fine block combined)
+        ref = JointNetworks(NetworkSpec(preset=preset), b, j, [5, 6, 7])
+        for name, value in before.items():
+            getattr(ref, name)[:] = value
+        sign = np.where(want_steps[:, 0, 1] >= want_steps[:, 1, 1], 1, -1)
+        mag = output_magnitude(want_steps)
+        ref.sign_latched[first] = sign[first]
+        ref.mag_latched[first] = mag[first]
+        if eng.fine:
+            fin = eng.input_steps(ang, tgt, fine=True)
+            ref.coarse_sign[:] = sign
+            ref.fine_sign[:] = np.where(fin[:, 0, 1] >= fin[:, 1, 1], 1, -1)
+            ref.fine_mag[:] = output_magnitude(fin)
+            ref._combine_fine(first)
+            np.testing.assert_array_equal(eng.delta_deg[first], ref.delta_deg[first])
+        np.testing.assert_array_equal(li["sign_latched"][first], ref.sign_latched[first])
+        np.testing.assert_array_equal(li["mag_latched"][first], mag[first])
+        np.testing.assert_array_equal(li["lam"], ref.source_lambdas(r_up, r_dn,
+                                                                    plastic.reshape(-1)))
+        if first.any() and eng.net.graded_state is not None:  # the means follow |delta| here
+            assert np.unique(li["lam"][first & (ref.latched_delta_deg() > 0), :2]).size > 2
 
 
 def test_a_bad_value_raises_and_changes_nothing():
