@@ -242,7 +242,7 @@ class JointNetworks:
         full = net.state_drive.rate_hz
         self._const = K.StepConst(
             n_batch=self.n_batch, n_joints=self.n_joints, n_steps=int(self.n_steps),
-            d_steps=int(self.d_steps), h=float(self.h), angle_min_deg=float(s.angle_min_deg),
+            d_steps=int(self.d_steps), h_ms=float(self.h), angle_min_deg=float(s.angle_min_deg),
             angle_max_deg=float(s.angle_max_deg), t_min_ms=float(s.t_min_ms),
             t_cod_ms=float(s.t_cod_ms), deg_per_step=float(self.deg_per_step), fine=self.fine,
             fine_range_deg=float(s.fine_range_deg or 0.0),

@@ -49,7 +49,7 @@ class StepConst(NamedTuple):
     n_joints: int
     n_steps: int
     d_steps: int
-    h: float  # ms
+    h_ms: float  # the grid step (resolution_ms)
     angle_min_deg: float
     angle_max_deg: float
     t_min_ms: float
@@ -100,7 +100,7 @@ def encode_steps_one(a, C):
     round((T_min + x T_cod) / h), x the angle's place in [angle_min, angle_max] (clipped)."""
     x = (a - C.angle_min_deg) / (C.angle_max_deg - C.angle_min_deg)
     x = min(max(x, 0.0), 1.0)
-    return np.int64(np.rint((C.t_min_ms + x * C.t_cod_ms) / C.h))
+    return np.int64(np.rint((C.t_min_ms + x * C.t_cod_ms) / C.h_ms))
 
 
 @kernel
@@ -158,7 +158,7 @@ def source_lambdas(C, T, sign_latched, r_up, r_dn, pl, lam):
     """Step 3: lam[g, pop] (G, 6), the Poisson mean per step of each population's source
     (``JointNetworks.source_lambdas``, the same operations in the same order)."""
     B, J = C.n_batch, C.n_joints
-    hs = C.h / 1000.0
+    hs = C.h_ms / 1000.0
     per_joint = pl.shape[1] > 1
     for b in range(B):
         cyc = T.run_cycles[b]
@@ -305,7 +305,7 @@ def engine_step(P, St, In, Out, C, T, ang, tgt, r_up, r_dn, pl, act, keep, n_thr
             In.in_steps[g, 1, 1] = C.d_steps + encode_steps_one(tgt[b, j], C)
     if C.fine:
         fine_input_steps(ang.reshape(G), tgt.reshape(G), C.angle_min_deg, C.fine_range_deg,
-                         C.t_min_ms, C.t_cod_ms, C.h, C.d_steps, T.fin_steps)
+                         C.t_min_ms, C.t_cod_ms, C.h_ms, C.d_steps, T.fin_steps)
     for b in range(B):
         if not act[b] or T.run_started[b]:
             continue
