@@ -374,6 +374,63 @@ def test_rl_compare_keeps_cells_per_seed_and_resume_runs_only_the_missing_seed(t
     assert len(json.loads((out / "timing.json").read_text())["jobs"]) == 2
 
 
+RESULT_CSVS = ("targets.csv", "comparison.csv", "budget_to_goal.csv", "goal_table.csv", "ratios.csv")
+
+
+@needs_sb3
+@pytest.mark.slow
+def test_a_stopped_and_resumed_comparison_with_a_bisection_gives_the_fresh_runs_bytes(tmp_path, monkeypatch):
+    """SAC on 1 DoF, budgets 20 and 200 with a 2-round bisection, 4 test targets, goal 25 %: seed
+    1 (its job first) walks 110, then 65; seed 0 reaches at 20 (no bisection). Stopped (an
+    interrupt raised where a SIGINT can land) while seed 0 learns, then resumed: every result CSV
+    has the bytes of an uninterrupted run. CPU seconds are measurements, not results: the clock
+    reads 0 here, so the files compare whole."""
+    from dreach.agents import rl_compare
+    from dreach.agents.rl_compare import run_comparison
+
+    monkeypatch.setattr("time.process_time", lambda: 0.0)
+    path = comparison_spec(tmp_path, seeds=[1, 0], snn_train_targets=[], baseline=False,
+                           goal_reached_pct=25.0,
+                           agents=[{"kind": "sac", "budgets": [20, 200], "n_envs": 2, "search_steps": 2,
+                                    "hyper": {"learning_starts": 20, "batch_size": 16, "net_arch": [8]}}])
+    data = yaml.safe_load(path.read_text())
+    data["evaluation"]["targets"] = 4
+    path.write_text(yaml.safe_dump(data))
+    run_comparison(path, tmp_path / "fresh", log=lambda m: None)
+    fresh = {name: (tmp_path / "fresh" / name).read_bytes() for name in RESULT_CSVS}
+    rows = pd.read_csv(tmp_path / "fresh" / "targets.csv")
+    assert list(dict.fromkeys(zip(rows["seed"], rows["budget_steps"]))) == [
+        (1, 20), (1, 200), (1, 65), (1, 110), (0, 20), (0, 200)]  # the bisection ran, seed 1 only
+
+    real_job, real_write = rl_compare.run_agent_job, rl_compare.write_csv
+    stops = {"while seed 0 learns": ("job", 2)}
+    for how, (where, which) in stops.items():
+        calls = []
+
+        def job(j, where=where, which=which, calls=calls):
+            calls.append(j)
+            if where == "job" and len(calls) == which:
+                raise KeyboardInterrupt
+            return real_job(j)
+
+        def write(frame, target, where=where, which=which):
+            if where == "write" and Path(target).name == which:
+                raise KeyboardInterrupt
+            real_write(frame, target)
+
+        out = tmp_path / how.replace(" ", "_").replace("'", "")
+        monkeypatch.setattr(rl_compare, "run_agent_job", job)
+        monkeypatch.setattr(rl_compare, "write_csv", write)
+        with pytest.raises(KeyboardInterrupt):
+            run_comparison(path, out, log=lambda m: None)
+        assert not (out / "targets.csv").exists(), how
+        monkeypatch.setattr(rl_compare, "run_agent_job", real_job)
+        monkeypatch.setattr(rl_compare, "write_csv", real_write)
+        run_comparison(path, out, resume=True, log=lambda m: None)
+        for name in RESULT_CSVS:
+            assert (out / name).read_bytes() == fresh[name], (how, name)
+
+
 @needs_sb3
 @pytest.mark.slow
 def test_rl_compare_rows_do_not_depend_on_the_worker_count(tmp_path):
