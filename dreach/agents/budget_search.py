@@ -28,13 +28,41 @@ def search_budgets(grid: list[int], rounds: int) -> list[int]:
     return sorted(out - set(grid))
 
 
+def bisection(grid: list[int], rounds: int, goal_pct: float, reached_pct) -> list[int] | None:
+    """The budgets a bisection of ``rounds`` rounds scores, in the order it scores them, between
+    the last ``grid`` budget under ``goal_pct`` % reached and the first at or over it (none when
+    the first budget is at the goal or none is). ``reached_pct(budget)``: that budget's reached
+    share [%], asked for the grid's budgets, then for each midpoint the walk needs; None where it
+    is not known (not scored yet), which ends the walk with None. The one rule for a learning run
+    (which scores as it is asked) and for a resumed comparison (which reads the cells it kept)."""
+    pct = {}
+    for b in grid:
+        pct[b] = reached_pct(b)
+        if pct[b] is None:
+            return None
+    hit = next((b for b in grid if pct[b] >= goal_pct), None)
+    if hit is None or hit == grid[0]:
+        return []
+    lo, hi = grid[grid.index(hit) - 1], hit
+    inside = [b for b in search_budgets(grid, rounds) if lo < b < hi]
+    walked = []
+    while inside:  # the curve taken as rising: the smallest scored budget at the goal
+        mid = inside[len(inside) // 2]
+        got = reached_pct(mid)
+        if got is None:
+            return None
+        walked.append(mid)
+        inside = [b for b in inside if b < mid] if got >= goal_pct else [b for b in inside if b > mid]
+    return walked
+
+
 def agent_cells(spec: ExperimentSpec, plan: AgentPlan, seed: int, test_targets, train_targets,
                 done: set[int], on_cell, goal_pct: float = 95.0) -> None:
     """Learn once up to the largest budget not in ``done``; score the snapshot at each budget
     (``on_cell(budget, rows)``). With ``plan.search_steps`` (and every budget scored here), also
-    bisect between the last budget under ``goal_pct`` % reached and the first at or over it,
-    scoring the snapshot at each midpoint (the same learning run: snapshots are kept at every
-    budget the bisection may need)."""
+    :func:`bisection` between the budgets bracketing ``goal_pct`` % reached, scoring the snapshot
+    at each midpoint (the same learning run: snapshots are kept at every budget the bisection may
+    need)."""
     todo = [b for b in plan.budgets if b not in done]
     if not todo:
         return
@@ -47,25 +75,20 @@ def agent_cells(spec: ExperimentSpec, plan: AgentPlan, seed: int, test_targets, 
     snaps = dict(zip(want, res.snapshots))
     reached: dict[int, float] = {}
 
-    def score(budget: int) -> None:
-        snap = snaps[budget]
-        rows = score_agent(s, load_agent(s, snap.agent), test_targets)
-        rows["train_targets"], rows["budget_steps"] = np.nan, budget
-        rows["env_steps"], rows["cpu_s"] = snap.env_steps, snap.cpu_s
-        reached[budget] = 100.0 * float(rows["reached"].mean())
-        on_cell(budget, rows)
+    def score(budget: int) -> float:
+        if budget not in reached:
+            snap = snaps[budget]
+            rows = score_agent(s, load_agent(s, snap.agent), test_targets)
+            rows["train_targets"], rows["budget_steps"] = np.nan, budget
+            rows["env_steps"], rows["cpu_s"] = snap.env_steps, snap.cpu_s
+            reached[budget] = 100.0 * float(rows["reached"].mean())
+            on_cell(budget, rows)
+        return reached[budget]
 
     for budget in todo:
         score(budget)
-    hit = next((b for b in grid if reached[b] >= goal_pct), None) if search else None
-    if hit is None or hit == grid[0]:
-        return
-    lo, hi = grid[grid.index(hit) - 1], hit
-    inside = [b for b in extra if lo < b < hi]
-    while inside:  # the curve taken as rising: the smallest scored budget at the goal
-        mid = inside[len(inside) // 2]
-        score(mid)
-        inside = [b for b in inside if b < mid] if reached[mid] >= goal_pct else [b for b in inside if b > mid]
+    if search:
+        bisection(grid, plan.search_steps, goal_pct, score)
 
 
 def budget_to_goal(rows: pd.DataFrame, goal_pct: float) -> pd.DataFrame:

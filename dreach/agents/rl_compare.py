@@ -40,7 +40,6 @@ import hashlib
 import io
 import multiprocessing as mp
 import os
-import re
 import signal
 import time
 from dataclasses import dataclass
@@ -60,7 +59,7 @@ from ..runs.plots import plot_comparison
 from ..runs.stages import MemorySink, Stage, run_stages
 from ..spec import AgentPlan, ComparisonSpec, ExperimentSpec, load_comparison, resolved_yaml, spec_with
 from ..spec.comparison import snn_specs
-from .budget_search import agent_cells, agent_spec, budget_to_goal, goal_table, ratio_table
+from .budget_search import agent_cells, agent_spec, bisection, budget_to_goal, goal_table, ratio_table
 from .learn import deterministic_torch, require_sb3, resolved_hyper
 
 CELL_COLUMNS = ["controller", "dof", "train_targets", "budget_steps", "runs", "targets", "reached_pct",
@@ -356,9 +355,24 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
         def cell_name(dof, name, n, seed=None):
             return f"cells/dof{dof}_{name}_{n}" + ("" if seed is None else f"_s{seed}") + ".csv"
 
-        def have(name: str) -> bool:
-            return out.resumed and name in out.manifest["files"] and (out.root / name).exists() \
+        def kept(name: str) -> bool:  # written whole (by this run or the one it resumes)
+            return name in out.manifest["files"] and (out.root / name).exists() \
                 and name in out.manifest["digests"]
+
+        def have(name: str) -> bool:  # kept from the run this one resumes
+            return out.resumed and kept(name)
+
+        def searched(dof, plan, seed) -> list[str] | None:
+            """The cells of the bisection of (dof, plan, seed), by budget, as the kept cells walk
+            it (the rule its learning run followed); None while one it needs is not kept."""
+            def reached_pct(budget: int) -> float | None:
+                name = cell_name(dof, plan.kind, budget, seed)
+                if not kept(name):
+                    return None
+                return 100.0 * float(pd.read_csv(io.BytesIO(out.read_own(name, 1 << 30)))["reached"].mean())
+
+            walked = bisection(plan.budgets, plan.search_steps, comp.goal_reached_pct, reached_pct)
+            return None if walked is None else [cell_name(dof, plan.kind, b, seed) for b in sorted(walked)]
 
         def save(name: str, rows: pd.DataFrame) -> None:
             (out.root / "cells").mkdir(exist_ok=True)
@@ -373,7 +387,12 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
             parts[part][1] += clock.cpu_s()
             return rows
 
-        names, jobs = [], []
+        # targets.csv's rows: the slots' cells in order, each slot one group's (the IK's, an SNN's,
+        # an agent's plan for one DoF and seed); a bisection's slot, right after its plan's, is
+        # filled once the jobs are done
+        slots: list[list[str]] = []
+        bisections: list[tuple[list[str], int, AgentPlan, int]] = []
+        jobs = []
         for dof in comp.dof:
             s = spec_with(spec, robot={"dof": int(dof)})
             test = load_targets(s, "test", s.evaluation.targets)
@@ -381,13 +400,13 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
             log(f"{dof} DoF ({len(test)} test targets)")
             if comp.baseline:
                 name = cell_name(dof, "ik", 0)
-                names.append(name)
+                slots.append([name])
                 if not have(name):
                     save(name, timed("ik", lambda s=s, test=test: ik_cell(s, test)))
             for label, snn in snns.items():
                 s_snn = spec_with(snn, robot={"dof": int(dof)})
                 snn_names = [cell_name(dof, label, k) for k in comp.snn_train_targets]
-                names += snn_names
+                slots.append(snn_names)
                 if not all(have(n) for n in snn_names):  # numba compiles outside the timed training
                     snn_cell(spec_with(s_snn, evaluation={"targets": 1}, metrics={"timeout_steps": 20}), 1)
                 for k, name in zip(comp.snn_train_targets, snn_names):
@@ -395,18 +414,20 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
                         save(name, timed("snn", lambda s_snn=s_snn, k=k, label=label: snn_cell(s_snn, k, label)))
             for plan in comp.plans_at(dof):
                 for seed in comp.seeds:
-                    plan_names = {b: cell_name(dof, plan.kind, b, seed) for b in plan.budgets}
-                    names += list(plan_names.values())
-                    todo = [b for b, n in plan_names.items() if not have(n)]
+                    plan_names = [cell_name(dof, plan.kind, b, seed) for b in plan.budgets]
+                    slots.append(plan_names)
+                    todo = [b for b, n in zip(plan.budgets, plan_names) if not have(n)]
+                    if plan.search_steps:
+                        slot: list[str] = []
+                        slots.append(slot)
+                        bisections.append((slot, int(dof), plan, int(seed)))
+                        if todo or searched(dof, plan, seed) is None:  # (a fresh run: every budget)
+                            # a stop left part of the job: it runs again whole, as a bisection
+                            # walks from every budget of its grid, scored in one learning run
+                            todo = list(plan.budgets)
                     if todo:
                         jobs.append(AgentJob(s, plan, int(dof), int(seed), todo, test, train,
                                              comp.goal_reached_pct))
-                    names.append((dof, plan.kind, seed))  # where this run's bisection cells go
-                    if plan.search_steps and out.resumed:  # a bisection's cells of an earlier run
-                        pattern = re.compile(rf"cells/dof{dof}_{re.escape(plan.kind)}_(\d+)_s{seed}\.csv")
-                        names += sorted((n for n in out.manifest["files"] if pattern.fullmatch(n)
-                                         and int(pattern.fullmatch(n).group(1)) not in plan.budgets
-                                         and have(n) and not todo), key=lambda n: int(pattern.fullmatch(n).group(1)))
         # the largest DoF first (the headline's), the cheapest first within it (estimated; the
         # spec's order between equals): a run stopped early on a busy machine holds the
         # headline's DoF for as many agents as fitted (longest first shortened the tail, but
@@ -418,14 +439,10 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
                 f"({'spawned workers' if workers > 1 else 'this one'}), the largest DoF first, the cheapest "
                 "first within it")
         job_times: list[dict] = []
-        searched: dict[tuple, list] = {}  # (dof, kind, seed): [(budget, cell)] of its bisection
 
         def done(job: AgentJob, res: dict) -> None:
             for budget, rows in res["cells"]:
-                name = cell_name(job.dof, job.plan.kind, budget, job.seed)
-                save(name, rows)
-                if budget not in job.plan.budgets:  # a bisection's
-                    searched.setdefault((job.dof, job.plan.kind, job.seed), []).append((budget, name))
+                save(cell_name(job.dof, job.plan.kind, budget, job.seed), rows)
             log(f"  job {job.label}: learned {max(job.todo)} env steps, scored at {len(job.todo)} "
                 f"budget{'s' if len(job.todo) > 1 else ''}: wall {res['wall_s']:.1f} s, CPU "
                 f"{res['cpu_s']:.1f} s")
@@ -435,10 +452,15 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
         agent_clock = Clock()
         run_agent_jobs(jobs, workers, done)
         agent_wall = agent_clock.wall_s()
-        # a bisection's cells after its plan's, by budget, as a resumed run reads them: the rows'
-        # order does not depend on which job finished first
-        names = [n for item in names for n in (
-            [c for _, c in sorted(searched.get(item, []))] if isinstance(item, tuple) else [item])]
+        # every bisection's cells as its kept cells walk it, by budget, in a fresh run as in a
+        # resumed one: the rows' order does not depend on which job finished first
+        for slot, dof, plan, seed in bisections:
+            cells = searched(dof, plan, seed)
+            if cells is None:
+                raise RuntimeError(f"rl-compare: the bisection of {plan.kind} {dof} DoF seed {seed} "
+                                   "lacks a cell after its job ran")
+            slot += cells
+        names = [n for slot in slots for n in slot]
         text = csv_header(columns) + "".join(
             out.read_own(n, 1 << 30).decode().split("\n", 1)[1] for n in names)
         rows = pd.read_csv(io.StringIO(text))

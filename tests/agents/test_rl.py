@@ -382,9 +382,10 @@ RESULT_CSVS = ("targets.csv", "comparison.csv", "budget_to_goal.csv", "goal_tabl
 def test_a_stopped_and_resumed_comparison_with_a_bisection_gives_the_fresh_runs_bytes(tmp_path, monkeypatch):
     """SAC on 1 DoF, budgets 20 and 200 with a 2-round bisection, 4 test targets, goal 25 %: seed
     1 (its job first) walks 110, then 65; seed 0 reaches at 20 (no bisection). Stopped (an
-    interrupt raised where a SIGINT can land) while seed 0 learns, then resumed: every result CSV
-    has the bytes of an uninterrupted run. CPU seconds are measurements, not results: the clock
-    reads 0 here, so the files compare whole."""
+    interrupt raised where a SIGINT can land) while seed 0 learns, or between two of seed 1's cell
+    writes (before its second budget's, before its first midpoint's), then resumed: every result
+    CSV has the bytes of an uninterrupted run. CPU seconds are measurements, not results: the
+    clock reads 0 here, so the files compare whole."""
     from dreach.agents import rl_compare
     from dreach.agents.rl_compare import run_comparison
 
@@ -403,7 +404,8 @@ def test_a_stopped_and_resumed_comparison_with_a_bisection_gives_the_fresh_runs_
         (1, 20), (1, 200), (1, 65), (1, 110), (0, 20), (0, 200)]  # the bisection ran, seed 1 only
 
     real_job, real_write = rl_compare.run_agent_job, rl_compare.write_csv
-    stops = {"while seed 0 learns": ("job", 2)}
+    stops = {"while seed 0 learns": ("job", 2), "before seed 1's 200": ("write", "dof1_sac_200_s1.csv"),
+             "before seed 1's first midpoint": ("write", "dof1_sac_110_s1.csv")}
     for how, (where, which) in stops.items():
         calls = []
 
