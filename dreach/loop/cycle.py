@@ -27,21 +27,23 @@ from .schedule import count_steps
 
 
 @kernel
-def after_move(active, delta_deg, q, target_full, joint_lower, joint_upper, joint_step,
-               codes, graded, scale_deg, s_up, s_down, prev_dist, reward_up, reward_down,
-               dist, tracker, joint_tracker, rules, rested, rest_steps, target_ix, target_pos_m,
-               chain, thresholds_mm, ee_steps, ee_settled, ee_last_err, counters, done, over,
-               reward_mean) -> None:
+def after_move(active, delta_deg, q_deg, target_full_deg, joint_lower_deg, joint_upper_deg,
+               joint_step_deg, codes, graded, scale_deg, s_up, s_down, prev_dist_deg, reward_up,
+               reward_down, dist_deg, tracker, joint_tracker, rules, rested, rest_steps,
+               target_ix, target_pos_m, chain, thresholds_mm, ee_steps, ee_settled,
+               ee_last_err_mm, counters, done, over, reward_mean) -> None:
     """One cycle after the controller's move ``delta_deg`` (B, dof) [deg], for every run
     (the ``active`` ones move and count; every run's distance and reach rules are updated, as
     the loop's rule-by-rule path does).
 
-    In order: each active arm steps kinematically towards ``q + delta`` (q (B, n) [deg] in
-    place; the joints past ``dof`` are commanded to stay); ``dist`` (B, dof) = |q - target|;
+    In order: each active arm steps kinematically towards ``q_deg + delta_deg`` (``q_deg``
+    (B, n) in place, within ``joint_lower_deg``, ``joint_upper_deg`` and at most
+    ``joint_step_deg`` a cycle; the joints past ``dof`` are commanded to stay); ``dist_deg``
+    (B, dof) = |q_deg - target_full_deg|;
     ``reward_up``, ``reward_down`` (B, dof) for the next cycle by each active run's reward
     function (``codes``, :data:`~dreach.loop.reward.REWARD_CODE`; zeros elsewhere);
-    ``prev_dist`` = dist; the arm ``tracker`` on the mean distance and sigma; the EE tracker
-    on each active arm's tool distance [mm] from ``target_pos_m[target_ix[b]]``
+    ``prev_dist_deg`` = ``dist_deg``; the arm ``tracker`` on the mean distance and sigma; the
+    EE tracker on each active arm's tool distance [mm] from ``target_pos_m[target_ix[b]]``
     (``chain``: :meth:`dreach.arms.sim.fk.BatchFK.chain`); the ``joint_tracker`` on each joint's
     distance (run b joint j at b * dof + j); ``rested`` |= a joint reached or held
     ``rest_steps`` (-1: never); the schedule's ``counters``
@@ -49,23 +51,23 @@ def after_move(active, delta_deg, q, target_full, joint_lower, joint_upper, join
     ``over`` (B,) the active runs whose phase is used up, ``reward_mean`` (B,) the mean level
     delivered next cycle (0 for a run not active or whose target ended).
     """
-    n_runs, dof = dist.shape
-    kinematic_moves(q, delta_deg, active, joint_lower, joint_upper, joint_step)
+    n_runs, dof = dist_deg.shape
+    kinematic_moves(q_deg, delta_deg, active, joint_lower_deg, joint_upper_deg, joint_step_deg)
     for b in range(n_runs):
         for j in range(dof):
-            dist[b, j] = abs(q[b, j] - target_full[b, j])
-    reward_rows(active, codes, prev_dist, dist, s_up, s_down, graded, scale_deg, reward_up,
-                reward_down)
-    prev_dist[:, :] = dist
-    mean, sigma, scratch = np.empty(n_runs), np.empty(n_runs), np.empty(max(dof, 1))
-    mean_sigma_rows(dist, mean, sigma, scratch)
-    reach_update(mean, sigma, True, tracker, rules)
-    err = np.empty(n_runs)
+            dist_deg[b, j] = abs(q_deg[b, j] - target_full_deg[b, j])
+    reward_rows(active, codes, prev_dist_deg, dist_deg, s_up, s_down, graded, scale_deg,
+                reward_up, reward_down)
+    prev_dist_deg[:, :] = dist_deg
+    mean_deg, sigma_deg, scratch = np.empty(n_runs), np.empty(n_runs), np.empty(max(dof, 1))
+    mean_sigma_rows(dist_deg, mean_deg, sigma_deg, scratch)
+    reach_update(mean_deg, sigma_deg, True, tracker, rules)
+    err_mm = np.empty(n_runs)
     lower, upper, place_r, place_p, axes, tool_r, tool_p = chain
-    position_errors_mm(q, active, target_pos_m, target_ix, lower, upper, place_r, place_p, axes,
-                       tool_r, tool_p, err)
-    ee_update(err, active, thresholds_mm, ee_steps, ee_settled, ee_last_err)
-    flat = dist.reshape(n_runs * dof)
+    position_errors_mm(q_deg, active, target_pos_m, target_ix, lower, upper, place_r, place_p,
+                       axes, tool_r, tool_p, err_mm)
+    ee_update(err_mm, active, thresholds_mm, ee_steps, ee_settled, ee_last_err_mm)
+    flat = dist_deg.reshape(n_runs * dof)
     reach_update(flat, flat, False, joint_tracker, rules)
     if rest_steps >= 0:
         jt_hold, jt_reached = joint_tracker[1], joint_tracker[5]

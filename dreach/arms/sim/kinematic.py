@@ -8,31 +8,34 @@ from ...jit import kernel
 
 
 @kernel
-def kinematic_joint(q_now: float, q_cmd: float, lower: float, upper: float, step: float) -> float:
+def kinematic_joint(q_now_deg: float, q_cmd_deg: float, lower_deg: float, upper_deg: float,
+                    step_deg: float) -> float:
     """The joint's angle after one cycle [deg]: the command clipped to the limits, the move
-    clipped to +-step, the result clipped to the limits."""
-    cmd = min(max(q_cmd, lower), upper)
-    move = min(max(cmd - q_now, -step), step)
-    return min(max(q_now + move, lower), upper)
+    clipped to +-step_deg (its speed limit per cycle), the result clipped to the limits."""
+    cmd = min(max(q_cmd_deg, lower_deg), upper_deg)
+    move = min(max(cmd - q_now_deg, -step_deg), step_deg)
+    return min(max(q_now_deg + move, lower_deg), upper_deg)
 
 
 @kernel
-def kinematic_rows(q_now, q_cmd, lower, upper, step, out) -> None:
+def kinematic_rows(q_now_deg, q_cmd_deg, lower_deg, upper_deg, step_deg, out_deg) -> None:
     """:func:`kinematic_joint` of every joint of every arm: (R, n) angles and commands [deg],
-    per-joint limits and steps (n,), into ``out`` (R, n)."""
-    for r in range(q_now.shape[0]):
-        for j in range(q_now.shape[1]):
-            out[r, j] = kinematic_joint(q_now[r, j], q_cmd[r, j], lower[j], upper[j], step[j])
+    per-joint limits and steps (n,) [deg], into ``out_deg`` (R, n)."""
+    for r in range(q_now_deg.shape[0]):
+        for j in range(q_now_deg.shape[1]):
+            out_deg[r, j] = kinematic_joint(q_now_deg[r, j], q_cmd_deg[r, j], lower_deg[j],
+                                            upper_deg[j], step_deg[j])
 
 
 @kernel
-def kinematic_moves(q, delta_deg, active, lower, upper, step) -> None:
+def kinematic_moves(q_deg, delta_deg, active, lower_deg, upper_deg, step_deg) -> None:
     """One cycle of every arm in ``active`` (R,) bool commanded to move its first joints by
-    ``delta_deg`` (R, dof) [deg] and to hold the others: ``q`` (R, n) [deg] in place."""
+    ``delta_deg`` (R, dof) [deg] and to hold the others: ``q_deg`` (R, n) in place."""
     dof = delta_deg.shape[1]
-    for r in range(q.shape[0]):
+    for r in range(q_deg.shape[0]):
         if not active[r]:
             continue
-        for j in range(q.shape[1]):
-            cmd = q[r, j] + delta_deg[r, j] if j < dof else q[r, j]
-            q[r, j] = kinematic_joint(q[r, j], cmd, lower[j], upper[j], step[j])
+        for j in range(q_deg.shape[1]):
+            cmd = q_deg[r, j] + delta_deg[r, j] if j < dof else q_deg[r, j]
+            q_deg[r, j] = kinematic_joint(q_deg[r, j], cmd, lower_deg[j], upper_deg[j],
+                                          step_deg[j])
