@@ -79,6 +79,7 @@ def _format_loc(loc: tuple[Any, ...]) -> str:
 _AGENT_FIELD = re.compile(r"reward|observe_error|modes|n_envs")
 _AGENT_SECTION = re.compile(r"(^|\.)(agents\[\d+\]|controller)$")
 _FIELD_PATH = re.compile(r"[A-Za-z_]\w*(\[\d+\])*(\.[A-Za-z_]\w*(\[\d+\])*)+")
+_FIELD_NAME = re.compile(r"[A-Za-z_]\w*(\[\d+\])*(\.[A-Za-z_]\w*(\[\d+\])*)*")
 
 
 def format_validation_error(source: str, exc: ValidationError, within: tuple[str, ...] = ()) -> str:
@@ -91,6 +92,8 @@ def format_validation_error(source: str, exc: ValidationError, within: tuple[str
     if len(head) == 2 and path.endswith("(top level)") and _FIELD_PATH.fullmatch(head[0]):
         # a check across sections names the field it found wrong: that is the path
         path, msg = head[0], head[1]
+    elif len(head) == 2 and within and not err.get("loc") and _FIELD_NAME.fullmatch(head[0]):
+        path, msg = f"{path}.{head[0]}", head[1]  # a section's check naming its field (in it)
     elif len(head) == 2 and head[0] == "value" and ".perturb[" in path:
         path, msg = f"{path}.{head[0]}", head[1]  # a PerturbSpec check naming its field
     elif len(head) == 2 and _AGENT_FIELD.fullmatch(head[0]) and _AGENT_SECTION.search(path):

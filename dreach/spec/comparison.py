@@ -98,7 +98,7 @@ class ComparisonSpec(SpecModel):
         if self.seed is None:
             return self
         if "seeds" in self.model_fields_set:
-            raise ValueError("seed and seeds both given; give one (seed: N is short for seeds: [N])")
+            raise ValueError("seed: given beside seeds; give one (seed: N is short for seeds: [N])")
         return self.model_copy(update={"seeds": [self.seed], "seed": None})
 
     def sha_json(self) -> str:

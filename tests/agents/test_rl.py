@@ -288,10 +288,10 @@ def test_comparison_seeds_seed_and_workers_are_checked_in_one_line(tmp_path, cli
     both = comparison_spec(tmp_path, seed=0)
     with pytest.raises(SpecError) as exc:
         load_comparison(both)
-    assert str(exc.value) == (f"{both}: comparison: seed and seeds both given; give one "
+    assert str(exc.value) == (f"{both}: comparison.seed: given beside seeds; give one "
                               "(seed: N is short for seeds: [N])")
     code, out, err = cli("rl-compare", str(both), "--out", str(tmp_path / "o"))
-    assert code == 2 and err.count("\n") == 1 and "comparison: seed and seeds both given" in err
+    assert code == 2 and err.count("\n") == 1 and "comparison.seed: given beside seeds" in err
     assert not (tmp_path / "o").exists()
     for bad, want in (({"seeds": [0, 0]}, "comparison.seeds: seeds must be distinct integers"),
                       ({"seeds": []}, "comparison.seeds: "), ({"seeds": [-1]}, "comparison.seeds: "),
