@@ -49,6 +49,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
+from ..exceptions import SpecError
 from ..files.io import write_json_atomic, write_text_atomic
 from ..files.outdir import OutputDir
 from ..loop import eval_phase
@@ -326,6 +327,15 @@ def timing_report(wall_s: float, cpu_s: float, workers: int, parts: dict[str, li
                     "process_time of this process and of every worker"}
 
 
+def plan_field(message: str, index: int) -> str:
+    """A controller section's one-line error (``controller.hyper.gamma: ...``, from the spec a
+    plan sets) as the plan's: ``comparison.agents[index].hyper.gamma: ...``."""
+    text = message.removeprefix("<dict>: ")
+    if text.startswith("controller."):
+        return f"comparison.agents[{index}].{text.removeprefix('controller.')}"
+    return f"comparison.agents[{index}]: {text}"
+
+
 def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = False,
                    overwrite: bool = False, log=print) -> tuple[pd.DataFrame, str]:
     """Every cell of the comparison in ``path`` into ``out_dir``; returns (comparison table,
@@ -336,9 +346,13 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
     spec, comp = load_comparison(path)
     if comp.agents:
         require_sb3()
-    for dof in comp.dof:  # every hyper-parameter checked before anything runs, at every DoF
-        for plan in comp.plans_at(dof):
-            resolved_hyper(spec_with(spec, robot={"dof": int(dof)}, controller=plan.controller()))
+    for dof in comp.dof:  # every plan's controller checked before anything runs, at every DoF
+        for i, plan in enumerate(comp.agents):
+            if plan in comp.plans_at(dof):
+                try:
+                    resolved_hyper(spec_with(spec, robot={"dof": int(dof)}, controller=plan.controller()))
+                except SpecError as exc:
+                    raise SpecError(f"{path}: {plan_field(str(exc), i)}") from None
     snns = snn_specs(spec, comp)
     sha = hashlib.sha256((resolved_yaml(spec) + comp.sha_json()).encode()).hexdigest()
     out = OutputDir.claim(out_dir, "rl-compare", sha, resume=resume, overwrite=overwrite,

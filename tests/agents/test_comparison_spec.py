@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import pytest
+from rl_extra import needs_sb3
 from tiny import run_cli, tiny_spec, write_spec
 
 from dreach.agents.rl_compare import load_comparison
@@ -67,3 +68,32 @@ def test_snn_presets_give_each_preset_its_own_network_and_plans_set_the_controll
     assert agent_spec(spec, comp.agents[1], 0, 10).controller.observe_error is True
     assert agent_spec(spec, comp.agents[0], 0, 10).controller.observe_error is False  # the default
     assert snn_specs(spec, comp.model_copy(update={"snn_presets": None})) == {"snn": spec}
+
+
+@needs_sb3
+@pytest.mark.parametrize(("plan", "pattern"), [
+    ({"kind": "sac", "budgets": [10], "hyper": {"gamma": 2.0}},
+     r"comparison.agents\[1\].hyper.gamma: 2.0; allowed: a finite number in 0-1 \(default 0.98\)"),
+    ({"kind": "sac", "budgets": [10], "hyper": {"n_steps": 4}},
+     r"comparison.agents\[1\].hyper.n_steps: unknown for sac; allowed: batch_size, .*"),
+    ({"kind": "sac", "budgets": [10], "reward": "sparse"},
+     r"comparison.agents\[1\].reward: sparse for sac; allowed: towards, dense .*"),
+    ({"kind": "sac_her", "budgets": [10], "observe_error": True, "dof": [2]},
+     r"comparison.agents\[1\].observe_error: true for sac_her; allowed: false .*"),
+])
+def test_a_plans_controller_errors_name_the_file_and_the_plans_field(tmp_path, capsys, plan, pattern):
+    """A plan's hyper-parameters and controller fields, checked before anything runs, are refused
+    in one line naming the file and ``comparison.agents[i]``'s field (the second plan here; at a
+    DoF of its own too), from the Python API and the CLI; nothing written."""
+    from dreach.agents.rl_compare import run_comparison
+
+    data = tiny_spec(seeds=[0])
+    data["comparison"] = {"dof": [1, 2], "snn_train_targets": [],
+                          "agents": [{"kind": "ppo", "budgets": [10]}, plan]}
+    path = write_spec(tmp_path / "c.yaml", data)
+    with pytest.raises(SpecError, match=rf"^{path}: {pattern}$"):
+        run_comparison(path, tmp_path / "out", log=lambda m: None)
+    code, _, err = run_cli(capsys, "rl-compare", str(path), "--out", str(tmp_path / "out"))
+    assert code == 2 and err.count("\n") == 1 and "<dict>" not in err and "Traceback" not in err, err
+    assert err.startswith(f"error: {path}: comparison.agents[1].")
+    assert not (tmp_path / "out").exists()
