@@ -95,15 +95,17 @@ def test_the_engine_the_floor_and_the_ik_kernel_use_the_stamped_cache_and_the_fl
 
 
 def test_the_loops_compiled_cycle_and_the_batch_fk_use_the_stamped_cache_and_the_flags():
-    """The loop's compiled rules and cycle, the kinematic step and the batch FK: the stamped
-    cache and the one set of flags, like the engine's."""
+    """The loop's compiled rules and cycle, the kinematic step, the batch FK, the sums in numpy's
+    order and the pathway means: the stamped cache and the one set of flags, like the engine's."""
+    from dreach import sums
     from dreach.arms.sim import fk, kinematic
     from dreach.loop import cycle as loop_cycle
     from dreach.loop import joint_sums, metrics, reward, schedule
+    from dreach.snn import weight_means
 
-    mods = (fk, kinematic, loop_cycle, joint_sums, metrics, reward, schedule)
+    mods = (fk, kinematic, loop_cycle, joint_sums, metrics, reward, schedule, sums, weight_means)
     funcs = list({id(f): f for m in mods for f in vars(m).values() if hasattr(f, "py_func")}.values())
-    assert len(funcs) >= 14
+    assert len(funcs) >= 16
     for f in funcs:
         assert type(f._cache).__name__ == "StampedFunctionCache", f
         assert f._cache._impl.locator.get_source_stamp() == jit.source_stamp(f.py_func.__code__.co_filename)

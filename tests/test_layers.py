@@ -26,7 +26,7 @@ PACKAGE = Path(dreach.__file__).resolve().parent
 # top-level module or package of dreach (its name below dreach.).
 LAYERS = [
     {"exceptions", "jit", "geometry"},
-    {"checks", "files"},
+    {"checks", "files", "sums"},
     {"urdf"},
     {"spec"},
     {"snn", "arms"},

@@ -20,7 +20,8 @@ import numpy as np
 from ..arms.sim.fk import position_errors_mm
 from ..arms.sim.kinematic import kinematic_moves
 from ..jit import kernel
-from .joint_sums import mean_sigma_rows, pairwise_sum
+from ..sums import pairwise_sum
+from .joint_sums import mean_sigma_rows
 from .metrics import ee_update, reach_update
 from .reward import reward_rows
 from .schedule import count_steps

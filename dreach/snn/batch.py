@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..exceptions import WeightsError
-from .coding import StepResult, pathway_means
+from .coding import StepResult
 from .network import JointNetworks
 
 HEADER_KEYS = ("seeds", "shape", "cycle", "run_cycles")
@@ -159,14 +159,13 @@ class RunNetworks:
 
     def pathway_means(self, active=None) -> np.ndarray:
         """(n_batch, n_joints, 4) mean weight of each sensory -> action pathway
-        (:func:`dreach.snn.network.pathway_means`) of the ``active`` runs (the others: zeros)."""
+        (:meth:`JointNetworks.pathway_means`) of the ``active`` runs (the others: zeros)."""
         rows = np.ones(self.n_batch, dtype=bool) if active is None else np.asarray(active, dtype=bool)
-        out = np.zeros((self.n_batch, self.n_joints, 4))
         if self.shared is not None:
-            out[rows] = pathway_means(self.shared.weights()[rows])
-            return out
+            return self.shared.pathway_means(rows)
+        out = np.zeros((self.n_batch, self.n_joints, 4))
         for b in np.flatnonzero(rows):
-            out[b] = pathway_means(self.engines[b].weights())[0]
+            out[b] = self.engines[b].pathway_means()[0]
         return out
 
     def population_counts(self) -> np.ndarray:

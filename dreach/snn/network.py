@@ -46,6 +46,7 @@ from .coding import (
     stick_wiring,
 )
 from .memory import aligned_zeros, check_network_memory, lane_layout, row_length
+from .weight_means import pathway_means_of
 
 # STICK neuron constants the subtract block does not depend on (it uses V-synapses only).
 STICK_TAU_M_MS = 100.0
@@ -542,9 +543,23 @@ class JointNetworks:
         return np.ascontiguousarray(w.transpose(0, 1, 3, 2))
 
     def weight_means(self) -> tuple[np.ndarray, np.ndarray]:
-        """Mean weight onto up and onto down, each (n_batch, n_joints)."""
+        """Mean weight onto up and onto down, each (n_batch, n_joints) (views, no copy)."""
         w = self.w.reshape(self.n_batch, self.n_joints, self.n_post, self.n_pre)
         return w[:, :, : self.n_a].mean(axis=(2, 3)), w[:, :, self.n_a :].mean(axis=(2, 3))
+
+    def pathway_means(self, runs: np.ndarray | None = None) -> np.ndarray:
+        """(n_batch, n_joints, 4) mean weight of each sensory -> action pathway of the ``runs``
+        (bool (n_batch,); None: all; the others zeros), read in place
+        (:func:`.weight_means.pathway_means_of`: :func:`.coding.pathway_means` of
+        :meth:`weights`, bit for bit)."""
+        B, J = self.n_batch, self.n_joints
+        rows = np.ones(B, dtype=bool) if runs is None else np.asarray(runs, dtype=bool)
+        networks = (np.flatnonzero(rows)[:, None] * J + np.arange(J)).reshape(-1)
+        means = np.empty((networks.size, 4))
+        pathway_means_of(self.w, networks, self.n_s, self.n_a, means)
+        out = np.zeros((B, J, 4))
+        out[rows] = means.reshape(-1, J, 4)
+        return out
 
     # ------------------------------------------------------------------ checkpoint
     def state_dict(self) -> dict[str, np.ndarray]:
