@@ -57,6 +57,9 @@ class SNNController:
         self.weights_every = weights_every or getattr(networks, "weights_every", 1)
         # False: no step log reads them, so they are never computed (NaN)
         self.log_weights = log_weights
+        # the weight means of the last read; valid while no cycle learns (only this controller
+        # steps its networks while it lives: a stage makes its own)
+        self._weight_means: tuple[np.ndarray, np.ndarray] | None = None
 
     def step(self, active, angle_deg, target_deg, reward_up, reward_down, plastic,
              keep_traces=None) -> StepOut:
@@ -65,11 +68,22 @@ class SNNController:
         log_weights = self.log_weights and self.networks.cycle % self.weights_every == 0
         res = self.networks.step(angle_deg, target_deg, reward_up, reward_down, plastic, active,
                                  keep_traces=keep_traces)
+        if self._learned(active, plastic):
+            self._weight_means = None
         if log_weights:
-            w_up, w_down = self.networks.weight_means()
+            if self._weight_means is None:  # (the arrays are only read: shared by the rows)
+                self._weight_means = self.networks.weight_means()
+            w_up, w_down = self._weight_means
         else:
             w_up = w_down = np.full(res.delta_deg.shape, np.nan)
         return StepOut(res.delta_deg, res.s_up, res.s_down, res.dopamine.sum(axis=-1), w_up, w_down)
+
+    @staticmethod
+    def _learned(active, plastic) -> bool:
+        """Whether a cycle with these ``active`` runs and ``plastic`` networks ((B,) or (B, J))
+        could change a weight."""
+        pl = np.asarray(plastic, dtype=bool)
+        return bool(pl.any() if active is None else pl[np.asarray(active, dtype=bool)].any())
 
     def pathway_means(self, active: np.ndarray) -> np.ndarray:
         """(B, dof, 4) mean weight of each sensory -> action pathway after the last cycle
