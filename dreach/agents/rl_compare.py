@@ -17,17 +17,19 @@ targets by the spec's reach rules with learning frozen, through the same loop an
 ``dreach evaluate``. The SNN's cells use the spec's ``runs.seeds``. An agent's (kind, DoF, seed)
 training is one job; the jobs run in ``workers`` processes (the largest DoF first, the cheapest
 first within it), each seeded, so the
-rows do not depend on the worker count (only ``cpu_s`` does). Outputs (an owned output dir,
-atomic writes): ``targets.csv`` (every row, with ``train_targets``, ``budget_steps``,
-``env_steps`` and ``cpu_s`` columns), ``comparison.csv`` (one row per cell: the mean over seeds
-of each seed's metrics, with the SD over seeds of reached %, EE median and env steps),
-``comparison.png`` (reached share and EE error against environment steps, mean ± SD),
-``budget_to_goal.csv`` (each agent's budget to the goal share, mean and SD over seeds),
-``goal_table.csv`` (every learner at the goal share: steps, CPU seconds, EE error, held shares),
-``ratios.csv`` (SNN / best agent per DoF, whole arm and per joint, with SD), ``timing.json``
-(wall and CPU seconds of every job and each part's share of the wall time) and
-``spec.resolved.yaml``. Finished cells are kept in ``cells/`` (an agent's per seed): ``--resume``
-skips them.
+rows do not depend on the worker count. Outputs (an owned output dir, atomic writes), the results
+first, the same bytes from the same spec on one machine (fresh or resumed): ``targets.csv`` (every
+row, with ``train_targets``, ``budget_steps`` and ``env_steps`` columns), ``comparison.csv`` (one
+row per cell: the mean over seeds of each seed's metrics, with the SD over seeds of reached %, EE
+median and env steps), ``comparison.png`` (reached share and EE error against environment steps,
+mean ± SD), ``budget_to_goal.csv`` (each agent's budget to the goal share, mean and SD over
+seeds), ``goal_table.csv`` (every learner at the goal share: steps, EE error, held shares),
+``ratios.csv`` (SNN / best agent per DoF, whole arm and per joint, with SD) and
+``spec.resolved.yaml``; then the measurements (CPU seconds differ between any two runs):
+``costs.csv`` (each cell's and seed's CPU seconds to learn), ``goal_costs.csv`` (those of the goal
+table's cells, mean and SD), ``ratio_costs.csv`` (the ratios' CPU ratio) and ``timing.json``
+(wall and CPU seconds of every job and each part's share of the wall time). Finished cells are
+kept in ``cells/`` (an agent's per seed; its rows with their ``cpu_s``): ``--resume`` skips them.
 
 Its sections (the cells, the jobs, the table and the command) are the stages of this one command;
 the budget search and the table at the goal share are :mod:`dreach.agents.budget_search`, the
@@ -60,14 +62,32 @@ from ..runs.plots import plot_comparison
 from ..runs.stages import MemorySink, Stage, run_stages
 from ..spec import AgentPlan, ComparisonSpec, ExperimentSpec, load_comparison, resolved_yaml, spec_with
 from ..spec.comparison import snn_specs
-from .budget_search import agent_cells, agent_spec, bisection, budget_to_goal, goal_table, ratio_table
+from .budget_search import (
+    COST_KEYS,
+    agent_cells,
+    agent_spec,
+    bisection,
+    budget_to_goal,
+    goal_costs,
+    goal_table,
+    ratio_costs,
+    ratio_table,
+)
 from .learn import deterministic_torch, require_sb3, resolved_hyper
 
 CELL_COLUMNS = ["controller", "dof", "train_targets", "budget_steps", "runs", "targets", "reached_pct",
                 "reached_pct_sd", "mean_dist_deg", "sigma_deg", "ee_pos_median_mm", "ee_pos_median_mm_sd",
-                "ee_pos_p90_mm", "steps_to_reach", "env_steps", "env_steps_sd", "cpu_s"]
+                "ee_pos_p90_mm", "steps_to_reach", "env_steps", "env_steps_sd"]
 SD_COLUMNS = ("reached_pct", "ee_pos_median_mm", "env_steps")  # each with a <name>_sd over seeds
-EXTRA_COLUMNS = ["train_targets", "budget_steps", "env_steps", "cpu_s"]
+# targets.csv's columns after the loop's: what a row learned from (results, the same bytes every run)
+EXTRA_COLUMNS = ["train_targets", "budget_steps", "env_steps"]
+# a kept cell's file (cells/) also holds the CPU seconds its learner took: a measurement, which
+# goes to costs.csv and never into the result CSVs
+CELL_FILE_COLUMNS = TARGET_COLUMNS + EXTRA_COLUMNS + ["cpu_s"]
+# costs.csv: one row per cell and seed, in targets.csv's order: the measured CPU seconds to learn
+COST_COLUMNS = COST_KEYS + ["env_steps", "cpu_s"]
+# the measurements among the outputs (every other CSV holds the same bytes for the same spec)
+MEASURED = ("costs.csv", "goal_costs.csv", "ratio_costs.csv", "timing.json")
 
 
 class Clock:
@@ -232,8 +252,7 @@ def cell_table(rows: pd.DataFrame) -> pd.DataFrame:
         mean_dist_deg=("mean_dist_deg", "mean"), sigma_deg=("sigma_deg", "mean"),
         ee_pos_median_mm=("ee_pos_err_mm", "median"),
         ee_pos_p90_mm=("ee_pos_err_mm", lambda e: float(np.quantile(e, 0.9))),
-        steps_to_reach=("steps_to_reach", "mean"), env_steps=("env_steps", "mean"),
-        cpu_s=("cpu_s", "mean")).reset_index()
+        steps_to_reach=("steps_to_reach", "mean"), env_steps=("env_steps", "mean")).reset_index()
     by = per_seed.groupby(keys, sort=False)
     metrics = [c for c in per_seed.columns if c not in (*keys, "seed", "targets")]
     out = by[metrics].mean()
@@ -244,6 +263,20 @@ def cell_table(rows: pd.DataFrame) -> pd.DataFrame:
     for k in ("train_targets", "budget_steps"):
         out[k] = out[k].where(out[k] >= 0)
     return out[CELL_COLUMNS]
+
+
+def cost_table(rows: pd.DataFrame) -> pd.DataFrame:
+    """costs.csv: per cell (controller, dof, train_targets, budget_steps) and seed, in the rows'
+    order, its env steps and CPU seconds to learn (``cpu_s``: an agent's up to its snapshot, the
+    SNN's training shared over its seeds, 0 for the IK)."""
+    frame = rows.copy()
+    for k in ("train_targets", "budget_steps"):
+        frame[k] = frame[k].fillna(-1)
+    out = frame.groupby(COST_KEYS, sort=False).agg(env_steps=("env_steps", "mean"),
+                                                   cpu_s=("cpu_s", "mean")).reset_index()
+    for k in ("train_targets", "budget_steps"):
+        out[k] = out[k].where(out[k] >= 0)
+    return out[COST_COLUMNS]
 
 
 def steps_to_goal(table: pd.DataFrame, dof: int, goal_pct: float) -> dict[str, float]:
@@ -357,9 +390,8 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
     sha = hashlib.sha256((resolved_yaml(spec) + comp.sha_json()).encode()).hexdigest()
     out = OutputDir.claim(out_dir, "rl-compare", sha, resume=resume, overwrite=overwrite,
                           planned=("targets.csv", "comparison.csv", "comparison.png", "spec.resolved.yaml",
-                                   "timing.json", "budget_to_goal.csv", "goal_table.csv", "ratios.csv"),
+                                   "budget_to_goal.csv", "goal_table.csv", "ratios.csv", *MEASURED),
                           inputs=(str(path), *input_files(spec)), rebuildable=("cells/",))
-    columns = TARGET_COLUMNS + EXTRA_COLUMNS
     parts = {"snn": [0.0, 0.0], "ik": [0.0, 0.0]}  # wall, CPU seconds of the cells run here
     try:
         write_text_atomic(out.path("spec.resolved.yaml"), resolved_yaml(spec) + "comparison:\n" + "".join(
@@ -390,7 +422,7 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
 
         def save(name: str, rows: pd.DataFrame) -> None:
             (out.root / "cells").mkdir(exist_ok=True)
-            write_csv(rows.reindex(columns=columns), out.path(name))
+            write_csv(rows.reindex(columns=CELL_FILE_COLUMNS), out.path(name))
             log(f"  {name}: {100 * rows['reached'].mean():.1f} % reached, env steps "
                 f"{rows['env_steps'].mean():.0f}, CPU {rows['cpu_s'].mean():.1f} s")
 
@@ -475,17 +507,24 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
                                    "lacks a cell after its job ran")
             slot += cells
         names = [n for slot in slots for n in slot]
-        text = csv_header(columns) + "".join(
+        text = csv_header(CELL_FILE_COLUMNS) + "".join(
             out.read_own(n, 1 << 30).decode().split("\n", 1)[1] for n in names)
         rows = pd.read_csv(io.StringIO(text))
-        write_csv(rows, out.path("targets.csv"))
+        # the results, then the measurements (CPU seconds) in files of their own
+        write_csv(rows[TARGET_COLUMNS + EXTRA_COLUMNS], out.path("targets.csv"))
         table = cell_table(rows)
         write_csv(table, out.path("comparison.csv"))
         to_goal = budget_to_goal(rows, comp.goal_reached_pct)
         write_csv(to_goal, out.path("budget_to_goal.csv"))
         at_goal = goal_table(rows, comp.goal_reached_pct)
         write_csv(at_goal, out.path("goal_table.csv"))
-        write_csv(ratio_table(at_goal), out.path("ratios.csv"))
+        ratios = ratio_table(at_goal)
+        write_csv(ratios, out.path("ratios.csv"))
+        costs = cost_table(rows)
+        write_csv(costs, out.path("costs.csv"))
+        cpu_at_goal = goal_costs(rows[TARGET_COLUMNS + EXTRA_COLUMNS], costs, comp.goal_reached_pct)
+        write_csv(cpu_at_goal, out.path("goal_costs.csv"))
+        write_csv(ratio_costs(ratios, cpu_at_goal), out.path("ratio_costs.csv"))
         plot_comparison(table, out.path("comparison.png"))
         line = headline(table, comp, to_goal)
         wall_s = clock.wall_s()

@@ -1,5 +1,6 @@
 """The table at the goal share (goal_table) and the ratios SNN / best agent (ratio_table), on rows
-built by hand: each seed's cheapest cell at the goal, the mean and SD over seeds computed here."""
+built by hand: each seed's cheapest cell at the goal, the mean and SD over seeds computed here; the
+CPU seconds of those cells and their ratio (goal_costs, ratio_costs) beside them, never in them."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from dreach.agents.budget_search import goal_table, ratio_table
+from dreach.agents.budget_search import COST_KEYS, goal_costs, goal_table, ratio_costs, ratio_table
 
 
 def cell(controller, seed, reached, ee_mm, *, budget=np.nan, k=np.nan, env_steps, cpu_s, dof=6):
@@ -45,7 +46,6 @@ def test_goal_table_takes_each_seeds_cheapest_cell_at_the_goal():
     assert (snn["seeds"], snn["seeds_at_goal"], snn["seeds_at_smallest"]) == (2, 2, 1)
     assert snn["env_steps"] == pytest.approx(310.0)
     assert snn["env_steps_sd"] == pytest.approx(np.std([170, 450], ddof=1))
-    assert snn["cpu_s"] == pytest.approx((0.5 + 1.4) / 2)
     assert snn["ee_pos_median_mm"] == pytest.approx((5.0 + 7.5) / 2)
     p90 = (np.quantile([2, 4, 6, 8], 0.9) + np.quantile([3, 3, 12, 20], 0.9)) / 2
     assert snn["ee_pos_p90_mm"] == pytest.approx(p90)
@@ -54,13 +54,31 @@ def test_goal_table_takes_each_seeds_cheapest_cell_at_the_goal():
     assert snn["steps_to_reach"] == pytest.approx(120.0)
     sac = goal.loc["sac_her"]  # seed 0 at 200, seed 1 at 100 (its smallest: an upper bound)
     assert sac["seeds_at_smallest"] == 1
-    assert sac["env_steps"] == pytest.approx(150.0) and sac["cpu_s"] == pytest.approx((20 + 12) / 2)
+    assert sac["env_steps"] == pytest.approx(150.0)
     assert sac["ee_pos_median_mm"] == pytest.approx((7.5 + 10.0) / 2)
     assert sac["ee_pos_median_mm_sd"] == pytest.approx(np.std([7.5, 10.0], ddof=1))
     assert (sac["largest_env_steps"], sac["reached_pct_at_largest"]) == (200.0, 100.0)
     joint = goal.loc["sac_her_joint"]  # seed 1 never got there: no figure at the goal
     assert (joint["seeds_at_goal"], joint["reached_pct_at_largest"]) == (1, 87.5)
     assert np.isnan(joint["env_steps"]) and np.isnan(joint["ee_pos_median_mm"])
+    assert not any("cpu" in c for c in goal_table(rows(), 95.0).columns)  # a measurement: goal_costs
+
+
+def costs_of(frame: pd.DataFrame) -> pd.DataFrame:
+    """costs.csv of the rows: one line per cell and seed, its CPU seconds."""
+    return frame.groupby(COST_KEYS, dropna=False, sort=False)["cpu_s"].mean().reset_index()
+
+
+def test_goal_costs_are_the_cpu_seconds_of_the_goal_tables_cells():
+    goal = goal_table(rows(), 95.0)
+    costs = goal_costs(rows().drop(columns="cpu_s"), costs_of(rows()), 95.0)  # targets.csv, costs.csv
+    assert costs[["controller", "dof", "seeds", "seeds_at_goal"]].equals(
+        goal[["controller", "dof", "seeds", "seeds_at_goal"]])  # the goal table's rows, in its order
+    cpu = costs.set_index("controller")
+    assert cpu.loc["snn", "cpu_s"] == pytest.approx((0.5 + 1.4) / 2)  # seed 0 at k=1, seed 1 at k=3
+    assert cpu.loc["snn", "cpu_s_sd"] == pytest.approx(np.std([0.5, 1.4], ddof=1))
+    assert cpu.loc["sac_her", "cpu_s"] == pytest.approx((20 + 12) / 2)  # seed 0 at 200, seed 1 at 100
+    assert np.isnan(cpu.loc["sac_her_joint", "cpu_s"])  # seed 1 never got there
 
 
 def test_ratios_are_against_the_best_agent_of_each_form_with_the_sd_of_both_sides():
@@ -72,7 +90,11 @@ def test_ratios_are_against_the_best_agent_of_each_form_with_the_sd_of_both_side
     assert r["ratio"] == pytest.approx(310.0 / 150.0)
     sd_snn, sd_sac = np.std([170, 450], ddof=1), np.std([200, 100], ddof=1)
     assert r["ratio_sd"] == pytest.approx(310.0 / 150.0 * np.hypot(sd_snn / 310.0, sd_sac / 150.0))
-    assert r["cpu_ratio"] == pytest.approx(0.95 / 16.0)
+    assert not any("cpu" in c for c in ratios.columns)  # a measurement: ratio_costs
+    cpu = ratio_costs(ratios, goal_costs(rows().drop(columns="cpu_s"), costs_of(rows()), 95.0))
+    assert cpu[["dof", "snn", "agent", "form"]].equals(ratios[["dof", "snn", "agent", "form"]])
+    assert cpu.iloc[0]["snn_cpu_s"] == pytest.approx(0.95) and cpu.iloc[0]["agent_cpu_s"] == pytest.approx(16.0)
+    assert cpu.iloc[0]["cpu_ratio"] == pytest.approx(0.95 / 16.0)
     assert r["agent_upper_bound"]  # sac_her's seed 1 was at the goal at its smallest budget
     # with the per-joint agent at the goal for both seeds, it is the per-joint row's best
     fixed = rows()

@@ -302,7 +302,7 @@ def test_comparison_seeds_seed_and_workers_are_checked_in_one_line(tmp_path, cli
 
 
 def test_cell_table_gives_the_mean_and_sd_over_seeds_of_each_seeds_metrics():
-    from dreach.agents.rl_compare import CELL_COLUMNS, cell_table
+    from dreach.agents.rl_compare import CELL_COLUMNS, COST_COLUMNS, cell_table, cost_table
 
     def rows(controller, seed, reached, ee_mm, env_steps, budget=np.nan, k=np.nan):
         n = len(reached)
@@ -330,11 +330,19 @@ def test_cell_table_gives_the_mean_and_sd_over_seeds_of_each_seeds_metrics():
     m = (25 + 30 + 3) / 3
     assert snn["ee_pos_median_mm_sd"] == pytest.approx(np.sqrt(((25 - m) ** 2 + (30 - m) ** 2 + (3 - m) ** 2) / 2))
     assert snn["env_steps"] == pytest.approx(300.0) and snn["env_steps_sd"] == pytest.approx(np.sqrt(70000.0))
-    assert snn["cpu_s"] == pytest.approx(4.0) and snn["steps_to_reach"] == pytest.approx(100.0)
+    assert snn["steps_to_reach"] == pytest.approx(100.0)
     assert sac["reached_pct"] == pytest.approx(12.5) and sac["reached_pct_sd"] == pytest.approx(np.sqrt(2 * 12.5**2))
     assert sac["ee_pos_median_mm"] == pytest.approx(4.5) and sac["env_steps_sd"] == 0.0
     assert sac["steps_to_reach"] == pytest.approx(100.0)  # the seed that reached none is left out
     assert np.isnan(ik["reached_pct_sd"]) and np.isnan(ik["env_steps_sd"])  # one seed: no SD
+    assert "cpu_s" not in CELL_COLUMNS  # a measurement: costs.csv holds it, per cell and seed
+    costs = cost_table(frame)
+    assert list(costs.columns) == COST_COLUMNS
+    assert list(zip(costs["controller"], costs["seed"])) == [
+        ("ik", 0), ("snn", 0), ("snn", 1), ("snn", 2), ("sac", 0), ("sac", 1)]  # the rows' order
+    assert costs["cpu_s"].tolist() == [2.0, 2.0, 4.0, 6.0, 2.0, 4.0]
+    assert costs["env_steps"].tolist() == [0, 100, 200, 600, 1000, 1000]
+    assert costs["budget_steps"].isna().tolist() == [True] * 4 + [False] * 2
 
 
 @needs_sb3
@@ -370,11 +378,66 @@ def test_rl_compare_keeps_cells_per_seed_and_resume_runs_only_the_missing_seed(t
     assert sorted(line.split(":")[0] for line in again if line.startswith("  cells/")) == [
         "  cells/dof1_sac_120_s0.csv", "  cells/dof1_sac_120_s1.csv", "  cells/dof1_sac_60_s1.csv"]
     pd.testing.assert_frame_equal(pd.read_csv(out / "cells/dof1_sac_60_s0.csv"), kept)  # not run again
-    pd.testing.assert_frame_equal(resumed.drop(columns="cpu_s"), table.drop(columns="cpu_s"))
+    pd.testing.assert_frame_equal(resumed, table)
     assert len(json.loads((out / "timing.json").read_text())["jobs"]) == 2
 
 
 RESULT_CSVS = ("targets.csv", "comparison.csv", "budget_to_goal.csv", "goal_table.csv", "ratios.csv")
+COST_CSVS = ("costs.csv", "goal_costs.csv", "ratio_costs.csv")  # the measurements (CPU seconds)
+
+
+def _same_costs_but_the_clock(a: Path, b: Path) -> None:
+    """Two runs' cost files hold the same rows and every figure but the CPU seconds."""
+    for name in COST_CSVS:
+        x, y = pd.read_csv(a / name), pd.read_csv(b / name)
+        keep = [c for c in x.columns if "cpu" not in c]
+        assert list(x.columns) == list(y.columns) and len(keep) < len(x.columns), name
+        pd.testing.assert_frame_equal(x[keep], y[keep])
+
+
+@needs_sb3
+@pytest.mark.slow
+def test_two_fresh_comparisons_write_the_same_result_bytes_and_their_cpu_seconds_apart(tmp_path):
+    """The IK, the SNN (2 seeds) and SAC (2 seeds, budgets 60 and 120) twice from one spec, the
+    clock as it runs: every result CSV has the same bytes; the CPU seconds, which differ, are only
+    in the cost files (per cell and seed; at the goal; the CPU ratio), which hold the rest alike."""
+    from dreach.agents.rl_compare import run_comparison
+
+    path = comparison_spec(tmp_path, goal_reached_pct=50.0)
+    for name in ("a", "b"):
+        run_comparison(path, tmp_path / name, log=lambda m: None)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert sorted(p.name for p in a.glob("*.csv")) == sorted(RESULT_CSVS + COST_CSVS)
+    for name in RESULT_CSVS:
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+        assert "cpu" not in (a / name).read_text().split("\n", 1)[0], name
+    _same_costs_but_the_clock(a, b)
+    costs = pd.read_csv(a / "costs.csv")
+    assert list(dict.fromkeys(zip(costs["controller"], costs["seed"]))) == [
+        ("ik", 0), ("snn", 0), ("snn", 1), ("sac", 0), ("sac", 1)]
+    assert costs["budget_steps"].dropna().tolist() == [60, 120, 60, 120]
+    learned = costs[costs["controller"] != "ik"]["cpu_s"]
+    assert (learned > 0).all() and (costs[costs["controller"] == "ik"]["cpu_s"] == 0).all()
+    rows = pd.read_csv(a / "targets.csv")  # each cell's env steps, per seed, as the rows give them
+    per = rows.groupby(["controller", "seed", "budget_steps"], dropna=False, sort=False)["env_steps"].mean()
+    assert per.tolist() == costs["env_steps"].tolist()
+    # b as a run from before the cost files left it (CPU seconds in its result CSVs, no cost
+    # files; its cells are the same): a resume rewrites its result files as a fresh run writes them
+    from dreach.files.outdir import OutputDir
+    from dreach.loop.results import write_csv
+
+    old = OutputDir.attach(b)
+    try:
+        for name in ("targets.csv", "comparison.csv", "goal_table.csv", "ratios.csv"):
+            write_csv(pd.read_csv(b / name).assign(cpu_s=1.5), old.path(name))
+        old.discard_all(list(COST_CSVS))
+    finally:
+        old.release()
+    assert "cpu_s" in (b / "targets.csv").read_text().split("\n", 1)[0]
+    run_comparison(path, b, resume=True, log=lambda m: None)
+    for name in RESULT_CSVS:
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    _same_costs_but_the_clock(a, b)
 
 
 @needs_sb3
@@ -384,12 +447,11 @@ def test_a_stopped_and_resumed_comparison_with_a_bisection_gives_the_fresh_runs_
     1 (its job first) walks 110, then 65; seed 0 reaches at 20 (no bisection). Stopped (an
     interrupt raised where a SIGINT can land) while seed 0 learns, or between two of seed 1's cell
     writes (before its second budget's, before its first midpoint's), then resumed: every result
-    CSV has the bytes of an uninterrupted run. CPU seconds are measurements, not results: the
-    clock reads 0 here, so the files compare whole."""
+    CSV has the bytes of an uninterrupted run, the clock running as it does (CPU seconds are
+    measurements, in the cost files only, which hold the same rows)."""
     from dreach.agents import rl_compare
     from dreach.agents.rl_compare import run_comparison
 
-    monkeypatch.setattr("time.process_time", lambda: 0.0)
     path = comparison_spec(tmp_path, seeds=[1, 0], snn_train_targets=[], baseline=False,
                            goal_reached_pct=25.0,
                            agents=[{"kind": "sac", "budgets": [20, 200], "n_envs": 2, "search_steps": 2,
@@ -431,6 +493,7 @@ def test_a_stopped_and_resumed_comparison_with_a_bisection_gives_the_fresh_runs_
         run_comparison(path, out, resume=True, log=lambda m: None)
         for name in RESULT_CSVS:
             assert (out / name).read_bytes() == fresh[name], (how, name)
+        _same_costs_but_the_clock(out, tmp_path / "fresh")
 
 
 @needs_sb3
@@ -453,7 +516,7 @@ def test_rl_compare_rows_do_not_depend_on_the_worker_count(tmp_path):
     assert "4 agent trainings in 2 processes" in "\n".join(logs[2])
     assert sorted(set(zip(rows[1]["controller"], rows[1]["seed"], rows[1]["budget_steps"]))) == [
         ("ppo", 0, 64), ("ppo", 1, 64), ("sac", 0, 60), ("sac", 0, 120), ("sac", 1, 60), ("sac", 1, 120)]
-    pd.testing.assert_frame_equal(rows[1].drop(columns="cpu_s"), rows[2].drop(columns="cpu_s"))
+    pd.testing.assert_frame_equal(rows[1], rows[2])
 
 
 @needs_sb3
