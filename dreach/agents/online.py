@@ -28,7 +28,7 @@ from functools import partial
 import numpy as np
 
 from ..exceptions import SpecError
-from ..loop import LoopResult, ReachLoop, closed_loop, train_phases
+from ..loop import LoopResult, ReachLoop, closed_loop, planned_targets, train_phases
 from ..loop.controllers import ActionController
 from ..loop.metrics import dist_deg
 from ..runs.stages import Stage
@@ -78,10 +78,26 @@ class AgentRun:
     end: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     learn_env_steps: int = 0
     online_env_steps: int = 0
+    learn_cpu_s: float = 0.0  # CPU seconds of the learning on the nominal arm (the process's)
+    learn_wall_s: float = 0.0
 
 
-def _drive(spec, agent, seed, arms, targets, recorder, stop) -> LoopResult:
-    return run_agent(spec, agent, seed, arms[0], targets, recorder, stop).result
+def _drive(spec, agent, seed, arms, targets, recorder, stop, progress=None, costs=None) -> LoopResult:
+    """The stage: :func:`run_agent`, a progress bar for its learning and for each mode
+    (``progress``: :func:`dreach.runs.stages._progress`'s signature, None: none), its learning's
+    costs added to ``costs``."""
+    run = run_agent(spec, agent, seed, arms[0], targets, recorder, stop,
+                    label=f"{agent.kind}_seed{seed}", progress=progress)
+    if costs is not None:
+        costs.update(learn_env_steps=run.learn_env_steps, learn_cpu_s=round(run.learn_cpu_s, 3),
+                     learn_wall_s=round(run.learn_wall_s, 3),
+                     online_env_steps=run.online_env_steps)
+    return run.result
+
+
+def _bar(progress, total, label, unit="targets"):
+    """(on_step, close) of a progress bar, or of none."""
+    return progress(total, label, unit) if progress is not None else (None, lambda: None)
 
 
 def policy_params(model) -> dict[str, np.ndarray]:
@@ -90,12 +106,20 @@ def policy_params(model) -> dict[str, np.ndarray]:
 
 
 def run_agent(spec: ExperimentSpec, agent: AgentSpec, seed: int, arm, targets, recorder,
-              stop=None) -> AgentRun:
+              stop=None, label: str = "agent", progress=None) -> AgentRun:
     """Learn ``agent`` with ``seed`` on the nominal arm, then drive it through the schedule in
-    each of its modes on ``arm`` (its rows to ``recorder``, run label ``seed``)."""
+    each of its modes on ``arm`` (its rows to ``recorder``, run label ``seed``); ``progress``:
+    a bar per part, named ``label`` and the part (see :func:`_drive`)."""
     aspec = agent_spec(spec, agent, seed)
-    learned = learn(aspec, targets, stop=stop)
-    run = AgentRun(LoopResult(interrupted=True, clean=False), learn_env_steps=learned.env_steps)
+    on_step, close = _bar(progress, aspec.controller.budget_steps, f"{label} learning",
+                          "env steps")
+    try:
+        learned = learn(aspec, targets, stop=stop,
+                        on_step=None if on_step is None else lambda n: on_step(n, 0))
+    finally:
+        close()
+    run = AgentRun(LoopResult(interrupted=True, clean=False), learn_env_steps=learned.env_steps,
+                   learn_cpu_s=learned.cpu_s, learn_wall_s=learned.wall_s)
     if learned.interrupted:
         return run
     model = learned.model
@@ -107,14 +131,22 @@ def run_agent(spec: ExperimentSpec, agent: AgentSpec, seed: int, arm, targets, r
         loop = ReachLoop(view, [arm], spec.robot.dof, targets, phases, spec.metrics, [seed],
                          recorder, spec.loop)
         loop.reset()
-        res = closed_loop(loop, stop=stop)
+        on_step, close = _bar(progress, planned_targets(phases, 1), f"{label} frozen")
+        try:
+            res = closed_loop(loop, stop=stop, on_step=on_step)
+        finally:
+            close()
         run.end["frozen"] = policy_params(model)
         if res.interrupted:
             return run
     if "online" in agent.modes:
         first = next(i for i, p in enumerate(spec.schedule) if p.perturb)
-        done, run.online_env_steps = _online(model, aspec, spec, seed, arm, targets, phases, first,
-                                             recorder, stop, run)
+        on_step, close = _bar(progress, planned_targets(phases, 1), f"{label} online")
+        try:
+            done, run.online_env_steps = _online(model, aspec, spec, seed, arm, targets, phases,
+                                                 first, recorder, stop, run, on_step)
+        finally:
+            close()
         run.end["online"] = policy_params(model)
         if not done:
             return run
@@ -123,9 +155,10 @@ def run_agent(spec: ExperimentSpec, agent: AgentSpec, seed: int, arm, targets, r
 
 
 def _online(model, aspec: ExperimentSpec, spec: ExperimentSpec, seed: int, arm, targets, phases,
-            first: int, recorder, stop, run: AgentRun) -> tuple[bool, int]:
+            first: int, recorder, stop, run: AgentRun, on_step=None) -> tuple[bool, int]:
     """The online mode: frozen through the phases before ``first``, then ``learn`` continued on
-    the rest of the schedule. Returns (the schedule ended, environment steps learned online)."""
+    the rest of the schedule. Returns (the schedule ended, environment steps learned online);
+    ``on_step(targets done, cycle)`` after every cycle (progress)."""
     require_sb3()
     # deferred: stable-baselines3 is the optional rl extra
     from stable_baselines3.common.callbacks import BaseCallback
@@ -138,8 +171,15 @@ def _online(model, aspec: ExperimentSpec, spec: ExperimentSpec, seed: int, arm, 
                      spec.loop)
     loop.reset()
     sched = loop.state.schedule
+    done_before = len(recorder.targets)
+
+    def tick() -> None:
+        if on_step is not None:
+            on_step(len(recorder.targets) - done_before, int(loop.state.step))
+
     while not loop.finished and not stop and sched.phase_ix[0] < first:
         loop.step()
+        tick()
     run.at_change = policy_params(model)
     if stop or loop.finished:
         return loop.finished and not stop, 0
@@ -155,6 +195,7 @@ def _online(model, aspec: ExperimentSpec, spec: ExperimentSpec, seed: int, arm, 
 
     class UntilScheduleEnds(BaseCallback):
         def _on_step(self) -> bool:
+            tick()
             return not (loop.finished or stop)
 
     model.learn(total_timesteps=_bound_steps(phases[first:], spec), callback=UntilScheduleEnds(),

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import io
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -84,11 +85,13 @@ class LearnResult:
     interrupted: bool = False
 
 
-def learn(spec: ExperimentSpec, train_targets, snapshots: tuple[int, ...] = (), stop=None) -> LearnResult:
+def learn(spec: ExperimentSpec, train_targets, snapshots: tuple[int, ...] = (), stop=None,
+          on_step: Callable[[int], None] | None = None) -> LearnResult:
     """Train the spec's agent for ``controller.budget_steps`` environment steps on
     ``train_targets``; keep the agent as it was at each of ``snapshots`` (steps, ascending;
     each taken at the first step count at or past it). A truthy ``stop`` (a signal) ends
-    learning after the current step (``interrupted`` in the result)."""
+    learning after the current step (``interrupted`` in the result); ``on_step(env_steps)``
+    after every step of the envs (progress)."""
     _, torch = require_sb3()
     # deferred: stable-baselines3 and torch are the optional rl extra
     from stable_baselines3.common.callbacks import BaseCallback
@@ -108,6 +111,8 @@ def learn(spec: ExperimentSpec, train_targets, snapshots: tuple[int, ...] = (), 
                 want.pop(0)
                 taken.append(Snapshot(int(self.num_timesteps), time.process_time() - cpu0,
                                       agent_bytes(self.model, spec)))
+            if on_step is not None:
+                on_step(int(self.num_timesteps))
             return not stop
 
     try:

@@ -51,7 +51,9 @@ class Stage:
     phases: list[Phase] = field(default_factory=list)
     agent: object | None = None  # the controller of an RL agent's stage (dreach.agents.rl.AgentController)
     # a stage that drives its own loops (an RL agent learning beside the network,
-    # dreach.agents.online): ``drive(arms, targets, recorder, stop) -> LoopResult``; never
+    # dreach.agents.online): ``drive(arms, targets, recorder, stop, progress, costs) ->
+    # LoopResult``, ``progress`` None or ``(total, label, unit) -> (on_step, close)``
+    # (:func:`_progress`), ``costs`` a dict it adds its own costs to (its learning's); never
     # checkpointed inside, so a resume runs it again from its start (the same rows)
     drive: Callable | None = None
 
@@ -77,8 +79,9 @@ def command_stages(spec: ExperimentSpec, command: str, n_test: int, learning: st
     return stages
 
 
-def _progress(total: int | None, label: str) -> tuple[Callable, Callable]:
-    """A rich progress bar (targets done, steps, ETA); returns (on_step, close)."""
+def _progress(total: int | None, label: str, unit: str = "targets") -> tuple[Callable, Callable]:
+    """A rich progress bar (targets done, steps, ETA; with another ``unit``, e.g. an agent's
+    env steps, that count and ETA); returns (on_step, close), ``on_step(n_done, step)``."""
     # deferred: rich.progress (~0.1 s) loads only when a bar is shown (not for the API or sweep workers)
     from rich.progress import (
         BarColumn,
@@ -88,10 +91,10 @@ def _progress(total: int | None, label: str) -> tuple[Callable, Callable]:
         TimeRemainingColumn,
     )
 
+    steps = [TextColumn("step {task.fields[step]}")] if unit == "targets" else []
     progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                        TextColumn("{task.completed}/{task.total} targets"),
-                        TextColumn("step {task.fields[step]}"), TimeElapsedColumn(),
-                        TimeRemainingColumn(), transient=True)
+                        TextColumn(f"{{task.completed}}/{{task.total}} {unit}"), *steps,
+                        TimeElapsedColumn(), TimeRemainingColumn(), transient=True)
     progress.start()
     task = progress.add_task(label, total=total, step=0)
 
@@ -134,6 +137,12 @@ class FileSink:
         if stage.name == self.save_weights_after:
             save_weights(networks, self.out.path("weights.npz"))
 
+    def stage_cost(self, index: int, stage: Stage, costs: dict) -> None:
+        """A finished stage's costs appended to the manifest's ``stage_costs``, a list in the order
+        the stages ran (``{"stage": name, ...}``; those a resumed run did before its stop stay)."""
+        kept = [c for c in self.out.manifest.get("stage_costs", []) if c.get("stage") != stage.name]
+        self.out.update(stage_costs=[*kept, {"stage": stage.name, **costs}])
+
     def next_stage(self, index: int, networks) -> None:
         """Stage ``index`` is next: checkpoint before it."""
         if self.checkpoint_s is not None:
@@ -153,6 +162,7 @@ class MemorySink:
         self.steps: dict[str, pd.DataFrame] = {}
         self.states: dict[int, dict] = {}
         self.weights: dict[str, dict] = {}
+        self.costs: dict[str, dict] = {}  # per stage: its wall and CPU seconds (and an agent's learning's)
         self.interrupted_in: str | None = None
 
     def on_boundary(self, index: int, networks, recorder: StepLog):
@@ -171,6 +181,9 @@ class MemorySink:
         if stage.name == "train" and self.keep_state:
             parts = split_state(networks.state_dict(), len(self.seeds), self.dof)
             self.states = {int(s): part for s, part in zip(self.seeds, parts, strict=True)}
+
+    def stage_cost(self, index: int, stage: Stage, costs: dict) -> None:
+        self.costs[stage.name] = costs
 
     def next_stage(self, index: int, networks) -> None:
         pass
@@ -194,9 +207,11 @@ def run_stages(spec: ExperimentSpec, stages: list[Stage], networks, arms: list, 
     for i in range(first, len(stages)):
         stage = stages[i]
         recorder = StepLog(enabled=log_steps, target_columns=target_columns(spec.perturbed))
+        cpu0, wall0, costs = time.process_time(), time.perf_counter(), {}
         if stage.drive is not None:
             try:
-                res = stage.drive(arms, split_targets[stage.split], recorder, stop)
+                res = stage.drive(arms, split_targets[stage.split], recorder, stop,
+                                  _progress if show_progress else None, costs)
             finally:
                 sink.stage_rows(i, stage, recorder)
             if res.interrupted:  # nothing to checkpoint inside: the stage runs again on resume
@@ -204,6 +219,7 @@ def run_stages(spec: ExperimentSpec, stages: list[Stage], networks, arms: list, 
                 sink.interrupted(i, stage, networks, res)
                 return networks, res
             sink.stage_done(i, stage, networks)
+            sink.stage_cost(i, stage, _costs(cpu0, wall0, costs))
             sink.next_stage(i + 1, networks)
             continue
         if stage.name == "frozen" and not (i == first and state is not None):
@@ -230,10 +246,20 @@ def run_stages(spec: ExperimentSpec, stages: list[Stage], networks, arms: list, 
             sink.interrupted(i, stage, networks, res)
             return networks, res
         sink.stage_done(i, stage, networks)
+        if i == first and state is not None:
+            costs["resumed"] = True  # the costs of the part after the checkpoint
+        sink.stage_cost(i, stage, _costs(cpu0, wall0, costs))
         if stage.name == "train" and i + 1 < len(stages):
             networks = fresh_with_weights(spec, list(seeds), networks)
         sink.next_stage(i + 1, networks)
     return networks, None
+
+
+def _costs(cpu0: float, wall0: float, more: dict) -> dict:
+    """A stage's wall and CPU seconds since (``wall0``, ``cpu0``) (the process's CPU, every thread
+    of it), and what its drive added (``more``)."""
+    return {"wall_s": round(time.perf_counter() - wall0, 3),
+            "cpu_s": round(time.process_time() - cpu0, 3), **more}
 
 
 def _fresh_networks(spec: ExperimentSpec, seeds: list[int], old):

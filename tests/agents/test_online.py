@@ -5,7 +5,9 @@ change on, and the spec's agents section is refused in one line where it does no
 
 from __future__ import annotations
 
+import json
 import signal
+import time
 
 import numpy as np
 import pandas as pd
@@ -182,3 +184,51 @@ def test_a_stop_inside_an_agent_stage_resumes_to_the_same_bytes(tmp_path, how):
     assert resumed.returncode == 0, resumed.stderr
     for name in ("targets.csv", "adaptation.csv", "weights.npz"):
         assert (out / name).read_bytes() == (tmp_path / "ref" / name).read_bytes(), name
+
+
+def test_an_agent_stage_shows_its_progress_and_records_its_learning_cost(rows, tmp_path,
+                                                                         monkeypatch):
+    """``dreach run`` with progress: a bar while the agent learns (its env steps of the budget)
+    and one per mode; the manifest's stage_costs hold the agent stage's learning CPU and wall
+    seconds and env steps beside the stage's own; the rows are those of a run without bars."""
+    from dreach.agents import online
+    from dreach.runs import experiment, stages
+
+    bars: dict[str, dict] = {}
+
+    def progress(total, label, unit="targets"):
+        bar = bars.setdefault(label, {"total": total, "unit": unit, "done": [], "closed": False})
+
+        def on_step(n_done, step):
+            bar["done"].append(n_done)
+
+        def close():
+            bar["closed"] = True
+        return on_step, close
+
+    monkeypatch.setattr(stages, "_progress", progress)
+    spec = load_spec(write_spec(tmp_path / "agents.yaml", agents_spec(PPO)))
+    t0 = time.process_time()
+    experiment.run(spec, tmp_path / "out", show_progress=True,
+                   extra_stages=online.agent_stages(spec))
+    cpu = time.process_time() - t0
+    learning = bars["ppo_seed5 learning"]
+    assert learning["unit"] == "env steps" and learning["total"] == PPO["budget_steps"]
+    assert learning["done"] == sorted(learning["done"]) and learning["done"][-1] >= 256
+    for mode in ("frozen", "online"):
+        bar = bars[f"ppo_seed5 {mode}"]
+        assert bar["unit"] == "targets" and len(bar["done"]) >= 300, mode  # one call a cycle
+    assert all(b["closed"] for b in bars.values())
+    assert {"train", "frozen", "ik_schedule"} <= set(bars)  # the network stages' bars as before
+    manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    costs = {c["stage"]: c for c in manifest["stage_costs"]}
+    assert list(costs)[-1] == "ppo_seed5" and {"train", "frozen"} <= set(costs)
+    agent = costs["ppo_seed5"]
+    assert agent["learn_env_steps"] == learning["done"][-1]
+    assert 0 < agent["learn_cpu_s"] <= agent["cpu_s"] <= cpu
+    assert 0 < agent["learn_wall_s"] <= agent["wall_s"] <= manifest["wall_s"]
+    assert agent["online_env_steps"] > 0
+    mine = pd.read_csv(tmp_path / "out" / "targets.csv")
+    for controller in ("ppo_frozen", "ppo_online"):
+        assert _text(mine[mine.controller == controller]) == _text(
+            rows[rows.controller == controller]), controller

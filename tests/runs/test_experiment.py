@@ -1,7 +1,9 @@
 """train / evaluate / run end to end on tiny specs: outputs, reproducibility, frozen weights, errors."""
 
+import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +15,7 @@ from dreach.exceptions import WeightsError
 from dreach.loop import build
 from dreach.loop.results import PATHWAY_COLUMNS, STEP_COLUMNS, TARGET_COLUMNS
 from dreach.runs import experiment
+from dreach.runs.experiment import run_in_memory
 from dreach.snn.network import JointNetworks
 from dreach.spec import ExperimentSpec
 
@@ -61,6 +64,27 @@ def test_run_writes_every_output_with_the_documented_columns(tmp_path):
         # counted from 0 when each target is set: +1 per step, back to 0 at a new target
         assert step[0] == 0 and np.all((np.diff(step) == 1) | (step[1:] == 0))
     assert res.summary["targets"].sum() == len(targets)
+
+
+def test_the_manifest_records_each_stages_wall_and_cpu_seconds(tmp_path):
+    """stage_costs: every stage of the run in order, its wall and CPU seconds (this process's,
+    measured around the stage), together no more than the run's wall_s; in memory the same
+    stages' costs on the sink."""
+    spec = _spec(tmp_path)
+    t0 = time.process_time()
+    experiment.run(spec, tmp_path / "a", show_progress=False)
+    cpu = time.process_time() - t0
+    manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
+    costs = manifest["stage_costs"]
+    assert [c["stage"] for c in costs] == ["train", "test", "ik"]
+    for c in costs:
+        assert set(c) == {"stage", "wall_s", "cpu_s"}, c
+        assert c["wall_s"] > 0 and 0 < c["cpu_s"] <= cpu, c
+    assert sum(c["wall_s"] for c in costs) <= manifest["wall_s"]
+    sink = run_in_memory(spec, {s: build.load_targets(spec, s) for s in ("train", "test")},
+                         list(spec.runs.seeds))
+    assert list(sink.costs) == ["train", "test", "ik"]
+    assert all(c["cpu_s"] > 0 for c in sink.costs.values())
 
 
 def test_same_spec_and_seed_same_csv_bytes(tmp_path):

@@ -3,6 +3,7 @@ stop like SIGINT; a run's rows do not depend on its batch-mates (train, evaluate
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -156,6 +157,11 @@ def test_signal_stops_with_one_line_and_resumes(reference, tmp_path, sig):
     assert resumed.returncode == 0, resumed.stderr
     for name in OUTPUTS:
         assert (out_dir / name).read_bytes() == ref[name], name
+    # every stage's costs; the training's of its part after the checkpoint it resumed from
+    costs = {c["stage"]: c for c in json.loads((out_dir / "manifest.json").read_text())["stage_costs"]}
+    assert list(costs) == ["train", "test", "ik"]
+    assert costs["train"].get("resumed") is True
+    assert not any("resumed" in costs[name] for name in ("test", "ik"))
 
 
 def test_resume_refuses_another_spec(reference, tmp_path):
