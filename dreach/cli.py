@@ -497,10 +497,10 @@ def rl_compare(
     from .spec import load_comparison
 
     _check_flags(resume, overwrite)
-    spec_obj, _ = load_comparison(spec)
-    out_dir = _out_dir(spec_obj, out)
+    loaded = load_comparison(spec)  # read once: the default --out, then the run itself
+    out_dir = _out_dir(loaded[0], out)
     _RESUME["command"] = f"dreach rl-compare {spec} --out {out_dir} --resume"
-    table, line = run_comparison(spec, out_dir, resume=resume, overwrite=overwrite,
+    table, line = run_comparison(spec, out_dir, resume=resume, overwrite=overwrite, loaded=loaded,
                                  log=(lambda m: typer.echo(m, err=True)) if progress else (lambda m: None))
     typer.echo(summary_table(table))
     typer.echo(line)

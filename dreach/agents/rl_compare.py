@@ -370,13 +370,16 @@ def plan_field(message: str, index: int) -> str:
 
 
 def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = False,
-                   overwrite: bool = False, log=print) -> tuple[pd.DataFrame, str]:
+                   overwrite: bool = False, log=print,
+                   loaded: tuple[ExperimentSpec, ComparisonSpec] | None = None) -> tuple[pd.DataFrame, str]:
     """Every cell of the comparison in ``path`` into ``out_dir``; returns (comparison table,
-    headline). With ``comparison.workers`` other than 1 the agent jobs run in spawned processes,
-    which import the caller's main module: a script calling this needs the usual ``if __name__ ==
-    "__main__":`` guard (``dreach rl-compare`` has it)."""
+    headline). ``loaded``: what :func:`~dreach.spec.load_comparison` gave for ``path`` (a caller
+    that read it already; the file is then not read again). With ``comparison.workers`` other
+    than 1 the agent jobs run in spawned processes, which import the caller's main module: a
+    script calling this needs the usual ``if __name__ == "__main__":`` guard (``dreach
+    rl-compare`` has it)."""
     clock = Clock()
-    spec, comp = load_comparison(path)
+    spec, comp = loaded if loaded is not None else load_comparison(path)
     if comp.agents:
         require_sb3()
     for dof in comp.dof:  # every plan's controller checked before anything runs, at every DoF

@@ -301,6 +301,28 @@ def test_comparison_seeds_seed_and_workers_are_checked_in_one_line(tmp_path, cli
         assert code == 2 and err.count("\n") == 1 and want in err, err
 
 
+def test_rl_compare_reads_its_spec_once(tmp_path, cli, monkeypatch):
+    """The command loads the comparison once: for the default output dir and for the run (the IK
+    alone here, so no agent is needed)."""
+    from dreach.spec import comparison
+
+    data = yaml.safe_load(comparison_spec(tmp_path, agents=[], snn_train_targets=[]).read_text())
+    data["output"] = {**data.get("output", {}), "dir": str(tmp_path / "default_out")}
+    path = tmp_path / "ik_only.yaml"
+    path.write_text(yaml.safe_dump(data))
+    reads, real = [], comparison.read_input
+
+    def counted(p, *args, **kw):
+        reads.append(Path(p))
+        return real(p, *args, **kw)
+
+    monkeypatch.setattr(comparison, "read_input", counted)
+    code, out, err = cli("rl-compare", str(path), "--no-progress")
+    assert code == 0, err
+    assert reads == [path]
+    assert (tmp_path / "default_out" / "comparison.csv").exists()  # the spec's output.dir
+
+
 def test_cell_table_gives_the_mean_and_sd_over_seeds_of_each_seeds_metrics():
     from dreach.agents.rl_compare import CELL_COLUMNS, COST_COLUMNS, cell_table, cost_table
 
