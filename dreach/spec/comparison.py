@@ -11,7 +11,7 @@ from pydantic import Field, ValidationError, field_validator, model_validator
 from ..exceptions import SpecError
 from ..files.io import read_input
 from .base import CHAIN_MAX_DOF, SpecModel, TargetCount
-from .controller import HyperValue
+from .controller import GOAL_KINDS, HyperValue
 from .experiment import ExperimentSpec
 from .load import format_validation_error, load_spec, parse_yaml, spec_with
 from .network import NETWORK_PRESETS
@@ -35,7 +35,7 @@ class AgentPlan(SpecModel):
         None, min_length=1, max_length=64, description="the DoFs of comparison.dof this agent runs at "
         "(None: every one); a kind may appear in several plans at distinct DoFs")
     episode_steps: int | None = Field(None, ge=1, le=10**6, description="controller.episode_steps "
-                                      "(goal-conditioned kinds; None: its default)")
+                                      "(goal-conditioned kinds only; None: its default)")
     observe_error: bool | None = Field(None, description="controller.observe_error (plain kinds; "
                                        "None: its default)")
 
@@ -140,9 +140,14 @@ def load_comparison(path: str | Path) -> tuple[ExperimentSpec, ComparisonSpec]:
 
 
 def _check_plans(path: Path, comp: ComparisonSpec) -> None:
-    """Each plan's DoFs among comparison.dof, one plan per kind and DoF (the cells' names)."""
+    """Each plan's DoFs among comparison.dof, one plan per kind and DoF (the cells' names), and
+    ``episode_steps`` only where it is used (a goal-conditioned kind's training episodes)."""
     seen: set[tuple[str, int]] = set()
     for i, plan in enumerate(comp.agents):
+        if plan.episode_steps is not None and plan.kind not in GOAL_KINDS:
+            raise SpecError(f"{path}: comparison.agents[{i}].episode_steps: {plan.episode_steps} for "
+                            f"{plan.kind}, which does not use it (its episode is a target, ended by the "
+                            f"reach rules); allowed: only with a goal-conditioned kind ({', '.join(GOAL_KINDS)})")
         dofs = plan.dof if plan.dof is not None else comp.dof
         extra = sorted(set(dofs) - set(comp.dof))
         if extra:

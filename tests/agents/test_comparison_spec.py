@@ -24,6 +24,11 @@ from dreach.exceptions import SpecError
      r"comparison.agents\[1\]: sac_her at \[3\] DoF twice; allowed: one plan per kind and DoF"),
     (None, {"dof": [1], "agents": [{"kind": "sac_her", "budgets": [10], "episode_steps": 0}]},
      r"comparison.agents\[0\].episode_steps: Input should be greater than or equal to 1 \(got 0\)"),
+    (None, {"dof": [1], "agents": [{"kind": "sac_her", "budgets": [10]},
+                                   {"kind": "sac", "budgets": [10], "episode_steps": 20}]},
+     r"comparison.agents\[1\].episode_steps: 20 for sac, which does not use it \(its episode is a target, "
+     r"ended by the reach rules\); allowed: only with a goal-conditioned kind \(sac_her, td3_her, tqc_her, "
+     r"sac_her_joint, td3_her_joint, tqc_her_joint\)"),
     (None, {"dof": [1], "snn_presets": ["dreach", "dreach"]},
      r"comparison.snn_presets: snn_presets must be distinct presets \(got \['dreach', 'dreach'\]\)"),
     ({"kind": "ur5", "dof": 1}, {"dof": [1], "snn_presets": ["dreach", "graded"], "network": {"wta_weight_pa": -20.0}},
