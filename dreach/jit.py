@@ -90,10 +90,28 @@ def _stamped_cache_class():
 _CACHE_CLASS = _stamped_cache_class()
 
 
-def kernel(fn=None, *, parallel: bool = False, inline: str = "never", cache: bool = True):
-    """``numba.njit`` with :data:`NJIT_FLAGS` and the stamped cache (``cache=False``: none)."""
+def _with_noalias(flags):
+    """numba's compiler flags with ``noalias`` set: every pointer argument of the compiled
+    function (each array's data among them) is marked ``noalias`` for LLVM."""
+    flags.noalias = True
+    return flags
+
+
+def kernel(fn=None, *, parallel: bool = False, inline: str = "never", cache: bool = True,
+           noalias: bool = False):
+    """``numba.njit`` with :data:`NJIT_FLAGS` and the stamped cache (``cache=False``: none).
+
+    ``noalias=True`` promises that no two array arguments of a call share memory. LLVM then
+    vectorises the function's loops without the runtime checks of their arrays' ranges against
+    each other, which cost ~60 CPU cycles per call of a short loop over five arrays in the step
+    loop. numba has that flag (it sets it for its parallel gufuncs) but no decorator option for
+    it, so it is set on the dispatcher's compiler; where a numba version lacks that hook the
+    function compiles without it (the checks stay, nothing else changes)."""
     def wrap(f):
         disp = numba.njit(parallel=parallel, inline=inline, **NJIT_FLAGS)(f)
+        compiler = getattr(disp, "_compiler", None)
+        if noalias and hasattr(compiler, "_customize_flags"):
+            compiler._customize_flags = _with_noalias
         if cache and _CACHE_CLASS is not None and hasattr(disp, "py_func"):  # (not NUMBA_DISABLE_JIT)
             try:
                 disp._cache = _CACHE_CLASS(disp.py_func)  # what ``cache=True`` does, stamped

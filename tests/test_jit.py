@@ -4,6 +4,7 @@ could contain changes (numba's own cache checks only the function's own file).""
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -111,3 +112,43 @@ def test_the_loops_compiled_cycle_and_the_batch_fk_use_the_stamped_cache_and_the
         assert f._cache._impl.locator.get_source_stamp() == jit.source_stamp(f.py_func.__code__.co_filename)
         for key, value in jit.NJIT_FLAGS.items():
             assert f.targetoptions[key] == value, (f, key)
+
+
+def _define_line(f) -> str:
+    """The LLVM ``define`` of ``f``'s (first) compiled signature, numba's calling convention."""
+    ir = f.inspect_llvm(f.signatures[0])
+    name = f.py_func.__name__
+    lines = [ln for ln in ir.splitlines() if ln.startswith("define") and name in ln
+             and "cpython" not in ln and "cfunc" not in ln]
+    assert len(lines) == 1, lines
+    return lines[0]
+
+
+def test_noalias_marks_the_array_arguments_and_only_where_asked():
+    """``kernel(noalias=True)`` gives every pointer argument of the compiled function LLVM's
+    ``noalias`` (what lets its loops vectorise without runtime range checks); without it only
+    numba's own return and exception pointers carry it. The step loop's leaves that ask for it
+    get it."""
+    import numpy as np
+
+    def add_into(a, b, n):
+        for k in range(n):
+            a[k] += b[k]
+
+    marked = jit.kernel(noalias=True, cache=False)(add_into)
+    plain = jit.kernel(cache=False)(add_into)
+    a, b = np.zeros(8), np.ones(8)
+    marked(a, b, 8)
+    plain(a, b, 8)
+    assert list(a) == [2.0] * 8
+    # the arrays' data pointers (argument field 4 of numba's array struct)
+    data_noalias = re.compile(r"ptr noalias [^,]*%arg\.[ab]\.4\b")
+    assert len(data_noalias.findall(_define_line(marked))) == 2
+    assert data_noalias.findall(_define_line(plain)) == []
+    leaves = (neurons.iaf_step, neurons.iaf_step_2ch, sources.source_hash, sources.source_pop,
+              sources.source_pop_split, sources.source_fix, sources.source_fix_split,
+              spikes.collect_spikes)
+    for f in leaves:
+        assert f._compiler._customize_flags is jit._with_noalias, f
+    for f in (plasticity.pre_spike, plasticity.post_arrivals, plasticity.vt_step, cycle.block_cycle):
+        assert f._compiler._customize_flags is not jit._with_noalias, f

@@ -28,7 +28,7 @@ from ...jit import kernel
 from .layout import I_EX, I_IN, N_POPS, N_TYPES, P20IE, REFR, T_REWARD, T_SENSORY, THETA, ZERO_BELOW, V
 
 
-@kernel
+@kernel(noalias=True)
 def iaf_step(S, ring, slot, spk, lo, hi, p22, p21, p11, p20ie, theta, v_reset, nref):
     """One grid step of iaf_psc_exp for k in [lo, hi), one summed current (NEST's order).
 
@@ -49,7 +49,7 @@ def iaf_step(S, ring, slot, spk, lo, hi, p22, p21, p11, p20ie, theta, v_reset, n
         spk[k] = f
 
 
-@kernel
+@kernel(noalias=True)
 def iaf_step_2ch(S, ring, slot, spk, lo, hi, p22, p21ex, p21in, p11ex, p11in, p20ie, theta,
                  v_reset, nref):
     """:func:`iaf_step` with separate excitatory and inhibitory currents (tau_syn_ex != _in)."""

@@ -62,7 +62,7 @@ def _count_times_w(h, t0, t1, t2, t3, wk):
             + (wk if h > t2 else 0.0) + (wk if h > t3 else 0.0))
 
 
-@kernel
+@kernel(noalias=True)
 def source_hash(zc, key, lo, hi, gs):
     """Phase 10, first half: the hash of every source k in [lo, hi) for the pair of steps that
     contains ``gs`` (one 64-bit hash serves two steps, its high half the even one).
@@ -77,7 +77,7 @@ def source_hash(zc, key, lo, hi, gs):
         zc[k] = mix64(key[k] + c2)
 
 
-@kernel
+@kernel(noalias=True)
 def source_pop(zc, thr, wk, ring, slot, ch, lo, hi, shift):
     """Phase 10 for the sources of one population in a block (k in [lo, hi)), one SIMD loop.
 
@@ -95,7 +95,7 @@ def source_pop(zc, thr, wk, ring, slot, ch, lo, hi, shift):
     return n_big > 0
 
 
-@kernel
+@kernel(noalias=True)
 def source_pop_split(zc, thr, wk, ring, slot, ch, ma, mb, off, n, shift):
     """:func:`source_pop` for the driven sensory neurons only: entry k (< n) is neuron i of the
     population a network drives, whose counts go to ``ring[slot, ch, k]`` (``ma[k] = 1``,
@@ -111,7 +111,7 @@ def source_pop_split(zc, thr, wk, ring, slot, ch, ma, mb, off, n, shift):
     return n_big > 0
 
 
-@kernel
+@kernel(noalias=True)
 def source_fix_split(zc, key_big, thr_f, wk, lam_k, ring, slot, ch, ma, mb, off, n, gs, step0_k, j):
     """:func:`source_fix` for :func:`source_pop_split`'s sources."""
     odd = (gs & 1) != 0
@@ -125,7 +125,7 @@ def source_fix_split(zc, key_big, thr_f, wk, lam_k, ring, slot, ch, ma, mb, off,
             ring[slot, ch, k + off] += x * mb[k]
 
 
-@kernel
+@kernel(noalias=True)
 def source_fix(zc, key_big, thr_f, w_k, lam_k, ring, slot, ch, lo, hi, gs, step0_k, j):
     """The exact count of every source of [lo, hi) whose uniform lies above its last threshold
     (``step0_k``: the grid step at which each source's network began this cycle)."""

@@ -31,7 +31,7 @@ _GATHER = np.uint64(0x0102040810204080)
 _S56 = np.uint64(56)
 
 
-@kernel
+@kernel(noalias=True)
 def collect_spikes(spk_w, w_lo, w_hi, nz, fired):
     """Phase 2: the flat indices k that spiked, ascending (``spk_w``: the spike flags viewed as
     uint64 words; only words [w_lo, w_hi) can hold a spike: the flags of the neuron types not
