@@ -42,6 +42,11 @@ def validate(spec: Path = typer.Argument(..., help="experiment spec (YAML)")) ->
 
     if _is_comparison(spec):
         spec_obj, comp = load_comparison(spec)
+        # deferred: the plans' controllers are checked by the agents' own rules (their kinds'
+        # defaults), which the spec layer cannot import; loaded only for a comparison spec
+        from .agents.rl_compare import check_plans
+
+        check_plans(spec, spec_obj, comp)
         typer.echo(resolved_yaml(spec_obj) + yaml.safe_dump(
             {"comparison": comp.model_dump(mode="json")}, sort_keys=False, default_flow_style=None),
             nl=False)

@@ -369,6 +369,20 @@ def plan_field(message: str, index: int) -> str:
     return f"comparison.agents[{index}]: {text}"
 
 
+def check_plans(path: str | Path, spec: ExperimentSpec, comp: ComparisonSpec) -> None:
+    """Every plan's controller (hyper-parameters, reward, observation, buffer) at every DoF it
+    runs at, as its learning will resolve it: SpecError naming ``path`` and the field of
+    ``comparison.agents[i]``. What rl-compare checks before anything runs, and ``dreach
+    validate`` (the spec layer cannot: the kinds' defaults are this package's)."""
+    for dof in comp.dof:
+        for i, plan in enumerate(comp.agents):
+            if plan in comp.plans_at(dof):
+                try:
+                    resolved_hyper(spec_with(spec, robot={"dof": int(dof)}, controller=plan.controller()))
+                except SpecError as exc:
+                    raise SpecError(f"{path}: {plan_field(str(exc), i)}") from None
+
+
 def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = False,
                    overwrite: bool = False, log=print,
                    loaded: tuple[ExperimentSpec, ComparisonSpec] | None = None) -> tuple[pd.DataFrame, str]:
@@ -382,13 +396,7 @@ def run_comparison(path: str | Path, out_dir: str | Path, *, resume: bool = Fals
     spec, comp = loaded if loaded is not None else load_comparison(path)
     if comp.agents:
         require_sb3()
-    for dof in comp.dof:  # every plan's controller checked before anything runs, at every DoF
-        for i, plan in enumerate(comp.agents):
-            if plan in comp.plans_at(dof):
-                try:
-                    resolved_hyper(spec_with(spec, robot={"dof": int(dof)}, controller=plan.controller()))
-                except SpecError as exc:
-                    raise SpecError(f"{path}: {plan_field(str(exc), i)}") from None
+    check_plans(path, spec, comp)  # every plan's controller, before anything runs, at every DoF
     snns = snn_specs(spec, comp)
     sha = hashlib.sha256((resolved_yaml(spec) + comp.sha_json()).encode()).hexdigest()
     out = OutputDir.claim(out_dir, "rl-compare", sha, resume=resume, overwrite=overwrite,

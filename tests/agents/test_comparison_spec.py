@@ -75,8 +75,7 @@ def test_snn_presets_give_each_preset_its_own_network_and_plans_set_the_controll
     assert snn_specs(spec, comp.model_copy(update={"snn_presets": None})) == {"snn": spec}
 
 
-@needs_sb3
-@pytest.mark.parametrize(("plan", "pattern"), [
+BAD_PLANS = [
     ({"kind": "sac", "budgets": [10], "hyper": {"gamma": 2.0}},
      r"comparison.agents\[1\].hyper.gamma: 2.0; allowed: a finite number in 0-1 \(default 0.98\)"),
     ({"kind": "sac", "budgets": [10], "hyper": {"n_steps": 4}},
@@ -85,7 +84,11 @@ def test_snn_presets_give_each_preset_its_own_network_and_plans_set_the_controll
      r"comparison.agents\[1\].reward: sparse for sac; allowed: towards, dense .*"),
     ({"kind": "sac_her", "budgets": [10], "observe_error": True, "dof": [2]},
      r"comparison.agents\[1\].observe_error: true for sac_her; allowed: false .*"),
-])
+]
+
+
+@needs_sb3
+@pytest.mark.parametrize(("plan", "pattern"), BAD_PLANS)
 def test_a_plans_controller_errors_name_the_file_and_the_plans_field(tmp_path, capsys, plan, pattern):
     """A plan's hyper-parameters and controller fields, checked before anything runs, are refused
     in one line naming the file and ``comparison.agents[i]``'s field (the second plan here; at a
@@ -102,3 +105,22 @@ def test_a_plans_controller_errors_name_the_file_and_the_plans_field(tmp_path, c
     assert code == 2 and err.count("\n") == 1 and "<dict>" not in err and "Traceback" not in err, err
     assert err.startswith(f"error: {path}: comparison.agents[1].")
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(("plan", "pattern"), BAD_PLANS)
+def test_validate_checks_the_plans_controllers_as_rl_compare_does(tmp_path, capsys, plan, pattern):
+    """``dreach validate`` refuses a plan's controller that rl-compare's start refuses, in the same
+    one line (file, ``comparison.agents[i]``'s field, what is allowed), exit 2; the stable-baselines3
+    extra is not needed to check a spec. A spec with good plans still validates."""
+    import re
+
+    data = tiny_spec(seeds=[0])
+    data["comparison"] = {"dof": [1, 2], "snn_train_targets": [],
+                          "agents": [{"kind": "ppo", "budgets": [10]}, plan]}
+    path = write_spec(tmp_path / "c.yaml", data)
+    code, out, err = run_cli(capsys, "validate", str(path))
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err and out == "", err
+    assert re.fullmatch(rf"error: {re.escape(str(path))}: {pattern}\n", err), err
+    data["comparison"]["agents"] = data["comparison"]["agents"][:1]
+    code, out, err = run_cli(capsys, "validate", str(write_spec(tmp_path / "good.yaml", data)))
+    assert code == 0 and "comparison:" in out, err
