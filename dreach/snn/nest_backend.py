@@ -241,12 +241,8 @@ class NestJointNetworks:
         layout. NEST steps every run: an inactive one (``active`` False) has its learning off.
         ``keep_traces`` is accepted and ignored (NEST keeps its traces; the rows are the same)."""
         nest, a = self.nest, self.aux
-        if active is not None:
-            act = np.asarray(active, dtype=bool)
-            plastic = np.asarray(plastic, dtype=bool)
-            plastic = plastic & (act[:, None] if plastic.ndim == 2 else act)
         ang, tgt, r_up, r_dn, pl = a._check_inputs(angle_deg, target_deg, reward_up, reward_down,
-                                                   plastic)
+                                                   plastic, active, keep_traces)
         in_steps = a.input_steps(ang, tgt)
         fin_steps = a.input_steps(ang, tgt, fine=True) if self.fine else None
         if not self.started:

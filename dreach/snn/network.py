@@ -318,14 +318,19 @@ class JointNetworks:
             (B, *mid, ni * L))
 
     # ------------------------------------------------------------------ inputs
-    def _check_inputs(self, angle_deg, target_deg, reward_up, reward_down, plastic):
-        """The step's inputs checked in numpy as the compiled step checks them (the NEST
-        backend's): the shapes (:meth:`_shaped_inputs`), then the first non-finite value and the
-        first reward outside [0, 1] in the compiled scan's order (run, joint, then angle,
-        target, reward_up, reward_down), with its message. Returns the four (n_batch, n_joints)
-        float arrays and ``plastic`` as (G,) bool."""
+    def _check_inputs(self, angle_deg, target_deg, reward_up, reward_down, plastic, active=None,
+                      keep_traces=None):
+        """The step's inputs checked in numpy as :meth:`step` and the compiled step check them
+        (the NEST backend's): the shapes (:meth:`_shaped_inputs`, then ``active`` and
+        ``keep_traces``), then the first non-finite value and the first reward outside [0, 1] in
+        the compiled scan's order (run, joint, then angle, target, reward_up, reward_down), with
+        its message. Returns the four (n_batch, n_joints) float arrays and ``plastic`` as (G,)
+        bool, False for the networks of runs not ``active``."""
         ang, tgt, r_up, r_dn, pl = self._shaped_inputs(angle_deg, target_deg, reward_up,
                                                        reward_down, plastic)
+        act = None if active is None else self._flags("active", active)
+        if keep_traces is not None:
+            self._flags("keep_traces", keep_traces)
         vals = np.stack((ang, tgt, r_up, r_dn), axis=-1)  # (B, J, 4): the compiled scan order
         bad = np.flatnonzero(~np.isfinite(vals))
         if bad.size:
@@ -334,8 +339,10 @@ class JointNetworks:
         bad = np.flatnonzero((rewards < 0.0) | (rewards > 1.0))
         if bad.size:
             raise self._step_error(K.ERR_REWARD_RANGE, 2 + int(bad[0] % 2))
-        pl = np.ascontiguousarray(np.broadcast_to(pl, (self.n_batch, self.n_joints)).reshape(-1))
-        return [ang, tgt, r_up, r_dn, pl]
+        pl = np.broadcast_to(pl, (self.n_batch, self.n_joints))
+        if act is not None:
+            pl = pl & act[:, None]
+        return [ang, tgt, r_up, r_dn, np.ascontiguousarray(pl).reshape(-1)]
 
     def input_steps(self, angle_deg: np.ndarray, target_deg: np.ndarray,
                     fine: bool = False) -> np.ndarray:

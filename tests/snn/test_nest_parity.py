@@ -109,3 +109,33 @@ def test_nest_two_threads_gives_the_same_counts_as_numba():
         if not plastic[0]:
             assert np.array_equal(nest_net.weights(), w_before), cycle
     np.testing.assert_allclose(nest_net.weights(), numba_net.weights(), rtol=0, atol=1e-7)
+
+
+def test_nest_refuses_the_inputs_the_engine_refuses_with_its_message():
+    """Bad shapes of ``plastic``, ``active`` and ``keep_traces`` and bad values: the NEST backend's
+    step raises the engine's one-line DreachError (no numpy broadcast error), and learns nothing
+    of a run that waits (as the engine, stepped with the same ``active``)."""
+    from dreach.exceptions import DreachError
+
+    net = NetworkSpec(preset="paper")
+    eng = JointNetworks(net, 2, 2, [3, 4])
+    nst = NestJointNetworks(net, 2, 2, [3, 4])
+    z, tgt = np.zeros((2, 2)), np.full((2, 2), 30.0)
+    nan = tgt.copy()
+    nan[1, 0] = np.nan
+    bad = [dict(plastic=np.ones(3, dtype=bool)), dict(active=np.ones(3, dtype=bool)),
+           dict(active=np.ones((2, 2), dtype=bool)), dict(keep_traces=np.ones(1, dtype=bool)),
+           dict(target_deg=nan), dict(target_deg=nan, active=np.ones(5, dtype=bool))]
+    for over in bad:
+        args = {"angle_deg": z, "target_deg": tgt, "reward_up": z, "reward_down": z,
+                "plastic": np.ones(2, dtype=bool), **over}
+        with pytest.raises(DreachError) as want:
+            eng.step(**args)
+        with pytest.raises(DreachError) as got:
+            nst.step(**args)
+        assert str(got.value) == str(want.value), over
+    w0 = nst.weights()
+    for _ in range(3):
+        nst.step(z, tgt, z + 1.0, z, np.ones(2, dtype=bool), active=np.array([True, False]))
+    w = nst.weights()
+    assert not np.array_equal(w[0], w0[0]) and np.array_equal(w[1], w0[1])

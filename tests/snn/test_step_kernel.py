@@ -152,7 +152,16 @@ def _check_cases(rng, b, j):
              "a string": with_(target_deg=np.full((b, j), "x")),
              "plastic (j,)": with_(plastic=np.ones(j, dtype=bool)),
              "plastic (b, j, 1)": with_(plastic=np.ones((b, j, 1), dtype=bool)),
-             "plastic scalar": with_(plastic=True)}
+             "plastic scalar": with_(plastic=True),
+             "some runs active": with_(active=np.arange(b) % 2 == 0),
+             "traces kept": with_(keep_traces=np.ones(b, dtype=bool)),
+             "active (b, j)": with_(active=np.ones((b, j), dtype=bool)),
+             "active scalar": with_(active=True),
+             "keep_traces (j,)": with_(keep_traces=np.ones(j, dtype=bool)),
+             "NaN angle, active of a wrong shape": with_(angle_deg=poke(ang, (0, 0), np.nan),
+                                                         active=np.ones(j, dtype=bool)),
+             "plastic and active of wrong shapes": with_(plastic=np.ones(j, dtype=bool),
+                                                         active=np.ones(j, dtype=bool))}
     for name in names:
         for v in (np.nan, np.inf, -np.inf):
             cases[f"{name} {v} at (1, 2)"] = with_(**{name: poke(with_()[name], (1, 2), v)})
@@ -187,8 +196,9 @@ def _check_cases(rng, b, j):
 @pytest.mark.parametrize("preset", ("paper", "graded_precise"))
 def test_numpy_and_compiled_checks_agree(preset):
     """The NEST backend's numpy checks (``_check_inputs``) and the compiled step's (its shape
-    checks, then ``kernels.step.check_inputs``) accept and refuse the same inputs with the same
-    message, several bad inputs at once included (both name the same one)."""
+    checks, then ``kernels.step.check_inputs``) accept and refuse the same inputs (the values,
+    the shapes, ``active`` and ``keep_traces``) with the same message, several bad inputs at once
+    included (both name the same one)."""
     rng = np.random.default_rng(11)
     b, j = 2, 3
     spec = NetworkSpec(preset=preset)
@@ -204,9 +214,15 @@ def test_numpy_and_compiled_checks_agree(preset):
     # the cases cover both verdicts of every check (a check that never fires would agree too)
     verdicts = " | ".join(judged.values())
     for part in ("contains NaN or inf", "must lie in [0, 1]", "must have shape",
-                 "plastic must have shape", "could not convert"):
+                 "plastic must have shape", "active must have shape", "keep_traces must have shape",
+                 "could not convert"):
         assert part in verdicts, part
-    assert sum(v == "ok" for v in judged.values()) >= 8
+    assert sum(v == "ok" for v in judged.values()) >= 10
     assert judged["NaN in angle (1, 2) and target (0, 0)"].endswith(
         "target_deg contains NaN or inf")
     assert judged["angle_deg shape ()"].endswith("got ()")
+    assert "active must have shape" in judged["NaN angle, active of a wrong shape"]
+    # what the numpy side hands the NEST backend: plastic per network, off where a run waits
+    args = cases["some runs active"]
+    pl = numpy_side._check_inputs(**{**args, "plastic": np.ones((b, j), dtype=bool)})[4]
+    np.testing.assert_array_equal(pl, np.repeat(args["active"], j))
