@@ -12,6 +12,7 @@ import re
 from pathlib import Path
 
 from .agents import online, rl
+from .agents.learn import resolved_hyper
 from .exceptions import DreachError, SpecError, WeightsError
 from .files.io import excerpt
 from .runs import experiment
@@ -132,6 +133,10 @@ def _command(spec: ExperimentSpec, name: str, out_dir: Path | None, *, source: s
         if targets is not None:
             raise SpecError(f"targets: own targets drive the spiking networks; controller.kind "
                             f"{spec.learner} reads the spec's datasets")
+        try:  # before anything is written; the line names the file, as the spec's own errors
+            resolved_hyper(spec)
+        except SpecError as exc:
+            raise SpecError(f"{source}: {exc}") from None
         return rl.execute(spec, out_dir, name, **opts)
     extra = None
     if spec.agents and name == "run":  # RL agents beside the network through the changed arm

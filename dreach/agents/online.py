@@ -47,12 +47,14 @@ def agent_spec(spec: ExperimentSpec, agent: AgentSpec, seed: int) -> ExperimentS
                                    "agents": [], "schedule": nominal})
 
 
-def check_agents(spec: ExperimentSpec) -> None:
+def check_agents(spec: ExperimentSpec, extra: bool = True) -> None:
     """Every agent's hyper-parameters and buffer checked (SpecError naming ``agents[i]``'s field),
-    and the rl extra installed, before anything runs."""
+    and with ``extra`` the rl extra installed, before anything runs (``dreach validate`` checks
+    the spec alone: ``extra=False``)."""
     if not spec.agents:
         return
-    require_sb3()
+    if extra:
+        require_sb3()
     for i, agent in enumerate(spec.agents):
         try:
             resolved_hyper(agent_spec(spec, agent, spec.agent_seeds(agent)[0]))

@@ -22,7 +22,9 @@ def spec(kind="sac", dof=1, **hyper):
 def test_a_buffer_size_of_1e12_is_refused_with_the_figure_before_allocating():
     tracemalloc.start()
     try:
-        with pytest.raises(SpecError, match=r"^controller.hyper.buffer_size: 1000000000000 needs a 44703.5 GiB "
+        # (the spec's source first, here an ExperimentSpec object, as for a file its path)
+        with pytest.raises(SpecError, match=r"^ExperimentSpec: controller.hyper.buffer_size: 1000000000000 needs a "
+                           r"44703.5 GiB "
                            r"replay buffer \(48 bytes a transition at 1 DoF\); allowed: at most 8 GiB, a "
                            r"buffer_size up to 178956970$"):
             dr.train(spec(buffer_size=10**12))

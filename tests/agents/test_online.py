@@ -145,6 +145,7 @@ def test_agents_that_do_not_fit_are_refused_in_one_line(capsys, tmp_path, agents
     assert line.startswith(f"error: {path}: "), line  # the file and the field
     assert line.count(str(path)) == 1, line  # named once (one check, one prefix)
     assert not (tmp_path / "out").exists()  # refused before the output dir is touched
+    assert refused(capsys, "validate", str(path), match=match) == line  # validate: the same check
 
 
 def test_the_python_api_names_the_source_of_agents_that_do_not_fit(tmp_path):

@@ -567,6 +567,24 @@ def test_a_signal_stops_learning_keeps_no_agent_and_says_to_start_again(tmp_path
     assert 0 < json.loads((out / "learn.json").read_text())["env_steps"] < 10**7
 
 
+@pytest.mark.parametrize(("hyper", "match"), [
+    ({"gamma": 2.0}, "controller.hyper.gamma: 2.0; allowed: a finite number in 0-1 (default 0.98)"),
+    ({"n_steps": 8}, "controller.hyper.n_steps: unknown for sac; allowed: batch_size, "),
+    ({"buffer_size": 10**12}, "controller.hyper.buffer_size: 1000000000000 needs a 44703.5 GiB replay buffer"),
+])
+def test_an_agents_bad_hyper_parameters_are_one_line_naming_the_file(tmp_path, capsys, hyper, match):
+    """train, run and validate refuse an agent's controller.hyper in one line naming the file, the
+    field and what is allowed (train and run said no file), exit 2, before the output dir."""
+    from tiny import refused, write_spec
+
+    path = write_spec(tmp_path / "bad.yaml", sac_spec(hyper=hyper))
+    for command in ("train", "run", "validate"):
+        out = ("--out", str(tmp_path / "out")) if command != "validate" else ()
+        line = refused(capsys, command, str(path), *out, match=match)
+        assert line.startswith(f"error: {path}: controller.hyper."), (command, line)
+        assert not (tmp_path / "out").exists(), command
+
+
 def test_an_agent_run_refuses_realtime_pacing_in_one_line(tmp_path):
     """realtime=True (--realtime) paces the networks' cycles; an agent's run says so instead of
     ignoring it, in the Python API's words."""
