@@ -10,8 +10,10 @@ every function it calls or inlines, which lives in other files: an edit to
 running the old neuron update. So the freshness stamp of every function cached here is a SHA-256
 of every source file of the package that holds compiled code (every ``.py`` under ``dreach/``
 that mentions ``jit``) and of the function's own file: an edit to any of them recompiles what
-could contain it. Should numba's cache internals change shape, :func:`kernel` compiles without a
-cache (slower imports, never stale).
+could contain it. Each data file also holds its entry's stamp and key, checked on loading: numba's
+index is rewritten by every save without a lock, and two processes saving at once could leave it
+naming a file that holds another entry's code. Should numba's cache internals change shape,
+:func:`kernel` compiles without a cache (slower imports, never stale).
 """
 
 from __future__ import annotations
@@ -66,9 +68,33 @@ def source_stamp(py_file: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
+def _checked_file_class(caching):
+    """numba's index-and-data cache file whose data files hold their entry's stamp and key beside
+    the compiled code; a load whose file holds another entry's is a miss (a compile).
+
+    numba's index names a data file per key and is rewritten by every save (read, pick a free
+    file number, write the index, then the data), with no lock: two processes saving at once (two
+    test workers, or one started before a source edit and one after) can leave the index naming a
+    file that holds another signature's or another source's code, which numba would then run."""
+
+    class CheckedIndexDataCacheFile(caching.IndexDataCacheFile):
+        def save(self, key, data):
+            super().save(key, (self._source_stamp, key, data))
+
+        def load(self, key):
+            got = super().load(key)
+            if isinstance(got, tuple) and len(got) == 3 and got[0] == self._source_stamp \
+                    and got[1] == key:
+                return got[2]
+            return None
+
+    return CheckedIndexDataCacheFile
+
+
 def _stamped_cache_class():
-    """numba's FunctionCache whose locators stamp with :func:`source_stamp`; None if numba's
-    cache classes are not where this numba version was expected to keep them."""
+    """numba's FunctionCache whose locators stamp with :func:`source_stamp` and whose data files
+    are checked against their entry (:func:`_checked_file_class`); None if numba's cache classes
+    are not where this numba version was expected to keep them."""
     try:
         # deferred: numba.core.caching is internal; where a numba version lacks it, this returns None
         from numba.core import caching
@@ -82,7 +108,17 @@ def _stamped_cache_class():
             caching.UserWideCacheLocator)]
         impl = type("StampedCacheImpl", (caching.CompileResultCacheImpl,),
                     {"_locator_classes": locators})
-        return type("StampedFunctionCache", (caching.FunctionCache,), {"_impl_class": impl})
+        checked = _checked_file_class(caching)
+
+        def __init__(self, py_func):
+            caching.FunctionCache.__init__(self, py_func)
+            plain = self._cache_file
+            self._cache_file = checked(cache_path=plain._cache_path,
+                                       filename_base=self._impl.filename_base,
+                                       source_stamp=plain._source_stamp)
+
+        return type("StampedFunctionCache", (caching.FunctionCache,),
+                    {"_impl_class": impl, "__init__": __init__})
     except (ImportError, AttributeError):
         return None
 
@@ -115,7 +151,7 @@ def kernel(fn=None, *, parallel: bool = False, inline: str = "never", cache: boo
         if cache and _CACHE_CLASS is not None and hasattr(disp, "py_func"):  # (not NUMBA_DISABLE_JIT)
             try:
                 disp._cache = _CACHE_CLASS(disp.py_func)  # what ``cache=True`` does, stamped
-            except RuntimeError:  # no writable cache directory: compile every time
-                pass
+            except (RuntimeError, AttributeError):  # no writable cache directory (or numba's
+                pass  # cache internals of another shape): compile every time
         return disp
     return wrap if fn is None else wrap(fn)

@@ -152,3 +152,57 @@ def test_noalias_marks_the_array_arguments_and_only_where_asked():
         assert f._compiler._customize_flags is jit._with_noalias, f
     for f in (plasticity.pre_spike, plasticity.post_arrivals, plasticity.vt_step, cycle.block_cycle):
         assert f._compiler._customize_flags is not jit._with_noalias, f
+
+
+def _tmp_kernel_module(tmp_path, name: str):
+    """A module in ``tmp_path`` (its cache in ``tmp_path/__pycache__``) with ``twice``, a
+    :func:`jit.kernel` function."""
+    import importlib.util
+
+    path = tmp_path / f"{name}.py"
+    path.write_text("from dreach.jit import kernel\n\n\n@kernel\ndef twice(x):\n    return x * 2\n")
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_an_index_naming_another_entrys_file_is_a_miss_not_its_code(tmp_path):
+    """numba's index maps each signature to a data file and is rewritten by every save, without a
+    lock; two processes saving at once can leave it naming the file of another entry. Here the
+    index's two entries (int64 and float64) are swapped: numba's own cache file would run the
+    float64 code for an int64 call (6.0 for 6); the checked one compiles again and gets 6."""
+    mod = _tmp_kernel_module(tmp_path, "twice_swapped")
+    assert mod.twice(3) == 6 and mod.twice(1.5) == 3.0
+    cache_file = mod.twice._cache._cache_file
+    index = cache_file._load_index()
+    (a, fa), (b, fb) = index.items()
+    assert {a[0], b[0]} == {mod.twice.signatures[0], mod.twice.signatures[1]}
+    cache_file._save_index({a: fb, b: fa})
+
+    again = jit.kernel(mod.twice.py_func)  # a fresh dispatcher: what a new process would load
+    got = again(3)
+    assert type(got) is int and got == 6
+    assert dict(again.stats.cache_misses) != {}
+    got = again(1.5)
+    assert type(got) is float and got == 3.0
+
+
+def test_a_data_file_of_another_stamp_is_a_miss(tmp_path):
+    """An index of this stamp naming a data file another source version wrote (a process started
+    before an edit saving after one that started later): numba's cache file returns its code,
+    the checked one nothing."""
+    from numba.core import caching
+
+    checked = jit._checked_file_class(caching)
+    for cls, want in ((caching.IndexDataCacheFile, "old code"), (checked, None)):
+        where = tmp_path / cls.__name__
+        where.mkdir()
+        old = cls(cache_path=str(where), filename_base="f-1.py311", source_stamp="old")
+        old.save("key", "old code")
+        new = cls(cache_path=str(where), filename_base="f-1.py311", source_stamp="new")
+        new._save_index(old._load_index())  # the index of the new stamp names the old file
+        assert new.load("key") == want
+    fresh = checked(cache_path=str(tmp_path), filename_base="g-1.py311", source_stamp="s")
+    fresh.save("key", "code")
+    assert fresh.load("key") == "code" and fresh.load("other") is None
