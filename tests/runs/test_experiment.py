@@ -66,25 +66,44 @@ def test_run_writes_every_output_with_the_documented_columns(tmp_path):
     assert res.summary["targets"].sum() == len(targets)
 
 
+def _stage_seconds_ok(c: dict, cpu_s: float, wall_s: float) -> None:
+    """A stage's recorded seconds as they are recorded: rounded to the millisecond (so a stage
+    under 0.5 ms records 0.0), never negative, never more than the process's CPU / the wall time
+    measured around the whole run (+ half a millisecond, the rounding)."""
+    for key, most in (("cpu_s", cpu_s), ("wall_s", wall_s)):
+        v = c[key]
+        assert isinstance(v, float) and np.isfinite(v) and v == round(v, 3), c
+        assert 0 <= v <= most + 5e-4, c
+
+
 def test_the_manifest_records_each_stages_wall_and_cpu_seconds(tmp_path):
     """stage_costs: every stage of the run in order, its wall and CPU seconds (this process's,
-    measured around the stage), together no more than the run's wall_s; in memory the same
-    stages' costs on the sink."""
+    measured around the stage, rounded to the millisecond), together no more than the run's
+    wall_s and this process's CPU; in memory the same stages' costs on the sink. The train stage
+    (2 seeds x 40 cycles of the networks) takes milliseconds of CPU, so its recorded CPU is > 0;
+    the test and IK stages may round to 0."""
     spec = _spec(tmp_path)
-    t0 = time.process_time()
+    t0, w0 = time.process_time(), time.perf_counter()
     experiment.run(spec, tmp_path / "a", show_progress=False)
-    cpu = time.process_time() - t0
+    cpu, wall = time.process_time() - t0, time.perf_counter() - w0
     manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
     costs = manifest["stage_costs"]
     assert [c["stage"] for c in costs] == ["train", "test", "ik"]
     for c in costs:
         assert set(c) == {"stage", "wall_s", "cpu_s"}, c
-        assert c["wall_s"] > 0 and 0 < c["cpu_s"] <= cpu, c
-    assert sum(c["wall_s"] for c in costs) <= manifest["wall_s"]
+        _stage_seconds_ok(c, cpu, wall)
+    assert costs[0]["cpu_s"] > 0 and costs[0]["wall_s"] > 0, costs[0]
+    assert sum(c["wall_s"] for c in costs) <= manifest["wall_s"] + 2e-3
+    assert sum(c["cpu_s"] for c in costs) <= cpu + 1.5e-3
+    t0, w0 = time.process_time(), time.perf_counter()
     sink = run_in_memory(spec, {s: build.load_targets(spec, s) for s in ("train", "test")},
                          list(spec.runs.seeds))
+    cpu, wall = time.process_time() - t0, time.perf_counter() - w0
     assert list(sink.costs) == ["train", "test", "ik"]
-    assert all(c["cpu_s"] > 0 for c in sink.costs.values())
+    for c in sink.costs.values():
+        assert set(c) == {"wall_s", "cpu_s"}, c
+        _stage_seconds_ok(c, cpu, wall)
+    assert sink.costs["train"]["cpu_s"] > 0, sink.costs
 
 
 def test_same_spec_and_seed_same_csv_bytes(tmp_path):
