@@ -12,7 +12,6 @@ import re
 from pathlib import Path
 
 from .agents import online, rl
-from .agents.learn import resolved_hyper
 from .exceptions import DreachError, SpecError, WeightsError
 from .files.io import excerpt
 from .runs import experiment
@@ -133,17 +132,11 @@ def _command(spec: ExperimentSpec, name: str, out_dir: Path | None, *, source: s
         if targets is not None:
             raise SpecError(f"targets: own targets drive the spiking networks; controller.kind "
                             f"{spec.learner} reads the spec's datasets")
-        try:  # before anything is written; the line names the file, as the spec's own errors
-            resolved_hyper(spec)
-        except SpecError as exc:
-            raise SpecError(f"{source}: {exc}") from None
+        online.check_spec_agents(spec, source)  # before anything is written
         return rl.execute(spec, out_dir, name, **opts)
     extra = None
     if spec.agents and name == "run":  # RL agents beside the network through the changed arm
-        try:  # before anything is written; the line names the file, as the spec's own errors
-            online.check_agents(spec)
-        except SpecError as exc:
-            raise SpecError(f"{source}: {exc}") from None
+        online.check_spec_agents(spec, source)  # before anything is written
         extra = online.agent_stages(spec)
     return experiment.execute(spec, out_dir, name, show_progress=show_progress, realtime=realtime,
                               targets=targets, extra_stages=extra, **opts)

@@ -55,15 +55,10 @@ def validate(spec: Path = typer.Argument(..., help="experiment spec (YAML)")) ->
     if spec_obj.learner != "snn" or spec_obj.agents:
         # deferred: an agent's controller and the agents section are checked by the agents' own
         # rules (their kinds' defaults), which the spec layer cannot import; loaded only for them
-        from .agents.learn import resolved_hyper
-        from .agents.online import check_agents
+        from .agents.online import check_spec_agents
 
-        try:  # as the commands check them before they run (the rl extra not needed here)
-            if spec_obj.learner != "snn":
-                resolved_hyper(spec_obj)
-            check_agents(spec_obj, extra=False)
-        except SpecError as exc:
-            raise SpecError(f"{spec}: {exc}") from None
+        # as the commands check them before they run (the rl extra not needed here)
+        check_spec_agents(spec_obj, str(spec), extra=False)
     typer.echo(resolved_yaml(spec_obj), nl=False)
 
 

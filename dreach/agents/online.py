@@ -62,6 +62,19 @@ def check_agents(spec: ExperimentSpec, extra: bool = True) -> None:
             raise SpecError(str(exc).replace("controller.", f"agents[{i}].", 1)) from None
 
 
+def check_spec_agents(spec: ExperimentSpec, source: str, extra: bool = True) -> None:
+    """An agent controller's settings (an RL ``controller.kind``) and the ``agents`` section
+    checked as every command checks them before anything is written: one line, the SpecError's
+    text after ``source`` (the spec's file, or ``ExperimentSpec``), as the spec's own errors;
+    ``extra``: :func:`check_agents`' (the rl extra installed)."""
+    try:
+        if spec.learner != "snn":
+            resolved_hyper(spec)
+        check_agents(spec, extra=extra)
+    except SpecError as exc:
+        raise SpecError(f"{source}: {exc}") from None
+
+
 def agent_stages(spec: ExperimentSpec) -> list[Stage]:
     """One stage per agent and seed (agents in the spec's order, seeds ascending)."""
     return [Stage(f"{agent.kind}_seed{seed}", agent.kind, "train", train_phases(spec),

@@ -166,6 +166,24 @@ def test_the_python_api_names_the_source_of_agents_that_do_not_fit(tmp_path):
         assert not (tmp_path / "out").exists()
 
 
+def test_one_check_of_an_agent_controller_and_the_agents_section_names_the_source():
+    """check_spec_agents, what run, train, evaluate and validate call: an RL controller's
+    hyper-parameters and the agents section's, one line after the source; a spec that fits
+    passes (the network alone, an agent controller, agents beside the network)."""
+    from dreach.agents.online import check_spec_agents
+    from dreach.exceptions import SpecError
+
+    bad_controller = load_spec(tiny_spec(controller={"kind": "ppo", "hyper": {"gamma": 2.0}}))
+    bad_agents = load_spec(agents_spec({"kind": "ppo", "hyper": {"gamma": 2.0}}))
+    for spec, field in ((bad_controller, "controller"), (bad_agents, "agents[0]")):
+        with pytest.raises(SpecError) as err:
+            check_spec_agents(spec, "a/b.yaml", extra=False)
+        assert str(err.value).startswith(f"a/b.yaml: {field}.hyper.gamma: 2.0; allowed: "), err.value
+        assert "\n" not in str(err.value) and str(err.value).count("a/b.yaml") == 1
+    for data in (tiny_spec(), tiny_spec(controller={"kind": "ppo"}), agents_spec({"kind": "ppo"})):
+        assert check_spec_agents(load_spec(data), "a/b.yaml") is None
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("how", ["SIGINT", "SIGKILL"])
 def test_a_stop_inside_an_agent_stage_resumes_to_the_same_bytes(tmp_path, how):
