@@ -550,7 +550,8 @@ class JointNetworks:
         return np.ascontiguousarray(w.transpose(0, 1, 3, 2))
 
     def weight_means(self) -> tuple[np.ndarray, np.ndarray]:
-        """Mean weight onto up and onto down, each (n_batch, n_joints) (views, no copy)."""
+        """Mean weight onto up and onto down, each (n_batch, n_joints): two new arrays (the means
+        of a view of the weights, which are not copied)."""
         w = self.w.reshape(self.n_batch, self.n_joints, self.n_post, self.n_pre)
         return w[:, :, : self.n_a].mean(axis=(2, 3)), w[:, :, self.n_a :].mean(axis=(2, 3))
 
