@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from ..exceptions import DreachError
 from ..spec import AgentPlan, ExperimentSpec, spec_with
 from .agent_file import load_agent
 from .rl import learn, score_agent
@@ -191,18 +192,42 @@ def goal_table(rows: pd.DataFrame, goal_pct: float) -> pd.DataFrame:
 
 def with_costs(rows: pd.DataFrame, costs: pd.DataFrame) -> pd.DataFrame:
     """targets.csv's ``rows`` with each row's ``cpu_s`` from costs.csv's ``costs`` (by
-    :data:`COST_KEYS`; blank for a cell it does not hold), in the rows' order."""
+    :data:`COST_KEYS`; blank for a cell it does not hold), in the rows' order. A cell and seed
+    ``costs`` holds twice (two runs' costs.csv concatenated) counts once where its CPU seconds are
+    the same; with different ones it is a one-line DreachError naming it (which is meant is not
+    known)."""
     def keyed(frame: pd.DataFrame) -> pd.DataFrame:
         frame = frame.copy()
         for k in ("train_targets", "budget_steps"):
             frame[k] = frame[k].astype(float).fillna(-1.0)
         return frame
 
+    cpu = keyed(costs)[[*COST_KEYS, "cpu_s"]].drop_duplicates()
+    twice = cpu[cpu.duplicated(COST_KEYS, keep=False)]
+    if len(twice):
+        key = twice.iloc[0][COST_KEYS]
+        same = twice[(twice[COST_KEYS] == key).all(axis=1)]
+        cell = ", ".join(f"{k} {_key_text(k, key[k])}" for k in COST_KEYS)
+        raise DreachError(f"costs.csv: cpu_s: the cell {cell} has {len(same)} rows with different "
+                          f"values ({', '.join(f'{v:g}' for v in same['cpu_s'])}); allowed: one "
+                          "cpu_s per cell and seed (of two runs' costs.csv, keep one run's rows of "
+                          "a cell both measured)")
     merged = keyed(rows.drop(columns="cpu_s", errors="ignore")).merge(
-        keyed(costs)[[*COST_KEYS, "cpu_s"]], on=COST_KEYS, how="left", validate="many_to_one")
+        cpu, on=COST_KEYS, how="left", validate="many_to_one")
     for k in ("train_targets", "budget_steps"):
         merged[k] = merged[k].where(merged[k] >= 0)
     return merged
+
+
+def _key_text(key: str, value) -> str:
+    """A cell key's value as a message shows it: ``train_targets`` or ``budget_steps`` blank (-1
+    in the keyed frame) as ``blank``, a whole number without ``.0``."""
+    if isinstance(value, str):
+        return value
+    value = float(value)
+    if key in ("train_targets", "budget_steps") and value < 0:
+        return "blank"
+    return str(int(value)) if value.is_integer() else f"{value:g}"
 
 
 def goal_costs(rows: pd.DataFrame, costs: pd.DataFrame, goal_pct: float) -> pd.DataFrame:

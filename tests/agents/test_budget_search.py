@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from dreach.agents.budget_search import COST_KEYS, goal_costs, goal_table, ratio_costs, ratio_table
+from dreach.exceptions import DreachError
 
 
 def cell(controller, seed, reached, ee_mm, *, budget=np.nan, k=np.nan, env_steps, cpu_s, dof=6):
@@ -79,6 +80,24 @@ def test_goal_costs_are_the_cpu_seconds_of_the_goal_tables_cells():
     assert cpu.loc["snn", "cpu_s_sd"] == pytest.approx(np.std([0.5, 1.4], ddof=1))
     assert cpu.loc["sac_her", "cpu_s"] == pytest.approx((20 + 12) / 2)  # seed 0 at 200, seed 1 at 100
     assert np.isnan(cpu.loc["sac_her_joint", "cpu_s"])  # seed 1 never got there
+
+
+def test_two_runs_costs_concatenated_count_a_repeated_row_once_and_refuse_two_values_of_a_cell():
+    """Two runs' costs.csv concatenated (docs/rl.md): a cell and seed both hold with the same CPU
+    seconds counts once (the goal costs are one run's); with different ones, which is meant is
+    not known: one line naming costs.csv, cpu_s, the cell and its values, what is allowed."""
+    one = goal_costs(rows().drop(columns="cpu_s"), costs_of(rows()), 95.0)
+    both = pd.concat([costs_of(rows()), costs_of(rows())], ignore_index=True)
+    assert goal_costs(rows().drop(columns="cpu_s"), both, 95.0).equals(one)
+    other = costs_of(rows())
+    other.loc[(other["controller"] == "snn") & (other["seed"] == 1) & (other["train_targets"] == 1),
+              "cpu_s"] = 0.7  # the SNN's training measured again by the second run
+    with pytest.raises(DreachError) as err:
+        goal_costs(rows().drop(columns="cpu_s"), pd.concat([costs_of(rows()), other]), 95.0)
+    assert str(err.value) == (
+        "costs.csv: cpu_s: the cell controller snn, dof 6, train_targets 1, budget_steps blank, "
+        "seed 1 has 2 rows with different values (0.5, 0.7); allowed: one cpu_s per cell and seed "
+        "(of two runs' costs.csv, keep one run's rows of a cell both measured)")
 
 
 def test_ratios_are_against_the_best_agent_of_each_form_with_the_sd_of_both_sides():
