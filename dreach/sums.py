@@ -12,33 +12,41 @@ import numpy as np
 from .jit import kernel
 
 
-@kernel
-def _block_sum(a, lo: int, n: int) -> float:
-    """numpy's pairwise sum of a[lo:lo + n] for n <= 128: a plain loop under 8 terms, else
-    eight running sums, combined pairwise, then the remainder."""
+@kernel(inline="always")
+def strided_block_sum(a, lo: int, n: int, stride: int) -> float:
+    """numpy's pairwise sum of a[lo], a[lo + stride], ... (n terms, n <= 128): a plain loop
+    under 8 terms, else eight running sums, combined pairwise, then the remainder. Inlined, so a
+    caller summing many short strided runs (a weight column) pays no call per run."""
     if n < 8:
         res = 0.0
         for i in range(n):
-            res += a[lo + i]
+            res += a[lo + i * stride]
         return res
-    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
-    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    r0, r1, r2, r3 = a[lo], a[lo + stride], a[lo + 2 * stride], a[lo + 3 * stride]
+    r4, r5, r6, r7 = a[lo + 4 * stride], a[lo + 5 * stride], a[lo + 6 * stride], a[lo + 7 * stride]
     i = 8
     while i < n - n % 8:
-        r0 += a[lo + i]
-        r1 += a[lo + i + 1]
-        r2 += a[lo + i + 2]
-        r3 += a[lo + i + 3]
-        r4 += a[lo + i + 4]
-        r5 += a[lo + i + 5]
-        r6 += a[lo + i + 6]
-        r7 += a[lo + i + 7]
+        k = lo + i * stride
+        r0 += a[k]
+        r1 += a[k + stride]
+        r2 += a[k + 2 * stride]
+        r3 += a[k + 3 * stride]
+        r4 += a[k + 4 * stride]
+        r5 += a[k + 5 * stride]
+        r6 += a[k + 6 * stride]
+        r7 += a[k + 7 * stride]
         i += 8
     res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
     while i < n:
-        res += a[lo + i]
+        res += a[lo + i * stride]
         i += 1
     return res
+
+
+@kernel
+def _block_sum(a, lo: int, n: int) -> float:
+    """numpy's pairwise sum of a[lo:lo + n] for n <= 128 (:func:`strided_block_sum`, stride 1)."""
+    return strided_block_sum(a, lo, n, 1)
 
 
 @kernel

@@ -15,37 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..jit import kernel
-from ..sums import pairwise_sum
-
-
-@kernel(inline="always")
-def _column_sum(w, g, row0, col, n_a) -> float:
-    """numpy's pairwise sum of w[g, row0:row0 + n_a, col] for n_a <= 128 (one block: a plain
-    loop under 8 terms, else eight running sums, combined pairwise, then the remainder); inlined,
-    as a call per column would cost as much as its sum."""
-    if n_a < 8:
-        t = 0.0
-        for a in range(n_a):
-            t += w[g, row0 + a, col]
-        return t
-    r0, r1, r2, r3 = w[g, row0, col], w[g, row0 + 1, col], w[g, row0 + 2, col], w[g, row0 + 3, col]
-    r4, r5, r6, r7 = w[g, row0 + 4, col], w[g, row0 + 5, col], w[g, row0 + 6, col], w[g, row0 + 7, col]
-    i = 8
-    while i < n_a - n_a % 8:
-        r0 += w[g, row0 + i, col]
-        r1 += w[g, row0 + i + 1, col]
-        r2 += w[g, row0 + i + 2, col]
-        r3 += w[g, row0 + i + 3, col]
-        r4 += w[g, row0 + i + 4, col]
-        r5 += w[g, row0 + i + 5, col]
-        r6 += w[g, row0 + i + 6, col]
-        r7 += w[g, row0 + i + 7, col]
-        i += 8
-    t = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < n_a:
-        t += w[g, row0 + i, col]
-        i += 1
-    return t
+from ..sums import pairwise_sum, strided_block_sum
 
 
 @kernel
@@ -55,6 +25,8 @@ def pathway_means_of(w, networks, n_s, n_a, out) -> None:
     greater->up, greater->down)."""
     column = np.empty(n_a)
     count = n_s * n_a
+    n_pre = 2 * n_s
+    flat = w.reshape(w.size)  # (C-contiguous: a view) w[g, a, col] = flat[(g 2 n_a + a) n_pre + col]
     for m in range(networks.shape[0]):
         g = networks[m]
         for p in range(2):
@@ -63,7 +35,8 @@ def pathway_means_of(w, networks, n_s, n_a, out) -> None:
                 for s in range(n_s):
                     col = p * n_s + s
                     if n_a <= 128:
-                        acc += _column_sum(w, g, q * n_a, col, n_a)
+                        acc += strided_block_sum(flat, (g * 2 * n_a + q * n_a) * n_pre + col,
+                                                 n_a, n_pre)
                     else:  # numpy splits such a column: its pairwise sum of a gathered copy
                         for a in range(n_a):
                             column[a] = w[g, q * n_a + a, col]
